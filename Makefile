@@ -1,0 +1,38 @@
+# Two commands on a fresh Debian/Ubuntu machine with Python >= 3.11:
+#   make demo   set up, then run the default graph (simulated world) for a bounded time
+#   make test   set up, then run the test suite
+PYTHON ?= python3
+VENV   ?= .venv
+PY     := $(VENV)/bin/python
+DEMO_SECONDS ?= 40
+
+.PHONY: setup demo test bench clean system-deps
+
+setup: $(VENV)/.installed
+
+# System packages: open3d needs libusb-1.0; iproute2 for the multi-host tests (network namespaces).
+system-deps:
+	@if ! ldconfig -p | grep -q 'libusb-1.0.so.0'; then \
+	  echo "installing system packages (libusb-1.0-0)"; \
+	  SUDO=$$( [ "$$(id -u)" = 0 ] || echo sudo ); \
+	  $$SUDO apt-get update -qq && $$SUDO apt-get install -y -qq libusb-1.0-0 >/dev/null; \
+	fi
+
+$(VENV)/.installed: pyproject.toml | system-deps
+	@$(PYTHON) -c 'import sys; assert sys.version_info >= (3, 11), "Python >= 3.11 is needed, found " + sys.version' 
+	$(PYTHON) -m venv $(VENV)
+	$(PY) -m pip install -q --upgrade pip
+	$(PY) -m pip install -q -e '.[test]'
+	@touch $@
+
+demo: setup
+	$(VENV)/bin/laundry demo --duration $(DEMO_SECONDS)
+
+test: setup
+	$(PY) -m pytest -q
+
+bench: setup
+	$(VENV)/bin/laundry bench transport
+
+clean:
+	rm -rf $(VENV) runs build *.egg-info

@@ -1,0 +1,82 @@
+"""Zenoh configuration and the wire conventions shared by every process of a graph.
+
+Topology (measured, see README "Zenoh topology"): the launcher opens a *hub* peer that listens on
+one loopback port; every node is a peer that connects to the hub and listens on its own ephemeral
+loopback port. Gossip scouting through the hub tells the nodes about each other, so they connect
+directly (a full mesh): data never takes an extra hop and shared memory works between any two
+nodes. Multicast scouting is off and nothing listens beyond 127.0.0.1 unless the graph's ``zenoh``
+section says so.
+
+Every message carries an attachment of three little-endian u64: the publisher's sequence number,
+its send time (ns) and the publisher's epoch (random per process start), so that drops, restarts
+and latency can be counted by any subscriber, including the recorder.
+"""
+
+from __future__ import annotations
+
+import json
+import socket
+import struct
+from typing import Any
+
+import zenoh
+
+ATTACHMENT = struct.Struct("<QQQ")
+ENCODING_PREFIX = "application/cdr;"
+
+
+def free_port(host: str = "127.0.0.1") -> int:
+    with socket.socket() as s:
+        s.bind((host, 0))
+        return s.getsockname()[1]
+
+
+def config(*, listen: list[str] | None = None, connect: list[str] | None = None, mode: str = "peer",
+           overrides: dict[str, Any] | None = None) -> zenoh.Config:
+    """A Zenoh config for one process of the graph: loopback only, no multicast, shared memory on."""
+    cfg = zenoh.Config()
+    cfg.insert_json5("mode", json.dumps(mode))
+    cfg.insert_json5("scouting/multicast/enabled", "false")
+    cfg.insert_json5("listen/endpoints", json.dumps(listen if listen is not None else ["tcp/127.0.0.1:0"]))
+    cfg.insert_json5("connect/endpoints", json.dumps(connect or []))
+    cfg.insert_json5("transport/shared_memory/enabled", "true")
+    # Keep trying the hub instead of failing start-up when it is not up yet.
+    cfg.insert_json5("connect/timeout_ms", "-1")
+    cfg.insert_json5("connect/exit_on_failure", "false")
+    for path, value in (overrides or {}).items():
+        cfg.insert_json5(path, json.dumps(value))
+    return cfg
+
+
+def encoding(typename: str) -> zenoh.Encoding:
+    return zenoh.Encoding(ENCODING_PREFIX + typename)
+
+
+def typename_of(enc: zenoh.Encoding | None) -> str | None:
+    s = str(enc) if enc is not None else ""
+    return s[len(ENCODING_PREFIX):] if s.startswith(ENCODING_PREFIX) else None
+
+
+def attachment(seq: int, send_ns: int, epoch: int) -> bytes:
+    return ATTACHMENT.pack(seq, send_ns, epoch)
+
+
+def parse_attachment(att: zenoh.ZBytes | None) -> tuple[int, int, int] | None:
+    if att is None:
+        return None
+    raw = att.to_bytes()
+    if len(raw) != ATTACHMENT.size:
+        return None
+    return ATTACHMENT.unpack(raw)
+
+
+def health_key(namespace: str, node_id: str) -> str:
+    return f"{namespace}/@health/{node_id}"
+
+
+def log_key(namespace: str, node_id: str) -> str:
+    return f"{namespace}/@log/{node_id}"
+
+
+def live_key(namespace: str, node_id: str) -> str:
+    return f"{namespace}/@live/{node_id}"

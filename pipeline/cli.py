@@ -1,0 +1,126 @@
+"""The ``laundry`` command line (also ``python -m pipeline``)."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+
+DEFAULT_GRAPH = "pipeline.yaml"
+
+
+def _load_graph(path: str, overrides=None):
+    from .graph import GraphError, load
+
+    try:
+        return load(path, overrides)
+    except GraphError as exc:
+        for p in exc.problems:
+            print(f"error: {p}", file=sys.stderr)
+        n = len(exc.problems)
+        print(f"{path}: {n} problem{'s' if n != 1 else ''}", file=sys.stderr)
+        raise SystemExit(2)
+
+
+# --- verbs -------------------------------------------------------------------------------------
+
+
+def cmd_validate(args) -> int:
+    g = _load_graph(args.graph)
+    edges = sum(len(rn.inputs) for rn in g.resolved.values())
+    print(f"{args.graph}: ok ({len(g.nodes)} nodes, {edges} edges, namespace {g.namespace!r})")
+    return 0
+
+
+def cmd_graph(args) -> int:
+    from .graph_view import mermaid, text
+
+    g = _load_graph(args.graph)
+    print(mermaid(g) if args.format == "mermaid" else text(g))
+    return 0
+
+
+def cmd_run(args) -> int:
+    from .launcher import Launcher
+
+    g = _load_graph(args.graph, args.set)
+    launcher = Launcher(g, run_dir=Path(args.run_dir) if args.run_dir else None, hub_port=args.port)
+    return launcher.run(duration_s=args.duration)
+
+
+def cmd_demo(args) -> int:
+    from .launcher import Launcher
+
+    g = _load_graph(args.graph)
+    launcher = Launcher(g)
+    print(f"laundry demo: running {args.graph} ({len(g.nodes)} nodes) for {args.duration:.0f} s; Ctrl-C stops it")
+    code = launcher.run(duration_s=args.duration)
+    print(f"\nlaundry demo finished (exit status {code}). Outputs:")
+    print(f"  run directory   {launcher.run_dir}")
+    print(f"  per-node logs   {launcher.run_dir / 'logs'}/<node>.log")
+    return code
+
+
+def cmd_ps(args) -> int:
+    from .ps import ps
+
+    return ps(args.run, args.connect, args.wait)
+
+
+# --- parser ------------------------------------------------------------------------------------
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="laundry", description="Robotic laundry perception and manipulation "
+                                "pipeline: run, record, replay and inspect operator graphs over Zenoh.")
+    sub = p.add_subparsers(dest="verb", metavar="VERB")
+    sub.required = True
+
+    v = sub.add_parser("validate", help="check a graph file and report every problem with its line")
+    v.add_argument("graph", nargs="?", default=DEFAULT_GRAPH, help="graph YAML (default: pipeline.yaml)")
+    v.set_defaults(func=cmd_validate)
+
+    gr = sub.add_parser("graph", help="print a graph's nodes and edges (text or Mermaid)")
+    gr.add_argument("graph", nargs="?", default=DEFAULT_GRAPH, help="graph YAML (default: pipeline.yaml)")
+    gr.add_argument("--format", choices=["text", "mermaid"], default="text")
+    gr.set_defaults(func=cmd_graph)
+
+    r = sub.add_parser("run", help="launch and supervise every node of a graph")
+    r.add_argument("graph", nargs="?", default=DEFAULT_GRAPH, help="graph YAML (default: pipeline.yaml)")
+    r.add_argument("--duration", type=float, default=None, metavar="S", help="stop after S seconds")
+    r.add_argument("--set", action="append", default=[], metavar="NODE.PARAM=VALUE",
+                   help="override a node parameter (VALUE is YAML); repeatable")
+    r.add_argument("--run-dir", default=None, help="where logs and bus.json go (default runs/<graph>-<UTC time>)")
+    r.add_argument("--port", type=int, default=None, help="loopback port of the graph's Zenoh hub (default: free)")
+    r.set_defaults(func=cmd_run)
+
+    d = sub.add_parser("demo", help="run the default graph on its built-in simulated world for a bounded time "
+                       "and say where the outputs went (what `make demo` does)")
+    d.add_argument("graph", nargs="?", default=DEFAULT_GRAPH, help="graph YAML (default: pipeline.yaml)")
+    d.add_argument("--duration", type=float, default=40.0, metavar="S", help="seconds to run (default 40)")
+    d.set_defaults(func=cmd_demo)
+
+    ps = sub.add_parser("ps", help="list the live nodes of a running graph with per-key rates, latency, drops")
+    ps.add_argument("--run", default=None, help="run directory (default: runs/latest)")
+    ps.add_argument("--connect", default=None, metavar="ENDPOINT", help="Zenoh endpoint of the graph's hub")
+    ps.add_argument("--wait", type=float, default=2.0, metavar="S", help="seconds to collect health (default 2)")
+    ps.set_defaults(func=cmd_ps)
+
+    for mod in ("pipeline.plugins",):
+        try:
+            __import__(mod, fromlist=["register"]).register(sub)
+        except ModuleNotFoundError as exc:
+            if exc.name != mod:
+                raise
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    return args.func(args) or 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

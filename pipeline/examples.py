@@ -1,0 +1,95 @@
+"""Small example operators: a counter source, a scaler and a sink. Used by the framework's own
+tests and benchmarks, and as the shortest illustration of the operator API."""
+
+from __future__ import annotations
+
+import json
+import os
+import time
+
+import numpy as np
+
+from . import msgs
+from .node import Input, Operator, Output, Param
+
+
+class Counter(Operator):
+    """Publishes std_msgs/Float64 0, 1, 2, ... at ``rate_hz``; stops after ``count`` when > 0."""
+
+    outputs = {"value": Output("std_msgs/msg/Float64", "the running count")}
+    params = {"rate_hz": Param(float, 20.0, "publish rate", unit="Hz"),
+              "count": Param(int, 0, "stop after this many messages (0 = never)")}
+
+    def setup(self):
+        self.n = 0
+        self.add_timer(1.0 / self.params.rate_hz, self.tick)
+
+    def tick(self):
+        self.publish("value", msgs.make("std_msgs/msg/Float64", data=float(self.n)))
+        self.n += 1
+        if self.params.count and self.n >= self.params.count:
+            self.request_stop()
+
+
+class Scale(Operator):
+    """Multiplies each Float64 by ``gain``; raises once ``fail_at`` is reached (for restart tests)."""
+
+    inputs = {"x": Input("std_msgs/msg/Float64", queue=16, policy="block")}
+    outputs = {"y": Output("std_msgs/msg/Float64")}
+    params = {"gain": Param(float, 2.0, "factor applied to x"),
+              "fail_at": Param(float, -1.0, "raise RuntimeError when x >= this value (negative = never)")}
+
+    def on_input(self, name, msg, meta):
+        if 0 <= self.params.fail_at <= msg.data:
+            raise RuntimeError(f"fail_at value {self.params.fail_at} reached by x={msg.data}")
+        self.publish("y", msgs.make("std_msgs/msg/Float64", data=msg.data * self.params.gain))
+
+
+class Sink(Operator):
+    """Appends every received Float64 as a JSON line {"pid", "value", "seq"} to ``path``."""
+
+    inputs = {"x": Input("std_msgs/msg/Float64", queue=64, policy="block")}
+    params = {"path": Param(str, "", "JSON-lines file to append to")}
+
+    def setup(self):
+        self.f = open(self.params.path, "a", buffering=1) if self.params.path else None
+
+    def on_input(self, name, msg, meta):
+        if self.f:
+            self.f.write(json.dumps({"pid": os.getpid(), "value": msg.data, "seq": meta.seq}) + "\n")
+
+    def stop(self):
+        if self.f:
+            self.f.close()
+
+
+class Hang(Operator):
+    """Sleeps forever in setup (for tests: a node hanging in start-up must not hang the graph)."""
+
+    outputs = {"value": Output("std_msgs/msg/Float64")}
+
+    def setup(self):
+        while True:
+            time.sleep(1)
+
+
+class BytesSource(Operator):
+    """Publishes 32FC1 images of ``size_bytes`` at ``rate_hz`` (0 = as fast as possible), stamped now."""
+
+    outputs = {"image": Output("sensor_msgs/msg/Image")}
+    params = {"size_bytes": Param(int, 1_228_800, "payload size", unit="bytes"),
+              "rate_hz": Param(float, 30.0, "publish rate (0 = as fast as possible)", unit="Hz"),
+              "count": Param(int, 0, "stop after this many (0 = never)")}
+
+    def setup(self):
+        n = max(1, self.params.size_bytes // 4)
+        w = min(n, 640)
+        self.arr = np.random.default_rng(0).random((max(1, n // w), w), dtype=np.float32)
+        self.n = 0
+        self.add_timer(1.0 / self.params.rate_hz if self.params.rate_hz > 0 else 1e-6, self.tick)
+
+    def tick(self):
+        self.publish("image", msgs.depth_image(self.arr, time.time_ns(), "camera"))
+        self.n += 1
+        if self.params.count and self.n >= self.params.count:
+            self.request_stop()

@@ -1,0 +1,238 @@
+"""The launcher: starts every node of a graph as its own process and supervises it.
+
+- Each node runs ``python -m pipeline.runtime`` with its resolved spec; its stdout/stderr go to the
+  terminal prefixed with the node id and to ``<run dir>/logs/<node>.log``.
+- Restart by the node's policy (``never``, ``on-failure``, ``always``) with exponential backoff
+  from ``backoff_s`` (doubling, capped at 30 s) up to ``max_restarts``.
+- SIGINT/SIGTERM (or ``--duration``) stops the graph: SIGTERM to every node, SIGKILL after
+  ``stop_timeout_s``. Children get SIGKILL if the launcher itself dies (PR_SET_PDEATHSIG), so no
+  process outlives the run.
+- Exit status 0 when no node failed, 1 otherwise.
+- The launcher hosts the graph's Zenoh hub (see ``pipeline.bus``) and writes ``bus.json`` into the
+  run directory so ``laundry ps`` / ``laundry monitor`` can attach from another terminal.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import datetime as dt
+import json
+import os
+import signal
+import subprocess
+import sys
+import threading
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Callable, TextIO
+
+import zenoh
+
+from . import bus
+from .graph import Graph, ResolvedNode
+
+STOP_TIMEOUT_S = 3.0
+MAX_BACKOFF_S = 30.0
+PR_SET_PDEATHSIG = 1
+
+
+def _die_with_parent() -> None:
+    try:
+        libc = ctypes.CDLL("libc.so.6", use_errno=True)
+        libc.prctl(PR_SET_PDEATHSIG, signal.SIGKILL)
+    except OSError:
+        pass
+    # Own process group: a terminal's Ctrl-C reaches the launcher, which stops nodes in order.
+    os.setpgrp()
+
+
+def node_spec(g: Graph, rn: ResolvedNode, zenoh_section: dict[str, Any]) -> dict[str, Any]:
+    return {
+        "node": rn.id,
+        "operator": rn.decl.operator,
+        "namespace": g.namespace,
+        "params": rn.params,
+        "inputs": {n: {"key": p.key, "type": p.type, "queue": i.queue, "policy": i.policy}
+                   for n, (p, i) in rn.inputs.items()},
+        "outputs": {n: {"key": p.key, "type": p.type, "reliable": o.reliable} for n, (p, o) in rn.outputs.items()},
+        "zenoh": zenoh_section,
+    }
+
+
+@dataclass
+class NodeProc:
+    rn: ResolvedNode
+    spec: dict[str, Any]
+    log_path: Path
+    proc: subprocess.Popen | None = None
+    restarts: int = 0
+    failures: int = 0
+    next_start: float = 0.0
+    done: bool = False             # will not be started again
+    last_exit: int | None = None
+    log_file: TextIO | None = None
+    reader: threading.Thread | None = None
+
+
+def utc_stamp() -> str:
+    return dt.datetime.now(dt.timezone.utc).strftime("%Y%m%dT%H%M%SZ")
+
+
+class Launcher:
+    def __init__(self, g: Graph, run_dir: Path | None = None, hub_port: int | None = None,
+                 echo: Callable[[str], None] | None = None,
+                 stop_timeout_s: float = STOP_TIMEOUT_S, skip_nodes: set[str] = frozenset()):
+        self.g = g
+        self.run_dir = Path(run_dir) if run_dir else Path("runs") / f"{g.name}-{utc_stamp()}"
+        self.hub_port = hub_port or bus.free_port()
+        self.hub_endpoint = f"tcp/127.0.0.1:{self.hub_port}"
+        self.echo = echo or (lambda line: print(line, flush=True))
+        self.stop_timeout_s = stop_timeout_s
+        self.stop_event = threading.Event()
+        self.lock = threading.Lock()
+        self.procs: dict[str, NodeProc] = {}
+        self.hub: zenoh.Session | None = None
+        zover = dict(g.zenoh)
+        self.zenoh_section = {"connect": [self.hub_endpoint], "listen": zover.pop("listen/endpoints", None),
+                              "overrides": zover}
+        logs = self.run_dir / "logs"
+        logs.mkdir(parents=True, exist_ok=True)
+        for rn in g.resolved.values():
+            if rn.id in skip_nodes:
+                continue
+            self.procs[rn.id] = NodeProc(rn, node_spec(g, rn, self.zenoh_section), logs / f"{rn.id}.log")
+
+    # --- process management ------------------------------------------------------------------
+    def _start(self, np_: NodeProc) -> None:
+        env = dict(os.environ)
+        env["LAUNDRY_NODE_SPEC"] = json.dumps(np_.spec)
+        env["PYTHONUNBUFFERED"] = "1"
+        argv = np_.spec.get("argv") or [sys.executable, "-m", "pipeline.runtime"]
+        if np_.log_file is None:
+            np_.log_file = open(np_.log_path, "a", buffering=1)
+        np_.proc = subprocess.Popen(argv, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+                                    stdin=subprocess.DEVNULL, preexec_fn=_die_with_parent, text=True,
+                                    errors="replace")
+        np_.reader = threading.Thread(target=self._pump, args=(np_, np_.proc), daemon=True)
+        np_.reader.start()
+
+    def _pump(self, np_: NodeProc, proc: subprocess.Popen) -> None:
+        prefix = f"[{np_.rn.id}] "
+        for line in proc.stdout:
+            line = line.rstrip("\n")
+            np_.log_file.write(line + "\n")
+            self.echo(prefix + line)
+
+    def _supervise_once(self) -> None:
+        now = time.monotonic()
+        for np_ in self.procs.values():
+            if np_.done:
+                continue
+            if np_.proc is None:
+                if now >= np_.next_start:
+                    self._start(np_)
+                continue
+            code = np_.proc.poll()
+            if code is None:
+                continue
+            if np_.reader is not None:
+                np_.reader.join(timeout=1.0)
+            np_.last_exit = code
+            np_.proc = None
+            policy = np_.rn.decl.restart
+            failed = code != 0
+            if failed:
+                np_.failures += 1
+                self.echo(f"[launcher] node {np_.rn.id!r} exited with status {code}"
+                          + (f" (signal {-code})" if code < 0 else ""))
+            else:
+                self.echo(f"[launcher] node {np_.rn.id!r} finished")
+            again = policy.policy == "always" or (policy.policy == "on-failure" and failed)
+            if again and np_.restarts < policy.max_restarts:
+                backoff = min(MAX_BACKOFF_S, policy.backoff_s * (2 ** np_.restarts))
+                np_.restarts += 1
+                np_.next_start = now + backoff
+                self.echo(f"[launcher] restarting {np_.rn.id!r} in {backoff:.1f} s "
+                          f"(restart {np_.restarts} of {policy.max_restarts})")
+            else:
+                if again:
+                    self.echo(f"[launcher] node {np_.rn.id!r} reached max_restarts={policy.max_restarts}; "
+                              "not restarting")
+                np_.done = True
+
+    def _open_hub(self) -> None:
+        cfg = bus.config(listen=[self.hub_endpoint], overrides=dict(self.zenoh_section["overrides"]))
+        self.hub = zenoh.open(cfg)
+        info = {"graph": self.g.name, "namespace": self.g.namespace, "endpoint": self.hub_endpoint,
+                "pid": os.getpid(), "source": self.g.source, "nodes": list(self.procs)}
+        (self.run_dir / "bus.json").write_text(json.dumps(info, indent=2))
+        latest = self.run_dir.parent / "latest"
+        try:
+            if latest.is_symlink() or latest.exists():
+                latest.unlink()
+            latest.symlink_to(self.run_dir.name)
+        except OSError:
+            pass
+
+    def request_stop(self, *_args) -> None:
+        self.stop_event.set()
+
+    def run(self, duration_s: float | None = None, install_signals: bool = True) -> int:
+        if install_signals:
+            signal.signal(signal.SIGINT, self.request_stop)
+            signal.signal(signal.SIGTERM, self.request_stop)
+        self._open_hub()
+        self.echo(f"[launcher] graph {self.g.name!r}: {len(self.procs)} nodes, bus {self.hub_endpoint}, "
+                  f"run dir {self.run_dir}")
+        t_end = time.monotonic() + duration_s if duration_s else None
+        try:
+            while not self.stop_event.is_set():
+                self._supervise_once()
+                if all(p.done for p in self.procs.values()):
+                    break
+                if t_end is not None and time.monotonic() >= t_end:
+                    break
+                self.stop_event.wait(0.05)
+        finally:
+            self.shutdown()
+        failed = [n for n, p in self.procs.items() if p.failures]
+        summary = ", ".join(f"{n}: {p.restarts} restarts, {p.failures} failures" for n, p in self.procs.items())
+        self.echo(f"[launcher] stopped; {summary}")
+        if failed:
+            self.echo(f"[launcher] failed nodes: {', '.join(failed)}")
+        return 1 if failed else 0
+
+    def shutdown(self) -> None:
+        live = [p for p in self.procs.values() if p.proc is not None and p.proc.poll() is None]
+        for p in live:
+            try:
+                p.proc.send_signal(signal.SIGTERM)
+            except ProcessLookupError:
+                pass
+        deadline = time.monotonic() + self.stop_timeout_s
+        for p in live:
+            try:
+                p.proc.wait(timeout=max(0.0, deadline - time.monotonic()))
+            except subprocess.TimeoutExpired:
+                self.echo(f"[launcher] node {p.rn.id!r} did not stop in {self.stop_timeout_s:.0f} s; SIGKILL")
+                p.proc.kill()
+                p.proc.wait()
+        for p in self.procs.values():
+            if p.proc is not None:
+                code = p.proc.poll()
+                # A node that exited on its own with an error during shutdown still counts as failed.
+                if code not in (0, None, -signal.SIGKILL, -signal.SIGTERM):
+                    p.failures += 1
+                if p.reader is not None:
+                    p.reader.join(timeout=1.0)
+                p.proc = None
+            if p.log_file is not None:
+                p.log_file.close()
+                p.log_file = None
+        if self.hub is not None:
+            try:
+                self.hub.close()
+            except Exception:
+                pass
+            self.hub = None

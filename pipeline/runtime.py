@@ -1,0 +1,338 @@
+"""The node runtime: one operator in one OS process with its own Zenoh session.
+
+Started by the launcher as ``python -m pipeline.runtime`` with the node's resolved spec (JSON) in
+the ``LAUNDRY_NODE_SPEC`` environment variable. It
+
+- declares a liveliness token ``<ns>/@live/<node>`` and publishes ``laundry_msgs/msg/Health`` on
+  ``<ns>/@health/<node>`` once a second (from its own thread, so a busy handler still shows alive);
+- keeps one bounded queue per input with the input's policy (``latest``: drop the oldest and count
+  it; ``block``: hold the Zenoh callback, and so a blocking publisher, until there is room);
+- decodes on the worker thread; a payload that does not decode is logged once per key, counted,
+  and skipped;
+- calls the operator's handlers and timers from that one worker thread;
+- on an exception in a handler logs the traceback and exits with status 1 (the launcher restarts
+  it by policy); on SIGTERM/SIGINT calls ``stop()`` and exits 0.
+"""
+
+from __future__ import annotations
+
+import collections
+import heapq
+import json
+import logging
+import os
+import random
+import signal
+import sys
+import threading
+import time
+import traceback
+from dataclasses import dataclass, field
+from typing import Any, Callable
+
+import numpy as np
+import zenoh
+
+from . import bus, msgs
+from .node import Meta, load_operator
+
+EXIT_HANDLER_ERROR = 1
+EXIT_SETUP_ERROR = 3
+
+
+@dataclass
+class KeyCounters:
+    key: str
+    direction: str
+    count: int = 0
+    dropped: int = 0
+    missed: int = 0
+    decode_errors: int = 0
+    window_count: int = 0
+    latencies_ms: collections.deque = field(default_factory=lambda: collections.deque(maxlen=200))
+    last_seq: dict[int, int] = field(default_factory=dict)   # publisher epoch -> last seq
+
+    def note_seq(self, epoch: int, seq: int) -> None:
+        last = self.last_seq.get(epoch)
+        if last is not None and seq > last + 1:
+            self.missed += seq - last - 1
+        if last is None or seq > last:
+            self.last_seq[epoch] = seq
+        if len(self.last_seq) > 64:  # forget old publisher epochs
+            self.last_seq.pop(next(iter(self.last_seq)))
+
+
+class _InputQueue:
+    def __init__(self, name: str, key: str, typename: str, depth: int, policy: str):
+        self.name, self.key, self.typename, self.depth, self.policy = name, key, typename, depth, policy
+        self.items: collections.deque = collections.deque()
+        self.counters = KeyCounters(key, "in")
+        self.warned_decode = False
+
+
+class _PublishLogHandler(logging.Handler):
+    """Publishes log records as rcl_interfaces/msg/Log on <ns>/@log/<node> (never blocks)."""
+
+    LEVELS = {logging.DEBUG: 10, logging.INFO: 20, logging.WARNING: 30, logging.ERROR: 40, logging.CRITICAL: 50}
+
+    def __init__(self, runtime: "Runtime"):
+        super().__init__(logging.INFO)
+        self.rt = runtime
+
+    def emit(self, record: logging.LogRecord) -> None:
+        try:
+            pub = self.rt.log_pub
+            if pub is None:
+                return
+            t = time.time_ns()
+            m = msgs.make("rcl_interfaces/msg/Log", stamp=msgs.time_msg(t), level=self.LEVELS.get(record.levelno, 20),
+                          name=self.rt.node_id, msg=self.format(record), file=record.pathname or "",
+                          function=record.funcName or "", line=record.lineno or 0)
+            pub.put(msgs.encode(m), encoding=bus.encoding("rcl_interfaces/msg/Log"))
+        except Exception:
+            pass
+
+
+class Runtime:
+    def __init__(self, spec: dict[str, Any]):
+        self.spec = spec
+        self.node_id: str = spec["node"]
+        self.namespace: str = spec["namespace"]
+        self.epoch = random.getrandbits(63)
+        self.cv = threading.Condition()
+        self.stopping = False
+        self.stop_requested = False
+        self.failed = False
+        self.status = ("starting", "")
+        self.timers: list[tuple[float, int, float, Callable[[], None]]] = []
+        self._timer_ids = 0
+        self.queues: dict[str, _InputQueue] = {}
+        self.out_counters: dict[str, KeyCounters] = {}
+        self.publishers: dict[str, Any] = {}
+        self.seq: dict[str, int] = {}
+        self.log_pub = None
+        self.session: zenoh.Session | None = None
+        self.log = logging.getLogger(self.node_id)
+
+    # --- operator-facing -------------------------------------------------------------------
+    def publish(self, output: str, msg: Any) -> None:
+        try:
+            pub = self.publishers[output]
+        except KeyError:
+            raise KeyError(f"node {self.node_id!r} has no output {output!r} "
+                           f"(outputs: {', '.join(self.publishers) or 'none'})") from None
+        typename = self.spec["outputs"][output]["type"]
+        if getattr(msg, "__msgtype__", typename) != typename:
+            raise TypeError(f"node {self.node_id!r}: output {output!r} is {typename}, "
+                            f"got a {msg.__msgtype__}")
+        data = msgs.encode(msg, typename)
+        seq = self.seq[output] = self.seq[output] + 1
+        pub.put(data, attachment=bus.attachment(seq, time.time_ns(), self.epoch))
+        c = self.out_counters[output]
+        c.count += 1
+        c.window_count += 1
+
+    def add_timer(self, period_s: float, callback: Callable[[], None]) -> None:
+        if period_s <= 0:
+            raise ValueError("timer period must be positive")
+        with self.cv:
+            self._timer_ids += 1
+            heapq.heappush(self.timers, (time.monotonic() + period_s, self._timer_ids, period_s, callback))
+            self.cv.notify()
+
+    def set_status(self, code: str, detail: str = "") -> None:
+        self.status = (code, detail)
+
+    def request_stop(self) -> None:
+        self.stop_requested = True
+
+    # --- Zenoh side ------------------------------------------------------------------------
+    def _on_sample(self, q: _InputQueue, sample: zenoh.Sample) -> None:
+        data = sample.payload.to_bytes()
+        att = bus.parse_attachment(sample.attachment)
+        item = (data, att, time.time_ns())
+        with self.cv:
+            if q.policy == "block":
+                while len(q.items) >= q.depth and not self.stopping:
+                    self.cv.wait(0.1)
+            elif len(q.items) >= q.depth:
+                q.items.popleft()
+                q.counters.dropped += 1
+            q.items.append(item)
+            self.cv.notify_all()
+
+    def _health_loop(self) -> None:
+        pub = self.session.declare_publisher(bus.health_key(self.namespace, self.node_id),
+                                             encoding=bus.encoding("laundry_msgs/msg/Health"),
+                                             congestion_control=zenoh.CongestionControl.DROP)
+        last = time.monotonic()
+        while not self.stopping:
+            time.sleep(0.05)
+            now = time.monotonic()
+            if now - last < 1.0:
+                continue
+            window = now - last
+            last = now
+            keys = []
+            for c in [q.counters for q in self.queues.values()] + list(self.out_counters.values()):
+                lat = float(np.median(c.latencies_ms)) if c.latencies_ms else float("nan")
+                keys.append(msgs.make("laundry_msgs/msg/KeyStats", key=c.key, direction=c.direction, count=c.count,
+                                      rate_hz=c.window_count / window, latency_ms=lat, dropped=c.dropped,
+                                      missed=c.missed, decode_errors=c.decode_errors))
+                c.window_count = 0
+            h = msgs.make("laundry_msgs/msg/Health", stamp=msgs.time_msg(time.time_ns()), node=self.node_id,
+                          status=self.status[0], detail=self.status[1], pid=os.getpid(), keys=keys)
+            try:
+                pub.put(msgs.encode(h))
+            except Exception:
+                if not self.stopping:
+                    raise
+
+    # --- main ------------------------------------------------------------------------------
+    def run(self) -> int:
+        spec = self.spec
+        zc = spec.get("zenoh", {})
+        cfg = bus.config(listen=zc.get("listen"), connect=zc.get("connect"), mode=zc.get("mode", "peer"),
+                         overrides=zc.get("overrides"))
+        self.session = zenoh.open(cfg)
+        try:
+            return self._run()
+        finally:
+            self.stopping = True
+            with self.cv:
+                self.cv.notify_all()
+            try:
+                self.session.close()
+            except Exception:
+                pass
+
+    def _run(self) -> int:
+        s = self.session
+        self.log_pub = s.declare_publisher(bus.log_key(self.namespace, self.node_id),
+                                           encoding=bus.encoding("rcl_interfaces/msg/Log"),
+                                           congestion_control=zenoh.CongestionControl.DROP)
+        logging.getLogger().addHandler(_PublishLogHandler(self))
+        token = s.liveliness().declare_token(bus.live_key(self.namespace, self.node_id))
+        for name, o in self.spec["outputs"].items():
+            cc = zenoh.CongestionControl.BLOCK if o.get("reliable", True) else zenoh.CongestionControl.DROP
+            self.publishers[name] = s.declare_publisher(o["key"], encoding=bus.encoding(o["type"]),
+                                                        congestion_control=cc)
+            self.seq[name] = 0
+            self.out_counters[name] = KeyCounters(o["key"], "out")
+        threading.Thread(target=self._health_loop, name="health", daemon=True).start()
+
+        try:
+            op_cls = load_operator(self.spec["operator"])
+            self.op = op_cls(self.node_id, self.spec["params"], runtime=self)
+            self.op.setup()
+        except Exception:
+            self.log.error("setup failed:\n%s", traceback.format_exc())
+            return EXIT_SETUP_ERROR
+        if self.status[0] == "starting":
+            self.status = ("ok", "")
+
+        subs = []
+        for name, i in self.spec["inputs"].items():
+            q = _InputQueue(name, i["key"], i["type"], i["queue"], i["policy"])
+            self.queues[name] = q
+            subs.append(s.declare_subscriber(i["key"], (lambda sample, q=q: self._on_sample(q, sample))))
+        self.log.info("running (pid %d, inputs: %s, outputs: %s)", os.getpid(),
+                      ", ".join(f"{n}<-{i['key']}" for n, i in self.spec["inputs"].items()) or "none",
+                      ", ".join(o["key"] for o in self.spec["outputs"].values()) or "none")
+        code = self._loop()
+        try:
+            self.op.stop()
+        except Exception:
+            self.log.error("stop() failed:\n%s", traceback.format_exc())
+        for sub in subs:
+            sub.undeclare()
+        token.undeclare()
+        return code
+
+    def _next_work(self):
+        """Under the lock: a ready input item or due timer, or None after waiting a little."""
+        for q in self.queues.values():
+            if q.items:
+                item = q.items.popleft()
+                self.cv.notify_all()   # room for a blocked publisher
+                return ("input", q, item)
+        now = time.monotonic()
+        if self.timers and self.timers[0][0] <= now:
+            due, tid, period, cb = heapq.heappop(self.timers)
+            nxt = due + period
+            if nxt < now:              # fell behind: skip missed ticks rather than bursting
+                nxt = now + period
+            heapq.heappush(self.timers, (nxt, tid, period, cb))
+            return ("timer", cb, None)
+        wait = 0.1
+        if self.timers:
+            wait = min(wait, max(0.0, self.timers[0][0] - now))
+        self.cv.wait(wait)
+        return None
+
+    def _loop(self) -> int:
+        # Fairness: rotate the order of queues so one busy input cannot starve another.
+        while not (self.stop_requested or _SIGNALLED.is_set()):
+            with self.cv:
+                work = self._next_work()
+                if work is not None and work[0] == "input":
+                    q = work[1]
+                    self.queues[q.name] = self.queues.pop(q.name)  # move to the end
+            if work is None:
+                continue
+            try:
+                if work[0] == "timer":
+                    work[1]()
+                else:
+                    self._deliver(work[1], *work[2])
+            except Exception:
+                self.log.error("handler raised:\n%s", traceback.format_exc())
+                self.failed = True
+                return EXIT_HANDLER_ERROR
+        return 0
+
+    def _deliver(self, q: _InputQueue, data: bytes, att, recv_ns: int) -> None:
+        c = q.counters
+        c.count += 1
+        c.window_count += 1
+        seq = epoch = None
+        if att is not None:
+            seq, _send_ns, epoch = att
+            c.note_seq(epoch, seq)
+        try:
+            msg = msgs.decode(data, q.typename)
+        except msgs.DecodeError as exc:
+            c.decode_errors += 1
+            if not q.warned_decode:
+                q.warned_decode = True
+                self.log.warning("input %r on key %s: %s (counting further ones silently)", q.name, q.key, exc)
+            return
+        st = msgs.stamp_ns(msg)
+        if st:
+            c.latencies_ms.append((recv_ns - st) / 1e6)
+        self.op.on_input(q.name, msg, Meta(q.key, seq, st, recv_ns, epoch))
+
+
+_SIGNALLED = threading.Event()
+
+
+def main() -> int:
+    raw = os.environ.get("LAUNDRY_NODE_SPEC")
+    if not raw:
+        print("pipeline.runtime: LAUNDRY_NODE_SPEC is not set (nodes are started by `laundry run`)", file=sys.stderr)
+        return 2
+    spec = json.loads(raw)
+    logging.basicConfig(level=logging.INFO, format="%(levelname)s %(message)s", stream=sys.stderr)
+    signal.signal(signal.SIGTERM, lambda *_: _SIGNALLED.set())
+    signal.signal(signal.SIGINT, lambda *_: _SIGNALLED.set())
+    rt = Runtime(spec)
+    code = rt.run()
+    logging.shutdown()
+    sys.stderr.flush()
+    sys.stdout.flush()
+    # Zenoh's background threads can delay interpreter exit; the session is closed already.
+    os._exit(code)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,170 @@
+"""`laundry run`: real node processes talking over real Zenoh on loopback."""
+
+import json
+import os
+import signal
+import time
+
+import pytest
+
+from pipeline import bus, msgs
+from pipeline.testing import RunningGraph, node_pids, wait_for
+
+
+def graph(tmp_path, scale_extra="", sink_restart="on-failure"):
+    sink = tmp_path / "sink.jsonl"
+    return sink, f"""\
+name: t
+nodes:
+  - id: src
+    operator: pipeline.examples:Counter
+    params: {{rate_hz: 50}}
+  - id: scale
+    operator: pipeline.examples:Scale
+    inputs: {{x: src/value}}
+    restart: {{policy: on-failure, max_restarts: 3, backoff_s: 0.2}}
+{scale_extra}
+  - id: sink
+    operator: pipeline.examples:Sink
+    inputs: {{x: scale/y}}
+    params: {{path: "{sink}"}}
+    restart: {sink_restart}
+"""
+
+
+def rows(path):
+    if not path.exists():
+        return []
+    return [json.loads(l) for l in path.read_text().splitlines() if l.strip()]
+
+
+def alive(pid):
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    # A zombie of ours still answers kill(0): look at its state.
+    try:
+        with open(f"/proc/{pid}/stat") as f:
+            return f.read().split()[2] != "Z"
+    except FileNotFoundError:
+        return False
+
+
+def test_three_nodes_data_flows_end_to_end(tmp_path):
+    sink, g = graph(tmp_path)
+    with RunningGraph(tmp_path, g) as run:
+        wait_for(lambda: len(rows(sink)) >= 20, 30, what="20 values at the sink")
+        # Values are the counter doubled by scale: even, increasing, sequence numbers consecutive.
+        r = rows(sink)
+        vals = [x["value"] for x in r]
+        assert all(v % 2 == 0 for v in vals)
+        assert vals == sorted(vals)
+        seqs = [x["seq"] for x in r]
+        assert seqs == list(range(seqs[0], seqs[0] + len(seqs)))
+        assert run.stop() == 0
+    assert (tmp_path / "run" / "logs" / "scale.log").read_text().count("running (pid") == 1
+
+
+def test_sigkill_of_a_node_restarts_it_and_data_flows_again(tmp_path):
+    sink, g = graph(tmp_path)
+    with RunningGraph(tmp_path, g) as run:
+        wait_for(lambda: len(rows(sink)) >= 5, 30, what="first values")
+        pid = node_pids(run, "scale")
+        os.kill(pid, signal.SIGKILL)
+        run.wait_output("restarting 'scale'")
+        wait_for(lambda: node_pids(run, "scale") != pid, 30, what="new scale pid")
+        n = len(rows(sink))
+        wait_for(lambda: len(rows(sink)) >= n + 10, 30, what="values after the restart")
+        code = run.stop()
+    assert "node 'scale' exited with status -9" in run.output
+    assert code == 1  # a node failed during the run
+
+
+def test_sigint_stops_everything_within_5s_and_leaves_no_process(tmp_path):
+    sink, g = graph(tmp_path)
+    with RunningGraph(tmp_path, g) as run:
+        wait_for(lambda: len(rows(sink)) >= 5, 30, what="first values")
+        pids = [node_pids(run, n) for n in ("src", "scale", "sink")]
+        t0 = time.monotonic()
+        code = run.stop(signal.SIGINT)
+        elapsed = time.monotonic() - t0
+    assert code == 0, run.output
+    assert elapsed < 5.0
+    assert not any(alive(p) for p in pids)
+
+
+def test_garbage_payload_is_counted_and_survived(tmp_path):
+    sink, g = graph(tmp_path)
+    with RunningGraph(tmp_path, g) as run:
+        wait_for(lambda: len(rows(sink)) >= 5, 30, what="first values")
+        s = run.session()
+        for _ in range(3):
+            s.put("laundry/src/value", b"\x00\x01garbage", encoding=bus.encoding("std_msgs/msg/Float64"))
+        with run.tap("laundry/@health/scale", "laundry_msgs/msg/Health") as tap:
+            def bad_count():
+                _, h, _ = tap.next(timeout=5)
+                return [k.decode_errors for k in h.keys if k.key == "laundry/src/value"][0] >= 3
+            wait_for(bad_count, 20, what="decode errors in health")
+        n = len(rows(sink))
+        wait_for(lambda: len(rows(sink)) >= n + 10, 30, what="values after the garbage")
+        assert run.stop() == 0
+    log = (tmp_path / "run" / "logs" / "scale.log").read_text()
+    assert log.count("does not decode as std_msgs/msg/Float64") == 1  # logged once per key
+
+
+def test_handler_exception_is_reported_with_traceback_and_restarted(tmp_path):
+    sink, g = graph(tmp_path, scale_extra="    params: {fail_at: 10.0}")
+    with RunningGraph(tmp_path, g) as run:
+        run.wait_output("restarting 'scale'")
+        wait_for(lambda: node_pids(run, "scale") is not None and run.output.count("[scale] INFO running") >= 2, 30,
+                 what="scale restarted")
+        run.stop()
+    assert "Traceback (most recent call last)" in run.output
+    assert "RuntimeError: fail_at value 10.0 reached" in run.output
+
+
+def test_max_restarts_then_gives_up_and_exit_code_says_so(tmp_path):
+    g = """\
+name: t
+nodes:
+  - id: src
+    operator: pipeline.examples:Counter
+    params: {rate_hz: 100}
+  - id: scale
+    operator: pipeline.examples:Scale
+    inputs: {x: src/value}
+    params: {fail_at: 0.0}
+    restart: {policy: on-failure, max_restarts: 1, backoff_s: 0.1}
+"""
+    with RunningGraph(tmp_path, g, args=["--duration", "8"]) as run:
+        code = run.proc.wait(timeout=30)
+    assert code == 1
+    assert "reached max_restarts=1" in run.output
+
+
+def test_node_hanging_in_setup_does_not_hang_the_rest(tmp_path):
+    sink, g = graph(tmp_path)
+    g += "  - id: stuck\n    operator: pipeline.examples:Hang\n"
+    with RunningGraph(tmp_path, g) as run:
+        wait_for(lambda: len(rows(sink)) >= 10, 30, what="values despite a hanging node")
+        t0 = time.monotonic()
+        run.stop()
+        assert time.monotonic() - t0 < 8.0
+
+
+def test_ps_lists_live_nodes_with_rates(tmp_path):
+    import subprocess, sys
+
+    sink, g = graph(tmp_path)
+    with RunningGraph(tmp_path, g) as run:
+        wait_for(lambda: len(rows(sink)) >= 60, 30, what="a second of traffic")
+        out = subprocess.run([sys.executable, "-m", "pipeline", "ps", "--run", str(run.run_dir), "--wait", "3"],
+                             capture_output=True, text=True, timeout=30)
+        run.stop()
+    assert out.returncode == 0, out.stdout + out.stderr
+    for node in ("src", "scale", "sink"):
+        assert node in out.stdout
+    line = [l for l in out.stdout.splitlines() if "laundry/scale/y" in l and " out " in l][0]
+    rate = float(line.split()[-5])
+    assert 20 < rate < 80, out.stdout
