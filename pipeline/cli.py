@@ -10,6 +10,16 @@ from pathlib import Path
 
 DEFAULT_GRAPH = "pipeline.yaml"
 
+# Modules that add verbs: each has ``register(subparsers)``.
+EXTENSIONS = [
+    "pipeline.recording.cli",   # record, info, replay, recover
+    "pipeline.monitor.cli",     # monitor, view
+    "pipeline.bench",           # bench <what>
+    "pipeline.evaluate",        # eval <what>
+    "sim.cli",                  # sim generate|record
+    "operators.hems.cli",       # hems train
+]
+
 
 def _load_graph(path: str, overrides=None):
     from .graph import GraphError, load
@@ -42,11 +52,30 @@ def cmd_graph(args) -> int:
     return 0
 
 
+def run_extras(g, args, run_dir: Path) -> list:
+    """The recorder and monitor processes a run asks for (``--record``, ``record:``, ``--rerun``)."""
+    extras = []
+    record = getattr(args, "record", None)
+    if record is not None or g.record:
+        from .recording.launch import recorder_extra
+
+        extras.append(recorder_extra(g, Path(record) if record else None, run_dir))
+    mode = getattr(args, "rerun", None)
+    if mode and mode[0] != "off":
+        from .monitor.launch import monitor_extra
+
+        x = monitor_extra(g, mode[0], mode[1] if len(mode) > 1 else None, run_dir)
+        if x is not None:
+            extras.append(x)
+    return extras
+
+
 def cmd_run(args) -> int:
-    from .launcher import Launcher
+    from .launcher import Launcher, utc_stamp
 
     g = _load_graph(args.graph, args.set)
-    launcher = Launcher(g, run_dir=Path(args.run_dir) if args.run_dir else None, hub_port=args.port)
+    run_dir = Path(args.run_dir) if args.run_dir else Path("runs") / f"{g.name}-{utc_stamp()}"
+    launcher = Launcher(g, run_dir=run_dir, hub_port=args.port, extras=run_extras(g, args, run_dir))
     return launcher.run(duration_s=args.duration)
 
 
@@ -94,6 +123,11 @@ def build_parser() -> argparse.ArgumentParser:
                    help="override a node parameter (VALUE is YAML); repeatable")
     r.add_argument("--run-dir", default=None, help="where logs and bus.json go (default runs/<graph>-<UTC time>)")
     r.add_argument("--port", type=int, default=None, help="loopback port of the graph's Zenoh hub (default: free)")
+    r.add_argument("--record", nargs="?", const="", default=None, metavar="PATH",
+                   help="record every stream to MCAP (default path recordings/<graph>-<UTC time>.mcap)")
+    r.add_argument("--rerun", nargs="+", default=None, metavar="MODE",
+                   help="live view in Rerun: spawn | connect URL | serve | save PATH | off "
+                        "(default: spawn where a display exists, else save beside the recording)")
     r.set_defaults(func=cmd_run)
 
     d = sub.add_parser("demo", help="run the default graph on its built-in simulated world for a bounded time "
@@ -108,12 +142,14 @@ def build_parser() -> argparse.ArgumentParser:
     ps.add_argument("--wait", type=float, default=2.0, metavar="S", help="seconds to collect health (default 2)")
     ps.set_defaults(func=cmd_ps)
 
-    for mod in ("pipeline.plugins",):
+    for mod in EXTENSIONS:
         try:
-            __import__(mod, fromlist=["register"]).register(sub)
+            module = __import__(mod, fromlist=["register"])
         except ModuleNotFoundError as exc:
-            if exc.name != mod:
-                raise
+            if exc.name is not None and mod.startswith(exc.name):
+                continue   # that part of the project has not landed
+            raise
+        module.register(sub)
     return p
 
 

@@ -61,6 +61,26 @@ def node_spec(g: Graph, rn: ResolvedNode, zenoh_section: dict[str, Any]) -> dict
 
 
 @dataclass
+class ExtraProc:
+    """A process of the run that is not an operator of the graph (recorder, monitor, replayer).
+
+    Extras start before the nodes (the launcher waits up to ``ready_timeout_s`` for ``ready_file``
+    to exist, so a recorder is subscribed before the first message) and stop after them (so a
+    recorder receives everything the nodes sent). ``env`` is added to the launcher's environment.
+    """
+
+    name: str
+    argv: list[str]
+    env: dict[str, str] = field(default_factory=dict)
+    ready_file: Path | None = None
+    ready_timeout_s: float = 15.0
+    stop_timeout_s: float = 10.0
+    proc: subprocess.Popen | None = None
+    log_file: TextIO | None = None
+    reader: threading.Thread | None = None
+
+
+@dataclass
 class NodeProc:
     rn: ResolvedNode
     spec: dict[str, Any]
@@ -82,7 +102,8 @@ def utc_stamp() -> str:
 class Launcher:
     def __init__(self, g: Graph, run_dir: Path | None = None, hub_port: int | None = None,
                  echo: Callable[[str], None] | None = None,
-                 stop_timeout_s: float = STOP_TIMEOUT_S, skip_nodes: set[str] = frozenset()):
+                 stop_timeout_s: float = STOP_TIMEOUT_S, skip_nodes: set[str] = frozenset(),
+                 extras: list[ExtraProc] = ()):
         self.g = g
         self.run_dir = Path(run_dir) if run_dir else Path("runs") / f"{g.name}-{utc_stamp()}"
         self.hub_port = hub_port or bus.free_port()
@@ -102,6 +123,8 @@ class Launcher:
             if rn.id in skip_nodes:
                 continue
             self.procs[rn.id] = NodeProc(rn, node_spec(g, rn, self.zenoh_section), logs / f"{rn.id}.log")
+        self.extras = list(extras)
+        self.extra_failed: list[str] = []
 
     # --- process management ------------------------------------------------------------------
     def _start(self, np_: NodeProc) -> None:
@@ -117,8 +140,51 @@ class Launcher:
         np_.reader = threading.Thread(target=self._pump, args=(np_, np_.proc), daemon=True)
         np_.reader.start()
 
-    def _pump(self, np_: NodeProc, proc: subprocess.Popen) -> None:
-        prefix = f"[{np_.rn.id}] "
+    def _start_extra(self, x: ExtraProc) -> None:
+        env = dict(os.environ)
+        env.update(x.env)
+        env["PYTHONUNBUFFERED"] = "1"
+        env["LAUNDRY_HUB"] = self.hub_endpoint
+        env["LAUNDRY_NAMESPACE"] = self.g.namespace
+        x.log_file = open(self.run_dir / "logs" / f"{x.name}.log", "a", buffering=1)
+        x.proc = subprocess.Popen(x.argv, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+                                  stdin=subprocess.DEVNULL, preexec_fn=_die_with_parent, text=True,
+                                  errors="replace")
+        x.reader = threading.Thread(target=self._pump, args=(x, x.proc), daemon=True)
+        x.reader.start()
+        if x.ready_file is not None:
+            t_end = time.monotonic() + x.ready_timeout_s
+            while not Path(x.ready_file).exists():
+                if x.proc.poll() is not None or time.monotonic() > t_end:
+                    self.echo(f"[launcher] {x.name} did not become ready"
+                              + (f" (exit status {x.proc.returncode})" if x.proc.poll() is not None else ""))
+                    self.extra_failed.append(x.name)
+                    break
+                time.sleep(0.02)
+
+    def _stop_extras(self) -> None:
+        for x in self.extras:
+            if x.proc is None:
+                continue
+            if x.proc.poll() is None:
+                x.proc.send_signal(signal.SIGTERM)
+                try:
+                    x.proc.wait(timeout=x.stop_timeout_s)
+                except subprocess.TimeoutExpired:
+                    self.echo(f"[launcher] {x.name} did not stop in {x.stop_timeout_s:.0f} s; SIGKILL")
+                    x.proc.kill()
+                    x.proc.wait()
+            if x.proc.returncode not in (0, -signal.SIGTERM):
+                self.extra_failed.append(x.name)
+                self.echo(f"[launcher] {x.name} exited with status {x.proc.returncode}")
+            if x.reader is not None:
+                x.reader.join(timeout=2.0)
+            if x.log_file is not None:
+                x.log_file.close()
+            x.proc = None
+
+    def _pump(self, np_, proc: subprocess.Popen) -> None:
+        prefix = f"[{np_.rn.id if isinstance(np_, NodeProc) else np_.name}] "
         for line in proc.stdout:
             line = line.rstrip("\n")
             np_.log_file.write(line + "\n")
@@ -185,6 +251,8 @@ class Launcher:
         self._open_hub()
         self.echo(f"[launcher] graph {self.g.name!r}: {len(self.procs)} nodes, bus {self.hub_endpoint}, "
                   f"run dir {self.run_dir}")
+        for x in self.extras:
+            self._start_extra(x)
         t_end = time.monotonic() + duration_s if duration_s else None
         try:
             while not self.stop_event.is_set():
@@ -196,7 +264,7 @@ class Launcher:
                 self.stop_event.wait(0.05)
         finally:
             self.shutdown()
-        failed = [n for n, p in self.procs.items() if p.failures]
+        failed = [n for n, p in self.procs.items() if p.failures] + self.extra_failed
         summary = ", ".join(f"{n}: {p.restarts} restarts, {p.failures} failures" for n, p in self.procs.items())
         self.echo(f"[launcher] stopped; {summary}")
         if failed:
@@ -230,6 +298,7 @@ class Launcher:
             if p.log_file is not None:
                 p.log_file.close()
                 p.log_file = None
+        self._stop_extras()
         if self.hub is not None:
             try:
                 self.hub.close()

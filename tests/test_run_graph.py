@@ -99,10 +99,10 @@ def test_garbage_payload_is_counted_and_survived(tmp_path):
     with RunningGraph(tmp_path, g) as run:
         wait_for(lambda: len(rows(sink)) >= 5, 30, what="first values")
         s = run.session()
-        for _ in range(3):
-            s.put("laundry/src/value", b"\x00\x01garbage", encoding=bus.encoding("std_msgs/msg/Float64"))
         with run.tap("laundry/@health/scale", "laundry_msgs/msg/Health") as tap:
             def bad_count():
+                # A fresh session needs a moment to learn routes: keep sending until counted.
+                s.put("laundry/src/value", b"\x00\x01garbage", encoding=bus.encoding("std_msgs/msg/Float64"))
                 _, h, _ = tap.next(timeout=5)
                 return [k.decode_errors for k in h.keys if k.key == "laundry/src/value"][0] >= 3
             wait_for(bad_count, 20, what="decode errors in health")
