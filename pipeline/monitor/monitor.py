@@ -1,0 +1,354 @@
+"""The monitor process: subscribes to every key of a graph and logs it to Rerun, never slowing the graph.
+
+    python -m pipeline.monitor.monitor --connect tcp/127.0.0.1:PORT --namespace laundry --mode save --arg out.rrd
+
+(started by ``laundry run --rerun MODE`` and ``laundry monitor``; ``LAUNDRY_HUB`` and
+``LAUNDRY_NAMESPACE`` from the environment stand in for ``--connect`` / ``--namespace``).
+
+Data path: the Zenoh callback puts each sample (payload reference, encoding, receive time) into a
+keep-latest slot for its key (``Slots``: no decoding, no copy, so Zenoh's receive thread is never
+held up and the publishers' congestion control never sees the monitor as slow). One logging thread
+takes the newest sample of each key round-robin, at most ``max_rate_hz`` per key (a viewer shows no
+more), decodes it and hands it to the ``Mapper``. What a newer sample replaced before it was logged
+is counted as skipped per key; the counts are logged as ``Scalars`` under ``<ns>/@monitor/skipped``
+each second and printed on stop. Log lines (``@log``) get a 256-deep slot instead of 1 and no rate
+limit, so a burst of log lines is not lost.
+
+Modes (``--mode``): ``spawn`` (start a native viewer and stream to it), ``connect URL`` (stream to a
+viewer or server at URL), ``serve`` (run ``rerun --serve-grpc --bind 127.0.0.1`` as a child on
+``--arg`` port, default 9876, and stream to it; viewers attach with ``rerun --connect
+rerun+http://127.0.0.1:PORT/proxy``), ``save PATH`` (write an .rrd).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import shutil
+import signal
+import socket
+import subprocess
+import sys
+import threading
+import time
+from dataclasses import dataclass, fields
+from pathlib import Path
+
+import rerun as rr
+import zenoh
+
+from .. import bus, msgs
+from . import blueprint as bp
+from .mapping import HEALTH, LOG, Mapper, MapperParams, entity
+from .slots import Slots
+
+MODES = ("spawn", "connect", "serve", "save")
+LOG_SLOT_DEPTH = 256
+DEFAULT_SERVE_PORT = 9876
+
+
+@dataclass
+class MonitorParams:
+    """The monitor's own knobs (graph file: top-level ``rerun:`` mapping; CLI: ``--param K=V``)."""
+
+    max_rate_hz: float = 30.0     # per key; newer samples replace older ones in the slot meanwhile
+    robot_urdf: str = ""          # URDF path (or example-robot-data name such as ``panda``) to draw links
+    depth_key_words: tuple[str, ...] = ("depth",)
+    world_frame: str = "world"
+
+    @classmethod
+    def from_mapping(cls, d: dict | None) -> "MonitorParams":
+        d = dict(d or {})
+        known = {f.name for f in fields(cls)}
+        unknown = set(d) - known - {"mode"}
+        if unknown:
+            raise ValueError(f"unknown rerun setting(s) {sorted(unknown)} (known: {sorted(known)})")
+        if "depth_key_words" in d:
+            d["depth_key_words"] = tuple(d["depth_key_words"])
+        d.pop("mode", None)
+        return cls(**d)
+
+    def mapper_params(self) -> MapperParams:
+        return MapperParams(world_frame=self.world_frame, depth_key_words=tuple(self.depth_key_words))
+
+
+def rerun_executable() -> str:
+    """The ``rerun`` binary beside this Python (the venv's), else the one on PATH."""
+    here = Path(sys.executable).parent / "rerun"
+    if here.exists():
+        return str(here)
+    found = shutil.which("rerun")
+    if not found:
+        raise FileNotFoundError("the rerun viewer binary was not found (pip install rerun-sdk)")
+    return found
+
+
+def _wait_port(port: int, timeout_s: float, proc: subprocess.Popen | None = None) -> None:
+    t_end = time.monotonic() + timeout_s
+    while time.monotonic() < t_end:
+        if proc is not None and proc.poll() is not None:
+            raise RuntimeError(f"rerun server exited with status {proc.returncode}")
+        with socket.socket() as s:
+            s.settimeout(0.2)
+            if s.connect_ex(("127.0.0.1", port)) == 0:
+                return
+        time.sleep(0.05)
+    raise TimeoutError(f"rerun server did not listen on 127.0.0.1:{port} in {timeout_s} s")
+
+
+def open_sink(rec: rr.RecordingStream, mode: str, arg: str | None, blueprint) -> subprocess.Popen | None:
+    """Connect ``rec`` to its sink; returns the child server process for ``serve``."""
+    if mode == "save":
+        if not arg:
+            raise ValueError("--rerun save needs a PATH")
+        Path(arg).parent.mkdir(parents=True, exist_ok=True)
+        rec.save(arg, default_blueprint=blueprint)
+        return None
+    if mode == "connect":
+        rec.connect_grpc(arg or f"rerun+http://127.0.0.1:{DEFAULT_SERVE_PORT}/proxy", default_blueprint=blueprint)
+        return None
+    if mode == "spawn":
+        rr.spawn(recording=rec, executable_path=rerun_executable(), default_blueprint=blueprint)
+        return None
+    if mode == "serve":
+        port = int(arg) if arg else DEFAULT_SERVE_PORT
+        child = subprocess.Popen([rerun_executable(), "--serve-grpc", "--bind", "127.0.0.1", "--port", str(port)],
+                                 stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+        _wait_port(port, 20.0, child)
+        url = f"rerun+http://127.0.0.1:{port}/proxy"
+        rec.connect_grpc(url, default_blueprint=blueprint)
+        print(f"monitor: serving on {url} (view with: rerun --connect {url})", flush=True)
+        return child
+    raise ValueError(f"unknown rerun mode {mode!r} (modes: {', '.join(MODES)}, off)")
+
+
+class Monitor:
+    """Zenoh -> keep-latest slots -> one logging thread -> ``Mapper``."""
+
+    def __init__(self, rec: rr.RecordingStream, namespace: str, params: MonitorParams | None = None,
+                 key_types: dict[str, str] | None = None, robot=None):
+        self.rec = rec
+        self.ns = namespace
+        self.params = params or MonitorParams()
+        self.mapper = Mapper(rec, namespace, self.params.mapper_params(), robot=robot)
+        self.key_types = dict(key_types or {})
+        self.slots = Slots(self._depth_for)
+        self.logged: dict[str, int] = {}
+        self.decode_errors: dict[str, int] = {}
+        self.last_logged: dict[str, tuple[float, float]] = {}   # key -> (tokens, time)
+        self.stopping = threading.Event()
+        self.thread: threading.Thread | None = None
+        self.session: zenoh.Session | None = None
+        self.subs: list = []
+        self.log_errors = 0
+
+    def _depth_for(self, key: str) -> int:
+        return LOG_SLOT_DEPTH if key.startswith(f"{self.ns}/@log/") else 1
+
+    def _rate_limited(self, key: str) -> bool:
+        return not key.startswith(f"{self.ns}/@")
+
+    # --- Zenoh side -----------------------------------------------------------------------------
+    def on_sample(self, sample: zenoh.Sample) -> None:
+        self.slots.put(str(sample.key_expr), (sample.payload, sample.encoding, time.time_ns()))
+
+    def connect(self, endpoint: str) -> None:
+        cfg = bus.config(connect=[endpoint], listen=["tcp/127.0.0.1:0"])
+        self.session = zenoh.open(cfg)
+        # Zenoh's ``**`` does not match verbatim chunks (``@health``, ``@log``): subscribe to those too.
+        self.subs = [self.session.declare_subscriber(k, self.on_sample)
+                     for k in (f"{self.ns}/**", f"{self.ns}/@health/*", f"{self.ns}/@log/*")]
+
+    # --- logging thread -------------------------------------------------------------------------
+    def start(self) -> None:
+        self.thread = threading.Thread(target=self._loop, name="rerun-logger", daemon=True)
+        self.thread.start()
+
+    def _typename(self, key: str, enc) -> str | None:
+        t = bus.typename_of(enc)
+        if t:
+            return t
+        if key.startswith(f"{self.ns}/@health/"):
+            return HEALTH
+        if key.startswith(f"{self.ns}/@log/"):
+            return LOG
+        return self.key_types.get(key)
+
+    def log_one(self, key: str, item) -> None:
+        payload, enc, _recv_ns = item
+        typename = self._typename(key, enc)
+        if typename is None or not msgs.known(typename):
+            self.mapper.stats.unsupported[f"{key} ({typename})"] = self.mapper.stats.unsupported.get(
+                f"{key} ({typename})", 0) + 1
+            return
+        try:
+            msg = msgs.decode(payload.to_bytes(), typename)
+        except msgs.DecodeError:
+            self.decode_errors[key] = self.decode_errors.get(key, 0) + 1
+            return
+        try:
+            if self.mapper.log(key, typename, msg):
+                self.logged[key] = self.logged.get(key, 0) + 1
+        except Exception as exc:  # a malformed message must not stop the monitor
+            self.log_errors += 1
+            if self.log_errors <= 5:
+                print(f"monitor: could not log {key} ({typename}): {type(exc).__name__}: {exc}", flush=True)
+
+    def _allow(self, key: str, now: float) -> float | None:
+        """Token bucket per key (``max_rate_hz``, burst 2, so a steady 20 Hz stream with jitter is not
+        thinned): None when the key may be logged now, else the time it may."""
+        rate = self.params.max_rate_hz
+        if rate <= 0 or not self._rate_limited(key):
+            return None
+        tokens, t = self.last_logged.get(key, (2.0, now))
+        tokens = min(2.0, tokens + (now - t) * rate)
+        if tokens >= 1.0:
+            self.last_logged[key] = (tokens - 1.0, now)
+            return None
+        self.last_logged[key] = (tokens, now)
+        return now + (1.0 - tokens) / rate
+
+    def _loop(self) -> None:
+        next_stats = time.monotonic() + 1.0
+        while not self.stopping.is_set():
+            self.slots.wait(0.05)
+            now = time.monotonic()
+            soonest = None
+            for key in self.slots.pending():
+                due = self._allow(key, now)
+                if due is not None:
+                    soonest = due if soonest is None else min(soonest, due)
+                    continue
+                item = self.slots.take(key)
+                if item is None:
+                    continue
+                self.log_one(key, item)
+                while key.startswith(f"{self.ns}/@log/") and (item := self.slots.take(key)) is not None:
+                    self.log_one(key, item)
+                now = time.monotonic()
+            if now >= next_stats:
+                next_stats = now + 1.0
+                self.log_skipped()
+            if soonest is not None:
+                # Some keys are rate limited: sleep until the first is due instead of spinning.
+                time.sleep(max(0.0, min(soonest - time.monotonic(), 0.05)))
+
+    def log_skipped(self) -> None:
+        self.rec.disable_timeline("stamp")
+        skipped = dict(self.slots.skipped)
+        base = entity(f"{self.ns}/@monitor/skipped")
+        self.rec.log(base, rr.Scalars([float(sum(skipped.values()))]))
+        prefix = self.ns + "/"
+        for key, n in skipped.items():
+            tail = key[len(prefix):] if key.startswith(prefix) else key
+            self.rec.log(f"{entity(self.ns + '/@monitor/skipped_by_key')}/{entity(tail).lstrip('/')}",
+                         rr.Scalars([float(n)]))
+
+    # --- stop -----------------------------------------------------------------------------------
+    def stop(self) -> dict:
+        self.stopping.set()
+        for sub in self.subs:
+            try:
+                sub.undeclare()
+            except Exception:
+                pass
+        if self.thread is not None:
+            self.thread.join(timeout=5.0)
+        pending = self.slots.drop_pending()
+        try:
+            self.log_skipped()
+        except Exception:
+            pass
+        if self.session is not None:
+            try:
+                self.session.close()
+            except Exception:
+                pass
+        return self.report(pending)
+
+    def report(self, pending_at_stop: int = 0) -> dict:
+        keys = sorted(set(self.slots.received) | set(self.logged))
+        rows = {k: {"received": self.slots.received.get(k, 0), "logged": self.logged.get(k, 0),
+                    "skipped": self.slots.skipped.get(k, 0)} for k in keys}
+        return {"keys": rows, "received": sum(self.slots.received.values()), "logged": sum(self.logged.values()),
+                "skipped": sum(self.slots.skipped.values()), "pending_at_stop": pending_at_stop,
+                "archetypes": dict(self.mapper.stats.logged), "unsupported": dict(self.mapper.stats.unsupported),
+                "decode_errors": dict(self.decode_errors), "log_errors": self.log_errors}
+
+
+def format_report(r: dict) -> str:
+    lines = [f"monitor: {r['received']} received, {r['logged']} logged, {r['skipped']} skipped (keep latest)",
+             f"  {'KEY':<44} {'RECEIVED':>9} {'LOGGED':>8} {'SKIPPED':>8}"]
+    for k, v in r["keys"].items():
+        lines.append(f"  {k:<44} {v['received']:>9} {v['logged']:>8} {v['skipped']:>8}")
+    if r["unsupported"]:
+        lines.append("  not mapped: " + ", ".join(f"{k} x{n}" for k, n in r["unsupported"].items()))
+    return "\n".join(lines)
+
+
+def load_robot(spec: str):
+    if not spec:
+        return None
+    from .robot import PinocchioLinks
+
+    return PinocchioLinks.load(spec)
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(prog="python -m pipeline.monitor.monitor", description=__doc__.split("\n")[0])
+    ap.add_argument("--connect", default=os.environ.get("LAUNDRY_HUB"), help="Zenoh endpoint of the graph's hub")
+    ap.add_argument("--namespace", default=os.environ.get("LAUNDRY_NAMESPACE", "laundry"))
+    ap.add_argument("--mode", choices=MODES, default="save")
+    ap.add_argument("--arg", default=None, help="URL (connect), port (serve) or PATH (save)")
+    ap.add_argument("--stages", default=None, help="JSON file with the graph's stages (for the blueprint)")
+    ap.add_argument("--params", default=None, help="JSON object of MonitorParams")
+    ap.add_argument("--ready-file", default=None, help="created once subscribed")
+    ap.add_argument("--report", default=None, help="write the final report as JSON here")
+    ap.add_argument("--duration", type=float, default=None, help="stop after S seconds")
+    args = ap.parse_args(argv)
+    if not args.connect:
+        print("monitor: no hub endpoint (--connect or LAUNDRY_HUB)", file=sys.stderr)
+        return 2
+
+    stop = threading.Event()
+    signal.signal(signal.SIGTERM, lambda *_: stop.set())
+    signal.signal(signal.SIGINT, lambda *_: stop.set())
+
+    params = MonitorParams.from_mapping(json.loads(args.params) if args.params else None)
+    stages = [bp.Stage.from_json(s) for s in json.loads(Path(args.stages).read_text())] if args.stages else []
+    key_types = {k: t for s in stages for k, t in s.outputs.items()}
+    blueprint = bp.build(stages, args.namespace)
+
+    rec = rr.RecordingStream("laundry", recording_id=f"laundry-{int(time.time())}")
+    child = open_sink(rec, args.mode, args.arg, blueprint)
+    mon = Monitor(rec, args.namespace, params, key_types, robot=load_robot(params.robot_urdf))
+    mon.connect(args.connect)
+    mon.start()
+    if args.ready_file:
+        Path(args.ready_file).write_text(json.dumps({"pid": os.getpid()}))
+    print(f"monitor: {args.mode}{' ' + args.arg if args.arg else ''}; subscribed to {args.namespace}/** "
+          f"at {args.connect}; {len(stages)} stages in the blueprint", flush=True)
+    stop.wait(args.duration)
+    report = mon.stop()
+    print(format_report(report), flush=True)
+    print("MONITOR_REPORT " + json.dumps({k: report[k] for k in ("received", "logged", "skipped")}), flush=True)
+    if args.report:
+        Path(args.report).write_text(json.dumps(report, indent=2))
+    try:
+        rec.flush()
+        rec.disconnect()
+    except Exception as exc:
+        print(f"monitor: flushing the recording failed: {exc}", flush=True)
+    if child is not None:
+        child.terminate()
+        try:
+            child.wait(timeout=5)
+        except subprocess.TimeoutExpired:
+            child.kill()
+    sys.stdout.flush()
+    os._exit(0)   # Zenoh's threads can delay interpreter exit; everything is flushed
+
+
+if __name__ == "__main__":
+    sys.exit(main())
