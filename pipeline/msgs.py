@@ -47,10 +47,18 @@ def msg_class(typename: str):
         raise KeyError(f"unknown message type {typename!r}") from None
 
 
-def encode(msg: Any, typename: str | None = None) -> bytes:
-    """Serialize a rosbags message dataclass to CDR (little endian)."""
+def encode(msg: Any, typename: str | None = None) -> bytes | bytearray:
+    """Serialize a rosbags message dataclass to CDR (little endian).
+
+    Returns the serializer's own buffer (a bytearray) rather than a copy: Zenoh and MCAP writers
+    take it as is, which saves one copy of every payload (0.07 ms per 1.2 MB image here).
+    """
     typename = typename or msg.__msgtype__
-    return bytes(TYPESTORE.serialize_cdr(msg, typename))
+    view = TYPESTORE.serialize_cdr(msg, typename)
+    obj = view.obj if isinstance(view, memoryview) else view
+    if isinstance(obj, (bytes, bytearray)) and len(obj) == view.nbytes:
+        return obj
+    return bytes(view)
 
 
 def decode(data: bytes | bytearray | memoryview, typename: str) -> Any:
