@@ -93,3 +93,15 @@ class BytesSource(Operator):
         self.n += 1
         if self.params.count and self.n >= self.params.count:
             self.request_stop()
+
+
+class Slow(Operator):
+    """Takes ``delay_s`` per message on a keep-latest input of depth 1: shows counted drops."""
+
+    inputs = {"x": Input("std_msgs/msg/Float64", queue=1, policy="latest")}
+    outputs = {"y": Output("std_msgs/msg/Float64")}
+    params = {"delay_s": Param(float, 0.05, "time spent per message", unit="s")}
+
+    def on_input(self, name, msg, meta):
+        time.sleep(self.params.delay_s)
+        self.publish("y", msg)

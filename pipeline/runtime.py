@@ -151,7 +151,12 @@ class Runtime:
         data = sample.payload.to_bytes()
         att = bus.parse_attachment(sample.attachment)
         item = (data, att, time.time_ns())
+        c = q.counters
         with self.cv:
+            c.count += 1          # arrivals: rate and drops are against what reached the node
+            c.window_count += 1
+            if att is not None:
+                c.note_seq(att[2], att[0])
             if q.policy == "block":
                 while len(q.items) >= q.depth and not self.stopping:
                     self.cv.wait(0.1)
@@ -293,12 +298,9 @@ class Runtime:
 
     def _deliver(self, q: _InputQueue, data: bytes, att, recv_ns: int) -> None:
         c = q.counters
-        c.count += 1
-        c.window_count += 1
         seq = epoch = None
         if att is not None:
             seq, _send_ns, epoch = att
-            c.note_seq(epoch, seq)
         try:
             msg = msgs.decode(data, q.typename)
         except msgs.DecodeError as exc:

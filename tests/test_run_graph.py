@@ -168,3 +168,48 @@ def test_ps_lists_live_nodes_with_rates(tmp_path):
     line = [l for l in out.stdout.splitlines() if "laundry/scale/y" in l and " out " in l][0]
     rate = float(line.split()[-5])
     assert 20 < rate < 80, out.stdout
+
+
+def test_nothing_listens_beyond_loopback(tmp_path):
+    import shutil
+    import subprocess
+
+    if shutil.which("ss") is None:
+        pytest.fail("ss (iproute2) is needed: `make setup` installs it")
+    sink, g = graph(tmp_path)
+    with RunningGraph(tmp_path, g) as run:
+        wait_for(lambda: len(rows(sink)) >= 5, 30, what="first values")
+        pids = {run.bus_info["pid"]} | {node_pids(run, n) for n in ("src", "scale", "sink")}
+        out = subprocess.run(["ss", "-lntup"], capture_output=True, text=True, check=True).stdout
+        run.stop()
+    ours = [l for l in out.splitlines() if any(f"pid={p}," in l for p in pids)]
+    assert len(ours) >= 4, out   # the hub and one listener per node
+    for line in ours:
+        local = line.split()[4]
+        assert local.startswith("127.0.0.1:") or local.startswith("[::1]:"), line
+
+
+def test_slow_node_on_keep_latest_input_counts_drops(tmp_path):
+    g = """\
+name: t
+nodes:
+  - id: src
+    operator: pipeline.examples:Counter
+    params: {rate_hz: 100}
+  - id: slow
+    operator: pipeline.examples:Slow
+    inputs: {x: src/value}
+    params: {delay_s: 0.05}
+"""
+    with RunningGraph(tmp_path, g) as run:
+        with run.tap("laundry/@health/slow", "laundry_msgs/msg/Health") as tap:
+            def dropped():
+                _, h, _ = tap.next(timeout=5)
+                k = [k for k in h.keys if k.key == "laundry/src/value"][0]
+                return k.dropped >= 20 and k.rate_hz > 30 and k
+            k = wait_for(dropped, 20, what="drops in health")
+        with run.tap("laundry/slow/y", "std_msgs/msg/Float64") as out:
+            vals = [out.next(timeout=5)[1].data for _ in range(5)]
+        run.stop()
+    # keep-latest: the slow node sees fresh values, skipping the ones it had no time for
+    assert all(b - a > 1 for a, b in zip(vals, vals[1:])), vals
