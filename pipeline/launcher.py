@@ -129,7 +129,7 @@ class Launcher:
     # --- process management ------------------------------------------------------------------
     def _start(self, np_: NodeProc) -> None:
         env = dict(os.environ)
-        env["LAUNDRY_NODE_SPEC"] = json.dumps(np_.spec)
+        env["LAUNDRY_NODE_SPEC"] = json.dumps(dict(np_.spec, restarts=np_.restarts))
         env["PYTHONUNBUFFERED"] = "1"
         argv = np_.spec.get("argv") or [sys.executable, "-m", "pipeline.runtime"]
         if np_.log_file is None:

@@ -186,7 +186,8 @@ class Runtime:
                                       missed=c.missed, decode_errors=c.decode_errors))
                 c.window_count = 0
             h = msgs.make("laundry_msgs/msg/Health", stamp=msgs.time_msg(time.time_ns()), node=self.node_id,
-                          status=self.status[0], detail=self.status[1], pid=os.getpid(), keys=keys)
+                          status=self.status[0], detail=self.status[1], pid=os.getpid(),
+                          restarts=int(self.spec.get("restarts", 0)), keys=keys)
             try:
                 pub.put(msgs.encode(h))
             except Exception:

@@ -213,3 +213,21 @@ nodes:
         run.stop()
     # keep-latest: the slow node sees fresh values, skipping the ones it had no time for
     assert all(b - a > 1 for a, b in zip(vals, vals[1:])), vals
+
+
+def test_ps_shows_restarts_after_a_crash(tmp_path):
+    import subprocess, sys
+
+    sink, g = graph(tmp_path)
+    with RunningGraph(tmp_path, g) as run:
+        wait_for(lambda: len(rows(sink)) >= 5, 30, what="first values")
+        os.kill(node_pids(run, "scale"), signal.SIGKILL)
+        run.wait_output("restarting 'scale'")
+        wait_for(lambda: run.output.count("[scale] INFO running") >= 2, 30, what="scale restarted")
+        def restarts_shown():
+            out = subprocess.run([sys.executable, "-m", "pipeline", "ps", "--run", str(run.run_dir), "--wait", "2"],
+                                 capture_output=True, text=True, timeout=30).stdout
+            line = [l for l in out.splitlines() if l.startswith("scale ")]
+            return line and line[0].split()[2] == "1"
+        wait_for(restarts_shown, 30, what="restarts=1 in ps")
+        run.stop()
