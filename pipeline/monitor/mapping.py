@@ -40,6 +40,7 @@ Mapping (type -> archetype):
 from __future__ import annotations
 
 import math
+import time
 from dataclasses import dataclass, field
 from typing import Any, Callable, Protocol
 
@@ -146,17 +147,17 @@ class Mapper:
             self.handlers[t] = self._float
 
     # --- entry point ---------------------------------------------------------------------------
-    def log(self, key: str, typename: str, msg: Any, log_time_ns: int | None = None) -> str | None:
+    def log(self, key: str, typename: str, msg: Any, log_time_ns: int | None = None,
+            recv_ns: int | None = None) -> str | None:
         h = self.handlers.get(typename)
         if h is None:
             k = f"{key} ({typename})"
             self.stats.unsupported[k] = self.stats.unsupported.get(k, 0) + 1
             return None
-        st = _stamp_of(msg)
-        if st:
-            self.rec.set_time("stamp", timestamp=np.datetime64(st, "ns"))
-        else:
-            self.rec.disable_timeline("stamp")
+        # A message without a stamp (Float64MultiArray, MarkerArray without markers) goes on the
+        # stamp timeline at its log / receive time, so the default timeline shows everything.
+        st = _stamp_of(msg) or log_time_ns or recv_ns or time.time_ns()
+        self.set_stamp(st)
         if log_time_ns is not None:
             self.rec.set_time("log_time", timestamp=np.datetime64(int(log_time_ns), "ns"))
         what = h(key, msg)
@@ -164,15 +165,22 @@ class Mapper:
             self.stats.note(what)
         return what
 
+    def set_stamp(self, stamp_ns: int) -> None:
+        self.rec.set_time("stamp", timestamp=np.datetime64(int(stamp_ns), "ns"))
+
     # --- helpers -------------------------------------------------------------------------------
     def frame_pose(self, frame_id: str) -> np.ndarray | None:
         return self.tf.lookup(self.p.world_frame, frame_id)
 
-    def _place(self, path: str, frame_id: str) -> None:
-        """Put the entity in its frame: Transform3D(T_world_frame) when TF knows the frame."""
+    def _placement(self, frame_id: str) -> list:
+        """[Transform3D(T_world_frame)] that puts an entity in its frame when TF knows the frame, else []."""
         T = self.frame_pose(frame_id)
-        if T is not None:
-            self.rec.log(path, _transform(T))
+        return [_transform(T)] if T is not None else []
+
+    def _place(self, path: str, frame_id: str) -> None:
+        parts = self._placement(frame_id)
+        if parts:
+            self.rec.log(path, *parts)
 
     def _pinhole(self, info) -> rr.Pinhole:
         return rr.Pinhole(image_from_camera=msgs.intrinsics(info), resolution=[int(info.width), int(info.height)],
@@ -189,56 +197,53 @@ class Mapper:
         h, w = int(img.height), int(img.width)
         enc = img.encoding
         info = self.camera_info.get(frame)
-        self._place(path, frame)
+        parts: list = []
+        T = self.frame_pose(frame)
+        if T is not None:
+            parts.append(_transform(T))
         if info is not None and (int(info.width), int(info.height)) == (w, h):
-            self.rec.log(path, self._pinhole(info))
+            parts.append(self._pinhole(info))
+        what = "Image"
         if enc in ("32FC1", "16UC1") and self.is_depth_key(key):
-            if enc == "32FC1":
-                arr = _rows(img, 4, "f4")
-                self.rec.log(path, rr.DepthImage(arr, meter=1.0))
-            else:
-                self.rec.log(path, rr.DepthImage(_rows(img, 2, "u2"), meter=1000.0))
-            return "DepthImage"
-        if enc == "32FC1":
+            arr, meter = (_rows(img, 4, "f4"), 1.0) if enc == "32FC1" else (_rows(img, 2, "u2"), 1000.0)
+            parts.append(rr.DepthImage(arr, meter=meter, depth_range=_depth_range(arr, meter)))
+            what = "DepthImage"
+        elif enc == "32FC1":
             vals = _rows(img, 4, "f4")
             lo, hi = score_range(vals)
-            self.rec.log(path, rr.Image(colorize(vals, (lo, hi)), color_model="RGB"))
+            parts.append(rr.Image(colorize(vals, (lo, hi)), color_model="RGB"))
             self.rec.log(path + "/@range", rr.TextDocument(f"viridis over [{lo:.4g}, {hi:.4g}]"))
-            return "Image"
-        if enc == "mono8":
-            self.rec.log(path, rr.SegmentationImage(_rows(img, 1, "u1")))
-            return "SegmentationImage"
-        if enc in ("rgb8", "bgr8"):
-            arr = _rows(img, 3, "u1", channels=3)
-            self.rec.log(path, rr.Image(arr, color_model="RGB" if enc == "rgb8" else "BGR"))
-            return "Image"
-        if enc in ("rgba8", "bgra8"):
-            arr = _rows(img, 4, "u1", channels=4)
-            self.rec.log(path, rr.Image(arr, color_model="RGBA" if enc == "rgba8" else "BGRA"))
-            return "Image"
-        if enc in ("mono16", "16UC1"):
-            self.rec.log(path, rr.Image(_rows(img, 2, "u2"), color_model="L"))
-            return "Image"
-        k = f"{key} (Image {enc})"
-        self.stats.unsupported[k] = self.stats.unsupported.get(k, 0) + 1
-        return None
+        elif enc == "mono8":
+            parts.append(rr.SegmentationImage(_rows(img, 1, "u1")))
+            what = "SegmentationImage"
+        elif enc in ("rgb8", "bgr8"):
+            parts.append(rr.Image(_rows(img, 1, "u1", channels=3), color_model="RGB" if enc == "rgb8" else "BGR"))
+        elif enc in ("rgba8", "bgra8"):
+            parts.append(rr.Image(_rows(img, 1, "u1", channels=4), color_model="RGBA" if enc == "rgba8" else "BGRA"))
+        elif enc in ("mono16", "16UC1"):
+            parts.append(rr.Image(_rows(img, 2, "u2"), color_model="L"))
+        else:
+            k = f"{key} (Image {enc})"
+            self.stats.unsupported[k] = self.stats.unsupported.get(k, 0) + 1
+            return None
+        self.rec.log(path, *parts)
+        return what
 
     def _camera_info(self, key: str, info) -> str:
         frame = info.header.frame_id
         self.camera_info[frame] = info
         path = entity(key)
-        self._place(path, frame)
-        self.rec.log(path, self._pinhole(info))
+        self.rec.log(path, *self._placement(frame), self._pinhole(info))
         return "Pinhole"
 
     def _cloud(self, key: str, pc2) -> str:
         path = entity(key)
-        self._place(path, pc2.header.frame_id)
+        place = self._placement(pc2.header.frame_id)
         xyz = msgs.cloud_xyz(pc2)
         finite = np.isfinite(xyz).all(axis=1)
         if not finite.all():
             xyz = xyz[finite]
-        self.rec.log(path, rr.Points3D(xyz, radii=self.p.point_radius_m))
+        self.rec.log(path, *place, rr.Points3D(xyz, radii=self.p.point_radius_m))
         return "Points3D"
 
     def _poses(self, key: str, pa) -> str:
@@ -366,9 +371,22 @@ class Mapper:
         return "TextLog"
 
 
+def _depth_range(arr: np.ndarray, meter: float) -> tuple[float, float]:
+    """Colour range of a depth image in its stored units: the finite, non-zero values of every 4th
+    pixel (Rerun's default range starts at 0, which paints a table-top scene one colour)."""
+    sub = arr[::4, ::4].astype(np.float32, copy=False)
+    sub = sub[np.isfinite(sub) & (sub > 0)]
+    if sub.size == 0:
+        return (0.0, meter)
+    lo, hi = float(sub.min()), float(sub.max())
+    return (lo, hi) if hi > lo else (lo, lo + 0.01 * meter)
+
+
 def _stamp_of(msg: Any) -> int | None:
     """``header.stamp`` (or a top-level ``stamp``) in ns; None when absent or zero. TF messages take
-    the first transform's stamp."""
+    the first transform's stamp, marker arrays the first marker's."""
+    if hasattr(msg, "markers") and msg.markers:
+        msg = msg.markers[0]
     h = getattr(msg, "header", None)
     st = getattr(h, "stamp", None) if h is not None else getattr(msg, "stamp", None)
     if st is None and hasattr(msg, "transforms") and msg.transforms:

@@ -176,7 +176,7 @@ class Monitor:
         return self.key_types.get(key)
 
     def log_one(self, key: str, item) -> None:
-        payload, enc, _recv_ns = item
+        payload, enc, recv_ns = item
         typename = self._typename(key, enc)
         if typename is None or not msgs.known(typename):
             self.mapper.stats.unsupported[f"{key} ({typename})"] = self.mapper.stats.unsupported.get(
@@ -188,7 +188,7 @@ class Monitor:
             self.decode_errors[key] = self.decode_errors.get(key, 0) + 1
             return
         try:
-            if self.mapper.log(key, typename, msg):
+            if self.mapper.log(key, typename, msg, recv_ns=recv_ns):
                 self.logged[key] = self.logged.get(key, 0) + 1
         except Exception as exc:  # a malformed message must not stop the monitor
             self.log_errors += 1
@@ -235,7 +235,7 @@ class Monitor:
                 time.sleep(max(0.0, min(soonest - time.monotonic(), 0.05)))
 
     def log_skipped(self) -> None:
-        self.rec.disable_timeline("stamp")
+        self.mapper.set_stamp(time.time_ns())
         skipped = dict(self.slots.skipped)
         base = entity(f"{self.ns}/@monitor/skipped")
         self.rec.log(base, rr.Scalars([float(sum(skipped.values()))]))
@@ -255,7 +255,12 @@ class Monitor:
                 pass
         if self.thread is not None:
             self.thread.join(timeout=5.0)
-        pending = self.slots.drop_pending()
+        # Log what is still pending once (the newest per key), so every key that arrived shows up.
+        pending = 0
+        for key in self.slots.pending():
+            while (item := self.slots.take(key)) is not None:
+                self.log_one(key, item)
+                pending += 1
         try:
             self.log_skipped()
         except Exception:
@@ -272,7 +277,7 @@ class Monitor:
         rows = {k: {"received": self.slots.received.get(k, 0), "logged": self.logged.get(k, 0),
                     "skipped": self.slots.skipped.get(k, 0)} for k in keys}
         return {"keys": rows, "received": sum(self.slots.received.values()), "logged": sum(self.logged.values()),
-                "skipped": sum(self.slots.skipped.values()), "pending_at_stop": pending_at_stop,
+                "skipped": sum(self.slots.skipped.values()), "logged_at_stop": pending_at_stop,
                 "archetypes": dict(self.mapper.stats.logged), "unsupported": dict(self.mapper.stats.unsupported),
                 "decode_errors": dict(self.decode_errors), "log_errors": self.log_errors}
 

@@ -14,11 +14,13 @@ recording whose writer was killed still converts up to its last complete chunk. 
 from __future__ import annotations
 
 import collections
+import struct
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import rerun as rr
+from mcap.exceptions import McapError
 from mcap.reader import NonSeekingReader
 from mcap.records import DataEnd, Metadata
 from mcap.stream_reader import StreamReader
@@ -40,6 +42,18 @@ class ViewResult:
     namespace: str = "laundry"
     stages: list[bp.Stage] = field(default_factory=list)
     seconds: float = 0.0
+    truncated: str = ""        # why the stream ended early (torn last chunk), "" when it did not
+
+
+def _messages(path: Path, res: "ViewResult | None" = None):
+    """(schema, channel, message) in file order, up to the last complete chunk: a torn end (writer
+    killed) stops the stream instead of failing it, and is noted in ``res.truncated``."""
+    with open(path, "rb") as f:
+        try:
+            yield from NonSeekingReader(f, record_size_limit=None).iter_messages(log_time_order=False)
+        except (McapError, struct.error, ValueError) as exc:   # torn record / chunk
+            if res is not None:
+                res.truncated = f"{type(exc).__name__}: {exc}"
 
 
 def scan(path: Path) -> tuple[dict[str, str], dict[str, dict[str, str]]]:
@@ -47,14 +61,16 @@ def scan(path: Path) -> tuple[dict[str, str], dict[str, dict[str, str]]]:
     topics: dict[str, str] = {}
     meta: dict[str, dict[str, str]] = {}
     with open(path, "rb") as f:
-        for rec in StreamReader(f, record_size_limit=None).records:
-            if isinstance(rec, Metadata):
-                meta[rec.name] = dict(rec.metadata)
-            elif isinstance(rec, DataEnd):
-                break
-    with open(path, "rb") as f:
-        for sch, ch, _m in NonSeekingReader(f, record_size_limit=None).iter_messages(log_time_order=False):
-            topics.setdefault(ch.topic.lstrip("/"), sch.name if sch else "")
+        try:
+            for rec in StreamReader(f, record_size_limit=None).records:
+                if isinstance(rec, Metadata):
+                    meta[rec.name] = dict(rec.metadata)
+                elif isinstance(rec, DataEnd):
+                    break
+        except (McapError, struct.error, ValueError):
+            pass   # torn end: the metadata seen so far
+    for sch, ch, _m in _messages(path):
+        topics.setdefault(ch.topic.lstrip("/"), sch.name if sch else "")
     return topics, meta
 
 
@@ -92,23 +108,22 @@ def convert(path: str | Path, rec: rr.RecordingStream, params: MapperParams | No
         rec.send_blueprint(bp.build(res.stages, ns))
     rr.set_log_time_enabled(False, recording=rec)
     mapper = Mapper(rec, ns, params, robot=robot)
-    with open(path, "rb") as f:
-        for sch, ch, m in NonSeekingReader(f, record_size_limit=None).iter_messages(log_time_order=False):
-            res.messages += 1
-            topic = ch.topic.lstrip("/")
-            typename = sch.name if sch else ""
-            if not msgs.known(typename):
-                k = f"{topic} ({typename or 'no schema'})"
-                res.unsupported[k] = res.unsupported.get(k, 0) + 1
-                continue
-            try:
-                msg = msgs.decode(m.data, typename)
-            except msgs.DecodeError:
-                res.decode_errors += 1
-                continue
-            if mapper.log(topic, typename, msg, log_time_ns=m.log_time):
-                res.logged += 1
-                res.by_topic[topic] = res.by_topic.get(topic, 0) + 1
+    for sch, ch, m in _messages(path, res):
+        res.messages += 1
+        topic = ch.topic.lstrip("/")
+        typename = sch.name if sch else ""
+        if not msgs.known(typename):
+            k = f"{topic} ({typename or 'no schema'})"
+            res.unsupported[k] = res.unsupported.get(k, 0) + 1
+            continue
+        try:
+            msg = msgs.decode(m.data, typename)
+        except msgs.DecodeError:
+            res.decode_errors += 1
+            continue
+        if mapper.log(topic, typename, msg, log_time_ns=m.log_time):
+            res.logged += 1
+            res.by_topic[topic] = res.by_topic.get(topic, 0) + 1
     res.unsupported.update(mapper.stats.unsupported)
     res.seconds = time.perf_counter() - t0
     return res
