@@ -17,7 +17,7 @@ from dataclasses import dataclass, field
 
 import rerun.blueprint as rrb
 
-from .mapping import IMAGE, SERIES_TYPES, SPATIAL_TYPES, TEXT_TYPES, entity
+from .mapping import IMAGE, JOINTS, SERIES_TYPES, SPATIAL_TYPES, TEXT_TYPES, entity
 
 
 @dataclass
@@ -79,9 +79,10 @@ def stages_of_keys(keys: dict[str, str], namespace: str) -> list[Stage]:
     return list(stages.values())
 
 
-def stage_views(s: Stage, namespace: str) -> rrb.Container | rrb.View:
+def stage_views(s: Stage, namespace: str, robot: bool = False) -> rrb.Container | rrb.View:
+    """The views of one stage (see the module docstring); ``robot``: joint states are drawn as links."""
     outs = s.outputs
-    spatial = [k for k, t in outs.items() if t in SPATIAL_TYPES]
+    spatial = [k for k, t in outs.items() if t in SPATIAL_TYPES or (robot and t == JOINTS)]
     images = [k for k, t in outs.items() if t == IMAGE]
     series = [k for k, t in outs.items() if t in SERIES_TYPES]
     texts = [k for k, t in outs.items() if t in TEXT_TYPES]
@@ -103,9 +104,9 @@ def stage_views(s: Stage, namespace: str) -> rrb.Container | rrb.View:
     return views[0] if len(views) == 1 else rrb.Vertical(*views, name=s.node)
 
 
-def build(stages: list[Stage], namespace: str = "laundry") -> rrb.Blueprint:
+def build(stages: list[Stage], namespace: str = "laundry", robot: bool = False) -> rrb.Blueprint:
     ns = entity(namespace)
-    flow = rrb.Horizontal(*[stage_views(s, namespace) for s in stages], name="data flow") if stages else None
+    flow = rrb.Horizontal(*[stage_views(s, namespace, robot) for s in stages], name="data flow") if stages else None
     bottom = rrb.Horizontal(
         rrb.TimeSeriesView(name="health", origin=entity(f"{namespace}/@health")),
         rrb.TextLogView(name="logs", origin=ns, contents=[f"+ {entity(namespace + '/@log')}/**",

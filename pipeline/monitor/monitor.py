@@ -323,7 +323,7 @@ def main(argv: list[str] | None = None) -> int:
     params = MonitorParams.from_mapping(json.loads(args.params) if args.params else None)
     stages = [bp.Stage.from_json(s) for s in json.loads(Path(args.stages).read_text())] if args.stages else []
     key_types = {k: t for s in stages for k, t in s.outputs.items()}
-    blueprint = bp.build(stages, args.namespace)
+    blueprint = bp.build(stages, args.namespace, robot=bool(params.robot_urdf))
 
     rec = rr.RecordingStream("laundry", recording_id=f"laundry-{int(time.time())}")
     child = open_sink(rec, args.mode, args.arg, blueprint)

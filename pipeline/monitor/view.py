@@ -105,7 +105,7 @@ def convert(path: str | Path, rec: rr.RecordingStream, params: MapperParams | No
     ns = namespace or meta.get(META_RECORDING, {}).get("namespace") or guess_namespace(topics)
     res = ViewResult(namespace=ns, stages=stages_for(topics, meta, ns))
     if send_blueprint:
-        rec.send_blueprint(bp.build(res.stages, ns))
+        rec.send_blueprint(bp.build(res.stages, ns, robot=robot is not None))
     rr.set_log_time_enabled(False, recording=rec)
     mapper = Mapper(rec, ns, params, robot=robot)
     for sch, ch, m in _messages(path, res):
