@@ -211,3 +211,31 @@ def test_launch_hook_modes(tmp_path, monkeypatch):
     assert default_mode(tmp_path, tmp_path / "r.mcap") == ("save", str(tmp_path / "r.rrd"))
     monkeypatch.setenv("DISPLAY", ":0")
     assert default_mode(tmp_path) == ("spawn", None)
+
+
+def _listening(port: int) -> list[str]:
+    """Local addresses (hex, as in /proc/net/tcp{,6}) listening on ``port``."""
+    out = []
+    for table in ("/proc/net/tcp", "/proc/net/tcp6"):
+        try:
+            lines = Path(table).read_text().splitlines()[1:]
+        except OSError:
+            continue
+        for line in lines:
+            local, state = line.split()[1], line.split()[3]
+            addr, p = local.rsplit(":", 1)
+            if int(p, 16) == port and state == "0A":
+                out.append(addr)
+    return out
+
+
+def test_serve_mode_binds_loopback_only_and_stops_with_the_run(tmp_path):
+    from pipeline import bus
+
+    port = bus.free_port()
+    with RunningGraph(tmp_path, GRAPH, args=["--rerun", "serve", str(port)]) as run:
+        run.wait_output(f"serving on rerun+http://127.0.0.1:{port}/proxy", 60)
+        wait_for_traffic(run, n=1)
+        assert _listening(port) == ["0100007F"]        # 127.0.0.1, nothing else
+        assert run.stop() == 0, run.output
+    wait_for(lambda: not _listening(port), 10, what="the rerun server to stop with the run")

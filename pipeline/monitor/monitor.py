@@ -74,7 +74,17 @@ class MonitorParams:
 
 
 def rerun_executable() -> str:
-    """The ``rerun`` binary beside this Python (the venv's), else the one on PATH."""
+    """The ``rerun`` viewer binary itself (inside the ``rerun_cli`` package; the venv's ``bin/rerun``
+    is a Python wrapper that runs it as a grandchild, which a terminate would not reach), else the
+    ``rerun`` on PATH."""
+    try:
+        import rerun_cli
+
+        real = Path(rerun_cli.__file__).parent / "rerun"
+        if real.exists():
+            return str(real)
+    except ImportError:
+        pass
     here = Path(sys.executable).parent / "rerun"
     if here.exists():
         return str(here)
@@ -82,6 +92,24 @@ def rerun_executable() -> str:
     if not found:
         raise FileNotFoundError("the rerun viewer binary was not found (pip install rerun-sdk)")
     return found
+
+
+def _port_free(port: int) -> bool:
+    with socket.socket() as s:
+        try:
+            s.bind(("127.0.0.1", port))
+        except OSError:
+            return False
+    return True
+
+
+def _child_dies_with_us() -> None:
+    try:
+        import ctypes
+
+        ctypes.CDLL("libc.so.6", use_errno=True).prctl(1, signal.SIGKILL)   # PR_SET_PDEATHSIG
+    except OSError:
+        pass
 
 
 def _wait_port(port: int, timeout_s: float, proc: subprocess.Popen | None = None) -> None:
@@ -113,8 +141,12 @@ def open_sink(rec: rr.RecordingStream, mode: str, arg: str | None, blueprint) ->
         return None
     if mode == "serve":
         port = int(arg) if arg else DEFAULT_SERVE_PORT
+        if not _port_free(port):
+            raise RuntimeError(f"port {port} on 127.0.0.1 is in use (another viewer or server?); "
+                               "pass another: --rerun serve PORT")
         child = subprocess.Popen([rerun_executable(), "--serve-grpc", "--bind", "127.0.0.1", "--port", str(port)],
-                                 stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+                                 stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+                                 preexec_fn=_child_dies_with_us)
         _wait_port(port, 20.0, child)
         url = f"rerun+http://127.0.0.1:{port}/proxy"
         rec.connect_grpc(url, default_blueprint=blueprint)
