@@ -27,12 +27,14 @@ NO_DATA_RGB = np.array([0, 0, 0], dtype=np.uint8)
 
 def score_range(values: np.ndarray) -> tuple[float, float]:
     """(low, high) of the finite values; (0, 1) when there are none. Per-frame range: a score map's
-    scale (entropy in nats, likelihood in 0..1) differs per operator, and the viewer shows the range
-    in the entity's label."""
-    finite = values[np.isfinite(values)]
-    if finite.size == 0:
+    scale (entropy in nats, likelihood in 0..1) differs per operator; the monitor writes the range
+    beside the image (``<entity>/@range``)."""
+    v = np.asarray(values, dtype=np.float32)
+    finite = np.isfinite(v)
+    if not finite.any():
         return 0.0, 1.0
-    lo, hi = float(finite.min()), float(finite.max())
+    lo = float(np.min(v, where=finite, initial=np.inf))
+    hi = float(np.max(v, where=finite, initial=-np.inf))
     return (lo, hi if hi > lo else lo + 1.0)
 
 
@@ -40,11 +42,11 @@ def colorize(values: np.ndarray, value_range: tuple[float, float] | None = None)
     """(H, W) float -> (H, W, 3) uint8 viridis; NaN / inf (no data) black."""
     v = np.asarray(values, dtype=np.float32)
     lo, hi = value_range if value_range is not None else score_range(v)
-    finite = np.isfinite(v)
-    idx = np.zeros(v.shape, dtype=np.intp)
-    scaled = (np.where(finite, v, lo) - lo) * (255.0 / (hi - lo))
-    np.clip(scaled, 0, 255, out=scaled)
-    idx[...] = scaled.astype(np.intp)
-    rgb = VIRIDIS[idx]
+    t = np.subtract(v, np.float32(lo), dtype=np.float32)
+    t *= np.float32(255.0 / (hi - lo))
+    finite = np.isfinite(t)
+    t[~finite] = 0.0
+    np.clip(t, 0.0, 255.0, out=t)
+    rgb = VIRIDIS[t.astype(np.uint8)]
     rgb[~finite] = NO_DATA_RGB
     return rgb

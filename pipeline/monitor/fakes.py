@@ -165,7 +165,8 @@ class ImageRelay(Operator):
 
 
 class RateSink(Operator):
-    """Counts received messages; every ``report_s`` appends {"t": wall s, "count": n} to ``path``."""
+    """Counts received messages; every ``report_s`` appends {"t": wall s, "count": n, "latency_ms":
+    median of now - header.stamp over the period} to ``path``."""
 
     inputs = {"image": Input(IMG, queue=4, policy="block")}
     params = {"path": Param(str, "", "JSON-lines file to append to"),
@@ -173,15 +174,20 @@ class RateSink(Operator):
 
     def setup(self):
         self.n = 0
+        self.lat: list[float] = []
         self.f = open(self.params.path, "a", buffering=1) if self.params.path else None
         self.add_timer(self.params.report_s, self.report)
 
     def on_input(self, name, msg, meta):
         self.n += 1
+        if meta.stamp_ns:
+            self.lat.append((time.time_ns() - meta.stamp_ns) / 1e6)
 
     def report(self):
+        lat = float(np.median(self.lat)) if self.lat else None
+        self.lat = []
         if self.f:
-            self.f.write(json.dumps({"t": time.time(), "count": self.n}) + "\n")
+            self.f.write(json.dumps({"t": time.time(), "count": self.n, "latency_ms": lat}) + "\n")
 
     def stop(self):
         self.report()

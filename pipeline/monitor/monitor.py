@@ -174,6 +174,7 @@ class Monitor:
         self.session: zenoh.Session | None = None
         self.subs: list = []
         self.log_errors = 0
+        self.cpu0, self.wall0 = time.process_time(), time.monotonic()
 
     def _depth_for(self, key: str) -> int:
         return LOG_SLOT_DEPTH if key.startswith(f"{self.ns}/@log/") else 1
@@ -311,7 +312,9 @@ class Monitor:
         return {"keys": rows, "received": sum(self.slots.received.values()), "logged": sum(self.logged.values()),
                 "skipped": sum(self.slots.skipped.values()), "logged_at_stop": pending_at_stop,
                 "archetypes": dict(self.mapper.stats.logged), "unsupported": dict(self.mapper.stats.unsupported),
-                "decode_errors": dict(self.decode_errors), "log_errors": self.log_errors}
+                "decode_errors": dict(self.decode_errors), "log_errors": self.log_errors,
+                "cpu_s": round(time.process_time() - self.cpu0, 2),
+                "wall_s": round(time.monotonic() - self.wall0, 2)}
 
 
 def format_report(r: dict) -> str:
