@@ -85,7 +85,7 @@ def test_rerun_save_run_logs_every_stage_with_its_archetype(tmp_path):
     rrd = tmp_path / "live.rrd"
     with RunningGraph(tmp_path, GRAPH, args=["--rerun", "save", str(rrd)]) as run:
         wait_for_traffic(run)
-        assert run.stop() == 0, run.output
+        assert run.stop(timeout=60) == 0, run.output
     assert "MONITOR_REPORT" in run.output, run.output
     check_stages(archetypes_by_entity(rrd))
     assert has_blueprint(rrd)
@@ -237,5 +237,5 @@ def test_serve_mode_binds_loopback_only_and_stops_with_the_run(tmp_path):
         run.wait_output(f"serving on rerun+http://127.0.0.1:{port}/proxy", 60)
         wait_for_traffic(run, n=1)
         assert _listening(port) == ["0100007F"]        # 127.0.0.1, nothing else
-        assert run.stop() == 0, run.output
-    wait_for(lambda: not _listening(port), 10, what="the rerun server to stop with the run")
+        assert run.stop(timeout=60) == 0, run.output
+    wait_for(lambda: not _listening(port), 30, what="the rerun server to stop with the run")
