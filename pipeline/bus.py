@@ -22,6 +22,7 @@ from typing import Any
 import zenoh
 
 ATTACHMENT = struct.Struct("<QQQ")
+HOST_LEASE_MS = 2000   # inter-host links: a cut is noticed within about this time
 ENCODING_PREFIX = "application/cdr;"
 
 

@@ -75,7 +75,11 @@ def cmd_run(args) -> int:
 
     g = _load_graph(args.graph, args.set)
     run_dir = Path(args.run_dir) if args.run_dir else Path("runs") / f"{g.name}-{utc_stamp()}"
-    launcher = Launcher(g, run_dir=run_dir, hub_port=args.port, extras=run_extras(g, args, run_dir))
+    if args.host is not None and args.host not in g.hosts:
+        print(f"error: --host {args.host!r}: {args.graph} names hosts {', '.join(g.hosts) or '(none)'}",
+              file=sys.stderr)
+        return 2
+    launcher = Launcher(g, run_dir=run_dir, hub_port=args.port, extras=run_extras(g, args, run_dir), host=args.host)
     return launcher.run(duration_s=args.duration)
 
 
@@ -123,6 +127,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="override a node parameter (VALUE is YAML); repeatable")
     r.add_argument("--run-dir", default=None, help="where logs and bus.json go (default runs/<graph>-<UTC time>)")
     r.add_argument("--port", type=int, default=None, help="loopback port of the graph's Zenoh hub (default: free)")
+    r.add_argument("--host", default=None, metavar="NAME",
+                   help="start only the nodes placed on this host of the graph's 'hosts' (default: every node here)")
     r.add_argument("--record", nargs="?", const="", default=None, metavar="PATH",
                    help="record every stream to MCAP (default path recordings/<graph>-<UTC time>.mcap)")
     r.add_argument("--rerun", nargs="+", default=None, metavar="MODE",

@@ -244,12 +244,53 @@ def loads(text: str, source: str = "<graph>", overrides: list[str] | None = None
             host = None
         nodes.append(NodeDecl(nid, op, dict(inputs), outputs, dict(params), restart, host, loc.line(*where)))
 
-    g = Graph(name, namespace, nodes, zcfg, doc.get("record"), doc.get("rerun"), doc.get("hosts") or {}, source, text)
+    hosts = _hosts(doc.get("hosts"), nodes, err)
+    g = Graph(name, namespace, nodes, zcfg, doc.get("record"), doc.get("rerun"), hosts, source, text)
     _apply_overrides(g, overrides or [], problems)
     _resolve(g, loc, problems, source)
     if problems:
         raise GraphError(problems)
     return g
+
+
+ENDPOINT_RE = re.compile(r"^(tcp|tls|quic)/(\[[0-9a-fA-F:]+\]|[A-Za-z0-9.\-]+):\d{1,5}$")
+
+
+def _hosts(value: Any, nodes: list[NodeDecl], err) -> dict[str, dict[str, Any]]:
+    """``hosts: {NAME: {endpoint: tcp/ADDR:PORT}}``: where each host's hub listens for the others.
+
+    When a graph names hosts, every node must name the host it runs on.
+    """
+    if value is None:
+        for n in nodes:
+            if n.host is not None:
+                err(f"node {n.id!r}: 'host' is {n.host!r} but the graph has no 'hosts' section", "nodes")
+        return {}
+    if not isinstance(value, dict) or not value:
+        err("'hosts' must map host names to {endpoint: tcp/ADDR:PORT}", "hosts")
+        return {}
+    out = {}
+    for name, h in value.items():
+        if not isinstance(name, str) or not ID_RE.match(name):
+            err(f"host name {name!r} must be letters, digits, _ and -", "hosts", name)
+            continue
+        if not isinstance(h, dict) or "endpoint" not in h:
+            err(f"host {name!r}: needs 'endpoint: tcp/ADDR:PORT'", "hosts", name)
+            continue
+        for k in h:
+            if k not in ("endpoint",):
+                err(f"host {name!r}: unknown field {k!r} (known: endpoint)", "hosts", name, k)
+        ep = h["endpoint"]
+        if not isinstance(ep, str) or not ENDPOINT_RE.match(ep):
+            err(f"host {name!r}: endpoint {ep!r} is not PROTO/ADDR:PORT (tcp, tls or quic)", "hosts", name, "endpoint")
+            continue
+        out[name] = {"endpoint": ep}
+    for n in nodes:
+        if n.host is None:
+            err(f"node {n.id!r}: the graph has hosts ({', '.join(out)}); name the one it runs on in 'host'", "nodes")
+        elif out and n.host not in out:
+            err(f"node {n.id!r}: host {n.host!r} is not in 'hosts' ({', '.join(out)})", "nodes")
+    return out
 
 
 def _restart(value: Any, err) -> Restart:

@@ -57,6 +57,7 @@ def node_spec(g: Graph, rn: ResolvedNode, zenoh_section: dict[str, Any]) -> dict
                    for n, (p, i) in rn.inputs.items()},
         "outputs": {n: {"key": p.key, "type": p.type, "reliable": o.reliable} for n, (p, o) in rn.outputs.items()},
         "zenoh": zenoh_section,
+        "host": rn.decl.host or "",
     }
 
 
@@ -103,8 +104,11 @@ class Launcher:
     def __init__(self, g: Graph, run_dir: Path | None = None, hub_port: int | None = None,
                  echo: Callable[[str], None] | None = None,
                  stop_timeout_s: float = STOP_TIMEOUT_S, skip_nodes: set[str] = frozenset(),
-                 extras: list[ExtraProc] = ()):
+                 extras: list[ExtraProc] = (), host: str | None = None):
         self.g = g
+        if host is not None and host not in g.hosts:
+            raise ValueError(f"host {host!r} is not in the graph's hosts ({', '.join(g.hosts) or 'none'})")
+        self.host = host
         self.run_dir = Path(run_dir) if run_dir else Path("runs") / f"{g.name}-{utc_stamp()}"
         self.hub_port = hub_port or bus.free_port()
         self.hub_endpoint = f"tcp/127.0.0.1:{self.hub_port}"
@@ -120,7 +124,7 @@ class Launcher:
         logs = self.run_dir / "logs"
         logs.mkdir(parents=True, exist_ok=True)
         for rn in g.resolved.values():
-            if rn.id in skip_nodes:
+            if rn.id in skip_nodes or (host is not None and rn.decl.host != host):
                 continue
             self.procs[rn.id] = NodeProc(rn, node_spec(g, rn, self.zenoh_section), logs / f"{rn.id}.log")
         self.extras = list(extras)
@@ -228,10 +232,22 @@ class Launcher:
                 np_.done = True
 
     def _open_hub(self) -> None:
-        cfg = bus.config(listen=[self.hub_endpoint], overrides=dict(self.zenoh_section["overrides"]))
+        overrides = dict(self.zenoh_section["overrides"])
+        if self.host is None:
+            cfg = bus.config(listen=[self.hub_endpoint], overrides=overrides)
+        else:
+            # One graph across hosts: this host's hub is a router (peers do not relay for each other)
+            # listening on loopback for its own nodes and on the host's endpoint for the other hubs,
+            # which it connects to. A short lease notices a cut link in about lease_ms.
+            mine = self.g.hosts[self.host]["endpoint"]
+            others = [h["endpoint"] for name, h in self.g.hosts.items() if name != self.host]
+            overrides.setdefault("transport/link/tx/lease", bus.HOST_LEASE_MS)
+            overrides.setdefault("transport/link/tx/keep_alive", 4)
+            cfg = bus.config(listen=[self.hub_endpoint, mine], connect=others, mode="router", overrides=overrides)
         self.hub = zenoh.open(cfg)
+        self._watch_liveliness()
         info = {"graph": self.g.name, "namespace": self.g.namespace, "endpoint": self.hub_endpoint,
-                "pid": os.getpid(), "source": self.g.source, "nodes": list(self.procs)}
+                "pid": os.getpid(), "source": self.g.source, "nodes": list(self.procs), "host": self.host}
         (self.run_dir / "bus.json").write_text(json.dumps(info, indent=2))
         latest = self.run_dir.parent / "latest"
         try:
@@ -240,6 +256,24 @@ class Launcher:
             latest.symlink_to(self.run_dir.name)
         except OSError:
             pass
+
+    def _watch_liveliness(self) -> None:
+        """Say when a node of another host appears or disappears (a cut link shows here)."""
+        if self.host is None:
+            return
+        mine = set(self.procs)
+
+        def on_token(sample):
+            node = str(sample.key_expr).rsplit("/", 1)[-1]
+            if node in mine:
+                return
+            if sample.kind == zenoh.SampleKind.DELETE:
+                self.echo(f"[launcher] lost node {node!r} of another host (link cut or node stopped)")
+            else:
+                self.echo(f"[launcher] node {node!r} of another host is live")
+
+        self._live_sub = self.hub.liveliness().declare_subscriber(f"{self.g.namespace}/@live/*", on_token,
+                                                                  history=True)
 
     def request_stop(self, *_args) -> None:
         self.stop_event.set()

@@ -55,17 +55,17 @@ def ps(run: str | None, connect: str | None, wait_s: float) -> int:
     if not live:
         print(f"no live nodes at {endpoint} (namespace {namespace!r})")
         return 1
-    print(f"{'NODE':<14} {'PID':>7} {'RST':>3} {'STATUS':<12} {'KEY':<34} {'DIR':<3} {'COUNT':>8} {'RATE/s':>8} "
+    print(f"{'NODE':<14} {'HOST':<10} {'PID':>7} {'RST':>3} {'STATUS':<12} {'KEY':<34} {'DIR':<3} {'COUNT':>8} {'RATE/s':>8} "
           f"{'LAT ms':>8} {'DROP':>6} {'MISS':>6} {'BAD':>5}")
     for node in sorted(live):
         h = health.get(node)
         if h is None:
-            print(f"{node:<14} {'?':>7} {'?':>3} {'(no health yet)':<12}")
+            print(f"{node:<14} {'?':<10} {'?':>7} {'?':>3} {'(no health yet)':<12}")
             continue
         first = True
         rows = h.keys or [None]
         for k in rows:
-            head = f"{node:<14} {h.pid:>7} {h.restarts:>3} {h.status:<12}" if first else " " * 39
+            head = f"{node:<14} {h.host or '-':<10} {h.pid:>7} {h.restarts:>3} {h.status:<12}" if first else " " * 50
             first = False
             if k is None:
                 print(head)

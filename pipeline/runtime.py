@@ -186,6 +186,7 @@ class Runtime:
                                       missed=c.missed, decode_errors=c.decode_errors))
                 c.window_count = 0
             h = msgs.make("laundry_msgs/msg/Health", stamp=msgs.time_msg(time.time_ns()), node=self.node_id,
+                          host=self.spec.get("host", ""),
                           status=self.status[0], detail=self.status[1], pid=os.getpid(),
                           restarts=int(self.spec.get("restarts", 0)), keys=keys)
             try:

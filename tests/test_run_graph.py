@@ -228,6 +228,6 @@ def test_ps_shows_restarts_after_a_crash(tmp_path):
             out = subprocess.run([sys.executable, "-m", "pipeline", "ps", "--run", str(run.run_dir), "--wait", "2"],
                                  capture_output=True, text=True, timeout=30).stdout
             line = [l for l in out.splitlines() if l.startswith("scale ")]
-            return line and line[0].split()[2] == "1"
+            return line and line[0].split()[3] == "1"
         wait_for(restarts_shown, 30, what="restarts=1 in ps")
         run.stop()

@@ -1,6 +1,7 @@
 # Health of one node, published by the framework once a second on <namespace>/@health/<node id>.
 builtin_interfaces/Time stamp
 string node             # node id
+string host             # graph host the node runs on (empty when the graph has no hosts)
 string status           # operator status code: "ok", "starting", or an operator-defined code ("no_bin", ...)
 string detail           # human-readable detail of the status
 uint32 pid

@@ -1,0 +1,120 @@
+"""One graph across two hosts: network namespaces joined by a veth pair on this machine."""
+
+import json
+import os
+import shutil
+import subprocess
+import sys
+import time
+import uuid
+
+import pytest
+
+from pipeline.testing import wait_for
+
+pytestmark = pytest.mark.skipif(os.geteuid() != 0 or shutil.which("ip") is None,
+                                reason="network namespaces need root and iproute2 (CI runs as root)")
+
+
+def sh(*args):
+    subprocess.run(args, check=True, capture_output=True)
+
+
+@pytest.fixture
+def two_hosts():
+    tag = uuid.uuid4().hex[:6]
+    a, b = f"lpa{tag}", f"lpb{tag}"
+    va, vb = f"va{tag}", f"vb{tag}"
+    net = f"10.231.{int(tag[:2], 16) % 250}"
+    sh("ip", "netns", "add", a)
+    sh("ip", "netns", "add", b)
+    try:
+        sh("ip", "link", "add", va, "type", "veth", "peer", "name", vb)
+        sh("ip", "link", "set", va, "netns", a)
+        sh("ip", "link", "set", vb, "netns", b)
+        for ns, dev, ip in ((a, va, f"{net}.1"), (b, vb, f"{net}.2")):
+            sh("ip", "-n", ns, "addr", "add", f"{ip}/24", "dev", dev)
+            sh("ip", "-n", ns, "link", "set", dev, "up")
+            sh("ip", "-n", ns, "link", "set", "lo", "up")
+        yield {"a": (a, va, f"{net}.1"), "b": (b, vb, f"{net}.2")}
+    finally:
+        subprocess.run(["ip", "netns", "del", a], capture_output=True)
+        subprocess.run(["ip", "netns", "del", b], capture_output=True)
+
+
+class HostRun:
+    def __init__(self, ns, graph, host, tmp_path):
+        self.lines = []
+        self.proc = subprocess.Popen(["ip", "netns", "exec", ns, sys.executable, "-m", "pipeline", "run", str(graph),
+                                      "--host", host, "--run-dir", str(tmp_path / f"run-{host}")],
+                                     stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, cwd=tmp_path)
+        import threading
+
+        threading.Thread(target=lambda: [self.lines.append(l.rstrip()) for l in self.proc.stdout], daemon=True).start()
+
+    @property
+    def output(self):
+        return "\n".join(self.lines)
+
+    def stop(self):
+        if self.proc.poll() is None:
+            self.proc.send_signal(2)
+        return self.proc.wait(timeout=20)
+
+
+def rows(path):
+    return [json.loads(l) for l in path.read_text().splitlines()] if path.exists() else []
+
+
+def test_graph_spans_two_hosts_and_survives_a_cut_link(two_hosts, tmp_path):
+    (ns_a, dev_a, ip_a), (ns_b, _dev_b, ip_b) = two_hosts["a"], two_hosts["b"]
+    sink = tmp_path / "sink.jsonl"
+    graph = tmp_path / "g.yaml"
+    graph.write_text(f"""\
+name: two-hosts
+hosts:
+  a: {{endpoint: "tcp/{ip_a}:7447"}}
+  b: {{endpoint: "tcp/{ip_b}:7447"}}
+nodes:
+  - id: src
+    host: a
+    operator: pipeline.examples:Counter
+    params: {{rate_hz: 50}}
+  - id: scale
+    host: b
+    operator: pipeline.examples:Scale
+    inputs: {{x: src/value}}
+  - id: sink
+    host: a
+    operator: pipeline.examples:Sink
+    inputs: {{x: scale/y}}
+    params: {{path: "{sink}"}}
+""")
+    ra = HostRun(ns_a, graph, "a", tmp_path)
+    rb = HostRun(ns_b, graph, "b", tmp_path)
+    try:
+        # a -> b -> a: data crosses the link both ways.
+        wait_for(lambda: len(rows(sink)) >= 20, 40, what="values through both hosts")
+        assert all(r["value"] % 2 == 0 for r in rows(sink))
+        assert "[src]" in ra.output and "[scale]" not in ra.output and "[scale]" in rb.output
+        # laundry ps on host a lists the nodes of both hosts
+        ps = subprocess.run(["ip", "netns", "exec", ns_a, sys.executable, "-m", "pipeline", "ps", "--run",
+                             str(tmp_path / "run-a"), "--wait", "3"], capture_output=True, text=True, timeout=30)
+        table = {l.split()[0]: l.split()[1] for l in ps.stdout.splitlines()[1:] if l and not l.startswith(" ")}
+        assert table.get("src") == "a" and table.get("sink") == "a" and table.get("scale") == "b", ps.stdout
+
+        sh("ip", "-n", ns_a, "link", "set", dev_a, "down")
+        t_cut = time.monotonic()
+        wait_for(lambda: "lost node 'scale'" in ra.output, 15, what="host a noticing the cut")
+        noticed_s = time.monotonic() - t_cut
+        assert noticed_s < 2 * 2.0 + 2.0, noticed_s     # about the inter-host lease (2 s)
+        n_cut = len(rows(sink))
+        time.sleep(1.0)
+        assert len(rows(sink)) <= n_cut + 2             # nothing crosses a cut link
+
+        sh("ip", "-n", ns_a, "link", "set", dev_a, "up")
+        wait_for(lambda: len(rows(sink)) >= n_cut + 20, 60, what="data flowing again after the link returns")
+    finally:
+        ca, cb = ra.stop(), rb.stop()
+    assert "node 'scale' of another host is live" in ra.output
+    assert ca == 0 and cb == 0, ra.output + "\n----\n" + rb.output
