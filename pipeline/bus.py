@@ -71,13 +71,20 @@ def parse_attachment(att: zenoh.ZBytes | None) -> tuple[int, int, int] | None:
     return ATTACHMENT.unpack(raw)
 
 
+# The framework's own keys: <ns>/_health/<node>, <ns>/_log/<node>, <ns>/_live/<node> (liveliness).
+# Not under a verbatim "@" chunk as DESIGN.md first suggested: Zenoh 1.10's access control denies
+# every key with a verbatim chunk (exact, * and ** rules alike; measured), and "<ns>/**" does not
+# match verbatim chunks, so recorders and monitors would have to name them separately.
+FRAMEWORK_CHUNKS = ("_health", "_log", "_live")
+
+
 def health_key(namespace: str, node_id: str) -> str:
-    return f"{namespace}/@health/{node_id}"
+    return f"{namespace}/_health/{node_id}"
 
 
 def log_key(namespace: str, node_id: str) -> str:
-    return f"{namespace}/@log/{node_id}"
+    return f"{namespace}/_log/{node_id}"
 
 
 def live_key(namespace: str, node_id: str) -> str:
-    return f"{namespace}/@live/{node_id}"
+    return f"{namespace}/_live/{node_id}"

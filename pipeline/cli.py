@@ -96,6 +96,18 @@ def cmd_demo(args) -> int:
     return code
 
 
+def cmd_certs(args) -> int:
+    from .security import make_certs
+
+    g = _load_graph(args.graph)
+    if not g.hosts:
+        print(f"error: {args.graph} has no 'hosts' section: certificates are for links between hosts", file=sys.stderr)
+        return 2
+    for path in make_certs(g, Path(args.out)):
+        print(path)
+    return 0
+
+
 def cmd_ps(args) -> int:
     from .ps import ps
 
@@ -141,6 +153,11 @@ def build_parser() -> argparse.ArgumentParser:
     d.add_argument("graph", nargs="?", default=DEFAULT_GRAPH, help="graph YAML (default: pipeline.yaml)")
     d.add_argument("--duration", type=float, default=40.0, metavar="S", help="seconds to run (default 40)")
     d.set_defaults(func=cmd_demo)
+
+    c = sub.add_parser("certs", help="make a CA and one TLS certificate per host of a graph (openssl)")
+    c.add_argument("graph", help="graph YAML with a 'hosts' section")
+    c.add_argument("-o", "--out", required=True, help="directory for ca.pem and <host>.pem/.key")
+    c.set_defaults(func=cmd_certs)
 
     ps = sub.add_parser("ps", help="list the live nodes of a running graph with per-key rates, latency, drops")
     ps.add_argument("--run", default=None, help="run directory (default: runs/latest)")

@@ -105,3 +105,20 @@ class Slow(Operator):
     def on_input(self, name, msg, meta):
         time.sleep(self.params.delay_s)
         self.publish("y", msg)
+
+
+class Trespasser(Operator):
+    """Tries to publish where it may not (for the access-control tests): an undeclared output
+    through the API, and a foreign key straight through its Zenoh session."""
+
+    outputs = {"value": Output("std_msgs/msg/Float64")}
+    params = {"foreign_key": Param(str, "laundry/victim/y", "key of another node to write to")}
+
+    def setup(self):
+        self.add_timer(0.05, self.tick)
+
+    def tick(self):
+        m = msgs.make("std_msgs/msg/Float64", data=-1.0)
+        self.publish("not_mine", m)
+        self._runtime.session.put(self.params.foreign_key, msgs.encode(m))
+        self.publish("value", msgs.make("std_msgs/msg/Float64", data=1.0))

@@ -30,10 +30,10 @@ import yaml
 
 from .node import Input, Output, OperatorSpec, load_operator
 
-TOP_FIELDS = {"name", "namespace", "zenoh", "nodes", "record", "rerun", "hosts"}
+TOP_FIELDS = {"name", "namespace", "zenoh", "nodes", "record", "rerun", "hosts", "security"}
 NODE_FIELDS = {"id", "operator", "inputs", "outputs", "params", "restart", "host", "doc"}
 RESTART_POLICIES = ("never", "on-failure", "always")
-ID_RE = re.compile(r"^[A-Za-z_][A-Za-z0-9_\-]*$")
+ID_RE = re.compile(r"^[A-Za-z][A-Za-z0-9_\-]*$")   # not "_...": those are the framework's keys
 
 
 class GraphError(Exception):
@@ -93,6 +93,7 @@ class Graph:
     record: dict[str, Any] | None = None
     rerun: dict[str, Any] | None = None
     hosts: dict[str, Any] = field(default_factory=dict)
+    security: dict[str, Any] = field(default_factory=dict)
     source: str = "<graph>"
     text: str = ""
     resolved: dict[str, ResolvedNode] = field(default_factory=dict)
@@ -215,7 +216,7 @@ def loads(text: str, source: str = "<graph>", overrides: list[str] | None = None
             if k not in NODE_FIELDS:
                 err(f"{label}: unknown field {k!r} (known: {', '.join(sorted(NODE_FIELDS))})", *where, k)
         if not isinstance(nid, str) or not ID_RE.match(nid):
-            err(f"{label}: 'id' must be a name of letters, digits, _ and - (got {nid!r})", *where, "id")
+            err(f"{label}: 'id' must start with a letter, then letters, digits, _ and - (got {nid!r})", *where, "id")
             continue
         if nid in seen:
             err(f"{label}: duplicate id (first defined at line {seen[nid]})", *where, "id")
@@ -245,7 +246,11 @@ def loads(text: str, source: str = "<graph>", overrides: list[str] | None = None
         nodes.append(NodeDecl(nid, op, dict(inputs), outputs, dict(params), restart, host, loc.line(*where)))
 
     hosts = _hosts(doc.get("hosts"), nodes, err)
-    g = Graph(name, namespace, nodes, zcfg, doc.get("record"), doc.get("rerun"), hosts, source, text)
+    from .security import check_section
+
+    security = check_section(doc.get("security"), hosts, {n.id for n in nodes},
+                             lambda m: err(m, "security"))
+    g = Graph(name, namespace, nodes, zcfg, doc.get("record"), doc.get("rerun"), hosts, security, source, text)
     _apply_overrides(g, overrides or [], problems)
     _resolve(g, loc, problems, source)
     if problems:

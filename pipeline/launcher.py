@@ -29,7 +29,7 @@ from typing import Any, Callable, TextIO
 
 import zenoh
 
-from . import bus
+from . import bus, security
 from .graph import Graph, ResolvedNode
 
 STOP_TIMEOUT_S = 3.0
@@ -126,7 +126,11 @@ class Launcher:
         for rn in g.resolved.values():
             if rn.id in skip_nodes or (host is not None and rn.decl.host != host):
                 continue
-            self.procs[rn.id] = NodeProc(rn, node_spec(g, rn, self.zenoh_section), logs / f"{rn.id}.log")
+            zsec = self.zenoh_section
+            acl = security.node_acl(g, rn.id)
+            if acl is not None:
+                zsec = dict(zsec, overrides=dict(zsec["overrides"], access_control=acl))
+            self.procs[rn.id] = NodeProc(rn, node_spec(g, rn, zsec), logs / f"{rn.id}.log")
         self.extras = list(extras)
         self.extra_failed: list[str] = []
 
@@ -243,6 +247,7 @@ class Launcher:
             others = [h["endpoint"] for name, h in self.g.hosts.items() if name != self.host]
             overrides.setdefault("transport/link/tx/lease", bus.HOST_LEASE_MS)
             overrides.setdefault("transport/link/tx/keep_alive", 4)
+            overrides.update(security.hub_overrides(self.g, self.host))
             cfg = bus.config(listen=[self.hub_endpoint, mine], connect=others, mode="router", overrides=overrides)
         self.hub = zenoh.open(cfg)
         self._watch_liveliness()
@@ -272,7 +277,7 @@ class Launcher:
             else:
                 self.echo(f"[launcher] node {node!r} of another host is live")
 
-        self._live_sub = self.hub.liveliness().declare_subscriber(f"{self.g.namespace}/@live/*", on_token,
+        self._live_sub = self.hub.liveliness().declare_subscriber(f"{self.g.namespace}/_live/*", on_token,
                                                                   history=True)
 
     def request_stop(self, *_args) -> None:

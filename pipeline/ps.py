@@ -32,12 +32,12 @@ def collect(endpoint: str, namespace: str, wait_s: float):
     s = zenoh.open(cfg)
     health: dict[str, object] = {}
     try:
-        sub = s.declare_subscriber(f"{namespace}/@health/*",
+        sub = s.declare_subscriber(f"{namespace}/_health/*",
                                    lambda smp: health.__setitem__(str(smp.key_expr).rsplit("/", 1)[-1],
                                                                   msgs.decode(smp.payload.to_bytes(),
                                                                               "laundry_msgs/msg/Health")))
         live = set()
-        for reply in s.liveliness().get(f"{namespace}/@live/*", timeout=wait_s):
+        for reply in s.liveliness().get(f"{namespace}/_live/*", timeout=wait_s):
             if reply.ok is not None:
                 live.add(str(reply.ok.key_expr).rsplit("/", 1)[-1])
         t_end = time.monotonic() + wait_s

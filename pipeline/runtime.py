@@ -3,8 +3,8 @@
 Started by the launcher as ``python -m pipeline.runtime`` with the node's resolved spec (JSON) in
 the ``LAUNDRY_NODE_SPEC`` environment variable. It
 
-- declares a liveliness token ``<ns>/@live/<node>`` and publishes ``laundry_msgs/msg/Health`` on
-  ``<ns>/@health/<node>`` once a second (from its own thread, so a busy handler still shows alive);
+- declares a liveliness token ``<ns>/_live/<node>`` and publishes ``laundry_msgs/msg/Health`` on
+  ``<ns>/_health/<node>`` once a second (from its own thread, so a busy handler still shows alive);
 - keeps one bounded queue per input with the input's policy (``latest``: drop the oldest and count
   it; ``block``: hold the Zenoh callback, and so a blocking publisher, until there is room);
 - decodes on the worker thread; a payload that does not decode is logged once per key, counted,
@@ -71,7 +71,7 @@ class _InputQueue:
 
 
 class _PublishLogHandler(logging.Handler):
-    """Publishes log records as rcl_interfaces/msg/Log on <ns>/@log/<node> (never blocks)."""
+    """Publishes log records as rcl_interfaces/msg/Log on <ns>/_log/<node> (never blocks)."""
 
     LEVELS = {logging.DEBUG: 10, logging.INFO: 20, logging.WARNING: 30, logging.ERROR: 40, logging.CRITICAL: 50}
 
@@ -111,16 +111,21 @@ class Runtime:
         self.publishers: dict[str, Any] = {}
         self.seq: dict[str, int] = {}
         self.log_pub = None
+        self._refused: set[str] = set()
         self.session: zenoh.Session | None = None
         self.log = logging.getLogger(self.node_id)
 
     # --- operator-facing -------------------------------------------------------------------
     def publish(self, output: str, msg: Any) -> None:
-        try:
-            pub = self.publishers[output]
-        except KeyError:
-            raise KeyError(f"node {self.node_id!r} has no output {output!r} "
-                           f"(outputs: {', '.join(self.publishers) or 'none'})") from None
+        pub = self.publishers.get(output)
+        if pub is None:
+            # Refused: a node publishes only its declared outputs (and, with access control, Zenoh
+            # itself denies any other key this process tries to send).
+            if output not in self._refused:
+                self._refused.add(output)
+                self.log.error("refused: node %r may not publish %r (its outputs: %s); dropping such messages",
+                               self.node_id, output, ", ".join(self.publishers) or "none")
+            return
         typename = self.spec["outputs"][output]["type"]
         if getattr(msg, "__msgtype__", typename) != typename:
             raise TypeError(f"node {self.node_id!r}: output {output!r} is {typename}, "

@@ -66,16 +66,21 @@ def rows(path):
     return [json.loads(l) for l in path.read_text().splitlines()] if path.exists() else []
 
 
-def test_graph_spans_two_hosts_and_survives_a_cut_link(two_hosts, tmp_path):
+@pytest.mark.parametrize("proto", ["tcp", "tls"])
+def test_graph_spans_two_hosts_and_survives_a_cut_link(two_hosts, tmp_path, proto):
     (ns_a, dev_a, ip_a), (ns_b, _dev_b, ip_b) = two_hosts["a"], two_hosts["b"]
     sink = tmp_path / "sink.jsonl"
     graph = tmp_path / "g.yaml"
+    security = ""
+    if proto == "tls":
+        security = ("security:\n  tls: {ca: certs/ca.pem, cert: 'certs/{host}.pem', key: 'certs/{host}.key'}\n"
+                    "  access_control: true\n")
     graph.write_text(f"""\
 name: two-hosts
 hosts:
-  a: {{endpoint: "tcp/{ip_a}:7447"}}
-  b: {{endpoint: "tcp/{ip_b}:7447"}}
-nodes:
+  a: {{endpoint: "{proto}/{ip_a}:7447"}}
+  b: {{endpoint: "{proto}/{ip_b}:7447"}}
+{security}nodes:
   - id: src
     host: a
     operator: pipeline.examples:Counter
@@ -90,6 +95,9 @@ nodes:
     inputs: {{x: scale/y}}
     params: {{path: "{sink}"}}
 """)
+    if proto == "tls":
+        subprocess.run([sys.executable, "-m", "pipeline", "certs", str(graph), "-o", str(tmp_path / "certs")],
+                       check=True, capture_output=True)
     ra = HostRun(ns_a, graph, "a", tmp_path)
     rb = HostRun(ns_b, graph, "b", tmp_path)
     try:

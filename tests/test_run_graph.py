@@ -99,7 +99,7 @@ def test_garbage_payload_is_counted_and_survived(tmp_path):
     with RunningGraph(tmp_path, g) as run:
         wait_for(lambda: len(rows(sink)) >= 5, 30, what="first values")
         s = run.session()
-        with run.tap("laundry/@health/scale", "laundry_msgs/msg/Health") as tap:
+        with run.tap("laundry/_health/scale", "laundry_msgs/msg/Health") as tap:
             def bad_count():
                 # A fresh session needs a moment to learn routes: keep sending until counted.
                 s.put("laundry/src/value", b"\x00\x01garbage", encoding=bus.encoding("std_msgs/msg/Float64"))
@@ -202,7 +202,7 @@ nodes:
     params: {delay_s: 0.05}
 """
     with RunningGraph(tmp_path, g) as run:
-        with run.tap("laundry/@health/slow", "laundry_msgs/msg/Health") as tap:
+        with run.tap("laundry/_health/slow", "laundry_msgs/msg/Health") as tap:
             def dropped():
                 _, h, _ = tap.next(timeout=5)
                 k = [k for k in h.keys if k.key == "laundry/src/value"][0]
@@ -231,3 +231,30 @@ def test_ps_shows_restarts_after_a_crash(tmp_path):
             return line and line[0].split()[3] == "1"
         wait_for(restarts_shown, 30, what="restarts=1 in ps")
         run.stop()
+
+
+@pytest.mark.parametrize("access_control", [False, True])
+def test_access_control_refuses_foreign_keys(tmp_path, access_control):
+    g = f"""\
+name: t
+security: {{access_control: {str(access_control).lower()}}}
+nodes:
+  - id: victim
+    operator: pipeline.examples:Counter
+    params: {{rate_hz: 20}}
+  - id: intruder
+    operator: pipeline.examples:Trespasser
+    params: {{foreign_key: laundry/victim/value}}
+"""
+    with RunningGraph(tmp_path, g) as run:
+        with run.tap("laundry/victim/value", "std_msgs/msg/Float64") as tap, \
+             run.tap("laundry/intruder/value", "std_msgs/msg/Float64") as own:
+            own.next(timeout=20)                 # the intruder's own output flows either way
+            values = [tap.next(timeout=10)[1].data for _ in range(40)]
+        run.stop()
+    forged = [v for v in values if v == -1.0]
+    if access_control:
+        assert not forged                        # Zenoh denied the foreign key in the intruder's session
+    else:
+        assert forged                            # without access control the forgery goes through
+    assert run.output.count("refused: node 'intruder' may not publish 'not_mine'") == 1

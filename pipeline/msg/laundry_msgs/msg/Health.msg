@@ -1,4 +1,4 @@
-# Health of one node, published by the framework once a second on <namespace>/@health/<node id>.
+# Health of one node, published by the framework once a second on <namespace>/_health/<node id>.
 builtin_interfaces/Time stamp
 string node             # node id
 string host             # graph host the node runs on (empty when the graph has no hosts)
