@@ -123,6 +123,8 @@ class Launcher:
                               "overrides": zover}
         logs = self.run_dir / "logs"
         logs.mkdir(parents=True, exist_ok=True)
+        self.ledger_dir = self.run_dir / "ledger"
+        self.ledger_dir.mkdir(exist_ok=True)
         for rn in g.resolved.values():
             if rn.id in skip_nodes or (host is not None and rn.decl.host != host):
                 continue
@@ -139,6 +141,7 @@ class Launcher:
         env = dict(os.environ)
         env["LAUNDRY_NODE_SPEC"] = json.dumps(dict(np_.spec, restarts=np_.restarts))
         env["PYTHONUNBUFFERED"] = "1"
+        env["LAUNDRY_LEDGER_DIR"] = str(self.ledger_dir)
         argv = np_.spec.get("argv") or [sys.executable, "-m", "pipeline.runtime"]
         if np_.log_file is None:
             np_.log_file = open(np_.log_path, "a", buffering=1)

@@ -23,6 +23,7 @@ import logging
 import os
 import random
 import signal
+import struct
 import sys
 import threading
 import time
@@ -35,6 +36,17 @@ import zenoh
 
 from . import bus, msgs
 from .node import Meta, load_operator
+
+# The publish ledger: per output and process start, one file holding the start time and the last
+# sequence number handed to Zenoh (16 bytes, the number rewritten in place after each put). It survives a SIGKILL in the page
+# cache, so `laundry chaos` knows exactly what each publisher sent, including a lost tail.
+LEDGER = struct.Struct("<Q")          # at offset 8: last sequence number put
+LEDGER_HEAD = struct.Struct("<Q")     # at offset 0: process start time (ns), to order restarts
+
+
+def ledger_name(node_id: str, output: str, epoch: int) -> str:
+    return f"{node_id}.{output}.{epoch:016x}.seq"
+
 
 EXIT_HANDLER_ERROR = 1
 EXIT_SETUP_ERROR = 3
@@ -112,6 +124,7 @@ class Runtime:
         self.seq: dict[str, int] = {}
         self.log_pub = None
         self._refused: set[str] = set()
+        self.ledger: dict[str, int] = {}   # output -> fd of its publish ledger
         self.session: zenoh.Session | None = None
         self.log = logging.getLogger(self.node_id)
 
@@ -133,6 +146,9 @@ class Runtime:
         data = msgs.encode(msg, typename)
         seq = self.seq[output] = self.seq[output] + 1
         pub.put(data, attachment=bus.attachment(seq, time.time_ns(), self.epoch))
+        fd = self.ledger.get(output)
+        if fd is not None:
+            os.pwrite(fd, LEDGER.pack(seq), 8)
         c = self.out_counters[output]
         c.count += 1
         c.window_count += 1
@@ -225,12 +241,17 @@ class Runtime:
                                            congestion_control=zenoh.CongestionControl.DROP)
         logging.getLogger().addHandler(_PublishLogHandler(self))
         token = s.liveliness().declare_token(bus.live_key(self.namespace, self.node_id))
+        ledger_dir = os.environ.get("LAUNDRY_LEDGER_DIR")
         for name, o in self.spec["outputs"].items():
             cc = zenoh.CongestionControl.BLOCK if o.get("reliable", True) else zenoh.CongestionControl.DROP
             self.publishers[name] = s.declare_publisher(o["key"], encoding=bus.encoding(o["type"]),
                                                         congestion_control=cc)
             self.seq[name] = 0
             self.out_counters[name] = KeyCounters(o["key"], "out")
+            if ledger_dir:
+                path = os.path.join(ledger_dir, ledger_name(self.node_id, name, self.epoch))
+                self.ledger[name] = os.open(path, os.O_CREAT | os.O_WRONLY | os.O_TRUNC, 0o644)
+                os.pwrite(self.ledger[name], LEDGER_HEAD.pack(time.time_ns()) + LEDGER.pack(0), 0)
         threading.Thread(target=self._health_loop, name="health", daemon=True).start()
 
         try:
