@@ -135,6 +135,10 @@ class Launcher:
             self.procs[rn.id] = NodeProc(rn, node_spec(g, rn, zsec), logs / f"{rn.id}.log")
         self.extras = list(extras)
         self.extra_failed: list[str] = []
+        consumed = {p.key for rn in g.resolved.values() for p, _ in rn.inputs.values()}
+        for np_ in self.procs.values():
+            for o in np_.spec["outputs"].values():
+                o["wait_match"] = bool(o["reliable"] and (o["key"] in consumed or self.extras))
 
     # --- process management ------------------------------------------------------------------
     def _start(self, np_: NodeProc) -> None:

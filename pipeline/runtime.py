@@ -253,6 +253,7 @@ class Runtime:
                 self.ledger[name] = os.open(path, os.O_CREAT | os.O_WRONLY | os.O_TRUNC, 0o644)
                 os.pwrite(self.ledger[name], LEDGER_HEAD.pack(time.time_ns()) + LEDGER.pack(0), 0)
         threading.Thread(target=self._health_loop, name="health", daemon=True).start()
+        self._wait_for_subscribers()
 
         try:
             op_cls = load_operator(self.spec["operator"])
@@ -281,6 +282,19 @@ class Runtime:
             sub.undeclare()
         token.undeclare()
         return code
+
+    def _wait_for_subscribers(self) -> None:
+        """Before the operator starts, give each output that has a consumer in the graph (or a
+        recorder) up to ``wait_subscribers_s`` to see it: a message put before Zenoh knows of any
+        subscriber has no route and is gone."""
+        wait = [(n, self.publishers[n]) for n, o in self.spec["outputs"].items() if o.get("wait_match")]
+        t_end = time.monotonic() + float(self.spec.get("wait_subscribers_s", 3.0))
+        while wait and time.monotonic() < t_end and not _SIGNALLED.is_set():
+            wait = [(n, p) for n, p in wait if not p.matching_status]
+            time.sleep(0.01)
+        for n, _ in wait:
+            self.log.warning("output %r: no subscriber seen after %.1f s; starting anyway", n,
+                             float(self.spec.get("wait_subscribers_s", 3.0)))
 
     def _next_work(self):
         """Under the lock: a ready input item or due timer, or None after waiting a little."""

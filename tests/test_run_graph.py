@@ -61,7 +61,9 @@ def test_three_nodes_data_flows_end_to_end(tmp_path):
         assert all(v % 2 == 0 for v in vals)
         assert vals == sorted(vals)
         seqs = [x["seq"] for x in r]
-        assert seqs == list(range(seqs[0], seqs[0] + len(seqs)))
+        # nothing lost, from the first message on: publishers wait for their consumers to be seen
+        assert seqs == list(range(1, 1 + len(seqs)))
+        assert vals[0] == 0.0
         assert run.stop() == 0
     assert (tmp_path / "run" / "logs" / "scale.log").read_text().count("running (pid") == 1
 
