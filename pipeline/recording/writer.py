@@ -213,6 +213,7 @@ class RecordingWriter:
         self._messages = 0
         self._durable_messages = 0
         self._good_pos = 0
+        self._pending_bytes = 0         # message bytes in the chunk in progress (not yet in the file)
         self._opened_at = self.clock()
         self._last_flush = self._opened_at
         self._w = Writer(self._f, chunk_size=self.params.chunk_size_bytes,
@@ -233,6 +234,7 @@ class RecordingWriter:
         if self._f.pos != before:       # something reached the file: everything so far is durable
             self._good_pos = self._f.pos
             self._durable_messages = self._messages
+            self._pending_bytes = 0
 
     def _fail(self, exc: OSError) -> None:
         path, kept = self._path_now, self._durable_messages
@@ -297,6 +299,7 @@ class RecordingWriter:
             reader = self._stamp_readers[typename] = stamp_reader(typename)
         publish = reader(data) or log_time_ns
         seq = attachment[0] & 0xFFFFFFFF if attachment else 0
+        self._pending_bytes += len(data)
         self._guard(lambda: self._w.add_message(cid, log_time_ns, data, publish, seq), adds_message=True)
         tot = self.totals.get(topic)
         if tot is None:
@@ -316,7 +319,7 @@ class RecordingWriter:
         if self._messages == 0:
             return False
         p = self.params
-        if p.split_size_mb and self._f.pos + incoming > p.split_size_mb * 1e6:
+        if p.split_size_mb and self._f.pos + self._pending_bytes + incoming > p.split_size_mb * 1e6:
             return True
         return bool(p.split_duration_s and self.clock() - self._opened_at >= p.split_duration_s)
 

@@ -1,0 +1,226 @@
+"""The recording core without Zenoh: writer, gaps, split, stamps, recovery, info, compare."""
+
+import json
+import os
+import resource
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+from mcap.exceptions import EndOfFile
+from mcap.reader import NonSeekingReader, make_reader
+
+from pipeline import msgs
+from pipeline.recording.compare import Tolerance, compare
+from pipeline.recording.fileinfo import BadRecording, read_info, recover
+from pipeline.recording.writer import RecordingError, RecordingWriter, WriterParams, select_topics, stamp_reader
+
+T0 = 1_700_000_000_000_000_000
+
+
+def f64(x):
+    return msgs.encode(msgs.make("std_msgs/msg/Float64", data=float(x)))
+
+
+def image(seed, stamp, shape=(48, 64)):
+    arr = np.random.default_rng(seed).random(shape, dtype=np.float32)
+    return msgs.encode(msgs.depth_image(arr, stamp, "camera"))
+
+
+def write_some(path, n=50, params=None, skip=(), clock=None):
+    kw = {"clock": clock} if clock else {}
+    w = RecordingWriter(path, params or WriterParams(), {"graph_yaml": "name: t\n"}, count_leading_gaps=True, **kw)
+    for i in range(1, n + 1):
+        t = T0 + i * 10_000_000
+        if i not in skip:
+            w.write("laundry/cam/depth", "sensor_msgs/msg/Image", image(i, t + 1), t, (i, t, 7))
+        w.write("laundry/src/value", "std_msgs/msg/Float64", f64(i), t + 5, (i, t, 9))
+    return w, w.close()
+
+
+def test_file_layout_schemas_times_stats(tmp_path):
+    path = tmp_path / "a.mcap"
+    w, files = write_some(path, skip=(3, 4))
+    with open(path, "rb") as f:
+        r = make_reader(f)
+        assert r.get_header().profile == "ros2"
+        s = r.get_summary()
+        assert s.statistics.message_count == 98
+        assert {c.topic: c.message_encoding for c in s.channels.values()} == {
+            "laundry/cam/depth": "cdr", "laundry/src/value": "cdr"}
+        sch = {x.name: x for x in s.schemas.values()}
+        assert sch["sensor_msgs/msg/Image"].encoding == "ros2msg"
+        assert sch["sensor_msgs/msg/Image"].data.decode() == msgs.msgdef("sensor_msgs/msg/Image")
+        assert s.chunk_indexes and all(ci.message_index_offsets for ci in s.chunk_indexes)
+        for _, ch, m in r.iter_messages():
+            if ch.topic == "laundry/cam/depth":
+                assert m.publish_time == m.log_time + 1          # header.stamp
+            else:
+                assert m.publish_time == m.log_time               # no header: receive time
+        meta = {m.name: m.metadata for m in r.iter_metadata()}
+    assert meta["laundry.recording"]["graph_yaml"] == "name: t\n"
+    stats = json.loads(meta["laundry.stats"]["laundry/cam/depth"])
+    assert (stats["received"], stats["missed"]) == (48, 2)
+    assert json.loads(meta["laundry.stats"]["laundry/src/value"])["missed"] == 0
+
+
+def test_gaps_per_publisher_epoch_and_leading():
+    from pipeline.recording.writer import ChannelStats
+
+    c = ChannelStats("k", "t")
+    for seq, epoch in [(1, 1), (2, 1), (5, 1), (1, 2), (2, 2), (6, 1)]:   # epoch 2: a restarted publisher
+        c.note(10, (seq, 0, epoch), count_leading=True)
+    assert (c.received, c.missed, c.publishers) == (6, 2, 2)
+    late = ChannelStats("k", "t")
+    late.note(10, (100, 0, 3), count_leading=False)   # attached to a running graph
+    late.note(10, (101, 0, 3), count_leading=False)
+    assert late.missed == 0
+    lead = ChannelStats("k", "t")
+    lead.note(10, (4, 0, 3), count_leading=True)
+    assert lead.missed == 3
+
+
+def test_stamp_reader_finds_header_and_stamp_fields():
+    st = 1_234_567_890_123
+    assert stamp_reader("sensor_msgs/msg/Image")(image(0, st)) == st
+    log = msgs.encode(msgs.make("rcl_interfaces/msg/Log", stamp=msgs.time_msg(st), msg="x"))
+    assert stamp_reader("rcl_interfaces/msg/Log")(log) == st
+    assert stamp_reader("std_msgs/msg/Float64")(f64(1)) is None
+
+
+def test_select_topics():
+    ok = select_topics(["laundry/cam/.*", "laundry/@health/.*"], [".*/@health/scale"])
+    assert ok("laundry/cam/depth") and ok("laundry/@health/cam")
+    assert not ok("laundry/@health/scale") and not ok("laundry/src/value")
+    assert select_topics([], [])("anything")
+
+
+def test_split_by_size_and_duration(tmp_path):
+    w, files = write_some(tmp_path / "s.mcap", n=60, params=WriterParams(split_size_mb=0.1))
+    assert len(files) >= 3 and all(f.path.name.startswith("s_") for f in files)
+    total = 0
+    for f in files:
+        info = read_info(f.path)
+        assert info.indexed
+        total += info.messages
+        assert f.bytes < 0.1e6 + 20_000
+    assert total == 120
+    t = [0.0]
+
+    def clock():
+        t[0] += 0.05     # 20 writes per simulated second
+        return t[0]
+
+    w, files = write_some(tmp_path / "d.mcap", n=40, params=WriterParams(split_duration_s=1.0), clock=clock)
+    assert len(files) >= 3
+    assert sum(read_info(f.path).messages for f in files) == 80
+
+
+def test_flush_period_closes_chunks(tmp_path):
+    t = [0.0]
+
+    def clock():
+        t[0] += 0.1
+        return t[0]
+
+    w = RecordingWriter(tmp_path / "f.mcap", WriterParams(flush_period_s=0.5), clock=clock)
+    for i in range(1, 21):
+        w.write("laundry/src/value", "std_msgs/msg/Float64", f64(i), T0 + i, (i, 0, 1))
+    # Without a close: what is on disk now is readable chunk by chunk.
+    n = 0
+    with open(tmp_path / "f.mcap", "rb") as f:
+        with pytest.raises(EndOfFile):          # no end yet
+            for _ in NonSeekingReader(f).iter_messages(log_time_order=False):
+                n += 1
+    assert n >= 15
+    w.close()
+
+
+def test_recover_truncated_file_keeps_every_complete_chunk(tmp_path):
+    path = tmp_path / "full.mcap"
+    write_some(path, n=200, params=WriterParams(chunk_size_bytes=50_000))
+    data = path.read_bytes()
+    cut = tmp_path / "cut.mcap"
+    cut.write_bytes(data[: len(data) // 2])
+    info = read_info(cut)
+    assert not info.indexed and info.messages > 0
+    r = recover(cut, tmp_path / "rec.mcap")
+    assert r.messages == info.messages and r.stopped
+    back = read_info(tmp_path / "rec.mcap")
+    assert back.indexed and back.messages == r.messages
+    # Kept messages are a prefix of the original, bytes equal.
+    with open(path, "rb") as f:
+        orig = [(c.topic, m.data) for _, c, m in make_reader(f).iter_messages(log_time_order=False)]
+    with open(tmp_path / "rec.mcap", "rb") as f:
+        kept = [(c.topic, m.data) for _, c, m in make_reader(f).iter_messages(log_time_order=False)]
+    assert kept == orig[: len(kept)]
+    assert back.metadata["laundry.recording"]["graph_yaml"] == "name: t\n"
+    assert back.metadata["laundry.recovery"]["messages_kept"] == str(r.messages)
+
+
+def test_corrupt_files_give_clear_errors(tmp_path):
+    junk = tmp_path / "junk.mcap"
+    junk.write_bytes(os.urandom(2000))
+    with pytest.raises(BadRecording, match="not an MCAP file"):
+        read_info(junk)
+    damaged = tmp_path / "damaged.mcap"
+    damaged.write_bytes(b"\x89MCAP0\r\n" + os.urandom(3000))
+    with pytest.raises(BadRecording, match="damaged"):
+        read_info(damaged)
+    with pytest.raises(BadRecording):
+        read_info(tmp_path / "missing.mcap")
+    for args in (["info", str(junk)], ["replay", str(damaged), "--connect", "tcp/127.0.0.1:9"],
+                 ["recover", str(junk), "-o", str(tmp_path / "x.mcap")]):
+        out = subprocess.run([sys.executable, "-m", "pipeline"] + args, capture_output=True, text=True, timeout=60)
+        assert out.returncode == 2, out.stderr
+        assert out.stderr.startswith("error: ") and "Traceback" not in out.stderr
+
+
+def test_write_error_leaves_a_valid_file(tmp_path):
+    """A file-size limit (like a full disk) stops the writer with a clear error; the file stays valid."""
+    path = tmp_path / "limited.mcap"
+    code = f"""
+import resource, signal, sys
+sys.path.insert(0, {str(Path(__file__).resolve().parent.parent)!r})
+signal.signal(signal.SIGXFSZ, signal.SIG_IGN)
+resource.setrlimit(resource.RLIMIT_FSIZE, (300_000, 300_000))
+from tests.test_recording_core import write_some
+from pipeline.recording.writer import RecordingError, WriterParams
+try:
+    write_some({str(path)!r}, n=400, params=WriterParams(chunk_size_bytes=50_000))
+except RecordingError as exc:
+    print("ERROR", exc)
+"""
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
+    assert "ERROR cannot write recording" in out.stdout and "File too large" in out.stdout, out.stdout + out.stderr
+    assert path.stat().st_size <= 300_000
+    with open(path, "rb") as f:   # a complete MCAP: magic, records, data end, footer, magic
+        n = sum(1 for _ in NonSeekingReader(f, validate_crcs=True).iter_messages(log_time_order=False))
+    kept = int(out.stdout.split("keeps the ")[1].split()[0])
+    assert n == kept > 0
+    assert recover(path, tmp_path / "r.mcap").messages == n
+
+
+def test_unwritable_path_is_a_clear_error(tmp_path):
+    blocker = tmp_path / "file"
+    blocker.write_text("x")
+    with pytest.raises(RecordingError, match="cannot create recording"):
+        RecordingWriter(blocker / "rec.mcap")
+
+
+def test_compare_exact_close_and_different(tmp_path):
+    a, b = tmp_path / "a.mcap", tmp_path / "b.mcap"
+    for path, eps, last in ((a, 0.0, 1.0), (b, 1e-9, 2.0)):
+        w = RecordingWriter(path)
+        for i in range(5):
+            w.write("k/x", "std_msgs/msg/Float64", f64(i + (eps if i == 2 else 0.0) + (last if i == 4 else 0)),
+                    T0 + i)
+            w.write("k/img", "sensor_msgs/msg/Image", image(i, T0 + i), T0 + i)
+        w.close()
+    rows = {r.key: r for r in compare(a, b, ["k/x", "k/img"], Tolerance())}
+    assert rows["k/img"].status == "equal" and rows["k/img"].equal == 5
+    x = rows["k/x"]
+    assert (x.equal, x.close, x.n_different, x.status) == (3, 1, 1, "differs")
+    assert "message 4: msg.data: 5.0 != 6.0" in x.differences[0]
