@@ -42,6 +42,7 @@ def recorder_argv(g, out: Path, run_dir: Path, ready: Path | None, rec: dict) ->
     graph_copy.write_text(g.text)
     argv = [sys.executable, "-m", "pipeline.recording.recorder", "--out", str(out),
             "--compression", rec.get("compression", DEFAULT_COMPRESSION), "--graph-file", str(graph_copy),
+            "--graph-source", str(g.source),
             "--count-leading-gaps"]
     if ready is not None:
         argv += ["--ready-file", str(ready)]

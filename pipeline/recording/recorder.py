@@ -239,6 +239,7 @@ def _parse(argv):
     p.add_argument("--split-duration-s", type=float, default=0.0)
     p.add_argument("--ready-file", type=Path, default=None)
     p.add_argument("--graph-file", type=Path, default=None, help="graph YAML to store in the file")
+    p.add_argument("--graph-source", default=None, help="where that graph came from (default: --graph-file)")
     p.add_argument("--count-leading-gaps", action="store_true",
                    help="the recorder starts before the publishers: a first sequence number > 1 counts as missed")
     return p.parse_args(argv)
@@ -254,7 +255,7 @@ def config_from_args(a) -> RecorderConfig:
             name = str((yaml.safe_load(text) or {}).get("name", ""))
         except Exception:
             pass
-    meta = recording_metadata(a.namespace, text, name, str(a.graph_file or ""))
+    meta = recording_metadata(a.namespace, text, name, a.graph_source or str(a.graph_file or ""))
     params = WriterParams(compression=a.compression, split_size_mb=a.split_size_mb,
                           split_duration_s=a.split_duration_s)
     return RecorderConfig(a.out, a.connect, a.namespace, a.include, a.exclude, params, a.ready_file,
