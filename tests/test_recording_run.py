@@ -269,3 +269,33 @@ def test_every_verb_has_help():
     for verb in ("record", "info", "replay", "recover"):
         out = subprocess.run(PY + [verb, "--help"], capture_output=True, text=True, timeout=60)
         assert out.returncode == 0 and "usage:" in out.stdout, verb
+
+
+def test_replay_window_remap_and_loop(recorded):
+    rec, _ = recorded
+    data = by_topic(rec)["laundry/src/value"]
+    t0 = read_info(rec).start_ns
+    window = [m.data for m, _ in data if t0 + 1e9 <= m.log_time < t0 + 2e9]
+    hub, ep = _hub()
+    try:
+        tap = TimedTap(hub, "laundry/cam2/value", None)
+        other = TimedTap(hub, "laundry/src/value", None)
+        out = subprocess.run(PY + ["replay", str(rec), "--connect", ep, "--topics", "src/value$", "--rate", "0",
+                                   "--start", "1", "--end", "2", "--remap", "laundry/src:=laundry/cam2"],
+                             capture_output=True, text=True, timeout=60)
+        assert out.returncode == 0, out.stdout + out.stderr
+        wait_for(lambda: tap.q.qsize() >= len(window), 10, what="the window's messages")
+        time.sleep(0.2)
+        assert [g[1] for g in tap.drain()] == window and not other.drain()
+        # --loop: starts again at the end, sequence numbers keep counting.
+        p = subprocess.Popen(PY + ["replay", str(rec), "--connect", ep, "--topics", "src/value$", "--rate", "0",
+                                   "--end", "1", "--loop"], stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+        first = [m.data for m, _ in data if m.log_time < t0 + 1e9]
+        wait_for(lambda: other.q.qsize() >= 2 * len(first) + 1, 20, what="two passes")
+        p.send_signal(signal.SIGINT)
+        p.communicate(timeout=30)
+        got = other.drain()
+        assert [g[1] for g in got[: 2 * len(first)]] == first + first
+        assert [g[2][0] for g in got[: 2 * len(first)]] == list(range(1, 2 * len(first) + 1))
+    finally:
+        hub.close()
