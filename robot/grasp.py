@@ -1,0 +1,300 @@
+"""Grasp execution: way-points of paper 001's Fig. 5 / Fig. 8 and a state machine that drives the
+controller through them.
+
+Sequence (paper 001, sec. V and VI-A): pre-grasp above the grasp pose, approach along the approach
+axis, close the gripper, lift (1 m in the bin-picking experiment), move over the drum (or back over
+the bin), release, retreat. Between way-points the end-effector target moves along a straight line
+with a slerp of orientation (the paper: "the end-effector trajectory is generated in the operational
+space by interpolating the current pose and the grasp pose"); the timing law is a quintic smooth
+step (our choice: zero velocity and acceleration at both ends) whose duration comes from a linear
+and an angular speed limit.
+
+Grasp poses follow the project convention: x = gripper sliding axis, z = approach direction; the
+arm's end-effector frame uses the same convention, so a grasp pose is an end-effector target as is.
+"""
+
+from __future__ import annotations
+
+import enum
+from dataclasses import dataclass, field
+
+import numpy as np
+import pinocchio as pin
+
+from robot.tasks import smooth_step
+
+
+class Phase(str, enum.Enum):
+    IDLE = "idle"
+    PRE_GRASP = "pre_grasp"
+    APPROACH = "approach"
+    CLOSE = "close"
+    LIFT = "lift"
+    TRANSFER = "transfer"
+    RELEASE = "release"
+    RETREAT = "retreat"
+    DONE = "done"
+    FAILED = "failed"
+
+
+@dataclass(frozen=True)
+class Scene:
+    """Where the bin and the washer drum are in ``world`` (robot base, z up), metres.
+
+    ``drum_axis`` points from the door into the drum (horizontal for a front loader).
+    """
+
+    bin_center_m: tuple[float, float, float]
+    bin_floor_z_m: float
+    drum_door_center_m: tuple[float, float, float]
+    drum_axis: tuple[float, float, float]
+
+
+# Placements checked reachable by tests/test_robot_grasp.py (grasp in the bin, 1 m lift, release).
+SCENES = {
+    # Baxter's base is its torso (~0.93 m above the floor; left shoulder at (0.11, 0.31, 0.40)): the bin
+    # stands on the floor in front, the washer door faces the robot, front-left. A 1 m lift with the
+    # gripper pointing down needs the bin this low and close.
+    "baxter_left": Scene((0.50, 0.40, -0.52), -0.62, (0.75, 0.70, -0.10), (1.0, 0.0, 0.0)),
+    "baxter_right": Scene((0.50, -0.40, -0.52), -0.62, (0.75, -0.70, -0.10), (1.0, 0.0, 0.0)),
+    # Panda's base is on a bench; shoulder at (0, 0, 0.33).
+    "panda": Scene((0.40, 0.0, -0.25), -0.35, (0.30, 0.40, 0.10), (0.0, 1.0, 0.0)),
+}
+
+
+@dataclass
+class PlanParams:
+    pre_grasp_distance_m: float = 0.15  # back off along -approach
+    lift_height_m: float = 1.0  # paper 001, sec. VI-A: "lift the item 1 meter"
+    release_height_m: float = 0.35  # above the bin centre when placing back in the bin
+    drum_insert_m: float = 0.10  # past the door plane along the drum axis
+    retreat_distance_m: float = 0.20
+
+
+@dataclass
+class Waypoint:
+    phase: Phase
+    T_world_ee: np.ndarray  # 4x4 target at the end of the phase
+    gripper_closed: bool  # gripper command during the phase
+
+
+def grasp_in_world(T_camera_grasp: np.ndarray, T_world_camera: np.ndarray) -> np.ndarray:
+    """``T_world_grasp = T_world_camera T_camera_grasp`` (poses as 4x4)."""
+    return np.asarray(T_world_camera, float) @ np.asarray(T_camera_grasp, float)
+
+
+def _frame_with_z(z_axis: np.ndarray, x_hint: np.ndarray) -> np.ndarray:
+    """Rotation whose z is ``z_axis`` and whose x is ``x_hint`` made orthogonal to it."""
+    z = z_axis / np.linalg.norm(z_axis)
+    x = x_hint - (x_hint @ z) * z
+    if np.linalg.norm(x) < 1e-6:
+        x = np.cross(z, [0.0, 0.0, 1.0]) if abs(z[2]) < 0.9 else np.cross(z, [1.0, 0.0, 0.0])
+    x /= np.linalg.norm(x)
+    return np.column_stack((x, np.cross(z, x), z))
+
+
+def plan_grasp(T_world_grasp: np.ndarray, scene: Scene, destination: str = "drum",
+               params: PlanParams | None = None) -> list[Waypoint]:
+    """Way-points for one grasp (Fig. 5a / 5b and Fig. 8 of paper 001).
+
+    ``destination`` ``"drum"``: lift, then into the drum door along ``scene.drum_axis`` and release
+    (bin to washer; also the washer recovery of sec. IV, where the cloth is moved to the drum centre).
+    ``"bin"``: lift and release over the bin (the bin-picking experiment of sec. VI-A).
+    """
+    if destination not in ("drum", "bin"):
+        raise ValueError(f"destination must be 'drum' or 'bin', not {destination!r}")
+    p = params or PlanParams()
+    G = np.asarray(T_world_grasp, float)
+    approach = G[:3, 2]
+    pre = G.copy()
+    pre[:3, 3] -= p.pre_grasp_distance_m * approach
+    lift = G.copy()
+    lift[:3, 3] += np.array([0.0, 0.0, p.lift_height_m])
+    place = np.eye(4)
+    if destination == "drum":
+        axis = np.asarray(scene.drum_axis, float)
+        place[:3, :3] = _frame_with_z(axis, G[:3, 0])
+        place[:3, 3] = np.asarray(scene.drum_door_center_m) + p.drum_insert_m * axis / np.linalg.norm(axis)
+    else:
+        place[:3, :3] = _frame_with_z(np.array([0.0, 0.0, -1.0]), G[:3, 0])
+        place[:3, 3] = np.asarray(scene.bin_center_m) + np.array([0.0, 0.0, p.release_height_m])
+    retreat = place.copy()
+    retreat[:3, 3] -= p.retreat_distance_m * place[:3, 2]
+    return [
+        Waypoint(Phase.PRE_GRASP, pre, False),
+        Waypoint(Phase.APPROACH, G, False),
+        Waypoint(Phase.CLOSE, G, True),
+        Waypoint(Phase.LIFT, lift, True),
+        Waypoint(Phase.TRANSFER, place, True),
+        Waypoint(Phase.RELEASE, place, False),
+        Waypoint(Phase.RETREAT, retreat, False),
+    ]
+
+
+def interpolate_pose(T0: np.ndarray, T1: np.ndarray, s: float) -> np.ndarray:
+    """Straight line in position, slerp in orientation, ``s`` in [0, 1]."""
+    T = np.eye(4)
+    T[:3, 3] = (1.0 - s) * T0[:3, 3] + s * T1[:3, 3]
+    T[:3, :3] = T0[:3, :3] @ pin.exp3(s * pin.log3(T0[:3, :3].T @ T1[:3, :3]))
+    return T
+
+
+def pose_error(T_a: np.ndarray, T_b: np.ndarray) -> tuple[float, float]:
+    """(position error m, orientation error rad) between two 4x4 poses."""
+    dp = float(np.linalg.norm(T_a[:3, 3] - T_b[:3, 3]))
+    dr = float(np.linalg.norm(pin.log3(T_a[:3, :3].T @ T_b[:3, :3])))
+    return dp, dr
+
+
+@dataclass
+class ExecutiveParams:
+    linear_speed_m_s: float = 0.25
+    angular_speed_rad_s: float = 0.8
+    min_segment_s: float = 0.5
+    position_tolerance_m: float = 0.01
+    orientation_tolerance_rad: float = 0.05
+    gripper_time_s: float = 0.5  # dwell while the gripper closes / opens
+    settle_timeout_s: float = 5.0  # after the interpolation ends, this long to reach tolerance
+
+
+@dataclass
+class ExecutiveCommand:
+    phase: Phase
+    T_world_target: np.ndarray  # end-effector target for the controller now
+    gripper_closed: bool
+    phase_changed: bool
+    message: str = ""
+
+
+@dataclass
+class PhaseRecord:
+    phase: Phase
+    start_s: float
+    end_s: float | None = None
+    position_error_m: float | None = None  # at the end of the phase
+    orientation_error_rad: float | None = None
+
+
+class GraspExecutive:
+    """State machine over a plan's way-points; ``step`` once per control tick.
+
+    Motion phases end when the interpolation is over and the end effector is within tolerance of the
+    way-point; gripper phases after ``gripper_time_s``. A motion phase that does not settle within
+    ``settle_timeout_s`` after its interpolation ends fails the execution (``Phase.FAILED``), holding
+    the current target. ``history`` reports every phase with its times and final errors.
+    """
+
+    def __init__(self, plan: list[Waypoint], params: ExecutiveParams | None = None):
+        self.plan = plan
+        self.params = params or ExecutiveParams()
+        self.index = -1
+        self.phase = Phase.IDLE
+        self.history: list[PhaseRecord] = []
+        self._start_pose: np.ndarray | None = None
+        self._start_s = 0.0
+        self._duration_s = 0.0
+        self._target = np.eye(4)
+        self._gripper_closed = False
+
+    @property
+    def finished(self) -> bool:
+        return self.phase in (Phase.DONE, Phase.FAILED)
+
+    def _begin(self, index: int, now_s: float, T_world_ee: np.ndarray) -> None:
+        self.index = index
+        if index >= len(self.plan):
+            self.phase = Phase.DONE
+            self.history.append(PhaseRecord(Phase.DONE, now_s, now_s))
+            return
+        wp = self.plan[index]
+        self.phase = wp.phase
+        self._start_pose = np.array(T_world_ee, float)
+        self._start_s = now_s
+        dp, dr = pose_error(self._start_pose, wp.T_world_ee)
+        p = self.params
+        self._duration_s = max(dp / p.linear_speed_m_s, dr / p.angular_speed_rad_s, p.min_segment_s)
+        self._gripper_closed = wp.gripper_closed
+        self.history.append(PhaseRecord(wp.phase, now_s))
+
+    def step(self, now_s: float, T_world_ee: np.ndarray) -> ExecutiveCommand:
+        changed = False
+        if self.phase == Phase.IDLE:
+            self._begin(0, now_s, T_world_ee)
+            changed = True
+        if self.finished:
+            return ExecutiveCommand(self.phase, self._target.copy(), self._gripper_closed, changed)
+        p = self.params
+        wp = self.plan[self.index]
+        t = now_s - self._start_s
+        gripper_phase = wp.phase in (Phase.CLOSE, Phase.RELEASE)
+        if gripper_phase:
+            self._target = wp.T_world_ee
+            done = t >= p.gripper_time_s
+        else:
+            s = smooth_step(t / self._duration_s)
+            self._target = interpolate_pose(self._start_pose, wp.T_world_ee, float(s))
+            done = False
+            if t >= self._duration_s:
+                dp, dr = pose_error(T_world_ee, wp.T_world_ee)
+                done = dp <= p.position_tolerance_m and dr <= p.orientation_tolerance_rad
+                if not done and t >= self._duration_s + p.settle_timeout_s:
+                    rec = self.history[-1]
+                    rec.end_s, rec.position_error_m, rec.orientation_error_rad = now_s, dp, dr
+                    self.phase = Phase.FAILED
+                    self.history.append(PhaseRecord(Phase.FAILED, now_s, now_s))
+                    msg = f"{wp.phase.value}: not reached ({dp:.3f} m, {dr:.3f} rad)"
+                    return ExecutiveCommand(self.phase, self._target.copy(), self._gripper_closed, True, msg)
+        if done:
+            rec = self.history[-1]
+            rec.end_s = now_s
+            rec.position_error_m, rec.orientation_error_rad = pose_error(T_world_ee, wp.T_world_ee)
+            self._begin(self.index + 1, now_s, T_world_ee)
+            changed = True
+            if self.finished:
+                return ExecutiveCommand(self.phase, self._target.copy(), self._gripper_closed, True)
+            return ExecutiveCommand(self.phase, self._start_pose.copy(), self._gripper_closed, True)
+        return ExecutiveCommand(self.phase, self._target.copy(), self._gripper_closed, changed)
+
+
+@dataclass
+class ExecutionResult:
+    success: bool
+    history: list[PhaseRecord]
+    duration_s: float
+    q_rad: np.ndarray  # final configuration
+    max_abs_qdot_ratio: float  # max over the run of |qdot| / qdot_max (<= 1)
+    message: str = ""
+
+
+def execute_in_sim(arm, T_world_grasp: np.ndarray, scene: Scene, destination: str = "drum",
+                   q0_rad: np.ndarray | None = None, rate_hz: float = 100.0, max_time_s: float = 60.0,
+                   plan_params: PlanParams | None = None, executive_params: ExecutiveParams | None = None,
+                   controller_params=None) -> ExecutionResult:
+    """Closed loop without any bus: simulated driver + task-priority controller + executive.
+
+    One tick: read the driver state, step the executive with the current end-effector pose, set the
+    controller's target, command the controller's velocity, step the driver (``rate_hz``).
+    """
+    from robot.controller import ControllerParams, TaskPriorityController
+    from robot.driver import DriverParams, SimulatedArmDriver
+
+    cparams = controller_params or ControllerParams(dt_s=1.0 / rate_hz)
+    controller = TaskPriorityController(arm, cparams)
+    driver = SimulatedArmDriver(arm, q0_rad, DriverParams(rate_hz=rate_hz))
+    executive = GraspExecutive(plan_grasp(T_world_grasp, scene, destination, plan_params), executive_params)
+    state = driver.read_state()
+    worst = 0.0
+    cmd = None
+    while state.stamp_s < max_time_s and not executive.finished:
+        T_ee = arm.ee_pose(state.q_rad)
+        cmd = executive.step(state.stamp_s, T_ee)
+        controller.ee.set_target(cmd.T_world_target)
+        result = controller.update(state.q_rad)
+        driver.command_velocity(result.qdot_rad_s, state.stamp_s)
+        driver.command_gripper(cmd.gripper_closed)
+        state = driver.step()
+        worst = max(worst, float(np.max(np.abs(state.qdot_rad_s) / arm.qdot_max_rad_s)))
+    message = cmd.message if cmd is not None else ""
+    if not executive.finished:
+        message = f"timed out in {executive.phase.value}"
+    return ExecutionResult(executive.phase == Phase.DONE, executive.history, state.stamp_s, state.q_rad, worst, message)
