@@ -68,6 +68,8 @@ class SimulatedArmDriver(ArmDriver):
         self._qdot = np.zeros_like(self._q)
         self._cmd = np.zeros_like(self._q)
         self._cmd_stamp_s = -np.inf
+        self._start_s = start_s
+        self._ticks = 0
         self._now_s = start_s
         self._gripper_closed = False
         self._stopped = True
@@ -87,7 +89,8 @@ class SimulatedArmDriver(ArmDriver):
 
     def step(self, now_s: float | None = None) -> ArmState:
         """Advance one period (to ``now_s`` if given, else by ``1 / rate_hz``) and return the state."""
-        self._now_s = self._now_s + self.dt_s if now_s is None else float(now_s)
+        self._ticks += 1
+        self._now_s = self._start_s + self._ticks * self.dt_s if now_s is None else float(now_s)
         age = self._now_s - self._cmd_stamp_s
         self._stopped = age > self.params.command_timeout_s
         if self._stopped:

@@ -42,12 +42,14 @@ class Scene:
     """Where the bin and the washer drum are in ``world`` (robot base, z up), metres.
 
     ``drum_axis`` points from the door into the drum (horizontal for a front loader).
+    ``lift_height_m``: how far the grasped cloth is lifted (paper 001, sec. VI-A: 1 m on Baxter).
     """
 
     bin_center_m: tuple[float, float, float]
     bin_floor_z_m: float
     drum_door_center_m: tuple[float, float, float]
     drum_axis: tuple[float, float, float]
+    lift_height_m: float = 1.0
 
 
 # Placements checked reachable by tests/test_robot_grasp.py (grasp in the bin, 1 m lift, release).
@@ -55,17 +57,18 @@ SCENES = {
     # Baxter's base is its torso (~0.93 m above the floor; left shoulder at (0.11, 0.31, 0.40)): the bin
     # stands on the floor in front, the washer door faces the robot, front-left. A 1 m lift with the
     # gripper pointing down needs the bin this low and close.
-    "baxter_left": Scene((0.50, 0.40, -0.52), -0.62, (0.75, 0.70, -0.10), (1.0, 0.0, 0.0)),
-    "baxter_right": Scene((0.50, -0.40, -0.52), -0.62, (0.75, -0.70, -0.10), (1.0, 0.0, 0.0)),
-    # Panda's base is on a bench; shoulder at (0, 0, 0.33).
-    "panda": Scene((0.40, 0.0, -0.25), -0.35, (0.30, 0.40, 0.10), (0.0, 1.0, 0.0)),
+    "baxter_left": Scene((0.50, 0.30, -0.50), -0.60, (0.75, 0.70, -0.10), (1.0, 0.0, 0.0), 1.0),
+    "baxter_right": Scene((0.50, -0.30, -0.50), -0.60, (0.75, -0.70, -0.10), (1.0, 0.0, 0.0), 1.0),
+    # Panda's base is on a bench; shoulder at (0, 0, 0.33). Its 0.85 m reach does not allow a 1 m
+    # vertical lift with the gripper down over a bin: it lifts 0.6 m.
+    "panda": Scene((0.50, 0.0, -0.25), -0.35, (0.30, 0.40, 0.10), (0.0, 1.0, 0.0), 0.6),
 }
 
 
 @dataclass
 class PlanParams:
     pre_grasp_distance_m: float = 0.15  # back off along -approach
-    lift_height_m: float = 1.0  # paper 001, sec. VI-A: "lift the item 1 meter"
+    lift_height_m: float | None = None  # None: the scene's (paper 001, sec. VI-A: "lift the item 1 meter")
     release_height_m: float = 0.35  # above the bin centre when placing back in the bin
     drum_insert_m: float = 0.10  # past the door plane along the drum axis
     retreat_distance_m: float = 0.20
@@ -93,9 +96,21 @@ def _frame_with_z(z_axis: np.ndarray, x_hint: np.ndarray) -> np.ndarray:
     return np.column_stack((x, np.cross(z, x), z))
 
 
+def nearest_symmetric_grasp(T_world_grasp: np.ndarray, T_world_ee: np.ndarray) -> np.ndarray:
+    """The grasp pose or its half-turn about its approach axis, whichever is closer in orientation
+    to ``T_world_ee``: a parallel gripper closes the same either way, and the wrist turns less."""
+    G = np.asarray(T_world_grasp, float)
+    flipped = G.copy()
+    flipped[:3, :2] *= -1.0
+    return flipped if pose_error(flipped, T_world_ee)[1] < pose_error(G, T_world_ee)[1] else G.copy()
+
+
 def plan_grasp(T_world_grasp: np.ndarray, scene: Scene, destination: str = "drum",
-               params: PlanParams | None = None) -> list[Waypoint]:
+               params: PlanParams | None = None, T_world_ee: np.ndarray | None = None) -> list[Waypoint]:
     """Way-points for one grasp (Fig. 5a / 5b and Fig. 8 of paper 001).
+
+    With the current end-effector pose ``T_world_ee`` given, the grasp is first replaced by its
+    symmetric twin if that is closer (``nearest_symmetric_grasp``).
 
     ``destination`` ``"drum"``: lift, then into the drum door along ``scene.drum_axis`` and release
     (bin to washer; also the washer recovery of sec. IV, where the cloth is moved to the drum centre).
@@ -105,11 +120,13 @@ def plan_grasp(T_world_grasp: np.ndarray, scene: Scene, destination: str = "drum
         raise ValueError(f"destination must be 'drum' or 'bin', not {destination!r}")
     p = params or PlanParams()
     G = np.asarray(T_world_grasp, float)
+    if T_world_ee is not None:
+        G = nearest_symmetric_grasp(G, T_world_ee)
     approach = G[:3, 2]
     pre = G.copy()
     pre[:3, 3] -= p.pre_grasp_distance_m * approach
     lift = G.copy()
-    lift[:3, 3] += np.array([0.0, 0.0, p.lift_height_m])
+    lift[:3, 3] += np.array([0.0, 0.0, scene.lift_height_m if p.lift_height_m is None else p.lift_height_m])
     place = np.eye(4)
     if destination == "drum":
         axis = np.asarray(scene.drum_axis, float)
@@ -281,8 +298,9 @@ def execute_in_sim(arm, T_world_grasp: np.ndarray, scene: Scene, destination: st
     cparams = controller_params or ControllerParams(dt_s=1.0 / rate_hz)
     controller = TaskPriorityController(arm, cparams)
     driver = SimulatedArmDriver(arm, q0_rad, DriverParams(rate_hz=rate_hz))
-    executive = GraspExecutive(plan_grasp(T_world_grasp, scene, destination, plan_params), executive_params)
     state = driver.read_state()
+    plan = plan_grasp(T_world_grasp, scene, destination, plan_params, arm.ee_pose(state.q_rad))
+    executive = GraspExecutive(plan, executive_params)
     worst = 0.0
     cmd = None
     while state.stamp_s < max_time_s and not executive.finished:
