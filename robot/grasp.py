@@ -178,6 +178,7 @@ class ExecutiveParams:
 class ExecutiveCommand:
     phase: Phase
     T_world_target: np.ndarray  # end-effector target for the controller now
+    velocity_world: np.ndarray  # the target's velocity [v; w] (feed-forward for the controller)
     gripper_closed: bool
     phase_changed: bool
     message: str = ""
@@ -239,17 +240,23 @@ class GraspExecutive:
             self._begin(0, now_s, T_world_ee)
             changed = True
         if self.finished:
-            return ExecutiveCommand(self.phase, self._target.copy(), self._gripper_closed, changed)
+            return ExecutiveCommand(self.phase, self._target.copy(), np.zeros(6), self._gripper_closed, changed)
         p = self.params
         wp = self.plan[self.index]
         t = now_s - self._start_s
         gripper_phase = wp.phase in (Phase.CLOSE, Phase.RELEASE)
+        velocity = np.zeros(6)
         if gripper_phase:
             self._target = wp.T_world_ee
             done = t >= p.gripper_time_s
         else:
-            s = smooth_step(t / self._duration_s)
-            self._target = interpolate_pose(self._start_pose, wp.T_world_ee, float(s))
+            s = float(smooth_step(t / self._duration_s))
+            self._target = interpolate_pose(self._start_pose, wp.T_world_ee, s)
+            if s < 1.0:  # feed-forward: target velocity by a forward difference of the path
+                h = 1e-3
+                ahead = interpolate_pose(self._start_pose, wp.T_world_ee, float(smooth_step((t + h) / self._duration_s)))
+                velocity[:3] = (ahead[:3, 3] - self._target[:3, 3]) / h
+                velocity[3:] = pin.log3(ahead[:3, :3] @ self._target[:3, :3].T) / h
             done = False
             if t >= self._duration_s:
                 dp, dr = pose_error(T_world_ee, wp.T_world_ee)
@@ -260,7 +267,7 @@ class GraspExecutive:
                     self.phase = Phase.FAILED
                     self.history.append(PhaseRecord(Phase.FAILED, now_s, now_s))
                     msg = f"{wp.phase.value}: not reached ({dp:.3f} m, {dr:.3f} rad)"
-                    return ExecutiveCommand(self.phase, self._target.copy(), self._gripper_closed, True, msg)
+                    return ExecutiveCommand(self.phase, self._target.copy(), np.zeros(6), self._gripper_closed, True, msg)
         if done:
             rec = self.history[-1]
             rec.end_s = now_s
@@ -268,9 +275,9 @@ class GraspExecutive:
             self._begin(self.index + 1, now_s, T_world_ee)
             changed = True
             if self.finished:
-                return ExecutiveCommand(self.phase, self._target.copy(), self._gripper_closed, True)
-            return ExecutiveCommand(self.phase, self._start_pose.copy(), self._gripper_closed, True)
-        return ExecutiveCommand(self.phase, self._target.copy(), self._gripper_closed, changed)
+                return ExecutiveCommand(self.phase, self._target.copy(), np.zeros(6), self._gripper_closed, True)
+            return ExecutiveCommand(self.phase, self._start_pose.copy(), np.zeros(6), self._gripper_closed, True)
+        return ExecutiveCommand(self.phase, self._target.copy(), velocity, self._gripper_closed, changed)
 
 
 @dataclass
@@ -306,7 +313,7 @@ def execute_in_sim(arm, T_world_grasp: np.ndarray, scene: Scene, destination: st
     while state.stamp_s < max_time_s and not executive.finished:
         T_ee = arm.ee_pose(state.q_rad)
         cmd = executive.step(state.stamp_s, T_ee)
-        controller.ee.set_target(cmd.T_world_target)
+        controller.ee.set_target(cmd.T_world_target, cmd.velocity_world)
         result = controller.update(state.q_rad)
         driver.command_velocity(result.qdot_rad_s, state.stamp_s)
         driver.command_gripper(cmd.gripper_closed)

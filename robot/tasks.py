@@ -119,8 +119,9 @@ class PoseParams:
 class EndEffectorPoseTask(Task):
     """End-effector pose (6 rows: linear then angular, world-aligned at the tool centre point).
 
-    Error ``e = [p_t - p; log3(R_t R^T)]``; reference ``xdot = gain e`` with linear and angular parts
-    capped separately; ``J`` is Pinocchio's LOCAL_WORLD_ALIGNED frame Jacobian. ``A = I``.
+    Error ``e = [p_t - p; log3(R_t R^T)]``; reference ``xdot = v_t + gain e`` (``v_t``: the target's
+    own velocity, feed-forward, zero unless given) with linear and angular parts capped separately;
+    ``J`` is Pinocchio's LOCAL_WORLD_ALIGNED frame Jacobian. ``A = I``.
     """
 
     name = "ee_pose"
@@ -130,9 +131,15 @@ class EndEffectorPoseTask(Task):
         self.params = params or PoseParams()
         self.frame_id = arm.ee_frame_id
         self.target = np.eye(4)
+        self.target_velocity = np.zeros(6)
 
-    def set_target(self, T_world_target: np.ndarray) -> None:
+    def set_target(self, T_world_target: np.ndarray, velocity_world: np.ndarray | None = None) -> None:
+        """Target pose (4x4) and optionally its velocity ``[v (m/s); w (rad/s)]`` in world axes."""
         self.target = np.asarray(T_world_target, dtype=float).copy()
+        if velocity_world is None:
+            self.target_velocity[:] = 0.0
+        else:
+            self.target_velocity[:] = velocity_world
 
     def update(self, arm: ArmModel, q: np.ndarray) -> None:
         p = self.params
@@ -140,6 +147,7 @@ class EndEffectorPoseTask(Task):
         self.error[:3] = self.target[:3, 3] - oMf.translation
         self.error[3:] = pin.log3(self.target[:3, :3] @ oMf.rotation.T)
         np.multiply(self.error, p.gain_1_s, out=self.reference)
+        self.reference += self.target_velocity
         _cap_norm(self.reference[:3], p.max_linear_m_s)
         _cap_norm(self.reference[3:], p.max_angular_rad_s)
         self.jacobian[:] = pin.getFrameJacobian(arm.model, arm.data, self.frame_id, pin.LOCAL_WORLD_ALIGNED)
