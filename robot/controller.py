@@ -78,8 +78,9 @@ def velocity_bounds(arm: ArmModel, q: np.ndarray, dt_s: float, position_gain: fl
     only move back in (its outward bound is 0).
     """
     vmax = arm.qdot_max_rad_s
-    ub = np.clip(position_gain * (arm.q_max_rad - q) / dt_s, 0.0, vmax)
-    lb = np.clip(position_gain * (arm.q_min_rad - q) / dt_s, -vmax, 0.0)
+    k = position_gain / dt_s
+    ub = np.minimum(np.maximum(k * (arm.q_max_rad - q), 0.0), vmax)
+    lb = np.maximum(np.minimum(k * (arm.q_min_rad - q), 0.0), -vmax)
     return lb, ub
 
 
@@ -100,6 +101,7 @@ class TaskPriorityController:
         self._I = np.eye(n)
         self._Q = np.eye(n)
         self._rho = np.zeros(n)
+        self._inv_vmax = 1.0 / arm.qdot_max_rad_s
         if self.params.form not in ("pinv", "qp"):
             raise ValueError(f"unknown controller form {self.params.form!r}")
 
@@ -137,11 +139,12 @@ class TaskPriorityController:
         )
 
     def _limit(self, raw: np.ndarray, lb: np.ndarray, ub: np.ndarray):
-        vmax = self.arm.qdot_max_rad_s
-        ratio = float(np.max(np.abs(raw) / vmax))
-        scale = 1.0 if ratio <= 1.0 or not np.isfinite(ratio) else 1.0 / ratio
-        qdot = raw * scale if np.isfinite(ratio) else np.zeros_like(raw)
-        np.clip(qdot, lb, ub, out=qdot)
+        ratio = float((np.abs(raw) * self._inv_vmax).max())
+        if not np.isfinite(ratio):
+            return np.zeros_like(raw), 0.0
+        scale = 1.0 if ratio <= 1.0 else 1.0 / ratio
+        qdot = raw * scale
+        np.maximum(np.minimum(qdot, ub, out=qdot), lb, out=qdot)
         return qdot, scale
 
     # ---- pseudo-inverse form (iCAT) -------------------------------------------------------

@@ -27,7 +27,10 @@ from robot.model import ArmModel
 
 def smooth_step(x: np.ndarray | float) -> np.ndarray | float:
     """Quintic smooth step: 0 for x <= 0, 1 for x >= 1, C2 in between (6x^5 - 15x^4 + 10x^3)."""
-    x = np.clip(x, 0.0, 1.0)
+    if isinstance(x, float):
+        x = 0.0 if x < 0.0 else (1.0 if x > 1.0 else x)
+    else:
+        x = np.minimum(np.maximum(x, 0.0), 1.0)
     return x * x * x * (x * (6.0 * x - 15.0) + 10.0)
 
 
@@ -101,6 +104,11 @@ class JointLimitTask(Task):
 
     def update(self, arm: ArmModel, q: np.ndarray) -> None:
         p = self.params
+        if (q >= self._lo_free).all() and (q <= self._hi_free).all():  # the usual case: all rows off
+            self.activation[:] = 0.0
+            self.error[:] = 0.0
+            self.reference[:] = 0.0
+            return
         a_lo = decreasing_sigmoid(q, self._lo_full, p.transition_rad)
         a_hi = decreasing_sigmoid(-q, -self._hi_full, p.transition_rad)
         lower = a_lo >= a_hi
@@ -241,7 +249,8 @@ class ManipulabilityTask(Task):
 
     ``mu`` is the Yoshikawa index of the end-effector Jacobian; ``J = d mu / d q``
     (``manipulability_and_gradient``); activation is the smooth step of ``mu`` below the threshold;
-    reference ``gain (min + transition - mu)``.
+    reference ``gain (min + transition - mu)``. While the task is off (``mu`` above the band) only
+    ``mu`` is computed: an inactive level is skipped by the controller, its Jacobian unused.
     """
 
     name = "manipulability"
@@ -255,6 +264,12 @@ class ManipulabilityTask(Task):
     def update(self, arm: ArmModel, q: np.ndarray) -> None:
         p = self.params
         J = pin.getFrameJacobian(arm.model, arm.data, self.frame_id, pin.WORLD)
+        mu = float(np.sqrt(max(np.linalg.det(J @ J.T), 0.0)))
+        self.manipulability = mu
+        if mu >= p.min_manipulability + p.transition:
+            self.activation[0] = 0.0
+            self.error[0] = self.reference[0] = 0.0
+            return
         self.manipulability, self.jacobian[0] = manipulability_and_gradient(J)
         self.activation[0] = decreasing_sigmoid(self.manipulability, p.min_manipulability, p.transition)
         self.error[0] = max(p.min_manipulability + p.transition - self.manipulability, 0.0)
