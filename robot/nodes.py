@@ -1,0 +1,225 @@
+"""Shells of the robot side: decode messages, call the cores, encode outputs.
+
+Graph (what a ``pipeline.yaml`` wires)::
+
+    driver/joint_states --> controller/joint_states        controller/command --> driver/command
+                        \\-> executive/joint_states         executive/target (+ target_velocity) --> controller
+    <grasp selection>/grasps --> executive/grasps           executive/gripper --> driver/gripper
+    /laundry/tf (T_world_camera) --> executive/tf
+
+Velocity commands are ``sensor_msgs/msg/JointState`` (names + ``velocity``), stamped with the
+stamp of the joint state they were computed from, so the driver's watchdog also catches a
+controller that computes from stale states. Times on the bus are wall-clock nanoseconds.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from pipeline import msgs
+from pipeline.node import Input, Operator, Output, Param
+from robot.controller import ControllerParams, TaskPriorityController
+from robot.driver import DriverParams, SimulatedArmDriver
+from robot.grasp import SCENES, Phase, grasp_in_world, plan_grasp
+from robot.grasp import GraspExecutive as ExecutiveCore
+from robot.model import ARM_NAMES, load_arm
+
+ARM = Param(str, "baxter_left", "arm model", choices=ARM_NAMES)
+
+
+def _reorder(msg_names, values, names) -> np.ndarray | None:
+    """``values`` (named by ``msg_names``) in the order of ``names``; None if some are missing."""
+    if len(values) != len(msg_names):
+        return None
+    if list(msg_names) == list(names):
+        return np.asarray(values, dtype=float)
+    index = {n: i for i, n in enumerate(msg_names)}
+    if not all(n in index for n in names):
+        return None
+    return np.asarray([values[index[n]] for n in names], dtype=float)
+
+
+def _ordered(msg, names) -> np.ndarray | None:
+    """Positions (or None) of a JointState in the arm's joint order."""
+    return _reorder(msg.name, msg.position, names)
+
+
+def _twist(v: np.ndarray, stamp_ns: int, frame_id: str):
+    V = msgs.msg_class("geometry_msgs/msg/Vector3")
+    return msgs.make("geometry_msgs/msg/TwistStamped", header=msgs.header(stamp_ns, frame_id),
+                     twist=msgs.make("geometry_msgs/msg/Twist", linear=V(x=float(v[0]), y=float(v[1]), z=float(v[2])),
+                                     angular=V(x=float(v[3]), y=float(v[4]), z=float(v[5]))))
+
+
+class Driver(Operator):
+    """Simulated arm driver (``robot.driver.SimulatedArmDriver``): integrates velocity commands at
+    ``rate_hz``, clamps them to the model's limits, stops when commands are older than
+    ``command_timeout_s``, publishes the joint state every tick."""
+
+    inputs = {"command": Input("sensor_msgs/msg/JointState", queue=1, policy="latest", doc="joint velocities"),
+              "gripper": Input("std_msgs/msg/Bool", queue=1, policy="latest", doc="true = closed")}
+    outputs = {"joint_states": Output("sensor_msgs/msg/JointState", reliable=False),
+               "gripper_state": Output("std_msgs/msg/Bool", reliable=False)}
+    params = {"arm": ARM,
+              "rate_hz": Param(float, 100.0, "integration and publish rate", unit="Hz"),
+              "command_timeout_s": Param(float, 0.2, "zero velocity when the newest command is older", unit="s")}
+
+    def setup(self):
+        self.arm = load_arm(self.params.arm)
+        self.core = SimulatedArmDriver(self.arm, params=DriverParams(self.params.rate_hz, self.params.command_timeout_s),
+                                       start_s=msgs.now_ns() * 1e-9)
+        self.add_timer(1.0 / self.params.rate_hz, self.tick)
+        self.set_status("starting", "no command yet")
+
+    def on_input(self, name, msg, meta):
+        if name == "gripper":
+            self.core.command_gripper(bool(msg.data))
+            return
+        qdot = _reorder(msg.name, msg.velocity, self.arm.joint_names)
+        if qdot is None:
+            self.set_status("bad_command", f"command names {list(msg.name)} do not cover the arm's joints")
+            return
+        stamp_ns = msgs.stamp_ns(msg.header) or msgs.now_ns()
+        self.core.command_velocity(qdot, stamp_ns * 1e-9)
+
+    def tick(self):
+        now_ns = msgs.now_ns()
+        state = self.core.step(now_ns * 1e-9)
+        self.publish("joint_states", msgs.joint_state(state.names, state.q_rad, state.qdot_rad_s, now_ns))
+        self.publish("gripper_state", msgs.make("std_msgs/msg/Bool", data=state.gripper_closed))
+        if state.stopped_by_watchdog:
+            self.set_status("stopped", f"no command for {state.command_age_s:.2f} s")
+        else:
+            self.set_status("ok")
+
+
+class Controller(Operator):
+    """Task-priority controller (``robot.controller``, paper 001 eqs. 3-4): on every joint state,
+    one tick towards the newest end-effector target; publishes joint velocities and task errors."""
+
+    inputs = {"joint_states": Input("sensor_msgs/msg/JointState", queue=1, policy="latest"),
+              "target": Input("geometry_msgs/msg/PoseStamped", queue=1, policy="latest",
+                              doc="end-effector target in world"),
+              "target_velocity": Input("geometry_msgs/msg/TwistStamped", queue=1, policy="latest",
+                                       doc="feed-forward, used when its stamp equals the target's")}
+    outputs = {"command": Output("sensor_msgs/msg/JointState", doc="joint velocities", reliable=False),
+               "task_errors": Output("std_msgs/msg/Float64MultiArray",
+                                     doc="activation-weighted error norm per task, labels in layout", reliable=False)}
+    params = {"arm": ARM,
+              "form": Param(str, "pinv", "pinv (iCAT) or qp (sequential QPs)", choices=("pinv", "qp")),
+              "qp_solver": Param(str, "osqp", "qpsolvers backend for the qp form"),
+              "dt_s": Param(float, 0.01, "control period (the driver's joint-state period)", unit="s")}
+
+    def setup(self):
+        self.arm = load_arm(self.params.arm)
+        self.core = TaskPriorityController(self.arm, ControllerParams(dt_s=self.params.dt_s, form=self.params.form,
+                                                                      qp_solver=self.params.qp_solver))
+        self.target = None
+        self.target_stamp = None
+        self.velocity = (None, np.zeros(6))
+        self.set_status("starting", "no target yet")
+
+    def on_input(self, name, msg, meta):
+        if name == "target":
+            if msg.header.frame_id not in ("", "world"):
+                self.set_status("bad_frame", f"target in {msg.header.frame_id!r}, expected 'world'")
+                return
+            self.target = msgs.pose_matrix(msg.pose)
+            self.target_stamp = msgs.stamp_ns(msg.header)
+            return
+        if name == "target_velocity":
+            t, r = msg.twist.linear, msg.twist.angular
+            self.velocity = (msgs.stamp_ns(msg.header), np.array([t.x, t.y, t.z, r.x, r.y, r.z]))
+            return
+        q = _ordered(msg, self.arm.joint_names)
+        if q is None:
+            self.set_status("bad_joint_states", "joint names do not match the arm")
+            return
+        if self.target is None:  # hold still until told where to go
+            self.core.ee.set_target(self.arm.ee_pose(q))
+            self.target = self.core.ee.target
+        v = self.velocity[1] if self.velocity[0] is not None and self.velocity[0] == self.target_stamp else None
+        self.core.ee.set_target(self.target, v)
+        res = self.core.update(q)
+        stamp = msgs.stamp_ns(msg.header) or msgs.now_ns()
+        self.publish("command", msgs.joint_state(self.arm.joint_names, q, res.qdot_rad_s, stamp))
+        labels = ",".join(res.task_errors)
+        dim = msgs.make("std_msgs/msg/MultiArrayDimension", label=labels, size=len(res.task_errors),
+                        stride=len(res.task_errors))
+        self.publish("task_errors", msgs.make("std_msgs/msg/Float64MultiArray",
+                                              layout=msgs.make("std_msgs/msg/MultiArrayLayout", dim=[dim], data_offset=0),
+                                              data=np.array(list(res.task_errors.values()), dtype=np.float64)))
+        self.set_status("ok" if res.solver_ok else "solver_failed",
+                        f"ee {self.core.ee.position_error_m * 1e3:.1f} mm, {res.solve_time_s * 1e3:.2f} ms")
+
+
+class GraspExecutive(Operator):
+    """Grasp execution (``robot.grasp``, paper 001 Fig. 5 / 8): takes the best grasp of the newest
+    PoseArray, maps it to world through ``T_world_camera`` (from tf) when it is in ``camera``, and
+    drives the controller's target and the gripper through pre-grasp, approach, close, lift,
+    transfer, release, retreat; reports every phase. Then waits for a newer grasp."""
+
+    inputs = {"grasps": Input("geometry_msgs/msg/PoseArray", queue=1, policy="latest", doc="ranked best first"),
+              "tf": Input("tf2_msgs/msg/TFMessage", queue=4, policy="latest", doc="world -> camera"),
+              "joint_states": Input("sensor_msgs/msg/JointState", queue=1, policy="latest")}
+    outputs = {"target": Output("geometry_msgs/msg/PoseStamped", reliable=False),
+               "target_velocity": Output("geometry_msgs/msg/TwistStamped", reliable=False),
+               "gripper": Output("std_msgs/msg/Bool"),
+               "phase": Output("laundry_msgs/msg/Status", doc="code = phase name; detail = progress")}
+    params = {"arm": ARM,
+              "destination": Param(str, "drum", "where the cloth goes", choices=("drum", "bin")),
+              "camera_frame": Param(str, "camera", "frame id of camera-frame grasps")}
+
+    def setup(self):
+        self.arm = load_arm(self.params.arm)
+        self.scene = SCENES[self.params.arm]
+        self.T_world_camera = None
+        self.pending = None  # (stamp, T_world_grasp or (frame, T))
+        self.last_grasp_stamp = None
+        self.executive = None
+        self.set_status(Phase.IDLE.value, "waiting for grasps")
+
+    def on_input(self, name, msg, meta):
+        if name == "tf":
+            T = msgs.transforms(msg).get(("world", self.params.camera_frame))
+            if T is not None:
+                self.T_world_camera = T
+            return
+        if name == "grasps":
+            stamp = msgs.stamp_ns(msg.header)
+            if msg.poses and (self.last_grasp_stamp is None or stamp != self.last_grasp_stamp):
+                self.pending = (stamp, msg.header.frame_id, msgs.pose_matrices(msg)[0])
+            return
+        q = _ordered(msg, self.arm.joint_names)
+        if q is None:
+            return
+        now_ns = msgs.now_ns()
+        T_ee = self.arm.ee_pose(q)
+        if (self.executive is None or self.executive.finished) and self.pending is not None:
+            self._start(T_ee, now_ns)
+        if self.executive is None or self.executive.finished:
+            return
+        cmd = self.executive.step(now_ns * 1e-9, T_ee)
+        self.publish("target", msgs.make("geometry_msgs/msg/PoseStamped", header=msgs.header(now_ns, "world"),
+                                         pose=msgs.pose(cmd.T_world_target)))
+        self.publish("target_velocity", _twist(cmd.velocity_world, now_ns, "world"))
+        self.publish("gripper", msgs.make("std_msgs/msg/Bool", data=cmd.gripper_closed))
+        if cmd.phase_changed:
+            self.publish("phase", msgs.status(cmd.phase.value, cmd.message, now_ns, "world"))
+            self.log.info("phase %s %s", cmd.phase.value, cmd.message)
+            self.set_status(cmd.phase.value, cmd.message)
+
+    def _start(self, T_ee, now_ns):
+        stamp, frame, T = self.pending
+        self.pending = None
+        if frame == self.params.camera_frame:
+            if self.T_world_camera is None:
+                self.set_status("no_tf", f"no world -> {frame} transform yet")
+                self.pending = (stamp, frame, T)
+                return
+            T = grasp_in_world(T, self.T_world_camera)
+        elif frame not in ("world", ""):
+            self.set_status("bad_frame", f"grasps in {frame!r}")
+            return
+        self.last_grasp_stamp = stamp
+        self.executive = ExecutiveCore(plan_grasp(T, self.scene, self.params.destination, T_world_ee=T_ee))
