@@ -20,7 +20,9 @@ the matching eigenvalue (``p_max (1 - smooth_step(lambda / lambda_0))``: exactly
 ``lambda_0``, so well-conditioned levels are solved exactly), and 0 for the eigenvalues beyond
 ``rank <= m`` that do not exist (eq. 4, "or zero if the singular value does not exist").
 The ``eta`` term (iCAT) keeps a lower level from using directions a higher, partly active level is
-releasing. A level whose activation is all zero contributes nothing and is skipped (exactly).
+releasing. For one level with ``W = I`` (a fully active, well-conditioned task: ``X X^# = I``) this
+is exactly eq. (4), ``rho_1 = X^{#,A,I} xdot`` with the lower levels in its null space; ``W`` only
+differs from ``I`` where activation or regularisation make the level partial. A level whose activation is all zero contributes nothing and is skipped (exactly).
 Choices where the papers leave details out: iCAT's per-level saturation is replaced by one uniform
 scaling of the final ``qdot`` into the joint velocity limits (keeps its direction, so every level's
 share is scaled alike), followed by a clip to the position-limit velocity bounds

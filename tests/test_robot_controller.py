@@ -233,3 +233,33 @@ def test_no_jump_when_joint_limit_task_activates(baxter, form):
     steps = np.abs(np.diff(qdots))
     assert steps.max() < 0.03, f"largest per-tick velocity change {steps.max():.4f} rad/s"
     assert q[joint] > arm.q_min_rad[joint]
+
+
+def test_single_level_is_eq4_pseudo_inverse(baxter):
+    """One fully active, well-conditioned level: eq. (4) is the plain pseudo-inverse."""
+    arm = baxter
+    q = arm.q_home_rad + 0.1
+    T = arm.ee_pose(q)
+    T[:3, 3] += [0.02, 0.0, -0.01]
+    ee = EndEffectorPoseTask(arm)
+    ee.set_target(T)
+    c = TaskPriorityController(arm, ControllerParams(), [ee])
+    arm.forward(q)
+    ee.update(arm, q)
+    np.testing.assert_allclose(c.solve_pinv(), np.linalg.pinv(ee.jacobian) @ ee.reference, atol=1e-12)
+
+
+@pytest.mark.parametrize("solver", ["daqp", "quadprog"])
+def test_qp_form_with_other_backends(baxter, solver):
+    qpsolvers = pytest.importorskip("qpsolvers")
+    if solver not in qpsolvers.available_solvers:
+        pytest.skip(f"{solver} not installed")
+    rng = np.random.default_rng(2)
+    c = TaskPriorityController(baxter, ControllerParams(form="qp", qp_solver=solver, dt_s=0.01))
+    run_to(baxter, c, reachable_target(baxter, rng), 400)
+    assert c.ee.position_error_m < 1e-3
+
+
+def test_unknown_form(baxter):
+    with pytest.raises(ValueError):
+        TaskPriorityController(baxter, ControllerParams(form="magic"))

@@ -1,29 +1,18 @@
 """The robot shells over real Zenoh between real processes: driver, controller, grasp executive."""
 
+from pathlib import Path
+
 import numpy as np
 import pytest
+
+import robot
 
 from pipeline import bus, msgs
 from pipeline.testing import RunningGraph, wait_for
 from robot.grasp import SCENES
 from robot.model import load_arm
 
-GRAPH = """\
-name: robot
-nodes:
-  - id: driver
-    operator: robot.nodes:Driver
-    params: {arm: baxter_left, rate_hz: 100}
-    inputs: {command: controller/command, gripper: executive/gripper}
-  - id: controller
-    operator: robot.nodes:Controller
-    params: {arm: baxter_left, dt_s: 0.01}
-    inputs: {joint_states: driver/joint_states, target: executive/target, target_velocity: executive/target_velocity}
-  - id: executive
-    operator: robot.nodes:GraspExecutive
-    params: {arm: baxter_left, destination: drum}
-    inputs: {grasps: /laundry/test/grasps, tf: /laundry/tf, joint_states: driver/joint_states}
-"""
+GRAPH = Path(robot.__file__).parent / "graph.yaml"  # the shipped robot graph
 
 
 def put(session, key, msg, typename):
@@ -51,7 +40,7 @@ def test_grasp_cycle_over_zenoh(tmp_path):
                 stamp = msgs.now_ns()
                 put(s, "laundry/tf", msgs.tf_message([("world", "camera", T_world_camera, stamp)]),
                     "tf2_msgs/msg/TFMessage")
-                put(s, "laundry/test/grasps", msgs.pose_array([T_camera_grasp], 1, "camera"),
+                put(s, "laundry/grasps/grasps", msgs.pose_array([T_camera_grasp], 1, "camera"),
                     "geometry_msgs/msg/PoseArray")
                 seen.extend(m.code for _, m, _ in phases.drain())
                 return name in seen
@@ -98,3 +87,10 @@ nodes:
             assert np.all(np.asarray(last.velocity) == 0.0)
             assert np.linalg.norm(np.asarray(last.position) - q0) > 0.0
         assert run.stop() == 0
+
+
+def test_shipped_robot_graph_validates():
+    from pipeline import graph
+
+    g = graph.load(GRAPH)
+    assert {n.id for n in g.nodes} == {"driver", "controller", "executive"}

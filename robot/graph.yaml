@@ -1,0 +1,18 @@
+# The robot side of the graph (for the lead to merge into pipeline.yaml): simulated driver,
+# task-priority controller and grasp executive. The executive takes grasps from the grasp-selection
+# node (here an absolute key until that node exists) and T_world_camera from /laundry/tf.
+name: robot
+namespace: laundry
+nodes:
+  - id: driver
+    operator: robot.nodes:Driver
+    params: {arm: baxter_left, rate_hz: 100}
+    inputs: {command: controller/command, gripper: executive/gripper}
+  - id: controller
+    operator: robot.nodes:Controller
+    params: {arm: baxter_left, dt_s: 0.01, form: pinv}
+    inputs: {joint_states: driver/joint_states, target: executive/target, target_velocity: executive/target_velocity}
+  - id: executive
+    operator: robot.nodes:GraspExecutive
+    params: {arm: baxter_left, destination: drum}
+    inputs: {grasps: /laundry/grasps/grasps, tf: /laundry/tf, joint_states: driver/joint_states}
