@@ -22,7 +22,8 @@ the matching eigenvalue (``p_max (1 - smooth_step(lambda / lambda_0))``: exactly
 The ``eta`` term (iCAT) keeps a lower level from using directions a higher, partly active level is
 releasing. For one level with ``W = I`` (a fully active, well-conditioned task: ``X X^# = I``) this
 is exactly eq. (4), ``rho_1 = X^{#,A,I} xdot`` with the lower levels in its null space; ``W`` only
-differs from ``I`` where activation or regularisation make the level partial. A level whose activation is all zero contributes nothing and is skipped (exactly).
+differs from ``I`` where activation or regularisation make the level partial. A level whose activation is all zero contributes nothing and is skipped (exactly), and so are
+all levels once ``Q`` is zero (no freedom left).
 Choices where the papers leave details out: iCAT's per-level saturation is replaced by one uniform
 scaling of the final ``qdot`` into the joint velocity limits (keeps its direction, so every level's
 share is scaled alike), followed by a clip to the position-limit velocity bounds
@@ -185,6 +186,8 @@ class TaskPriorityController:
             a = t.activation
             if not a.any():
                 continue  # A = 0: X^# = 0, neither rho nor Q change
+            if not first and np.abs(Q).max() < 1e-12:
+                break  # no freedom left: X = J Q = 0 for every lower level
             J = t.jacobian
             X = J if first else J @ Q
             d, V = self._regularised_gram(X, a)[1:]
