@@ -101,7 +101,7 @@ def robots_dir() -> Path:
         if spec is None or spec.origin is None:
             continue
         site = Path(spec.origin).resolve().parent
-        for up in (site, *site.parents[:4]):
+        for up in (site, *site.parents[:6]):
             candidates.append(up / "cmeel.prefix" / "share" / "example-robot-data" / "robots")
     for cand in candidates:
         if cand.is_dir():

@@ -157,7 +157,9 @@ class GraspExecutive(Operator):
     """Grasp execution (``robot.grasp``, paper 001 Fig. 5 / 8): takes the best grasp of the newest
     PoseArray, maps it to world through ``T_world_camera`` (from tf) when it is in ``camera``, and
     drives the controller's target and the gripper through pre-grasp, approach, close, lift,
-    transfer, release, retreat; reports every phase. Then waits for a newer grasp."""
+    transfer, release, retreat; reports every phase. Then waits for a grasp whose stamp (camera
+    acquisition time) is later than the end of that execution: grasps seen while the arm was in
+    the way, or of the cloth before it was moved, are dropped."""
 
     inputs = {"grasps": Input("geometry_msgs/msg/PoseArray", queue=1, policy="latest", doc="ranked best first"),
               "tf": Input("tf2_msgs/msg/TFMessage", queue=4, policy="latest", doc="world -> camera"),
@@ -176,6 +178,7 @@ class GraspExecutive(Operator):
         self.T_world_camera = None
         self.pending = None  # (stamp, T_world_grasp or (frame, T))
         self.last_grasp_stamp = None
+        self.accept_after_ns = 0
         self.executive = None
         self.set_status(Phase.IDLE.value, "waiting for grasps")
 
@@ -187,7 +190,7 @@ class GraspExecutive(Operator):
             return
         if name == "grasps":
             stamp = msgs.stamp_ns(msg.header)
-            if msg.poses and (self.last_grasp_stamp is None or stamp != self.last_grasp_stamp):
+            if msg.poses and stamp >= self.accept_after_ns and stamp != self.last_grasp_stamp:
                 self.pending = (stamp, msg.header.frame_id, msgs.pose_matrices(msg)[0])
             return
         q = _ordered(msg, self.arm.joint_names)
@@ -208,6 +211,9 @@ class GraspExecutive(Operator):
             self.publish("phase", msgs.status(cmd.phase.value, cmd.message, now_ns, "world"))
             self.log.info("phase %s %s", cmd.phase.value, cmd.message)
             self.set_status(cmd.phase.value, cmd.message)
+        if self.executive.finished:
+            self.accept_after_ns = now_ns
+            self.pending = None
 
     def _start(self, T_ee, now_ns):
         stamp, frame, T = self.pending
