@@ -15,6 +15,7 @@ Run: ``python -m robot.bench`` (prints a table; ``run()`` returns the figures).
 
 from __future__ import annotations
 
+import os
 import time
 import warnings
 
@@ -114,11 +115,13 @@ def run(arm_name: str = "baxter_left", ticks: int = 2000, dt: float = 0.002, ver
     if pink_all:
         fastest = min(pink_all, key=lambda s: pink_all[s]["p50_ms"])
         results["pink_fastest"] = dict(pink_all[fastest], solver=fastest)
+    results["load_avg_1min"] = os.getloadavg()[0]
     if verbose:
-        print(f"controller tick, {arm_name}, 7 DoF, five tasks, dt {dt * 1e3:.0f} ms")
+        print(f"controller tick, {arm_name}, 7 DoF, five tasks, dt {dt * 1e3:.0f} ms, "
+              f"load average {results['load_avg_1min']:.1f} on {os.cpu_count()} cores")
         print(f"{'controller':<22}{'p50 ms':>9}{'p99 ms':>9}{'ticks':>7}{'track mm':>10}")
         for name, r in results.items():
-            if name == "pink_fastest":
+            if not isinstance(r, dict) or name == "pink_fastest":
                 continue
             print(f"{name:<22}{r['p50_ms']:>9.3f}{r['p99_ms']:>9.3f}{r['ticks']:>7d}{r['tracking_error_p50_mm']:>10.2f}")
         if pink_all:
