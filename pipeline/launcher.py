@@ -135,10 +135,16 @@ class Launcher:
             self.procs[rn.id] = NodeProc(rn, node_spec(g, rn, zsec), logs / f"{rn.id}.log")
         self.extras = list(extras)
         self.extra_failed: list[str] = []
-        consumed = {p.key for rn in g.resolved.values() for p, _ in rn.inputs.values()}
+        consumers: dict[str, list[str]] = {}
+        for rn in g.resolved.values():
+            if rn.id in skip_nodes:
+                continue
+            for p, _ in rn.inputs.values():
+                consumers.setdefault(p.key, []).append(rn.id)
         for np_ in self.procs.values():
             for o in np_.spec["outputs"].values():
-                o["wait_match"] = bool(o["reliable"] and (o["key"] in consumed or self.extras))
+                o["consumers"] = sorted(set(consumers.get(o["key"], [])) - {np_.rn.id})
+                o["wait_match"] = bool(o["reliable"] and (o["consumers"] or self.extras))
 
     # --- process management ------------------------------------------------------------------
     def _start(self, np_: NodeProc) -> None:

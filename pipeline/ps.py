@@ -52,12 +52,12 @@ def collect(endpoint: str, namespace: str, wait_s: float):
 def ps(run: str | None, connect: str | None, wait_s: float) -> int:
     endpoint, namespace = _endpoint(run, connect)
     live, health = collect(endpoint, namespace, wait_s)
-    if not live:
+    if not live and not health:
         print(f"no live nodes at {endpoint} (namespace {namespace!r})")
         return 1
     print(f"{'NODE':<14} {'HOST':<10} {'PID':>7} {'RST':>3} {'STATUS':<12} {'KEY':<34} {'DIR':<3} {'COUNT':>8} {'RATE/s':>8} "
           f"{'LAT ms':>8} {'DROP':>6} {'MISS':>6} {'BAD':>5}")
-    for node in sorted(live):
+    for node in sorted(live | set(health)):
         h = health.get(node)
         if h is None:
             print(f"{node:<14} {'?':<10} {'?':>7} {'?':>3} {'(no health yet)':<12}")
@@ -65,7 +65,8 @@ def ps(run: str | None, connect: str | None, wait_s: float) -> int:
         first = True
         rows = h.keys or [None]
         for k in rows:
-            head = f"{node:<14} {h.host or '-':<10} {h.pid:>7} {h.restarts:>3} {h.status:<12}" if first else " " * 50
+            status = h.status if node in live else "starting"
+            head = f"{node:<14} {h.host or '-':<10} {h.pid:>7} {h.restarts:>3} {status:<12}" if first else " " * 50
             first = False
             if k is None:
                 print(head)

@@ -240,7 +240,6 @@ class Runtime:
                                            encoding=bus.encoding("rcl_interfaces/msg/Log"),
                                            congestion_control=zenoh.CongestionControl.DROP)
         logging.getLogger().addHandler(_PublishLogHandler(self))
-        token = s.liveliness().declare_token(bus.live_key(self.namespace, self.node_id))
         ledger_dir = os.environ.get("LAUNDRY_LEDGER_DIR")
         for name, o in self.spec["outputs"].items():
             cc = zenoh.CongestionControl.BLOCK if o.get("reliable", True) else zenoh.CongestionControl.DROP
@@ -253,7 +252,7 @@ class Runtime:
                 self.ledger[name] = os.open(path, os.O_CREAT | os.O_WRONLY | os.O_TRUNC, 0o644)
                 os.pwrite(self.ledger[name], LEDGER_HEAD.pack(time.time_ns()) + LEDGER.pack(0), 0)
         threading.Thread(target=self._health_loop, name="health", daemon=True).start()
-        self._wait_for_subscribers()
+        self._wait_for_consumers()
 
         try:
             op_cls = load_operator(self.spec["operator"])
@@ -270,6 +269,8 @@ class Runtime:
             q = _InputQueue(name, i["key"], i["type"], i["queue"], i["policy"])
             self.queues[name] = q
             subs.append(s.declare_subscriber(i["key"], (lambda sample, q=q: self._on_sample(q, sample))))
+        # Live = set up and subscribed: producers wait for this token before their first message.
+        token = s.liveliness().declare_token(bus.live_key(self.namespace, self.node_id))
         self.log.info("running (pid %d, inputs: %s, outputs: %s)", os.getpid(),
                       ", ".join(f"{n}<-{i['key']}" for n, i in self.spec["inputs"].items()) or "none",
                       ", ".join(o["key"] for o in self.spec["outputs"].values()) or "none")
@@ -283,18 +284,35 @@ class Runtime:
         token.undeclare()
         return code
 
-    def _wait_for_subscribers(self) -> None:
-        """Before the operator starts, give each output that has a consumer in the graph (or a
-        recorder) up to ``wait_subscribers_s`` to see it: a message put before Zenoh knows of any
-        subscriber has no route and is gone."""
-        wait = [(n, self.publishers[n]) for n, o in self.spec["outputs"].items() if o.get("wait_match")]
-        t_end = time.monotonic() + float(self.spec.get("wait_subscribers_s", 3.0))
-        while wait and time.monotonic() < t_end and not _SIGNALLED.is_set():
-            wait = [(n, p) for n, p in wait if not p.matching_status]
-            time.sleep(0.01)
-        for n, _ in wait:
-            self.log.warning("output %r: no subscriber seen after %.1f s; starting anyway", n,
-                             float(self.spec.get("wait_subscribers_s", 3.0)))
+    def _wait_for_consumers(self) -> None:
+        """Before the operator starts, wait (up to ``wait_consumers_s``) until every graph node that
+        consumes one of our reliable outputs is live (set up and subscribed, see ``_run``) and Zenoh
+        matches each such output with a subscriber, so that the first messages are not put where no
+        route exists yet. Outputs recorded by a recorder wait for a match too."""
+        outs = {n: o for n, o in self.spec["outputs"].items() if o.get("wait_match")}
+        consumers = {c for o in outs.values() for c in o.get("consumers", [])}
+        if not outs:
+            return
+        timeout = float(self.spec.get("wait_consumers_s", 10.0))
+        t_end = time.monotonic() + timeout
+        live: set[str] = set()
+        sub = self.session.liveliness().declare_subscriber(
+            f"{self.namespace}/{bus.FRAMEWORK_CHUNKS[2]}/*",
+            lambda smp: live.add(str(smp.key_expr).rsplit("/", 1)[-1])
+            if smp.kind == zenoh.SampleKind.PUT else live.discard(str(smp.key_expr).rsplit("/", 1)[-1]),
+            history=True)
+        try:
+            while time.monotonic() < t_end and not _SIGNALLED.is_set():
+                pending = [n for n, o in outs.items() if not self.publishers[n].matching_status
+                           or not set(o.get("consumers", [])) <= live]
+                if not pending:
+                    return
+                time.sleep(0.01)
+            missing = sorted(consumers - live)
+            self.log.warning("starting after %.0f s without %s", timeout,
+                             f"consumers {', '.join(missing)}" if missing else "a subscriber on every output")
+        finally:
+            sub.undeclare()
 
     def _next_work(self):
         """Under the lock: a ready input item or due timer, or None after waiting a little."""

@@ -91,9 +91,9 @@ def test_stamp_reader_finds_header_and_stamp_fields():
 
 
 def test_select_topics():
-    ok = select_topics(["laundry/cam/.*", "laundry/@health/.*"], [".*/@health/scale"])
-    assert ok("laundry/cam/depth") and ok("laundry/@health/cam")
-    assert not ok("laundry/@health/scale") and not ok("laundry/src/value")
+    ok = select_topics(["laundry/cam/.*", "laundry/_health/.*"], [".*/_health/scale"])
+    assert ok("laundry/cam/depth") and ok("laundry/_health/cam")
+    assert not ok("laundry/_health/scale") and not ok("laundry/src/value")
     assert select_topics([], [])("anything")
 
 

@@ -75,7 +75,7 @@ def test_recording_is_complete_and_readable_by_rosbags_rerun_and_mcap(recorded, 
     rec, run = recorded
     assert "0 missed" in run.output, run.output
     data = by_topic(rec)
-    for key in ("laundry/src/value", "laundry/scale/y", "laundry/img/image", "laundry/@health/src", "laundry/@log/src"):
+    for key in ("laundry/src/value", "laundry/scale/y", "laundry/img/image", "laundry/_health/src", "laundry/_log/src"):
         assert key in data, sorted(data)
     # Nothing lost: every publisher's sequence numbers 1..N, all there.
     for key in ("laundry/src/value", "laundry/scale/y", "laundry/img/image"):
@@ -251,6 +251,8 @@ def test_full_disk_stops_the_recorder_cleanly_and_the_graph_keeps_running(tmp_pa
 
 def test_standalone_record_attaches_to_a_running_graph_with_include(tmp_path):
     with RunningGraph(tmp_path, graph()) as run:
+        with run.tap("laundry/src/value") as tap:   # attach to a graph that is already flowing
+            tap.next(timeout=30)
         out = tmp_path / "att.mcap"
         p = subprocess.Popen(PY + ["record", "--run", str(run.run_dir), "-o", str(out), "--include", ".*/src/value"],
                              stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)

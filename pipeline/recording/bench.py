@@ -27,7 +27,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .. import msgs
+from .. import bus, msgs
 from ..node import Operator, Output, Param
 from .writer import COMPRESSIONS, RecordingWriter, WriterParams
 
@@ -161,7 +161,7 @@ def _live(work: Path, name: str, graph_text: str, seconds: float, compression: s
     info = read_info(rec)
     res = {}
     for key, c in info.channels.items():
-        if "@" in key:
+        if key.split("/")[1:2] and key.split("/")[1] in bus.FRAMEWORK_CHUNKS:
             continue
         res[key] = {"received": c.count, "missed": c.missed, "rate_hz": c.rate_hz}
     res["exit_status"] = proc.returncode

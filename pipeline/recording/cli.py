@@ -8,6 +8,7 @@ import threading
 import time
 from pathlib import Path
 
+from .. import bus
 from .writer import COMPRESSIONS, DEFAULT_COMPRESSION
 
 EXIT_BAD_FILE = 2
@@ -127,7 +128,7 @@ def plan_graph_replay(g, recorded: set[str], p) -> tuple[set[str], list[str], li
 
     A node is replaced when the recording holds every one of its outputs (after remapping); the
     replayed keys are the recorded ones that no live node produces, minus the framework's own
-    ``<ns>/@...`` keys.
+    keys (``<ns>/_health/...``, ``<ns>/_log/...``).
     """
     from .replay import remap_key
 
@@ -138,7 +139,7 @@ def plan_graph_replay(g, recorded: set[str], p) -> tuple[set[str], list[str], li
         if keys and all(k in held for k in keys):
             skip.add(rn.id)
     live_out = {port.key for rn in g.resolved.values() if rn.id not in skip for port, _ in rn.outputs.values()}
-    own = f"{g.namespace}/@"
+    own = tuple(f"{g.namespace}/{c}/" for c in bus.FRAMEWORK_CHUNKS)
     replayed = sorted(k for k in recorded if remap_key(k, p.remap) not in live_out and not k.startswith(own))
     regenerated = sorted(k for k in live_out if k in held)
     return skip, replayed, regenerated

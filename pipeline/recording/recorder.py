@@ -4,7 +4,7 @@ Run by ``laundry run --record`` as a launcher extra (``python -m pipeline.record
 standalone by ``laundry record`` to attach to a running graph.
 
 - Subscribes to ``<ns>/**`` and, since Zenoh wildcards do not match ``@`` chunks, to
-  ``<ns>/@health/**`` and ``<ns>/@log/**``. The type of a key comes from the sample encoding
+  the framework's ``<ns>/_health/*`` and ``<ns>/_log/*``. The type of a key comes from the sample encoding
   (``bus.typename_of``); samples without a known type are counted and skipped (they could not be
   given a schema).
 - The Zenoh callback only copies the payload and queues it; a writer thread does the MCAP work. The
@@ -149,8 +149,8 @@ class Recorder:
         cfg = bus.config(connect=[self.cfg.endpoint] if self.cfg.endpoint else [], listen=["tcp/127.0.0.1:0"])
         self.session = zenoh.open(cfg)
         ns = self.cfg.namespace
-        for expr in (f"{ns}/**", f"{ns}/@health/**", f"{ns}/@log/**"):
-            self.subs.append(self.session.declare_subscriber(expr, self._on_sample))
+        # "<ns>/**" covers the framework's _health and _log keys too.
+        self.subs.append(self.session.declare_subscriber(f"{ns}/**", self._on_sample))
         if self.cfg.ready_file is not None:
             Path(self.cfg.ready_file).write_text(str(os.getpid()))
 

@@ -180,8 +180,8 @@ class NodeWatch:
     def __init__(self, session, namespace: str, nodes: list[str]):
         self.waiting = set(nodes)
         self.lock = threading.Lock()
-        self.subs = [session.declare_subscriber(f"{namespace}/@log/*", self._on_log),
-                     session.declare_subscriber(f"{namespace}/@health/*", self._on_health)]
+        self.subs = [session.declare_subscriber(f"{namespace}/_log/*", self._on_log),
+                     session.declare_subscriber(f"{namespace}/_health/*", self._on_health)]
 
     def _ready(self, node: str) -> None:
         with self.lock:
