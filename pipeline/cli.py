@@ -108,6 +108,17 @@ def cmd_certs(args) -> int:
     return 0
 
 
+def cmd_chaos(args) -> int:
+    from .chaos import format_report, run_chaos, to_json
+
+    _load_graph(args.graph)
+    report = run_chaos(args.graph, args.duration, seed=args.seed, mean_interval_s=args.every,
+                       cut_s=args.cut, run_dir=Path(args.run_dir) if args.run_dir else None)
+    print(format_report(report))
+    print(to_json(report))
+    return 0 if report.ok else 1
+
+
 def cmd_ps(args) -> int:
     from .ps import ps
 
@@ -158,6 +169,17 @@ def build_parser() -> argparse.ArgumentParser:
     c.add_argument("graph", help="graph YAML with a 'hosts' section")
     c.add_argument("-o", "--out", required=True, help="directory for ca.pem and <host>.pem/.key")
     c.set_defaults(func=cmd_certs)
+
+    ch = sub.add_parser("chaos", help="kill nodes and cut them off the bus at random under load, then audit "
+                        "published against recorded messages")
+    ch.add_argument("graph", nargs="?", default=DEFAULT_GRAPH, help="graph YAML (default: pipeline.yaml)")
+    ch.add_argument("--duration", type=float, default=60.0, metavar="S", help="seconds of chaos (default 60)")
+    ch.add_argument("--seed", type=int, default=0, help="seed of the fault schedule (default 0)")
+    ch.add_argument("--every", type=float, default=4.0, metavar="S", help="mean seconds between faults (default 4)")
+    ch.add_argument("--cut", type=float, default=12.0, metavar="S",
+                    help="seconds a node stays cut off (default 12, beyond Zenoh's 10 s lease)")
+    ch.add_argument("--run-dir", default=None, help="run directory (default runs/<graph>-chaos-<UTC time>)")
+    ch.set_defaults(func=cmd_chaos)
 
     ps = sub.add_parser("ps", help="list the live nodes of a running graph with per-key rates, latency, drops")
     ps.add_argument("--run", default=None, help="run directory (default: runs/latest)")
