@@ -1,0 +1,176 @@
+"""Crumpling by a physical process, settle detection and rejection of bad states.
+
+Process (as the robot of paper 001 re-randomises a cloth: "lift the item 1 meter and release it"):
+for each of ``cycles`` cycles, pinch a random point of the cloth (first cycle: the flat cloth held in
+the air with a random yaw), lift so the cloth hangs free, rotate the gripper about the vertical by a
+random angle (the hanging cloth twists) while carrying it over a random drop point, lower it until
+its lowest point is a random gap above the support, release, let it fall and settle.
+
+Washer: the gripper pinches the cloth near one end, holds it hanging in front of the open door and
+carries it in through the opening to a random depth, then releases; the trailing part drapes over the
+door's lower rim (the paper's "cloth partially hanging out" state).
+
+Settled: over a 0.5 s window the 99th percentile of vertex displacements is below 8 mm and their mean
+below 2 mm, within ``max_settle_s`` (choice; measured: a crumpled 20x32 towel in a bin keeps creeping
+at a mean 2-3 mm/s for seconds as contacts and plastic hinges relax, so "no motion at all" never
+comes). Rejections, counted by
+reason: ``unstable`` (NaN / bad accelerations), ``not_settled``, ``over_wall`` (bin: a vertex outside
+the inner footprint or above the rim), ``off_table`` (table: a vertex below the top or beyond an edge),
+``not_hanging_out`` (washer: cloth entirely inside or entirely outside the drum).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .cloth import ClothSpec
+from .geometry import rot_z, transform
+from .physics import ClothSim, SimParams
+from .scenes import Scene
+
+REJECT_REASONS = ("unstable", "not_settled", "over_wall", "off_table", "not_hanging_out")
+
+
+@dataclass
+class CrumpleParams:
+    cycles: int = 1
+    hang_s: float = 0.8
+    carry_s: float = 0.8
+    drop_gap_m: tuple[float, float] = (0.02, 0.25)
+    pinch_radius_factor: float = 1.1   # pinch vertices within this many grid spacings of the point
+    settle_window_s: float = 0.5
+    settle_max_disp_m: float = 0.008
+    settle_mean_disp_m: float = 0.002
+    max_settle_s: float = 6.0
+    between_cycles_settle_s: float = 1.5
+
+
+@dataclass
+class CrumpleResult:
+    settled: bool
+    reason: str              # "ok" or one of REJECT_REASONS
+    vertices: np.ndarray     # (V, 3) world, final state
+    plastic: np.ndarray      # mjData.plastic at the end (bending plastic state: the creases)
+    sim_time_s: float
+    wall_time_s: float
+    final_max_speed_m_s: float
+
+
+def _near(verts: np.ndarray, center: np.ndarray, radius: float) -> np.ndarray:
+    d = np.linalg.norm(verts - center, axis=1)
+    ids = np.nonzero(d <= radius)[0]
+    return ids[np.argsort(d[ids])]
+
+
+def _hang_height(spec: ClothSpec) -> float:
+    return float(np.hypot(spec.size_x_m, spec.size_y_m)) + 0.05
+
+
+def _pinch_random(sim: ClothSim, rng: np.random.Generator, params: CrumpleParams, g: int = 0) -> int:
+    verts = sim.vertices()
+    v = int(rng.integers(len(verts)))
+    sim.set_gripper(g, verts[v], np.eye(3))
+    return sim.pinch(g, _near(verts, verts[v], params.pinch_radius_factor * max(sim.spec.spacing_m)))
+
+
+def crumple_into(sim: ClothSim, rng: np.random.Generator, params: CrumpleParams) -> None:
+    """Drive the pinch-lift-rotate-drop cycles for a bin or table scene."""
+    sc, spec = sim.scene, sim.spec
+    hang = _hang_height(spec)
+    top = sc.drop_center_world[2]
+    sim.place_flat(sc.drop_center_world + [0, 0, hang + 0.1], rng.uniform(-np.pi, np.pi))
+    for cycle in range(params.cycles):
+        _pinch_random(sim, rng, params)
+        p, _ = sim.gripper_pose(0)
+        sim.move_grippers({0: (np.array([p[0], p[1], top + hang + 0.1]), None)}, 0.4)
+        sim.step(params.hang_s)
+        off = np.r_[rng.uniform(-1, 1, 2) * sc.drop_half_extent_m, 0.0]
+        yaw = rng.uniform(-np.pi, np.pi)
+        c = sc.drop_center_world
+        target = np.array([c[0] + off[0], c[1] + off[1], top + hang + 0.1])
+        sim.move_grippers({0: (target, rot_z(yaw))}, params.carry_s)
+        # lower until the lowest point is the drop gap above the support
+        gap = rng.uniform(*params.drop_gap_m)
+        lowest = sim.vertices()[:, 2].min()
+        down = max(0.0, lowest - (sc.support_z_m + gap))
+        p, _ = sim.gripper_pose(0)
+        sim.move_grippers({0: (p - [0, 0, down], None)}, max(0.2, down / 0.5))
+        sim.release(0)
+        if cycle < params.cycles - 1:
+            sim.step(params.between_cycles_settle_s)
+
+
+def hang_into_washer(sim: ClothSim, rng: np.random.Generator, params: CrumpleParams) -> None:
+    sc, spec = sim.scene, sim.spec
+    w = sc.params["washer"]
+    T = sc.T_world_object
+    zc, r = w["door_center_height_m"], w["door_radius_m"]
+    # flat cloth, long side along the washer's x axis, in front of the door; pinch near the inner end
+    long_x = spec.size_y_m >= spec.size_x_m
+    yaw_local = np.pi / 2 if long_x else 0.0
+    R = T[:3, :3] @ rot_z(yaw_local + rng.uniform(-0.2, 0.2))
+    hang = _hang_height(spec)
+    front = transform(T, np.array([[0.35, 0.0, zc + 0.05]]))[0]
+    local = sim.body0 - sim.body0.mean(axis=0)
+    sim.set_vertices(local @ R.T + front + [0, 0, 0.0])
+    verts = sim.vertices()
+    xw = (verts - T[:3, 3]) @ T[:3, 0]  # washer-frame x of every vertex
+    inner = np.nonzero(xw <= np.quantile(xw, rng.uniform(0.05, 0.25)))[0]
+    v = int(rng.choice(inner))
+    sim.set_gripper(0, verts[v], np.eye(3))
+    sim.pinch(0, _near(verts, verts[v], params.pinch_radius_factor * max(spec.spacing_m)))
+    sim.step(params.hang_s)
+    # into the drum through the opening, at door-centre height, to a random depth
+    depth = rng.uniform(0.10, 0.30)
+    y = rng.uniform(-0.4, 0.4) * r
+    inside = transform(T, np.array([[-depth, y, zc + rng.uniform(-0.3, 0.3) * r]]))[0]
+    sim.move_grippers({0: (inside, None)}, params.carry_s * 2)
+    sim.release(0)
+    del hang
+
+
+def reject_reason(sim: ClothSim) -> str:
+    """Why the final state is unusable, or "ok" (see module docstring)."""
+    sc = sim.scene
+    v = sim.vertices()
+    T = sc.T_world_object
+    local = (v - T[:3, 3]) @ T[:3, :3]
+    if sc.kind == "bin":
+        hx, hy, hz = np.array(sc.params["inner_size_m"]) / 2
+        if np.any(np.abs(local[:, 0]) > hx) or np.any(np.abs(local[:, 1]) > hy) or np.any(local[:, 2] > 2 * hz):
+            return "over_wall"
+    elif sc.kind == "table":
+        hx, hy = np.array(sc.params["top_size_m"]) / 2
+        if np.any(local[:, 2] < -0.01) or np.any(np.abs(local[:, 0]) > hx) or np.any(np.abs(local[:, 1]) > hy):
+            return "off_table"
+    elif sc.kind == "washer":
+        t = sc.params["washer"]["panel_thickness_m"]
+        if not (np.any(local[:, 0] < -t) and np.any(local[:, 0] > 0.02)):
+            return "not_hanging_out"
+    return "ok"
+
+
+def crumple(scene: Scene, spec: ClothSpec, seed: int, params: CrumpleParams = CrumpleParams(),
+            sim_params: SimParams = SimParams()) -> tuple[ClothSim, CrumpleResult]:
+    """Build the world, run the process for ``scene.kind`` from ``seed``, settle and judge it."""
+    rng = np.random.default_rng([seed, 2])
+    sim = ClothSim(scene, spec, sim_params)
+    if scene.kind == "washer":
+        hang_into_washer(sim, rng, params)
+    else:
+        crumple_into(sim, rng, params)
+    settled = sim.settle(params.settle_window_s, params.settle_max_disp_m, params.settle_mean_disp_m,
+                         params.max_settle_s)
+    if not sim.ok():
+        reason = "unstable"
+    elif not settled:
+        reason = "not_settled"
+    else:
+        reason = reject_reason(sim)
+    speeds = sim.vertex_speeds()
+    res = CrumpleResult(settled=settled, reason=reason, vertices=sim.vertices(), plastic=sim.plastic_state(),
+                        sim_time_s=sim.sim_time_s, wall_time_s=sim.wall_time_s,
+                        final_max_speed_m_s=float(np.nan_to_num(speeds.max(), nan=np.inf)))
+    return sim, res

@@ -1,0 +1,228 @@
+"""Scene generation: simulate, render, add noise, compute ground truth, store as npz + JSON.
+
+File format (version ``laundry-sim-scene/1``, documented in sim/README.md): ``scene_XXXXX.npz`` with
+``depth_m``, ``depth_clean_m``, ``K``, ``T_world_camera``, ``cloth_mask``, ``hem_mask``, ``corner_px``,
+``corner_visible``, ``corner_ids``, ``uv``, ``ridge_map``, ``mesh_vertices``, ``mesh_faces``, ``mesh_uv``,
+``plastic``, and for bin scenes ``bin_T_world`` + ``bin_size_m``; ``scene_XXXXX.json`` beside it.
+"""
+
+from __future__ import annotations
+
+import json
+import multiprocessing as mp
+import sys
+import time
+from collections import Counter
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from . import noise as noise_mod
+from .camera import DEFAULT_PROFILE, PROFILES, CameraProfile, sample_camera_pose
+from .cloth import ClothSpec, cloth_spec, material_uv
+from .crumple import CrumpleParams, CrumpleResult, crumple
+from .geometry import merge_convex_parts
+from .groundtruth import GroundTruthParams, ground_truth
+from .render import Renderer, pixel_rays_camera
+from .scenes import Scene, make_scene
+
+FORMAT = "laundry-sim-scene/1"
+
+
+@dataclass
+class Frame:
+    """One rendered frame: noisy + clean depth and ground truth (arrays as stored in the npz)."""
+
+    arrays: dict
+    render_ms: float
+    noise_ms: float
+
+
+@dataclass
+class SceneSample:
+    scene: Scene
+    spec: ClothSpec | None
+    profile: CameraProfile
+    seed: int
+    arrays: dict
+    meta: dict
+
+
+def render_frame(scene: Scene, spec: ClothSpec | None, vertices: np.ndarray | None, faces: np.ndarray | None,
+                 profile: CameraProfile, T_world_camera: np.ndarray, rng: np.random.Generator,
+                 gt_params: GroundTruthParams = GroundTruthParams(), renderer: Renderer | None = None) -> Frame:
+    """Render ``scene`` (+ cloth mesh) from ``T_world_camera``, apply ``profile``'s noise, compute GT."""
+    if renderer is None:
+        sv, sf = merge_convex_parts(scene.parts)
+        renderer = Renderer(sv, sf, vertices, faces)
+    K = profile.K
+    t0 = time.perf_counter()
+    r = renderer.render(K, T_world_camera, profile.width, profile.height)
+    t1 = time.perf_counter()
+    rays_cam = pixel_rays_camera(K, profile.width, profile.height)
+    ray_norm = np.linalg.norm(rays_cam, axis=-1)
+    d_world = rays_cam @ T_world_camera[:3, :3].T
+    cosang = np.abs(np.einsum("hwc,hwc->hw", r.normal_world, d_world)) / ray_norm
+    incidence = np.arccos(np.clip(cosang, 0.0, 1.0))
+    if profile.name == "xtion":
+        proj = T_world_camera[:3, 3] + T_world_camera[:3, 0] * noise_mod.StructuredLightParams().baseline_m
+        lit = renderer.visible_from(proj, r.points_world, tol_m=2e-3)
+        depth = noise_mod.structured_light(r.depth_m, incidence, lit, rng)
+    else:
+        depth = noise_mod.tof(r.depth_m, ray_norm, incidence, rng)
+    t2 = time.perf_counter()
+    H, W = profile.height, profile.width
+    arrays = {"depth_m": depth, "depth_clean_m": r.depth_m, "K": K, "T_world_camera": T_world_camera}
+    if spec is not None and vertices is not None:
+        gt = ground_truth(r, renderer, spec, vertices, faces, K, T_world_camera, gt_params)
+        arrays.update(cloth_mask=gt.cloth_mask, hem_mask=gt.hem_mask, corner_px=gt.corner_px,
+                      corner_visible=gt.corner_visible, corner_ids=gt.corner_ids, uv=gt.uv, ridge_map=gt.ridge_map,
+                      mesh_vertices=vertices.astype(np.float64), mesh_faces=faces.astype(np.int32),
+                      mesh_uv=material_uv(spec))
+    else:
+        arrays.update(cloth_mask=np.zeros((H, W), bool), hem_mask=np.zeros((H, W), bool),
+                      corner_px=np.zeros((0, 2)), corner_visible=np.zeros(0, bool), corner_ids=np.zeros(0, np.int64),
+                      uv=np.full((H, W, 2), np.nan, np.float32), ridge_map=np.zeros((H, W), np.int8),
+                      mesh_vertices=np.zeros((0, 3)), mesh_faces=np.zeros((0, 3), np.int32),
+                      mesh_uv=np.zeros((0, 2), np.float32))
+    if scene.kind == "bin":
+        arrays["bin_T_world"] = scene.bin_T_world
+        arrays["bin_size_m"] = scene.bin_size_m
+    return Frame(arrays, render_ms=(t1 - t0) * 1e3, noise_ms=(t2 - t1) * 1e3)
+
+
+def make_sample(kind: str, cloth: str, seed: int, profile: str | None = None, grid: tuple[int, int] | None = None,
+                params: CrumpleParams = CrumpleParams(),
+                gt_params: GroundTruthParams = GroundTruthParams()) -> tuple[SceneSample | None, dict]:
+    """Simulate one scene from ``seed``. ``cloth="none"`` gives the empty scene (no physics).
+    Returns (sample or None if rejected, stats with ``reason``)."""
+    t0 = time.perf_counter()
+    has_cloth = cloth != "none"
+    scene = make_scene(kind, seed, has_cloth=has_cloth)
+    prof = PROFILES[profile or DEFAULT_PROFILE[kind]]
+    spec, verts, faces, plastic = None, None, None, np.zeros(0)
+    stats: dict = {"reason": "ok", "settled": True, "sim_time_s": 0.0, "physics_wall_s": 0.0}
+    if has_cloth:
+        spec = cloth_spec(cloth, grid)
+        sim, res = crumple(scene, spec, seed, params)
+        stats = {"reason": res.reason, "settled": res.settled, "sim_time_s": round(res.sim_time_s, 3),
+                 "physics_wall_s": round(res.wall_time_s, 3),
+                 "final_max_speed_m_s": round(res.final_max_speed_m_s, 4)}
+        if res.reason != "ok":
+            stats["wall_s"] = round(time.perf_counter() - t0, 3)
+            return None, stats
+        verts, faces, plastic = res.vertices, sim.faces, res.plastic
+    T_wc = sample_camera_pose(scene, prof, np.random.default_rng([seed, 3]))
+    frame = render_frame(scene, spec, verts, faces, prof, T_wc, np.random.default_rng([seed, 4]), gt_params)
+    arrays = dict(frame.arrays, plastic=plastic)
+    stats.update(render_ms=round(frame.render_ms, 2), noise_ms=round(frame.noise_ms, 2),
+                 wall_s=round(time.perf_counter() - t0, 3))
+    meta = {
+        "format": FORMAT, "scene": kind, "seed": seed, "has_cloth": has_cloth,
+        "cloth": asdict(spec) if spec else None,
+        "camera": {"profile": prof.name, "width": prof.width, "height": prof.height},
+        "scene_params": scene.params, "settle": stats, "ground_truth": asdict(gt_params),
+        "crumple": asdict(params),
+    }
+    return SceneSample(scene, spec, prof, seed, arrays, meta), stats
+
+
+def save_sample(sample: SceneSample, out_dir: str | Path, index: int) -> Path:
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    stem = out / f"scene_{index:05d}"
+    np.savez_compressed(stem.with_suffix(".npz"), **sample.arrays)
+    meta = dict(sample.meta, index=index)
+    stem.with_suffix(".json").write_text(json.dumps(meta, indent=1, default=_json_default))
+    return stem.with_suffix(".npz")
+
+
+def _json_default(o):
+    if isinstance(o, np.ndarray):
+        return o.tolist()
+    if isinstance(o, (np.floating, np.integer, np.bool_)):
+        return o.item()
+    raise TypeError(type(o))
+
+
+def load_sample(path: str | Path) -> tuple[dict, dict]:
+    """(arrays, meta) of ``scene_XXXXX.npz`` and its JSON sidecar."""
+    p = Path(path)
+    with np.load(p.with_suffix(".npz")) as z:
+        arrays = {k: z[k] for k in z.files}
+    return arrays, json.loads(p.with_suffix(".json").read_text())
+
+
+@dataclass
+class GenerateSummary:
+    kept: int = 0
+    attempts: int = 0
+    rejected: dict = field(default_factory=dict)
+    wall_s: float = 0.0
+    seconds_per_attempt: float = 0.0
+    seconds_per_kept_scene: float = 0.0
+    files: list = field(default_factory=list)
+
+    def table(self) -> str:
+        rej = ", ".join(f"{k} {v}" for k, v in sorted(self.rejected.items())) or "none"
+        return (f"kept {self.kept} of {self.attempts} attempts; rejected: {rej}; "
+                f"{self.seconds_per_attempt:.1f} s per attempt (per worker), "
+                f"{self.seconds_per_kept_scene:.1f} s wall per kept scene")
+
+
+def _attempt(args):
+    kind, cloth, seed, profile, grid, params = args
+    sample, stats = make_sample(kind, cloth, seed, profile, grid, params)
+    return seed, sample, stats
+
+
+def generate(scene: str, cloth: str, count: int, out_dir: str | Path, seed: int = 0, jobs: int = 1,
+             profile: str | None = None, grid: tuple[int, int] | None = None,
+             params: CrumpleParams = CrumpleParams(), max_attempts: int | None = None,
+             progress=None) -> GenerateSummary:
+    """Generate ``count`` kept scenes into ``out_dir``. Attempt ``a`` uses scene seed
+    ``seed * 1_000_000 + a`` (stored in each JSON, so any scene can be remade alone with
+    ``make_sample``); rejected attempts are counted by reason and retried with the next seed, up to
+    ``max_attempts`` (default 4 * count). ``progress`` is called with a line of text per attempt
+    (default: print to stderr)."""
+    progress = progress or (lambda s: print(s, file=sys.stderr, flush=True))
+    max_attempts = max_attempts or 4 * count
+    summ = GenerateSummary()
+    rejected: Counter = Counter()
+    t0 = time.perf_counter()
+    per_attempt = []
+    seeds = iter(range(seed * 1_000_000, seed * 1_000_000 + max_attempts))
+    ctx = mp.get_context("spawn") if jobs > 1 else None
+    pool = ctx.Pool(jobs) if ctx else None
+    try:
+        pending = []
+        while summ.kept < count:
+            while len(pending) < max(1, jobs) and summ.attempts + len(pending) < max_attempts:
+                s = next(seeds)
+                a = (scene, cloth, s, profile, grid, params)
+                pending.append(pool.apply_async(_attempt, (a,)) if pool else a)
+            if not pending:
+                break
+            job = pending.pop(0)
+            s, sample, stats = job.get() if pool else _attempt(job)
+            summ.attempts += 1
+            per_attempt.append(stats.get("wall_s", 0.0))
+            if sample is not None and summ.kept < count:
+                path = save_sample(sample, out_dir, summ.kept)
+                summ.files.append(str(path))
+                summ.kept += 1
+            elif sample is None:
+                rejected[stats["reason"]] += 1
+            progress(f"[{summ.kept}/{count}] seed {s}: {stats['reason']} ({stats.get('wall_s', 0):.1f} s)")
+    finally:
+        if pool:
+            pool.terminate()
+    summ.rejected = dict(rejected)
+    summ.wall_s = round(time.perf_counter() - t0, 2)
+    summ.seconds_per_attempt = round(float(np.mean(per_attempt)) if per_attempt else 0.0, 2)
+    summ.seconds_per_kept_scene = round(summ.wall_s / max(1, summ.kept), 2)
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "summary.json").write_text(json.dumps(asdict(summ), indent=1))
+    return summ

@@ -1,0 +1,92 @@
+"""Small geometry helpers shared by the scene builders and the renderer (numpy only)."""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy.spatial import ConvexHull
+
+
+def rot_z(angle_rad: float) -> np.ndarray:
+    c, s = np.cos(angle_rad), np.sin(angle_rad)
+    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+
+
+def rot_axis(axis: np.ndarray, angle_rad: float) -> np.ndarray:
+    """Rodrigues rotation about a unit ``axis``."""
+    a = np.asarray(axis, float) / np.linalg.norm(axis)
+    k = np.array([[0, -a[2], a[1]], [a[2], 0, -a[0]], [-a[1], a[0], 0]])
+    return np.eye(3) + np.sin(angle_rad) * k + (1 - np.cos(angle_rad)) * k @ k
+
+
+def pose(R: np.ndarray, t: np.ndarray) -> np.ndarray:
+    T = np.eye(4)
+    T[:3, :3] = R
+    T[:3, 3] = t
+    return T
+
+
+def transform(T: np.ndarray, pts: np.ndarray) -> np.ndarray:
+    return pts @ T[:3, :3].T + T[:3, 3]
+
+
+def quat_wxyz(R: np.ndarray) -> np.ndarray:
+    """Unit quaternion (w, x, y, z) of a rotation matrix."""
+    m = R
+    tr = np.trace(m)
+    if tr > 0:
+        s = np.sqrt(tr + 1.0) * 2
+        q = [0.25 * s, (m[2, 1] - m[1, 2]) / s, (m[0, 2] - m[2, 0]) / s, (m[1, 0] - m[0, 1]) / s]
+    elif m[0, 0] > m[1, 1] and m[0, 0] > m[2, 2]:
+        s = np.sqrt(1.0 + m[0, 0] - m[1, 1] - m[2, 2]) * 2
+        q = [(m[2, 1] - m[1, 2]) / s, 0.25 * s, (m[0, 1] + m[1, 0]) / s, (m[0, 2] + m[2, 0]) / s]
+    elif m[1, 1] > m[2, 2]:
+        s = np.sqrt(1.0 + m[1, 1] - m[0, 0] - m[2, 2]) * 2
+        q = [(m[0, 2] - m[2, 0]) / s, (m[0, 1] + m[1, 0]) / s, 0.25 * s, (m[1, 2] + m[2, 1]) / s]
+    else:
+        s = np.sqrt(1.0 + m[2, 2] - m[0, 0] - m[1, 1]) * 2
+        q = [(m[1, 0] - m[0, 1]) / s, (m[0, 2] + m[2, 0]) / s, (m[1, 2] + m[2, 1]) / s, 0.25 * s]
+    q = np.array(q)
+    return q / np.linalg.norm(q)
+
+
+def box_vertices(center: np.ndarray, half_size: np.ndarray, R: np.ndarray | None = None) -> np.ndarray:
+    """8 corners of an oriented box."""
+    signs = np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)], float)
+    local = signs * np.asarray(half_size, float)
+    R = np.eye(3) if R is None else R
+    return local @ R.T + np.asarray(center, float)
+
+
+def convex_triangles(vertices: np.ndarray) -> np.ndarray:
+    """Outward-wound triangles (F, 3) of the convex hull of ``vertices`` (indices into ``vertices``)."""
+    hull = ConvexHull(vertices)
+    faces = hull.simplices.copy()
+    centroid = vertices.mean(axis=0)
+    for i, f in enumerate(faces):
+        n = np.cross(vertices[f[1]] - vertices[f[0]], vertices[f[2]] - vertices[f[0]])
+        if np.dot(n, vertices[f[0]] - centroid) < 0:
+            faces[i] = f[[0, 2, 1]]
+    return faces
+
+
+def merge_convex_parts(parts: list[np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
+    """One triangle mesh (V, 3), (F, 3) from a list of convex vertex sets."""
+    verts, faces, off = [], [], 0
+    for p in parts:
+        f = convex_triangles(p)
+        verts.append(p)
+        faces.append(f + off)
+        off += len(p)
+    return np.concatenate(verts).astype(np.float64), np.concatenate(faces).astype(np.int64)
+
+
+def look_at(eye: np.ndarray, target: np.ndarray, up_hint: np.ndarray) -> np.ndarray:
+    """``T_world_camera`` of an optical-frame camera (x right, y down, z forward) at ``eye`` looking at
+    ``target``; the image's up direction is as close to ``up_hint`` as possible."""
+    z = np.asarray(target, float) - np.asarray(eye, float)
+    z /= np.linalg.norm(z)
+    y = -np.asarray(up_hint, float)
+    y = y - np.dot(y, z) * z
+    y /= np.linalg.norm(y)
+    x = np.cross(y, z)
+    return pose(np.stack([x, y, z], axis=1), np.asarray(eye, float))

@@ -1,0 +1,127 @@
+"""Static scenes the cloth falls into: ``bin``, ``table`` and ``washer``.
+
+Every static object is a list of convex parts (vertex sets in the world frame). The same parts are
+MuJoCo convex mesh geoms for the physics and, triangulated, the Open3D mesh the camera renders, so what
+the camera sees is exactly what the cloth collides with. World frame: robot base at the origin, z up,
+the floor is the plane z = 0, the scenes sit in front of the robot (+x).
+
+Randomised per scene from a seed (ranges are choices, meant to cover the papers' set-ups):
+
+- ``bin``: open box, inner size x 0.40-0.60 m, y 0.30-0.45 m, depth 0.15-0.30 m, walls 12 mm, centre at
+  x 0.55-0.70 m, y -0.10..0.10 m, yaw -30..30 deg, standing on the floor (paper 001's laundry bin).
+- ``table``: table top 1.2 x 0.8 m at 0.70-0.78 m height, centre x 0.65-0.75 m, yaw -10..10 deg
+  (paper 000: clothing on a horizontal plane under a fixed camera).
+- ``washer``: a front-loader (sim.washer) at 0.85-0.95 m, yaw 170-190 deg so its door faces the robot,
+  with the cloth hanging partly out of the door (paper 001's recovery task), or empty (``has_cloth``).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .geometry import box_vertices, pose, rot_z, transform
+from . import washer as washer_mod
+
+SCENE_KINDS = ("bin", "table", "washer")
+
+
+@dataclass
+class Scene:
+    """Static world of one scene plus where to put the cloth and where to look from.
+
+    ``T_world_object`` is the pose of the scene's main object (bin / table top / washer front) in the
+    world: it maps object-frame points to world, like ``T_world_camera``.
+    """
+
+    kind: str
+    seed: int
+    parts: list[np.ndarray]
+    T_world_object: np.ndarray
+    support_z_m: float
+    drop_center_world: np.ndarray
+    drop_half_extent_m: np.ndarray
+    camera_target_world: np.ndarray
+    has_cloth: bool = True
+    params: dict = field(default_factory=dict)
+
+    @property
+    def bin_T_world(self) -> np.ndarray | None:
+        return self.T_world_object if self.kind == "bin" else None
+
+    @property
+    def bin_size_m(self) -> np.ndarray | None:
+        return np.array(self.params["inner_size_m"]) if self.kind == "bin" else None
+
+
+def floor_part() -> np.ndarray:
+    return box_vertices([0.6, 0.0, -0.05], [2.0, 2.0, 0.05])
+
+
+def make_bin(rng: np.random.Generator, seed: int) -> Scene:
+    inner = np.array([rng.uniform(0.40, 0.60), rng.uniform(0.30, 0.45), rng.uniform(0.15, 0.30)])
+    wall = 0.012
+    center = np.array([rng.uniform(0.55, 0.70), rng.uniform(-0.10, 0.10), 0.0])
+    yaw = rng.uniform(-np.pi / 6, np.pi / 6)
+    T = pose(rot_z(yaw), center + [0, 0, wall])  # bin frame: centre of the inner bottom face
+    hx, hy, hz = inner / 2
+    local = [
+        box_vertices([0, 0, -wall / 2], [hx + wall, hy + wall, wall / 2]),
+        box_vertices([hx + wall / 2, 0, hz], [wall / 2, hy + wall, hz]),
+        box_vertices([-hx - wall / 2, 0, hz], [wall / 2, hy + wall, hz]),
+        box_vertices([0, hy + wall / 2, hz], [hx, wall / 2, hz]),
+        box_vertices([0, -hy - wall / 2, hz], [hx, wall / 2, hz]),
+    ]
+    parts = [floor_part()] + [transform(T, p) for p in local]
+    top = transform(T, np.array([[0, 0, inner[2]]]))[0]
+    return Scene("bin", seed, parts, T, support_z_m=float(T[2, 3]),
+                 drop_center_world=top, drop_half_extent_m=inner[:2] / 4,
+                 camera_target_world=transform(T, np.array([[0, 0, 0.0]]))[0],
+                 params={"inner_size_m": inner.tolist(), "wall_m": wall, "yaw_rad": float(yaw),
+                         "center_m": center.tolist()})
+
+
+def make_table(rng: np.random.Generator, seed: int) -> Scene:
+    height = rng.uniform(0.70, 0.78)
+    size = np.array([0.8, 1.2, 0.03])
+    center = np.array([rng.uniform(0.65, 0.75), rng.uniform(-0.05, 0.05), height])
+    yaw = rng.uniform(-np.pi / 18, np.pi / 18)
+    T = pose(rot_z(yaw), center)  # table frame: centre of the top face
+    local = [box_vertices([0, 0, -size[2] / 2], size / 2)]
+    for sx in (-1, 1):
+        for sy in (-1, 1):
+            leg_c = [sx * (size[0] / 2 - 0.04), sy * (size[1] / 2 - 0.04), -(height + size[2]) / 2]
+            local.append(box_vertices(leg_c, [0.02, 0.02, (height - size[2]) / 2]))
+    parts = [floor_part()] + [transform(T, p) for p in local]
+    return Scene("table", seed, parts, T, support_z_m=float(height),
+                 drop_center_world=center.copy(), drop_half_extent_m=np.array([0.12, 0.15]),
+                 camera_target_world=center.copy(),
+                 params={"top_size_m": size[:2].tolist(), "height_m": float(height), "yaw_rad": float(yaw),
+                         "center_m": center.tolist()})
+
+
+def make_washer(rng: np.random.Generator, seed: int, has_cloth: bool = True) -> Scene:
+    p = washer_mod.WasherParams(door_center_height_m=rng.uniform(0.48, 0.55),
+                                door_radius_m=rng.uniform(0.15, 0.18))
+    center = np.array([rng.uniform(0.85, 0.95), rng.uniform(-0.08, 0.08), 0.0])
+    yaw = np.pi + rng.uniform(-np.pi / 18, np.pi / 18)
+    T = pose(rot_z(yaw), center)  # washer frame: floor below the door centre, x out of the front face
+    parts = [floor_part()] + [transform(T, q) for q in washer_mod.washer_parts(p)]
+    door_c = transform(T, np.array([[0, 0, p.door_center_height_m]]))[0]
+    return Scene("washer", seed, parts, T, support_z_m=0.0,
+                 drop_center_world=door_c, drop_half_extent_m=np.zeros(2),
+                 camera_target_world=door_c - [0, 0, 0.12], has_cloth=has_cloth,
+                 params={"washer": p.__dict__, "yaw_rad": float(yaw), "center_m": center.tolist()})
+
+
+def make_scene(kind: str, seed: int, has_cloth: bool = True) -> Scene:
+    """Scene ``kind`` randomised from ``seed`` (same seed, same scene)."""
+    rng = np.random.default_rng([seed, 1])
+    if kind == "bin":
+        return make_bin(rng, seed)
+    if kind == "table":
+        return make_table(rng, seed)
+    if kind == "washer":
+        return make_washer(rng, seed, has_cloth)
+    raise ValueError(f"unknown scene {kind!r}, expected one of {SCENE_KINDS}")
