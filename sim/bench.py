@@ -1,0 +1,56 @@
+"""Figures for ``laundry bench sim``: settled scenes per hour per core, render + noise ms per frame."""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+from .camera import PROFILES, sample_camera_pose
+from .dataset import make_sample, render_frame
+from .geometry import merge_convex_parts
+from .render import Renderer
+
+
+def run(scenes: int = 2, frames: int = 10, cloth: str = "hand_towel", seed: int = 0, quiet: bool = False) -> dict:
+    """Simulate ``scenes`` bin scenes (one process, so per core), then render ``frames`` frames per
+    camera profile of the first kept scene with fresh camera poses. Prints a table, returns the figures."""
+    t0 = time.perf_counter()
+    kept, attempts, sample = 0, 0, None
+    physics_s = []
+    s = seed * 1_000_000
+    while kept < scenes and attempts < 4 * scenes:
+        smp, stats = make_sample("bin", cloth, s + attempts)
+        attempts += 1
+        physics_s.append(stats["wall_s"])
+        if smp is not None:
+            kept += 1
+            sample = sample or smp
+    wall = time.perf_counter() - t0
+    fig = {"scenes_kept": kept, "scene_attempts": attempts,
+           "settled_scenes_per_hour_per_core": round(3600 * kept / wall, 1) if wall else 0.0,
+           "seconds_per_attempt": round(float(np.mean(physics_s)), 2) if physics_s else None}
+    if sample is not None:
+        a = sample.arrays
+        verts, faces = a["mesh_vertices"], a["mesh_faces"]
+        sv, sf = merge_convex_parts(sample.scene.parts)
+        renderer = Renderer(sv, sf, verts, faces)
+        for name, prof in PROFILES.items():
+            rng = np.random.default_rng(1)
+            r_ms, n_ms = [], []
+            for _ in range(frames):
+                T = sample_camera_pose(sample.scene, prof, rng)
+                f = render_frame(sample.scene, sample.spec, verts, faces, prof, T, rng, renderer=renderer)
+                r_ms.append(f.render_ms)
+                n_ms.append(f.noise_ms)
+            fig[f"{name}_render_ms"] = round(float(np.median(r_ms)), 2)
+            fig[f"{name}_noise_ms"] = round(float(np.median(n_ms)), 2)
+            fig[f"{name}_render_noise_ms"] = round(float(np.median(np.add(r_ms, n_ms))), 2)
+    if not quiet:
+        print(f"{'figure':40s} value")
+        for k, v in fig.items():
+            print(f"{k:40s} {v}")
+    return fig
+
+
+__all__ = ["run"]

@@ -1,0 +1,59 @@
+"""Command line: ``laundry sim generate ...`` (the lead hooks ``add_subcommands`` into ``laundry``).
+
+Standalone: ``python -m sim.cli generate --scene bin --cloth hand_towel --count 10 --out data/bin``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+
+from .camera import PROFILES
+from .cloth import CLOTHS
+from .scenes import SCENE_KINDS
+
+
+def _generate(args: argparse.Namespace) -> int:
+    from .dataset import generate
+    summary = generate(args.scene, args.cloth, args.count, args.out, seed=args.seed, jobs=args.jobs,
+                       profile=args.camera, grid=tuple(args.grid) if args.grid else None)
+    print(summary.table())
+    print(json.dumps({k: v for k, v in summary.__dict__.items() if k != "files"}))
+    return 0 if summary.kept == args.count else 1
+
+
+def _bench(args: argparse.Namespace) -> int:
+    from .bench import run
+    run(scenes=args.scenes)
+    return 0
+
+
+def add_subcommands(subparsers) -> None:
+    """Register ``generate`` (and ``bench``) on an ``argparse`` subparsers object."""
+    g = subparsers.add_parser("generate", help="simulate, render and store N scenes (npz + JSON)")
+    g.add_argument("--scene", choices=SCENE_KINDS, required=True)
+    g.add_argument("--cloth", choices=sorted(CLOTHS) + ["none"], default="hand_towel",
+                   help="'none' gives the empty scene (e.g. the washer without cloth)")
+    g.add_argument("--count", type=int, default=1)
+    g.add_argument("--out", required=True, help="output folder")
+    g.add_argument("--seed", type=int, default=0)
+    g.add_argument("--jobs", type=int, default=1, help="worker processes")
+    g.add_argument("--camera", choices=sorted(PROFILES), default=None,
+                   help="camera profile (default: picoflexx for bin/washer, xtion for table)")
+    g.add_argument("--grid", type=int, nargs=2, metavar=("NX", "NY"), default=None,
+                   help="cloth grid resolution (default: the cloth's own, e.g. 20 32)")
+    g.set_defaults(func=_generate)
+    b = subparsers.add_parser("bench", help="settled scenes per hour per core, render+noise ms per frame")
+    b.add_argument("--scenes", type=int, default=2, help="scenes to simulate for the physics figure")
+    b.set_defaults(func=_bench)
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="sim")
+    add_subcommands(parser.add_subparsers(dest="command", required=True))
+    args = parser.parse_args(argv)
+    return args.func(args)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
