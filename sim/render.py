@@ -9,6 +9,7 @@ triangle was hit and the barycentric coordinates of the hit, which make ground-t
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import lru_cache
 
 import numpy as np
 import open3d as o3d
@@ -29,11 +30,19 @@ class RenderResult:
 
 
 def pixel_rays_camera(K: np.ndarray, width: int, height: int) -> np.ndarray:
-    """(H, W, 3) camera-frame ray directions with z = 1 through every pixel centre."""
+    """(H, W, 3) camera-frame ray directions with z = 1 through every pixel centre (cached, read-only)."""
+    return _pixel_rays(float(K[0, 0]), float(K[1, 1]), float(K[0, 2]), float(K[1, 2]), int(width), int(height))
+
+
+@lru_cache(maxsize=8)
+def _pixel_rays(fx: float, fy: float, cx: float, cy: float, width: int, height: int) -> np.ndarray:
+    K = np.array([[fx, 0, cx], [0, fy, cy], [0, 0, 1.0]])
     u, v = np.meshgrid(np.arange(width, dtype=np.float64), np.arange(height, dtype=np.float64))
     x = (u - K[0, 2]) / K[0, 0]
     y = (v - K[1, 2]) / K[1, 1]
-    return np.stack([x, y, np.ones_like(x)], axis=-1)
+    rays = np.stack([x, y, np.ones_like(x)], axis=-1).astype(np.float32)
+    rays.setflags(write=False)
+    return rays
 
 
 class Renderer:
