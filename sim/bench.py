@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import time
 
 import numpy as np
@@ -12,9 +13,13 @@ from .geometry import merge_convex_parts
 from .render import Renderer
 
 
-def run(scenes: int = 2, frames: int = 10, cloth: str = "hand_towel", seed: int = 0, quiet: bool = False) -> dict:
+def run(args=None, *, scenes: int = 2, frames: int = 10, cloth: str = "hand_towel", seed: int = 0,
+        quiet: bool = False) -> dict:
     """Simulate ``scenes`` bin scenes (one process, so per core), then render ``frames`` frames per
-    camera profile of the first kept scene with fresh camera poses. Prints a table, returns the figures."""
+    camera profile of the first kept scene with fresh camera poses. Prints a table and a JSON line,
+    returns the figures. ``args`` (from ``laundry bench sim``) may carry ``repeats`` (frames = 10 x)."""
+    if args is not None and getattr(args, "repeats", None):
+        frames = 10 * int(args.repeats)
     t0 = time.perf_counter()
     kept, attempts, sample = 0, 0, None
     physics_s = []
@@ -50,6 +55,7 @@ def run(scenes: int = 2, frames: int = 10, cloth: str = "hand_towel", seed: int 
         print(f"{'figure':40s} value")
         for k, v in fig.items():
             print(f"{k:40s} {v}")
+        print(json.dumps({"bench": "sim", **fig}))
     return fig
 
 

@@ -48,6 +48,12 @@ def add_subcommands(subparsers) -> None:
     b.set_defaults(func=_bench)
 
 
+def register(sub) -> None:
+    """``laundry sim ...``: the ``pipeline.cli`` extension hook (adds the ``sim`` verb)."""
+    s = sub.add_parser("sim", help="simulated world: generate scenes (npz + JSON)")
+    add_subcommands(s.add_subparsers(dest="sim_command", required=True))
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="sim")
     add_subcommands(parser.add_subparsers(dest="command", required=True))
