@@ -175,7 +175,8 @@ class _SimSource:
             sv, sf = merge_convex_parts(s.scene.parts)
             self.renderer, self.renderer_for = Renderer(sv, sf, verts, faces), s
         rng = np.random.default_rng([self.seed, self.frames])
-        f = render_frame(s.scene, s.spec, verts, faces, self.profile, a["T_world_camera"], rng, renderer=self.renderer)
+        f = render_frame(s.scene, s.spec, verts, faces, self.profile, a["T_world_camera"], rng,
+                         renderer=self.renderer, with_ground_truth=False)
         self.frames += 1
         return f.arrays["depth_m"], a["K"], a["T_world_camera"]
 

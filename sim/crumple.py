@@ -15,7 +15,7 @@ below 2 mm, within ``max_settle_s`` (choice; measured: a crumpled 20x32 towel in
 at a mean 2-3 mm/s for seconds as contacts and plastic hinges relax, so "no motion at all" never
 comes). Rejections, counted by
 reason: ``unstable`` (NaN / bad accelerations), ``not_settled``, ``over_wall`` (bin: a vertex outside
-the inner footprint or above the rim), ``off_table`` (table: a vertex below the top or beyond an edge),
+the inner footprint, i.e. on or over a wall; a pile higher than the rim but inside is kept), ``off_table`` (table: a vertex below the top or beyond an edge),
 ``not_hanging_out`` (washer: cloth entirely inside or entirely outside the drum).
 """
 
@@ -139,7 +139,7 @@ def reject_reason(sim: ClothSim) -> str:
     local = (v - T[:3, 3]) @ T[:3, :3]
     if sc.kind == "bin":
         hx, hy, hz = np.array(sc.params["inner_size_m"]) / 2
-        if np.any(np.abs(local[:, 0]) > hx) or np.any(np.abs(local[:, 1]) > hy) or np.any(local[:, 2] > 2 * hz):
+        if np.any(np.abs(local[:, 0]) > hx) or np.any(np.abs(local[:, 1]) > hy):
             return "over_wall"
     elif sc.kind == "table":
         hx, hy = np.array(sc.params["top_size_m"]) / 2

@@ -51,8 +51,11 @@ class SceneSample:
 
 def render_frame(scene: Scene, spec: ClothSpec | None, vertices: np.ndarray | None, faces: np.ndarray | None,
                  profile: CameraProfile, T_world_camera: np.ndarray, rng: np.random.Generator,
-                 gt_params: GroundTruthParams = GroundTruthParams(), renderer: Renderer | None = None) -> Frame:
-    """Render ``scene`` (+ cloth mesh) from ``T_world_camera``, apply ``profile``'s noise, compute GT."""
+                 gt_params: GroundTruthParams = GroundTruthParams(), renderer: Renderer | None = None,
+                 with_ground_truth: bool = True) -> Frame:
+    """Render ``scene`` (+ cloth mesh) from ``T_world_camera``, apply ``profile``'s noise, compute GT
+    (unless ``with_ground_truth`` is False: then only ``depth_m``, ``depth_clean_m``, ``K``,
+    ``T_world_camera``)."""
     if renderer is None:
         sv, sf = merge_convex_parts(scene.parts)
         renderer = Renderer(sv, sf, vertices, faces)
@@ -62,7 +65,7 @@ def render_frame(scene: Scene, spec: ClothSpec | None, vertices: np.ndarray | No
     t1 = time.perf_counter()
     rays_cam = pixel_rays_camera(K, profile.width, profile.height)
     ray_norm = np.linalg.norm(rays_cam, axis=-1)
-    d_world = rays_cam @ T_world_camera[:3, :3].T
+    d_world = rays_cam @ T_world_camera[:3, :3].T.astype(np.float32)
     cosang = np.abs(np.einsum("hwc,hwc->hw", r.normal_world, d_world)) / ray_norm
     incidence = np.arccos(np.clip(cosang, 0.0, 1.0))
     if profile.name == "xtion":
@@ -74,6 +77,8 @@ def render_frame(scene: Scene, spec: ClothSpec | None, vertices: np.ndarray | No
     t2 = time.perf_counter()
     H, W = profile.height, profile.width
     arrays = {"depth_m": depth, "depth_clean_m": r.depth_m, "K": K, "T_world_camera": T_world_camera}
+    if not with_ground_truth:
+        return Frame(arrays, render_ms=(t1 - t0) * 1e3, noise_ms=(t2 - t1) * 1e3)
     if spec is not None and vertices is not None:
         gt = ground_truth(r, renderer, spec, vertices, faces, K, T_world_camera, gt_params)
         arrays.update(cloth_mask=gt.cloth_mask, hem_mask=gt.hem_mask, corner_px=gt.corner_px,

@@ -53,8 +53,20 @@ def ridge_valley_map(depth_m: np.ndarray, mask: np.ndarray, focal_px: float,
     out = np.zeros(depth_m.shape, np.int8)
     if not mask.any():
         return out
-    z = np.where(mask, depth_m, 0.0).astype(np.float64)
+    # work on the cloth's bounding box plus a margin (the filters only reach that far)
+    rows, cols = np.nonzero(mask)
     zmed = float(np.median(depth_m[mask]))
+    m = int(np.ceil(4 * max(0.7, sigma_m * focal_px / zmed))) + 3
+    r0, r1 = max(0, rows.min() - m), min(mask.shape[0], rows.max() + m + 1)
+    c0, c1 = max(0, cols.min() - m), min(mask.shape[1], cols.max() + m + 1)
+    out[r0:r1, c0:c1] = _ridge_valley(depth_m[r0:r1, c0:c1], mask[r0:r1, c0:c1], focal_px, sigma_m,
+                                      min_curvature_per_m, zmed)
+    return out
+
+
+def _ridge_valley(depth_m, mask, focal_px, sigma_m, min_curvature_per_m, zmed):
+    out = np.zeros(depth_m.shape, np.int8)
+    z = np.where(mask, depth_m, 0.0).astype(np.float64)
     sigma_px = max(0.7, sigma_m * focal_px / zmed)
     w = ndimage.gaussian_filter(mask.astype(np.float64), sigma_px)
     zs = ndimage.gaussian_filter(z, sigma_px) / np.maximum(w, 1e-9)

@@ -61,24 +61,21 @@ class Renderer:
             assert cid == CLOTH_ID
 
     def cast(self, origins: np.ndarray, dirs: np.ndarray) -> dict:
-        rays = np.concatenate([origins, dirs], axis=-1).astype(np.float32)
+        rays = np.empty(dirs.shape[:-1] + (6,), np.float32)
+        rays[..., :3] = origins
+        rays[..., 3:] = dirs
         out = self.scene.cast_rays(o3d.core.Tensor(rays))
         return {k: out[k].numpy() for k in out}
 
-    def occluded(self, origins: np.ndarray, dirs: np.ndarray, tfar: float) -> np.ndarray:
-        rays = np.concatenate([origins, dirs], axis=-1).astype(np.float32)
-        return self.scene.test_occlusions(o3d.core.Tensor(rays), tnear=0.0, tfar=tfar).numpy().astype(bool)
-
     def render(self, K: np.ndarray, T_world_camera: np.ndarray, width: int, height: int) -> RenderResult:
         d_cam = pixel_rays_camera(K, width, height)
-        R, t = T_world_camera[:3, :3], T_world_camera[:3, 3]
+        R, t = T_world_camera[:3, :3].astype(np.float32), T_world_camera[:3, 3].astype(np.float32)
         d_world = d_cam @ R.T
-        origins = np.broadcast_to(t, d_world.shape)
-        hit = self.cast(origins, d_world)
+        hit = self.cast(t, d_world)
         t_hit = hit["t_hit"]
         valid = np.isfinite(t_hit)
         depth = np.where(valid, t_hit, np.nan).astype(np.float32)
-        pts = (origins + d_world * np.where(valid, t_hit, np.nan)[..., None]).astype(np.float32)
+        pts = t + d_world * np.where(valid, t_hit, np.float32(np.nan))[..., None]
         n = hit["primitive_normals"].astype(np.float32)
         # orient normals toward the camera (the cloth is two-sided)
         flip = np.einsum("hwc,hwc->hw", n, d_world) > 0
@@ -89,16 +86,18 @@ class Renderer:
                             points_world=pts)
 
     def visible_from(self, origin: np.ndarray, points: np.ndarray, tol_m: float = 2e-3) -> np.ndarray:
-        """Which ``points`` (N, 3) have a free line of sight to ``origin`` (nothing closer than
-        ``tol_m`` before the point)."""
-        d = points - origin
-        dist = np.linalg.norm(d, axis=-1)
-        u = d / np.maximum(dist, 1e-12)[..., None]
+        """Which ``points`` (..., 3) have a free line of sight to ``origin`` (nothing closer than
+        ``tol_m`` before the point). Non-finite points count as visible."""
         shp = points.shape[:-1]
-        o = np.broadcast_to(origin, points.shape).reshape(-1, 3)
-        occ = np.zeros(o.shape[0], bool)
-        flat_u, flat_dist = u.reshape(-1, 3), dist.reshape(-1)
-        ok = np.isfinite(flat_dist)
-        # test_occlusions takes one tfar for all rays: normalise each ray to reach its point at t = 1
-        occ[ok] = self.occluded(o[ok], flat_u[ok] * (flat_dist[ok] - tol_m)[:, None], tfar=1.0)
-        return ~occ.reshape(shp)
+        pts = points.reshape(-1, 3)
+        ok = np.isfinite(pts[:, 0])
+        d = pts[ok].astype(np.float32) - np.asarray(origin, np.float32)
+        dist = np.sqrt(np.einsum("nc,nc->n", d, d))
+        rays = np.empty((len(d), 6), np.float32)
+        rays[:, :3] = origin
+        # test_occlusions takes one tfar for all rays: scale each ray to reach tol_m before its point at t = 1
+        np.multiply(d, ((dist - tol_m) / np.maximum(dist, 1e-12))[:, None], out=rays[:, 3:])
+        occ = self.scene.test_occlusions(o3d.core.Tensor(rays), tnear=0.0, tfar=1.0).numpy().astype(bool)
+        vis = np.ones(len(pts), bool)
+        vis[ok] = ~occ
+        return vis.reshape(shp)
