@@ -7,7 +7,10 @@ compiled model serves every pinch and the grasp check needs no recompilation.
 
 Numerics (DESIGN.md): ``integrator="discrete"``, 5 ms step. Solver CG: measured here 1.7 s wall per
 1.5 s simulated for a 20x32 cloth on a floor against 3.5 s with Newton, and Newton printed
-"flex stiffness is too ill-conditioned" warnings on that cloth.
+"flex stiffness is too ill-conditioned" warnings on that cloth. Friction: elliptic cone with
+``impratio="10"``; with the default pyramidal cone, MuJoCo's soft friction let a crumpled bath towel in
+a bin creep at a mean 6-8 mm/s for seconds (it never met the settle test); elliptic + impratio 10
+brought that to ~1.5 mm/s (measured, same scene and seed). ``noslip`` is not supported with flex.
 """
 
 from __future__ import annotations
@@ -31,6 +34,8 @@ class SimParams:
     timestep_s: float = 0.005
     solver: str = "CG"
     iterations: int = 30
+    cone: str = "elliptic"
+    impratio: float = 10.0
 
 
 def _mesh_xml(parts: list[np.ndarray]) -> tuple[str, str]:
@@ -54,7 +59,7 @@ def model_xml(scene: Scene, spec: ClothSpec | None, params: SimParams = SimParam
                         for g in range(N_GRIPPERS) for k in range(PINCH_SLOTS))
     return f"""<mujoco model="laundry_{scene.kind}">
   <option timestep="{params.timestep_s}" integrator="discrete" solver="{params.solver}"
-          iterations="{params.iterations}"/>
+          iterations="{params.iterations}" cone="{params.cone}" impratio="{params.impratio}"/>
   <asset>{assets}</asset>
   <worldbody>
     {geoms}
