@@ -111,10 +111,9 @@ def hang_into_washer(sim: ClothSim, rng: np.random.Generator, params: CrumplePar
     long_x = spec.size_y_m >= spec.size_x_m
     yaw_local = np.pi / 2 if long_x else 0.0
     R = T[:3, :3] @ rot_z(yaw_local + rng.uniform(-0.2, 0.2))
-    hang = _hang_height(spec)
     front = transform(T, np.array([[0.35, 0.0, zc + 0.05]]))[0]
     local = sim.body0 - sim.body0.mean(axis=0)
-    sim.set_vertices(local @ R.T + front + [0, 0, 0.0])
+    sim.set_vertices(local @ R.T + front)
     verts = sim.vertices()
     xw = (verts - T[:3, 3]) @ T[:3, 0]  # washer-frame x of every vertex
     inner = np.nonzero(xw <= np.quantile(xw, rng.uniform(0.05, 0.25)))[0]
@@ -128,7 +127,6 @@ def hang_into_washer(sim: ClothSim, rng: np.random.Generator, params: CrumplePar
     inside = transform(T, np.array([[-depth, y, zc + rng.uniform(-0.3, 0.3) * r]]))[0]
     sim.move_grippers({0: (inside, None)}, params.carry_s * 2)
     sim.release(0)
-    del hang
 
 
 def reject_reason(sim: ClothSim) -> str:

@@ -162,8 +162,9 @@ class ClothSim:
 
     def move_grippers(self, targets: dict[int, tuple[np.ndarray, np.ndarray | None]], duration_s: float,
                       substep_s: float = 0.02) -> None:
-        """Move grippers linearly (position) and by slerp-free yaw-free interpolation of rotation matrices
-        (re-orthonormalised) to ``targets`` {gripper: (pos, R or None)} over ``duration_s``."""
+        """Move grippers to ``targets`` {gripper: (pos, R or None)} over ``duration_s`` on a smooth
+        (cosine) profile: positions linearly, rotations by blending the matrices and re-orthonormalising
+        (adequate for the turns used here, under 180 deg)."""
         start = {}
         for g in targets:
             p, q = self.gripper_pose(g)
