@@ -7,8 +7,9 @@ Structured light (``xtion``; Kinect-v1 class, PrimeSense):
   Depth comes from the disparity ``d = f b / z`` between the projected speckle and a reference pattern.
   * Disparity noise: Gaussian, ``sigma_disparity_px = 0.07``. Error propagation gives a depth noise
     ``sigma_z = z^2 / (f b) * sigma_d`` growing with depth squared; with f = 570 px, b = 75 mm this is
-    1.6 mm at 1 m and 4 cm at 5 m, the figures Khoshelham & Elberink (2012, Sensors 12:1437, sec. 3.3 and
-    Fig. 10: random error grows quadratically to ~4 cm at 5 m) measured on the Kinect.
+    1.6 mm at 1 m and 4 cm at 5 m, matching Khoshelham & Elberink (2012, "Accuracy and resolution of
+    Kinect depth data for indoor mapping applications", Sensors 12:1437): the random error grows
+    quadratically with distance, from a few millimetres to about 4 cm at the 5 m maximum range.
   * Disparity quantisation to 1/8 px (``disparity_step_px``; Konolige & Mihelich 2011, "Technical
     description of Kinect calibration"), giving depth steps ``z^2 / (f b) / 8``: 2 mm at 1 m, 7 cm at
     5 m (Khoshelham & Elberink report 7 cm point spacing along depth at 5 m).
@@ -21,8 +22,9 @@ Structured light (``xtion``; Kinect-v1 class, PrimeSense):
   * Range 0.8-3.5 m (Xtion PRO LIVE specification); outside: no data.
 
 Time of flight (``picoflexx``; pmd CamBoard pico flexx):
-  * Range noise: Gaussian along the ray, ``sigma = range_noise_fraction * range`` with 1 % (datasheet:
-    "depth noise <= 1 % of distance", 0.5-4 m at 5 fps).
+  * Range noise: Gaussian along the ray, ``sigma = range_noise_fraction * range`` with 1 % (pmd pico
+    flexx datasheet: depth resolution <= 1 % of distance at 0.5-4 m and 5 fps, <= 2 % at 0.1-1 m and
+    45 fps; we take the 1 % bound as the standard deviation).
   * Flying pixels: a pixel whose 3x3 neighbourhood spans a depth jump over ``flying_jump_m`` (2 cm)
     sees both surfaces and measures a mixed range; with probability ``flying_probability`` (0.5) it
     gets ``r = a r_near + (1 - a) r_far``, ``a ~ U(0, 1)`` (the phase of a two-path return is close to
