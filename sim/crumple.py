@@ -6,8 +6,8 @@ the air with a random yaw), lift so the cloth hangs free, rotate the gripper abo
 random angle (the hanging cloth twists) while carrying it over a random drop point, lower it until
 its lowest point is a random gap above the support, release, let it fall and settle.
 
-Washer: the gripper pinches the cloth near one end, holds it hanging in front of the open door and
-carries it in through the opening to a random depth, then releases; the trailing part drapes over the
+Washer: the cloth starts as a vertical sheet in front of the door, the gripper pinches it near its
+inner top corner, lets it hang, carries it in through the opening to a random depth and releases; the trailing part drapes over the
 door's lower rim (the paper's "cloth partially hanging out" state).
 
 Settled: over a 0.5 s window the 99th percentile of vertex displacements is below 8 mm and their mean
@@ -25,7 +25,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .cloth import ClothSpec
+from .cloth import ClothSpec, material_uv
 from .geometry import rot_z, transform
 from .physics import ClothSim, SimParams
 from .scenes import Scene
@@ -107,17 +107,22 @@ def hang_into_washer(sim: ClothSim, rng: np.random.Generator, params: CrumplePar
     w = sc.params["washer"]
     T = sc.T_world_object
     zc, r = w["door_center_height_m"], w["door_radius_m"]
-    # flat cloth, long side along the washer's x axis, in front of the door; pinch near the inner end
-    long_x = spec.size_y_m >= spec.size_x_m
-    yaw_local = np.pi / 2 if long_x else 0.0
-    R = T[:3, :3] @ rot_z(yaw_local + rng.uniform(-0.2, 0.2))
-    front = transform(T, np.array([[0.35, 0.0, zc + 0.05]]))[0]
-    local = sim.body0 - sim.body0.mean(axis=0)
-    sim.set_vertices(local @ R.T + front)
+    # the cloth starts as a vertical sheet in the washer's x-z plane in front of the door (clear of the
+    # open door on the +y side): long side horizontal along x from 6 cm in front of the panel, top edge
+    # 5 cm above the door centre; pinch near its inner top corner
+    long_, short = max(spec.size_x_m, spec.size_y_m), min(spec.size_x_m, spec.size_y_m)
+    uv = material_uv(spec)
+    along = uv[:, 1] * spec.size_y_m if spec.size_y_m >= spec.size_x_m else uv[:, 0] * spec.size_x_m
+    down = uv[:, 0] * spec.size_x_m if spec.size_y_m >= spec.size_x_m else uv[:, 1] * spec.size_y_m
+    top = zc + 0.05
+    y0 = rng.uniform(-0.05, 0.0)
+    cos_a = min(1.0, (top - 0.02) / short)  # tilt the sheet toward -y where it is taller than the door
+    sin_a = np.sqrt(1.0 - cos_a**2)
+    local = np.stack([0.06 + along, y0 - down * sin_a, top - down * cos_a], axis=1)
+    sim.set_vertices(transform(T, local))
     verts = sim.vertices()
-    xw = (verts - T[:3, 3]) @ T[:3, 0]  # washer-frame x of every vertex
-    inner = np.nonzero(xw <= np.quantile(xw, rng.uniform(0.05, 0.25)))[0]
-    v = int(rng.choice(inner))
+    corner = (along < 0.25 * long_) & (down < 0.2 * short)
+    v = int(rng.choice(np.nonzero(corner)[0]))
     sim.set_gripper(0, verts[v], np.eye(3))
     sim.pinch(0, _near(verts, verts[v], params.pinch_radius_factor * max(spec.spacing_m)))
     sim.step(params.hang_s)

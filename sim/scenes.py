@@ -103,7 +103,8 @@ def make_table(rng: np.random.Generator, seed: int) -> Scene:
 
 def make_washer(rng: np.random.Generator, seed: int, has_cloth: bool = True) -> Scene:
     p = washer_mod.WasherParams(door_center_height_m=rng.uniform(0.48, 0.55),
-                                door_radius_m=rng.uniform(0.15, 0.18))
+                                door_radius_m=rng.uniform(0.15, 0.18),
+                                door_open_rad=rng.uniform(np.deg2rad(95), np.deg2rad(130)))
     center = np.array([rng.uniform(0.85, 0.95), rng.uniform(-0.08, 0.08), 0.0])
     yaw = np.pi + rng.uniform(-np.pi / 18, np.pi / 18)
     T = pose(rot_z(yaw), center)  # washer frame: floor below the door centre, x out of the front face

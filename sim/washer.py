@@ -3,6 +3,7 @@ cylindrical drum behind it, as convex parts (so MuJoCo collides with it exactly 
 
 Washer frame: origin on the floor below the door centre, x out of the front face (toward the robot),
 y to the machine's left, z up. The front face is the plane x = 0, the machine extends to x = -depth.
+The open door is a disc swung outward about a vertical hinge on the opening's +y side.
 The circular opening and the drum are regular ``n_segments``-gons (24 by default): the panel around the
 opening is split into angular sectors, each a convex prism; the drum wall is a ring of trapezoid prisms
 plus a back disc. ``washer_mesh`` gives the whole machine as one small triangle mesh, ``write_obj``
@@ -31,6 +32,9 @@ class WasherParams:
     drum_depth_m: float = 0.42
     wall_m: float = 0.01
     n_segments: int = 24
+    door_open_rad: float = 1.9          # about 110 deg, swung outward about a vertical hinge
+    door_thickness_m: float = 0.05
+    door_rim_m: float = 0.04            # door radius = opening radius + rim
 
 
 def _yz_prism(poly_yz: np.ndarray, x0: float, x1: float) -> np.ndarray:
@@ -89,7 +93,21 @@ def washer_parts(p: WasherParams = WasherParams()) -> list[np.ndarray]:
     for s in (-1, 1):
         parts.append(box_vertices([-(t + d) / 2, s * (w2 - w / 2), hgt / 2], [(d - t) / 2, w / 2, hgt / 2]))
     parts.append(box_vertices([-d + w / 2, 0, hgt / 2], [w / 2, w2, hgt / 2]))
+    parts.append(door_part(p))
     return parts
+
+
+def door_part(p: WasherParams) -> np.ndarray:
+    """The open door: a disc (n-gon prism) of radius opening + rim, hinged on a vertical axis at the
+    opening's +y side, swung outward by ``door_open_rad``."""
+    zc, R = p.door_center_height_m, p.door_radius_m + p.door_rim_m
+    angles = np.linspace(0, 2 * np.pi, p.n_segments + 1)[:-1]
+    disc = np.stack([R * np.cos(angles), zc + R * np.sin(angles)], axis=1)
+    closed = _yz_prism(disc, 0.0, p.door_thickness_m)
+    hinge = np.array([0.0, R + 0.01, 0.0])
+    c, s = np.cos(p.door_open_rad), np.sin(p.door_open_rad)
+    Rz = np.array([[c, -s, 0], [s, c, 0], [0, 0, 1.0]])
+    return (closed - hinge) @ Rz.T + hinge
 
 
 def washer_mesh(p: WasherParams = WasherParams()) -> tuple[np.ndarray, np.ndarray]:
