@@ -3,8 +3,9 @@
 Process (as the robot of paper 001 re-randomises a cloth: "lift the item 1 meter and release it"):
 for each of ``cycles`` cycles, pinch a random point of the cloth (first cycle: the flat cloth held in
 the air with a random yaw), lift so the cloth hangs free, rotate the gripper about the vertical by a
-random angle (the hanging cloth twists) while carrying it over a random drop point, lower it until
-its lowest point is a random gap above the support, release, let it fall and settle.
+random angle (the hanging cloth twists) while carrying it over a random drop point, lower it at
+0.5 m/s (the hanging part piles up on the support) until the gripper is 5-30 cm above the bin's rim
+or the table top, release, let it fall and settle.
 
 Washer: the cloth starts as a vertical sheet in front of the door, the gripper pinches it near its
 inner top corner, lets it hang, carries it in through the opening to a random depth and releases; the trailing part drapes over the
@@ -38,7 +39,7 @@ class CrumpleParams:
     cycles: int = 1
     hang_s: float = 0.8
     carry_s: float = 0.8
-    drop_gap_m: tuple[float, float] = (0.02, 0.25)
+    release_height_m: tuple[float, float] = (0.05, 0.30)  # gripper above the rim / table top
     pinch_radius_factor: float = 1.1   # pinch vertices within this many grid spacings of the point
     settle_window_s: float = 0.5
     settle_max_disp_m: float = 0.008
@@ -91,11 +92,10 @@ def crumple_into(sim: ClothSim, rng: np.random.Generator, params: CrumpleParams)
         c = sc.drop_center_world
         target = np.array([c[0] + off[0], c[1] + off[1], top + hang + 0.1])
         sim.move_grippers({0: (target, rot_z(yaw))}, params.carry_s)
-        # lower until the lowest point is the drop gap above the support
-        gap = rng.uniform(*params.drop_gap_m)
-        lowest = sim.vertices()[:, 2].min()
-        down = max(0.0, lowest - (sc.support_z_m + gap))
+        # lower at 0.5 m/s, the hanging part piling up on the support, to the release height
         p, _ = sim.gripper_pose(0)
+        z_release = top + rng.uniform(*params.release_height_m)
+        down = max(0.0, p[2] - z_release)
         sim.move_grippers({0: (p - [0, 0, down], None)}, max(0.2, down / 0.5))
         sim.release(0)
         if cycle < params.cycles - 1:
