@@ -14,7 +14,8 @@ pinch succeeds only if
 
 Those vertices (nearest first, at most ``sim.physics.PINCH_SLOTS``) are then attached rigidly to the
 gripper's mocap body with ``connect`` equality constraints where they are: the jaws close on them
-without dragging cloth in. A gripper that fails the rule holds nothing and stays put.
+without dragging cloth in. If any pose fails the rule, nothing is simulated: the outcome carries the first failure as
+``reason`` and ``lifted`` / ``fabric_held`` False.
 
 Motion. One pose: pinch, lift straight up until the cloth can hang free (pinch point to
 ``support + cloth diagonal + 0.1 m``), hold. Two poses: pinch both, lift both to that height, then
