@@ -1,0 +1,146 @@
+"""Wrinkle-based grasp poses, paper 001 (Caporali, Bedada, Palli) sec. III, as a pure core.
+
+Stages (Fig. 2): 1 segmentation (``segmentation``), 2 entropy map (``entropy``), 3 supervoxel graph and
+wrinkle paths (``graph``), 4 splines, frames and selection (``poses``).
+
+Entry points:
+
+* ``detect_grasps(depth_m, K, params)``: organized depth image (H,W float32 metres, NaN = no data) and
+  intrinsics; finds the bin itself (bin picking). Poses ranked by height above the bin bottom.
+* ``grasps_from_cloud(points, plane, params, ...)``: an already segmented cloud and its reference plane
+  (the washer recovery feeds its difference-map points here, sec. IV-C: "directly from step 2");
+  optional ``drum_centre`` ranks by distance from it instead.
+
+Never raises on bad input: the result carries a status code and a detail string.
+Everything is in the camera frame of the input.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .entropy import EntropyParams, ProjectedMap, projected_entropy_map
+from .graph import GraphParams, SupervoxelGraph, build_paths, supervoxels
+from .poses import PoseParams, fit_spline, frames_on_spline, rank_by_distance, rank_by_height
+from .segmentation import BinSegmentation, SegmentationParams, segment_bin
+
+STATUSES = ("ok", "no_valid_depth", "no_bin", "empty_bin", "cloth_over_wall", "no_wrinkles", "error")
+
+
+@dataclass
+class WrinkleParams(PoseParams, GraphParams, EntropyParams, SegmentationParams):
+    """Every parameter of every stage (see each stage's params class for the meaning)."""
+
+
+@dataclass
+class WrinkleResult:
+    status: str
+    detail: str
+    poses: np.ndarray = field(default_factory=lambda: np.zeros((0, 4, 4)))   # ranked best first
+    pose_heights_m: np.ndarray = field(default_factory=lambda: np.zeros(0))  # above the reference plane
+    pose_spline: np.ndarray = field(default_factory=lambda: np.zeros(0, int))  # spline index of each pose
+    splines: list = field(default_factory=list)          # list of (M,3) camera-frame samples
+    paths: list = field(default_factory=list)            # node indices per spline
+    nodes_xyz: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
+    node_intensity: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    edges: np.ndarray = field(default_factory=lambda: np.zeros((0, 2), int))
+    cloud_xyz: np.ndarray = field(default_factory=lambda: np.zeros((0, 3), np.float32))  # segmented
+    cloud_entropy: np.ndarray = field(default_factory=lambda: np.zeros(0, np.float32))
+    entropy_image: np.ndarray | None = None              # (H,W) float32, NaN outside the segmentation
+    projected: ProjectedMap | None = None
+    bottom_plane: np.ndarray | None = None               # reference plane (4,), n towards the camera
+    wall_planes: np.ndarray = field(default_factory=lambda: np.zeros((0, 4)))
+    timings_s: dict = field(default_factory=dict)
+
+    @property
+    def best(self) -> np.ndarray | None:
+        return self.poses[0] if len(self.poses) else None
+
+
+def grasps_from_cloud(points: np.ndarray, plane: np.ndarray, params: WrinkleParams | None = None,
+                      axis_hint: np.ndarray | None = None, drum_centre: np.ndarray | None = None,
+                      timings_s: dict | None = None) -> WrinkleResult:
+    """Steps 2-4 on a segmented cloud (N,3) with its reference plane n.x + d = 0 (n towards the camera)."""
+    p = params or WrinkleParams()
+    timings = dict(timings_s or {})
+    pts = np.asarray(points, dtype=np.float64).reshape(-1, 3)
+    pts = pts[np.all(np.isfinite(pts), axis=1)]
+    plane = np.asarray(plane, dtype=np.float64)
+    res = WrinkleResult("ok", "", cloud_xyz=pts.astype(np.float32), bottom_plane=plane)
+    if len(pts) < 10:
+        res.status, res.detail = "empty_bin", f"{len(pts)} segmented points"
+        res.timings_s = timings
+        return res
+    t = time.perf_counter()
+    pm = projected_entropy_map(pts, plane, p, axis_hint)
+    timings["entropy"] = time.perf_counter() - t
+    res.projected = pm
+    res.cloud_entropy = pm.entropy.ravel()[pm.point_cell]
+
+    t = time.perf_counter()
+    g: SupervoxelGraph = supervoxels(pm.segmented, pm.height_m, pm.lower_uv_m, pm.resolution_m, p)
+    xyz = pm.to_camera(g.centroids_uvh)
+    res.nodes_xyz, res.node_intensity, res.edges = xyz, g.intensity, g.edges
+    timings["supervoxels"] = time.perf_counter() - t
+
+    t = time.perf_counter()
+    paths = build_paths(g, xyz, p)
+    timings["paths"] = time.perf_counter() - t
+
+    t = time.perf_counter()
+    poses, spl_idx = [], []
+    for path in paths:
+        fit = fit_spline(xyz[path], p.spline_sample_spacing_m)
+        if fit is None:
+            continue
+        res.splines.append(fit[0])
+        res.paths.append(path)
+        T = frames_on_spline(fit[0], fit[1], xyz[path], plane, pm.axes[0], p)
+        poses.append(T)
+        spl_idx.append(np.full(len(T), len(res.splines) - 1))
+    timings["splines_poses"] = time.perf_counter() - t
+    if not poses or sum(len(T) for T in poses) == 0:
+        res.status, res.detail = "no_wrinkles", f"{len(g.intensity)} supervoxels, no path of >= {p.min_path_nodes} nodes"
+        res.timings_s = timings
+        return res
+    P = np.concatenate(poses)
+    S = np.concatenate(spl_idx)
+    order = rank_by_height(P, plane) if drum_centre is None else rank_by_distance(P, drum_centre)
+    n = plane[:3] / np.linalg.norm(plane[:3])
+    res.poses, res.pose_spline = P[order], S[order]
+    res.pose_heights_m = res.poses[:, :3, 3] @ n + plane[3] / np.linalg.norm(plane[:3])
+    res.detail = f"{len(res.splines)} splines, {len(P)} poses from {len(g.intensity)} supervoxels"
+    res.timings_s = timings
+    return res
+
+
+def detect_grasps(depth_m: np.ndarray, K: np.ndarray, params: WrinkleParams | None = None) -> WrinkleResult:
+    """Bin picking: steps 1-4 on an organized depth image (camera frame), best pose = highest above bottom."""
+    p = params or WrinkleParams()
+    t0 = time.perf_counter()
+    try:
+        depth = np.asarray(depth_m, dtype=np.float32)
+        K = np.asarray(K, dtype=np.float64)
+        if depth.ndim != 2 or K.shape != (3, 3) or not np.all(np.isfinite(K)) or K[0, 0] <= 0 or K[1, 1] <= 0:
+            return WrinkleResult("no_valid_depth", f"bad input shapes depth {depth.shape} K {K.shape}")
+        seg: BinSegmentation = segment_bin(depth, K, p)
+        timings = {"segmentation": time.perf_counter() - t0}
+        if seg.status not in ("ok", "cloth_over_wall"):
+            res = WrinkleResult(seg.status, seg.detail, bottom_plane=seg.bottom_plane, wall_planes=seg.wall_planes,
+                                cloud_xyz=seg.points.astype(np.float32), timings_s=timings)
+        else:
+            res = grasps_from_cloud(seg.points, seg.bottom_plane, p, seg.wall_axis, timings_s=timings)
+            res.wall_planes = seg.wall_planes
+            if seg.status == "cloth_over_wall":
+                res.status, res.detail = seg.status, seg.detail + "; " + res.detail
+        if seg.interior_mask is not None and len(res.cloud_entropy) == int(seg.interior_mask.sum()):
+            img = np.full(depth.shape, np.nan, np.float32)
+            img[seg.interior_mask] = res.cloud_entropy
+            res.entropy_image = img
+    except Exception as exc:  # never raise on bad input; report instead
+        res = WrinkleResult("error", f"{type(exc).__name__}: {exc}")
+    res.timings_s["total"] = time.perf_counter() - t0
+    return res

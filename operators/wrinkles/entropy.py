@@ -1,0 +1,143 @@
+"""Step 2 of paper 001 sec. III (Fig. 2): the entropy (wrinkledness) map on the projected cloud.
+
+Paper 001 takes the map from its reference [3] (Caporali & Palli, ETFA 2020) and gives no formulas:
+the "entropy map is built utilizing the knowledge embedded into the convexity, curvature and combined
+(depth + edges) maps". The formulas below are our choice:
+
+* The segmented cloud is projected on the reference (bin bottom) plane and rasterised on a square grid
+  of ``voxel_resolution_m`` cells: per-cell mean height ``h`` above the plane (the "projected" map the
+  supervoxels of sec. III-A run on). Holes are filled from the nearest data cell, then ``h`` is smoothed
+  by normalised Gaussian convolution (sigma ``smoothing_m``).
+* Wrinkledness ``W`` = Shannon entropy of the distribution of surface-normal orientations in a square
+  window of side ``entropy_window_m``, after Ramisa et al., "Using depth and appearance features for
+  informed robot grasping of highly wrinkled clothes", ICRA 2012 (the wrinkledness measure that [3]
+  builds on). Normals are binned by inclination from the plane normal (rings with edges
+  ``inclination_edges_rad``) and azimuth (``azimuth_bins`` sectors); the first ring (near-flat) is a
+  single bin so a flat but noisy patch scores zero. ``W`` is normalised by ``log(n_bins)`` to [0, 1].
+* Convexity ``C`` = clip((h - box_mean(h, convexity_window_m)) / convexity_scale_m, 0, 1): the cell is
+  above its neighbourhood.
+* Curvature ``K`` = 1 - exp(-k / curvature_scale_per_m) with k = |lambda|_max of the Hessian of ``h``
+  (small-slope approximation of the largest principal curvature).
+* Combined depth + edges ``D`` = (h / h_99) * (1 - edge), edge = 3x3 height range > ``edge_jump_m``
+  (occlusion / fold boundaries, dilated by one cell): high cloth is preferred, jumps are avoided.
+* Entropy map ``E = W * C * (K + D) / 2``: wrinkled neighbourhood, on a crest, curved or high; the *segmented* map keeps ``E >= entropy_threshold`` and
+  sets the rest to zero (nodes of sec. III-A are built only on the non-zero cells).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy import ndimage
+
+
+@dataclass
+class EntropyParams:
+    voxel_resolution_m: float = 0.005          # grid cell of the projected map (also the supervoxel voxel)
+    smoothing_m: float = 0.006                 # Gaussian sigma on the height map
+    entropy_window_m: float = 0.035
+    inclination_edges_rad: tuple[float, ...] = (np.deg2rad(12.0), np.deg2rad(25.0), np.deg2rad(40.0),
+                                                np.deg2rad(60.0))
+    azimuth_bins: int = 8
+    convexity_window_m: float = 0.05
+    convexity_scale_m: float = 0.01
+    curvature_scale_per_m: float = 40.0
+    edge_jump_m: float = 0.025
+    entropy_threshold: float = 0.12
+
+
+@dataclass
+class ProjectedMap:
+    """The projected grid: plane frame (origin, e1, e2, n), cell indices of the input points, maps."""
+
+    origin: np.ndarray            # (3,) on the plane, camera frame
+    axes: np.ndarray              # (3,3) rows e1, e2, n (n = plane normal towards the camera)
+    lower_uv_m: np.ndarray        # (2,) grid corner in plane coordinates
+    resolution_m: float
+    point_cell: np.ndarray        # (N,) flat cell index of each input point
+    height_m: np.ndarray          # (Gu,Gv) smoothed, hole-filled height above the plane
+    valid: np.ndarray             # (Gu,Gv) bool: cell has data nearby
+    wrinkledness: np.ndarray
+    convexity: np.ndarray
+    curvature: np.ndarray
+    depth_edges: np.ndarray
+    entropy: np.ndarray           # E (zero outside valid)
+    segmented: np.ndarray         # E thresholded
+
+    def to_camera(self, uvh: np.ndarray) -> np.ndarray:
+        """Plane coordinates (u, v, h) -> camera-frame points."""
+        return self.origin + np.asarray(uvh) @ self.axes
+
+
+def plane_axes(plane: np.ndarray, axis_hint: np.ndarray | None) -> np.ndarray:
+    """Rows e1, e2, n: an orthonormal basis with n the plane normal and e1 along ``axis_hint``."""
+    n = plane[:3] / np.linalg.norm(plane[:3])
+    hint = np.array([1.0, 0.0, 0.0]) if axis_hint is None else np.asarray(axis_hint, float)
+    e1 = hint - (hint @ n) * n
+    if np.linalg.norm(e1) < 1e-6:
+        e1 = np.array([0.0, 1.0, 0.0]) - n[1] * n
+    e1 /= np.linalg.norm(e1)
+    return np.array([e1, np.cross(n, e1), n])
+
+
+def normal_orientation_entropy(height_m, valid, resolution_m, p: EntropyParams) -> np.ndarray:
+    """Ramisa et al. (2012) wrinkledness: local entropy of the normal-orientation histogram, in [0, 1]."""
+    gu, gv = np.gradient(height_m, resolution_m)
+    incl = np.arctan(np.hypot(gu, gv))
+    az = np.arctan2(gv, gu)
+    ring = np.searchsorted(np.asarray(p.inclination_edges_rad), incl)          # 0 = flat cap
+    sector = np.minimum(((az + np.pi) / (2 * np.pi) * p.azimuth_bins).astype(np.int64), p.azimuth_bins - 1)
+    label = np.where(ring == 0, 0, 1 + (ring - 1) * p.azimuth_bins + sector)
+    n_bins = 1 + len(p.inclination_edges_rad) * p.azimuth_bins
+    size = max(3, int(round(p.entropy_window_m / resolution_m)) | 1)
+    vf = valid.astype(np.float32)
+    norm = ndimage.uniform_filter(vf, size, mode="constant")
+    H = np.zeros(height_m.shape, np.float32)
+    for b in np.unique(label[valid]):
+        pb = ndimage.uniform_filter(vf * (label == b), size, mode="constant") / np.maximum(norm, 1e-6)
+        H -= np.where(pb > 1e-6, pb * np.log(np.maximum(pb, 1e-12)), 0.0).astype(np.float32)
+    return np.where(valid, H / np.log(n_bins), 0.0).astype(np.float32)
+
+
+def projected_entropy_map(points: np.ndarray, plane: np.ndarray, p: EntropyParams,
+                          axis_hint: np.ndarray | None = None) -> ProjectedMap:
+    """Rasterise ``points`` (N,3, camera frame) on ``plane`` and compute W, C, K, D and E."""
+    axes = plane_axes(plane, axis_hint)
+    c = points.mean(axis=0)
+    origin = c - (axes[2] @ c + plane[3] / np.linalg.norm(plane[:3])) * axes[2]
+    uvh = (points - origin) @ axes.T
+    res = p.voxel_resolution_m
+    lower = uvh[:, :2].min(axis=0) - 2 * res
+    ij = np.floor((uvh[:, :2] - lower) / res).astype(np.int64)
+    shape = tuple(ij.max(axis=0) + 3)
+    flat = ij[:, 0] * shape[1] + ij[:, 1]
+    count = np.bincount(flat, minlength=shape[0] * shape[1]).reshape(shape)
+    hsum = np.bincount(flat, weights=uvh[:, 2], minlength=shape[0] * shape[1]).reshape(shape)
+    occ = count > 0
+    h_raw = np.where(occ, hsum / np.maximum(count, 1), 0.0)
+    # fill holes from the nearest data cell, then normalised Gaussian smoothing
+    idx = ndimage.distance_transform_edt(~occ, return_distances=False, return_indices=True)
+    h_fill = h_raw[idx[0], idx[1]]
+    sigma = p.smoothing_m / res
+    w = ndimage.gaussian_filter(occ.astype(np.float64), sigma, mode="constant")
+    valid = w > 0.2
+    h = ndimage.gaussian_filter(h_fill * occ, sigma, mode="constant") / np.maximum(w, 1e-6)
+    h = np.where(valid, h, h_fill)
+
+    W = normal_orientation_entropy(h, valid, res, p)
+    cw = max(3, int(round(p.convexity_window_m / res)) | 1)
+    C = np.clip((h - ndimage.uniform_filter(h, cw, mode="nearest")) / p.convexity_scale_m, 0.0, 1.0)
+    gu, gv = np.gradient(h, res)
+    huu, huv = np.gradient(gu, res)
+    _, hvv = np.gradient(gv, res)
+    k = np.abs(0.5 * (huu + hvv)) + np.sqrt((0.5 * (huu - hvv)) ** 2 + huv ** 2)
+    K = 1.0 - np.exp(-k / p.curvature_scale_per_m)
+    h_range = ndimage.maximum_filter(h_fill, 3) - ndimage.minimum_filter(h_fill, 3)
+    edge = ndimage.binary_dilation(h_range > p.edge_jump_m)
+    h_top = max(float(np.percentile(h[valid], 99)), 1e-3) if valid.any() else 1.0
+    D = np.clip(h / h_top, 0.0, 1.0) * (~edge)
+    E = np.where(valid, W * C * (K + D) / 2.0, 0.0).astype(np.float32)
+    S = np.where(E >= p.entropy_threshold, E, 0.0).astype(np.float32)
+    return ProjectedMap(origin, axes, lower, res, flat, h, valid, W, C.astype(np.float32),
+                        K.astype(np.float32), D.astype(np.float32), E, S)

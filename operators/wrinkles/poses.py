@@ -1,0 +1,81 @@
+"""Steps 5-7 of paper 001 sec. III: degree-2 splines, grasp frames (sec. III-B), selection (sec. VI).
+
+Spline: scipy ``splprep`` with k = 2 and s = 0 (interpolating, as the paper interpolates the nodes),
+parameterised by chord length, sampled every ``spline_sample_spacing_m``.
+
+Poses: the spline and its tangent are projected on the reference plane; for each control node the
+target point is the projected-spline sample closest to the projected node. Pose x axis = projected
+tangent (the gripper sliding axis, sign chosen so that x . e1 >= 0 for determinism), z axis = -n (the
+approach direction, from the camera into the cloth towards the bottom), y = z x x. Choice: the frame
+origin is the *3D* spline point at the target point (the paper does not say at which height the frame
+sits; the projected point would lie on the bin bottom, useless for a grasp), so the frame keeps the
+wrinkle's height.
+
+Selection: bin picking ranks by height above the bottom plane, highest first (sec. VI: "the one with the
+greatest depth from the bin bottom plane"); washer recovery ranks by distance from the drum centre,
+farthest first.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.interpolate import splev, splprep
+
+
+@dataclass
+class PoseParams:
+    spline_sample_spacing_m: float = 0.0025
+    min_tangent_norm: float = 1e-6
+
+
+def fit_spline(nodes_xyz: np.ndarray, spacing_m: float) -> tuple[np.ndarray, np.ndarray] | None:
+    """Interpolating degree-2 3D spline through ordered nodes: (M,3) samples and (M,3) tangents."""
+    pts = np.asarray(nodes_xyz, dtype=np.float64)
+    keep = np.r_[True, np.linalg.norm(np.diff(pts, axis=0), axis=1) > 1e-9]
+    pts = pts[keep]
+    if len(pts) < 3:
+        return None
+    try:
+        tck, _ = splprep(pts.T, k=2, s=0)
+    except (ValueError, TypeError):
+        return None
+    length = float(np.linalg.norm(np.diff(pts, axis=0), axis=1).sum())
+    u = np.linspace(0.0, 1.0, max(10, int(np.ceil(length / spacing_m)) + 1))
+    return np.array(splev(u, tck)).T, np.array(splev(u, tck, der=1)).T
+
+
+def frames_on_spline(samples: np.ndarray, tangents: np.ndarray, nodes_xyz: np.ndarray, plane: np.ndarray,
+                     e1: np.ndarray, p: PoseParams) -> np.ndarray:
+    """Sec. III-B: one frame per control node, (n,4,4) in the input (camera) frame."""
+    n = plane[:3] / np.linalg.norm(plane[:3])
+    proj = samples - np.outer(samples @ n + plane[3], n)
+    t_proj = tangents - np.outer(tangents @ n, n)
+    nodes_proj = nodes_xyz - np.outer(nodes_xyz @ n + plane[3], n)
+    out = []
+    for q in nodes_proj:
+        j = int(np.argmin(np.linalg.norm(proj - q, axis=1)))
+        t = t_proj[j]
+        norm = np.linalg.norm(t)
+        if norm < p.min_tangent_norm:
+            continue
+        x = t / norm
+        if x @ e1 < 0:
+            x = -x
+        z = -n
+        T = np.eye(4)
+        T[:3, 0], T[:3, 1], T[:3, 2], T[:3, 3] = x, np.cross(z, x), z, samples[j]
+        out.append(T)
+    return np.array(out).reshape(-1, 4, 4)
+
+
+def rank_by_height(poses: np.ndarray, plane: np.ndarray) -> np.ndarray:
+    """Indices of ``poses`` by height of their origin above ``plane``, highest first (bin picking)."""
+    n = plane[:3] / np.linalg.norm(plane[:3])
+    return np.argsort(-(poses[:, :3, 3] @ n + plane[3]), kind="stable")
+
+
+def rank_by_distance(poses: np.ndarray, centre: np.ndarray) -> np.ndarray:
+    """Indices of ``poses`` by distance of their origin from ``centre``, farthest first (washer drum)."""
+    return np.argsort(-np.linalg.norm(poses[:, :3, 3] - np.asarray(centre), axis=1), kind="stable")

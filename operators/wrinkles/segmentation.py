@@ -1,0 +1,184 @@
+"""Step 1 of paper 001 sec. III: find the bin and keep the points inside it.
+
+The paper only says the bin is identified in the scene and only its interior points are kept.
+Choices made here (no bin size is assumed, bins vary):
+
+* Planes are extracted with Open3D RANSAC (``segment_plane``) from a seeded random subset of the
+  valid pixels, one after another on the remaining points.
+* The *reference up* direction is the normal of the largest plane facing the camera.
+* Walls are planes perpendicular to it (within ``wall_perpendicular_tolerance_rad``) whose inliers
+  span at least ``min_wall_height_m`` in height and ``min_wall_length_m`` along the wall.
+* Every plane normal is oriented towards the camera (``d > 0`` for ``n.x + d = 0``). The camera looks
+  into the bin, so it sees the *inner* faces of the walls: the interior lies on the positive side of
+  every wall.
+* The bottom is the horizontal plane with most inliers inside all the walls (this separates the bin
+  bottom from the floor around the bin), refitted by least squares on those inliers.
+* The rim height is the 95th percentile of wall inlier heights above the bottom.
+* ``cloth_over_wall``: enough points just outside a wall (within ``over_wall_band_m``) but higher than
+  the rim by ``over_wall_height_m``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+
+@dataclass
+class SegmentationParams:
+    """Bin finding. All distances in metres, angles in radians."""
+
+    ransac_distance_m: float = 0.006
+    ransac_iterations: int = 400
+    ransac_max_points: int = 5000
+    max_planes: int = 7
+    min_plane_fraction: float = 0.02           # of the RANSAC subset
+    max_bottom_tilt_rad: float = np.deg2rad(50.0)   # reference-up vs camera -z
+    wall_perpendicular_tolerance_rad: float = np.deg2rad(15.0)
+    min_wall_height_m: float = 0.04
+    min_wall_length_m: float = 0.12
+    min_wall_count: int = 2
+    wall_margin_m: float = 0.012               # interior points must be this far inside every wall
+    cloth_min_height_m: float = 0.01           # above the bottom: counts as cloth
+    min_cloth_points: int = 150
+    over_wall_band_m: float = 0.08
+    over_wall_height_m: float = 0.006
+    min_over_wall_points: int = 40
+    min_valid_points: int = 500
+    random_seed: int = 0
+
+
+@dataclass
+class BinSegmentation:
+    status: str                      # ok | no_valid_depth | no_bin | empty_bin | cloth_over_wall
+    detail: str
+    bottom_plane: np.ndarray | None = None      # (4,) n.x + d = 0, n towards camera (camera frame)
+    wall_planes: np.ndarray = field(default_factory=lambda: np.zeros((0, 4)))
+    rim_height_m: float = float("nan")
+    interior_mask: np.ndarray | None = None     # (H,W) bool for organized input
+    points: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))   # interior points (camera)
+    wall_axis: np.ndarray | None = None         # in-plane direction along the longest wall
+    over_wall_points: int = 0
+
+
+def back_project(depth_m: np.ndarray, K: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(H,W,3) camera-frame points and the (H,W) validity mask (finite, > 0)."""
+    h, w = depth_m.shape
+    z = np.asarray(depth_m, dtype=np.float32)
+    valid = np.isfinite(z) & (z > 0)
+    u = np.arange(w, dtype=np.float32)
+    v = np.arange(h, dtype=np.float32)
+    x = (u[None, :] - np.float32(K[0, 2])) * (z / np.float32(K[0, 0]))
+    y = (v[:, None] - np.float32(K[1, 2])) * (z / np.float32(K[1, 1]))
+    return np.stack([x, y, z], axis=-1), valid
+
+
+def _oriented(model) -> np.ndarray:
+    p = np.asarray(model, dtype=np.float64).ravel()
+    p = p / np.linalg.norm(p[:3])
+    return -p if p[3] < 0 else p
+
+
+def fit_plane_lsq(points: np.ndarray) -> np.ndarray:
+    """Least-squares plane (total least squares via SVD), oriented towards the camera origin."""
+    c = points.mean(axis=0)
+    _, _, vt = np.linalg.svd(points - c, full_matrices=False)
+    n = vt[2]
+    return _oriented(np.r_[n, -n @ c])
+
+
+def extract_planes(points: np.ndarray, p: SegmentationParams) -> list[tuple[np.ndarray, np.ndarray]]:
+    """Sequential RANSAC planes: list of (plane (4,), inlier points)."""
+    import open3d as o3d
+
+    o3d.utility.random.seed(p.random_seed)
+    remaining = np.asarray(points, dtype=np.float64)
+    min_pts = max(10, int(p.min_plane_fraction * len(points)))
+    out = []
+    for _ in range(p.max_planes):
+        if len(remaining) < min_pts:
+            break
+        pcd = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(remaining))
+        model, inl = pcd.segment_plane(p.ransac_distance_m, 3, p.ransac_iterations)
+        inl = np.asarray(inl, dtype=np.int64)
+        if len(inl) < min_pts:
+            break
+        out.append((_oriented(model), remaining[inl]))
+        keep = np.ones(len(remaining), bool)
+        keep[inl] = False
+        remaining = remaining[keep]
+    return out
+
+
+def _extent(x: np.ndarray) -> float:
+    lo, hi = np.percentile(x, [5, 95])
+    return float(hi - lo)
+
+
+def segment_bin(depth_m: np.ndarray, K: np.ndarray, p: SegmentationParams) -> BinSegmentation:
+    """Find bottom plane and walls of the bin in a depth image; keep the interior points."""
+    xyz, valid = back_project(depth_m, K)
+    n_valid = int(valid.sum())
+    if n_valid < p.min_valid_points:
+        return BinSegmentation("no_valid_depth", f"{n_valid} valid depth pixels (< {p.min_valid_points})")
+    pts = xyz[valid].astype(np.float64)
+    rng = np.random.default_rng(p.random_seed)
+    sub = pts if len(pts) <= p.ransac_max_points else pts[rng.choice(len(pts), p.ransac_max_points, replace=False)]
+    planes = extract_planes(sub, p)
+    facing = [(pl, q) for pl, q in planes if -pl[2] >= np.cos(p.max_bottom_tilt_rad)]
+    if not facing:
+        return BinSegmentation("no_bin", "no plane facing the camera")
+    up = max(facing, key=lambda t: len(t[1]))[0][:3]
+    sin_tol, cos_tol = np.sin(p.wall_perpendicular_tolerance_rad), np.cos(p.wall_perpendicular_tolerance_rad)
+    walls, wall_pts = [], []
+    for pl, q in planes:
+        if abs(pl[:3] @ up) < sin_tol:
+            along = np.cross(pl[:3], up)
+            if _extent(q @ up) >= p.min_wall_height_m and _extent(q @ along) >= p.min_wall_length_m:
+                walls.append(pl)
+                wall_pts.append(q)
+    if len(walls) < p.min_wall_count:
+        return BinSegmentation("no_bin", f"{len(walls)} wall planes found (< {p.min_wall_count})")
+    W = np.array(walls)
+
+    def inside(q):
+        return np.all(q @ W[:, :3].T + W[:, 3] > p.wall_margin_m, axis=1)
+
+    horizontal = [(pl, q) for pl, q in planes if abs(pl[:3] @ up) > cos_tol]
+    scored = [(int(inside(q).sum()), pl, q) for pl, q in horizontal]
+    best = max(scored, key=lambda t: t[0])
+    if best[0] < 3:
+        return BinSegmentation("no_bin", "no horizontal plane inside the walls")
+    q = best[2][inside(best[2])]
+    bottom = fit_plane_lsq(q)
+    # walls perpendicular to the refined bottom: re-orthogonalise their normals
+    Wn = W[:, :3] - np.outer(W[:, :3] @ bottom[:3], bottom[:3])
+    Wn /= np.linalg.norm(Wn, axis=1, keepdims=True)
+    W = np.c_[Wn, [-(n @ wp.mean(axis=0)) for n, wp in zip(Wn, wall_pts)]]
+    rim = max(float(np.percentile(wp @ bottom[:3] + bottom[3], 95)) for wp in wall_pts)
+    longest = int(np.argmax([_extent(wp @ np.cross(n, bottom[:3])) for n, wp in zip(Wn, wall_pts)]))
+    wall_axis = np.cross(Wn[longest], bottom[:3])
+
+    s_walls = pts @ W[:, :3].T + W[:, 3]
+    height = pts @ bottom[:3] + bottom[3]
+    in_walls = np.all(s_walls > p.wall_margin_m, axis=1)
+    interior = in_walls & (height > -2.0 * p.ransac_distance_m)
+    mask = np.zeros(valid.shape, bool)
+    mask[valid] = interior
+    seg = BinSegmentation("ok", "", bottom, W, rim, mask, pts[interior], wall_axis)
+    n_cloth = int(np.sum(height[interior] > p.cloth_min_height_m))
+    if n_cloth < p.min_cloth_points:
+        seg.status, seg.detail = "empty_bin", f"{n_cloth} points above the bottom (< {p.min_cloth_points})"
+        return seg
+    smin = s_walls.min(axis=1)
+    over = (smin < p.wall_margin_m) & (smin > -p.over_wall_band_m) & (height > rim + p.over_wall_height_m)
+    # only points beyond a single wall (not the corners of the floor far outside)
+    over &= np.sum(s_walls < p.wall_margin_m, axis=1) == 1
+    seg.over_wall_points = int(over.sum())
+    if seg.over_wall_points >= p.min_over_wall_points:
+        seg.status = "cloth_over_wall"
+        seg.detail = f"{seg.over_wall_points} points above the rim ({rim:.3f} m) over a wall"
+    else:
+        seg.detail = f"{len(walls)} walls, rim {rim:.3f} m, {int(interior.sum())} interior points"
+    return seg
