@@ -11,16 +11,21 @@ Choices made here (no bin size is assumed, bins vary):
 * Every plane normal is oriented towards the camera (``d > 0`` for ``n.x + d = 0``). The camera looks
   into the bin, so it sees the *inner* faces of the walls: the interior lies on the positive side of
   every wall.
-* The bottom is the horizontal plane with most inliers inside all the walls (this separates the bin
-  bottom from the floor around the bin), refitted by least squares on those inliers.
-* The rim height is the 95th percentile of wall inlier heights above the bottom.
+* The bottom is the lowest (farthest from the camera) horizontal plane with enough inliers inside all
+  the walls (this separates it from the floor around the bin), refined by RANSAC at half the distance
+  on the points near it (lowest of the two best planes: a plane straddling the bottom and flat cloth on
+  it is split) and two rounds of least squares.
+* Parallel walls closer than ``wall_merge_distance_m`` are one wall (the one with more inliers).
+* The rim height is the median over walls of the 99th percentile of their inlier heights above the bottom.
+* A wall without an opposite wall (out of view or hidden) gets a virtual opposite bound at the far end
+  of the perpendicular walls' inliers.
 * ``cloth_over_wall``: enough points just outside a wall (within ``over_wall_band_m``) but higher than
   the rim by ``over_wall_height_m``.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -29,18 +34,19 @@ import numpy as np
 class SegmentationParams:
     """Bin finding. All distances in metres, angles in radians."""
 
-    ransac_distance_m: float = 0.006
-    ransac_iterations: int = 400
-    ransac_max_points: int = 5000
-    max_planes: int = 7
+    ransac_distance_m: float = 0.004
+    ransac_iterations: int = 200
+    ransac_max_points: int = 2500
+    max_planes: int = 10
     min_plane_fraction: float = 0.02           # of the RANSAC subset
     max_bottom_tilt_rad: float = np.deg2rad(50.0)   # reference-up vs camera -z
     wall_perpendicular_tolerance_rad: float = np.deg2rad(15.0)
     min_wall_height_m: float = 0.04
     min_wall_length_m: float = 0.12
     min_wall_count: int = 2
+    wall_merge_distance_m: float = 0.03        # parallel walls closer than this are one wall
     wall_margin_m: float = 0.012               # interior points must be this far inside every wall
-    cloth_min_height_m: float = 0.01           # above the bottom: counts as cloth
+    cloth_min_height_m: float = 0.006          # above the bottom: counts as cloth
     min_cloth_points: int = 150
     over_wall_band_m: float = 0.08
     over_wall_height_m: float = 0.006
@@ -138,29 +144,59 @@ def segment_bin(depth_m: np.ndarray, K: np.ndarray, p: SegmentationParams) -> Bi
             if _extent(q @ up) >= p.min_wall_height_m and _extent(q @ along) >= p.min_wall_length_m:
                 walls.append(pl)
                 wall_pts.append(q)
+    # near-duplicate walls (a cloth hanging along a wall, a wall split in two): keep the larger one
+    keep = []
+    for i in np.argsort([-len(q) for q in wall_pts]):
+        if all(walls[i][:3] @ walls[j][:3] < cos_tol or abs(walls[i][3] - walls[j][3]) > p.wall_merge_distance_m
+               for j in keep):
+            keep.append(i)
+    walls, wall_pts = [walls[i] for i in keep], [wall_pts[i] for i in keep]
     if len(walls) < p.min_wall_count:
         return BinSegmentation("no_bin", f"{len(walls)} wall planes found (< {p.min_wall_count})")
     W = np.array(walls)
+    # a wall without an opposite one (out of view, hidden): bound that side by the far end of the
+    # perpendicular walls' inliers, so the floor beyond the missing wall is not taken as interior
+    extra = []
+    for i, n_i in enumerate(W[:, :3]):
+        if not np.any(W[:, :3] @ n_i < -cos_tol):
+            perp = [wp for j, wp in enumerate(wall_pts) if abs(W[j, :3] @ n_i) < sin_tol]
+            if perp:
+                far = max(float(np.percentile(wp @ -n_i, 99)) for wp in perp)
+                extra.append(np.r_[n_i, far])
+    W_all = np.vstack([W] + [e[None] for e in extra])
 
     def inside(q):
-        return np.all(q @ W[:, :3].T + W[:, 3] > p.wall_margin_m, axis=1)
+        return np.all(q @ W_all[:, :3].T + W_all[:, 3] > p.wall_margin_m, axis=1)
 
-    horizontal = [(pl, q) for pl, q in planes if abs(pl[:3] @ up) > cos_tol]
-    scored = [(int(inside(q).sum()), pl, q) for pl, q in horizontal]
-    best = max(scored, key=lambda t: t[0])
-    if best[0] < 3:
+    horizontal = [pl for pl, q in planes if abs(pl[:3] @ up) > cos_tol]
+    sub_in = sub[inside(sub)]
+    support = [(pl, np.abs(sub_in @ pl[:3] + pl[3]) < p.ransac_distance_m) for pl in horizontal]
+    support = [(pl, m) for pl, m in support if m.sum() >= max(10, p.min_plane_fraction * len(sub))]
+    if not support:
         return BinSegmentation("no_bin", "no horizontal plane inside the walls")
-    q = best[2][inside(best[2])]
-    bottom = fit_plane_lsq(q)
+    bottom, _ = max(support, key=lambda t: t[0][3])       # the lowest one: farthest from the camera
+    # refinement: a tilted RANSAC plane can straddle the bottom and flat cloth on it; re-run RANSAC
+    # with half the distance near it, keep the lowest of the two best planes, then least squares
+    near = sub_in[np.abs(sub_in @ bottom[:3] + bottom[3]) < 1.5 * p.ransac_distance_m]
+    tight = replace(p, ransac_distance_m=0.5 * p.ransac_distance_m, max_planes=2, min_plane_fraction=0.2)
+    fine = [pl for pl, q in extract_planes(near, tight) if abs(pl[:3] @ up) > cos_tol]
+    if fine:
+        bottom = max(fine, key=lambda pl: pl[3])
+    for _ in range(2):
+        m = np.abs(near @ bottom[:3] + bottom[3]) < 0.5 * p.ransac_distance_m
+        if m.sum() < 10:
+            return BinSegmentation("no_bin", "bottom plane refinement lost its inliers")
+        bottom = fit_plane_lsq(near[m])
     # walls perpendicular to the refined bottom: re-orthogonalise their normals
     Wn = W[:, :3] - np.outer(W[:, :3] @ bottom[:3], bottom[:3])
     Wn /= np.linalg.norm(Wn, axis=1, keepdims=True)
     W = np.c_[Wn, [-(n @ wp.mean(axis=0)) for n, wp in zip(Wn, wall_pts)]]
-    rim = max(float(np.percentile(wp @ bottom[:3] + bottom[3], 95)) for wp in wall_pts)
+    W_all = np.vstack([W] + [e[None] for e in extra])
+    rim = float(np.median([np.percentile(wp @ bottom[:3] + bottom[3], 99) for wp in wall_pts]))
     longest = int(np.argmax([_extent(wp @ np.cross(n, bottom[:3])) for n, wp in zip(Wn, wall_pts)]))
     wall_axis = np.cross(Wn[longest], bottom[:3])
 
-    s_walls = pts @ W[:, :3].T + W[:, 3]
+    s_walls = pts @ W_all[:, :3].T + W_all[:, 3]
     height = pts @ bottom[:3] + bottom[3]
     in_walls = np.all(s_walls > p.wall_margin_m, axis=1)
     interior = in_walls & (height > -2.0 * p.ransac_distance_m)

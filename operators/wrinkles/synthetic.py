@@ -49,6 +49,7 @@ class SceneParams:
         Ridge((0.09, -0.05), np.deg2rad(-60.0), 0.030, 0.018, 0.06),
     ])
     ridge_label_fraction: float = 0.5      # ridge_map = 1 where a ridge is above this fraction of its amplitude
+    drape_width_m: float = 0.0            # > 0: a cloth strip hangs over the +x wall (cloth_over_wall)
     depth_noise_m: float = 0.001
     dropout_fraction: float = 0.002
     seed: int = 0
@@ -121,8 +122,17 @@ def render_scene(p: SceneParams | None = None) -> dict:
     scene = o3d.t.geometry.RaycastingScene()
     for m in static:
         scene.add_triangles(o3d.t.geometry.TriangleMesh.from_legacy(m))
-    cloth_mesh = o3d.geometry.TriangleMesh(o3d.utility.Vector3dVector(verts), o3d.utility.Vector3iVector(tris))
-    cloth_id = scene.add_triangles(o3d.t.geometry.TriangleMesh.from_legacy(cloth_mesh))
+    cloth_id = -2
+    if cx > 0 and cy > 0:
+        cloth_mesh = o3d.geometry.TriangleMesh(o3d.utility.Vector3dVector(verts), o3d.utility.Vector3iVector(tris))
+        cloth_id = scene.add_triangles(o3d.t.geometry.TriangleMesh.from_legacy(cloth_mesh))
+    drape_ids = []
+    if p.drape_width_m > 0:
+        w2, top, th = p.drape_width_m / 2, tb + Hw, 0.008
+        for lo, hi in (((L / 2 - th, -w2, top), (L / 2 + t + th, w2, top + th)),   # over the rim
+                       ((L / 2 - th, -w2, tb), (L / 2, w2, top)),                  # inside the wall
+                       ((L / 2 + t, -w2, 0.0), (L / 2 + t + th, w2, top))):        # outside the wall
+            drape_ids.append(scene.add_triangles(o3d.t.geometry.TriangleMesh.from_legacy(_box(o3d, lo, hi))))
 
     # camera: optical z down, x along world x, y along world -y; then tilt about camera x
     K = intrinsics(p.width_px, p.height_px, p.horizontal_fov_rad)
@@ -143,9 +153,10 @@ def render_scene(p: SceneParams | None = None) -> dict:
     depth = pts_c[:, 2].reshape(p.height_px, p.width_px)
     geom = hit["geometry_ids"].numpy().reshape(p.height_px, p.width_px)
     prim = hit["primitive_ids"].numpy().reshape(p.height_px, p.width_px)
-    cloth_mask = geom == cloth_id
     ridge_id = np.full(depth.shape, -1, np.int32)
-    ridge_id[cloth_mask] = tri_ridge[prim[cloth_mask]]
+    on_sheet = geom == cloth_id
+    ridge_id[on_sheet] = tri_ridge[prim[on_sheet]]
+    cloth_mask = on_sheet | np.isin(geom, drape_ids)
     depth = depth + rng.normal(0.0, p.depth_noise_m, depth.shape)
     depth[~np.isfinite(depth)] = np.nan
     depth[rng.random(depth.shape) < p.dropout_fraction] = np.nan
