@@ -11,12 +11,18 @@ Choices made here (no bin size is assumed, bins vary):
 * Every plane normal is oriented towards the camera (``d > 0`` for ``n.x + d = 0``). The camera looks
   into the bin, so it sees the *inner* faces of the walls: the interior lies on the positive side of
   every wall.
-* The bottom is the lowest (farthest from the camera) horizontal plane with enough inliers inside all
-  the walls (this separates it from the floor around the bin), refined by RANSAC at half the distance
-  on the points near it (lowest of the two best planes: a plane straddling the bottom and flat cloth on
-  it is split) and two rounds of least squares.
+* Walls are refitted by least squares on their inliers; the bottom normal is the direction most
+  perpendicular to all walls (smallest right singular vector of the stacked wall normals). RANSAC on
+  the thin layers floor / bottom / flat cloth (a few mm apart) gives tilted planes straddling them; the
+  tall walls do not have that problem.
+* The bottom offset is the lowest significant peak (``min_plane_fraction`` of the subset within
+  1.5 ``ransac_distance_m``) of the heights of the points inside all walls: the floor around the bin
+  is outside, flat cloth lying on the bottom makes a higher peak. Then two rounds of least squares on
+  the points within half ``ransac_distance_m`` of the plane (too thin a band to straddle layers).
 * Parallel walls closer than ``wall_merge_distance_m`` are one wall (the one with more inliers).
-* The rim height is the median over walls of the 99th percentile of their inlier heights above the bottom.
+* The rim height: per wall, the 99th percentile height above the bottom of all points within
+  ``wall_merge_distance_m`` of the wall plane (inner face and top of the rim); then the second highest
+  over the walls (a draped wall overestimates it).
 * A wall without an opposite wall (out of view or hidden) gets a virtual opposite bound at the far end
   of the perpendicular walls' inliers.
 * ``cloth_over_wall``: enough points just outside a wall (within ``over_wall_band_m``) but higher than
@@ -25,7 +31,7 @@ Choices made here (no bin size is assumed, bins vary):
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -153,7 +159,7 @@ def segment_bin(depth_m: np.ndarray, K: np.ndarray, p: SegmentationParams) -> Bi
     walls, wall_pts = [walls[i] for i in keep], [wall_pts[i] for i in keep]
     if len(walls) < p.min_wall_count:
         return BinSegmentation("no_bin", f"{len(walls)} wall planes found (< {p.min_wall_count})")
-    W = np.array(walls)
+    W = np.array([fit_plane_lsq(wp) for wp in wall_pts])
     # a wall without an opposite one (out of view, hidden): bound that side by the far end of the
     # perpendicular walls' inliers, so the floor beyond the missing wall is not taken as interior
     extra = []
@@ -161,44 +167,64 @@ def segment_bin(depth_m: np.ndarray, K: np.ndarray, p: SegmentationParams) -> Bi
         if not np.any(W[:, :3] @ n_i < -cos_tol):
             perp = [wp for j, wp in enumerate(wall_pts) if abs(W[j, :3] @ n_i) < sin_tol]
             if perp:
-                far = max(float(np.percentile(wp @ -n_i, 99)) for wp in perp)
-                extra.append(np.r_[n_i, far])
+                far = max(float(np.percentile(wp @ n_i, 99)) for wp in perp)
+                extra.append(np.r_[-n_i, far])          # x . n_i < far
     W_all = np.vstack([W] + [e[None] for e in extra])
 
     def inside(q):
         return np.all(q @ W_all[:, :3].T + W_all[:, 3] > p.wall_margin_m, axis=1)
 
-    horizontal = [pl for pl, q in planes if abs(pl[:3] @ up) > cos_tol]
+    # up = the direction most perpendicular to all walls (walls are tall, well-conditioned planes);
+    # with parallel walls only, the reference up made perpendicular to them
+    _, sv, vt = np.linalg.svd(W[:, :3])
+    if len(W) >= 2 and sv[1] >= 0.5:
+        up_w = vt[2]
+    else:
+        up_w = up - (up @ vt[0]) * vt[0]
+    up_w = up_w / np.linalg.norm(up_w) * np.sign(up_w @ up)
+    # bottom offset: the lowest significant peak of the interior heights along up_w (the floor outside
+    # the walls is excluded; flat cloth on the bottom makes a higher peak)
     sub_in = sub[inside(sub)]
-    support = [(pl, np.abs(sub_in @ pl[:3] + pl[3]) < p.ransac_distance_m) for pl in horizontal]
-    support = [(pl, m) for pl, m in support if m.sum() >= max(10, p.min_plane_fraction * len(sub))]
-    if not support:
-        return BinSegmentation("no_bin", "no horizontal plane inside the walls")
-    bottom, _ = max(support, key=lambda t: t[0][3])       # the lowest one: farthest from the camera
-    # refinement: a tilted RANSAC plane can straddle the bottom and flat cloth on it; re-run RANSAC
-    # with half the distance near it, keep the lowest of the two best planes, then least squares
-    near = sub_in[np.abs(sub_in @ bottom[:3] + bottom[3]) < 1.5 * p.ransac_distance_m]
-    tight = replace(p, ransac_distance_m=0.5 * p.ransac_distance_m, max_planes=2, min_plane_fraction=0.2)
-    fine = [pl for pl, q in extract_planes(near, tight) if abs(pl[:3] @ up) > cos_tol]
-    if fine:
-        bottom = max(fine, key=lambda pl: pl[3])
-    for _ in range(2):
-        m = np.abs(near @ bottom[:3] + bottom[3]) < 0.5 * p.ransac_distance_m
-        if m.sum() < 10:
-            return BinSegmentation("no_bin", "bottom plane refinement lost its inliers")
-        bottom = fit_plane_lsq(near[m])
+    if len(sub_in) < 10:
+        return BinSegmentation("no_bin", "no points inside the walls")
+    sh = sub_in @ up_w
+    width = 0.5 * p.ransac_distance_m
+    edges = np.arange(sh.min() - width, sh.max() + 2 * width, width)
+    counts = np.histogram(sh, edges)[0]
+    window = np.convolve(counts, np.ones(3, int), mode="same")
+    need = max(10, int(p.min_plane_fraction * len(sub)))
+    hits = np.flatnonzero(window >= need)
+    if len(hits) == 0:
+        return BinSegmentation("no_bin", "no bottom plane inside the walls")
+    k = hits[0] + int(np.argmax(window[hits[0]:hits[0] + 4]))
+    centre = 0.5 * (edges[k] + edges[k + 1])
+    s0 = float(np.median(sh[np.abs(sh - centre) < p.ransac_distance_m]))
+    bottom = np.r_[up_w, -s0]
+    for _ in range(2):          # local least-squares refinement in a band too thin to straddle layers
+        band = np.abs(sub_in @ bottom[:3] + bottom[3]) < 0.5 * p.ransac_distance_m
+        if band.sum() < 10:
+            break
+        bottom = fit_plane_lsq(sub_in[band])
     # walls perpendicular to the refined bottom: re-orthogonalise their normals
     Wn = W[:, :3] - np.outer(W[:, :3] @ bottom[:3], bottom[:3])
     Wn /= np.linalg.norm(Wn, axis=1, keepdims=True)
     W = np.c_[Wn, [-(n @ wp.mean(axis=0)) for n, wp in zip(Wn, wall_pts)]]
     W_all = np.vstack([W] + [e[None] for e in extra])
-    rim = float(np.median([np.percentile(wp @ bottom[:3] + bottom[3], 99) for wp in wall_pts]))
     longest = int(np.argmax([_extent(wp @ np.cross(n, bottom[:3])) for n, wp in zip(Wn, wall_pts)]))
     wall_axis = np.cross(Wn[longest], bottom[:3])
 
     s_walls = pts @ W_all[:, :3].T + W_all[:, 3]
     height = pts @ bottom[:3] + bottom[3]
     in_walls = np.all(s_walls > p.wall_margin_m, axis=1)
+    rims = []
+    for i in range(len(W)):
+        others = np.delete(s_walls[:, :len(W)], i, axis=1)
+        near_wall = (np.abs(s_walls[:, i]) < p.wall_merge_distance_m) & np.all(others > -p.wall_merge_distance_m, axis=1)
+        if near_wall.sum() >= 10:
+            rims.append(float(np.percentile(height[near_wall], 99)))
+    if not rims:
+        return BinSegmentation("no_bin", "no points on the walls' tops")
+    rim = sorted(rims)[-2] if len(rims) > 1 else rims[0]   # second highest: a draped wall is too high
     interior = in_walls & (height > -2.0 * p.ransac_distance_m)
     mask = np.zeros(valid.shape, bool)
     mask[valid] = interior
