@@ -93,7 +93,7 @@ def grasps_from_cloud(points: np.ndarray, plane: np.ndarray, params: WrinklePara
     t = time.perf_counter()
     poses, spl_idx = [], []
     for path in paths:
-        fit = fit_spline(xyz[path], p.spline_sample_spacing_m)
+        fit = fit_spline(xyz[path], p.spline_sample_spacing_m, p.spline_smoothing_m, p.tangent_window_m)
         if fit is None:
             continue
         res.splines.append(fit[0])

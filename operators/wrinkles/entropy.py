@@ -19,8 +19,10 @@ the "entropy map is built utilizing the knowledge embedded into the convexity, c
 * Curvature ``K`` = 1 - exp(-k / curvature_scale_per_m) with k = |lambda|_max of the Hessian of ``h``
   (small-slope approximation of the largest principal curvature).
 * Combined depth + edges ``D`` = (h / h_99) * (1 - edge), edge = 3x3 height range > ``edge_jump_m``
-  (occlusion / fold boundaries, dilated by one cell): high cloth is preferred, jumps are avoided.
-* Entropy map ``E = W * C * (K + D) / 2``: wrinkled neighbourhood, on a crest, curved or high; the *segmented* map keeps ``E >= entropy_threshold`` and
+  (occlusion / fold / cut-cloth boundaries, dilated by ``edge_dilation_m``): high cloth is preferred,
+  jumps are avoided.
+* Entropy map ``E = W * C * (K + D) / 2 * (1 - edge)``: wrinkled neighbourhood, on a crest, curved or
+  high, and not on a cliff (a cliff scores high on W, C and K but cannot be pinched); the *segmented* map keeps ``E >= entropy_threshold`` and
   sets the rest to zero (nodes of sec. III-A are built only on the non-zero cells).
 """
 
@@ -44,6 +46,7 @@ class EntropyParams:
     convexity_scale_m: float = 0.01
     curvature_scale_per_m: float = 40.0
     edge_jump_m: float = 0.025
+    edge_dilation_m: float = 0.01
     entropy_threshold: float = 0.12
 
 
@@ -134,10 +137,10 @@ def projected_entropy_map(points: np.ndarray, plane: np.ndarray, p: EntropyParam
     k = np.abs(0.5 * (huu + hvv)) + np.sqrt((0.5 * (huu - hvv)) ** 2 + huv ** 2)
     K = 1.0 - np.exp(-k / p.curvature_scale_per_m)
     h_range = ndimage.maximum_filter(h_fill, 3) - ndimage.minimum_filter(h_fill, 3)
-    edge = ndimage.binary_dilation(h_range > p.edge_jump_m)
+    edge = ndimage.binary_dilation(h_range > p.edge_jump_m, iterations=max(1, int(round(p.edge_dilation_m / res))))
     h_top = max(float(np.percentile(h[valid], 99)), 1e-3) if valid.any() else 1.0
     D = np.clip(h / h_top, 0.0, 1.0) * (~edge)
-    E = np.where(valid, W * C * (K + D) / 2.0, 0.0).astype(np.float32)
+    E = np.where(valid & ~edge, W * C * (K + D) / 2.0, 0.0).astype(np.float32)
     S = np.where(E >= p.entropy_threshold, E, 0.0).astype(np.float32)
     return ProjectedMap(origin, axes, lower, res, flat, h, valid, W, C.astype(np.float32),
                         K.astype(np.float32), D.astype(np.float32), E, S)

@@ -27,23 +27,39 @@ from scipy.interpolate import splev, splprep
 @dataclass
 class PoseParams:
     spline_sample_spacing_m: float = 0.0025
+    spline_smoothing_m: float = 0.003      # 0 = interpolating spline (the paper); see fit_spline
+    tangent_window_m: float = 0.03         # 0 = spline derivative; see fit_spline
     min_tangent_norm: float = 1e-6
 
 
-def fit_spline(nodes_xyz: np.ndarray, spacing_m: float) -> tuple[np.ndarray, np.ndarray] | None:
-    """Interpolating degree-2 3D spline through ordered nodes: (M,3) samples and (M,3) tangents."""
+def fit_spline(nodes_xyz: np.ndarray, spacing_m: float, smoothing_m: float = 0.0,
+               tangent_window_m: float = 0.0) -> tuple[np.ndarray, np.ndarray] | None:
+    """Degree-2 3D spline through ordered nodes: (M,3) samples and (M,3) unit tangents.
+
+    ``smoothing_m`` = 0 interpolates the nodes (the paper); > 0 lets the spline pass within about that
+    RMS distance of them (splprep s = n * smoothing_m**2). Tangents are chords between the samples
+    ``tangent_window_m`` / 2 of arc length either side (0: the analytic derivative).
+    """
     pts = np.asarray(nodes_xyz, dtype=np.float64)
     keep = np.r_[True, np.linalg.norm(np.diff(pts, axis=0), axis=1) > 1e-9]
     pts = pts[keep]
     if len(pts) < 3:
         return None
     try:
-        tck, _ = splprep(pts.T, k=2, s=0)
+        tck, _ = splprep(pts.T, k=2, s=len(pts) * smoothing_m ** 2)
     except (ValueError, TypeError):
         return None
     length = float(np.linalg.norm(np.diff(pts, axis=0), axis=1).sum())
     u = np.linspace(0.0, 1.0, max(10, int(np.ceil(length / spacing_m)) + 1))
-    return np.array(splev(u, tck)).T, np.array(splev(u, tck, der=1)).T
+    samples = np.array(splev(u, tck)).T
+    if tangent_window_m > 0:
+        arc = np.r_[0.0, np.cumsum(np.linalg.norm(np.diff(samples, axis=0), axis=1))]
+        lo = np.searchsorted(arc, arc - tangent_window_m / 2)
+        hi = np.minimum(np.searchsorted(arc, arc + tangent_window_m / 2), len(arc) - 1)
+        tangents = samples[hi] - samples[lo]
+    else:
+        tangents = np.array(splev(u, tck, der=1)).T
+    return samples, tangents / np.maximum(np.linalg.norm(tangents, axis=1, keepdims=True), 1e-12)
 
 
 def frames_on_spline(samples: np.ndarray, tangents: np.ndarray, nodes_xyz: np.ndarray, plane: np.ndarray,
