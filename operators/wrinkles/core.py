@@ -32,7 +32,15 @@ STATUSES = ("ok", "no_valid_depth", "no_bin", "empty_bin", "cloth_over_wall", "n
 
 @dataclass
 class WrinkleParams(PoseParams, GraphParams, EntropyParams, SegmentationParams):
-    """Every parameter of every stage (see each stage's params class for the meaning)."""
+    """Every parameter of every stage (see each stage's params class for the meaning).
+
+    ``pixel_stride``: organized input is decimated by this stride before anything else (0 = automatic:
+    the largest stride whose pixel footprint at the median depth stays within half of
+    ``voxel_resolution_m``; the projected map has that resolution anyway). The entropy image is
+    returned at the input resolution (nearest-neighbour), the segmented cloud at the decimated one.
+    """
+
+    pixel_stride: int = 0
 
 
 @dataclass
@@ -54,6 +62,7 @@ class WrinkleResult:
     bottom_plane: np.ndarray | None = None               # reference plane (4,), n towards the camera
     wall_planes: np.ndarray = field(default_factory=lambda: np.zeros((0, 4)))
     timings_s: dict = field(default_factory=dict)
+    pixel_stride: int = 1                                # decimation used on organized input
 
     @property
     def best(self) -> np.ndarray | None:
@@ -117,6 +126,16 @@ def grasps_from_cloud(points: np.ndarray, plane: np.ndarray, params: WrinklePara
     return res
 
 
+def auto_stride(depth_m: np.ndarray, K: np.ndarray, voxel_resolution_m: float) -> int:
+    """Largest pixel stride keeping the pixel footprint at the median depth within half a voxel."""
+    z = depth_m[::8, ::8]
+    z = z[np.isfinite(z) & (z > 0)]
+    if len(z) == 0:
+        return 1
+    footprint_m = float(np.median(z)) / max(K[0, 0], K[1, 1])
+    return max(1, int(round(0.5 * voxel_resolution_m / footprint_m)))
+
+
 def detect_grasps(depth_m: np.ndarray, K: np.ndarray, params: WrinkleParams | None = None) -> WrinkleResult:
     """Bin picking: steps 1-4 on an organized depth image (camera frame), best pose = highest above bottom."""
     p = params or WrinkleParams()
@@ -126,6 +145,11 @@ def detect_grasps(depth_m: np.ndarray, K: np.ndarray, params: WrinkleParams | No
         K = np.asarray(K, dtype=np.float64)
         if depth.ndim != 2 or K.shape != (3, 3) or not np.all(np.isfinite(K)) or K[0, 0] <= 0 or K[1, 1] <= 0:
             return WrinkleResult("no_valid_depth", f"bad input shapes depth {depth.shape} K {K.shape}")
+        stride = p.pixel_stride or auto_stride(depth, K, p.voxel_resolution_m)
+        full_shape = depth.shape
+        if stride > 1:
+            depth = depth[::stride, ::stride]
+            K = np.diag([1.0 / stride, 1.0 / stride, 1.0]) @ K
         seg: BinSegmentation = segment_bin(depth, K, p)
         timings = {"segmentation": time.perf_counter() - t0}
         if seg.status not in ("ok", "cloth_over_wall"):
@@ -139,7 +163,10 @@ def detect_grasps(depth_m: np.ndarray, K: np.ndarray, params: WrinkleParams | No
         if seg.interior_mask is not None and len(res.cloud_entropy) == int(seg.interior_mask.sum()):
             img = np.full(depth.shape, np.nan, np.float32)
             img[seg.interior_mask] = res.cloud_entropy
+            if stride > 1:
+                img = np.repeat(np.repeat(img, stride, 0), stride, 1)[:full_shape[0], :full_shape[1]]
             res.entropy_image = img
+        res.pixel_stride = stride
     except Exception as exc:  # never raise on bad input; report instead
         res = WrinkleResult("error", f"{type(exc).__name__}: {exc}")
     res.timings_s["total"] = time.perf_counter() - t0

@@ -109,7 +109,8 @@ def projected_entropy_map(points: np.ndarray, plane: np.ndarray, p: EntropyParam
     axes = plane_axes(plane, axis_hint)
     c = points.mean(axis=0)
     origin = c - (axes[2] @ c + plane[3] / np.linalg.norm(plane[:3])) * axes[2]
-    uvh = (points - origin) @ axes.T
+    rel = points - origin
+    uvh = np.stack([rel @ axes[0], rel @ axes[1], rel @ axes[2]], axis=1)   # mat-vec: cheaper than (N,3)x(3,3)
     res = p.voxel_resolution_m
     lower = uvh[:, :2].min(axis=0) - 2 * res
     ij = np.floor((uvh[:, :2] - lower) / res).astype(np.int64)

@@ -16,8 +16,11 @@ segmented cloth projected on the bottom plane, approach = -bottom normal (as for
 Geometric check of a grasp (all must hold):
 ``on_cloth`` the origin projects onto a cloth pixel; ``on_ridge`` a ridge pixel's 3D point lies within
 ``ridge_radius_m``; ``axis_ok`` the sliding axis is within ``max_axis_error_rad`` of the true ridge
-direction (principal axis of the nearby ridge pixels of the same ridge component, in the bottom plane,
-modulo 180 deg); ``tall_ok`` the cloth at both finger positions (``finger_offset_m`` either side of the
+direction (modulo 180 deg, in the horizontal plane: the generator's ``ridge_direction_world`` when
+the scene has it, else the principal axis of that ridge's pixels within ``direction_radius_m`` of the
+grasp), for any ridge passing within ``ridge_radius_m`` (crossing wrinkles:
+pinching along either works). Ridges are told apart by ``ridge_id_map`` when the scene has it
+(synthetic scenes), else by 8-connected components of ``ridge_map``; ``tall_ok`` the cloth at both finger positions (``finger_offset_m`` either side of the
 sliding axis) is at least ``min_ridge_height_m`` lower than under the grasp. Heights are world z.
 
 ``physics_check(scene, T_world_grasp) -> bool`` (e.g. ``sim.grasp.check_grasp`` once it exists) is
@@ -43,7 +46,7 @@ METHODS = ("wrinkles", "highest", "centroid", "farthest_from_border")
 @dataclass
 class GraspCheckParams:
     ridge_radius_m: float = 0.015
-    direction_radius_m: float = 0.04
+    direction_radius_m: float = 0.06
     max_axis_error_rad: float = np.deg2rad(20.0)
     finger_offset_m: float = 0.03
     min_ridge_height_m: float = 0.01
@@ -100,19 +103,31 @@ def check_grasp(T_cam_grasp: np.ndarray, scene: dict, p: GraspCheckParams) -> di
     up_cam = T_wc[:3, :3].T @ np.array([0.0, 0.0, 1.0])          # world z in the camera frame
     ridge = (np.asarray(scene["ridge_map"]) > 0) & valid
     if ridge.any():
-        comp, _ = ndimage.label(ridge, structure=np.ones((3, 3), bool))
+        if "ridge_id_map" in scene:          # synthetic truth: which ridge each pixel belongs to
+            ids = np.asarray(scene["ridge_id_map"])[ridge]
+        else:                                # otherwise: 8-connected ridge components
+            ids = ndimage.label(ridge, structure=np.ones((3, 3), bool))[0][ridge]
         rp = xyz[ridge].astype(np.float64)
-        rc = comp[ridge]
         dist = np.linalg.norm(rp - o, axis=1)
-        k = int(np.argmin(dist))
-        out["on_ridge"] = bool(dist[k] <= p.ridge_radius_m)
-        near = (rc == rc[k]) & (np.linalg.norm(rp - rp[k], axis=1) <= p.direction_radius_m)
-        q = rp[near] - np.outer(rp[near] @ up_cam, up_cam)
-        if len(q) >= 3:
-            _, _, vt = np.linalg.svd(q - q.mean(axis=0), full_matrices=False)
-            x = T_cam_grasp[:3, 0] - (T_cam_grasp[:3, 0] @ up_cam) * up_cam
-            cosang = abs(vt[0] @ x) / max(np.linalg.norm(x), 1e-12)
-            out["axis_error_deg"] = float(np.degrees(np.arccos(min(1.0, cosang))))
+        out["on_ridge"] = bool(dist.min() <= p.ridge_radius_m)
+        x = T_cam_grasp[:3, 0] - (T_cam_grasp[:3, 0] @ up_cam) * up_cam
+        errors = []
+        # every ridge passing under the fingers counts (crossing wrinkles: a pinch along either works)
+        known = scene.get("ridge_direction_world") if "ridge_id_map" in scene else None
+        for rid in np.unique(ids[dist <= max(p.ridge_radius_m, dist.min())]):
+            if known is not None and 0 <= rid < len(known):
+                axis = T_wc[:3, :3].T @ np.asarray(known[rid], dtype=np.float64)
+            else:
+                near = (ids == rid) & (dist <= p.direction_radius_m)
+                q = rp[near] - np.outer(rp[near] @ up_cam, up_cam)
+                if len(q) < 3:
+                    continue
+                axis = np.linalg.svd(q - q.mean(axis=0), full_matrices=False)[2][0]
+            axis = axis - (axis @ up_cam) * up_cam
+            cosang = abs(axis @ x) / max(np.linalg.norm(x) * np.linalg.norm(axis), 1e-12)
+            errors.append(float(np.degrees(np.arccos(min(1.0, cosang)))))
+        if errors:
+            out["axis_error_deg"] = min(errors)
             out["axis_ok"] = bool(np.deg2rad(out["axis_error_deg"]) <= p.max_axis_error_rad)
     pts = xyz[valid].astype(np.float64)
     heights = pts @ up_cam

@@ -9,7 +9,9 @@ tangent (the gripper sliding axis, sign chosen so that x . e1 >= 0 for determini
 approach direction, from the camera into the cloth towards the bottom), y = z x x. Choice: the frame
 origin is the *3D* spline point at the target point (the paper does not say at which height the frame
 sits; the projected point would lie on the bin bottom, useless for a grasp), so the frame keeps the
-wrinkle's height.
+wrinkle's height. Choice: a frame is only made where a tangent line does approximate the projected
+curve, i.e. the curve turns by at most ``max_turn_rad`` between the chords ``tangent_window_m`` / 2
+before and after the target point (paths hook where wrinkles cross; a hook's tangent is meaningless).
 
 Selection: bin picking ranks by height above the bottom plane, highest first (sec. VI: "the one with the
 greatest depth from the bin bottom plane"); washer recovery ranks by distance from the drum centre,
@@ -29,6 +31,7 @@ class PoseParams:
     spline_sample_spacing_m: float = 0.0025
     spline_smoothing_m: float = 0.003      # 0 = interpolating spline (the paper); see fit_spline
     tangent_window_m: float = 0.03         # 0 = spline derivative; see fit_spline
+    max_turn_rad: float = np.deg2rad(30.0)   # a frame needs the projected spline this straight
     min_tangent_norm: float = 1e-6
 
 
@@ -69,9 +72,18 @@ def frames_on_spline(samples: np.ndarray, tangents: np.ndarray, nodes_xyz: np.nd
     proj = samples - np.outer(samples @ n + plane[3], n)
     t_proj = tangents - np.outer(tangents @ n, n)
     nodes_proj = nodes_xyz - np.outer(nodes_xyz @ n + plane[3], n)
+    arc = np.r_[0.0, np.cumsum(np.linalg.norm(np.diff(proj, axis=0), axis=1))]
+    half = 0.5 * max(p.tangent_window_m, 2 * p.spline_sample_spacing_m)
     out = []
     for q in nodes_proj:
         j = int(np.argmin(np.linalg.norm(proj - q, axis=1)))
+        lo = int(np.searchsorted(arc, arc[j] - half))
+        hi = min(int(np.searchsorted(arc, arc[j] + half)), len(arc) - 1)
+        a, b = proj[j] - proj[lo], proj[hi] - proj[j]
+        if np.linalg.norm(a) > 1e-9 and np.linalg.norm(b) > 1e-9:
+            turn = np.arccos(np.clip(a @ b / (np.linalg.norm(a) * np.linalg.norm(b)), -1.0, 1.0))
+            if turn > p.max_turn_rad:          # no tangent line approximates the curve here
+                continue
         t = t_proj[j]
         norm = np.linalg.norm(t)
         if norm < p.min_tangent_norm:

@@ -41,8 +41,8 @@ class SegmentationParams:
     """Bin finding. All distances in metres, angles in radians."""
 
     ransac_distance_m: float = 0.004
-    ransac_iterations: int = 200
-    ransac_max_points: int = 2500
+    ransac_iterations: int = 150
+    ransac_max_points: int = 1500
     max_planes: int = 10
     min_plane_fraction: float = 0.02           # of the RANSAC subset
     max_bottom_tilt_rad: float = np.deg2rad(50.0)   # reference-up vs camera -z
@@ -53,10 +53,10 @@ class SegmentationParams:
     wall_merge_distance_m: float = 0.03        # parallel walls closer than this are one wall
     wall_margin_m: float = 0.012               # interior points must be this far inside every wall
     cloth_min_height_m: float = 0.006          # above the bottom: counts as cloth
-    min_cloth_points: int = 150
+    min_cloth_fraction: float = 0.004          # of the valid pixels, above cloth_min_height_m
     over_wall_band_m: float = 0.08
     over_wall_height_m: float = 0.006
-    min_over_wall_points: int = 40
+    min_over_wall_fraction: float = 0.002      # of the valid pixels
     min_valid_points: int = 500
     random_seed: int = 0
 
@@ -134,9 +134,10 @@ def segment_bin(depth_m: np.ndarray, K: np.ndarray, p: SegmentationParams) -> Bi
     n_valid = int(valid.sum())
     if n_valid < p.min_valid_points:
         return BinSegmentation("no_valid_depth", f"{n_valid} valid depth pixels (< {p.min_valid_points})")
-    pts = xyz[valid].astype(np.float64)
+    pts = xyz[valid]
     rng = np.random.default_rng(p.random_seed)
     sub = pts if len(pts) <= p.ransac_max_points else pts[rng.choice(len(pts), p.ransac_max_points, replace=False)]
+    sub = sub.astype(np.float64)
     planes = extract_planes(sub, p)
     facing = [(pl, q) for pl, q in planes if -pl[2] >= np.cos(p.max_bottom_tilt_rad)]
     if not facing:
@@ -213,32 +214,43 @@ def segment_bin(depth_m: np.ndarray, K: np.ndarray, p: SegmentationParams) -> Bi
     longest = int(np.argmax([_extent(wp @ np.cross(n, bottom[:3])) for n, wp in zip(Wn, wall_pts)]))
     wall_axis = np.cross(Wn[longest], bottom[:3])
 
-    s_walls = pts @ W_all[:, :3].T + W_all[:, 3]
-    height = pts @ bottom[:3] + bottom[3]
-    in_walls = np.all(s_walls > p.wall_margin_m, axis=1)
+    # rim from the RANSAC subset (enough points, much cheaper than the full cloud)
+    s_sub = sub @ W_all[:, :3].T + W_all[:, 3]
+    h_sub = sub @ bottom[:3] + bottom[3]
     rims = []
     for i in range(len(W)):
-        others = np.delete(s_walls[:, :len(W)], i, axis=1)
-        near_wall = (np.abs(s_walls[:, i]) < p.wall_merge_distance_m) & np.all(others > -p.wall_merge_distance_m, axis=1)
+        others = np.delete(s_sub[:, :len(W)], i, axis=1)
+        near_wall = (np.abs(s_sub[:, i]) < p.wall_merge_distance_m) & np.all(others > -p.wall_merge_distance_m, axis=1)
         if near_wall.sum() >= 10:
-            rims.append(float(np.percentile(height[near_wall], 99)))
+            rims.append(float(np.percentile(h_sub[near_wall], 99)))
     if not rims:
         return BinSegmentation("no_bin", "no points on the walls' tops")
     rim = sorted(rims)[-2] if len(rims) > 1 else rims[0]   # second highest: a draped wall is too high
+
+    # full-resolution tests, one plane at a time (matrix-vector products are far cheaper here than
+    # an (N,3) x (3,k) product)
+    Wf, bf = W_all.astype(np.float32), bottom.astype(np.float32)
+    height = pts @ bf[:3] + bf[3]
+    in_walls = np.ones(len(pts), bool)
+    n_outside = np.zeros(len(pts), np.int8)
+    smin = np.full(len(pts), np.inf, np.float32)
+    for w in Wf:
+        sw = pts @ w[:3] + w[3]
+        in_walls &= sw > p.wall_margin_m
+        n_outside += sw <= p.wall_margin_m
+        np.minimum(smin, sw, out=smin)
     interior = in_walls & (height > -2.0 * p.ransac_distance_m)
     mask = np.zeros(valid.shape, bool)
     mask[valid] = interior
     seg = BinSegmentation("ok", "", bottom, W, rim, mask, pts[interior], wall_axis)
     n_cloth = int(np.sum(height[interior] > p.cloth_min_height_m))
-    if n_cloth < p.min_cloth_points:
-        seg.status, seg.detail = "empty_bin", f"{n_cloth} points above the bottom (< {p.min_cloth_points})"
+    if n_cloth < p.min_cloth_fraction * n_valid:
+        seg.status, seg.detail = "empty_bin", f"{n_cloth} of {n_valid} points above the bottom"
         return seg
-    smin = s_walls.min(axis=1)
-    over = (smin < p.wall_margin_m) & (smin > -p.over_wall_band_m) & (height > rim + p.over_wall_height_m)
-    # only points beyond a single wall (not the corners of the floor far outside)
-    over &= np.sum(s_walls < p.wall_margin_m, axis=1) == 1
+    # beyond a single wall only (not the corners of the floor far outside)
+    over = (n_outside == 1) & (smin > -p.over_wall_band_m) & (height > rim + p.over_wall_height_m)
     seg.over_wall_points = int(over.sum())
-    if seg.over_wall_points >= p.min_over_wall_points:
+    if seg.over_wall_points >= p.min_over_wall_fraction * n_valid:
         seg.status = "cloth_over_wall"
         seg.detail = f"{seg.over_wall_points} points above the rim ({rim:.3f} m) over a wall"
     else:

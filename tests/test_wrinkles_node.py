@@ -1,0 +1,52 @@
+"""The WrinkleGrasps shell through real Zenoh between real processes."""
+
+import os
+from pathlib import Path
+
+import numpy as np
+
+from operators.wrinkles.core import WrinkleParams
+from operators.wrinkles.node import WrinkleGrasps
+from pipeline import msgs
+from pipeline.testing import RunningGraph
+
+GRAPH = """\
+name: wrinkles_test
+nodes:
+  - id: camera
+    operator: operators.wrinkles.node:SyntheticBinCamera
+    params: {rate_hz: 4, seed: -1}
+  - id: wrinkles
+    operator: operators.wrinkles.node:WrinkleGrasps
+    inputs: {depth: camera/depth, camera_info: camera/camera_info}
+    params: {seed_resolution_m: 0.02}
+"""
+
+
+def test_every_core_param_is_a_node_param():
+    import dataclasses
+
+    names = {f.name for f in dataclasses.fields(WrinkleParams)}
+    assert names == set(WrinkleGrasps.params)
+    assert WrinkleGrasps.params["seed_resolution_m"].unit == "m"
+    assert WrinkleGrasps.params["max_turn_rad"].unit == "rad"
+
+
+def test_graph_publishes_ranked_grasps(tmp_path):
+    # the node processes must import this checkout's operators package (cwd is tmp_path)
+    root = str(Path(__file__).resolve().parents[1])
+    env = {"PYTHONPATH": os.pathsep.join(p for p in (root, os.environ.get("PYTHONPATH", "")) if p)}
+    with RunningGraph(tmp_path, GRAPH, env=env) as run:
+        with run.tap("laundry/wrinkles/grasps", "geometry_msgs/msg/PoseArray") as grasps, \
+                run.tap("laundry/wrinkles/entropy", "sensor_msgs/msg/Image") as entropy, \
+                run.tap("laundry/wrinkles/splines", "visualization_msgs/msg/MarkerArray") as splines:
+            _, pa, _ = grasps.next(timeout=60)
+            _, ent, _ = entropy.next(timeout=30)
+            _, ma, _ = splines.next(timeout=30)
+    T = msgs.pose_matrices(pa)
+    assert pa.header.frame_id == "camera" and len(T) >= 4
+    assert np.allclose(T[:, :3, 2] @ [0, 0, 1], 1.0, atol=0.05)      # approach: down into the bin
+    assert np.all(np.diff(T[:, 2, 3]) >= -1e-9)                       # highest (closest to camera) first
+    e = msgs.float_array(ent)
+    assert e.shape == (171, 224) and np.nanmax(e) > 0.1
+    assert len(msgs.strips_from_markers(ma)) >= 2
