@@ -18,7 +18,8 @@ Choices made here (no bin size is assumed, bins vary):
 * The bottom offset is the lowest significant peak (``min_plane_fraction`` of the subset within
   1.5 ``ransac_distance_m``) of the heights of the points inside all walls: the floor around the bin
   is outside, flat cloth lying on the bottom makes a higher peak. Then two rounds of least squares on
-  the points within half ``ransac_distance_m`` of the plane (too thin a band to straddle layers).
+  the points within half ``ransac_distance_m`` of the plane (too thin a band to straddle layers), the
+  last one on the full-resolution points.
 * Parallel walls closer than ``wall_merge_distance_m`` are one wall (the one with more inliers).
 * The rim height: per wall, the 99th percentile height above the bottom of all points within
   ``wall_merge_distance_m`` of the wall plane (inner face and top of the rim); then the second highest
@@ -41,8 +42,8 @@ class SegmentationParams:
     """Bin finding. All distances in metres, angles in radians."""
 
     ransac_distance_m: float = 0.004
-    ransac_iterations: int = 150
-    ransac_max_points: int = 1500
+    ransac_iterations: int = 200
+    ransac_max_points: int = 2500
     max_planes: int = 10
     min_plane_fraction: float = 0.02           # of the RANSAC subset
     max_bottom_tilt_rad: float = np.deg2rad(50.0)   # reference-up vs camera -z
@@ -239,6 +240,12 @@ def segment_bin(depth_m: np.ndarray, K: np.ndarray, p: SegmentationParams) -> Bi
         in_walls &= sw > p.wall_margin_m
         n_outside += sw <= p.wall_margin_m
         np.minimum(smin, sw, out=smin)
+    # final least-squares refinement of the bottom on the full-resolution points in its band
+    band = in_walls & (np.abs(height) < 0.5 * p.ransac_distance_m)
+    if band.sum() >= 10:
+        bottom = fit_plane_lsq(pts[band].astype(np.float64))
+        bf = bottom.astype(np.float32)
+        height = pts @ bf[:3] + bf[3]
     interior = in_walls & (height > -2.0 * p.ransac_distance_m)
     mask = np.zeros(valid.shape, bool)
     mask[valid] = interior
