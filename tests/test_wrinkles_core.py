@@ -153,3 +153,11 @@ def test_generic_cloud_entry_with_drum_centre():
     d = np.linalg.norm(r.poses[:, :3, 3] - centre, axis=1)
     assert np.all(np.diff(d) <= 1e-12)
     assert abs(r.poses[0, 0, 0]) > np.cos(np.deg2rad(10))      # sliding axis along the ridge (camera x)
+
+
+def test_bad_plane_or_cloud_never_raises():
+    pts, _ = height_field_cloud(0.03)
+    assert grasps_from_cloud(pts, np.zeros(4)).status == "no_bin"
+    assert grasps_from_cloud(np.zeros((0, 3)), PLANE).status == "empty_bin"
+    assert grasps_from_cloud(np.full((50, 3), np.nan), PLANE).status == "empty_bin"
+    assert grasps_from_cloud("garbage", PLANE).status == "error"

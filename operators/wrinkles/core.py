@@ -72,12 +72,25 @@ class WrinkleResult:
 def grasps_from_cloud(points: np.ndarray, plane: np.ndarray, params: WrinkleParams | None = None,
                       axis_hint: np.ndarray | None = None, drum_centre: np.ndarray | None = None,
                       timings_s: dict | None = None) -> WrinkleResult:
-    """Steps 2-4 on a segmented cloud (N,3) with its reference plane n.x + d = 0 (n towards the camera)."""
-    p = params or WrinkleParams()
+    """Steps 2-4 on a segmented cloud (N,3) with its reference plane n.x + d = 0 (n towards the camera).
+
+    ``axis_hint``: in-plane direction for the projected grid's first axis (e.g. along a bin wall);
+    ``drum_centre``: rank by distance from this point (washer) instead of by height (bin).
+    """
+    try:
+        plane = np.asarray(plane, dtype=np.float64).reshape(4)
+        if not np.all(np.isfinite(plane)) or np.linalg.norm(plane[:3]) < 1e-9:
+            return WrinkleResult("no_bin", f"invalid reference plane {plane}", timings_s=dict(timings_s or {}))
+        plane = plane / np.linalg.norm(plane[:3])
+        return _grasps_from_cloud(points, plane, params or WrinkleParams(), axis_hint, drum_centre, timings_s)
+    except Exception as exc:  # never raise on bad input; report instead
+        return WrinkleResult("error", f"{type(exc).__name__}: {exc}", timings_s=dict(timings_s or {}))
+
+
+def _grasps_from_cloud(points, plane, p: WrinkleParams, axis_hint, drum_centre, timings_s) -> WrinkleResult:
     timings = dict(timings_s or {})
     pts = np.asarray(points, dtype=np.float64).reshape(-1, 3)
     pts = pts[np.all(np.isfinite(pts), axis=1)]
-    plane = np.asarray(plane, dtype=np.float64)
     res = WrinkleResult("ok", "", cloud_xyz=pts.astype(np.float32), bottom_plane=plane)
     if len(pts) < 10:
         res.status, res.detail = "empty_bin", f"{len(pts)} segmented points"
@@ -120,7 +133,7 @@ def grasps_from_cloud(points: np.ndarray, plane: np.ndarray, params: WrinklePara
     order = rank_by_height(P, plane) if drum_centre is None else rank_by_distance(P, drum_centre)
     n = plane[:3] / np.linalg.norm(plane[:3])
     res.poses, res.pose_spline = P[order], S[order]
-    res.pose_heights_m = res.poses[:, :3, 3] @ n + plane[3] / np.linalg.norm(plane[:3])
+    res.pose_heights_m = res.poses[:, :3, 3] @ n + plane[3]
     res.detail = f"{len(res.splines)} splines, {len(P)} poses from {len(g.intensity)} supervoxels"
     res.timings_s = timings
     return res
