@@ -11,7 +11,8 @@ def test_evaluate_reports_every_method_and_calls_physics_hook(tmp_path):
     write_dataset(tmp_path, 3, seed=7)
     calls = []
 
-    def physics(scene, T_world_grasp):
+    def physics(scene_path, T_world_grasp):
+        assert str(scene_path).endswith(".npz")
         calls.append(T_world_grasp)
         return bool(T_world_grasp[2, 3] > 0.0)
 

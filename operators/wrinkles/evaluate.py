@@ -23,8 +23,9 @@ pinching along either works). Ridges are told apart by ``ridge_id_map`` when the
 (synthetic scenes), else by 8-connected components of ``ridge_map``; ``tall_ok`` the cloth at both finger positions (``finger_offset_m`` either side of the
 sliding axis) is at least ``min_ridge_height_m`` lower than under the grasp. Heights are world z.
 
-``physics_check(scene, T_world_grasp) -> bool`` (e.g. ``sim.grasp.check_grasp`` once it exists) is
-called for every method's grasp when given, and its success rate reported.
+``physics_check(scene_path, T_world_grasp) -> bool`` is called for every method's grasp when given,
+and its success rate reported; ``sim_physics_check`` wraps the simulator's ``sim.grasp.check_grasp``
+(the fabric is held after the lift). It simulates ~10 s per grasp: use it on a few scenes.
 """
 
 from __future__ import annotations
@@ -144,8 +145,15 @@ def check_grasp(T_cam_grasp: np.ndarray, scene: dict, p: GraspCheckParams) -> di
     return out
 
 
+def sim_physics_check(scene_path, T_world_grasp: np.ndarray) -> bool:
+    """The simulator's physics grasp check (``sim.grasp.check_grasp``): is the fabric held after the lift?"""
+    from sim.grasp import check_grasp as sim_check_grasp
+
+    return bool(sim_check_grasp(str(scene_path), np.asarray(T_world_grasp, dtype=np.float64)).fabric_held)
+
+
 def evaluate(data_dir, params: WrinkleParams | None = None, check: GraspCheckParams | None = None,
-             physics_check: Callable[[dict, np.ndarray], bool] | None = None) -> dict:
+             physics_check: Callable[[str, np.ndarray], bool] | None = None) -> dict:
     """Success rates of every method over the scenes in ``data_dir`` (see module docstring)."""
     params, check = params or WrinkleParams(), check or GraspCheckParams()
     files = sorted(Path(data_dir).glob("*.npz"))
@@ -167,7 +175,7 @@ def evaluate(data_dir, params: WrinkleParams | None = None, check: GraspCheckPar
                 continue
             per[m].append(check_grasp(grasps[m], scene, check))
             if physics_check is not None:
-                physics[m].append(bool(physics_check(scene, scene["T_world_camera"] @ grasps[m])))
+                physics[m].append(bool(physics_check(str(f), scene["T_world_camera"] @ grasps[m])))
     summary = {"frames": len(files), "status_counts": statuses, "methods": {}}
     for m in METHODS:
         rows = per[m]
@@ -193,9 +201,10 @@ def main(argv=None) -> None:
     ap.add_argument("data_dir", nargs="?", help="directory of npz scenes (default: generate synthetic ones)")
     ap.add_argument("--count", type=int, default=20)
     ap.add_argument("--seed", type=int, default=100)
+    ap.add_argument("--physics", action="store_true", help="also run sim.grasp.check_grasp (slow)")
     a = ap.parse_args(argv)
     if a.data_dir:
-        print(json.dumps(evaluate(a.data_dir), indent=2))
+        print(json.dumps(evaluate(a.data_dir, physics_check=sim_physics_check if a.physics else None), indent=2))
         return
     with tempfile.TemporaryDirectory() as tmp:
         write_dataset(tmp, a.count, a.seed)
