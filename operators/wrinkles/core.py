@@ -18,14 +18,14 @@ Everything is in the camera frame of the input.
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
 from .entropy import EntropyParams, ProjectedMap, projected_entropy_map
 from .graph import GraphParams, SupervoxelGraph, build_paths, supervoxels
 from .poses import PoseParams, fit_spline, frames_on_spline, rank_by_distance, rank_by_height
-from .segmentation import BinSegmentation, SegmentationParams, segment_bin
+from .segmentation import BinSegmentation, SegmentationParams, depth_noise_m, segment_bin
 
 STATUSES = ("ok", "no_valid_depth", "no_bin", "empty_bin", "cloth_over_wall", "no_wrinkles", "error")
 
@@ -38,9 +38,20 @@ class WrinkleParams(PoseParams, GraphParams, EntropyParams, SegmentationParams):
     the largest stride whose pixel footprint at the median depth stays within half of
     ``voxel_resolution_m``; the projected map has that resolution anyway). The entropy image is
     returned at the input resolution (nearest-neighbour), the segmented cloud at the decimated one.
+
+    Noise adaptation (organized input): the depth noise sigma is estimated from the image
+    (``segmentation.depth_noise_m``; a ToF camera has ~1 % of the range, i.e. 6-9 mm in a bin). Above
+    ``noise_target_m`` the depth image is smoothed (NaN-aware Gaussian, sigma_px = sigma /
+    (2 sqrt(pi) noise_target_m), at most ``max_depth_smoothing_px``), which brings white noise down to
+    about the target; ``cloth_min_height_m`` is at least ``noise_height_factor`` times the remaining
+    noise. (Measured: widening the RANSAC distance to the raw ToF noise instead makes RANSAC return
+    horizontal slabs through walls and cloth rather than the walls.)
     """
 
     pixel_stride: int = 0
+    noise_target_m: float = 0.0025
+    max_depth_smoothing_px: float = 3.0
+    noise_height_factor: float = 3.0
 
 
 @dataclass
@@ -63,6 +74,7 @@ class WrinkleResult:
     wall_planes: np.ndarray = field(default_factory=lambda: np.zeros((0, 4)))
     timings_s: dict = field(default_factory=dict)
     pixel_stride: int = 1                                # decimation used on organized input
+    depth_noise_m: float = float("nan")                  # estimated depth noise sigma (organized input)
 
     @property
     def best(self) -> np.ndarray | None:
@@ -139,6 +151,16 @@ def _grasps_from_cloud(points, plane, p: WrinkleParams, axis_hint, drum_centre, 
     return res
 
 
+def smooth_depth(depth_m: np.ndarray, sigma_px: float) -> np.ndarray:
+    """NaN-aware Gaussian smoothing of a depth image; pixels without data stay NaN."""
+    from scipy import ndimage
+
+    valid = np.isfinite(depth_m)
+    num = ndimage.gaussian_filter(np.where(valid, depth_m, 0.0).astype(np.float32), sigma_px, mode="constant")
+    den = ndimage.gaussian_filter(valid.astype(np.float32), sigma_px, mode="constant")
+    return np.where(valid, num / np.maximum(den, 1e-6), np.nan).astype(np.float32)
+
+
 def auto_stride(depth_m: np.ndarray, K: np.ndarray, voxel_resolution_m: float) -> int:
     """Largest pixel stride keeping the pixel footprint at the median depth within half a voxel."""
     z = depth_m[::8, ::8]
@@ -163,6 +185,13 @@ def detect_grasps(depth_m: np.ndarray, K: np.ndarray, params: WrinkleParams | No
         if stride > 1:
             depth = depth[::stride, ::stride]
             K = np.diag([1.0 / stride, 1.0 / stride, 1.0]) @ K
+        noise = depth_noise_m(depth)
+        remaining = noise
+        if noise > p.noise_target_m:
+            sigma_px = min(p.max_depth_smoothing_px, noise / (2.0 * np.sqrt(np.pi) * p.noise_target_m))
+            depth = smooth_depth(depth, sigma_px)
+            remaining = noise / (2.0 * np.sqrt(np.pi) * sigma_px)
+        p = replace(p, cloth_min_height_m=max(p.cloth_min_height_m, p.noise_height_factor * remaining))
         seg: BinSegmentation = segment_bin(depth, K, p)
         timings = {"segmentation": time.perf_counter() - t0}
         if seg.status not in ("ok", "cloth_over_wall"):
@@ -180,6 +209,7 @@ def detect_grasps(depth_m: np.ndarray, K: np.ndarray, params: WrinkleParams | No
                 img = np.repeat(np.repeat(img, stride, 0), stride, 1)[:full_shape[0], :full_shape[1]]
             res.entropy_image = img
         res.pixel_stride = stride
+        res.depth_noise_m = noise
     except Exception as exc:  # never raise on bad input; report instead
         res = WrinkleResult("error", f"{type(exc).__name__}: {exc}")
     res.timings_s["total"] = time.perf_counter() - t0

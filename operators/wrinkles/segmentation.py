@@ -87,6 +87,18 @@ def back_project(depth_m: np.ndarray, K: np.ndarray) -> tuple[np.ndarray, np.nda
     return np.stack([x, y, z], axis=-1), valid
 
 
+def depth_noise_m(depth_m: np.ndarray) -> float:
+    """Robust depth-noise sigma of an organized depth image: 1.4826 MAD of the horizontal second
+    difference d[u] - (d[u-1] + d[u+1]) / 2, divided by sqrt(1.5) (its variance is 1.5 sigma^2 for white
+    noise). Smooth surfaces contribute ~0, edges and flying pixels are outliers the median ignores."""
+    d = np.asarray(depth_m, dtype=np.float32)
+    e = d[:, 1:-1] - 0.5 * (d[:, :-2] + d[:, 2:])
+    e = e[np.isfinite(e)]
+    if len(e) < 100:
+        return 0.0
+    return float(1.4826 * np.median(np.abs(e)) / np.sqrt(1.5))
+
+
 def _oriented(model) -> np.ndarray:
     p = np.asarray(model, dtype=np.float64).ravel()
     p = p / np.linalg.norm(p[:3])
