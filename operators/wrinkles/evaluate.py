@@ -5,7 +5,8 @@
 ``synthetic.write_dataset``) and checks one grasp per method:
 
 * ``wrinkles``: the top-ranked pose of ``detect_grasps``;
-* ``highest``: the segmented cloth point highest above the bottom (height-based, paper ref. [14]);
+* ``highest``: the highest point above the bottom (height-based, paper ref. [14]), taken on the
+  smoothed projected height map (robust to flying pixels);
 * ``centroid``: the cloth point nearest to the centroid of the cloth points (ref. [9]);
 * ``farthest_from_border``: the cloth point farthest from the cloth region's border (ref. [15]), by a
   distance transform of the image-space cloth mask.
@@ -79,7 +80,15 @@ def baseline_grasps(result, depth_m: np.ndarray, K: np.ndarray, cloth_height_m: 
     c = flat.mean(axis=0)
     _, _, vt = np.linalg.svd(flat - c, full_matrices=False)
     axis = vt[0]
-    out = {"highest": _frame(pts[np.argmax(pts @ n)], axis, n)}
+    pm = result.projected
+    if pm is not None and pm.valid.any():    # highest cell of the smoothed projected map (robust to
+        h = np.where(pm.valid, pm.height_m, -np.inf)   # flying pixels), back in 3D
+        i, j = np.unravel_index(np.argmax(h), h.shape)
+        top = pm.to_camera(np.array([pm.lower_uv_m[0] + (i + 0.5) * pm.resolution_m,
+                                     pm.lower_uv_m[1] + (j + 0.5) * pm.resolution_m, h[i, j]]))
+    else:
+        top = pts[np.argmax(pts @ n)]
+    out = {"highest": _frame(top, axis, n)}
     out["centroid"] = _frame(pts[np.argmin(np.linalg.norm(flat - c, axis=1))], axis, n)
     dist = ndimage.distance_transform_edt(cloth)
     v, u = np.unravel_index(np.argmax(dist), dist.shape)

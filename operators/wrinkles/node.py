@@ -56,6 +56,8 @@ class WrinkleGrasps(Operator):
     params = _params_from_core()
 
     def setup(self):
+        import open3d  # noqa: F401  (seconds to import: pay it at start, not on the first frame)
+
         values = {}
         for f in dataclasses.fields(WrinkleParams):
             v = getattr(self.params, f.name)
