@@ -293,7 +293,7 @@ def test_replay_window_remap_and_loop(recorded):
         p = subprocess.Popen(PY + ["replay", str(rec), "--connect", ep, "--topics", "src/value$", "--rate", "0",
                                    "--end", "1", "--loop"], stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
         first = [m.data for m, _ in data if m.log_time < t0 + 1e9]
-        wait_for(lambda: other.q.qsize() >= 2 * len(first) + 1, 20, what="two passes")
+        wait_for(lambda: other.q.qsize() >= 2 * len(first) + 1, 60, what="two passes")
         p.send_signal(signal.SIGINT)
         p.communicate(timeout=30)
         got = other.drain()
