@@ -4,7 +4,7 @@
 PYTHON ?= python3
 VENV   ?= .venv
 PY     := $(VENV)/bin/python
-DEMO_SECONDS ?= 40
+DEMO_SECONDS ?= 60
 
 .PHONY: setup demo test bench clean system-deps
 

@@ -1,12 +1,35 @@
-# The default graph: what `laundry run` and `make demo` launch.
-# Nodes are added here as their operators land (camera, segmentation, wrinkles, hems, registration,
-# grasp selection, controller, driver), so `laundry run` always runs the most complete graph that exists.
+# The default graph: what `laundry run` and `make demo` launch. Paper 001's bin picking on the
+# simulated world: an eye-in-hand ToF camera over a bin of crumpled cloth, wrinkle-based grasp
+# poses, and a 7-DoF arm (Baxter's left arm) executing the best one through the task-priority
+# controller. Nodes are added here as their operators land, so `laundry run` always runs the
+# most complete graph that exists.
 name: laundry
 namespace: laundry
 nodes:
-  - id: counter
-    operator: pipeline.examples:Counter
-    params: {rate_hz: 10}
-  - id: scale
-    operator: pipeline.examples:Scale
-    inputs: {x: counter/value}
+  - id: camera
+    operator: operators.camera:Camera
+    params: {source: sim, scene: bin, cloth: hand_towel, profile: picoflexx, rate_hz: 5, seed: 0}
+    restart: on-failure
+
+  - id: wrinkles
+    operator: operators.wrinkles.node:WrinkleGrasps
+    inputs: {depth: camera/depth, camera_info: camera/camera_info}
+    restart: on-failure
+
+  - id: executive
+    operator: robot.nodes:GraspExecutive
+    params: {arm: baxter_left, destination: bin}
+    inputs: {grasps: wrinkles/grasps, tf: camera/tf, joint_states: driver/joint_states}
+    restart: on-failure
+
+  - id: controller
+    operator: robot.nodes:Controller
+    params: {arm: baxter_left, dt_s: 0.01, form: pinv}
+    inputs: {joint_states: driver/joint_states, target: executive/target, target_velocity: executive/target_velocity}
+    restart: on-failure
+
+  - id: driver
+    operator: robot.nodes:Driver
+    params: {arm: baxter_left, rate_hz: 100}
+    inputs: {command: controller/command, gripper: executive/gripper}
+    restart: on-failure

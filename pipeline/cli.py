@@ -84,15 +84,32 @@ def cmd_run(args) -> int:
 
 
 def cmd_demo(args) -> int:
-    from .launcher import Launcher
+    """The default graph on the simulated world, recorded (and saved for Rerun where the monitor
+    exists), then a short account of what happened and where everything went."""
+    from .launcher import Launcher, utc_stamp
 
     g = _load_graph(args.graph)
-    launcher = Launcher(g)
-    print(f"laundry demo: running {args.graph} ({len(g.nodes)} nodes) for {args.duration:.0f} s; Ctrl-C stops it")
+    stamp = utc_stamp()
+    run_dir = Path("runs") / f"{g.name}-{stamp}"
+    rec_path = Path("recordings") / f"{g.name}-{stamp}.mcap"
+    rrd_path = run_dir / f"{g.name}.rrd"
+    ns = argparse.Namespace(record=str(rec_path), rerun=["save", str(rrd_path)])
+    try:
+        extras = run_extras(g, ns, run_dir)
+    except ModuleNotFoundError:          # the Rerun monitor has not landed: record only
+        ns.rerun = None
+        rrd_path = None
+        extras = run_extras(g, ns, run_dir)
+    launcher = Launcher(g, run_dir=run_dir, extras=extras)
+    print(f"laundry demo: {args.graph} ({len(g.nodes)} nodes: {', '.join(n.id for n in g.nodes)}) for "
+          f"{args.duration:.0f} s; the simulated scene settles first (15-30 s). Ctrl-C stops it.", flush=True)
     code = launcher.run(duration_s=args.duration)
     print(f"\nlaundry demo finished (exit status {code}). Outputs:")
-    print(f"  run directory   {launcher.run_dir}")
-    print(f"  per-node logs   {launcher.run_dir / 'logs'}/<node>.log")
+    print(f"  recording (MCAP)  {rec_path}    inspect: laundry info {rec_path}")
+    if rrd_path is not None:
+        print(f"  Rerun recording   {rrd_path}    view: rerun {rrd_path}")
+    print(f"  run directory     {run_dir}    per-node logs in {run_dir / 'logs'}")
+    print(f"  replay it         laundry replay {rec_path} --graph {args.graph} --compare")
     return code
 
 
@@ -162,7 +179,7 @@ def build_parser() -> argparse.ArgumentParser:
     d = sub.add_parser("demo", help="run the default graph on its built-in simulated world for a bounded time "
                        "and say where the outputs went (what `make demo` does)")
     d.add_argument("graph", nargs="?", default=DEFAULT_GRAPH, help="graph YAML (default: pipeline.yaml)")
-    d.add_argument("--duration", type=float, default=40.0, metavar="S", help="seconds to run (default 40)")
+    d.add_argument("--duration", type=float, default=60.0, metavar="S", help="seconds to run (default 60)")
     d.set_defaults(func=cmd_demo)
 
     c = sub.add_parser("certs", help="make a CA and one TLS certificate per host of a graph (openssl)")

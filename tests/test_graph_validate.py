@@ -126,3 +126,12 @@ def test_every_verb_has_help():
     for v in verbs:
         r = subprocess.run([sys.executable, "-m", "pipeline", v, "--help"], capture_output=True, text=True)
         assert r.returncode == 0 and "usage: laundry" in r.stdout, v
+
+
+def test_default_graph_validates():
+    from pathlib import Path
+
+    from pipeline.graph import load
+
+    g = load(Path(__file__).parent.parent / "pipeline.yaml")
+    assert {"camera", "wrinkles", "executive", "controller", "driver"} <= {n.id for n in g.nodes}
