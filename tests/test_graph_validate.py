@@ -118,14 +118,17 @@ def test_graph_prints_text_and_mermaid(tmp_path):
     assert "<- x: laundry/src/value" in out
 
 
-def test_every_verb_has_help():
+def test_every_verb_has_help(capsys):
     from pipeline.cli import build_parser
 
-    p = build_parser()
-    verbs = [a for a in p._subparsers._group_actions[0].choices]
+    verbs = list(build_parser()._subparsers._group_actions[0].choices)
+    assert {"validate", "graph", "run", "ps", "demo", "bench", "record", "replay", "info", "recover"} <= set(verbs)
     for v in verbs:
-        r = subprocess.run([sys.executable, "-m", "pipeline", v, "--help"], capture_output=True, text=True)
-        assert r.returncode == 0 and "usage: laundry" in r.stdout, v
+        with pytest.raises(SystemExit) as ei:
+            build_parser().parse_args([v, "--help"])
+        assert ei.value.code == 0 and "usage: laundry" in capsys.readouterr().out, v
+    r = subprocess.run([sys.executable, "-m", "pipeline", "--help"], capture_output=True, text=True)
+    assert r.returncode == 0 and "usage: laundry" in r.stdout
 
 
 def test_default_graph_validates():
