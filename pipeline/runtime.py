@@ -125,6 +125,7 @@ class Runtime:
         self.log_pub = None
         self._refused: set[str] = set()
         self.ledger: dict[str, int] = {}   # output -> fd of its publish ledger
+        self.timers_enabled = threading.Event()
         self.session: zenoh.Session | None = None
         self.log = logging.getLogger(self.node_id)
 
@@ -252,7 +253,6 @@ class Runtime:
                 self.ledger[name] = os.open(path, os.O_CREAT | os.O_WRONLY | os.O_TRUNC, 0o644)
                 os.pwrite(self.ledger[name], LEDGER_HEAD.pack(time.time_ns()) + LEDGER.pack(0), 0)
         threading.Thread(target=self._health_loop, name="health", daemon=True).start()
-        self._wait_for_consumers()
 
         try:
             op_cls = load_operator(self.spec["operator"])
@@ -271,6 +271,9 @@ class Runtime:
             subs.append(s.declare_subscriber(i["key"], (lambda sample, q=q: self._on_sample(q, sample))))
         # Live = set up and subscribed: producers wait for this token before their first message.
         token = s.liveliness().declare_token(bus.live_key(self.namespace, self.node_id))
+        # Inputs are served from now on; timers (sources) only once our consumers are live. Waiting
+        # after our own token lets two nodes that feed each other (controller <-> driver) both start.
+        threading.Thread(target=self._wait_for_consumers, name="wait-consumers", daemon=True).start()
         self.log.info("running (pid %d, inputs: %s, outputs: %s)", os.getpid(),
                       ", ".join(f"{n}<-{i['key']}" for n, i in self.spec["inputs"].items()) or "none",
                       ", ".join(o["key"] for o in self.spec["outputs"].values()) or "none")
@@ -285,13 +288,14 @@ class Runtime:
         return code
 
     def _wait_for_consumers(self) -> None:
-        """Before the operator starts, wait (up to ``wait_consumers_s``) until every graph node that
+        """Before the operator runs, wait (up to ``wait_consumers_s``) until every graph node that
         consumes one of our reliable outputs is live (set up and subscribed, see ``_run``) and Zenoh
         matches each such output with a subscriber, so that the first messages are not put where no
         route exists yet. Outputs recorded by a recorder wait for a match too."""
         outs = {n: o for n, o in self.spec["outputs"].items() if o.get("wait_match")}
         consumers = {c for o in outs.values() for c in o.get("consumers", [])}
         if not outs:
+            self.timers_enabled.set()
             return
         timeout = float(self.spec.get("wait_consumers_s", 10.0))
         t_end = time.monotonic() + timeout
@@ -308,11 +312,16 @@ class Runtime:
                 if not pending:
                     return
                 time.sleep(0.01)
+            if _SIGNALLED.is_set():
+                return
             missing = sorted(consumers - live)
             self.log.warning("starting after %.0f s without %s", timeout,
                              f"consumers {', '.join(missing)}" if missing else "a subscriber on every output")
         finally:
             sub.undeclare()
+            self.timers_enabled.set()
+            with self.cv:
+                self.cv.notify_all()
 
     def _next_work(self):
         """Under the lock: a ready input item or due timer, or None after waiting a little."""
@@ -322,7 +331,8 @@ class Runtime:
                 self.cv.notify_all()   # room for a blocked publisher
                 return ("input", q, item)
         now = time.monotonic()
-        if self.timers and self.timers[0][0] <= now:
+        timers_on = self.timers_enabled.is_set()
+        if timers_on and self.timers and self.timers[0][0] <= now:
             due, tid, period, cb = heapq.heappop(self.timers)
             nxt = due + period
             if nxt < now:              # fell behind: skip missed ticks rather than bursting
@@ -330,7 +340,7 @@ class Runtime:
             heapq.heappush(self.timers, (nxt, tid, period, cb))
             return ("timer", cb, None)
         wait = 0.1
-        if self.timers:
+        if timers_on and self.timers:
             wait = min(wait, max(0.0, self.timers[0][0] - now))
         self.cv.wait(wait)
         return None

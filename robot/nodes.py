@@ -14,6 +14,8 @@ controller that computes from stale states. Times on the bus are wall-clock nano
 
 from __future__ import annotations
 
+import time
+
 import numpy as np
 
 from pipeline import msgs
@@ -229,3 +231,28 @@ class GraspExecutive(Operator):
             return
         self.last_grasp_stamp = stamp
         self.executive = ExecutiveCore(plan_grasp(T, self.scene, self.params.destination, T_world_ee=T_ee))
+
+
+class TargetCircle(Operator):
+    """End-effector targets on a horizontal circle around the arm's home pose (a moving target for
+    demonstrations and tests: the arm keeps moving while commands arrive)."""
+
+    outputs = {"target": Output("geometry_msgs/msg/PoseStamped", reliable=False)}
+    params = {"arm": ARM,
+              "radius_m": Param(float, 0.05, "circle radius", unit="m"),
+              "period_s": Param(float, 4.0, "time for one turn", unit="s"),
+              "rate_hz": Param(float, 50.0, "publish rate", unit="Hz")}
+
+    def setup(self):
+        arm = load_arm(self.params.arm)
+        self.home = arm.ee_pose(arm.q_home_rad)
+        self.t0 = time.monotonic()
+        self.add_timer(1.0 / self.params.rate_hz, self.tick)
+
+    def tick(self):
+        a = 2 * np.pi * (time.monotonic() - self.t0) / self.params.period_s
+        T = self.home.copy()
+        T[:2, 3] += self.params.radius_m * np.array([np.cos(a) - 1.0, np.sin(a)])
+        stamp = msgs.now_ns()
+        self.publish("target", msgs.make("geometry_msgs/msg/PoseStamped", header=msgs.header(stamp, "world"),
+                                         pose=msgs.pose(T)))

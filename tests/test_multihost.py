@@ -43,10 +43,10 @@ def two_hosts():
 
 
 class HostRun:
-    def __init__(self, ns, graph, host, tmp_path):
+    def __init__(self, ns, graph, host, tmp_path, extra=()):
         self.lines = []
         self.proc = subprocess.Popen(["ip", "netns", "exec", ns, sys.executable, "-m", "pipeline", "run", str(graph),
-                                      "--host", host, "--run-dir", str(tmp_path / f"run-{host}")],
+                                      "--host", host, "--run-dir", str(tmp_path / f"run-{host}"), *extra],
                                      stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, cwd=tmp_path)
         import threading
 
@@ -126,3 +126,58 @@ hosts:
         ca, cb = ra.stop(), rb.stop()
     assert "node 'scale' of another host is live" in ra.output
     assert ca == 0 and cb == 0, ra.output + "\n----\n" + rb.output
+
+
+def test_cut_link_stops_the_arm_and_the_recorder_keeps_recording(two_hosts, tmp_path):
+    """Controller on host a, driver on host b: when the link goes, the driver's watchdog stops the
+    arm; the recorder on host b keeps what it still receives; all resumes with the link."""
+    from mcap.reader import make_reader
+
+    from pipeline import msgs
+
+    (ns_a, dev_a, ip_a), (ns_b, _dev_b, ip_b) = two_hosts["a"], two_hosts["b"]
+    graph = tmp_path / "g.yaml"
+    graph.write_text(f"""\
+name: arm-two-hosts
+hosts:
+  a: {{endpoint: "tcp/{ip_a}:7447"}}
+  b: {{endpoint: "tcp/{ip_b}:7447"}}
+nodes:
+  - {{id: target, host: a, operator: "robot.nodes:TargetCircle", params: {{radius_m: 0.08, period_s: 3.0}}}}
+  - id: controller
+    host: a
+    operator: robot.nodes:Controller
+    inputs: {{joint_states: driver/joint_states, target: target/target}}
+  - id: driver
+    host: b
+    operator: robot.nodes:Driver
+    inputs: {{command: controller/command}}
+""")
+    rec = tmp_path / "b.mcap"
+    ra = HostRun(ns_a, graph, "a", tmp_path)
+    rb = HostRun(ns_b, graph, "b", tmp_path, extra=["--record", str(rec)])
+    try:
+        wait_for(lambda: "node 'controller' of another host is live" in rb.output, 60, what="controller seen from b")
+        time.sleep(4.0)                                   # the arm follows the circle
+        sh("ip", "-n", ns_a, "link", "set", dev_a, "down")
+        t_cut = time.time_ns()
+        wait_for(lambda: "lost node 'controller'" in rb.output, 15, what="host b noticing the cut")
+        time.sleep(2.0)
+        sh("ip", "-n", ns_a, "link", "set", dev_a, "up")
+        t_up = time.time_ns()
+        wait_for(lambda: rb.output.count("node 'controller' of another host is live") >= 2, 60, what="link back")
+        time.sleep(3.0)
+    finally:
+        ca, cb = ra.stop(), rb.stop()
+    assert ca == 0 and cb == 0, ra.output + "\n----\n" + rb.output
+    speeds = []   # (stamp, max |qdot|) of the driver's joint states, as recorded on host b
+    with open(rec, "rb") as f:
+        for _s, ch, m in make_reader(f).iter_messages(topics=["laundry/driver/joint_states"]):
+            js = msgs.decode(m.data, "sensor_msgs/msg/JointState")
+            speeds.append((m.log_time, float(abs(js.velocity).max())))
+    before = [v for t, v in speeds if t_cut - 2e9 < t < t_cut]
+    cut = [v for t, v in speeds if t_cut + 0.5e9 < t < t_up]
+    after = [v for t, v in speeds if t > t_up]
+    assert before and max(before) > 0.01                 # the arm was moving
+    assert len(cut) > 50 and max(cut) == 0.0             # watchdog: stopped, and still recorded during the cut
+    assert after and max(after) > 0.01                   # and moving again once the link is back
