@@ -14,8 +14,11 @@ the "entropy map is built utilizing the knowledge embedded into the convexity, c
   builds on). Normals are binned by inclination from the plane normal (rings with edges
   ``inclination_edges_rad``) and azimuth (``azimuth_bins`` sectors); the first ring (near-flat) is a
   single bin so a flat but noisy patch scores zero. ``W`` is normalised by ``log(n_bins)`` to [0, 1].
-* Convexity ``C`` = clip((h - box_mean(h, convexity_window_m)) / convexity_scale_m, 0, 1): the cell is
-  above its neighbourhood.
+* Convexity ``C`` = clip((h - max(h(x + r e), h(x - r e))) / convexity_scale_m, 0, 1), with e the
+  direction of the most negative principal curvature (Hessian of ``h``) and r = ``convexity_offset_m``:
+  the cell is above *both* sides, as a ridge the fingers can straddle is (paper 001 sec. II) and a
+  step (the border of a flat stack of cloth) is not. Measured: a one-sided version
+  (h - box mean) made paths follow cloth borders on simulated towels.
 * Curvature ``K`` = 1 - exp(-k / curvature_scale_per_m) with k = |lambda|_max of the Hessian of ``h``
   (small-slope approximation of the largest principal curvature).
 * Combined depth + edges ``D`` = (h / h_99) * (1 - edge), edge = 3x3 height range > ``edge_jump_m``
@@ -42,7 +45,7 @@ class EntropyParams:
     inclination_edges_rad: tuple[float, ...] = (np.deg2rad(12.0), np.deg2rad(25.0), np.deg2rad(40.0),
                                                 np.deg2rad(60.0))
     azimuth_bins: int = 8
-    convexity_window_m: float = 0.05
+    convexity_offset_m: float = 0.025
     convexity_scale_m: float = 0.01
     curvature_scale_per_m: float = 40.0
     edge_jump_m: float = 0.025
@@ -130,12 +133,18 @@ def projected_entropy_map(points: np.ndarray, plane: np.ndarray, p: EntropyParam
     h = np.where(valid, h, h_fill)
 
     W = normal_orientation_entropy(h, valid, res, p)
-    cw = max(3, int(round(p.convexity_window_m / res)) | 1)
-    C = np.clip((h - ndimage.uniform_filter(h, cw, mode="nearest")) / p.convexity_scale_m, 0.0, 1.0)
     gu, gv = np.gradient(h, res)
     huu, huv = np.gradient(gu, res)
     _, hvv = np.gradient(gv, res)
     k = np.abs(0.5 * (huu + hvv)) + np.sqrt((0.5 * (huu - hvv)) ** 2 + huv ** 2)
+    # two-sided convexity across the direction of the most negative principal curvature
+    theta = 0.5 * np.arctan2(2.0 * huv, huu - hvv) + 0.5 * np.pi
+    off = p.convexity_offset_m / res
+    iu, iv = np.indices(h.shape, dtype=np.float64)
+    du, dv = off * np.cos(theta), off * np.sin(theta)
+    h_a = ndimage.map_coordinates(h, [iu + du, iv + dv], order=1, mode="nearest")
+    h_b = ndimage.map_coordinates(h, [iu - du, iv - dv], order=1, mode="nearest")
+    C = np.clip((h - np.maximum(h_a, h_b)) / p.convexity_scale_m, 0.0, 1.0)
     K = 1.0 - np.exp(-k / p.curvature_scale_per_m)
     h_range = ndimage.maximum_filter(h_fill, 3) - ndimage.minimum_filter(h_fill, 3)
     edge = ndimage.binary_dilation(h_range > p.edge_jump_m, iterations=max(1, int(round(p.edge_dilation_m / res))))
