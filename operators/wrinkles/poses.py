@@ -12,6 +12,9 @@ sits; the projected point would lie on the bin bottom, useless for a grasp), so 
 wrinkle's height. Choice: a frame is only made where a tangent line does approximate the projected
 curve, i.e. the curve turns by at most ``max_turn_rad`` between the chords ``tangent_window_m`` / 2
 before and after the target point (paths hook where wrinkles cross; a hook's tangent is meaningless).
+Measured and rejected: dropping the frames within ``tangent_window_m`` / 2 of the spline ends (where
+most wrong top-ranked axes are) leaves half the scenes without any frame (synthetic success
+0.90 -> 0.38, simulated towels 0.6 -> 0.3).
 
 Selection: bin picking ranks by height above the bottom plane, highest first (sec. VI: "the one with the
 greatest depth from the bin bottom plane"); washer recovery ranks by distance from the drum centre,
