@@ -137,7 +137,8 @@ def _grasps_from_cloud(points, plane, p: WrinkleParams, axis_hint, drum_centre, 
         spl_idx.append(np.full(len(T), len(res.splines) - 1))
     timings["splines_poses"] = time.perf_counter() - t
     if not poses or sum(len(T) for T in poses) == 0:
-        res.status, res.detail = "no_wrinkles", f"{len(g.intensity)} supervoxels, no path of >= {p.min_path_nodes} nodes"
+        res.status, res.detail = "no_wrinkles", (f"{len(g.intensity)} supervoxels, {len(paths)} paths of >= "
+                                                 f"{p.min_path_nodes} nodes, no grasp frame")
         res.timings_s = timings
         return res
     P = np.concatenate(poses)
@@ -192,8 +193,9 @@ def detect_grasps(depth_m: np.ndarray, K: np.ndarray, params: WrinkleParams | No
             depth = smooth_depth(depth, sigma_px)
             remaining = noise / (2.0 * np.sqrt(np.pi) * sigma_px)
         p = replace(p, cloth_min_height_m=max(p.cloth_min_height_m, p.noise_height_factor * remaining))
+        t1 = time.perf_counter()
         seg: BinSegmentation = segment_bin(depth, K, p)
-        timings = {"segmentation": time.perf_counter() - t0}
+        timings = {"denoise": t1 - t0, "segmentation": time.perf_counter() - t1}
         if seg.status not in ("ok", "cloth_over_wall"):
             res = WrinkleResult(seg.status, seg.detail, bottom_plane=seg.bottom_plane, wall_planes=seg.wall_planes,
                                 cloud_xyz=seg.points.astype(np.float32), timings_s=timings)
