@@ -3,8 +3,8 @@
 Started by the launcher as ``python -m pipeline.runtime`` with the node's resolved spec (JSON) in
 the ``LAUNDRY_NODE_SPEC`` environment variable. It
 
-- declares a liveliness token ``<ns>/@live/<node>`` and publishes ``laundry_msgs/msg/Health`` on
-  ``<ns>/@health/<node>`` once a second (from its own thread, so a busy handler still shows alive);
+- declares a liveliness token ``<ns>/_live/<node>`` and publishes ``laundry_msgs/msg/Health`` on
+  ``<ns>/_health/<node>`` once a second (from its own thread, so a busy handler still shows alive);
 - keeps one bounded queue per input with the input's policy (``latest``: drop the oldest and count
   it; ``block``: hold the Zenoh callback, and so a blocking publisher, until there is room);
 - decodes on the worker thread; a payload that does not decode is logged once per key, counted,
@@ -23,6 +23,7 @@ import logging
 import os
 import random
 import signal
+import struct
 import sys
 import threading
 import time
@@ -35,6 +36,17 @@ import zenoh
 
 from . import bus, msgs
 from .node import Meta, load_operator
+
+# The publish ledger: per output and process start, one file holding the start time and the last
+# sequence number handed to Zenoh (16 bytes, the number rewritten in place after each put). It survives a SIGKILL in the page
+# cache, so `laundry chaos` knows exactly what each publisher sent, including a lost tail.
+LEDGER = struct.Struct("<Q")          # at offset 8: last sequence number put
+LEDGER_HEAD = struct.Struct("<Q")     # at offset 0: process start time (ns), to order restarts
+
+
+def ledger_name(node_id: str, output: str, epoch: int) -> str:
+    return f"{node_id}.{output}.{epoch:016x}.seq"
+
 
 EXIT_HANDLER_ERROR = 1
 EXIT_SETUP_ERROR = 3
@@ -71,7 +83,7 @@ class _InputQueue:
 
 
 class _PublishLogHandler(logging.Handler):
-    """Publishes log records as rcl_interfaces/msg/Log on <ns>/@log/<node> (never blocks)."""
+    """Publishes log records as rcl_interfaces/msg/Log on <ns>/_log/<node> (never blocks)."""
 
     LEVELS = {logging.DEBUG: 10, logging.INFO: 20, logging.WARNING: 30, logging.ERROR: 40, logging.CRITICAL: 50}
 
@@ -111,16 +123,22 @@ class Runtime:
         self.publishers: dict[str, Any] = {}
         self.seq: dict[str, int] = {}
         self.log_pub = None
+        self._refused: set[str] = set()
+        self.ledger: dict[str, int] = {}   # output -> fd of its publish ledger
         self.session: zenoh.Session | None = None
         self.log = logging.getLogger(self.node_id)
 
     # --- operator-facing -------------------------------------------------------------------
     def publish(self, output: str, msg: Any) -> None:
-        try:
-            pub = self.publishers[output]
-        except KeyError:
-            raise KeyError(f"node {self.node_id!r} has no output {output!r} "
-                           f"(outputs: {', '.join(self.publishers) or 'none'})") from None
+        pub = self.publishers.get(output)
+        if pub is None:
+            # Refused: a node publishes only its declared outputs (and, with access control, Zenoh
+            # itself denies any other key this process tries to send).
+            if output not in self._refused:
+                self._refused.add(output)
+                self.log.error("refused: node %r may not publish %r (its outputs: %s); dropping such messages",
+                               self.node_id, output, ", ".join(self.publishers) or "none")
+            return
         typename = self.spec["outputs"][output]["type"]
         if getattr(msg, "__msgtype__", typename) != typename:
             raise TypeError(f"node {self.node_id!r}: output {output!r} is {typename}, "
@@ -128,6 +146,9 @@ class Runtime:
         data = msgs.encode(msg, typename)
         seq = self.seq[output] = self.seq[output] + 1
         pub.put(data, attachment=bus.attachment(seq, time.time_ns(), self.epoch))
+        fd = self.ledger.get(output)
+        if fd is not None:
+            os.pwrite(fd, LEDGER.pack(seq), 8)
         c = self.out_counters[output]
         c.count += 1
         c.window_count += 1
@@ -186,7 +207,9 @@ class Runtime:
                                       missed=c.missed, decode_errors=c.decode_errors))
                 c.window_count = 0
             h = msgs.make("laundry_msgs/msg/Health", stamp=msgs.time_msg(time.time_ns()), node=self.node_id,
-                          status=self.status[0], detail=self.status[1], pid=os.getpid(), keys=keys)
+                          host=self.spec.get("host", ""),
+                          status=self.status[0], detail=self.status[1], pid=os.getpid(),
+                          restarts=int(self.spec.get("restarts", 0)), keys=keys)
             try:
                 pub.put(msgs.encode(h))
             except Exception:
@@ -217,14 +240,19 @@ class Runtime:
                                            encoding=bus.encoding("rcl_interfaces/msg/Log"),
                                            congestion_control=zenoh.CongestionControl.DROP)
         logging.getLogger().addHandler(_PublishLogHandler(self))
-        token = s.liveliness().declare_token(bus.live_key(self.namespace, self.node_id))
+        ledger_dir = os.environ.get("LAUNDRY_LEDGER_DIR")
         for name, o in self.spec["outputs"].items():
             cc = zenoh.CongestionControl.BLOCK if o.get("reliable", True) else zenoh.CongestionControl.DROP
             self.publishers[name] = s.declare_publisher(o["key"], encoding=bus.encoding(o["type"]),
                                                         congestion_control=cc)
             self.seq[name] = 0
             self.out_counters[name] = KeyCounters(o["key"], "out")
+            if ledger_dir:
+                path = os.path.join(ledger_dir, ledger_name(self.node_id, name, self.epoch))
+                self.ledger[name] = os.open(path, os.O_CREAT | os.O_WRONLY | os.O_TRUNC, 0o644)
+                os.pwrite(self.ledger[name], LEDGER_HEAD.pack(time.time_ns()) + LEDGER.pack(0), 0)
         threading.Thread(target=self._health_loop, name="health", daemon=True).start()
+        self._wait_for_consumers()
 
         try:
             op_cls = load_operator(self.spec["operator"])
@@ -241,6 +269,8 @@ class Runtime:
             q = _InputQueue(name, i["key"], i["type"], i["queue"], i["policy"])
             self.queues[name] = q
             subs.append(s.declare_subscriber(i["key"], (lambda sample, q=q: self._on_sample(q, sample))))
+        # Live = set up and subscribed: producers wait for this token before their first message.
+        token = s.liveliness().declare_token(bus.live_key(self.namespace, self.node_id))
         self.log.info("running (pid %d, inputs: %s, outputs: %s)", os.getpid(),
                       ", ".join(f"{n}<-{i['key']}" for n, i in self.spec["inputs"].items()) or "none",
                       ", ".join(o["key"] for o in self.spec["outputs"].values()) or "none")
@@ -253,6 +283,36 @@ class Runtime:
             sub.undeclare()
         token.undeclare()
         return code
+
+    def _wait_for_consumers(self) -> None:
+        """Before the operator starts, wait (up to ``wait_consumers_s``) until every graph node that
+        consumes one of our reliable outputs is live (set up and subscribed, see ``_run``) and Zenoh
+        matches each such output with a subscriber, so that the first messages are not put where no
+        route exists yet. Outputs recorded by a recorder wait for a match too."""
+        outs = {n: o for n, o in self.spec["outputs"].items() if o.get("wait_match")}
+        consumers = {c for o in outs.values() for c in o.get("consumers", [])}
+        if not outs:
+            return
+        timeout = float(self.spec.get("wait_consumers_s", 10.0))
+        t_end = time.monotonic() + timeout
+        live: set[str] = set()
+        sub = self.session.liveliness().declare_subscriber(
+            f"{self.namespace}/{bus.FRAMEWORK_CHUNKS[2]}/*",
+            lambda smp: live.add(str(smp.key_expr).rsplit("/", 1)[-1])
+            if smp.kind == zenoh.SampleKind.PUT else live.discard(str(smp.key_expr).rsplit("/", 1)[-1]),
+            history=True)
+        try:
+            while time.monotonic() < t_end and not _SIGNALLED.is_set():
+                pending = [n for n, o in outs.items() if not self.publishers[n].matching_status
+                           or not set(o.get("consumers", [])) <= live]
+                if not pending:
+                    return
+                time.sleep(0.01)
+            missing = sorted(consumers - live)
+            self.log.warning("starting after %.0f s without %s", timeout,
+                             f"consumers {', '.join(missing)}" if missing else "a subscriber on every output")
+        finally:
+            sub.undeclare()
 
     def _next_work(self):
         """Under the lock: a ready input item or due timer, or None after waiting a little."""
