@@ -50,3 +50,28 @@ def test_graph_publishes_ranked_grasps(tmp_path):
     e = msgs.float_array(ent)
     assert e.shape == (171, 224) and np.nanmax(e) > 0.1
     assert len(msgs.strips_from_markers(ma)) >= 2
+
+
+def test_project_camera_files_source_drives_wrinkles(tmp_path):
+    """The project's camera operator (files source, sim-format npz) feeding WrinkleGrasps."""
+    from operators.wrinkles.synthetic import SceneParams, render_scene
+
+    frames = tmp_path / "frames"
+    frames.mkdir()
+    np.savez_compressed(frames / "scene_00000.npz", **render_scene(SceneParams(seed=4)))
+    graph = f"""\
+name: wrinkles_files
+nodes:
+  - id: camera
+    operator: operators.camera:Camera
+    params: {{source: files, path: "{frames}", rate_hz: 4}}
+  - id: wrinkles
+    operator: operators.wrinkles.node:WrinkleGrasps
+    inputs: {{depth: camera/depth, camera_info: camera/camera_info}}
+"""
+    root = str(Path(__file__).resolve().parents[1])
+    env = {"PYTHONPATH": os.pathsep.join(p for p in (root, os.environ.get("PYTHONPATH", "")) if p)}
+    with RunningGraph(tmp_path, graph, env=env) as run:
+        with run.tap("laundry/wrinkles/grasps", "geometry_msgs/msg/PoseArray") as grasps:
+            _, pa, _ = grasps.next(timeout=60)
+    assert len(pa.poses) >= 4
