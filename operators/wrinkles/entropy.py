@@ -25,7 +25,9 @@ the "entropy map is built utilizing the knowledge embedded into the convexity, c
   (occlusion / fold / cut-cloth boundaries, dilated by ``edge_dilation_m``): high cloth is preferred,
   jumps are avoided.
 * Entropy map ``E = W * C * (K + D) / 2 * (1 - edge)``: wrinkled neighbourhood, on a crest, curved or
-  high, and not on a cliff (a cliff scores high on W, C and K but cannot be pinched); the *segmented* map keeps ``E >= entropy_threshold`` and
+  high, and not on a cliff (a cliff scores high on W, C and K but cannot be pinched); also zero within
+  ``border_clearance_m`` of unobserved space (the walls, the image border: the fingers need room, and
+  the maps are truncated there); the *segmented* map keeps ``E >= entropy_threshold`` and
   sets the rest to zero (nodes of sec. III-A are built only on the non-zero cells).
 """
 
@@ -50,6 +52,7 @@ class EntropyParams:
     curvature_scale_per_m: float = 40.0
     edge_jump_m: float = 0.025
     edge_dilation_m: float = 0.01
+    border_clearance_m: float = 0.02
     entropy_threshold: float = 0.12
 
 
@@ -150,7 +153,8 @@ def projected_entropy_map(points: np.ndarray, plane: np.ndarray, p: EntropyParam
     edge = ndimage.binary_dilation(h_range > p.edge_jump_m, iterations=max(1, int(round(p.edge_dilation_m / res))))
     h_top = max(float(np.percentile(h[valid], 99)), 1e-3) if valid.any() else 1.0
     D = np.clip(h / h_top, 0.0, 1.0) * (~edge)
-    E = np.where(valid & ~edge, W * C * (K + D) / 2.0, 0.0).astype(np.float32)
+    clear = ndimage.distance_transform_edt(valid) * res >= p.border_clearance_m
+    E = np.where(valid & ~edge & clear, W * C * (K + D) / 2.0, 0.0).astype(np.float32)
     S = np.where(E >= p.entropy_threshold, E, 0.0).astype(np.float32)
     return ProjectedMap(origin, axes, lower, res, flat, h, valid, W, C.astype(np.float32),
                         K.astype(np.float32), D.astype(np.float32), E, S)
