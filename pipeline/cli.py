@@ -75,21 +75,65 @@ def cmd_run(args) -> int:
 
     g = _load_graph(args.graph, args.set)
     run_dir = Path(args.run_dir) if args.run_dir else Path("runs") / f"{g.name}-{utc_stamp()}"
-    launcher = Launcher(g, run_dir=run_dir, hub_port=args.port, extras=run_extras(g, args, run_dir))
+    if args.host is not None and args.host not in g.hosts:
+        print(f"error: --host {args.host!r}: {args.graph} names hosts {', '.join(g.hosts) or '(none)'}",
+              file=sys.stderr)
+        return 2
+    launcher = Launcher(g, run_dir=run_dir, hub_port=args.port, extras=run_extras(g, args, run_dir), host=args.host)
     return launcher.run(duration_s=args.duration)
 
 
 def cmd_demo(args) -> int:
-    from .launcher import Launcher
+    """The default graph on the simulated world, recorded (and saved for Rerun where the monitor
+    exists), then a short account of what happened and where everything went."""
+    from .launcher import Launcher, utc_stamp
 
     g = _load_graph(args.graph)
-    launcher = Launcher(g)
-    print(f"laundry demo: running {args.graph} ({len(g.nodes)} nodes) for {args.duration:.0f} s; Ctrl-C stops it")
+    stamp = utc_stamp()
+    run_dir = Path("runs") / f"{g.name}-{stamp}"
+    rec_path = Path("recordings") / f"{g.name}-{stamp}.mcap"
+    rrd_path = run_dir / f"{g.name}.rrd"
+    ns = argparse.Namespace(record=str(rec_path), rerun=["save", str(rrd_path)])
+    try:
+        extras = run_extras(g, ns, run_dir)
+    except ModuleNotFoundError:          # the Rerun monitor has not landed: record only
+        ns.rerun = None
+        rrd_path = None
+        extras = run_extras(g, ns, run_dir)
+    launcher = Launcher(g, run_dir=run_dir, extras=extras)
+    print(f"laundry demo: {args.graph} ({len(g.nodes)} nodes: {', '.join(n.id for n in g.nodes)}) for "
+          f"{args.duration:.0f} s; the simulated scene settles first (15-30 s). Ctrl-C stops it.", flush=True)
     code = launcher.run(duration_s=args.duration)
     print(f"\nlaundry demo finished (exit status {code}). Outputs:")
-    print(f"  run directory   {launcher.run_dir}")
-    print(f"  per-node logs   {launcher.run_dir / 'logs'}/<node>.log")
+    print(f"  recording (MCAP)  {rec_path}    inspect: laundry info {rec_path}")
+    if rrd_path is not None:
+        print(f"  Rerun recording   {rrd_path}    view: rerun {rrd_path}")
+    print(f"  run directory     {run_dir}    per-node logs in {run_dir / 'logs'}")
+    print(f"  replay it         laundry replay {rec_path} --graph {args.graph} --compare")
     return code
+
+
+def cmd_certs(args) -> int:
+    from .security import make_certs
+
+    g = _load_graph(args.graph)
+    if not g.hosts:
+        print(f"error: {args.graph} has no 'hosts' section: certificates are for links between hosts", file=sys.stderr)
+        return 2
+    for path in make_certs(g, Path(args.out)):
+        print(path)
+    return 0
+
+
+def cmd_chaos(args) -> int:
+    from .chaos import format_report, run_chaos, to_json
+
+    _load_graph(args.graph)
+    report = run_chaos(args.graph, args.duration, seed=args.seed, mean_interval_s=args.every,
+                       cut_s=args.cut, run_dir=Path(args.run_dir) if args.run_dir else None)
+    print(format_report(report))
+    print(to_json(report))
+    return 0 if report.ok else 1
 
 
 def cmd_ps(args) -> int:
@@ -123,6 +167,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="override a node parameter (VALUE is YAML); repeatable")
     r.add_argument("--run-dir", default=None, help="where logs and bus.json go (default runs/<graph>-<UTC time>)")
     r.add_argument("--port", type=int, default=None, help="loopback port of the graph's Zenoh hub (default: free)")
+    r.add_argument("--host", default=None, metavar="NAME",
+                   help="start only the nodes placed on this host of the graph's 'hosts' (default: every node here)")
     r.add_argument("--record", nargs="?", const="", default=None, metavar="PATH",
                    help="record every stream to MCAP (default path recordings/<graph>-<UTC time>.mcap)")
     r.add_argument("--rerun", nargs="+", default=None, metavar="MODE",
@@ -133,8 +179,24 @@ def build_parser() -> argparse.ArgumentParser:
     d = sub.add_parser("demo", help="run the default graph on its built-in simulated world for a bounded time "
                        "and say where the outputs went (what `make demo` does)")
     d.add_argument("graph", nargs="?", default=DEFAULT_GRAPH, help="graph YAML (default: pipeline.yaml)")
-    d.add_argument("--duration", type=float, default=40.0, metavar="S", help="seconds to run (default 40)")
+    d.add_argument("--duration", type=float, default=60.0, metavar="S", help="seconds to run (default 60)")
     d.set_defaults(func=cmd_demo)
+
+    c = sub.add_parser("certs", help="make a CA and one TLS certificate per host of a graph (openssl)")
+    c.add_argument("graph", help="graph YAML with a 'hosts' section")
+    c.add_argument("-o", "--out", required=True, help="directory for ca.pem and <host>.pem/.key")
+    c.set_defaults(func=cmd_certs)
+
+    ch = sub.add_parser("chaos", help="kill nodes and cut them off the bus at random under load, then audit "
+                        "published against recorded messages")
+    ch.add_argument("graph", nargs="?", default=DEFAULT_GRAPH, help="graph YAML (default: pipeline.yaml)")
+    ch.add_argument("--duration", type=float, default=60.0, metavar="S", help="seconds of chaos (default 60)")
+    ch.add_argument("--seed", type=int, default=0, help="seed of the fault schedule (default 0)")
+    ch.add_argument("--every", type=float, default=4.0, metavar="S", help="mean seconds between faults (default 4)")
+    ch.add_argument("--cut", type=float, default=12.0, metavar="S",
+                    help="seconds a node stays cut off (default 12, beyond Zenoh's 10 s lease)")
+    ch.add_argument("--run-dir", default=None, help="run directory (default runs/<graph>-chaos-<UTC time>)")
+    ch.set_defaults(func=cmd_chaos)
 
     ps = sub.add_parser("ps", help="list the live nodes of a running graph with per-key rates, latency, drops")
     ps.add_argument("--run", default=None, help="run directory (default: runs/latest)")
