@@ -88,11 +88,16 @@ def _all_messages(st):
         ("laundry/wrinkles/splines", msgs.line_strips([cloud[:6], cloud[6:12]], st, "camera")),
         ("laundry/driver/joint_states", msgs.joint_state([f"j{i}" for i in range(3)], [0.1, 0.2, 0.3], None, st)),
         ("laundry/controller/task_errors", msgs.make("std_msgs/msg/Float64MultiArray", data=np.array([0.1, 0.2]))),
-        ("laundry/@log/camera", msgs.make("rcl_interfaces/msg/Log", stamp=msgs.time_msg(st), level=30, name="camera",
+        ("laundry/_log/camera", msgs.make("rcl_interfaces/msg/Log", stamp=msgs.time_msg(st), level=30, name="camera",
                                           msg="hello")),
-        ("laundry/@health/camera", msgs.make("laundry_msgs/msg/Health", stamp=msgs.time_msg(st), node="camera",
+        ("laundry/_health/camera", msgs.make("laundry_msgs/msg/Health", stamp=msgs.time_msg(st), node="camera",
                                              status="ok", keys=[ks])),
         ("laundry/hems/status", msgs.status("no_hem_elements", "empty bin", st)),
+        ("laundry/driver/gripper_state", msgs.make("std_msgs/msg/Bool", data=True)),
+        ("laundry/executive/target", msgs.make("geometry_msgs/msg/PoseStamped", header=msgs.header(st, "camera"),
+                                               pose=msgs.pose(np.eye(4)))),
+        ("laundry/executive/target_velocity", msgs.make("geometry_msgs/msg/TwistStamped",
+                                                        header=msgs.header(st, "world"))),
     ]
 
 
@@ -109,10 +114,13 @@ EXPECTED = {
     "/laundry/wrinkles/splines": {"LineStrips3D", "Transform3D"},
     "/laundry/driver/joint_states/position/j0": {"Scalars"},
     "/laundry/controller/task_errors": {"Scalars", "SeriesLines"},
-    "/laundry/\\@log/camera": {"TextLog"},
-    "/laundry/\\@health/camera/out/camera/depth/rate_hz": {"Scalars"},
-    "/laundry/\\@health/camera/status": {"TextLog"},
+    "/laundry/_log/camera": {"TextLog"},
+    "/laundry/_health/camera/out/camera/depth/rate_hz": {"Scalars"},
+    "/laundry/_health/camera/status": {"TextLog"},
     "/laundry/hems/status": {"TextLog"},
+    "/laundry/driver/gripper_state": {"Scalars"},
+    "/laundry/executive/target": {"Transform3D", "TransformAxes3D"},
+    "/laundry/executive/target_velocity/linear": {"Scalars", "SeriesLines"},
 }
 
 
@@ -134,7 +142,8 @@ def test_every_type_maps_to_its_archetype(tmp_path):
 
 def test_entity_paths_mirror_keys_with_escapes():
     assert entity("laundry/camera/depth") == "/laundry/camera/depth"
-    assert entity("laundry/@health/camera") == "/laundry/\\@health/camera"
+    assert entity("laundry/_health/camera") == "/laundry/_health/camera"
+    assert entity("laundry/@x/y") == "/laundry/\\@x/y"
 
 
 def test_grasps_are_placed_in_world_through_tf(tmp_path):

@@ -49,14 +49,14 @@ STAGE_ENTITIES = {
     "/laundry/hems/mask": "SegmentationImage",
     "/laundry/driver/joint_states/position/panda_joint1": "Scalars",
     "/laundry/driver/task_errors": "Scalars",
-    "/laundry/\\@monitor/skipped": "Scalars",
+    "/laundry/_monitor/skipped": "Scalars",
 }
 LAST_KEYS = ["laundry/hems/grasps", "laundry/wrinkles/splines", "laundry/driver/task_errors"]
 
 
 def wait_for_traffic(run, keys=LAST_KEYS, n=3, health_nodes=("camera", "hems", "wrinkles", "driver")):
     taps = [run.tap(k) for k in keys]
-    health = run.tap("laundry/@health/*")
+    health = run.tap("laundry/_health/*")
     try:
         counts = {k: 0 for k in keys}
         seen = set()
@@ -76,9 +76,9 @@ def check_stages(found, logs=True):
     for path, arch in STAGE_ENTITIES.items():
         assert arch in found.get(path, set()), f"{path}: want {arch}, found {found.get(path)}"
     for node in ("camera", "hems", "wrinkles", "driver"):
-        assert any(p.startswith(f"/laundry/\\@health/{node}/") and "Scalars" in a for p, a in found.items()), node
+        assert any(p.startswith(f"/laundry/_health/{node}/") and "Scalars" in a for p, a in found.items()), node
     if logs:   # nodes log their start-up line, before a monitor that attaches later is there
-        assert any(p.startswith("/laundry/\\@log/") and "TextLog" in a for p, a in found.items())
+        assert any(p.startswith("/laundry/_log/") and "TextLog" in a for p, a in found.items())
 
 
 def test_rerun_save_run_logs_every_stage_with_its_archetype(tmp_path):
@@ -149,7 +149,7 @@ def _write_mcap(path: Path, n_frames: int = 4, graph_yaml: str = "") -> int:
             put("laundry/wrinkles/grasps", msgs.pose_array(fakes.grasp_poses(cloud, 3), st, "camera"), st)
             put("laundry/hems/likelihood", msgs.depth_image(d * 0.5, st), st)
             put("laundry/driver/joint_states", msgs.joint_state(["a", "b"], [0.1 * i, 0.2], None, st), st)
-            put("laundry/@log/camera", msgs.make("rcl_interfaces/msg/Log", stamp=msgs.time_msg(st), level=20,
+            put("laundry/_log/camera", msgs.make("rcl_interfaces/msg/Log", stamp=msgs.time_msg(st), level=20,
                                                  name="camera", msg=f"frame {i}"), st)
         wr.finish()
     return count
@@ -168,7 +168,7 @@ def test_laundry_view_converts_a_recording(tmp_path):
     for path, arch in {"/laundry/camera/depth": "DepthImage", "/laundry/camera/camera_info": "Pinhole",
                        "/laundry/wrinkles/cloud": "Points3D", "/laundry/wrinkles/grasps": "Arrows3D",
                        "/laundry/hems/likelihood": "Image", "/laundry/tf/camera": "Transform3D",
-                       "/laundry/driver/joint_states/position/a": "Scalars", "/laundry/\\@log/camera": "TextLog"}.items():
+                       "/laundry/driver/joint_states/position/a": "Scalars", "/laundry/_log/camera": "TextLog"}.items():
         assert arch in found.get(path, set()), f"{path}: {found.get(path)}"
     assert has_blueprint(out)
 

@@ -17,7 +17,10 @@ from dataclasses import dataclass, field
 
 import rerun.blueprint as rrb
 
-from .mapping import IMAGE, JOINTS, SERIES_TYPES, SPATIAL_TYPES, TEXT_TYPES, entity
+from .. import bus
+from ..bus import FRAMEWORK_CHUNKS
+
+from .mapping import IMAGE, JOINTS, MONITOR_CHUNK, SERIES_TYPES, SPATIAL_TYPES, TEXT_TYPES, entity
 
 
 @dataclass
@@ -72,7 +75,7 @@ def stages_of_keys(keys: dict[str, str], namespace: str) -> list[Stage]:
         if not key.startswith(prefix):
             continue
         rest = key[len(prefix):]
-        if rest.startswith("@"):
+        if rest.split("/", 1)[0] in FRAMEWORK_CHUNKS + (MONITOR_CHUNK,) or rest.startswith("@"):
             continue
         node = rest.split("/", 1)[0] if "/" in rest else rest
         stages.setdefault(node, Stage(node)).outputs[key] = typename
@@ -100,18 +103,18 @@ def stage_views(s: Stage, namespace: str, robot: bool = False) -> rrb.Container 
         views.append(rrb.TextLogView(name=f"{s.node} (text)", origin=entity(namespace),
                                      contents=[f"+ {entity(k)}/**" for k in texts]))
     if not views:
-        views.append(rrb.TimeSeriesView(name=f"{s.node} (health)", origin=entity(f"{namespace}/@health/{s.node}")))
+        views.append(rrb.TimeSeriesView(name=f"{s.node} (health)", origin=entity(bus.health_key(namespace, s.node))))
     return views[0] if len(views) == 1 else rrb.Vertical(*views, name=s.node)
 
 
 def build(stages: list[Stage], namespace: str = "laundry", robot: bool = False) -> rrb.Blueprint:
     ns = entity(namespace)
+    health, logs = bus.health_key(namespace, "").rstrip("/"), bus.log_key(namespace, "").rstrip("/")
     flow = rrb.Horizontal(*[stage_views(s, namespace, robot) for s in stages], name="data flow") if stages else None
     bottom = rrb.Horizontal(
-        rrb.TimeSeriesView(name="health", origin=entity(f"{namespace}/@health")),
-        rrb.TextLogView(name="logs", origin=ns, contents=[f"+ {entity(namespace + '/@log')}/**",
-                                                          f"+ {entity(namespace + '/@health')}/**"]),
-        rrb.TimeSeriesView(name="monitor skipped", origin=entity(f"{namespace}/@monitor")),
+        rrb.TimeSeriesView(name="health", origin=entity(health)),
+        rrb.TextLogView(name="logs", origin=ns, contents=[f"+ {entity(logs)}/**", f"+ {entity(health)}/**"]),
+        rrb.TimeSeriesView(name="monitor skipped", origin=entity(f"{namespace}/{MONITOR_CHUNK}")),
         name="health and logs")
     root = rrb.Vertical(flow, bottom, row_shares=[3, 1]) if flow is not None else bottom
     return rrb.Blueprint(root, collapse_panels=False)

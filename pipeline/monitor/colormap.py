@@ -28,7 +28,7 @@ NO_DATA_RGB = np.array([0, 0, 0], dtype=np.uint8)
 def score_range(values: np.ndarray) -> tuple[float, float]:
     """(low, high) of the finite values; (0, 1) when there are none. Per-frame range: a score map's
     scale (entropy in nats, likelihood in 0..1) differs per operator; the monitor writes the range
-    beside the image (``<entity>/@range``)."""
+    beside the image (``<entity>/range``)."""
     v = np.asarray(values, dtype=np.float32)
     finite = np.isfinite(v)
     if not finite.any():

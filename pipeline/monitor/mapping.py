@@ -2,7 +2,7 @@
 
 One ``Mapper`` per recording stream, fed ``(key, typename, msg)`` by the live monitor (from Zenoh)
 and by ``laundry view`` (from MCAP), so live and review look the same. Entity paths mirror the Zenoh
-keys (``laundry/camera/depth``); the framework's keys keep their ``@`` part (escaped by Rerun).
+keys (``laundry/camera/depth``); the framework's keys (``<ns>/_health/<node>``, ``<ns>/_log/<node>``) too.
 
 Timelines: ``stamp`` is the message's ``header.stamp`` (or ``stamp`` field) - for everything derived
 from one camera frame it is that frame's acquisition time, so depth, grasps and clouds of one frame
@@ -13,7 +13,7 @@ Mapping (type -> archetype):
 
 - ``sensor_msgs/msg/Image`` 32FC1 / 16UC1 whose key's last part names a depth (``depth_key_words``)
   -> ``DepthImage`` (meter 1 / 1000); other 32FC1 images (entropy, likelihood) -> colour-mapped RGB
-  ``Image`` (viridis over the frame's finite range, which goes in the entity's ``@range`` text);
+  ``Image`` (viridis over the frame's finite range, which goes in ``<entity>/range``);
   mono8 masks -> ``SegmentationImage``; rgb8 / bgr8 / rgba8 / mono16 -> ``Image``.
   An image whose ``header.frame_id`` has a ``CameraInfo`` of the same size gets its ``Pinhole``.
 - ``sensor_msgs/msg/CameraInfo`` -> ``Pinhole`` (K, resolution, RDF optical frame).
@@ -28,10 +28,13 @@ Mapping (type -> archetype):
 - ``sensor_msgs/msg/JointState`` -> ``Scalars`` per joint under ``<key>/position/<joint>``, and when
   a ``RobotLinks`` hook is given, the links posed by the joint states (``Transform3D`` +
   ``TransformAxes3D`` per link, ``LineStrips3D`` skeleton).
-- ``std_msgs/msg/Float64MultiArray`` / ``Float32MultiArray`` (controller task errors) and
-  ``Float64`` / ``Float32`` -> ``Scalars``.
+- ``std_msgs/msg/Float64MultiArray`` / ``Float32MultiArray`` (controller task errors),
+  ``Float64`` / ``Float32`` / ``Bool`` (gripper) and ``geometry_msgs/msg/TwistStamped``
+  (``<key>/linear``, ``<key>/angular``) -> ``Scalars``.
+- ``geometry_msgs/msg/PoseStamped`` (a target pose) -> ``Transform3D`` + ``TransformAxes3D`` in its
+  frame.
 - ``laundry_msgs/msg/Health`` -> ``Scalars`` per key and figure:
-  ``<ns>/@health/<node>/<in|out>/<key below ns>/{rate_hz,latency_ms,dropped,missed}``;
+  ``<ns>/_health/<node>/<in|out>/<key below ns>/{rate_hz,latency_ms,dropped,missed}``;
   status changes -> ``TextLog`` under ``.../status``.
 - ``rcl_interfaces/msg/Log`` -> ``TextLog`` with the level; ``laundry_msgs/msg/Status`` and
   ``std_msgs/msg/String`` -> ``TextLog``.
@@ -63,12 +66,16 @@ LOG = "rcl_interfaces/msg/Log"
 STATUS = "laundry_msgs/msg/Status"
 STRING = "std_msgs/msg/String"
 ARRAYS = ("std_msgs/msg/Float64MultiArray", "std_msgs/msg/Float32MultiArray")
-FLOATS = ("std_msgs/msg/Float64", "std_msgs/msg/Float32")
+FLOATS = ("std_msgs/msg/Float64", "std_msgs/msg/Float32", "std_msgs/msg/Bool")
+POSE = "geometry_msgs/msg/PoseStamped"
+TWIST = "geometry_msgs/msg/TwistStamped"
 
 # Where each type shows up (used by the blueprint).
-SPATIAL_TYPES = (CLOUD, POSES, MARKERS, TF, CAMERA_INFO)
-SERIES_TYPES = (JOINTS,) + ARRAYS + FLOATS
+SPATIAL_TYPES = (CLOUD, POSES, MARKERS, TF, CAMERA_INFO, POSE)
+SERIES_TYPES = (JOINTS, TWIST) + ARRAYS + FLOATS
 TEXT_TYPES = (LOG, STATUS, STRING)
+
+MONITOR_CHUNK = "_monitor"   # the monitor's own entities: <ns>/_monitor/... (like the framework's _health)
 
 _LOG_LEVELS = {10: "DEBUG", 20: "INFO", 30: "WARN", 40: "ERROR", 50: "CRITICAL"}
 _MARKER_LINE_STRIP, _MARKER_LINE_LIST, _MARKER_DELETEALL = 4, 5, 3
@@ -98,7 +105,7 @@ class RobotLinks(Protocol):
 
 
 def entity(key: str) -> str:
-    """Entity path of a Zenoh key: the same parts, each escaped for Rerun (``@health`` -> ``\\@health``)."""
+    """Entity path of a Zenoh key: the same parts, each escaped for Rerun where needed (``@x`` -> ``\\@x``)."""
     return "/" + "/".join(rr.escape_entity_path_part(p) for p in key.strip("/").split("/") if p)
 
 
@@ -139,7 +146,7 @@ class Mapper:
         self.handlers: dict[str, Callable[[str, Any], str | None]] = {
             IMAGE: self._image, CAMERA_INFO: self._camera_info, CLOUD: self._cloud, POSES: self._poses,
             MARKERS: self._markers, JOINTS: self._joints, TF: self._tf, HEALTH: self._health, LOG: self._log,
-            STATUS: self._status, STRING: self._string,
+            STATUS: self._status, STRING: self._string, POSE: self._pose, TWIST: self._twist,
         }
         for t in ARRAYS:
             self.handlers[t] = self._array
@@ -212,7 +219,7 @@ class Mapper:
             vals = _rows(img, 4, "f4")
             lo, hi = score_range(vals)
             parts.append(rr.Image(colorize(vals, (lo, hi)), color_model="RGB"))
-            self.rec.log(path + "/@range", rr.TextDocument(f"viridis over [{lo:.4g}, {hi:.4g}]"))
+            self.rec.log(path + "/range", rr.TextDocument(f"viridis over [{lo:.4g}, {hi:.4g}]"))
         elif enc == "mono8":
             parts.append(rr.SegmentationImage(_rows(img, 1, "u1")))
             what = "SegmentationImage"
@@ -335,6 +342,24 @@ class Mapper:
 
     def _float(self, key: str, m) -> str:
         self.rec.log(entity(key), rr.Scalars([float(m.data)]))
+        return "Scalars"
+
+    def _pose(self, key: str, ps) -> str:
+        path = entity(key)
+        T_frame = self.frame_pose(ps.header.frame_id)
+        T = (T_frame if T_frame is not None else np.eye(4)) @ msgs.pose_matrix(ps.pose)
+        self.rec.log(path, _transform(T), rr.TransformAxes3D(self.p.tf_axis_length_m))
+        return "Transform3D"
+
+    def _twist(self, key: str, ts) -> str:
+        path = entity(key)
+        if path not in self.series_named:
+            for part in ("linear", "angular"):
+                self.rec.log(f"{path}/{part}", rr.SeriesLines(names=["x", "y", "z"]), static=True)
+            self.series_named.add(path)
+        for part in ("linear", "angular"):
+            v = getattr(ts.twist, part)
+            self.rec.log(f"{path}/{part}", rr.Scalars([float(v.x), float(v.y), float(v.z)]))
         return "Scalars"
 
     def _health(self, key: str, h) -> str:

@@ -10,8 +10,8 @@ keep-latest slot for its key (``Slots``: no decoding, no copy, so Zenoh's receiv
 held up and the publishers' congestion control never sees the monitor as slow). One logging thread
 takes the newest sample of each key round-robin, at most ``max_rate_hz`` per key (a viewer shows no
 more), decodes it and hands it to the ``Mapper``. What a newer sample replaced before it was logged
-is counted as skipped per key; the counts are logged as ``Scalars`` under ``<ns>/@monitor/skipped``
-each second and printed on stop. Log lines (``@log``) get a 256-deep slot instead of 1 and no rate
+is counted as skipped per key; the counts are logged as ``Scalars`` under ``<ns>/_monitor/skipped``
+each second and printed on stop. Log lines (``<ns>/_log/<node>``) get a 256-deep slot instead of 1 and no rate
 limit, so a burst of log lines is not lost.
 
 Modes (``--mode``): ``spawn`` (start a native viewer and stream to it), ``connect URL`` (stream to a
@@ -40,7 +40,7 @@ import zenoh
 
 from .. import bus, msgs
 from . import blueprint as bp
-from .mapping import HEALTH, LOG, Mapper, MapperParams, entity
+from .mapping import HEALTH, LOG, MONITOR_CHUNK, Mapper, MapperParams, entity
 from .slots import Slots
 
 MODES = ("spawn", "connect", "serve", "save")
@@ -165,6 +165,9 @@ class Monitor:
         self.params = params or MonitorParams()
         self.mapper = Mapper(rec, namespace, self.params.mapper_params(), robot=robot)
         self.key_types = dict(key_types or {})
+        self.health_prefix = bus.health_key(namespace, "")
+        self.log_prefix = bus.log_key(namespace, "")
+        self.framework_prefixes = tuple(f"{namespace}/{c}/" for c in bus.FRAMEWORK_CHUNKS)
         self.slots = Slots(self._depth_for)
         self.logged: dict[str, int] = {}
         self.decode_errors: dict[str, int] = {}
@@ -177,10 +180,10 @@ class Monitor:
         self.cpu0, self.wall0 = time.process_time(), time.monotonic()
 
     def _depth_for(self, key: str) -> int:
-        return LOG_SLOT_DEPTH if key.startswith(f"{self.ns}/@log/") else 1
+        return LOG_SLOT_DEPTH if key.startswith(self.log_prefix) else 1
 
     def _rate_limited(self, key: str) -> bool:
-        return not key.startswith(f"{self.ns}/@")
+        return not key.startswith(self.framework_prefixes)
 
     # --- Zenoh side -----------------------------------------------------------------------------
     def on_sample(self, sample: zenoh.Sample) -> None:
@@ -189,9 +192,7 @@ class Monitor:
     def connect(self, endpoint: str) -> None:
         cfg = bus.config(connect=[endpoint], listen=["tcp/127.0.0.1:0"])
         self.session = zenoh.open(cfg)
-        # Zenoh's ``**`` does not match verbatim chunks (``@health``, ``@log``): subscribe to those too.
-        self.subs = [self.session.declare_subscriber(k, self.on_sample)
-                     for k in (f"{self.ns}/**", f"{self.ns}/@health/*", f"{self.ns}/@log/*")]
+        self.subs = [self.session.declare_subscriber(f"{self.ns}/**", self.on_sample)]
 
     # --- logging thread -------------------------------------------------------------------------
     def start(self) -> None:
@@ -202,9 +203,9 @@ class Monitor:
         t = bus.typename_of(enc)
         if t:
             return t
-        if key.startswith(f"{self.ns}/@health/"):
+        if key.startswith(self.health_prefix):
             return HEALTH
-        if key.startswith(f"{self.ns}/@log/"):
+        if key.startswith(self.log_prefix):
             return LOG
         return self.key_types.get(key)
 
@@ -257,7 +258,7 @@ class Monitor:
                 if item is None:
                     continue
                 self.log_one(key, item)
-                while key.startswith(f"{self.ns}/@log/") and (item := self.slots.take(key)) is not None:
+                while key.startswith(self.log_prefix) and (item := self.slots.take(key)) is not None:
                     self.log_one(key, item)
                 now = time.monotonic()
             if now >= next_stats:
@@ -270,12 +271,12 @@ class Monitor:
     def log_skipped(self) -> None:
         self.mapper.set_stamp(time.time_ns())
         skipped = dict(self.slots.skipped)
-        base = entity(f"{self.ns}/@monitor/skipped")
+        base = entity(f"{self.ns}/{MONITOR_CHUNK}/skipped")
         self.rec.log(base, rr.Scalars([float(sum(skipped.values()))]))
         prefix = self.ns + "/"
         for key, n in skipped.items():
             tail = key[len(prefix):] if key.startswith(prefix) else key
-            self.rec.log(f"{entity(self.ns + '/@monitor/skipped_by_key')}/{entity(tail).lstrip('/')}",
+            self.rec.log(f"{entity(f'{self.ns}/{MONITOR_CHUNK}/skipped_by_key')}/{entity(tail).lstrip('/')}",
                          rr.Scalars([float(n)]))
 
     # --- stop -----------------------------------------------------------------------------------
