@@ -72,8 +72,10 @@ def wait_for_traffic(run, keys=LAST_KEYS, n=3, health_nodes=("camera", "hems", "
             t.close()
 
 
-def check_stages(found, logs=True):
+def check_stages(found, logs=True, monitor=True):
     for path, arch in STAGE_ENTITIES.items():
+        if not monitor and "_monitor" in path:
+            continue
         assert arch in found.get(path, set()), f"{path}: want {arch}, found {found.get(path)}"
     for node in ("camera", "hems", "wrinkles", "driver"):
         assert any(p.startswith(f"/laundry/_health/{node}/") and "Scalars" in a for p, a in found.items()), node
@@ -239,3 +241,23 @@ def test_serve_mode_binds_loopback_only_and_stops_with_the_run(tmp_path):
         assert _listening(port) == ["0100007F"]        # 127.0.0.1, nothing else
         assert run.stop(timeout=60) == 0, run.output
     wait_for(lambda: not _listening(port), 30, what="the rerun server to stop with the run")
+
+
+def test_a_recording_of_the_recorder_views_like_the_live_run(tmp_path):
+    """``--record`` and ``--rerun save`` in one run; ``laundry view`` of the MCAP gives the same
+    archetypes on the same entities as the live monitor did."""
+    pytest.importorskip("pipeline.recording.launch")
+    live, rec = tmp_path / "live.rrd", tmp_path / "rec.mcap"
+    with RunningGraph(tmp_path, GRAPH, args=["--rerun", "save", str(live), "--record", str(rec)]) as run:
+        wait_for_traffic(run)
+        assert run.stop(timeout=60) == 0, run.output
+    out = tmp_path / "review.rrd"
+    r = subprocess.run([sys.executable, "-m", "pipeline", "view", str(rec), "--save", str(out)],
+                       capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0, r.stdout + r.stderr
+    assert "4 stages: camera, wrinkles, hems, driver" in r.stdout, r.stdout
+    live_found, review_found = archetypes_by_entity(live), archetypes_by_entity(out)
+    check_stages(review_found, monitor=False)
+    for path in STAGE_ENTITIES:
+        if "_monitor" not in path:
+            assert live_found[path] == review_found[path], path
