@@ -49,7 +49,10 @@ def monitor_extra(g, mode: str, arg: str | None, run_dir: Path) -> ExtraProc | N
         return None
     if mode not in MODES:
         raise SystemExit(f"laundry run: --rerun {mode!r}: mode must be one of {', '.join(MODES)}, off")
-    params = MonitorParams.from_mapping(g.rerun)
+    try:
+        params = MonitorParams.from_mapping(g.rerun)
+    except (TypeError, ValueError) as exc:
+        raise SystemExit(f"{g.source}: 'rerun' section: {exc}") from None
     run_dir = Path(run_dir)
     run_dir.mkdir(parents=True, exist_ok=True)
     if mode == "save" and not arg:
