@@ -155,3 +155,14 @@ def test_grasps_are_placed_in_world_through_tf(tmp_path):
     assert np.allclose(m.frame_pose("camera"), fakes.camera_pose(0.8))
     assert m.frame_pose("nowhere") is None
     rec.disconnect()
+
+
+def test_excluded_keys_are_not_subscribed():
+    from pipeline.monitor.monitor import Monitor, MonitorParams
+
+    rec = rr.RecordingStream("laundry-test")
+    types = {"laundry/src/image": fakes.IMG, "laundry/relay/image": fakes.IMG, "laundry/tf": "tf2_msgs/msg/TFMessage"}
+    assert Monitor(rec, "laundry", MonitorParams(), types).subscription_keys() == ["laundry/**"]
+    m = Monitor(rec, "laundry", MonitorParams.from_mapping({"exclude": ["/src/"]}), types)
+    assert m.subscription_keys() == ["laundry/relay/image", "laundry/tf", "laundry/_health/*", "laundry/_log/*"]
+    assert m.excluded("laundry/src/image") and not m.excluded("laundry/relay/image")

@@ -61,7 +61,7 @@ def window_latency(rows: list[dict], t0: float, t1: float) -> float:
 
 
 def run_phases(work: Path, cycles: int, phase_s: float, size_bytes: int, max_rate_hz: float,
-               rate_hz: float = 0.0) -> dict:
+               rate_hz: float = 0.0, exclude: tuple[str, ...] = ()) -> dict:
     from ..testing import wait_for
     from .launch import monitor_argv
     from .monitor import MonitorParams
@@ -78,7 +78,10 @@ def run_phases(work: Path, cycles: int, phase_s: float, size_bytes: int, max_rat
         wait_for(lambda: (run_dir / "bus.json").exists(), 60, what="bus.json")
         endpoint = json.loads((run_dir / "bus.json").read_text())["endpoint"]
         wait_for(lambda: any(r["count"] > 20 for r in _read_rows(sink)), 90, what="traffic at the sink")
-        params = MonitorParams(max_rate_hz=max_rate_hz, depth_key_words=("image",))
+        params = MonitorParams(max_rate_hz=max_rate_hz, depth_key_words=("image",), exclude=exclude)
+        stages_file = work / "stages.json"
+        stages_file.write_text(json.dumps([{"node": n, "inputs": {}, "outputs": {f"laundry/{n}/image": "sensor_msgs/msg/Image"}}
+                                           for n in ("src", "relay")]))
         for i in range(2 * cycles + 1):
             on = i % 2 == 1
             if not on:
@@ -88,7 +91,7 @@ def run_phases(work: Path, cycles: int, phase_s: float, size_bytes: int, max_rat
                 continue
             ready = work / f"ready-{i}"
             report = work / f"report-{i}.json"
-            argv = monitor_argv("laundry", "save", str(work / f"m{i}.rrd"), None, params, ready_file=ready,
+            argv = monitor_argv("laundry", "save", str(work / f"m{i}.rrd"), stages_file, params, ready_file=ready,
                                 report_file=report, connect=endpoint)
             mon = subprocess.Popen(argv, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, cwd=work)
             wait_for(lambda: ready.exists() or mon.poll() is not None, 60, what="monitor ready")

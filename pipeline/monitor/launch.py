@@ -33,7 +33,8 @@ def monitor_argv(namespace: str, mode: str, arg: str | None, stages_file: Path |
     if stages_file is not None:
         argv += ["--stages", str(stages_file)]
     p = {"max_rate_hz": params.max_rate_hz, "robot_urdf": params.robot_urdf,
-         "depth_key_words": list(params.depth_key_words), "world_frame": params.world_frame}
+         "depth_key_words": list(params.depth_key_words), "world_frame": params.world_frame,
+         "exclude": list(params.exclude)}
     argv += ["--params", json.dumps(p)]
     if ready_file is not None:
         argv += ["--ready-file", str(ready_file)]

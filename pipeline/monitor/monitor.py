@@ -25,6 +25,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import re
 import shutil
 import signal
 import socket
@@ -56,6 +57,8 @@ class MonitorParams:
     robot_urdf: str = ""          # URDF path (or example-robot-data name such as ``panda``) to draw links
     depth_key_words: tuple[str, ...] = ("depth",)
     world_frame: str = "world"
+    exclude: tuple[str, ...] = ()  # regexes (re.search) of keys not to subscribe to: a heavy stream at a
+    #                                saturated publisher costs it throughput per extra subscriber
 
     @classmethod
     def from_mapping(cls, d: dict | None) -> "MonitorParams":
@@ -64,8 +67,9 @@ class MonitorParams:
         unknown = set(d) - known - {"mode"}
         if unknown:
             raise ValueError(f"unknown rerun setting(s) {sorted(unknown)} (known: {sorted(known)})")
-        if "depth_key_words" in d:
-            d["depth_key_words"] = tuple(d["depth_key_words"])
+        for k in ("depth_key_words", "exclude"):
+            if k in d:
+                d[k] = tuple(d[k])
         d.pop("mode", None)
         return cls(**d)
 
@@ -187,12 +191,26 @@ class Monitor:
 
     # --- Zenoh side -----------------------------------------------------------------------------
     def on_sample(self, sample: zenoh.Sample) -> None:
-        self.slots.put(str(sample.key_expr), (sample.payload, sample.encoding, time.time_ns()))
+        key = str(sample.key_expr)
+        if self.params.exclude and self.excluded(key):   # subscribed to <ns>/** (no graph known)
+            return
+        self.slots.put(key, (sample.payload, sample.encoding, time.time_ns()))
+
+    def excluded(self, key: str) -> bool:
+        return any(re.search(p, key) for p in self.params.exclude)
+
+    def subscription_keys(self) -> list[str]:
+        """``<ns>/**``; with ``exclude`` and a known graph, the graph's keys that are not excluded
+        plus the framework's health and log keys, so excluded streams never reach this process."""
+        if not self.params.exclude or not self.key_types:
+            return [f"{self.ns}/**"]
+        keep = sorted(k for k in self.key_types if not self.excluded(k))
+        return keep + [bus.health_key(self.ns, "*"), bus.log_key(self.ns, "*")]
 
     def connect(self, endpoint: str) -> None:
         cfg = bus.config(connect=[endpoint], listen=["tcp/127.0.0.1:0"])
         self.session = zenoh.open(cfg)
-        self.subs = [self.session.declare_subscriber(f"{self.ns}/**", self.on_sample)]
+        self.subs = [self.session.declare_subscriber(k, self.on_sample) for k in self.subscription_keys()]
 
     # --- logging thread -------------------------------------------------------------------------
     def start(self) -> None:
