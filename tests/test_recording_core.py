@@ -224,3 +224,18 @@ def test_compare_exact_close_and_different(tmp_path):
     x = rows["k/x"]
     assert (x.equal, x.close, x.n_different, x.status) == (3, 1, 1, "differs")
     assert "message 4: msg.data: 5.0 != 6.0" in x.differences[0]
+
+
+def test_pairing_by_stamp_and_by_best_shift():
+    from pipeline.recording.compare import pair_messages
+
+    a = [f64(v) for v in range(3, 20)]             # the recorded node missed inputs 0..2 and 20..21
+    b = [f64(v) for v in range(0, 22)]
+    pairs, missing, extra, how = pair_messages(a, b, "std_msgs/msg/Float64")
+    assert (missing, extra) == (0, 5) and all(a[i] == b[j] for i, j in pairs) and "shifted by 3" in how
+    imgs = [image(i, T0 + i) for i in range(6)]
+    pairs, missing, extra, how = pair_messages(imgs[2:5], imgs[::-1], "sensor_msgs/msg/Image")
+    assert how == "header.stamp" and (missing, extra) == (0, 3)
+    assert all(imgs[2:5][i] == imgs[::-1][j] for i, j in pairs)
+    pairs, missing, extra, _ = pair_messages(imgs, imgs[:4], "sensor_msgs/msg/Image")
+    assert (missing, extra) == (2, 0)

@@ -83,7 +83,11 @@ def test_recording_is_complete_and_readable_by_rosbags_rerun_and_mcap(recorded, 
         assert seqs == list(range(1, len(seqs) + 1)), key
     src = [msgs.decode(m.data, "std_msgs/msg/Float64").data for m, _ in data["laundry/src/value"]]
     y = [msgs.decode(m.data, "std_msgs/msg/Float64").data for m, _ in data["laundry/scale/y"]]
-    assert len(src) >= 150 and y == [2 * v for v in src]
+    # Scale may miss the counter's first values while routes are set up at start-up (the recorder,
+    # started first, does not): its outputs are a contiguous run of the doubled counter.
+    assert len(src) >= 150 and len(y) >= len(src) - 10
+    k = src.index(y[0] / 2)
+    assert y == [2 * v for v in src[k:k + len(y)]]
     img_m, img_t = data["laundry/img/image"][0]
     assert img_t == "sensor_msgs/msg/Image" and img_m.publish_time == msgs.stamp_ns(msgs.decode(img_m.data, img_t))
 
@@ -175,7 +179,9 @@ def test_replay_graph_compare_reports_equality(recorded, tmp_path):
     line = [l for l in out.stdout.splitlines() if l.startswith("laundry/scale/y")][0]
     assert line.split()[-1] == "equal", out.stdout
     assert "all outputs equal the recording" in out.stdout
-    assert read_info(tmp_path / "run" / "replay.mcap").channels["laundry/scale/y"].count == \
+    # Every recorded output was produced again (the new run may have a few more: see compare.py).
+    assert line.split()[-3] == "0"          # missing
+    assert read_info(tmp_path / "run" / "replay.mcap").channels["laundry/scale/y"].count >= \
         read_info(rec).channels["laundry/scale/y"].count
 
 

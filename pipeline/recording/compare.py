@@ -1,11 +1,20 @@
 """Compare the outputs of a re-run with the recorded ones, key by key, message by message.
 
-Messages are paired in order of arrival per key. A pair is *equal* when the CDR bytes are
-identical; otherwise both are decoded and compared field by field: floating-point fields (and the
-pixels of ``32FC1`` images) may differ by ``atol + rtol * |recorded|`` with NaN equal to NaN;
-every other field must be identical. A key is ``equal``, ``close`` (every pair within the
-tolerance, some not bytewise equal) or ``differs`` (a pair outside the tolerance, or different
-counts); the first differences are listed with the message index and the field path.
+Pairing, per key: messages with a ``header.stamp`` are paired by stamp (every output derived from
+a camera frame carries the frame's stamp), in order within one stamp; messages without one are
+paired in order, with the shift (at most ``MAX_SHIFT``) that pairs the most identical messages.
+The shift matters: a node of the recorded run may have missed the first inputs of its producer
+while the routes were being set up at start-up (measured: the first 3 of a 50 Hz counter), or its
+last ones at shutdown, while the replayer waits for every subscriber; the new run then has outputs
+the recording lacks. They are reported as ``extra`` and do not make a key differ; a recorded
+message without a counterpart does.
+
+A pair is *equal* when the CDR bytes are identical; otherwise both are decoded and compared field
+by field: floating-point fields (and the pixels of ``32FC1`` images) may differ by
+``atol + rtol * |recorded|`` with NaN equal to NaN; every other field must be identical. A key is
+``equal``, ``close`` (every pair within the tolerance, some not bytewise equal) or ``differs`` (a
+pair outside the tolerance, or a recorded message missing); the first differences are listed with
+the message index and the field path.
 """
 
 from __future__ import annotations
@@ -16,8 +25,10 @@ from pathlib import Path
 import numpy as np
 
 from .. import msgs
+from .writer import stamp_reader
 
 MAX_LISTED = 5
+MAX_SHIFT = 50
 
 
 @dataclass
@@ -36,10 +47,13 @@ class KeyComparison:
     close: int = 0          # pairs within the tolerance, not identical
     differences: list[str] = field(default_factory=list)
     n_different: int = 0
+    missing: int = 0        # recorded messages without a counterpart in the new run
+    extra: int = 0          # new messages without a counterpart in the recording
+    pairing: str = ""
 
     @property
     def status(self) -> str:
-        if self.n_different or self.recorded != self.new:
+        if self.n_different or self.missing:
             return "differs"
         return "close" if self.close else "equal"
 
@@ -99,6 +113,29 @@ def _diff(a, b, path: str, tol: Tolerance, out: list[str]) -> None:
         out.append(f"{path}: {a!r} != {b!r}")
 
 
+def pair_messages(a: list[bytes], b: list[bytes], typename: str) -> tuple[list[tuple[int, int]], int, int, str]:
+    """(index pairs, unpaired recorded, unpaired new, how) — see the module docstring."""
+    read = stamp_reader(typename)
+    sa, sb = [read(x) for x in a], [read(x) for x in b]
+    if a and b and None not in sa and None not in sb:
+        import collections
+
+        where = collections.defaultdict(collections.deque)
+        for j, st in enumerate(sb):
+            where[st].append(j)
+        pairs = [(i, where[st].popleft()) for i, st in enumerate(sa) if where[st]]
+        return pairs, len(a) - len(pairs), len(b) - len(pairs), "header.stamp"
+    ha, hb = [hash(bytes(x)) for x in a], [hash(bytes(x)) for x in b]
+    best_k, best = 0, -1
+    for k in sorted(range(-min(len(a), MAX_SHIFT), min(len(b), MAX_SHIFT) + 1), key=abs):
+        n = sum(1 for i in range(max(0, -k), min(len(a), len(b) - k)) if ha[i] == hb[i + k])
+        if n > best:
+            best, best_k = n, k
+    k = best_k
+    pairs = [(i, i + k) for i in range(max(0, -k), min(len(a), len(b) - k))]
+    return pairs, len(a) - len(pairs), len(b) - len(pairs), f"order, new run shifted by {k}"
+
+
 def compare(recorded: str | Path, new: str | Path, keys: list[str], tol: Tolerance | None = None
             ) -> list[KeyComparison]:
     """Compare ``keys`` of two recordings (see the module docstring)."""
@@ -111,9 +148,12 @@ def compare(recorded: str | Path, new: str | Path, keys: list[str], tol: Toleran
         t2, b_list = new_d.get(key, (typename, []))
         typename = typename or t2
         kc = KeyComparison(key, typename, len(a_list), len(b_list))
-        if kc.recorded != kc.new:
-            kc.differences.append(f"count: recorded {kc.recorded}, new run {kc.new}")
-        for i, (a, b) in enumerate(zip(a_list, b_list)):
+        pairs, kc.missing, kc.extra, kc.pairing = pair_messages(a_list, b_list, typename)
+        if kc.missing:
+            kc.differences.append(f"{kc.missing} recorded messages have no counterpart in the new run "
+                                  f"(paired by {kc.pairing})")
+        for i, j in pairs:
+            a, b = a_list[i], b_list[j]
             if a == b:
                 kc.equal += 1
                 continue
@@ -133,11 +173,16 @@ def compare(recorded: str | Path, new: str | Path, keys: list[str], tol: Toleran
 
 
 def format_comparison(rows: list[KeyComparison], tol: Tolerance) -> str:
-    lines = [f"{'key':<44} {'recorded':>8} {'new':>6} {'equal':>6} {'close':>6} {'differ':>6}  status"]
+    lines = [f"{'key':<44} {'recorded':>8} {'new':>6} {'equal':>6} {'close':>6} {'differ':>6} {'missing':>7} "
+             f"{'extra':>6}  status"]
     for r in rows:
-        lines.append(f"{r.key:<44} {r.recorded:>8} {r.new:>6} {r.equal:>6} {r.close:>6} {r.n_different:>6}  {r.status}")
+        lines.append(f"{r.key:<44} {r.recorded:>8} {r.new:>6} {r.equal:>6} {r.close:>6} {r.n_different:>6} "
+                     f"{r.missing:>7} {r.extra:>6}  {r.status}")
         for d in r.differences:
             lines.append(f"    {d}")
+        if r.extra:
+            lines.append(f"    the new run has {r.extra} outputs the recording lacks (paired by {r.pairing}): the "
+                         "recorded node missed inputs while starting or stopping")
     ok = all(r.status != "differs" for r in rows)
     lines.append(f"{'all outputs equal the recording' if ok else 'outputs differ from the recording'} "
                  f"(floats within atol {tol.atol:g} + rtol {tol.rtol:g} x |recorded|)")

@@ -184,6 +184,15 @@ class Recorder:
         except RecordingError as exc:
             self.failed = str(exc)
             self.q.close()          # release any blocked Zenoh callback; later samples are discarded
+        except Exception:
+            import traceback
+
+            self.failed = "recorder error (the file is closed with what it has):\n" + traceback.format_exc()
+            self.q.close()
+            try:
+                w.close()
+            except Exception:
+                pass
         finally:
             self.done.set()
 
