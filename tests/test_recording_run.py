@@ -196,7 +196,13 @@ def test_sigkill_of_the_recorder_then_recover_keeps_all_but_the_last_second(tmp_
             os.kill(pid, signal.SIGKILL)
             t_kill = time.monotonic()
             seen = tap.drain()
-        run.stop()
+        t_stop = time.monotonic()
+        try:
+            run.stop(timeout=40)
+        except subprocess.TimeoutExpired:
+            raise AssertionError("the run did not stop:\n" + run.output) from None
+        assert time.monotonic() - t_stop < 40, run.output
+        print("STOP TOOK", time.monotonic() - t_stop)
     old = [a[0] for t, _, a, _ in seen if t < t_kill - 1.0]
     assert len(old) >= 100
     out = subprocess.run(PY + ["recover", str(rec), "-o", str(tmp_path / "fixed.mcap")],
@@ -212,7 +218,8 @@ def test_unwritable_path_stops_the_recorder_not_the_graph(tmp_path):
     blocker = tmp_path / "not-a-dir"
     blocker.write_text("x")
     sink = tmp_path / "sink.jsonl"
-    with RunningGraph(tmp_path, graph(extra=sink_node(sink)), args=["--record", str(blocker / "rec.mcap")]) as run:
+    g = graph(extra=sink_node(sink)) + f"record: {{path: \"{blocker / 'rec.mcap'}\", compression: zstd}}\n"
+    with RunningGraph(tmp_path, g) as run:         # the graph's record: section starts the recorder
         wait_for(lambda: len(rows(sink)) >= 20, 30, what="values despite the recorder failing")
         code = run.stop()
     assert "error: cannot create recording" in run.output
@@ -260,8 +267,10 @@ def test_standalone_record_attaches_to_a_running_graph_with_include(tmp_path):
         out = tmp_path / "att.mcap"
         p = subprocess.Popen(PY + ["record", "--run", str(run.run_dir), "-o", str(out), "--include", ".*/src/value"],
                              stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
-        wait_for(lambda: out.exists() and out.stat().st_size > 200, 30, what="recording started")
-        time.sleep(1.5)
+        wait_for(lambda: out.exists() and out.stat().st_size > 200, 30, what="recording file created")
+        size0 = out.stat().st_size                   # header and metadata
+        wait_for(lambda: out.stat().st_size > size0 + 200, 30, what="a first chunk of messages")
+        time.sleep(1.0)
         p.send_signal(signal.SIGINT)
         text = p.communicate(timeout=30)[0]
         run.stop()

@@ -54,6 +54,10 @@ def parse_remap(text: str) -> tuple[str, str]:
 
 
 def remap_key(key: str, remaps: list[tuple[str, str]]) -> str:
+    """The Zenoh key a recorded topic is published on. Leading/trailing slashes go (ROS 2 tools
+    write topics as ``/camera/depth``; Zenoh keys cannot start with one), then the first remap
+    that matches applies."""
+    key = key.strip("/")
     for old, new in remaps:
         if key == old:
             return new
@@ -62,7 +66,7 @@ def remap_key(key: str, remaps: list[tuple[str, str]]) -> str:
     return key
 
 
-def selected_channels(path: str | Path, p: ReplayParams) -> tuple[dict[str, str], int]:
+def selected_channels(path: str | Path, p: ReplayParams, warn=None) -> tuple[dict[str, str], int]:
     """{recorded key: type} of what the parameters select, and the recording's start (ns)."""
     info = read_info(path)
     if not info.indexed:
@@ -70,15 +74,18 @@ def selected_channels(path: str | Path, p: ReplayParams) -> tuple[dict[str, str]
                            f"run `laundry recover {path} -o OUT` and replay OUT")
     inc = re.compile(p.topics) if p.topics else None
     exc = re.compile(p.exclude) if p.exclude else None
-    out = {}
+    out, unknown = {}, []
     for t, c in info.channels.items():
         if not c.count or (inc and not inc.search(t)) or (exc and exc.search(t)):
             continue
         if p.only is not None and t not in p.only:
             continue
         if not msgs.known(c.typename):
+            unknown.append(f"{t} ({c.typename or 'no schema'})")
             continue
         out[t] = c.typename
+    if unknown and warn is not None:
+        warn(f"warning: not replaying channels of unknown type: {', '.join(unknown)}")
     return out, info.start_ns or 0
 
 
@@ -219,7 +226,7 @@ def replay(path: str | Path, p: ReplayParams, endpoint: str, namespace: str = "l
     import zenoh
 
     stop = stop or threading.Event()
-    channels, start_ns = selected_channels(path, p)
+    channels, start_ns = selected_channels(path, p, warn=echo)
     if not channels:
         raise BadRecording(f"{path}: nothing to replay (no channel matches the selection)")
     session = zenoh.open(bus.config(connect=[endpoint] if endpoint else [], listen=["tcp/127.0.0.1:0"]))
