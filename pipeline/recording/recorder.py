@@ -39,6 +39,7 @@ from .writer import DEFAULT_COMPRESSION, COMPRESSIONS, RecordingError, Recording
 
 EXIT_WRITE_ERROR = 4
 QUIET_S = 0.3
+CONNECT_WAIT_S = 10.0
 MAX_DRAIN_WAIT_S = 3.0
 QUEUE_MAX_BYTES = 256 * 1024 * 1024
 QUEUE_MAX_ITEMS = 50_000
@@ -151,6 +152,10 @@ class Recorder:
         ns = self.cfg.namespace
         for expr in (f"{ns}/**", f"{ns}/@health/**", f"{ns}/@log/**"):
             self.subs.append(self.session.declare_subscriber(expr, self._on_sample))
+        # Ready once connected to the hub: nodes that connect later learn of our subscribers from it.
+        t_end = time.monotonic() + CONNECT_WAIT_S
+        while self.cfg.endpoint and time.monotonic() < t_end and not list(self.session.info.peers_zid()):
+            time.sleep(0.02)
         if self.cfg.ready_file is not None:
             Path(self.cfg.ready_file).write_text(str(os.getpid()))
 
