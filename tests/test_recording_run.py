@@ -186,8 +186,7 @@ def test_replay_graph_compare_reports_equality(recorded, tmp_path):
 
 
 def test_sigkill_of_the_recorder_then_recover_keeps_all_but_the_last_second(tmp_path):
-    rec = tmp_path / "rec.mcap"
-    with RunningGraph(tmp_path, graph(rate=100), args=["--record", str(rec)]) as run:
+    with RunningGraph(tmp_path, graph(rate=100), args=["--record"]) as run:   # default path, under cwd
         ready = run.run_dir / "recorder.ready"
         wait_for(lambda: ready.exists() and ready.read_text(), 30, what="recorder ready")
         pid = int(ready.read_text())
@@ -203,6 +202,7 @@ def test_sigkill_of_the_recorder_then_recover_keeps_all_but_the_last_second(tmp_
             raise AssertionError("the run did not stop:\n" + run.output) from None
         assert time.monotonic() - t_stop < 40, run.output
         print("STOP TOOK", time.monotonic() - t_stop)
+    (rec,) = (tmp_path / "recordings").glob("rec-*.mcap")
     old = [a[0] for t, _, a, _ in seen if t < t_kill - 1.0]
     assert len(old) >= 100
     out = subprocess.run(PY + ["recover", str(rec), "-o", str(tmp_path / "fixed.mcap")],
