@@ -29,7 +29,7 @@ from typing import Any, Callable, TextIO
 
 import zenoh
 
-from . import bus
+from . import bus, security
 from .graph import Graph, ResolvedNode
 
 STOP_TIMEOUT_S = 3.0
@@ -57,6 +57,7 @@ def node_spec(g: Graph, rn: ResolvedNode, zenoh_section: dict[str, Any]) -> dict
                    for n, (p, i) in rn.inputs.items()},
         "outputs": {n: {"key": p.key, "type": p.type, "reliable": o.reliable} for n, (p, o) in rn.outputs.items()},
         "zenoh": zenoh_section,
+        "host": rn.decl.host or "",
     }
 
 
@@ -103,8 +104,11 @@ class Launcher:
     def __init__(self, g: Graph, run_dir: Path | None = None, hub_port: int | None = None,
                  echo: Callable[[str], None] | None = None,
                  stop_timeout_s: float = STOP_TIMEOUT_S, skip_nodes: set[str] = frozenset(),
-                 extras: list[ExtraProc] = ()):
+                 extras: list[ExtraProc] = (), host: str | None = None):
         self.g = g
+        if host is not None and host not in g.hosts:
+            raise ValueError(f"host {host!r} is not in the graph's hosts ({', '.join(g.hosts) or 'none'})")
+        self.host = host
         self.run_dir = Path(run_dir) if run_dir else Path("runs") / f"{g.name}-{utc_stamp()}"
         self.hub_port = hub_port or bus.free_port()
         self.hub_endpoint = f"tcp/127.0.0.1:{self.hub_port}"
@@ -119,18 +123,35 @@ class Launcher:
                               "overrides": zover}
         logs = self.run_dir / "logs"
         logs.mkdir(parents=True, exist_ok=True)
+        self.ledger_dir = self.run_dir / "ledger"
+        self.ledger_dir.mkdir(exist_ok=True)
+        for rn in g.resolved.values():
+            if rn.id in skip_nodes or (host is not None and rn.decl.host != host):
+                continue
+            zsec = self.zenoh_section
+            acl = security.node_acl(g, rn.id)
+            if acl is not None:
+                zsec = dict(zsec, overrides=dict(zsec["overrides"], access_control=acl))
+            self.procs[rn.id] = NodeProc(rn, node_spec(g, rn, zsec), logs / f"{rn.id}.log")
+        self.extras = list(extras)
+        self.extra_failed: list[str] = []
+        consumers: dict[str, list[str]] = {}
         for rn in g.resolved.values():
             if rn.id in skip_nodes:
                 continue
-            self.procs[rn.id] = NodeProc(rn, node_spec(g, rn, self.zenoh_section), logs / f"{rn.id}.log")
-        self.extras = list(extras)
-        self.extra_failed: list[str] = []
+            for p, _ in rn.inputs.values():
+                consumers.setdefault(p.key, []).append(rn.id)
+        for np_ in self.procs.values():
+            for o in np_.spec["outputs"].values():
+                o["consumers"] = sorted(set(consumers.get(o["key"], [])) - {np_.rn.id})
+                o["wait_match"] = bool(o["reliable"] and (o["consumers"] or self.extras))
 
     # --- process management ------------------------------------------------------------------
     def _start(self, np_: NodeProc) -> None:
         env = dict(os.environ)
         env["LAUNDRY_NODE_SPEC"] = json.dumps(dict(np_.spec, restarts=np_.restarts))
         env["PYTHONUNBUFFERED"] = "1"
+        env["LAUNDRY_LEDGER_DIR"] = str(self.ledger_dir)
         argv = np_.spec.get("argv") or [sys.executable, "-m", "pipeline.runtime"]
         if np_.log_file is None:
             np_.log_file = open(np_.log_path, "a", buffering=1)
@@ -228,10 +249,23 @@ class Launcher:
                 np_.done = True
 
     def _open_hub(self) -> None:
-        cfg = bus.config(listen=[self.hub_endpoint], overrides=dict(self.zenoh_section["overrides"]))
+        overrides = dict(self.zenoh_section["overrides"])
+        if self.host is None:
+            cfg = bus.config(listen=[self.hub_endpoint], overrides=overrides)
+        else:
+            # One graph across hosts: this host's hub is a router (peers do not relay for each other)
+            # listening on loopback for its own nodes and on the host's endpoint for the other hubs,
+            # which it connects to. A short lease notices a cut link in about lease_ms.
+            mine = self.g.hosts[self.host]["endpoint"]
+            others = [h["endpoint"] for name, h in self.g.hosts.items() if name != self.host]
+            overrides.setdefault("transport/link/tx/lease", bus.HOST_LEASE_MS)
+            overrides.setdefault("transport/link/tx/keep_alive", 4)
+            overrides.update(security.hub_overrides(self.g, self.host))
+            cfg = bus.config(listen=[self.hub_endpoint, mine], connect=others, mode="router", overrides=overrides)
         self.hub = zenoh.open(cfg)
+        self._watch_liveliness()
         info = {"graph": self.g.name, "namespace": self.g.namespace, "endpoint": self.hub_endpoint,
-                "pid": os.getpid(), "source": self.g.source, "nodes": list(self.procs)}
+                "pid": os.getpid(), "source": self.g.source, "nodes": list(self.procs), "host": self.host}
         (self.run_dir / "bus.json").write_text(json.dumps(info, indent=2))
         latest = self.run_dir.parent / "latest"
         try:
@@ -240,6 +274,24 @@ class Launcher:
             latest.symlink_to(self.run_dir.name)
         except OSError:
             pass
+
+    def _watch_liveliness(self) -> None:
+        """Say when a node of another host appears or disappears (a cut link shows here)."""
+        if self.host is None:
+            return
+        mine = set(self.procs)
+
+        def on_token(sample):
+            node = str(sample.key_expr).rsplit("/", 1)[-1]
+            if node in mine:
+                return
+            if sample.kind == zenoh.SampleKind.DELETE:
+                self.echo(f"[launcher] lost node {node!r} of another host (link cut or node stopped)")
+            else:
+                self.echo(f"[launcher] node {node!r} of another host is live")
+
+        self._live_sub = self.hub.liveliness().declare_subscriber(f"{self.g.namespace}/_live/*", on_token,
+                                                                  history=True)
 
     def request_stop(self, *_args) -> None:
         self.stop_event.set()
