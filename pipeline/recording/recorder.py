@@ -153,10 +153,14 @@ class Recorder:
         self.subs.append(self.session.declare_subscriber(f"{ns}/**", self._on_sample))
         # Ready once connected to the hub: nodes that connect later learn of our subscribers from it.
         t_end = time.monotonic() + CONNECT_WAIT_S
-        while self.cfg.endpoint and time.monotonic() < t_end and not list(self.session.info.peers_zid()):
+        while self.cfg.endpoint and time.monotonic() < t_end and not self._connected():
             time.sleep(0.02)
         if self.cfg.ready_file is not None:
             Path(self.cfg.ready_file).write_text(str(os.getpid()))
+
+    def _connected(self) -> bool:
+        info = self.session.info     # the hub is a peer, or a router in a multi-host graph
+        return bool(list(info.peers_zid()) or list(info.routers_zid()))
 
     # --- Zenoh thread: copy and queue, nothing slow -----------------------------------------------
     def _on_sample(self, sample) -> None:
