@@ -282,10 +282,18 @@ def test_standalone_record_attaches_to_a_running_graph_with_include(tmp_path):
     assert info.channels["laundry/src/value"].count >= 20 and info.channels["laundry/src/value"].missed == 0
 
 
-def test_every_verb_has_help():
+def test_every_verb_has_help(capsys):
+    import argparse
+
+    from pipeline.recording.cli import register
+
+    parser = argparse.ArgumentParser(prog="laundry")
+    register(parser.add_subparsers(dest="verb"))
     for verb in ("record", "info", "replay", "recover"):
-        out = subprocess.run(PY + [verb, "--help"], capture_output=True, text=True, timeout=60)
-        assert out.returncode == 0 and "usage:" in out.stdout, verb
+        with pytest.raises(SystemExit) as exc:
+            parser.parse_args([verb, "--help"])
+        assert exc.value.code == 0
+        assert f"usage: laundry {verb}" in capsys.readouterr().out, verb
 
 
 def test_replay_window_remap_and_loop(recorded):

@@ -9,7 +9,7 @@ import time
 from pathlib import Path
 
 from .. import bus
-from .writer import COMPRESSIONS, DEFAULT_COMPRESSION
+from .defaults import COMPRESSION_NAMES as COMPRESSIONS, DEFAULT_COMPRESSION
 
 EXIT_BAD_FILE = 2
 

@@ -7,7 +7,7 @@ import sys
 from pathlib import Path
 
 from ..launcher import ExtraProc, utc_stamp
-from .writer import COMPRESSIONS, DEFAULT_COMPRESSION
+from .defaults import COMPRESSION_NAMES as COMPRESSIONS, DEFAULT_COMPRESSION
 
 RECORD_FIELDS = {"path", "include", "exclude", "compression", "split_size_mb", "split_duration_s"}
 

@@ -35,11 +35,9 @@ from mcap.writer import CompressionType, Writer
 from mcap.well_known import MessageEncoding, SchemaEncoding
 
 from .. import msgs
+from .defaults import DEFAULT_COMPRESSION
 
 COMPRESSIONS = {"none": CompressionType.NONE, "lz4": CompressionType.LZ4, "zstd": CompressionType.ZSTD}
-# Chosen by measurement (`laundry bench record`, README of this package): lz4 keeps up with a
-# 30 Hz 640x480 depth stream on one core with room to spare; zstd is ~3x slower on such frames.
-DEFAULT_COMPRESSION = "lz4"
 PROFILE = "ros2"
 LIBRARY = "laundry-pipeline recorder"
 MCAP_MAGIC = b"\x89MCAP0\r\n"
