@@ -7,8 +7,8 @@
   ``rate 0`` sends as fast as the consumers take them.
 - Before the first message the replayer waits for every key to have a matching subscriber
   (``--rate 0``: for as long as it takes; otherwise up to ``wait_s``) and, under
-  ``laundry replay --graph``, for every live node to have declared its subscribers (its
-  ``running`` log line, or a health message past ``starting``), then ``SETTLE_S`` for routes.
+  ``laundry replay --graph``, for every live node to have declared its subscribers (its liveliness
+  token, or its ``running`` log line), then ``SETTLE_S`` for routes.
 - Selection: ``start_s`` / ``end_s`` seconds from the start of the recording, ``topics`` /
   ``exclude`` regexes (searched in the recorded key), ``only`` (an explicit key set), and
   ``remap`` OLD:=NEW (a key equal to OLD, or under OLD/, is published under NEW instead).
@@ -182,17 +182,28 @@ class Player:
 
 
 class NodeWatch:
-    """Knows when the graph's live nodes have declared their subscribers."""
+    """Knows when the graph's live nodes have declared their subscribers: a node's liveliness token
+    ``<ns>/_live/<node>`` is declared once it is set up and subscribed (``pipeline.runtime``); its
+    ``running (pid ...)`` log line, published right after, counts too."""
 
     def __init__(self, session, namespace: str, nodes: list[str]):
+        from .. import bus
+
         self.waiting = set(nodes)
         self.lock = threading.Lock()
-        self.subs = [session.declare_subscriber(f"{namespace}/_log/*", self._on_log),
-                     session.declare_subscriber(f"{namespace}/_health/*", self._on_health)]
+        self.subs = [session.declare_subscriber(f"{namespace}/{bus.FRAMEWORK_CHUNKS[1]}/*", self._on_log),
+                     session.liveliness().declare_subscriber(f"{namespace}/{bus.FRAMEWORK_CHUNKS[2]}/*",
+                                                             self._on_token, history=True)]
 
     def _ready(self, node: str) -> None:
         with self.lock:
             self.waiting.discard(node)
+
+    def _on_token(self, sample) -> None:
+        import zenoh
+
+        if sample.kind == zenoh.SampleKind.PUT:
+            self._ready(str(sample.key_expr).rsplit("/", 1)[-1])
 
     def _on_log(self, sample) -> None:
         try:
@@ -201,14 +212,6 @@ class NodeWatch:
             return
         if m.msg.startswith("running (pid"):
             self._ready(m.name)
-
-    def _on_health(self, sample) -> None:
-        try:
-            h = msgs.decode(sample.payload.to_bytes(), "laundry_msgs/msg/Health")
-        except msgs.DecodeError:
-            return
-        if h.status != "starting":
-            self._ready(h.node)
 
     def wait(self, stop: threading.Event, timeout_s: float = 120.0) -> set[str]:
         t_end = time.monotonic() + timeout_s
