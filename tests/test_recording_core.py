@@ -200,6 +200,8 @@ except RecordingError as exc:
         n = sum(1 for _ in NonSeekingReader(f, validate_crcs=True).iter_messages(log_time_order=False))
     kept = int(out.stdout.split("keeps the ")[1].split()[0])
     assert n == kept > 0
+    if "(closed with its index)" in out.stdout:
+        assert read_info(path).indexed and read_info(path).messages == n
     assert recover(path, tmp_path / "r.mcap").messages == n
 
 
@@ -239,3 +241,21 @@ def test_pairing_by_stamp_and_by_best_shift():
     assert all(imgs[2:5][i] == imgs[::-1][j] for i, j in pairs)
     pairs, missing, extra, _ = pair_messages(imgs, imgs[:4], "sensor_msgs/msg/Image")
     assert (missing, extra) == (2, 0)
+
+
+def test_index_in_place_gives_a_cut_file_its_summary(tmp_path):
+    from pipeline.recording.fileinfo import index_in_place
+
+    path = tmp_path / "full.mcap"
+    write_some(path, n=200, params=WriterParams(chunk_size_bytes=50_000))
+    cut = tmp_path / "cut.mcap"
+    cut.write_bytes(path.read_bytes()[: path.stat().st_size // 2])
+    before = read_info(cut)
+    assert not before.indexed
+    assert index_in_place(cut) == before.messages
+    after = read_info(cut)
+    assert after.indexed and after.messages == before.messages and after.chunks == before.chunks
+    with open(cut, "rb") as f:
+        r = make_reader(f, validate_crcs=True)
+        assert sum(1 for _ in r.iter_messages()) == before.messages
+        assert r.get_summary().statistics.message_count == before.messages

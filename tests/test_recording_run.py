@@ -260,6 +260,13 @@ def test_full_disk_stops_the_recorder_cleanly_and_the_graph_keeps_running(tmp_pa
         n_msgs = sum(1 for _ in NonSeekingReader(f, validate_crcs=True).iter_messages(log_time_order=False))
     assert n_msgs > 0
     assert recover(rec, tmp_path / "fixed.mcap").messages == n_msgs
+    if "(closed with its index)" in text:        # room was left for the summary: every reader opens it
+        info = read_info(rec)
+        assert info.indexed and info.messages == n_msgs and "laundry.error" in info.metadata
+        chk = subprocess.run([RERUN, "mcap", "check", str(rec)], capture_output=True, text=True, timeout=60)
+        assert chk.returncode == 0, chk.stdout + chk.stderr
+    else:
+        assert "valid MCAP without index" in text
 
 
 def test_standalone_record_attaches_to_a_running_graph_with_include(tmp_path):

@@ -239,6 +239,10 @@ def format_info(info: RecordingInfo) -> str:
     if meta:
         lines.append(f"recorded:    graph {meta.get('graph_name') or '-'!s} on {meta.get('host', '-')} "
                      f"at {meta.get('started_utc', '-')}")
+    err = info.metadata.get("laundry.error")
+    if err:
+        lines.append(f"stopped by:  a write error ({err.get('error', '?')}); {err.get('messages_kept', '?')} "
+                     "messages kept, received counts below include the lost last chunk")
     has_stats = "laundry.stats" in info.metadata
     lines.append("")
     lines.append(f"{'key':<44} {'type':<32} {'count':>7} {'rate Hz':>8} {'missed':>7}")
@@ -333,3 +337,117 @@ def recover(src: str | Path, out: str | Path, compression: str | None = None) ->
     finally:
         fout.close()
     return RecoverResult(src, out, state["messages"], len(channel_map), chunks, state["last"], stopped)
+
+
+# --- closing a cut-short file in place --------------------------------------------------------------
+
+
+def index_in_place(path: str | Path) -> int:
+    """Give a file that ends after complete chunks (no Data End yet) its summary, in place.
+
+    Walks the top-level records from the start; stops at the first incomplete or damaged record
+    (or at a Data End / Footer already there), cuts the file there, and appends Data End, the
+    summary (schemas, channels, statistics, chunk and metadata indexes, summary offsets) and the
+    footer, as ``mcap.writer.Writer.finish`` would. Used when a write error stopped the recorder:
+    the space of the partial chunk is freed first, and the summary is small. Returns the number of
+    messages indexed. Raises OSError when even that cannot be written.
+    """
+    import zlib
+
+    from mcap.data_stream import RecordBuilder
+    from mcap.records import ChunkIndex, DataEnd, Footer, MetadataIndex, Statistics, SummaryOffset
+
+    path = Path(path)
+    size = path.stat().st_size
+    schemas: dict[int, Schema] = {}
+    channels: dict[int, Channel] = {}
+    chunk_indexes: list = []
+    metadata_indexes: list = []
+    counts: dict[int, int] = {}
+    times = [None, None]
+    n_messages = 0
+    with open(path, "r+b") as f:
+        if f.read(len(MCAP_MAGIC)) != MCAP_MAGIC:
+            raise BadRecording(f"{path}: not an MCAP file")
+        pos = len(MCAP_MAGIC)
+        last_chunk = None
+        while pos + 9 <= size:
+            f.seek(pos)
+            op, length = struct.unpack("<BQ", f.read(9))
+            end = pos + 9 + length
+            if end > size or op in (Opcode.DATA_END, Opcode.FOOTER):
+                break
+            body = f.read(length)
+            stream = ReadDataStream(io.BytesIO(body))
+            try:
+                if op == Opcode.CHUNK:
+                    chunk = Chunk.read(stream)
+                    inner = breakup_chunk(chunk, validate_crc=True)
+                    ci = ChunkIndex(chunk_length=9 + length, chunk_start_offset=pos, compression=chunk.compression,
+                                    compressed_size=len(chunk.data), message_end_time=chunk.message_end_time,
+                                    message_index_length=0, message_index_offsets={},
+                                    message_start_time=chunk.message_start_time,
+                                    uncompressed_size=chunk.uncompressed_size)
+                    for r in inner:
+                        if isinstance(r, Schema):
+                            schemas[r.id] = r
+                        elif isinstance(r, Channel):
+                            channels[r.id] = r
+                        elif isinstance(r, Message):
+                            counts[r.channel_id] = counts.get(r.channel_id, 0) + 1
+                            n_messages += 1
+                            times[0] = r.log_time if times[0] is None else min(times[0], r.log_time)
+                            times[1] = r.log_time if times[1] is None else max(times[1], r.log_time)
+                    chunk_indexes.append(ci)
+                    last_chunk = ci
+                elif op == Opcode.MESSAGE_INDEX and last_chunk is not None:
+                    mi = MessageIndex.read(stream)
+                    last_chunk.message_index_offsets[mi.channel_id] = pos
+                    last_chunk.message_index_length += 9 + length
+                elif op == Opcode.METADATA:
+                    md = Metadata.read(stream)
+                    metadata_indexes.append(MetadataIndex(offset=pos, length=9 + length, name=md.name))
+                    last_chunk = None
+                elif op == Opcode.SCHEMA:
+                    r = Schema.read(stream)
+                    schemas[r.id] = r
+                elif op == Opcode.CHANNEL:
+                    r = Channel.read(stream)
+                    channels[r.id] = r
+            except Exception:      # a damaged record: the file ends before it
+                break
+            pos = end
+        f.truncate(pos)
+        f.seek(pos)
+        rb = RecordBuilder()
+        DataEnd(0).write(rb)
+        head = rb.end()
+        summary_start = pos + len(head)
+        sb = RecordBuilder()
+        offsets = []
+
+        def group(opcode, records):
+            start = sb.count
+            for r in records:
+                r.write(sb)
+            offsets.append(SummaryOffset(group_opcode=opcode, group_start=summary_start + start,
+                                         group_length=sb.count - start))
+
+        group(Opcode.SCHEMA, schemas.values())
+        group(Opcode.CHANNEL, channels.values())
+        group(Opcode.STATISTICS, [Statistics(
+            attachment_count=0, channel_count=len(channels), channel_message_counts=counts,
+            chunk_count=len(chunk_indexes), message_count=n_messages, message_end_time=times[1] or 0,
+            message_start_time=times[0] or 0, metadata_count=len(metadata_indexes), schema_count=len(schemas))])
+        group(Opcode.CHUNK_INDEX, chunk_indexes)
+        group(Opcode.METADATA_INDEX, metadata_indexes)
+        summary_offset_start = summary_start + sb.count
+        for o in offsets:
+            o.write(sb)
+        summary = sb.end()
+        crc = zlib.crc32(summary)
+        crc = zlib.crc32(struct.pack("<BQQQ", Opcode.FOOTER, 8 + 8 + 4, summary_start, summary_offset_start), crc)
+        fb = RecordBuilder()
+        Footer(summary_start=summary_start, summary_offset_start=summary_offset_start, summary_crc=crc).write(fb)
+        f.write(head + summary + fb.end() + MCAP_MAGIC)
+    return n_messages

@@ -13,9 +13,9 @@ file can then be re-indexed with ``laundry recover``. Writes go straight to the 
 (no user-space buffer), so a written chunk survives the death of the process.
 
 Failure: when a write fails (disk full, file-size limit, I/O error) the file is cut back to the
-end of the last complete chunk and closed with a Data End and a Footer (without summary), so it
-stays a valid MCAP file up to that point (``laundry recover`` re-indexes it), and
-:class:`RecordingError` says what happened.
+end of the last complete chunk and closed with its summary (``fileinfo.index_in_place``), or, when
+even that does not fit, with a bare Data End and Footer, so it stays a valid MCAP file up to that
+point (``laundry recover`` re-indexes it), and :class:`RecordingError` says what happened.
 """
 
 from __future__ import annotations
@@ -30,7 +30,7 @@ from pathlib import Path
 from typing import Callable
 
 from mcap.data_stream import RecordBuilder
-from mcap.records import DataEnd, Footer
+from mcap.records import DataEnd, Footer, Metadata
 from mcap.writer import CompressionType, Writer
 from mcap.well_known import MessageEncoding, SchemaEncoding
 
@@ -235,16 +235,43 @@ class RecordingWriter:
             self._pending_bytes = 0
 
     def _fail(self, exc: OSError) -> None:
+        """Cut the file back to its last complete chunk and close it as well as the disk allows:
+        with a full summary (every reader opens it), else with a bare Data End and Footer (a valid
+        file that readers stream; ``laundry recover`` indexes it)."""
+        from .fileinfo import index_in_place
+
         path, kept = self._path_now, self._durable_messages
+        reason = exc.strerror or str(exc)
+        indexed = False
         try:
             self._f.f.truncate(self._good_pos)
-            self._f.f.seek(self._good_pos)
-            self._f.pos = self._good_pos
+            self._f.close()
             if self._good_pos > 0:
+                stats = {t: json.dumps(s.as_dict()) for t, s in self._file_stats.items()}
+                note = {"error": reason, "messages_kept": str(kept),
+                        "note": "laundry.stats counts what was received, including the messages lost "
+                                "with the chunk the write error cut short"}
                 rb = RecordBuilder()
-                DataEnd(0).write(rb)
-                Footer(summary_start=0, summary_offset_start=0, summary_crc=0).write(rb)
-                self._f.write(rb.end() + MCAP_MAGIC)
+                Metadata(name="laundry.stats", metadata=stats).write(rb)
+                Metadata(name="laundry.error", metadata=note).write(rb)
+                try:
+                    with open(path, "r+b") as f:
+                        f.seek(self._good_pos)
+                        f.write(rb.end())
+                except OSError:
+                    with open(path, "r+b") as f:
+                        f.truncate(self._good_pos)
+                try:
+                    index_in_place(path)
+                    indexed = True
+                except OSError:
+                    with open(path, "r+b") as f:
+                        f.truncate(self._good_pos)
+                        f.seek(self._good_pos)
+                        rb = RecordBuilder()
+                        DataEnd(0).write(rb)
+                        Footer(summary_start=0, summary_offset_start=0, summary_crc=0).write(rb)
+                        f.write(rb.end() + MCAP_MAGIC)
         except OSError:
             pass
         finally:
@@ -253,10 +280,11 @@ class RecordingWriter:
             except OSError:
                 pass
         self._w = None
-        self.files.append(FileSummary(path, kept, self._good_pos, complete=False))
-        self.error = (f"cannot write recording {path}: {exc.strerror or exc}; the file keeps the "
-                      f"{kept} messages written before (valid MCAP without index: `laundry recover "
-                      f"{path} -o OUT` re-indexes it); the recording stopped")
+        self.files.append(FileSummary(path, kept, path.stat().st_size if path.exists() else 0, complete=False))
+        how = ("closed with its index" if indexed else
+               f"valid MCAP without index: `laundry recover {path} -o OUT` re-indexes it")
+        self.error = (f"cannot write recording {path}: {reason}; the file keeps the {kept} messages "
+                      f"written before ({how}); the recording stopped")
         raise RecordingError(self.error) from exc
 
     def _finish_file(self) -> None:
