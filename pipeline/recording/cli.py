@@ -66,6 +66,17 @@ def cmd_info(args) -> int:
 def cmd_recover(args) -> int:
     from .fileinfo import BadRecording, recover
 
+    if args.in_place:
+        from .fileinfo import _check_magic, index_in_place
+
+        try:
+            _check_magic(Path(args.file))
+            n = index_in_place(args.file)
+        except (BadRecording, OSError) as exc:
+            print(f"error: {exc}", file=sys.stderr)
+            return EXIT_BAD_FILE
+        print(f"indexed {args.file} in place: {n} messages kept")
+        return 0
     try:
         r = recover(args.file, args.output, args.compression)
     except BadRecording as exc:
@@ -275,7 +286,10 @@ def register(sub) -> None:
                         description="Copy every message of every complete chunk of IN into a new, indexed OUT "
                         "and say how many were kept.")
     rc.add_argument("file", metavar="IN", help="truncated or unindexed MCAP file")
-    rc.add_argument("-o", "--output", required=True, metavar="OUT", help="new MCAP file")
+    out = rc.add_mutually_exclusive_group(required=True)
+    out.add_argument("-o", "--output", metavar="OUT", help="new MCAP file")
+    out.add_argument("--in-place", action="store_true",
+                     help="instead: cut IN after its last complete chunk and append the index (no copy)")
     rc.add_argument("--compression", choices=list(COMPRESSIONS), default=None,
                     help="chunk compression of OUT (default: that of IN)")
     rc.set_defaults(func=cmd_recover)
