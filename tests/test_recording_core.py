@@ -259,3 +259,30 @@ def test_index_in_place_gives_a_cut_file_its_summary(tmp_path):
         r = make_reader(f, validate_crcs=True)
         assert sum(1 for _ in r.iter_messages()) == before.messages
         assert r.get_summary().statistics.message_count == before.messages
+
+
+def test_plan_graph_replay_replaces_sources_and_runs_the_rest_live():
+    from pipeline.graph import loads
+    from pipeline.recording.cli import plan_graph_replay
+    from pipeline.recording.replay import ReplayParams
+
+    g = loads("""\
+name: t
+nodes:
+  - id: src
+    operator: pipeline.examples:Counter
+  - id: scale
+    operator: pipeline.examples:Scale
+    inputs: {x: src/value}
+  - id: ext
+    operator: pipeline.examples:Scale
+    inputs: {x: /laundry/outside/x}
+""")
+    rec = {"laundry/src/value", "laundry/scale/y", "laundry/ext/y", "laundry/_health/src"}
+    skip, replayed, regenerated = plan_graph_replay(g, rec, ReplayParams())
+    assert skip == {"src", "ext"}          # ext: its input is neither recorded nor produced by the graph
+    assert replayed == ["laundry/ext/y", "laundry/src/value"]
+    assert regenerated == ["laundry/scale/y"]
+    assert plan_graph_replay(g, rec, ReplayParams(), {"scale"})[0] == {"src", "scale", "ext"}
+    # Not held: runs live even when asked for (the CLI refuses such a --replace).
+    assert plan_graph_replay(g, {"laundry/src/value"}, ReplayParams(), {"scale"})[0] == {"src"}

@@ -171,7 +171,7 @@ def test_replay_graph_compare_reports_equality(recorded, tmp_path):
     rec, _ = recorded
     g = tmp_path / "g.yaml"
     g.write_text(graph())
-    out = subprocess.run(PY + ["replay", str(rec), "--graph", str(g), "--compare", "--exclude", "scale",
+    out = subprocess.run(PY + ["replay", str(rec), "--graph", str(g), "--compare",
                                "--run-dir", str(tmp_path / "run"), "--rate", "2"],
                          capture_output=True, text=True, timeout=120, cwd=tmp_path)
     assert out.returncode == 0, out.stdout + out.stderr

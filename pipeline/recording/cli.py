@@ -134,20 +134,31 @@ def _replay_bus(args) -> int:
     return 0
 
 
-def plan_graph_replay(g, recorded: set[str], p) -> tuple[set[str], list[str], list[str]]:
+def plan_graph_replay(g, recorded: set[str], p, replace: set[str] = frozenset()
+                      ) -> tuple[set[str], list[str], list[str]]:
     """(nodes the recording stands in for, keys to replay, keys the live nodes produce again).
 
-    A node is replaced when the recording holds every one of its outputs (after remapping); the
-    replayed keys are the recorded ones that no live node produces, minus the framework's own
-    keys (``<ns>/_health/...``, ``<ns>/_log/...``).
+    The recording can stand in for a node when it holds every one of its outputs (after
+    remapping). It does so for the sources among them (nodes without inputs: cameras, the
+    simulated world), for nodes with an input that nothing would feed (neither recorded nor
+    produced by the graph), and for the nodes named in ``replace``; every other node runs live, fed
+    by the replayed keys and by the live nodes, so that its outputs can be compared with the
+    recorded ones. (Replacing every node whose outputs are held would leave nothing to run when a
+    whole run was recorded, e.g. `laundry demo`.) The replayed keys are the recorded ones that no
+    live node produces, minus the framework's own keys (``<ns>/_health/...``, ``<ns>/_log/...``).
     """
     from .replay import remap_key
 
     held = {remap_key(k, p.remap) for k in recorded}
+    produced = {port.key for rn in g.resolved.values() for port, _ in rn.outputs.values()}
     skip = set()
     for rn in g.resolved.values():
-        keys = [port.key for port, _ in rn.outputs.values()]
-        if keys and all(k in held for k in keys):
+        outs = [port.key for port, _ in rn.outputs.values()]
+        if not outs or not all(k in held for k in outs):
+            continue
+        ins = [port.key for port, _ in rn.inputs.values()]
+        unfed = any(k not in held and k not in produced for k in ins)
+        if rn.id in replace or not ins or unfed:
             skip.add(rn.id)
     live_out = {port.key for rn in g.resolved.values() if rn.id not in skip for port, _ in rn.outputs.values()}
     own = tuple(f"{g.namespace}/{c}/" for c in bus.FRAMEWORK_CHUNKS)
@@ -175,7 +186,16 @@ def _replay_graph(args) -> int:
     from .replay import selected_channels
 
     recorded, _ = selected_channels(args.file, p)    # --topics / --exclude say what the recording holds
-    skip, replayed, _ = plan_graph_replay(g, set(recorded), p)
+    replace = set(args.replace)
+    unknown = replace - set(g.resolved)
+    if unknown:
+        print(f"error: --replace names no node of {args.graph}: {', '.join(sorted(unknown))}", file=sys.stderr)
+        return EXIT_BAD_FILE
+    skip, replayed, _ = plan_graph_replay(g, set(recorded), p, replace)
+    if replace - skip:
+        print(f"error: the recording does not hold every output of {', '.join(sorted(replace - skip))}, "
+              "so it cannot stand in for it", file=sys.stderr)
+        return EXIT_BAD_FILE
     everything = {t for t, c in info.channels.items() if c.count}
     live_out = {port.key for rn in g.resolved.values() if rn.id not in skip for port, _ in rn.outputs.values()}
     regenerated = sorted(live_out & everything)    # compared with --compare
@@ -297,8 +317,9 @@ def register(sub) -> None:
     p = sub.add_parser("replay", help="publish a recording on its keys with its original timing, optionally "
                        "driving a graph and comparing its outputs",
                        description="Without --graph: publish on a running graph's bus (--run/--connect). With "
-                       "--graph: launch the graph, let the recording stand in for every node whose outputs it "
-                       "holds, record the new run, and with --compare check the new outputs against the recording.")
+                       "--graph: launch the graph, let the recording stand in for its source nodes (and --replace "
+                       "ones) whose outputs it holds, run every other node live on the recorded data, record the "
+                       "new run, and with --compare check the new outputs against the recording.")
     p.add_argument("file", help="MCAP recording (indexed; see `laundry recover`)")
     p.add_argument("--rate", type=float, default=1.0, metavar="R",
                    help="speed factor (default 1; 0 = as fast as the consumers take them, nothing dropped)")
@@ -315,6 +336,9 @@ def register(sub) -> None:
     p.add_argument("--wait", type=float, default=None, metavar="S",
                    help="seconds to wait for subscribers before starting (default: 2, or until all matched at rate 0)")
     p.add_argument("--graph", default=None, metavar="GRAPH", help="launch this graph, driven by the recording")
+    p.add_argument("--replace", action="append", default=[], metavar="NODE",
+                   help="with --graph: let the recording stand in for NODE too (by default it stands in for the "
+                        "source nodes whose outputs it holds; every other node runs live); repeatable")
     p.add_argument("--compare", action="store_true", help="with --graph: compare new outputs with the recorded ones")
     p.add_argument("--atol", type=float, default=1e-6, help="absolute float tolerance of --compare (default 1e-6)")
     p.add_argument("--rtol", type=float, default=1e-6, help="relative float tolerance of --compare (default 1e-6)")
