@@ -56,10 +56,16 @@ def cmd_info(args) -> int:
     from .fileinfo import BadRecording, format_info, read_info
 
     try:
-        print(format_info(read_info(args.file)))
+        text = format_info(read_info(args.file))
     except BadRecording as exc:
         print(f"error: {exc}", file=sys.stderr)
         return EXIT_BAD_FILE
+    try:
+        print(text, flush=True)
+    except BrokenPipeError:           # `laundry info FILE | head`
+        import os
+
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
     return 0
 
 
