@@ -234,7 +234,10 @@ def test_pairing_by_stamp_and_by_best_shift():
     a = [f64(v) for v in range(3, 20)]             # the recorded node missed inputs 0..2 and 20..21
     b = [f64(v) for v in range(0, 22)]
     pairs, missing, extra, how = pair_messages(a, b, "std_msgs/msg/Float64")
-    assert (missing, extra) == (0, 5) and all(a[i] == b[j] for i, j in pairs) and "shifted by 3" in how
+    assert (missing, extra) == (0, 5) and all(a[i] == b[j] for i, j in pairs) and how.startswith("order")
+    a2 = a[:5] + a[6:]                            # and one dropped in the middle (keep-latest input)
+    pairs, missing, extra, _ = pair_messages(a2, b, "std_msgs/msg/Float64")
+    assert (missing, extra) == (0, 6) and all(a2[i] == b[j] for i, j in pairs)
     imgs = [image(i, T0 + i) for i in range(6)]
     pairs, missing, extra, how = pair_messages(imgs[2:5], imgs[::-1], "sensor_msgs/msg/Image")
     assert how == "header.stamp" and (missing, extra) == (0, 3)

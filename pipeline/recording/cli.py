@@ -12,6 +12,7 @@ from .. import bus
 from .defaults import COMPRESSION_NAMES as COMPRESSIONS, DEFAULT_COMPRESSION
 
 EXIT_BAD_FILE = 2
+SETTLE_MAX_S = 10.0
 
 
 def _bus(run: str | None, connect: str | None) -> tuple[str, dict]:
@@ -270,7 +271,7 @@ def _stop_when_replayed(launcher, replayer, watch_keys: list[str], settle_s: flo
             if proc is None or proc.poll() is not None:
                 break
             time.sleep(0.05)
-        t_cap = time.monotonic() + 60.0
+        t_cap = time.monotonic() + max(SETTLE_MAX_S, 3 * settle_s)   # timer-driven nodes never go quiet
         last[0] = max(last[0], time.monotonic())
         while time.monotonic() - last[0] < settle_s and time.monotonic() < t_cap:
             time.sleep(0.05)
@@ -352,6 +353,7 @@ def register(sub) -> None:
                    help="with --graph: where the new run is recorded (default <run dir>/replay.mcap)")
     p.add_argument("--run-dir", default=None, help="with --graph: run directory (default runs/<graph>-replay-<UTC>)")
     p.add_argument("--settle", type=float, default=1.0, metavar="S",
-                   help="with --graph: stop once the live outputs were quiet for S after the replay (default 1)")
+                   help="with --graph: stop once the live outputs were quiet for S after the replay (default 1; at most "
+                        "10 s more: timer-driven nodes never go quiet)")
     p.add_argument("--duration", type=float, default=None, metavar="S", help="with --graph: stop after S seconds")
     p.set_defaults(func=cmd_replay)

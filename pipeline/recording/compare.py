@@ -2,12 +2,15 @@
 
 Pairing, per key: messages with a ``header.stamp`` are paired by stamp (every output derived from
 a camera frame carries the frame's stamp), in order within one stamp; messages without one are
-paired in order, with the shift (at most ``MAX_SHIFT``) that pairs the most identical messages.
-The shift matters: a node of the recorded run may have missed the first inputs of its producer
-while the routes were being set up at start-up (measured: the first 3 of a 50 Hz counter), or its
-last ones at shutdown, while the replayer waits for every subscriber; the new run then has outputs
-the recording lacks. They are reported as ``extra`` and do not make a key differ; a recorded
-message without a counterpart does.
+paired in order after aligning the two sequences on identical messages (``difflib``), the
+stretches between aligned runs paired one to one. Alignment matters: a node of the recorded run
+may have missed inputs (its producer's first ones while routes were set up at start-up, measured:
+the first 3 of a 50 Hz counter before the framework waited for consumers; its last ones at
+shutdown; drops of a keep-latest input), while the replayer waits for every subscriber and paces
+itself; the new run then has outputs the recording lacks. They are reported as ``extra`` and do
+not make a key differ; a recorded message without a counterpart does. Nodes driven by their own
+timers (a controller at 100 Hz) do not repeat their outputs from the same inputs; their keys
+differ, and the report says so.
 
 A pair is *equal* when the CDR bytes are identical; otherwise both are decoded and compared field
 by field: floating-point fields (and the pixels of ``32FC1`` images) may differ by
@@ -28,7 +31,6 @@ from .. import msgs
 from .writer import stamp_reader
 
 MAX_LISTED = 5
-MAX_SHIFT = 50
 
 
 @dataclass
@@ -125,15 +127,17 @@ def pair_messages(a: list[bytes], b: list[bytes], typename: str) -> tuple[list[t
             where[st].append(j)
         pairs = [(i, where[st].popleft()) for i, st in enumerate(sa) if where[st]]
         return pairs, len(a) - len(pairs), len(b) - len(pairs), "header.stamp"
+    # In order: align the two sequences on identical messages (difflib), so that a message
+    # dropped anywhere (start-up, shutdown, a keep-latest input) shifts nothing after it; the
+    # unaligned stretches are paired one to one where both sides have messages (and compared).
+    import difflib
+
     ha, hb = [hash(bytes(x)) for x in a], [hash(bytes(x)) for x in b]
-    best_k, best = 0, -1
-    for k in sorted(range(-min(len(a), MAX_SHIFT), min(len(b), MAX_SHIFT) + 1), key=abs):
-        n = sum(1 for i in range(max(0, -k), min(len(a), len(b) - k)) if ha[i] == hb[i + k])
-        if n > best:
-            best, best_k = n, k
-    k = best_k
-    pairs = [(i, i + k) for i in range(max(0, -k), min(len(a), len(b) - k))]
-    return pairs, len(a) - len(pairs), len(b) - len(pairs), f"order, new run shifted by {k}"
+    pairs = []
+    for op, i1, i2, j1, j2 in difflib.SequenceMatcher(None, ha, hb, autojunk=False).get_opcodes():
+        n = min(i2 - i1, j2 - j1)
+        pairs.extend((i1 + k, j1 + k) for k in range(n))
+    return pairs, len(a) - len(pairs), len(b) - len(pairs), "order (aligned on identical messages)"
 
 
 def compare(recorded: str | Path, new: str | Path, keys: list[str], tol: Tolerance | None = None
@@ -181,9 +185,11 @@ def format_comparison(rows: list[KeyComparison], tol: Tolerance) -> str:
         for d in r.differences:
             lines.append(f"    {d}")
         if r.extra:
-            lines.append(f"    the new run has {r.extra} outputs the recording lacks (paired by {r.pairing}): the "
-                         "recorded node missed inputs while starting or stopping")
+            lines.append(f"    the new run has {r.extra} outputs the recording lacks (paired by {r.pairing})")
     ok = all(r.status != "differs" for r in rows)
+    if any(r.extra for r in rows):
+        lines.append("extra outputs: the recorded run's node missed some inputs (start-up, shutdown, keep-latest "
+                     "drops) that the replay delivered; they do not count as differences")
     lines.append(f"{'all outputs equal the recording' if ok else 'outputs differ from the recording'} "
                  f"(floats within atol {tol.atol:g} + rtol {tol.rtol:g} x |recorded|)")
     return "\n".join(lines)
