@@ -8,31 +8,40 @@ from __future__ import annotations
 import importlib
 import importlib.util
 
-# name -> (module:function taking the parsed args, help)
+# name -> (module:function, help, how it is called: "args" = fn(parsed args), prints its own table
+# and JSON line; "repeats" = fn(repeats=N) and "plain" = fn(), returning a dict printed as JSON here)
 BENCHES = {
-    "transport": ("pipeline.bench_transport:run", "framework message path vs raw zenoh-python (1 KB .. 3.7 MB)"),
-    "record": ("pipeline.recording.bench:run", "recorder throughput vs the raw mcap Writer"),
-    "monitor": ("pipeline.monitor.bench:run", "pipeline throughput with and without the Rerun monitor"),
-    "sim": ("sim.bench:run", "settled scenes per hour per core; render + noise ms per frame"),
-    "wrinkles": ("operators.wrinkles.bench:run", "wrinkle grasp pipeline ms per frame, stage by stage"),
-    "hems": ("operators.hems.bench:run", "hem-element grasp points seconds per image"),
-    "control": ("robot.bench:run", "controller tick p50/p99 vs pink"),
-    "washer": ("operators.washer.bench:run", "registration + difference map seconds per frame"),
+    "transport": ("pipeline.bench_transport:run", "framework message path vs raw zenoh-python (1 KB .. 3.7 MB)", "args"),
+    "record": ("pipeline.recording.bench:run", "recorder throughput vs the raw mcap Writer", "args"),
+    "monitor": ("pipeline.monitor.bench:run", "pipeline throughput with and without the Rerun monitor", "args"),
+    "sim": ("sim.bench:run", "settled scenes per hour per core; render + noise ms per frame", "args"),
+    "wrinkles": ("operators.wrinkles.bench:run", "wrinkle grasp pipeline ms per frame, stage by stage", "repeats"),
+    "hems": ("operators.hems.bench:run", "hem-element grasp points seconds per image", "args"),
+    "control": ("robot.bench:run", "controller tick p50/p99 vs pink", "plain"),
+    "washer": ("operators.washer.bench:run", "registration + difference map seconds per frame", "args"),
 }
 
 
 def _available(target: str) -> bool:
-    mod = target.split(":")[0]
-    try:
-        return importlib.util.find_spec(mod) is not None
-    except ModuleNotFoundError:
-        return False
+    """Whether that part of the project has landed, without importing it (verbs stay fast)."""
+    from pathlib import Path
+
+    parts = target.split(":")[0].split(".")
+    base = Path(__file__).resolve().parent.parent
+    return (base.joinpath(*parts).with_suffix(".py")).exists() or (base.joinpath(*parts) / "__init__.py").exists()
 
 
 def cmd_bench(args) -> int:
-    target, _ = BENCHES[args.what]
+    import json
+
+    target, _, style = BENCHES[args.what]
     mod, _, fn = target.partition(":")
-    getattr(importlib.import_module(mod), fn)(args)
+    func = getattr(importlib.import_module(mod), fn)
+    if style == "args":
+        func(args)
+        return 0
+    result = func(repeats=args.repeats) if style == "repeats" else func()
+    print(json.dumps({"bench": args.what, "results": result}, default=float))
     return 0
 
 

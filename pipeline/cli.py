@@ -56,7 +56,7 @@ def run_extras(g, args, run_dir: Path) -> list:
     """The recorder and monitor processes a run asks for (``--record``, ``record:``, ``--rerun``)."""
     extras = []
     record = getattr(args, "record", None)
-    if record is not None or g.record:
+    if record is not None or g.record is not None:
         from .recording.launch import recorder_extra
 
         extras.append(recorder_extra(g, Path(record) if record else None, run_dir))
@@ -109,7 +109,8 @@ def cmd_demo(args) -> int:
     if rrd_path is not None:
         print(f"  Rerun recording   {rrd_path}    view: rerun {rrd_path}")
     print(f"  run directory     {run_dir}    per-node logs in {run_dir / 'logs'}")
-    print(f"  replay it         laundry replay {rec_path} --graph {args.graph} --compare")
+    print(f"  replay it         laundry replay {rec_path} --graph {args.graph} --compare"
+          "   (perception compares equal; the robot loop runs on timers, so it differs)")
     return code
 
 

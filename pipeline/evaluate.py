@@ -2,27 +2,36 @@
 
 from __future__ import annotations
 
+import argparse
 import importlib
 import importlib.util
 
-# name -> (module:function taking the parsed args, help)
+# name -> (module:function, help, how it is called: "argv" = fn([DATA] + extra args), "args" = fn(args))
 EVALS = {
-    "wrinkles": ("operators.wrinkles.evaluate:main", "wrinkle grasp poses: physics and geometric success vs baselines"),
-    "hems": ("operators.hems.evaluate:main", "towel grasp points: our Table I (leave-one-out)"),
-    "washer": ("operators.washer.evaluate:main", "washer recovery: registration, segmentation IoU, no-cloth"),
+    "wrinkles": ("operators.wrinkles.evaluate:main", "wrinkle grasp poses: physics and geometric success vs baselines",
+                 "argv"),
+    "hems": ("operators.hems.evaluate:main", "towel grasp points: our Table I (leave-one-out)", "argv"),
+    "washer": ("operators.washer.evaluate:main", "washer recovery: registration, segmentation IoU, no-cloth", "argv"),
 }
 
 
 def _available(target: str) -> bool:
-    try:
-        return importlib.util.find_spec(target.split(":")[0]) is not None
-    except ModuleNotFoundError:
-        return False
+    """Whether that part of the project has landed, without importing it (verbs stay fast)."""
+    from pathlib import Path
+
+    parts = target.split(":")[0].split(".")
+    base = Path(__file__).resolve().parent.parent
+    return (base.joinpath(*parts).with_suffix(".py")).exists() or (base.joinpath(*parts) / "__init__.py").exists()
 
 
 def cmd_eval(args) -> int:
-    mod, _, fn = EVALS[args.what][0].partition(":")
-    return getattr(importlib.import_module(mod), fn)(args) or 0
+    target, _, style = EVALS[args.what]
+    mod, _, fn = target.partition(":")
+    func = getattr(importlib.import_module(mod), fn)
+    if style == "args":
+        return func(args) or 0
+    argv = ([args.data] if args.data else []) + list(args.extra)
+    return func(argv) or 0
 
 
 def register(sub) -> None:
@@ -31,5 +40,5 @@ def register(sub) -> None:
     e.add_argument("what", choices=sorted(whats) or ["(none landed yet)"],
                    help="; ".join(f"{k}: {v[1]}" for k, v in sorted(whats.items())))
     e.add_argument("--data", required=False, default=None, help="directory of scenes from `laundry sim generate`")
-    e.add_argument("--limit", type=int, default=None, help="use at most this many scenes")
+    e.add_argument("extra", nargs=argparse.REMAINDER, help="further options of that evaluation (see its --help)")
     e.set_defaults(func=cmd_eval)
