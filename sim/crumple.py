@@ -4,19 +4,21 @@ Process (as the robot of paper 001 re-randomises a cloth: "lift the item 1 meter
 for each of ``cycles`` cycles, pinch a random point of the cloth (first cycle: the flat cloth held in
 the air with a random yaw), lift so the cloth hangs free, rotate the gripper about the vertical by a
 random angle (the hanging cloth twists) while carrying it over a random drop point, lower it at
-0.5 m/s (the hanging part piles up on the support) until the gripper is 5-30 cm above the bin's rim
-or the table top, release, let it fall and settle.
+0.5 m/s (the hanging part piles up on the support) until the gripper is 0-15 cm above the bin's rim
+or the table top, release, let it fall and settle. (Measured: releasing 5-30 cm above the rim put
+2 of 4 hand towels over a shallow bin's wall.)
 
 Washer: the cloth starts as a vertical sheet in front of the door, the gripper pinches it near its
-inner top corner, lets it hang, carries it in through the opening to a random depth and releases; the trailing part drapes over the
-door's lower rim (the paper's "cloth partially hanging out" state).
+inner top corner, lets it hang, carries it in through the opening to a random depth and releases;
+the trailing part drapes over the door's lower rim (paper 001's "cloth partially hanging out").
 
-Settled: over a 0.5 s window the 99th percentile of vertex displacements is below 8 mm and their mean
-below 2 mm, within ``max_settle_s`` (choice; measured: a crumpled 20x32 towel in a bin keeps creeping
-at a mean 2-3 mm/s for seconds as contacts and plastic hinges relax, so "no motion at all" never
-comes). Rejections, counted by
-reason: ``unstable`` (NaN / bad accelerations), ``not_settled``, ``over_wall`` (bin: a vertex outside
-the inner footprint, i.e. on or over a wall; a pile higher than the rim but inside is kept), ``off_table`` (table: a vertex below the top or beyond an edge),
+Settled: over a 0.5 s window the 99th percentile of vertex displacements is below 8 mm and their
+mean below 2 mm, within ``max_settle_s`` (choice: contacts and plastic hinges keep relaxing, a
+settled bath-towel pile still creeps at a mean ~1.5 mm/s, so "no motion at all" never comes).
+
+Rejections, counted by reason: ``unstable`` (NaN / bad accelerations), ``not_settled``,
+``over_wall`` (bin: a vertex outside the inner footprint, i.e. on or over a wall; a pile higher than
+the rim but inside is kept), ``off_table`` (table: a vertex below the top or beyond an edge),
 ``not_hanging_out`` (washer: cloth entirely inside or entirely outside the drum).
 """
 
@@ -39,7 +41,7 @@ class CrumpleParams:
     cycles: int = 1
     hang_s: float = 0.8
     carry_s: float = 0.8
-    release_height_m: tuple[float, float] = (0.05, 0.30)  # gripper above the rim / table top
+    release_height_m: tuple[float, float] = (0.0, 0.15)  # gripper above the rim / table top
     pinch_radius_factor: float = 1.1   # pinch vertices within this many grid spacings of the point
     settle_window_s: float = 0.5
     settle_max_disp_m: float = 0.008
