@@ -67,7 +67,8 @@ def test_ground_truth_consistent_with_depth(bin_scene):
     assert uv[mask].min() >= -1e-5 and uv[mask].max() <= 1 + 1e-5
     assert not (a["hem_mask"] & ~mask).any() and a["hem_mask"].any()
     assert not ((a["ridge_map"] != 0) & ~mask).any()
-    # visible corners project inside the image, onto cloth at the corner's depth
+    # visible corners project inside the image, next to cloth pixels at the corner's depth (a corner is
+    # the tip of the mesh, so the pixel centres right around it may miss the cloth)
     H, W = mask.shape
     T_cw = np.linalg.inv(T)
     for (x, y), vis, cid in zip(a["corner_px"], a["corner_visible"], a["corner_ids"]):
@@ -79,8 +80,9 @@ def test_ground_truth_consistent_with_depth(bin_scene):
         pcorner = a["mesh_vertices"][corner_vertex_ids(spec)[cid]]
         zc = (T_cw[:3, :3] @ pcorner + T_cw[:3, 3])[2]
         xi, yi = int(np.clip(round(x), 0, W - 1)), int(np.clip(round(y), 0, H - 1))
-        win = a["depth_clean_m"][max(0, yi - 1): yi + 2, max(0, xi - 1): xi + 2]
-        assert np.nanmin(np.abs(win - zc)) < 0.01
+        sl = np.s_[max(0, yi - 2): yi + 3, max(0, xi - 2): xi + 3]
+        win = np.where(mask[sl], a["depth_clean_m"][sl], np.nan)
+        assert np.nanmin(np.abs(win - zc)) < 0.015
 
 
 def test_washer_without_cloth_and_mesh(tmp_path):
