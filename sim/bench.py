@@ -20,7 +20,7 @@ def run(args=None, *, scenes: int = 2, frames: int = 10, cloth: str = "hand_towe
     returns the figures. ``args`` (from ``laundry bench sim``) may carry ``repeats`` (frames = 10 x)."""
     if args is not None and getattr(args, "repeats", None):
         frames = 10 * int(args.repeats)
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     kept, attempts, sample = 0, 0, None
     physics_s = []
     s = seed * 1_000_000
@@ -31,9 +31,12 @@ def run(args=None, *, scenes: int = 2, frames: int = 10, cloth: str = "hand_towe
         if smp is not None:
             kept += 1
             sample = sample or smp
-    wall = time.perf_counter() - t0
+    wall, cpu = time.perf_counter() - t0, time.process_time() - c0
+    # wall-clock figure, and the same from this process's CPU time (MuJoCo steps on one thread), which
+    # is what an idle core would give on a shared, loaded machine
     fig = {"scenes_kept": kept, "scene_attempts": attempts,
            "settled_scenes_per_hour_per_core": round(3600 * kept / wall, 1) if wall else 0.0,
+           "settled_scenes_per_hour_per_core_cpu_time": round(3600 * kept / cpu, 1) if cpu else 0.0,
            "seconds_per_attempt": round(float(np.mean(physics_s)), 2) if physics_s else None}
     if sample is not None:
         a = sample.arrays
@@ -43,11 +46,14 @@ def run(args=None, *, scenes: int = 2, frames: int = 10, cloth: str = "hand_towe
         for name, prof in PROFILES.items():
             rng = np.random.default_rng(1)
             r_ms, n_ms = [], []
+            c1 = time.process_time()
             for _ in range(frames):
                 T = sample_camera_pose(sample.scene, prof, rng)
-                f = render_frame(sample.scene, sample.spec, verts, faces, prof, T, rng, renderer=renderer)
+                f = render_frame(sample.scene, sample.spec, verts, faces, prof, T, rng, renderer=renderer,
+                                 with_ground_truth=False)
                 r_ms.append(f.render_ms)
                 n_ms.append(f.noise_ms)
+            fig[f"{name}_render_noise_cpu_ms"] = round((time.process_time() - c1) * 1e3 / frames, 2)
             fig[f"{name}_render_ms"] = round(float(np.median(r_ms)), 2)
             fig[f"{name}_noise_ms"] = round(float(np.median(n_ms)), 2)
             fig[f"{name}_render_noise_ms"] = round(float(np.median(np.add(r_ms, n_ms))), 2)
