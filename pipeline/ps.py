@@ -32,12 +32,12 @@ def collect(endpoint: str, namespace: str, wait_s: float):
     s = zenoh.open(cfg)
     health: dict[str, object] = {}
     try:
-        sub = s.declare_subscriber(f"{namespace}/@health/*",
+        sub = s.declare_subscriber(f"{namespace}/_health/*",
                                    lambda smp: health.__setitem__(str(smp.key_expr).rsplit("/", 1)[-1],
                                                                   msgs.decode(smp.payload.to_bytes(),
                                                                               "laundry_msgs/msg/Health")))
         live = set()
-        for reply in s.liveliness().get(f"{namespace}/@live/*", timeout=wait_s):
+        for reply in s.liveliness().get(f"{namespace}/_live/*", timeout=wait_s):
             if reply.ok is not None:
                 live.add(str(reply.ok.key_expr).rsplit("/", 1)[-1])
         t_end = time.monotonic() + wait_s
@@ -52,20 +52,21 @@ def collect(endpoint: str, namespace: str, wait_s: float):
 def ps(run: str | None, connect: str | None, wait_s: float) -> int:
     endpoint, namespace = _endpoint(run, connect)
     live, health = collect(endpoint, namespace, wait_s)
-    if not live:
+    if not live and not health:
         print(f"no live nodes at {endpoint} (namespace {namespace!r})")
         return 1
-    print(f"{'NODE':<14} {'PID':>7} {'RST':>3} {'STATUS':<12} {'KEY':<34} {'DIR':<3} {'COUNT':>8} {'RATE/s':>8} "
+    print(f"{'NODE':<14} {'HOST':<10} {'PID':>7} {'RST':>3} {'STATUS':<12} {'KEY':<34} {'DIR':<3} {'COUNT':>8} {'RATE/s':>8} "
           f"{'LAT ms':>8} {'DROP':>6} {'MISS':>6} {'BAD':>5}")
-    for node in sorted(live):
+    for node in sorted(live | set(health)):
         h = health.get(node)
         if h is None:
-            print(f"{node:<14} {'?':>7} {'?':>3} {'(no health yet)':<12}")
+            print(f"{node:<14} {'?':<10} {'?':>7} {'?':>3} {'(no health yet)':<12}")
             continue
         first = True
         rows = h.keys or [None]
         for k in rows:
-            head = f"{node:<14} {h.pid:>7} {h.restarts:>3} {h.status:<12}" if first else " " * 39
+            status = h.status if node in live else "starting"
+            head = f"{node:<14} {h.host or '-':<10} {h.pid:>7} {h.restarts:>3} {status:<12}" if first else " " * 50
             first = False
             if k is None:
                 print(head)
