@@ -8,7 +8,7 @@ The circular opening and the drum are regular ``n_segments``-gons (24 by default
 opening is split into angular sectors, each a convex prism; the drum wall is a ring of trapezoid prisms
 plus a back disc. ``washer_mesh`` gives the whole machine as one small triangle mesh, ``write_obj``
 stores it for viewers; ``sim/assets/washer.obj`` (26 KB) is that file for the default parameters,
-regenerate it with ``python -c "from sim.washer import write_obj; write_obj('sim/assets/washer.obj')"``.
+regenerate it with ``python -c "from sim.washer import write_obj; write_obj('sim/washer.obj')"``.
 """
 
 from __future__ import annotations

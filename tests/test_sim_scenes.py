@@ -96,7 +96,7 @@ def test_washer_without_cloth_and_mesh(tmp_path):
     assert path.stat().st_size < 100_000
     # the OBJ in the repo (for viewers) is what the generator makes with default parameters
     from importlib.resources import files
-    assert (files("sim") / "assets" / "washer.obj").read_text() == path.read_text()
+    assert (files("sim") / "washer.obj").read_text() == path.read_text()
 
 
 def test_cli_registers_generate():
