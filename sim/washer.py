@@ -7,7 +7,7 @@ The open door is a disc swung outward about a vertical hinge on the opening's +y
 The circular opening and the drum are regular ``n_segments``-gons (24 by default): the panel around the
 opening is split into angular sectors, each a convex prism; the drum wall is a ring of trapezoid prisms
 plus a back disc. ``washer_mesh`` gives the whole machine as one small triangle mesh, ``write_obj``
-stores it for viewers; ``sim/assets/washer.obj`` (26 KB) is that file for the default parameters,
+stores it for viewers; ``sim/washer.obj`` (26 KB, package data) is that file for the default parameters,
 regenerate it with ``python -c "from sim.washer import write_obj; write_obj('sim/washer.obj')"``.
 """
 
