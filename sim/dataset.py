@@ -159,6 +159,13 @@ def load_sample(path: str | Path) -> tuple[dict, dict]:
     return arrays, json.loads(p.with_suffix(".json").read_text())
 
 
+def iter_scenes(folder: str | Path):
+    """Yield (path, arrays, meta) for every ``scene_XXXXX.npz`` in ``folder``, in index order."""
+    for p in sorted(Path(folder).glob("scene_*.npz")):
+        arrays, meta = load_sample(p)
+        yield p, arrays, meta
+
+
 @dataclass
 class GenerateSummary:
     kept: int = 0

@@ -8,7 +8,7 @@ import pytest
 
 from sim.cli import add_subcommands
 from sim.crumple import CrumpleParams
-from sim.dataset import generate, load_sample, make_sample
+from sim.dataset import generate, iter_scenes, load_sample, make_sample
 from sim.washer import washer_mesh, write_obj
 
 FAST = CrumpleParams(hang_s=0.5, carry_s=0.5, max_settle_s=3.0)
@@ -35,6 +35,7 @@ def test_generate_writes_npz_json_and_summary(bin_scene):
     assert arrays["corner_px"].shape == (4, 2)
     assert meta["format"] == "laundry-sim-scene/1" and meta["camera"]["profile"] == "picoflexx"
     assert meta["settle"]["reason"] == "ok" and meta["cloth"]["count_x"] == GRID[0]
+    assert [p.name for p, _, _ in iter_scenes(bin_scene)] == ["scene_00000.npz"]
     summary = json.loads((bin_scene / "summary.json").read_text())
     assert summary["kept"] == 1 and summary["attempts"] == summary["kept"] + sum(summary["rejected"].values())
 
