@@ -21,7 +21,7 @@ import numpy as np
 from . import noise as noise_mod
 from .camera import DEFAULT_PROFILE, PROFILES, CameraProfile, sample_camera_pose
 from .cloth import ClothSpec, cloth_spec, material_uv
-from .crumple import CrumpleParams, CrumpleResult, crumple
+from .crumple import CrumpleParams, crumple
 from .geometry import merge_convex_parts
 from .groundtruth import GroundTruthParams, ground_truth
 from .render import Renderer, pixel_rays_camera
