@@ -22,6 +22,14 @@ def _generate(args: argparse.Namespace) -> int:
     return 0 if summary.kept == args.count else 1
 
 
+def _record(args: argparse.Namespace) -> int:
+    from .record import record
+    summary = record(args.out, args.scene, args.cloth, args.frames, seed=args.seed, rate_hz=args.rate,
+                     profile=args.camera, grid=tuple(args.grid) if args.grid else None)
+    print(json.dumps(summary))
+    return 0
+
+
 def _bench(args: argparse.Namespace) -> int:
     from .bench import run
     run(scenes=args.scenes)
@@ -29,7 +37,7 @@ def _bench(args: argparse.Namespace) -> int:
 
 
 def add_subcommands(subparsers) -> None:
-    """Register ``generate`` (and ``bench``) on an ``argparse`` subparsers object."""
+    """Register ``generate``, ``record`` and ``bench`` on an ``argparse`` subparsers object."""
     g = subparsers.add_parser("generate", help="simulate, render and store N scenes (npz + JSON)")
     g.add_argument("--scene", choices=SCENE_KINDS, required=True)
     g.add_argument("--cloth", choices=sorted(CLOTHS) + ["none"], default="hand_towel",
@@ -43,6 +51,17 @@ def add_subcommands(subparsers) -> None:
     g.add_argument("--grid", type=int, nargs=2, metavar=("NX", "NY"), default=None,
                    help="cloth grid resolution (default: the cloth's own, e.g. 20 32)")
     g.set_defaults(func=_generate)
+    r = subparsers.add_parser("record", help="simulate one scene and write its camera stream to MCAP "
+                              "(depth, camera_info, tf as a Camera node publishes them) + ground truth")
+    r.add_argument("--scene", choices=SCENE_KINDS, default="bin")
+    r.add_argument("--cloth", choices=sorted(CLOTHS) + ["none"], default="hand_towel")
+    r.add_argument("--frames", type=int, default=20)
+    r.add_argument("--rate", type=float, default=5.0, help="frame rate of the stamps (Hz)")
+    r.add_argument("--out", required=True, help="output .mcap path")
+    r.add_argument("--seed", type=int, default=0)
+    r.add_argument("--camera", choices=sorted(PROFILES), default=None)
+    r.add_argument("--grid", type=int, nargs=2, metavar=("NX", "NY"), default=None)
+    r.set_defaults(func=_record)
     b = subparsers.add_parser("bench", help="settled scenes per hour per core, render+noise ms per frame")
     b.add_argument("--scenes", type=int, default=2, help="scenes to simulate for the physics figure")
     b.set_defaults(func=_bench)
@@ -50,7 +69,7 @@ def add_subcommands(subparsers) -> None:
 
 def register(sub) -> None:
     """``laundry sim ...``: the ``pipeline.cli`` extension hook (adds the ``sim`` verb)."""
-    s = sub.add_parser("sim", help="simulated world: generate scenes (npz + JSON)")
+    s = sub.add_parser("sim", help="simulated world: generate scenes (npz + JSON), record a camera stream (MCAP)")
     add_subcommands(s.add_subparsers(dest="sim_command", required=True))
 
 

@@ -134,13 +134,19 @@ def make_sample(kind: str, cloth: str, seed: int, profile: str | None = None, gr
 
 
 def save_sample(sample: SceneSample, out_dir: str | Path, index: int) -> Path:
-    out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
-    stem = out / f"scene_{index:05d}"
-    np.savez_compressed(stem.with_suffix(".npz"), **sample.arrays)
+    """Write ``scene_<index>.npz`` + ``.json`` into ``out_dir``; returns the npz path."""
+    return save_sample_as(sample, Path(out_dir) / f"scene_{index:05d}", index)
+
+
+def save_sample_as(sample: SceneSample, stem: str | Path, index: int = 0) -> Path:
+    """Write ``<stem>.npz`` + ``<stem>.json``; returns the npz path."""
+    stem = Path(stem)
+    stem.parent.mkdir(parents=True, exist_ok=True)
+    npz = stem.with_name(stem.name + ".npz")
+    np.savez_compressed(npz, **sample.arrays)
     meta = dict(sample.meta, index=index)
-    stem.with_suffix(".json").write_text(json.dumps(meta, indent=1, default=_json_default))
-    return stem.with_suffix(".npz")
+    stem.with_name(stem.name + ".json").write_text(json.dumps(meta, indent=1, default=_json_default))
+    return npz
 
 
 def _json_default(o):

@@ -85,3 +85,17 @@ nodes:
         assert not np.array_equal(da, db, equal_nan=True)   # fresh noise every frame
         assert ("world", "camera") in msgs.transforms(tf)
         run.stop()
+
+
+def test_sim_record_writes_a_camera_stream_and_ground_truth(tmp_path):
+    from pipeline.recording.fileinfo import read_info
+    from sim.dataset import load_sample
+    from sim.record import record
+
+    out = record(tmp_path / "w.mcap", "washer", "none", frames=3, seed=1)
+    info = read_info(out["mcap"])
+    counts = {k: c.count for k, c in info.channels.items()}
+    assert counts == {"laundry/camera/depth": 3, "laundry/camera/camera_info": 3, "laundry/tf": 3}
+    assert all(c.missed == 0 for c in info.channels.values())
+    arrays, meta = load_sample(out["ground_truth"])
+    assert meta["scene"] == "washer" and arrays["depth_m"].shape == (171, 224)
