@@ -165,6 +165,14 @@ def load_sample(path: str | Path) -> tuple[dict, dict]:
     return arrays, json.loads(p.with_suffix(".json").read_text())
 
 
+def sample_from_file(path: str | Path) -> SceneSample:
+    """A stored scene back as a ``SceneSample`` (static scene rebuilt from its seed)."""
+    arrays, meta = load_sample(path)
+    scene = make_scene(meta["scene"], meta["seed"], has_cloth=meta["has_cloth"])
+    spec = ClothSpec(**meta["cloth"]) if meta.get("cloth") else None
+    return SceneSample(scene, spec, PROFILES[meta["camera"]["profile"]], meta["seed"], arrays, meta)
+
+
 def iter_scenes(folder: str | Path):
     """Yield (path, arrays, meta) for every ``scene_XXXXX.npz`` in ``folder``, in index order."""
     for p in sorted(Path(folder).glob("scene_*.npz")):

@@ -67,12 +67,13 @@ nodes:
 
 
 def test_camera_sim_source_publishes_simulated_frames(tmp_path):
-    g = """\
+    cache = tmp_path / "cache"
+    g = f"""\
 name: t
 nodes:
   - id: camera
     operator: operators.camera:Camera
-    params: {source: sim, scene: bin, cloth: hand_towel, grid: [8, 12], seed: 2, rate_hz: 10}
+    params: {{source: sim, scene: bin, cloth: hand_towel, grid: [8, 12], seed: 2, rate_hz: 10, cache_dir: "{cache}"}}
 """
     with RunningGraph(tmp_path, g) as run:
         with run.tap("laundry/camera/depth", "sensor_msgs/msg/Image") as td, \
@@ -85,6 +86,7 @@ nodes:
         assert not np.array_equal(da, db, equal_nan=True)   # fresh noise every frame
         assert ("world", "camera") in msgs.transforms(tf)
         run.stop()
+    assert len(list(cache.glob("bin_hand_towel_picoflexx_8x12_*.npz"))) == 1   # kept for the next start
 
 
 def test_sim_record_writes_a_camera_stream_and_ground_truth(tmp_path):

@@ -107,3 +107,10 @@ def test_cli_registers_generate():
     args = p.parse_args(["generate", "--scene", "washer", "--cloth", "none", "--count", "2", "--out", "x",
                          "--seed", "3", "--jobs", "2"])
     assert (args.scene, args.cloth, args.count, args.out, args.seed, args.jobs) == ("washer", "none", 2, "x", 3, 2)
+
+
+def test_sample_from_file_round_trip(bin_scene):
+    from sim.dataset import sample_from_file
+    s = sample_from_file(bin_scene / "scene_00000.npz")
+    assert s.scene.kind == "bin" and s.spec.count_x == GRID[0] and s.profile.name == "picoflexx"
+    assert np.allclose(s.scene.bin_T_world, s.arrays["bin_T_world"])
