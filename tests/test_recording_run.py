@@ -83,7 +83,11 @@ def test_recording_is_complete_and_readable_by_rosbags_rerun_and_mcap(recorded, 
         assert seqs == list(range(1, len(seqs) + 1)), key
     src = [msgs.decode(m.data, "std_msgs/msg/Float64").data for m, _ in data["laundry/src/value"]]
     y = [msgs.decode(m.data, "std_msgs/msg/Float64").data for m, _ in data["laundry/scale/y"]]
-    assert len(src) >= 150 and y == [2 * v for v in src]
+    # Scale may miss the counter's first values while routes are set up at start-up (the recorder,
+    # started first, does not): its outputs are a contiguous run of the doubled counter.
+    assert len(src) >= 150 and len(y) >= len(src) - 10
+    k = src.index(y[0] / 2)
+    assert y == [2 * v for v in src[k:k + len(y)]]
     img_m, img_t = data["laundry/img/image"][0]
     assert img_t == "sensor_msgs/msg/Image" and img_m.publish_time == msgs.stamp_ns(msgs.decode(img_m.data, img_t))
 
@@ -167,7 +171,7 @@ def test_replay_graph_compare_reports_equality(recorded, tmp_path):
     rec, _ = recorded
     g = tmp_path / "g.yaml"
     g.write_text(graph())
-    out = subprocess.run(PY + ["replay", str(rec), "--graph", str(g), "--compare", "--exclude", "scale",
+    out = subprocess.run(PY + ["replay", str(rec), "--graph", str(g), "--compare",
                                "--run-dir", str(tmp_path / "run"), "--rate", "2"],
                          capture_output=True, text=True, timeout=120, cwd=tmp_path)
     assert out.returncode == 0, out.stdout + out.stderr
@@ -175,13 +179,14 @@ def test_replay_graph_compare_reports_equality(recorded, tmp_path):
     line = [l for l in out.stdout.splitlines() if l.startswith("laundry/scale/y")][0]
     assert line.split()[-1] == "equal", out.stdout
     assert "all outputs equal the recording" in out.stdout
-    assert read_info(tmp_path / "run" / "replay.mcap").channels["laundry/scale/y"].count == \
+    # Every recorded output was produced again (the new run may have a few more: see compare.py).
+    assert line.split()[-3] == "0"          # missing
+    assert read_info(tmp_path / "run" / "replay.mcap").channels["laundry/scale/y"].count >= \
         read_info(rec).channels["laundry/scale/y"].count
 
 
 def test_sigkill_of_the_recorder_then_recover_keeps_all_but_the_last_second(tmp_path):
-    rec = tmp_path / "rec.mcap"
-    with RunningGraph(tmp_path, graph(rate=100), args=["--record", str(rec)]) as run:
+    with RunningGraph(tmp_path, graph(rate=100), args=["--record"]) as run:   # default path, under cwd
         ready = run.run_dir / "recorder.ready"
         wait_for(lambda: ready.exists() and ready.read_text(), 30, what="recorder ready")
         pid = int(ready.read_text())
@@ -190,7 +195,14 @@ def test_sigkill_of_the_recorder_then_recover_keeps_all_but_the_last_second(tmp_
             os.kill(pid, signal.SIGKILL)
             t_kill = time.monotonic()
             seen = tap.drain()
-        run.stop()
+        t_stop = time.monotonic()
+        try:
+            run.stop(timeout=40)
+        except subprocess.TimeoutExpired:
+            raise AssertionError("the run did not stop:\n" + run.output) from None
+        assert time.monotonic() - t_stop < 40, run.output
+        print("STOP TOOK", time.monotonic() - t_stop)
+    (rec,) = (tmp_path / "recordings").glob("rec-*.mcap")
     old = [a[0] for t, _, a, _ in seen if t < t_kill - 1.0]
     assert len(old) >= 100
     out = subprocess.run(PY + ["recover", str(rec), "-o", str(tmp_path / "fixed.mcap")],
@@ -206,7 +218,8 @@ def test_unwritable_path_stops_the_recorder_not_the_graph(tmp_path):
     blocker = tmp_path / "not-a-dir"
     blocker.write_text("x")
     sink = tmp_path / "sink.jsonl"
-    with RunningGraph(tmp_path, graph(extra=sink_node(sink)), args=["--record", str(blocker / "rec.mcap")]) as run:
+    g = graph(extra=sink_node(sink)) + f"record: {{path: \"{blocker / 'rec.mcap'}\", compression: zstd}}\n"
+    with RunningGraph(tmp_path, g) as run:         # the graph's record: section starts the recorder
         wait_for(lambda: len(rows(sink)) >= 20, 30, what="values despite the recorder failing")
         code = run.stop()
     assert "error: cannot create recording" in run.output
@@ -247,6 +260,13 @@ def test_full_disk_stops_the_recorder_cleanly_and_the_graph_keeps_running(tmp_pa
         n_msgs = sum(1 for _ in NonSeekingReader(f, validate_crcs=True).iter_messages(log_time_order=False))
     assert n_msgs > 0
     assert recover(rec, tmp_path / "fixed.mcap").messages == n_msgs
+    if "(closed with its index)" in text:        # room was left for the summary: every reader opens it
+        info = read_info(rec)
+        assert info.indexed and info.messages == n_msgs and "laundry.error" in info.metadata
+        chk = subprocess.run([RERUN, "mcap", "check", str(rec)], capture_output=True, text=True, timeout=60)
+        assert chk.returncode == 0, chk.stdout + chk.stderr
+    else:
+        assert "valid MCAP without index" in text
 
 
 def test_standalone_record_attaches_to_a_running_graph_with_include(tmp_path):
@@ -256,8 +276,10 @@ def test_standalone_record_attaches_to_a_running_graph_with_include(tmp_path):
         out = tmp_path / "att.mcap"
         p = subprocess.Popen(PY + ["record", "--run", str(run.run_dir), "-o", str(out), "--include", ".*/src/value"],
                              stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
-        wait_for(lambda: out.exists() and out.stat().st_size > 200, 30, what="recording started")
-        time.sleep(1.5)
+        wait_for(lambda: out.exists() and out.stat().st_size > 200, 30, what="recording file created")
+        size0 = out.stat().st_size                   # header and metadata
+        wait_for(lambda: out.stat().st_size > size0 + 200, 30, what="a first chunk of messages")
+        time.sleep(1.0)
         p.send_signal(signal.SIGINT)
         text = p.communicate(timeout=30)[0]
         run.stop()
@@ -267,10 +289,18 @@ def test_standalone_record_attaches_to_a_running_graph_with_include(tmp_path):
     assert info.channels["laundry/src/value"].count >= 20 and info.channels["laundry/src/value"].missed == 0
 
 
-def test_every_verb_has_help():
+def test_every_verb_has_help(capsys):
+    import argparse
+
+    from pipeline.recording.cli import register
+
+    parser = argparse.ArgumentParser(prog="laundry")
+    register(parser.add_subparsers(dest="verb"))
     for verb in ("record", "info", "replay", "recover"):
-        out = subprocess.run(PY + [verb, "--help"], capture_output=True, text=True, timeout=60)
-        assert out.returncode == 0 and "usage:" in out.stdout, verb
+        with pytest.raises(SystemExit) as exc:
+            parser.parse_args([verb, "--help"])
+        assert exc.value.code == 0
+        assert f"usage: laundry {verb}" in capsys.readouterr().out, verb
 
 
 def test_replay_window_remap_and_loop(recorded):

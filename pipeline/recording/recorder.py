@@ -3,8 +3,7 @@
 Run by ``laundry run --record`` as a launcher extra (``python -m pipeline.recording.recorder``), or
 standalone by ``laundry record`` to attach to a running graph.
 
-- Subscribes to ``<ns>/**`` and, since Zenoh wildcards do not match ``@`` chunks, to
-  the framework's ``<ns>/_health/*`` and ``<ns>/_log/*``. The type of a key comes from the sample encoding
+- Subscribes to ``<ns>/**``, which includes the framework's ``<ns>/_health/*`` and ``<ns>/_log/*``. The type of a key comes from the sample encoding
   (``bus.typename_of``); samples without a known type are counted and skipped (they could not be
   given a schema).
 - The Zenoh callback only copies the payload and queues it; a writer thread does the MCAP work. The
@@ -39,6 +38,7 @@ from .writer import DEFAULT_COMPRESSION, COMPRESSIONS, RecordingError, Recording
 
 EXIT_WRITE_ERROR = 4
 QUIET_S = 0.3
+CONNECT_WAIT_S = 10.0
 MAX_DRAIN_WAIT_S = 3.0
 QUEUE_MAX_BYTES = 256 * 1024 * 1024
 QUEUE_MAX_ITEMS = 50_000
@@ -151,8 +151,16 @@ class Recorder:
         ns = self.cfg.namespace
         # "<ns>/**" covers the framework's _health and _log keys too.
         self.subs.append(self.session.declare_subscriber(f"{ns}/**", self._on_sample))
+        # Ready once connected to the hub: nodes that connect later learn of our subscribers from it.
+        t_end = time.monotonic() + CONNECT_WAIT_S
+        while self.cfg.endpoint and time.monotonic() < t_end and not self._connected():
+            time.sleep(0.02)
         if self.cfg.ready_file is not None:
             Path(self.cfg.ready_file).write_text(str(os.getpid()))
+
+    def _connected(self) -> bool:
+        info = self.session.info     # the hub is a peer, or a router in a multi-host graph
+        return bool(list(info.peers_zid()) or list(info.routers_zid()))
 
     # --- Zenoh thread: copy and queue, nothing slow -----------------------------------------------
     def _on_sample(self, sample) -> None:
@@ -184,6 +192,15 @@ class Recorder:
         except RecordingError as exc:
             self.failed = str(exc)
             self.q.close()          # release any blocked Zenoh callback; later samples are discarded
+        except Exception:
+            import traceback
+
+            self.failed = "recorder error (the file is closed with what it has):\n" + traceback.format_exc()
+            self.q.close()
+            try:
+                w.close()
+            except Exception:
+                pass
         finally:
             self.done.set()
 
