@@ -8,7 +8,7 @@ import pytest
 
 from sim.cli import add_subcommands
 from sim.crumple import CrumpleParams
-from sim.dataset import generate, load_sample, make_sample
+from sim.dataset import generate, iter_scenes, load_sample, make_sample
 from sim.washer import washer_mesh, write_obj
 
 FAST = CrumpleParams(hang_s=0.5, carry_s=0.5, max_settle_s=3.0)
@@ -35,6 +35,7 @@ def test_generate_writes_npz_json_and_summary(bin_scene):
     assert arrays["corner_px"].shape == (4, 2)
     assert meta["format"] == "laundry-sim-scene/1" and meta["camera"]["profile"] == "picoflexx"
     assert meta["settle"]["reason"] == "ok" and meta["cloth"]["count_x"] == GRID[0]
+    assert [p.name for p, _, _ in iter_scenes(bin_scene)] == ["scene_00000.npz"]
     summary = json.loads((bin_scene / "summary.json").read_text())
     assert summary["kept"] == 1 and summary["attempts"] == summary["kept"] + sum(summary["rejected"].values())
 
@@ -67,7 +68,8 @@ def test_ground_truth_consistent_with_depth(bin_scene):
     assert uv[mask].min() >= -1e-5 and uv[mask].max() <= 1 + 1e-5
     assert not (a["hem_mask"] & ~mask).any() and a["hem_mask"].any()
     assert not ((a["ridge_map"] != 0) & ~mask).any()
-    # visible corners project inside the image, onto cloth at the corner's depth
+    # visible corners project inside the image, next to cloth pixels at the corner's depth (a corner is
+    # the tip of the mesh, so the pixel centres right around it may miss the cloth)
     H, W = mask.shape
     T_cw = np.linalg.inv(T)
     for (x, y), vis, cid in zip(a["corner_px"], a["corner_visible"], a["corner_ids"]):
@@ -79,8 +81,9 @@ def test_ground_truth_consistent_with_depth(bin_scene):
         pcorner = a["mesh_vertices"][corner_vertex_ids(spec)[cid]]
         zc = (T_cw[:3, :3] @ pcorner + T_cw[:3, 3])[2]
         xi, yi = int(np.clip(round(x), 0, W - 1)), int(np.clip(round(y), 0, H - 1))
-        win = a["depth_clean_m"][max(0, yi - 1): yi + 2, max(0, xi - 1): xi + 2]
-        assert np.nanmin(np.abs(win - zc)) < 0.01
+        sl = np.s_[max(0, yi - 2): yi + 3, max(0, xi - 2): xi + 3]
+        win = np.where(mask[sl], a["depth_clean_m"][sl], np.nan)
+        assert np.nanmin(np.abs(win - zc)) < 0.015
 
 
 def test_washer_without_cloth_and_mesh(tmp_path):
@@ -92,6 +95,9 @@ def test_washer_without_cloth_and_mesh(tmp_path):
     assert len(v) < 2000 and f.max() < len(v)
     path = write_obj(tmp_path / "washer.obj")
     assert path.stat().st_size < 100_000
+    # the OBJ in the repo (for viewers) is what the generator makes with default parameters
+    from importlib.resources import files
+    assert (files("sim") / "washer.obj").read_text() == path.read_text()
 
 
 def test_cli_registers_generate():
@@ -101,3 +107,10 @@ def test_cli_registers_generate():
     args = p.parse_args(["generate", "--scene", "washer", "--cloth", "none", "--count", "2", "--out", "x",
                          "--seed", "3", "--jobs", "2"])
     assert (args.scene, args.cloth, args.count, args.out, args.seed, args.jobs) == ("washer", "none", 2, "x", 3, 2)
+
+
+def test_sample_from_file_round_trip(bin_scene):
+    from sim.dataset import sample_from_file
+    s = sample_from_file(bin_scene / "scene_00000.npz")
+    assert s.scene.kind == "bin" and s.spec.count_x == GRID[0] and s.profile.name == "picoflexx"
+    assert np.allclose(s.scene.bin_T_world, s.arrays["bin_T_world"])
