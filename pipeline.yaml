@@ -8,7 +8,9 @@ namespace: laundry
 nodes:
   - id: camera
     operator: operators.camera:Camera
-    params: {source: sim, scene: bin, cloth: hand_towel, profile: picoflexx, rate_hz: 5, seed: 0}
+    # The first run simulates the scene (15-60 s); it is cached in runs/sim_cache for the next ones.
+    params: {source: sim, scene: bin, cloth: hand_towel, profile: picoflexx, rate_hz: 5, seed: 0,
+             cache_dir: runs/sim_cache}
     restart: on-failure
 
   - id: wrinkles
