@@ -323,21 +323,37 @@ class Launcher:
             self.echo(f"[launcher] failed nodes: {', '.join(failed)}")
         return 1 if failed else 0
 
+    def stop_waves(self) -> list[list[NodeProc]]:
+        """The nodes in stopping order: sources first, then each node once everything feeding it has
+        stopped (nodes in a cycle, such as controller <-> driver, stop together). Each node drains its
+        queue before it exits, so what was sent before the stop still reaches the end of the graph."""
+        producers: dict[str, set[str]] = {}
+        by_key = {p.key: rn.id for rn in self.g.resolved.values() for p, _ in rn.outputs.values()}
+        for n, np_ in self.procs.items():
+            producers[n] = {by_key[p.key] for p, _ in np_.rn.inputs.values() if by_key.get(p.key) in self.procs} - {n}
+        left, waves = set(self.procs), []
+        while left:
+            wave = {n for n in left if not (producers[n] & left)} or set(left)   # a cycle: all of it
+            waves.append([self.procs[n] for n in sorted(wave)])
+            left -= wave
+        return waves
+
     def shutdown(self) -> None:
-        live = [p for p in self.procs.values() if p.proc is not None and p.proc.poll() is None]
-        for p in live:
-            try:
-                p.proc.send_signal(signal.SIGTERM)
-            except ProcessLookupError:
-                pass
         deadline = time.monotonic() + self.stop_timeout_s
-        for p in live:
-            try:
-                p.proc.wait(timeout=max(0.0, deadline - time.monotonic()))
-            except subprocess.TimeoutExpired:
-                self.echo(f"[launcher] node {p.rn.id!r} did not stop in {self.stop_timeout_s:.0f} s; SIGKILL")
-                p.proc.kill()
-                p.proc.wait()
+        for wave in self.stop_waves():
+            live = [p for p in wave if p.proc is not None and p.proc.poll() is None]
+            for p in live:
+                try:
+                    p.proc.send_signal(signal.SIGTERM)
+                except ProcessLookupError:
+                    pass
+            for p in live:
+                try:
+                    p.proc.wait(timeout=max(0.0, deadline - time.monotonic()))
+                except subprocess.TimeoutExpired:
+                    self.echo(f"[launcher] node {p.rn.id!r} did not stop in {self.stop_timeout_s:.0f} s; SIGKILL")
+                    p.proc.kill()
+                    p.proc.wait()
         for p in self.procs.values():
             if p.proc is not None:
                 code = p.proc.poll()

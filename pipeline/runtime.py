@@ -49,6 +49,7 @@ def ledger_name(node_id: str, output: str, epoch: int) -> str:
 
 
 EXIT_HANDLER_ERROR = 1
+DRAIN_S = 1.0   # at a stop, time allowed to handle what is already queued
 EXIT_SETUP_ERROR = 3
 
 
@@ -363,6 +364,23 @@ class Runtime:
             except Exception:
                 self.log.error("handler raised:\n%s", traceback.format_exc())
                 self.failed = True
+                return EXIT_HANDLER_ERROR
+        return self._drain()
+
+    def _drain(self) -> int:
+        """On a stop: no more timers, but finish what is already queued (up to ``DRAIN_S``). The
+        launcher stops the graph upstream first, so what a node received still goes downstream."""
+        t_end = time.monotonic() + DRAIN_S
+        while time.monotonic() < t_end:
+            with self.cv:
+                item = next(((q, q.items.popleft()) for q in self.queues.values() if q.items), None)
+                self.cv.notify_all()
+            if item is None:
+                return 0
+            try:
+                self._deliver(item[0], *item[1])
+            except Exception:
+                self.log.error("handler raised:\n%s", traceback.format_exc())
                 return EXIT_HANDLER_ERROR
         return 0
 

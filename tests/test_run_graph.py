@@ -66,6 +66,11 @@ def test_three_nodes_data_flows_end_to_end(tmp_path):
         assert vals[0] == 0.0
         assert run.stop() == 0
     assert (tmp_path / "run" / "logs" / "scale.log").read_text().count("running (pid") == 1
+    # A graceful stop goes source first and lets each node drain: every value src put reached the sink.
+    from pipeline.chaos import read_ledger
+
+    (_start, _epoch, published), = read_ledger(tmp_path / "run" / "ledger")[("src", "value")]
+    assert len(rows(sink)) == published
 
 
 def test_sigkill_of_a_node_restarts_it_and_data_flows_again(tmp_path):
