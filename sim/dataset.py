@@ -21,7 +21,7 @@ import numpy as np
 from . import noise as noise_mod
 from .camera import DEFAULT_PROFILE, PROFILES, CameraProfile, sample_camera_pose
 from .cloth import ClothSpec, cloth_spec, material_uv
-from .crumple import CrumpleParams, CrumpleResult, crumple
+from .crumple import CrumpleParams, crumple
 from .geometry import merge_convex_parts
 from .groundtruth import GroundTruthParams, ground_truth
 from .render import Renderer, pixel_rays_camera
@@ -134,13 +134,19 @@ def make_sample(kind: str, cloth: str, seed: int, profile: str | None = None, gr
 
 
 def save_sample(sample: SceneSample, out_dir: str | Path, index: int) -> Path:
-    out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
-    stem = out / f"scene_{index:05d}"
-    np.savez_compressed(stem.with_suffix(".npz"), **sample.arrays)
+    """Write ``scene_<index>.npz`` + ``.json`` into ``out_dir``; returns the npz path."""
+    return save_sample_as(sample, Path(out_dir) / f"scene_{index:05d}", index)
+
+
+def save_sample_as(sample: SceneSample, stem: str | Path, index: int = 0) -> Path:
+    """Write ``<stem>.npz`` + ``<stem>.json``; returns the npz path."""
+    stem = Path(stem)
+    stem.parent.mkdir(parents=True, exist_ok=True)
+    npz = stem.with_name(stem.name + ".npz")
+    np.savez_compressed(npz, **sample.arrays)
     meta = dict(sample.meta, index=index)
-    stem.with_suffix(".json").write_text(json.dumps(meta, indent=1, default=_json_default))
-    return stem.with_suffix(".npz")
+    stem.with_name(stem.name + ".json").write_text(json.dumps(meta, indent=1, default=_json_default))
+    return npz
 
 
 def _json_default(o):
@@ -157,6 +163,21 @@ def load_sample(path: str | Path) -> tuple[dict, dict]:
     with np.load(p.with_suffix(".npz")) as z:
         arrays = {k: z[k] for k in z.files}
     return arrays, json.loads(p.with_suffix(".json").read_text())
+
+
+def sample_from_file(path: str | Path) -> SceneSample:
+    """A stored scene back as a ``SceneSample`` (static scene rebuilt from its seed)."""
+    arrays, meta = load_sample(path)
+    scene = make_scene(meta["scene"], meta["seed"], has_cloth=meta["has_cloth"])
+    spec = ClothSpec(**meta["cloth"]) if meta.get("cloth") else None
+    return SceneSample(scene, spec, PROFILES[meta["camera"]["profile"]], meta["seed"], arrays, meta)
+
+
+def iter_scenes(folder: str | Path):
+    """Yield (path, arrays, meta) for every ``scene_XXXXX.npz`` in ``folder``, in index order."""
+    for p in sorted(Path(folder).glob("scene_*.npz")):
+        arrays, meta = load_sample(p)
+        yield p, arrays, meta
 
 
 @dataclass

@@ -7,8 +7,8 @@
   ``rate 0`` sends as fast as the consumers take them.
 - Before the first message the replayer waits for every key to have a matching subscriber
   (``--rate 0``: for as long as it takes; otherwise up to ``wait_s``) and, under
-  ``laundry replay --graph``, for every live node to have declared its subscribers (its
-  ``running`` log line, or a health message past ``starting``), then ``SETTLE_S`` for routes.
+  ``laundry replay --graph``, for every live node to have declared its subscribers (its liveliness
+  token, or its ``running`` log line), then ``SETTLE_S`` for routes.
 - Selection: ``start_s`` / ``end_s`` seconds from the start of the recording, ``topics`` /
   ``exclude`` regexes (searched in the recorded key), ``only`` (an explicit key set), and
   ``remap`` OLD:=NEW (a key equal to OLD, or under OLD/, is published under NEW instead).
@@ -54,6 +54,10 @@ def parse_remap(text: str) -> tuple[str, str]:
 
 
 def remap_key(key: str, remaps: list[tuple[str, str]]) -> str:
+    """The Zenoh key a recorded topic is published on. Leading/trailing slashes go (ROS 2 tools
+    write topics as ``/camera/depth``; Zenoh keys cannot start with one), then the first remap
+    that matches applies."""
+    key = key.strip("/")
     for old, new in remaps:
         if key == old:
             return new
@@ -62,7 +66,7 @@ def remap_key(key: str, remaps: list[tuple[str, str]]) -> str:
     return key
 
 
-def selected_channels(path: str | Path, p: ReplayParams) -> tuple[dict[str, str], int]:
+def selected_channels(path: str | Path, p: ReplayParams, warn=None) -> tuple[dict[str, str], int]:
     """{recorded key: type} of what the parameters select, and the recording's start (ns)."""
     info = read_info(path)
     if not info.indexed:
@@ -70,15 +74,18 @@ def selected_channels(path: str | Path, p: ReplayParams) -> tuple[dict[str, str]
                            f"run `laundry recover {path} -o OUT` and replay OUT")
     inc = re.compile(p.topics) if p.topics else None
     exc = re.compile(p.exclude) if p.exclude else None
-    out = {}
+    out, unknown = {}, []
     for t, c in info.channels.items():
         if not c.count or (inc and not inc.search(t)) or (exc and exc.search(t)):
             continue
         if p.only is not None and t not in p.only:
             continue
         if not msgs.known(c.typename):
+            unknown.append(f"{t} ({c.typename or 'no schema'})")
             continue
         out[t] = c.typename
+    if unknown and warn is not None:
+        warn(f"warning: not replaying channels of unknown type: {', '.join(unknown)}")
     return out, info.start_ns or 0
 
 
@@ -175,17 +182,28 @@ class Player:
 
 
 class NodeWatch:
-    """Knows when the graph's live nodes have declared their subscribers."""
+    """Knows when the graph's live nodes have declared their subscribers: a node's liveliness token
+    ``<ns>/_live/<node>`` is declared once it is set up and subscribed (``pipeline.runtime``); its
+    ``running (pid ...)`` log line, published right after, counts too."""
 
     def __init__(self, session, namespace: str, nodes: list[str]):
+        from .. import bus
+
         self.waiting = set(nodes)
         self.lock = threading.Lock()
-        self.subs = [session.declare_subscriber(f"{namespace}/_log/*", self._on_log),
-                     session.declare_subscriber(f"{namespace}/_health/*", self._on_health)]
+        self.subs = [session.declare_subscriber(f"{namespace}/{bus.FRAMEWORK_CHUNKS[1]}/*", self._on_log),
+                     session.liveliness().declare_subscriber(f"{namespace}/{bus.FRAMEWORK_CHUNKS[2]}/*",
+                                                             self._on_token, history=True)]
 
     def _ready(self, node: str) -> None:
         with self.lock:
             self.waiting.discard(node)
+
+    def _on_token(self, sample) -> None:
+        import zenoh
+
+        if sample.kind == zenoh.SampleKind.PUT:
+            self._ready(str(sample.key_expr).rsplit("/", 1)[-1])
 
     def _on_log(self, sample) -> None:
         try:
@@ -194,14 +212,6 @@ class NodeWatch:
             return
         if m.msg.startswith("running (pid"):
             self._ready(m.name)
-
-    def _on_health(self, sample) -> None:
-        try:
-            h = msgs.decode(sample.payload.to_bytes(), "laundry_msgs/msg/Health")
-        except msgs.DecodeError:
-            return
-        if h.status != "starting":
-            self._ready(h.node)
 
     def wait(self, stop: threading.Event, timeout_s: float = 120.0) -> set[str]:
         t_end = time.monotonic() + timeout_s
@@ -219,7 +229,7 @@ def replay(path: str | Path, p: ReplayParams, endpoint: str, namespace: str = "l
     import zenoh
 
     stop = stop or threading.Event()
-    channels, start_ns = selected_channels(path, p)
+    channels, start_ns = selected_channels(path, p, warn=echo)
     if not channels:
         raise BadRecording(f"{path}: nothing to replay (no channel matches the selection)")
     session = zenoh.open(bus.config(connect=[endpoint] if endpoint else [], listen=["tcp/127.0.0.1:0"]))
