@@ -5,6 +5,7 @@
 # most complete graph that exists.
 name: laundry
 namespace: laundry
+rerun: {robot_urdf: baxter}   # the monitor draws the arm from the joint states
 nodes:
   - id: camera
     operator: operators.camera:Camera

@@ -61,6 +61,10 @@ def run_extras(g, args, run_dir: Path) -> list:
 
         extras.append(recorder_extra(g, Path(record) if record else None, run_dir))
     mode = getattr(args, "rerun", None)
+    if mode is None:           # the default: spawn a viewer where a display exists, else save an .rrd
+        from .monitor.launch import default_mode
+
+        mode = [m for m in default_mode(run_dir, Path(record) if record else None) if m is not None]
     if mode and mode[0] != "off":
         from .monitor.launch import monitor_extra
 

@@ -86,7 +86,8 @@ class RunningGraph:
         self._session: zenoh.Session | None = None
 
     def start(self):
-        cmd = [sys.executable, "-m", "pipeline", "run", str(self.graph_path), "--run-dir", str(self.run_dir)] + self.args
+        args = self.args if "--rerun" in self.args else self.args + ["--rerun", "off"]   # tests opt in to Rerun
+        cmd = [sys.executable, "-m", "pipeline", "run", str(self.graph_path), "--run-dir", str(self.run_dir)] + args
         self.proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
                                      cwd=self.tmp_path, env=self.env, start_new_session=True)
         threading.Thread(target=self._pump, daemon=True).start()

@@ -46,7 +46,7 @@ class HostRun:
     def __init__(self, ns, graph, host, tmp_path, extra=()):
         self.lines = []
         self.proc = subprocess.Popen(["ip", "netns", "exec", ns, sys.executable, "-m", "pipeline", "run", str(graph),
-                                      "--host", host, "--run-dir", str(tmp_path / f"run-{host}"), *extra],
+                                      "--host", host, "--run-dir", str(tmp_path / f"run-{host}"), "--rerun", "off", *extra],
                                      stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, cwd=tmp_path)
         import threading
 

@@ -239,7 +239,8 @@ def test_full_disk_stops_the_recorder_cleanly_and_the_graph_keeps_running(tmp_pa
         resource.setrlimit(resource.RLIMIT_FSIZE, (limit, limit))
         os.setsid()
 
-    proc = subprocess.Popen(PY + ["run", str(g), "--run-dir", str(tmp_path / "run"), "--record", str(rec)],
+    proc = subprocess.Popen(PY + ["run", str(g), "--run-dir", str(tmp_path / "run"), "--record", str(rec),
+                                  "--rerun", "off"],
                             stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, cwd=tmp_path,
                             preexec_fn=limited)
     lines = []
