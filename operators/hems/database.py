@@ -1,0 +1,171 @@
+"""Learning data for the hem-element grasp detector: automatic labels, training, the ``.npz`` file.
+
+Scenes are per-image ``.npz`` files of the simulator's layout (``depth_m``, ``K``, ``uv``,
+``corner_px``, ``corner_visible``, ``corner_ids``, optionally ``size_m``); see
+``operators.hems.synthetic`` for a generator of the same layout.
+
+Labelling (replaces the paper's operator, sec. VI-A): a hem element is *at* corner c when the
+material at its pixel is within ``corner_radius_m`` (on the flat cloth, from ``uv`` x cloth size)
+of corner c.  The label is the pair of elements at two visible corners that share an edge
+(ids c and c+1 mod 4), each the element closest to its corner; among several such pairs the one
+with the smallest summed distance.  Images without such a pair are not used, as in the paper.
+
+Database file (``numpy.savez``, one file)::
+
+    format            str   "laundry.hems.database/1"
+    params_json       str   HemParams as JSON (extraction + description parameters used)
+    sample_ids        (S,)  str
+    descriptors       (S,k,6) float32  unit-normalised k-means centres of the posture vectors
+    elements          (E,4,4) float32  all hem-element frames (camera frame), samples concatenated
+    element_offsets   (S+1,) int64     sample n owns elements[offsets[n]:offsets[n+1]]
+    grasp_index       (S,2) int32      the two labelled grasp elements, local to the sample
+    grasp_corner_ids  (S,2) int32      corners they were labelled at
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import numpy as np
+
+from .core import Database, HemElements, HemParams, describe_shape, extract_hem_elements, unit_rows
+
+FORMAT = "laundry.hems.database/1"
+DEFAULT_SIZE_M = (0.40, 0.30)
+
+
+@dataclass
+class LabelParams:
+    corner_radius_m: float = 0.03
+    """An element is at a corner when its material point is this close to it on the flat cloth."""
+    default_size_m: tuple[float, float] = DEFAULT_SIZE_M
+    """Cloth size used when a scene file has no ``size_m``."""
+
+
+def load_scene(path) -> dict:
+    with np.load(path, allow_pickle=False) as z:
+        return {k: z[k] for k in z.files}
+
+
+def scene_paths(data_dir) -> list[Path]:
+    return sorted(Path(data_dir).glob("*.npz"))
+
+
+def cloth_size_m(scene: dict, label: LabelParams) -> np.ndarray:
+    for key in ("size_m", "cloth_size_m"):
+        if key in scene:
+            return np.asarray(scene[key], float).reshape(-1)[:2]
+    return np.asarray(label.default_size_m, float)
+
+
+def element_corner_distance_m(scene: dict, pixels: np.ndarray, label: LabelParams) -> np.ndarray:
+    """(N,4) distance on the flat cloth from each element's material point to corners 0..3
+    (inf where the element's pixel shows no cloth)."""
+    size = cloth_size_m(scene, label)
+    uv = np.asarray(scene["uv"], float)[pixels[:, 1], pixels[:, 0]]          # (N,2)
+    corners_uv = np.array([[0, 0], [1, 0], [1, 1], [0, 1]], float)
+    d = np.linalg.norm((uv[:, None, :] - corners_uv[None]) * size, axis=2)
+    return np.where(np.isfinite(d), d, np.inf)
+
+
+def visible_corner_ids(scene: dict) -> set[int]:
+    ids = np.asarray(scene.get("corner_ids", np.arange(4))).astype(int)
+    vis = np.asarray(scene.get("corner_visible", np.zeros(len(ids), bool))).astype(bool)
+    return {int(c) for c, v in zip(ids, vis) if v}
+
+
+def label_scene(scene: dict, elements: HemElements, label: LabelParams | None = None):
+    """Two grasp elements that spread the towel: ``((i, j), (corner_i, corner_j))`` or None."""
+    lp = label or LabelParams()
+    if len(elements) < 2:
+        return None
+    d = element_corner_distance_m(scene, elements.pixels, lp)
+    visible = visible_corner_ids(scene)
+    best = None
+    for c in range(4):
+        c2 = (c + 1) % 4
+        if c not in visible or c2 not in visible:
+            continue
+        i, j = int(np.argmin(d[:, c])), int(np.argmin(d[:, c2]))
+        if i == j or d[i, c] > lp.corner_radius_m or d[j, c2] > lp.corner_radius_m:
+            continue
+        cost = d[i, c] + d[j, c2]
+        if best is None or cost < best[0]:
+            best = (cost, (i, j), (c, c2))
+    return None if best is None else (best[1], best[2])
+
+
+@dataclass
+class Sample:
+    """One labelled learning image in memory."""
+
+    sample_id: str
+    elements: HemElements
+    grasp_index: tuple[int, int]
+    grasp_corner_ids: tuple[int, int]
+
+
+def prepare_samples(paths, params: HemParams, label: LabelParams | None = None):
+    """Extract and label every scene file; returns (samples, n_rejected)."""
+    samples, rejected = [], 0
+    for path in paths:
+        scene = load_scene(path)
+        elements = extract_hem_elements(scene["depth_m"], scene["K"], params)
+        lab = label_scene(scene, elements, label)
+        if lab is None or len(elements) < params.min_elements:
+            rejected += 1
+            continue
+        samples.append(Sample(Path(path).stem, elements, lab[0], lab[1]))
+    return samples, rejected
+
+
+def build_database(samples: list[Sample], params: HemParams, descriptors=None) -> Database:
+    """Database from prepared samples; clustering done here, in advance (sec. V-B)."""
+    if not samples:
+        return Database(np.zeros(0, "<U1"), np.zeros((0, max(params.n_clusters, 1), 6), np.float32),
+                        np.zeros((0, 4, 4)), np.zeros(1, np.int64), np.zeros((0, 2), np.int32), params)
+    if descriptors is None:
+        descriptors = np.stack([unit_rows(describe_shape(s.elements.frames, params)) for s in samples])
+    counts = [len(s.elements) for s in samples]
+    return Database(
+        sample_ids=np.array([s.sample_id for s in samples]),
+        descriptors=np.asarray(descriptors, np.float32),
+        elements=np.concatenate([s.elements.frames for s in samples]),
+        element_offsets=np.concatenate([[0], np.cumsum(counts)]).astype(np.int64),
+        grasp_index=np.array([s.grasp_index for s in samples], np.int32),
+        params=params,
+        grasp_corner_ids=np.array([s.grasp_corner_ids for s in samples], np.int32))
+
+
+def train(data_dir, params: HemParams | None = None, label: LabelParams | None = None) -> Database:
+    """Build the learning database from every ``*.npz`` scene in ``data_dir``.
+
+    ``params.n_clusters`` must be > 0 (the file stores equal-size clustered descriptors)."""
+    p = params or HemParams()
+    if p.n_clusters <= 0:
+        raise ValueError("train() stores clustered descriptors; use n_clusters > 0")
+    samples, _ = prepare_samples(scene_paths(data_dir), p, label)
+    return build_database(samples, p)
+
+
+def save_database(db: Database, path) -> None:
+    corner_ids = db.grasp_corner_ids if db.grasp_corner_ids is not None else np.full((len(db), 2), -1, np.int32)
+    np.savez(path, format=np.array(FORMAT), params_json=np.array(json.dumps(asdict(db.params))),
+             sample_ids=np.asarray(db.sample_ids, str), descriptors=db.descriptors.astype(np.float32),
+             elements=db.elements.astype(np.float32), element_offsets=db.element_offsets.astype(np.int64),
+             grasp_index=db.grasp_index.astype(np.int32), grasp_corner_ids=np.asarray(corner_ids, np.int32))
+
+
+def load_database(path) -> Database:
+    with np.load(path, allow_pickle=False) as z:
+        if str(z["format"]) != FORMAT:
+            raise ValueError(f"{path}: not a {FORMAT} file")
+        raw = json.loads(str(z["params_json"]))
+        known = HemParams.__dataclass_fields__
+        params = HemParams(**{k: v for k, v in raw.items() if k in known})
+        db = Database(sample_ids=z["sample_ids"], descriptors=z["descriptors"],
+                      elements=z["elements"].astype(np.float64), element_offsets=z["element_offsets"],
+                      grasp_index=z["grasp_index"], params=params, grasp_corner_ids=z["grasp_corner_ids"])
+    return db

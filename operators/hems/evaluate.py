@@ -1,0 +1,267 @@
+"""Leave-one-out evaluation of the hem-element grasp detector (paper 000, sec. VI, Table I).
+
+Every labelled scene is once the query, the other labelled scenes the learning data.  A query
+succeeds at "best of N" when two of its best N candidates spread the towel.  "Spreads" is judged
+by a cheap proxy: the two candidates' material points (``uv`` at their pixels) lie within
+``corner_radius_m`` (on the flat cloth) of two different visible corners that share an edge.
+``spread_check(scene, poses_world (2,4,4)) -> bool`` replaces the proxy when given (e.g. a
+wrapper of the simulator's ``sim.grasp.check_grasp`` with coverage >= 0.8); poses are passed in
+the world frame (``T_world_camera @ pose``).
+
+Rows (Table I): ``original`` (all ordered pairs, no clustering; exact max-cosine through a
+KD-tree on unit vectors, on ``original_queries`` queries against at most
+``original_max_learning`` samples because it costs tens of seconds per image), ``k=<k>``
+(sec. V-B), ``fpfh`` (mean Open3D FPFH histogram of the cloth cloud, cosine similarity) and
+``spin`` (mean spin image of the hem elements, cosine similarity).  Baselines only change the
+retrieval of the most similar learning sample; voting is the same for all rows.  The cloth mask
+is used to pick the baselines' cloth points (evaluation only).  The learning-set sweep repeats
+``k=max(k_values)`` with random learning subsets of the given sizes.
+
+Run: ``python -m operators.hems.evaluate DATA_DIR [--k 10 100 ...] [--max-queries N]``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from .core import (HemParams, backproject, describe_shape, posture_vectors, relative_grasp_transforms,
+                   select_candidates, shape_similarity, unit_rows, vote_grasp_likelihood)
+from .database import (LabelParams, element_corner_distance_m, load_scene,
+                       prepare_samples, scene_paths, visible_corner_ids)
+
+
+def proxy_spreads(scene: dict, pixels: np.ndarray, label: LabelParams) -> bool:
+    """True when two of the given element pixels are at two visible, adjacent corners."""
+    if len(pixels) < 2:
+        return False
+    d = element_corner_distance_m(scene, np.asarray(pixels, int), label)
+    at = d <= label.corner_radius_m                       # (n, 4)
+    visible = visible_corner_ids(scene)
+    for c in range(4):
+        c2 = (c + 1) % 4
+        if c in visible and c2 in visible:
+            a, b = np.nonzero(at[:, c])[0], np.nonzero(at[:, c2])[0]
+            if any(i != j for i in a for j in b):
+                return True
+    return False
+
+
+def spreads(scene, frames, pixels, ranked, n_best, label, spread_check=None) -> bool:
+    top = ranked[:n_best]
+    if spread_check is None:
+        return proxy_spreads(scene, pixels[top], label)
+    T_wc = np.asarray(scene["T_world_camera"], float)
+    for a in range(len(top)):
+        for b in range(a + 1, len(top)):
+            poses = T_wc[None] @ frames[[top[a], top[b]]]
+            if spread_check(scene, poses):
+                return True
+    return False
+
+
+# ----------------------------------------------------------------------------- baselines
+
+def fpfh_descriptor(scene: dict, voxel_m: float = 0.006) -> np.ndarray:
+    """Mean FPFH histogram (Open3D) of the cloth points: the SPRH-like global baseline (c)."""
+    import open3d as o3d
+
+    P = backproject(scene["depth_m"], scene["K"])
+    mask = np.asarray(scene.get("cloth_mask", np.isfinite(scene["depth_m"])), bool) & np.isfinite(P[..., 2])
+    pcd = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(P[mask].astype(np.float64)))
+    pcd = pcd.voxel_down_sample(voxel_m)
+    pcd.estimate_normals(o3d.geometry.KDTreeSearchParamHybrid(radius=3 * voxel_m, max_nn=30))
+    pcd.orient_normals_towards_camera_location(np.zeros(3))
+    f = o3d.pipelines.registration.compute_fpfh_feature(
+        pcd, o3d.geometry.KDTreeSearchParamHybrid(radius=6 * voxel_m, max_nn=100))
+    h = np.asarray(f.data).mean(axis=1)
+    return h / max(np.linalg.norm(h), 1e-12)
+
+
+def spin_descriptor(scene: dict, frames: np.ndarray, bins: int = 8, radius_m: float = 0.2,
+                    height_m: float = 0.1, max_points: int = 3000, seed: int = 0) -> np.ndarray:
+    """Mean spin image (alpha = distance from the element's normal axis, beta = height along
+    it) of the cloth points around every hem element: the spin-image global baseline (d)."""
+    P = backproject(scene["depth_m"], scene["K"])
+    mask = np.asarray(scene.get("cloth_mask", np.isfinite(scene["depth_m"])), bool) & np.isfinite(P[..., 2])
+    pts = P[mask].astype(np.float64)
+    if len(pts) > max_points:
+        pts = pts[np.random.default_rng(seed).choice(len(pts), max_points, replace=False)]
+    hist = np.zeros((bins, bins))
+    for T in frames:
+        d = pts - T[:3, 3]
+        beta = d @ T[:3, 2]
+        alpha = np.sqrt(np.maximum(np.sum(d * d, axis=1) - beta ** 2, 0))
+        h, _, _ = np.histogram2d(alpha, beta, bins=bins, range=[[0, radius_m], [-height_m, height_m]])
+        hist += h
+    h = hist.ravel()
+    return h / max(np.linalg.norm(h), 1e-12)
+
+
+# ----------------------------------------------------------------------------- LOO core
+
+def _run_queries(samples, scenes, retrieve, params, label, queries, learning_of, spread_check,
+                 query_time_s):
+    """Leave-one-out over ``queries``; ``retrieve(q, learning) -> best learning index``."""
+    ok5 = ok3 = 0
+    times = []
+    for q in queries:
+        t0 = time.perf_counter()
+        learning = learning_of(q)
+        best = retrieve(q, learning)
+        s = samples[best]
+        rel = relative_grasp_transforms(s.elements.frames, s.grasp_index, params.vote_exclude_radius_m,
+                                        params.max_voters)
+        frames = samples[q].elements.frames
+        L = vote_grasp_likelihood(frames, rel, params)
+        ranked = select_candidates(frames, L, params.n_candidates, params.candidate_separation_m)
+        times.append(time.perf_counter() - t0 + query_time_s[q])
+        pix = samples[q].elements.pixels
+        ok5 += spreads(scenes[q], frames, pix, ranked, 5, label, spread_check)
+        ok3 += spreads(scenes[q], frames, pix, ranked, 3, label, spread_check)
+    n = max(len(queries), 1)
+    return {"best5_pct": 100.0 * ok5 / n, "best3_pct": 100.0 * ok3 / n,
+            "s_per_image": float(np.median(times)) if times else 0.0, "queries": len(queries)}
+
+
+def evaluate(data_dir, k_values=(10, 100, 200, 500, 1000), learning_sizes=(50, 100, 300, 400),
+             params: HemParams | None = None, label: LabelParams | None = None,
+             max_queries: int | None = None, original_queries: int = 5, original_max_learning: int = 100,
+             baselines=("fpfh", "spin"), spread_check=None, seed: int = 0, verbose: bool = True) -> dict:
+    """Leave-one-out table (see module docstring).  Returns ``{"rows": [...], "sweep": [...],
+    "n_scenes", "n_labelled"}``; each row has method, best5_pct, best3_pct, s_per_image."""
+    p = params or HemParams()
+    lp = label or LabelParams()
+    paths = scene_paths(data_dir)
+    samples, rejected = prepare_samples(paths, p, lp)
+    by_id = {Path(x).stem: x for x in paths}
+    scenes = [load_scene(by_id[s.sample_id]) for s in samples]
+    n = len(samples)
+    rng = np.random.default_rng(seed)
+    all_q = np.arange(n)
+    queries = all_q if max_queries is None or max_queries >= n else np.sort(rng.choice(n, max_queries, replace=False))
+    out = {"n_scenes": len(paths), "n_labelled": n, "rows": [], "sweep": []}
+    if n < 2:
+        return out
+
+    def log(row):
+        out_row = {k: (round(v, 4) if isinstance(v, float) else v) for k, v in row.items()}
+        if verbose:
+            print(json.dumps(out_row), flush=True)
+        return out_row
+
+    def loo(q):
+        return np.delete(all_q, q)
+
+    # (a) original: all ordered pairs, no clustering
+    if original_queries > 0:
+        oq = queries[:original_queries]
+        cache: dict[int, tuple] = {}
+
+        def vectors(i):
+            if i not in cache:
+                v = unit_rows(posture_vectors(samples[i].elements.frames, p.alpha_per_m))
+                cache[i] = (v, cKDTree(v))
+            return cache[i]
+        qt = np.zeros(n)
+
+        def retrieve_original(q, learning):
+            if len(learning) > original_max_learning:
+                learning = np.sort(np.random.default_rng(seed + q).choice(learning, original_max_learning, replace=False))
+            vq = unit_rows(posture_vectors(samples[q].elements.frames, p.alpha_per_m))
+            sims = []
+            for i in learning:
+                d, _ = vectors(i)[1].query(vq, k=1, workers=2)
+                sims.append(np.mean(1.0 - 0.5 * d ** 2))
+            return int(learning[int(np.argmax(sims))])
+        row = _run_queries(samples, scenes, retrieve_original, p, lp, oq, loo, spread_check, qt)
+        out["rows"].append(log({"method": "original", **row}))
+        cache.clear()
+
+    # (b) k-means descriptors
+    desc_by_k, qtime_by_k = {}, {}
+    for k in k_values:
+        pk = replace(p, n_clusters=int(k))
+        descs, qt = [], np.zeros(n)
+        for i, s in enumerate(samples):
+            t0 = time.perf_counter()
+            descs.append(unit_rows(describe_shape(s.elements.frames, pk)))
+            qt[i] = time.perf_counter() - t0
+        D = np.stack(descs)
+        desc_by_k[k], qtime_by_k[k] = D, qt
+
+        def retrieve_k(q, learning, D=D):
+            sims = shape_similarity(D[q], D[learning])
+            return int(learning[int(np.argmax(sims))])
+        row = _run_queries(samples, scenes, retrieve_k, pk, lp, queries, loo, spread_check, qt)
+        out["rows"].append(log({"method": f"k={k}", **row}))
+
+    # (c), (d) baselines
+    for name in baselines:
+        qt = np.zeros(n)
+        G = []
+        for i, s in enumerate(samples):
+            t0 = time.perf_counter()
+            G.append(fpfh_descriptor(scenes[i]) if name == "fpfh" else spin_descriptor(scenes[i], s.elements.frames))
+            qt[i] = time.perf_counter() - t0
+        G = np.stack(G)
+
+        def retrieve_g(q, learning, G=G):
+            return int(learning[int(np.argmax(G[learning] @ G[q]))])
+        row = _run_queries(samples, scenes, retrieve_g, p, lp, queries, loo, spread_check, qt)
+        out["rows"].append(log({"method": name, **row}))
+
+    # learning-set sweep at the largest k
+    if k_values and learning_sizes:
+        k = max(k_values)
+        D, qt = desc_by_k[k], qtime_by_k[k]
+        pk = replace(p, n_clusters=int(k))
+        for size in learning_sizes:
+            if size > n - 1:
+                continue
+
+            def learning_subset(q, size=size):
+                return np.sort(np.random.default_rng(seed + 1000 + q).choice(loo(q), size, replace=False))
+
+            def retrieve_k(q, learning, D=D):
+                return int(learning[int(np.argmax(shape_similarity(D[q], D[learning])))])
+            row = _run_queries(samples, scenes, retrieve_k, pk, lp, queries, learning_subset, spread_check, qt)
+            out["sweep"].append(log({"method": f"k={k}", "learning": size, **row}))
+    out["rejected"] = rejected
+    return out
+
+
+def format_table(result: dict) -> str:
+    lines = [f"scenes {result['n_scenes']}, labelled {result['n_labelled']}",
+             f"{'method':<12}{'best5 %':>9}{'best3 %':>9}{'s/image':>10}{'queries':>9}"]
+    for r in result["rows"]:
+        lines.append(f"{r['method']:<12}{r['best5_pct']:>9.1f}{r['best3_pct']:>9.1f}{r['s_per_image']:>10.3f}{r['queries']:>9}")
+    for r in result["sweep"]:
+        lines.append(f"{r['method'] + ' n=' + str(r['learning']):<12}{r['best5_pct']:>9.1f}{r['best3_pct']:>9.1f}"
+                     f"{r['s_per_image']:>10.3f}{r['queries']:>9}")
+    return "\n".join(lines)
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("data_dir")
+    ap.add_argument("--k", type=int, nargs="*", default=[10, 100, 200, 500, 1000])
+    ap.add_argument("--learning", type=int, nargs="*", default=[50, 100, 300, 400])
+    ap.add_argument("--max-queries", type=int, default=None)
+    ap.add_argument("--original-queries", type=int, default=5)
+    ap.add_argument("--baselines", nargs="*", default=["fpfh", "spin"])
+    a = ap.parse_args(argv)
+    res = evaluate(a.data_dir, a.k, a.learning, max_queries=a.max_queries,
+                   original_queries=a.original_queries, baselines=a.baselines, verbose=False)
+    print(format_table(res))
+    print(json.dumps(res))
+
+
+if __name__ == "__main__":
+    main()
