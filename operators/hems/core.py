@@ -55,8 +55,8 @@ class HemParams:
     """'A dozen millimetre' sphere around each element for the ellipsoid fit."""
     min_sphere_points: int = 6
     element_spacing_m: float = 0.01
-    """Hem pixels are thinned to one per cube of this edge (voxel grid), keeping the pixel with
-    most far neighbours; gives ~100-300 elements for a 0.4 x 0.3 m towel."""
+    """Hem pixels are thinned greedily (most far neighbours first) so that no two elements are
+    closer than this; gives ~100-250 elements for a 0.4 x 0.3 m towel."""
     max_elements: int = 400
     """Hard cap (evenly strided over the voxel order) to bound the pair count."""
 
@@ -70,6 +70,10 @@ class HemParams:
     clustering within ~0.1-1 s; measured in evaluate.py."""
     kmeans_seed: int = 0
     kmeans_max_iter: int = 20
+    coarse_clusters: int = 50
+    """Size of the coarse descriptor stored per learning sample for the shortlist."""
+    match_shortlist: int = 16
+    """Samples scored exactly after the coarse pass (0 = score every sample exactly)."""
 
     # --- sec. IV-C voting
     vote_position_sigma_m: float = 0.015
@@ -77,6 +81,8 @@ class HemParams:
     vote_exclude_radius_m: float = 0.05
     """Learning elements C_k this close to a grasp point do not vote: their proposals land next to
     the proposing element itself and carry no shape information."""
+    vote_pair_consistency: bool = True
+    """A proposal counts as sqrt(w_i w_j): both tentative grasp frames must match (see voting)."""
     max_voters: int = 300
     """Learning elements C_k used for voting (evenly strided) to bound N_in x N_k proposals."""
 
@@ -118,7 +124,6 @@ class HemGraspResult:
     grasp_element_index: np.ndarray
     matched_sample_id: str = ""
     similarity: float = 0.0
-    similarity_all: np.ndarray = field(default_factory=lambda: np.zeros(0))
     timings_s: dict = field(default_factory=dict)
     message: str = ""
 
@@ -196,7 +201,7 @@ def hem_pixels(depth_m: np.ndarray, params: HemParams):
 def extract_hem_elements(depth_m: np.ndarray, K: np.ndarray, params: HemParams | None = None) -> HemElements:
     """Hem elements of a range image as 4x4 frames (sec. III-A, Fig. 4).
 
-    For every hem pixel kept after thinning (``element_spacing_m`` voxel grid), the 3D points in
+    For every hem pixel kept after thinning (``element_spacing_m`` apart), the 3D points in
     a sphere of ``sphere_diameter_m`` around it that lie on the upper side of the boundary (depth
     no more than ``jump_threshold_m / 2`` behind the centre) are fitted with an ellipsoid (PCA of
     their covariance).  The two major axes span the plane; in that plane y is the direction
@@ -216,13 +221,20 @@ def extract_hem_elements(depth_m: np.ndarray, K: np.ndarray, params: HemParams |
         return empty
     P = backproject(depth_m, K)
     pts = P[vs, us].astype(np.float64)
-    # thinning: one pixel per voxel, the one with most far neighbours (ties: first in raster order)
-    keys = np.floor(pts / p.element_spacing_m).astype(np.int64)
-    order = np.lexsort((-count[vs, us], keys[:, 2], keys[:, 1], keys[:, 0]))
-    ks = keys[order]
-    first = np.ones(len(order), bool)
-    first[1:] = np.any(ks[1:] != ks[:-1], axis=1)
-    sel = order[first]
+    # thinning: greedy, best first (most far neighbours, then raster order), drop every hem
+    # pixel closer than element_spacing_m to an accepted one
+    order = np.lexsort((np.arange(len(vs)), -count[vs, us]))
+    neighbours = cKDTree(pts).query_ball_point(pts[order], p.element_spacing_m)
+    rank = np.empty(len(order), int)
+    rank[order] = np.arange(len(order))
+    taken = np.zeros(len(order), bool)
+    suppressed = np.zeros(len(order), bool)
+    for r, nb in enumerate(neighbours):
+        if suppressed[r]:
+            continue
+        taken[r] = True
+        suppressed[rank[nb]] = True
+    sel = order[taken]
     if len(sel) > p.max_elements:
         sel = sel[np.linspace(0, len(sel) - 1, p.max_elements).astype(int)]
     radius = p.sphere_diameter_m / 2
@@ -329,32 +341,23 @@ def unit_rows(x: np.ndarray) -> np.ndarray:
     return (x / np.maximum(n, 1e-12)).astype(np.float32)
 
 
-def shape_similarity(query: np.ndarray, samples: np.ndarray, workers: int = 2) -> np.ndarray:
+def shape_similarity(query: np.ndarray, samples, workers: int = 2) -> np.ndarray:
     """Similarity of one image to every learning sample, eqs. 7, 9, 10:
 
         S_n = (1/A) sum_a max_b  x_a . nx_b / (|x_a| |nx_b|)
 
-    ``query`` (A,6); ``samples`` either (S,B,6) (equal B, the clustered database) or a list of
-    (B_n,6) arrays.  Dividing by A (not in the paper) keeps S in [-1, 1] and leaves the argmax
-    unchanged.  Vectors must be pre-normalised with :func:`unit_rows`.  One small matrix
-    product per group of samples, BLAS limited to one thread, ``workers`` Python threads.
+    ``query`` (A,6); ``samples`` (S,B,6) (the clustered database) or a list of (B_n,6) arrays.
+    Dividing by A (not in the paper) keeps S in [-1, 1] and leaves the argmax unchanged.
+    Vectors must be pre-normalised with :func:`unit_rows`.  One (B,6)x(6,A) product per sample,
+    BLAS limited to one thread, ``workers`` Python threads over the samples.
     """
     if len(query) == 0 or len(samples) == 0:
         return np.zeros(len(samples), np.float32)
-    q = np.ascontiguousarray(query, dtype=np.float32)
-    if isinstance(samples, np.ndarray) and samples.ndim == 3:
-        S, B, _ = samples.shape
-        group = max(1, 4000 // max(B, 1))
+    qt = np.ascontiguousarray(np.asarray(query, dtype=np.float32).T)
 
-        def run(start):
-            blk = samples[start:start + group]
-            sim = q @ blk.reshape(-1, 6).T
-            return sim.reshape(len(q), len(blk), B).max(axis=2).mean(axis=0)
-        starts = range(0, S, group)
-    else:
-        def run(start):
-            return np.array([(q @ samples[start].T).max(axis=1).mean() if len(samples[start]) else -1.0])
-        starts = range(len(samples))
+    def run(n):
+        b = samples[n]
+        return float((b @ qt).max(axis=0).mean()) if len(b) else -1.0
     try:
         from threadpoolctl import threadpool_limits
         ctx = threadpool_limits(1, user_api="blas")
@@ -362,12 +365,40 @@ def shape_similarity(query: np.ndarray, samples: np.ndarray, workers: int = 2) -
         import contextlib
         ctx = contextlib.nullcontext()
     with ctx:
-        if workers > 1:
+        if workers > 1 and len(samples) >= 64:
             with ThreadPoolExecutor(workers) as ex:
-                parts = list(ex.map(run, starts))
+                out = list(ex.map(run, range(len(samples))))
         else:
-            parts = [run(s) for s in starts]
-    return np.concatenate(parts).astype(np.float32)
+            out = [run(n) for n in range(len(samples))]
+    return np.array(out, np.float32)
+
+
+def coarse_descriptor(descriptor: np.ndarray, k: int, seed: int = 0) -> np.ndarray:
+    """The k-means centres of a sample's descriptor clustered again to ``k`` (for the shortlist)."""
+    return unit_rows(cluster_postures(descriptor, k, seed))
+
+
+def match_sample(query: np.ndarray, descriptors: np.ndarray, coarse: np.ndarray | None,
+                 shortlist: int, exclude: int | None = None):
+    """Most similar learning sample by eq. 9: ``(index, similarity)``; (-1, nan) if none.
+
+    Choice (measured in evaluate.py as ``shortlist_recall``): with ``coarse`` descriptors and
+    ``shortlist > 0``, eq. 9 is first evaluated against every sample's coarse descriptor
+    (~50 vectors), then exactly against the ``shortlist`` best; this is ~10x cheaper at
+    k = 1000 and returns the exact argmax whenever it is in the shortlist."""
+    S = len(descriptors)
+    valid = np.ones(S, bool)
+    if exclude is not None and 0 <= exclude < S:
+        valid[exclude] = False
+    cand = np.nonzero(valid)[0]
+    if len(cand) == 0:
+        return -1, float("nan")
+    if coarse is not None and 0 < shortlist < len(cand):
+        cs = shape_similarity(query, coarse[cand])
+        cand = cand[np.argsort(-cs, kind="stable")[:shortlist]]
+    sims = shape_similarity(query, descriptors[cand])
+    i = int(np.argmax(sims))
+    return int(cand[i]), float(sims[i])
 
 
 # ----------------------------------------------------------------------------- sec. IV-C
@@ -389,19 +420,25 @@ def relative_grasp_transforms(frames: np.ndarray, grasp_index, exclude_radius_m:
 def vote_grasp_likelihood(frames: np.ndarray, relative: np.ndarray, params: HemParams):
     """Voting of sec. IV-C (eq. 8) with a normalisation that makes the value a fraction.
 
-    Every input element C_l, taken as each learning element C_k, proposes tentative grasp frames
-    oT^_g = oT_l kT_g (g = i, j).  A proposal supports an input element m near it with weight
-    w = exp(-d^2 / 2 sigma_p^2) exp(-angle^2 / 2 sigma_a^2) (position distance d, geodesic angle
-    between the frames).  Normalisation (our choice, measured in the tests): each C_l supports m
-    as grasp g at most once (the max over its proposals k), and the support is averaged over the
-    other input elements:
+    Every input element C_l, taken as each learning element C_k, proposes the tentative grasp
+    frames oT^_i = oT_l kT_i and oT^_j = oT_l kT_j.  A tentative frame matches the input element m
+    nearest to it (within 3 sigma_p) with w = exp(-d^2 / 2 sigma_p^2 - angle^2 / 2 sigma_a^2)
+    (position distance d, geodesic angle between the frames).
 
-        L_g(m) = 1/(N-1) sum_{l != m} max_k w(oT_l kT_g, oT_m),  L(m) = max_g L_g(m) in [0, 1]
+    Choices (the paper gives none), measured in tests and evaluate.py:
 
-    so L(m) is the fraction of the input's hem elements that agree that m is a grasp point of the
-    matched learning shape.  A fold of similar shape yields a few agreeing neighbours only, so a
-    crumpled towel stays low everywhere; a good match yields most elements agreeing.
-    Returns (N,) float.
+    * a proposal counts only as much as *both* of its tentative frames match: its weight is
+      sqrt(w_i w_j), credited to both matched elements.  A true correspondence predicts both grasp
+      points; a chance alignment rarely hits twice, so clutter drops from p to about p^2;
+    * each C_l supports an element m at most once (the max over its proposals k), and the
+      support is averaged over the other input elements:
+
+          L(m) = 1/(N-1) sum_{l != m} max_{k, g} sqrt(w_i w_j) [m is matched by oT^_g]   in [0, 1]
+
+      i.e. the fraction of the input's hem elements that agree m is a grasp point of the matched
+      learning shape.  A crumpled towel without visible corners stays low everywhere.
+
+    ``params.vote_pair_consistency = False`` uses w_g alone (the plain vote).  Returns (N,).
     """
     n = len(frames)
     if n < 2 or len(relative) == 0:
@@ -410,27 +447,31 @@ def vote_grasp_likelihood(frames: np.ndarray, relative: np.ndarray, params: HemP
     prop = frames[:, None, None] @ relative[None]            # (N, M, 2, 4, 4)
     pos = prop[..., :3, 3].reshape(-1, 3)
     rot = prop[..., :3, :3].reshape(-1, 3, 3)
-    l_idx = np.repeat(np.arange(n), M * 2)
-    g_idx = np.tile(np.repeat(np.array([0, 1])[None], M, axis=0).ravel(), n)
     tree = cKDTree(frames[:, :3, 3])
     r = 3.0 * params.vote_position_sigma_m
     knn = min(4, n)
     dist, idx = tree.query(pos, k=knn, distance_upper_bound=r)
     dist = dist.reshape(len(pos), knn)
     idx = idx.reshape(len(pos), knn)
+    w = np.zeros((len(pos), knn))
     hit = np.isfinite(dist)
-    hit_p, hit_c = np.nonzero(hit)
-    m = idx[hit_p, hit_c]
-    ang = rotation_angle(rot[hit_p], frames[m, :3, :3])
-    w = np.exp(-dist[hit_p, hit_c] ** 2 / (2 * params.vote_position_sigma_m ** 2)
-               - ang ** 2 / (2 * params.vote_angle_sigma_rad ** 2))
-    l = l_idx[hit_p]
-    g = g_idx[hit_p]
-    keep = l != m
-    support = np.zeros((2, n, n))
-    np.maximum.at(support, (g[keep], l[keep], m[keep]), w[keep])
-    L = support.sum(axis=1) / (n - 1)                          # (2, N)
-    return L.max(axis=0)
+    hp, hc = np.nonzero(hit)
+    ang = rotation_angle(rot[hp], frames[idx[hp, hc], :3, :3])
+    w[hp, hc] = np.exp(-dist[hp, hc] ** 2 / (2 * params.vote_position_sigma_m ** 2)
+                       - ang ** 2 / (2 * params.vote_angle_sigma_rad ** 2))
+    best = np.argmax(w, axis=1)
+    bw = w[np.arange(len(pos)), best].reshape(n, M, 2)
+    bm = np.where(hit[np.arange(len(pos)), best], idx[np.arange(len(pos)), best], 0).reshape(n, M, 2)
+    if params.vote_pair_consistency:
+        pw = np.sqrt(bw[..., 0] * bw[..., 1])
+        bw = np.stack([pw, pw], axis=-1)
+    l = np.broadcast_to(np.arange(n)[:, None, None], bm.shape).ravel()
+    m = bm.ravel()
+    wv = bw.ravel()
+    keep = (wv > 0) & (l != m)
+    support = np.zeros((n, n))
+    np.maximum.at(support, (l[keep], m[keep]), wv[keep])
+    return support.sum(axis=0) / (n - 1)
 
 
 def likelihood_image(shape, pixels: np.ndarray, values: np.ndarray, radius_px: int) -> np.ndarray:
@@ -478,6 +519,7 @@ class Database:
     grasp_index: np.ndarray
     params: HemParams = field(default_factory=HemParams)
     grasp_corner_ids: np.ndarray | None = None
+    coarse_descriptors: np.ndarray | None = None
 
     def __len__(self):
         return len(self.sample_ids)
@@ -493,7 +535,8 @@ class Database:
         return Database(self.sample_ids[keep], self.descriptors[keep],
                         np.concatenate(elems) if elems else np.zeros((0, 4, 4)),
                         offs, self.grasp_index[keep], self.params,
-                        None if self.grasp_corner_ids is None else self.grasp_corner_ids[keep])
+                        None if self.grasp_corner_ids is None else self.grasp_corner_ids[keep],
+                        None if self.coarse_descriptors is None else self.coarse_descriptors[keep])
 
 
 def _empty_result(status, shape, elements=None, message="", timings=None):
@@ -550,10 +593,8 @@ class HemGraspDetector:
         if db is None or len(db) == 0 or (exclude_sample is not None and len(db) == 1):
             res = _empty_result("empty_database", shape, elements, "no learning data", timings)
             return res
-        sims = shape_similarity(descriptor, db.descriptors)
-        if exclude_sample is not None:
-            sims[exclude_sample] = -np.inf
-        best = int(np.argmax(sims))
+        best, similarity = match_sample(descriptor, db.descriptors, db.coarse_descriptors,
+                                        p.match_shortlist, exclude_sample)
         t3 = time.perf_counter()
         timings["match_s"] = t3 - t2
         L = vote_grasp_likelihood(elements.frames, self.relative_for(best), p)
@@ -569,4 +610,4 @@ class HemGraspDetector:
                               likelihood=img, element_likelihood=L,
                               grasp_poses=elements.frames[cand], grasp_scores=L[cand],
                               grasp_element_index=cand, matched_sample_id=str(db.sample_ids[best]),
-                              similarity=float(sims[best]), similarity_all=sims, timings_s=timings)
+                              similarity=similarity, timings_s=timings)

@@ -20,6 +20,7 @@ Database file (``numpy.savez``, one file)::
     element_offsets   (S+1,) int64     sample n owns elements[offsets[n]:offsets[n+1]]
     grasp_index       (S,2) int32      the two labelled grasp elements, local to the sample
     grasp_corner_ids  (S,2) int32      corners they were labelled at
+    coarse_descriptors (S,kc,6) float32 descriptors clustered again to kc (shortlist pass)
 """
 
 from __future__ import annotations
@@ -30,7 +31,8 @@ from pathlib import Path
 
 import numpy as np
 
-from .core import Database, HemElements, HemParams, describe_shape, extract_hem_elements, unit_rows
+from .core import (Database, HemElements, HemParams, coarse_descriptor, describe_shape, extract_hem_elements,
+                   unit_rows)
 
 FORMAT = "laundry.hems.database/1"
 DEFAULT_SIZE_M = (0.40, 0.30)
@@ -128,15 +130,18 @@ def build_database(samples: list[Sample], params: HemParams, descriptors=None) -
                         np.zeros((0, 4, 4)), np.zeros(1, np.int64), np.zeros((0, 2), np.int32), params)
     if descriptors is None:
         descriptors = np.stack([unit_rows(describe_shape(s.elements.frames, params)) for s in samples])
+    descriptors = np.asarray(descriptors, np.float32)
+    coarse = np.stack([coarse_descriptor(d, params.coarse_clusters, params.kmeans_seed) for d in descriptors])
     counts = [len(s.elements) for s in samples]
     return Database(
         sample_ids=np.array([s.sample_id for s in samples]),
-        descriptors=np.asarray(descriptors, np.float32),
+        descriptors=descriptors,
         elements=np.concatenate([s.elements.frames for s in samples]),
         element_offsets=np.concatenate([[0], np.cumsum(counts)]).astype(np.int64),
         grasp_index=np.array([s.grasp_index for s in samples], np.int32),
         params=params,
-        grasp_corner_ids=np.array([s.grasp_corner_ids for s in samples], np.int32))
+        grasp_corner_ids=np.array([s.grasp_corner_ids for s in samples], np.int32),
+        coarse_descriptors=coarse)
 
 
 def train(data_dir, params: HemParams | None = None, label: LabelParams | None = None) -> Database:
@@ -155,7 +160,9 @@ def save_database(db: Database, path) -> None:
     np.savez(path, format=np.array(FORMAT), params_json=np.array(json.dumps(asdict(db.params))),
              sample_ids=np.asarray(db.sample_ids, str), descriptors=db.descriptors.astype(np.float32),
              elements=db.elements.astype(np.float32), element_offsets=db.element_offsets.astype(np.int64),
-             grasp_index=db.grasp_index.astype(np.int32), grasp_corner_ids=np.asarray(corner_ids, np.int32))
+             grasp_index=db.grasp_index.astype(np.int32), grasp_corner_ids=np.asarray(corner_ids, np.int32),
+             coarse_descriptors=(db.coarse_descriptors if db.coarse_descriptors is not None
+                                 else np.zeros((len(db), 0, 6), np.float32)).astype(np.float32))
 
 
 def load_database(path) -> Database:
@@ -167,5 +174,6 @@ def load_database(path) -> Database:
         params = HemParams(**{k: v for k, v in raw.items() if k in known})
         db = Database(sample_ids=z["sample_ids"], descriptors=z["descriptors"],
                       elements=z["elements"].astype(np.float64), element_offsets=z["element_offsets"],
-                      grasp_index=z["grasp_index"], params=params, grasp_corner_ids=z["grasp_corner_ids"])
+                      grasp_index=z["grasp_index"], params=params, grasp_corner_ids=z["grasp_corner_ids"],
+                      coarse_descriptors=z["coarse_descriptors"] if z["coarse_descriptors"].shape[1] else None)
     return db

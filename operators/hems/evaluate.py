@@ -12,7 +12,8 @@ Rows (Table I): ``original`` (all ordered pairs, no clustering; exact max-cosine
 KD-tree on unit vectors, on ``original_queries`` queries against at most
 ``original_max_learning`` samples because it costs tens of seconds per image), ``k=<k>``
 (sec. V-B), ``fpfh`` (mean Open3D FPFH histogram of the cloth cloud, cosine similarity) and
-``spin`` (mean spin image of the hem elements, cosine similarity).  Baselines only change the
+``spin`` (mean spin image of the hem elements, cosine similarity), and ``random`` (a random
+learning sample: what voting alone achieves without shape retrieval).  Baselines only change the
 retrieval of the most similar learning sample; voting is the same for all rows.  The cloth mask
 is used to pick the baselines' cloth points (evaluation only).  The learning-set sweep repeats
 ``k=max(k_values)`` with random learning subsets of the given sizes.
@@ -31,8 +32,9 @@ from pathlib import Path
 import numpy as np
 from scipy.spatial import cKDTree
 
-from .core import (HemParams, backproject, describe_shape, posture_vectors, relative_grasp_transforms,
-                   select_candidates, shape_similarity, unit_rows, vote_grasp_likelihood)
+from .core import (HemParams, backproject, coarse_descriptor, describe_shape, match_sample, posture_vectors,
+                   relative_grasp_transforms, select_candidates, shape_similarity, unit_rows,
+                   vote_grasp_likelihood)
 from .database import (LabelParams, element_corner_distance_m, load_scene,
                        prepare_samples, scene_paths, visible_corner_ids)
 
@@ -133,7 +135,7 @@ def _run_queries(samples, scenes, retrieve, params, label, queries, learning_of,
 def evaluate(data_dir, k_values=(10, 100, 200, 500, 1000), learning_sizes=(50, 100, 300, 400),
              params: HemParams | None = None, label: LabelParams | None = None,
              max_queries: int | None = None, original_queries: int = 5, original_max_learning: int = 100,
-             baselines=("fpfh", "spin"), spread_check=None, seed: int = 0, verbose: bool = True) -> dict:
+             baselines=("fpfh", "spin", "random"), spread_check=None, seed: int = 0, verbose: bool = True) -> dict:
     """Leave-one-out table (see module docstring).  Returns ``{"rows": [...], "sweep": [...],
     "n_scenes", "n_labelled"}``; each row has method, best5_pct, best3_pct, s_per_image."""
     p = params or HemParams()
@@ -184,26 +186,37 @@ def evaluate(data_dir, k_values=(10, 100, 200, 500, 1000), learning_sizes=(50, 1
         out["rows"].append(log({"method": "original", **row}))
         cache.clear()
 
-    # (b) k-means descriptors
+    # (b) k-means descriptors (+ the coarse shortlist pass, as the detector does)
     desc_by_k, qtime_by_k = {}, {}
     for k in k_values:
         pk = replace(p, n_clusters=int(k))
-        descs, qt = [], np.zeros(n)
+        descs, coarse, qt = [], [], np.zeros(n)
         for i, s in enumerate(samples):
             t0 = time.perf_counter()
             descs.append(unit_rows(describe_shape(s.elements.frames, pk)))
             qt[i] = time.perf_counter() - t0
-        D = np.stack(descs)
-        desc_by_k[k], qtime_by_k[k] = D, qt
+            coarse.append(coarse_descriptor(descs[-1], pk.coarse_clusters, pk.kmeans_seed))
+        D, C = np.stack(descs), np.stack(coarse)
+        desc_by_k[k], qtime_by_k[k] = (D, C), qt
+        agree = []
 
-        def retrieve_k(q, learning, D=D):
-            sims = shape_similarity(D[q], D[learning])
-            return int(learning[int(np.argmax(sims))])
+        def retrieve_k(q, learning, D=D, C=C, pk=pk, agree=agree):
+            b, _ = match_sample(D[q], D[learning], C[learning], pk.match_shortlist)
+            if pk.match_shortlist > 0 and pk.match_shortlist < len(learning):
+                agree.append(b == int(np.argmax(shape_similarity(D[q], D[learning]))))
+            return int(learning[b])
         row = _run_queries(samples, scenes, retrieve_k, pk, lp, queries, loo, spread_check, qt)
+        row["shortlist_recall"] = float(np.mean(agree)) if agree else 1.0
         out["rows"].append(log({"method": f"k={k}", **row}))
 
     # (c), (d) baselines
     for name in baselines:
+        if name == "random":
+            def retrieve_random(q, learning):
+                return int(np.random.default_rng(seed + 2000 + q).choice(learning))
+            row = _run_queries(samples, scenes, retrieve_random, p, lp, queries, loo, spread_check, np.zeros(n))
+            out["rows"].append(log({"method": "random", **row}))
+            continue
         qt = np.zeros(n)
         G = []
         for i, s in enumerate(samples):
@@ -220,7 +233,7 @@ def evaluate(data_dir, k_values=(10, 100, 200, 500, 1000), learning_sizes=(50, 1
     # learning-set sweep at the largest k
     if k_values and learning_sizes:
         k = max(k_values)
-        D, qt = desc_by_k[k], qtime_by_k[k]
+        (D, C), qt = desc_by_k[k], qtime_by_k[k]
         pk = replace(p, n_clusters=int(k))
         for size in learning_sizes:
             if size > n - 1:
@@ -229,8 +242,8 @@ def evaluate(data_dir, k_values=(10, 100, 200, 500, 1000), learning_sizes=(50, 1
             def learning_subset(q, size=size):
                 return np.sort(np.random.default_rng(seed + 1000 + q).choice(loo(q), size, replace=False))
 
-            def retrieve_k(q, learning, D=D):
-                return int(learning[int(np.argmax(shape_similarity(D[q], D[learning])))])
+            def retrieve_k(q, learning, D=D, C=C, pk=pk):
+                return int(learning[match_sample(D[q], D[learning], C[learning], pk.match_shortlist)[0]])
             row = _run_queries(samples, scenes, retrieve_k, pk, lp, queries, learning_subset, spread_check, qt)
             out["sweep"].append(log({"method": f"k={k}", "learning": size, **row}))
     out["rejected"] = rejected
@@ -255,7 +268,7 @@ def main(argv=None):
     ap.add_argument("--learning", type=int, nargs="*", default=[50, 100, 300, 400])
     ap.add_argument("--max-queries", type=int, default=None)
     ap.add_argument("--original-queries", type=int, default=5)
-    ap.add_argument("--baselines", nargs="*", default=["fpfh", "spin"])
+    ap.add_argument("--baselines", nargs="*", default=["fpfh", "spin", "random"])
     a = ap.parse_args(argv)
     res = evaluate(a.data_dir, a.k, a.learning, max_queries=a.max_queries,
                    original_queries=a.original_queries, baselines=a.baselines, verbose=False)
