@@ -321,9 +321,11 @@ def cluster_postures(vectors: np.ndarray, k: int, seed: int = 0, max_iter: int =
         reps = np.resize(np.arange(len(vectors)), k)
         return vectors[reps].astype(np.float32)
     from sklearn.cluster import KMeans
+    from threadpoolctl import threadpool_limits
 
     km = KMeans(n_clusters=k, init="random", n_init=1, max_iter=max_iter, random_state=seed, algorithm="lloyd")
-    km.fit(vectors)
+    with threadpool_limits(1):   # OpenMP spin-waiting makes small fits 10x slower on a busy machine
+        km.fit(vectors)
     return km.cluster_centers_.astype(np.float32)
 
 
