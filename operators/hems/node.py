@@ -1,0 +1,60 @@
+"""Shell of the hem-element grasp detector: depth + camera info in, ranked grasp poses out."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from pipeline import msgs
+from pipeline.node import Input, Operator, Output, Param
+
+from .core import HemGraspDetector
+
+
+class HemGrasps(Operator):
+    """Towel grasp points from hem elements and relational shape matching (paper 000, sec. III-V)."""
+
+    inputs = {"depth": Input("sensor_msgs/msg/Image", queue=1, policy="latest"),
+              "camera_info": Input("sensor_msgs/msg/CameraInfo", queue=1, policy="latest")}
+    outputs = {"grasps": Output("geometry_msgs/msg/PoseArray", "top five grasp poses, best first"),
+               "likelihood": Output("sensor_msgs/msg/Image", "32FC1 grasp likelihood in [0, 1]"),
+               "elements": Output("geometry_msgs/msg/PoseArray", "hem-element frames"),
+               "match": Output("std_msgs/msg/String", "id of the most similar learning sample")}
+    params = {"database": Param(str, "", "learning database .npz written by operators.hems.database")}
+
+    def setup(self):
+        db = None
+        if self.params.database:
+            from .database import load_database
+            try:
+                db = load_database(self.params.database)
+                self.log.info("hems database %s: %d samples", self.params.database, len(db))
+            except (OSError, ValueError, KeyError) as exc:
+                self.log.error("cannot load hems database %s: %s", self.params.database, exc)
+        self.detector = HemGraspDetector(db)
+        self.K = None
+        self.set_status("waiting", "no camera_info yet")
+
+    def on_input(self, name, msg, meta):
+        if name == "camera_info":
+            self.K = msgs.intrinsics(msg)
+            return
+        if self.K is None:
+            self.set_status("no_camera_info", "depth arrived before camera_info")
+            return
+        frame = msg.header.frame_id or "camera"
+        try:
+            depth = msgs.depth_array(msg)
+        except ValueError as exc:
+            self.set_status("bad_input", str(exc))
+            return
+        res = self.detector.detect(depth, self.K)
+        stamp = meta.stamp_ns if meta.stamp_ns is not None else msgs.now_ns()
+        self.publish("grasps", msgs.pose_array(res.grasp_poses.reshape(-1, 4, 4), stamp_ns=stamp, frame_id=frame))
+        self.publish("likelihood", msgs.depth_image(res.likelihood if res.likelihood.ndim == 2
+                                                    else np.zeros((1, 1), np.float32), stamp, frame))
+        self.publish("elements", msgs.pose_array(res.elements.reshape(-1, 4, 4), stamp_ns=stamp, frame_id=frame))
+        self.publish("match", msgs.string(res.matched_sample_id))
+        scores = ", ".join(f"{s:.2f}" for s in res.grasp_scores)
+        self.set_status(res.status, f"{len(res.elements)} hem elements, match {res.matched_sample_id or '-'} "
+                                    f"({res.similarity:.3f}), scores [{scores}], "
+                                    f"{res.timings_s.get('total_s', 0.0):.2f} s {res.message}".strip())
