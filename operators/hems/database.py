@@ -1,7 +1,8 @@
 """Learning data for the hem-element grasp detector: automatic labels, training, the ``.npz`` file.
 
 Scenes are per-image ``.npz`` files of the simulator's layout (``depth_m``, ``K``, ``uv``,
-``corner_px``, ``corner_visible``, ``corner_ids``, optionally ``size_m``); see
+``corner_px``, ``corner_visible``, ``corner_ids``; cloth size from ``size_m`` or the sim's JSON
+sidecar ``cloth.size_x_m/size_y_m``); see
 ``operators.hems.synthetic`` for a generator of the same layout.
 
 Labelling (replaces the paper's operator, sec. VI-A): a hem element is *at* corner c when the
@@ -47,8 +48,20 @@ class LabelParams:
 
 
 def load_scene(path) -> dict:
+    """Arrays of a scene file; ``size_m`` from the sim's JSON sidecar (``cloth.size_x_m``,
+    ``cloth.size_y_m``) when the npz has none; ``path`` and ``meta`` (the sidecar, or {}) added
+    for grasp-check hooks."""
+    path = Path(path)
     with np.load(path, allow_pickle=False) as z:
-        return {k: z[k] for k in z.files}
+        scene = {k: z[k] for k in z.files}
+    side = path.with_suffix(".json")
+    meta = json.loads(side.read_text()) if side.exists() else {}
+    cloth = meta.get("cloth") or {}
+    if "size_m" not in scene and "size_x_m" in cloth and "size_y_m" in cloth:
+        scene["size_m"] = np.array([cloth["size_x_m"], cloth["size_y_m"]], float)
+    scene["path"] = str(path)
+    scene["meta"] = meta
+    return scene
 
 
 def scene_paths(data_dir) -> list[Path]:

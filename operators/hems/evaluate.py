@@ -55,17 +55,33 @@ def proxy_spreads(scene: dict, pixels: np.ndarray, label: LabelParams) -> bool:
     return False
 
 
-def spreads(scene, frames, pixels, ranked, n_best, label, spread_check=None) -> bool:
+def spreads(scene, frames, pixels, ranked, n_best, label, spread_check=None, memo=None) -> bool:
+    """Do two of the best ``n_best`` candidates spread the towel?  ``memo`` caches the
+    ``spread_check`` answer per candidate pair across calls (best of 3 reuses best of 5)."""
     top = ranked[:n_best]
     if spread_check is None:
         return proxy_spreads(scene, pixels[top], label)
+    memo = {} if memo is None else memo
     T_wc = np.asarray(scene["T_world_camera"], float)
     for a in range(len(top)):
         for b in range(a + 1, len(top)):
-            poses = T_wc[None] @ frames[[top[a], top[b]]]
-            if spread_check(scene, poses):
+            key = (int(top[a]), int(top[b]))
+            if key not in memo:
+                memo[key] = bool(spread_check(scene, T_wc[None] @ frames[[top[a], top[b]]]))
+            if memo[key]:
                 return True
     return False
+
+
+def sim_spread_check(min_coverage: float = 0.8):
+    """``spread_check`` hook backed by the simulator: ``sim.grasp.check_grasp(scene file, two
+    world poses)`` spreads when its ``coverage`` is at least ``min_coverage`` (~10 s per call)."""
+    from sim.grasp import check_grasp
+
+    def check(scene: dict, poses_world: np.ndarray) -> bool:
+        outcome = check_grasp(scene["path"], poses_world)
+        return outcome.coverage is not None and outcome.coverage >= min_coverage
+    return check
 
 
 # ----------------------------------------------------------------------------- baselines
@@ -125,8 +141,9 @@ def _run_queries(samples, scenes, retrieve, params, label, queries, learning_of,
         ranked = select_candidates(frames, L, params.n_candidates, params.candidate_separation_m)
         times.append(time.perf_counter() - t0 + query_time_s[q])
         pix = samples[q].elements.pixels
-        ok5 += spreads(scenes[q], frames, pix, ranked, 5, label, spread_check)
-        ok3 += spreads(scenes[q], frames, pix, ranked, 3, label, spread_check)
+        memo: dict = {}
+        ok3 += spreads(scenes[q], frames, pix, ranked, 3, label, spread_check, memo)
+        ok5 += spreads(scenes[q], frames, pix, ranked, 5, label, spread_check, memo)
     n = max(len(queries), 1)
     return {"best5_pct": 100.0 * ok5 / n, "best3_pct": 100.0 * ok3 / n,
             "s_per_image": float(np.median(times)) if times else 0.0, "queries": len(queries)}
@@ -269,9 +286,11 @@ def main(argv=None):
     ap.add_argument("--max-queries", type=int, default=None)
     ap.add_argument("--original-queries", type=int, default=5)
     ap.add_argument("--baselines", nargs="*", default=["fpfh", "spin", "random"])
+    ap.add_argument("--sim-check", action="store_true", help="judge spreading with sim.grasp.check_grasp")
     a = ap.parse_args(argv)
     res = evaluate(a.data_dir, a.k, a.learning, max_queries=a.max_queries,
-                   original_queries=a.original_queries, baselines=a.baselines, verbose=False)
+                   original_queries=a.original_queries, baselines=a.baselines, verbose=False,
+                   spread_check=sim_spread_check() if a.sim_check else None)
     print(format_table(res))
     print(json.dumps(res))
 
