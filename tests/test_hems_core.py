@@ -121,7 +121,7 @@ def test_bad_inputs_never_raise():
     assert det.detect(np.zeros((5,)), K).status == "no_hem_elements"
     assert det.detect(np.full((240, 320), 0.7, np.float32), np.eye(2)).status == "no_hem_elements"
     tiny = np.full((240, 320), 0.7, np.float32)
-    tiny[100:104, 100:104] = 0.69
+    tiny[100:106, 100:106] = 0.69
     r = det.detect(tiny, K)
     assert r.status == "too_few_hem_elements" and len(r.grasp_poses) == 0
     r = det.detect(step_depth(), K)

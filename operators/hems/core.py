@@ -45,6 +45,21 @@ class HemParams:
     """
 
     # --- sec. III-A extraction
+    fill_dropouts_px: int = 5
+    """Missing pixels with valid pixels in this window take the farthest of them (dropouts on a
+    surface become that surface; structured-light shadow bands beside a jump become the far
+    side) before the jump test; larger holes stay missing and count as far."""
+    median_filter_px: int = 5
+    """Median filter of the filled depth against sensor noise and quantisation (0 = off)."""
+    support_plane: bool = True
+    """Fit the dominant plane (table, bin bottom) by RANSAC and only keep hem pixels higher than
+    ``support_margin_m`` above it; a neighbour that is not above it counts as far.  Removes the
+    support's own edges and sensor noise on it, and finds the cloth border even where the cloth is
+    thinner than ``jump_threshold_m``.  Skipped when no plane holds 20 % of the points."""
+    support_margin_m: float = 0.0025
+    """Above the 99th percentile of filtered xtion noise on the table at 1.1 m (2.0-2.4 mm) and
+    below the height of a flat towel on it (sim: 3-4 mm); the mask is opened and closed 3x3."""
+    support_inlier_m: float = 0.005
     neighbour_offset_px: int = 2
     """Depth is compared with the 8 neighbours this many pixels away."""
     jump_threshold_m: float = 0.004
@@ -171,14 +186,64 @@ def invert_frames(T: np.ndarray) -> np.ndarray:
 
 # ----------------------------------------------------------------------------- sec. III-A
 
-def hem_pixels(depth_m: np.ndarray, params: HemParams):
+def prepare_depth(depth_m: np.ndarray, params: HemParams) -> np.ndarray:
+    """Dropout filling and median filtering before hem extraction (see ``HemParams``)."""
+    d = np.asarray(depth_m, dtype=np.float32)
+    missing = ~np.isfinite(d)
+    if params.fill_dropouts_px > 1 and missing.any():
+        far = ndimage.grey_dilation(np.where(missing, -np.inf, d), size=params.fill_dropouts_px)
+        d = np.where(missing & np.isfinite(far), far, d).astype(np.float32)
+        missing = ~np.isfinite(d)
+    if params.median_filter_px > 1:
+        m = ndimage.median_filter(np.where(missing, np.inf, d), size=params.median_filter_px)
+        d = np.where(missing | ~np.isfinite(m), np.nan, m).astype(np.float32)
+    else:
+        d = np.where(missing, np.nan, d).astype(np.float32)
+    return d
+
+
+def fit_support_plane(points: np.ndarray, inlier_m: float, iterations: int = 150, sample: int = 3000,
+                      seed: int = 0):
+    """RANSAC plane (n, d) with n . p + d = 0 and d > 0, so n . p + d is the height above the
+    plane on the camera's side; refined by least squares on the inliers; None when the best plane holds
+    fewer than 20 % of the points.  ``points`` (M,3) finite camera-frame points."""
+    if len(points) < 50:
+        return None
+    rng = np.random.default_rng(seed)
+    pts = points[rng.choice(len(points), min(sample, len(points)), replace=False)].astype(np.float64)
+    tri = pts[rng.integers(0, len(pts), size=(iterations, 3))]
+    n = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+    norm = np.linalg.norm(n, axis=1)
+    ok = norm > 1e-9
+    if not ok.any():
+        return None
+    n = n[ok] / norm[ok, None]
+    d = -np.einsum("ij,ij->i", n, tri[ok, 0])
+    inl = np.abs(pts @ n.T + d) < inlier_m                    # (sample, planes)
+    best = int(np.argmax(inl.sum(axis=0)))
+    if inl[:, best].mean() < 0.2:
+        return None
+    q = pts[inl[:, best]]
+    c = q.mean(axis=0)
+    nn = np.linalg.eigh((q - c).T @ (q - c))[1][:, 0]
+    dd = -nn @ c
+    if dd < 0:
+        nn, dd = -nn, -dd
+    return nn, dd
+
+
+def hem_pixels(depth_m: np.ndarray, params: HemParams, above: np.ndarray | None = None):
     """Hem pixels: valid pixels with at least ``min_far_neighbours`` of their 8 neighbours (at
-    ``neighbour_offset_px``) deeper by more than ``jump_threshold_m`` or without data.
+    ``neighbour_offset_px``) deeper by more than ``jump_threshold_m``, without data, or (with
+    ``above`` (H,W) bool given) not above the support plane; hem pixels must be ``above``.
 
     Returns (mask (H,W) bool, far_count (H,W) int, outward (H,W,2) float unit image direction
     towards the far neighbours)."""
     d = depth_m.astype(np.float32)
     valid = np.isfinite(d)
+    if above is not None:
+        valid &= above
+        below = (~above).astype(np.float32)
     s = params.neighbour_offset_px
     count = np.zeros(d.shape, np.int16)
     out = np.zeros(d.shape + (2,), np.float32)
@@ -186,8 +251,9 @@ def hem_pixels(depth_m: np.ndarray, params: HemParams):
         for du, dv in _DIRS:
             nb = _shift(d, du * s, dv * s, np.inf)   # outside the image: not far
             far = np.isnan(nb) | ((nb - d) > params.jump_threshold_m)
-            far &= np.isfinite(nb) | np.isnan(nb)
             far &= ~np.isinf(nb)
+            if above is not None:
+                far |= _shift(below, du * s, dv * s, 0.0) > 0.5
             count += far
             n = np.hypot(du, dv)
             out[far] += np.array([du / n, dv / n], np.float32)
@@ -201,6 +267,7 @@ def hem_pixels(depth_m: np.ndarray, params: HemParams):
 def extract_hem_elements(depth_m: np.ndarray, K: np.ndarray, params: HemParams | None = None) -> HemElements:
     """Hem elements of a range image as 4x4 frames (sec. III-A, Fig. 4).
 
+    The depth is first cleaned by :func:`prepare_depth` (dropout filling, median filter).
     For every hem pixel kept after thinning (``element_spacing_m`` apart), the 3D points in
     a sphere of ``sphere_diameter_m`` around it that lie on the upper side of the boundary (depth
     no more than ``jump_threshold_m / 2`` behind the centre) are fitted with an ellipsoid (PCA of
@@ -214,12 +281,23 @@ def extract_hem_elements(depth_m: np.ndarray, K: np.ndarray, params: HemParams |
     empty = HemElements(np.zeros((0, 4, 4)), np.zeros((0, 2), int), np.zeros(0, int), np.zeros((H, W), bool))
     if depth_m.ndim != 2 or not np.isfinite(depth_m).any():
         return empty
-    mask, count, outward = hem_pixels(depth_m, p)
+    depth_m = prepare_depth(depth_m, p)
+    P = backproject(depth_m, K)
+    above = None
+    if p.support_plane:
+        fin = np.isfinite(P[..., 2])
+        plane = fit_support_plane(P[fin], p.support_inlier_m)
+        if plane is not None:
+            with np.errstate(invalid="ignore"):
+                above = (P @ plane[0] + plane[1]) > p.support_margin_m   # height above the plane
+                # drop specks of sensor noise above the support, fill pinholes in the cloth
+                above = ndimage.binary_closing(ndimage.binary_opening(above, np.ones((3, 3), bool)),
+                                               np.ones((3, 3), bool))
+    mask, count, outward = hem_pixels(depth_m, p, above)
     empty.hem_pixel_mask = mask
     vs, us = np.nonzero(mask)
     if len(vs) == 0:
         return empty
-    P = backproject(depth_m, K)
     pts = P[vs, us].astype(np.float64)
     # thinning: greedy, best first (most far neighbours, then raster order), drop every hem
     # pixel closer than element_spacing_m to an accepted one
@@ -244,9 +322,12 @@ def extract_hem_elements(depth_m: np.ndarray, K: np.ndarray, params: HemParams |
         v, u = vs[i], us[i]
         c = pts[i]
         r_px = int(np.ceil(radius * fx / c[2])) + 1
-        win = P[max(v - r_px, 0):v + r_px + 1, max(u - r_px, 0):u + r_px + 1].reshape(-1, 3)
+        wv, wu = slice(max(v - r_px, 0), v + r_px + 1), slice(max(u - r_px, 0), u + r_px + 1)
+        win = P[wv, wu].reshape(-1, 3)
         with np.errstate(invalid="ignore"):
             ok = (np.sum((win - c) ** 2, axis=1) <= radius * radius) & (win[:, 2] <= c[2] + p.jump_threshold_m / 2)
+        if above is not None:
+            ok &= above[wv, wu].reshape(-1)
         q = win[ok].astype(np.float64)
         if len(q) < p.min_sphere_points:
             continue
