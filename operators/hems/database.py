@@ -190,3 +190,21 @@ def load_database(path) -> Database:
                       grasp_index=z["grasp_index"], params=params, grasp_corner_ids=z["grasp_corner_ids"],
                       coarse_descriptors=z["coarse_descriptors"] if z["coarse_descriptors"].shape[1] else None)
     return db
+
+
+def main(argv=None):
+    """``python -m operators.hems.database DATA_DIR OUT.npz [--k 200]``: train and save."""
+    import argparse
+
+    ap = argparse.ArgumentParser(description="Train the hem-element learning database from scene files.")
+    ap.add_argument("data_dir")
+    ap.add_argument("out")
+    ap.add_argument("--k", type=int, default=HemParams().n_clusters, help="k-means clusters per image")
+    a = ap.parse_args(argv)
+    db = train(a.data_dir, HemParams(n_clusters=a.k))
+    save_database(db, a.out)
+    print(f"{len(db)} learning samples of {len(scene_paths(a.data_dir))} scenes -> {a.out}")
+
+
+if __name__ == "__main__":
+    main()
