@@ -75,15 +75,16 @@ def test_crumpled_towels_get_low_likelihood_everywhere(database):
     assert np.median(good) > 1.5 * np.median(crumpled)
 
 
-def test_leave_one_out_table(learning_dir):
-    res = evaluate(learning_dir, k_values=(10, 20), learning_sizes=(10,), params=FAST, max_queries=4,
+def test_leave_one_out_table(tmp_path):
+    save_scenes(tmp_path, range(10))
+    res = evaluate(tmp_path, k_values=(10, 20), learning_sizes=(5,), params=FAST, max_queries=4,
                    original_queries=1, original_max_learning=3, baselines=("fpfh", "spin", "random"),
                    verbose=False)
     methods = [r["method"] for r in res["rows"]]
     assert methods == ["original", "k=10", "k=20", "fpfh", "spin", "random"]
     for r in res["rows"] + res["sweep"]:
         assert 0 <= r["best3_pct"] <= r["best5_pct"] <= 100 and r["s_per_image"] > 0
-    assert res["sweep"][0]["learning"] == 10
+    assert res["sweep"][0]["learning"] == 5
     assert "k=20" in format_table(res)
     # spread_check hook replaces the proxy
     calls = []
@@ -91,6 +92,6 @@ def test_leave_one_out_table(learning_dir):
     def never(scene, poses_world):
         calls.append(poses_world.shape)
         return False
-    res2 = evaluate(learning_dir, k_values=(10,), learning_sizes=(), params=FAST, max_queries=2,
+    res2 = evaluate(tmp_path, k_values=(10,), learning_sizes=(), params=FAST, max_queries=2,
                     original_queries=0, baselines=(), spread_check=never, verbose=False)
     assert res2["rows"][0]["best5_pct"] == 0 and calls and calls[0] == (2, 4, 4)
