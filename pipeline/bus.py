@@ -22,6 +22,7 @@ from typing import Any
 import zenoh
 
 ATTACHMENT = struct.Struct("<QQQ")
+BLOCK_CLOSE_US = 30_000_000
 HOST_LEASE_MS = 2000   # inter-host links: a cut is noticed within about this time
 ENCODING_PREFIX = "application/cdr;"
 
@@ -41,6 +42,9 @@ def config(*, listen: list[str] | None = None, connect: list[str] | None = None,
     cfg.insert_json5("listen/endpoints", json.dumps(listen if listen is not None else ["tcp/127.0.0.1:0"]))
     cfg.insert_json5("connect/endpoints", json.dumps(connect or []))
     cfg.insert_json5("transport/shared_memory/enabled", "true")
+    # A blocking publisher whose consumer is slow gives up the link after this long (Zenoh's
+    # default is 5 s, shorter than some operators' start-up, e.g. loading a database).
+    cfg.insert_json5("transport/link/tx/queue/congestion_control/block/wait_before_close", str(BLOCK_CLOSE_US))
     # Keep trying the hub instead of failing start-up when it is not up yet.
     cfg.insert_json5("connect/timeout_ms", "-1")
     cfg.insert_json5("connect/exit_on_failure", "false")

@@ -126,7 +126,7 @@ class Runtime:
         self.log_pub = None
         self._refused: set[str] = set()
         self.ledger: dict[str, int] = {}   # output -> fd of its publish ledger
-        self.timers_enabled = threading.Event()
+        self.consumers_ready = threading.Event()
         self.session: zenoh.Session | None = None
         self.log = logging.getLogger(self.node_id)
 
@@ -272,8 +272,8 @@ class Runtime:
             subs.append(s.declare_subscriber(i["key"], (lambda sample, q=q: self._on_sample(q, sample))))
         # Live = set up and subscribed: producers wait for this token before their first message.
         token = s.liveliness().declare_token(bus.live_key(self.namespace, self.node_id))
-        # Inputs are served from now on; timers (sources) only once our consumers are live. Waiting
-        # after our own token lets two nodes that feed each other (controller <-> driver) both start.
+        # Inputs queue from now on; they and the timers are served once our consumers are live.
+        # Waiting after our own token lets two nodes that feed each other (controller <-> driver) start.
         threading.Thread(target=self._wait_for_consumers, name="wait-consumers", daemon=True).start()
         self.log.info("running (pid %d, inputs: %s, outputs: %s)", os.getpid(),
                       ", ".join(f"{n}<-{i['key']}" for n, i in self.spec["inputs"].items()) or "none",
@@ -296,7 +296,7 @@ class Runtime:
         outs = {n: o for n, o in self.spec["outputs"].items() if o.get("wait_match")}
         consumers = {c for o in outs.values() for c in o.get("consumers", [])}
         if not outs:
-            self.timers_enabled.set()
+            self.consumers_ready.set()
             return
         timeout = float(self.spec.get("wait_consumers_s", 10.0))
         t_end = time.monotonic() + timeout
@@ -320,20 +320,23 @@ class Runtime:
                              f"consumers {', '.join(missing)}" if missing else "a subscriber on every output")
         finally:
             sub.undeclare()
-            self.timers_enabled.set()
+            self.consumers_ready.set()
             with self.cv:
                 self.cv.notify_all()
 
     def _next_work(self):
-        """Under the lock: a ready input item or due timer, or None after waiting a little."""
+        """Under the lock: a ready input item or due timer, or None after waiting a little.
+        Nothing is handled before our consumers are live (``_wait_for_consumers``)."""
+        if not self.consumers_ready.is_set():
+            self.cv.wait(0.05)
+            return None
         for q in self.queues.values():
             if q.items:
                 item = q.items.popleft()
                 self.cv.notify_all()   # room for a blocked publisher
                 return ("input", q, item)
         now = time.monotonic()
-        timers_on = self.timers_enabled.is_set()
-        if timers_on and self.timers and self.timers[0][0] <= now:
+        if self.timers and self.timers[0][0] <= now:
             due, tid, period, cb = heapq.heappop(self.timers)
             nxt = due + period
             if nxt < now:              # fell behind: skip missed ticks rather than bursting
@@ -341,7 +344,7 @@ class Runtime:
             heapq.heappush(self.timers, (nxt, tid, period, cb))
             return ("timer", cb, None)
         wait = 0.1
-        if timers_on and self.timers:
+        if self.timers:
             wait = min(wait, max(0.0, self.timers[0][0] - now))
         self.cv.wait(wait)
         return None
