@@ -1,0 +1,102 @@
+"""Washing-machine recovery (paper 001 sec. IV) as a pure core: depth image -> registration of the model
+P_O (sec. IV-A) -> difference map P_D (sec. IV-B) -> recovery grasp poses (sec. IV-C).
+
+``WasherRecovery(model).process(depth_m, K)`` never raises on bad input; the result's ``status`` says
+what happened:
+
+- ``ok``: misplaced cloth found and grasp poses computed;
+- ``no_valid_depth``: the image holds fewer than ``min_valid_px`` valid pixels;
+- ``no_points`` / ``poor_fit`` / ``implausible_pose``: registration failed (no washer in view, or the
+  fit is under the thresholds of ``registration.RegistrationParams``): no transform is to be used;
+- ``no_overlap``: the aligned model covers no scene pixel;
+- ``no_misplaced_cloth``: the difference map has no region above the threshold (sec. IV-B);
+- ``no_grasp``: cloth found but no pose could be placed on it.
+
+Everything is in the camera frame of the input except ``registration.T_washer_camera``.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .difference import DifferenceParams, DifferenceResult, difference_map
+from .geometry import depth_to_points, transform_points
+from .model import WasherModel
+from .recovery import RecoveryParams, recovery_poses
+from .registration import ModelFeatures, RegistrationParams, RegistrationResult, register
+
+STATUSES = ("ok", "no_valid_depth", "no_points", "poor_fit", "implausible_pose", "no_overlap",
+            "no_misplaced_cloth", "no_grasp")
+
+
+@dataclass
+class RecoveryResult:
+    status: str
+    detail: str
+    registration: RegistrationResult | None = None
+    difference: DifferenceResult | None = None
+    poses: np.ndarray = field(default_factory=lambda: np.zeros((0, 4, 4)))  # camera frame, best first
+    pose_method: str = ""
+    drum_centre: np.ndarray | None = None      # camera frame
+    timings_s: dict = field(default_factory=dict)
+
+    @property
+    def T_camera_washer(self) -> np.ndarray | None:
+        """Pose of the model in the camera frame, only when registration succeeded."""
+        return self.registration.T_camera_washer if self.registration is not None and self.registration.ok else None
+
+
+@dataclass
+class WasherRecoveryParams:
+    """``registration_stride_px``: the registration uses every n-th pixel (its 2 cm voxels are coarser
+    than the pixels anyway); the difference map uses every pixel."""
+
+    registration: RegistrationParams = field(default_factory=RegistrationParams)
+    difference: DifferenceParams = field(default_factory=DifferenceParams)
+    recovery: RecoveryParams = field(default_factory=RecoveryParams)
+    registration_stride_px: int = 2
+    min_valid_px: int = 500
+
+
+class WasherRecovery:
+    """The model prepared once (features, KD-trees), then one ``process`` call per depth frame."""
+
+    def __init__(self, model: WasherModel, params: WasherRecoveryParams | None = None):
+        self.model = model
+        self.params = params or WasherRecoveryParams()
+        self.features = ModelFeatures.of(model, self.params.registration)
+
+    def process(self, depth_m: np.ndarray, K: np.ndarray, T_washer_camera_prior: np.ndarray | None = None) -> RecoveryResult:
+        p = self.params
+        t0 = time.perf_counter()
+        depth = np.asarray(depth_m, dtype=np.float32)
+        valid = int(np.count_nonzero(np.isfinite(depth) & (depth > 0)))
+        if depth.ndim != 2 or valid < p.min_valid_px:
+            return RecoveryResult("no_valid_depth", f"{valid} valid pixels (< {p.min_valid_px})")
+        pts = depth_to_points(depth, K, p.registration_stride_px)
+        reg = register(pts, self.features, T_washer_camera_prior)
+        timings = {f"registration.{k}": v for k, v in reg.timings_s.items()}
+        res = RecoveryResult(reg.status, reg.detail, registration=reg, timings_s=timings)
+        if not reg.ok:
+            res.timings_s["total"] = time.perf_counter() - t0
+            return res
+        T = reg.T_camera_washer
+        res.drum_centre = transform_points(T, self.model.drum_centre[None])[0]
+        t = time.perf_counter()
+        diff = difference_map(depth, K, T, self.model.points, self.model.plane, p.difference)
+        res.timings_s["difference"] = time.perf_counter() - t
+        res.difference = diff
+        res.status, res.detail = diff.status, f"{reg.detail}; {diff.detail}"
+        if diff.found:
+            t = time.perf_counter()
+            res.poses, res.pose_method = recovery_poses(diff.points, diff.plane, res.drum_centre, p.recovery)
+            res.timings_s["poses"] = time.perf_counter() - t
+            if not len(res.poses):
+                res.status = "no_grasp"
+            else:
+                res.detail += f"; {len(res.poses)} poses ({res.pose_method})"
+        res.timings_s["total"] = time.perf_counter() - t0
+        return res

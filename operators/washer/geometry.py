@@ -1,0 +1,255 @@
+"""Front-loading washing machine as a triangle mesh, depth rendering by ray casting, and small
+synthetic scenes (machine + a cloth hanging out of the door) for tests, benchmarks and the demo source.
+
+Washer frame (the same convention as the project's simulator, ``sim.washer``): origin on the floor below
+the door centre, x out of the front face (toward the camera), y to the machine's left, z up. The front
+face is the plane x = 0; the machine extends to x = -depth. The door opening and the drum are regular
+``n_segments``-gons, as in the simulator, so a model built here from the simulator's scene parameters
+has the same surfaces as the simulated machine.
+
+Only the surfaces a camera in front of the machine can see are meshed: the front face around the
+opening, the rim of the opening (panel thickness), the drum wall and back, the cabinet sides and top.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import open3d as o3d
+
+
+@dataclass(frozen=True)
+class WasherGeometry:
+    """Dimensions of the machine (defaults: the simulator's nominal machine)."""
+
+    width_m: float = 0.60
+    height_m: float = 0.85
+    depth_m: float = 0.55
+    panel_thickness_m: float = 0.02
+    door_center_height_m: float = 0.50
+    door_radius_m: float = 0.16
+    drum_radius_m: float = 0.23
+    drum_depth_m: float = 0.42
+    n_segments: int = 24
+
+    @classmethod
+    def from_dict(cls, d: dict) -> "WasherGeometry":
+        """From a dict with (a superset of) these field names, e.g. a sim scene's ``scene_params.washer``."""
+        names = cls.__dataclass_fields__.keys()
+        return cls(**{k: (int(v) if k == "n_segments" else float(v)) for k, v in d.items() if k in names})
+
+    @property
+    def door_center_m(self) -> np.ndarray:
+        """Centre of the door opening on the front face, washer frame."""
+        return np.array([0.0, 0.0, self.door_center_height_m])
+
+    @property
+    def drum_centre_m(self) -> np.ndarray:
+        """Centre of the drum volume (the point recovery grasps are ranked away from), washer frame."""
+        return np.array([-self.panel_thickness_m - self.drum_depth_m / 2, 0.0, self.door_center_height_m])
+
+
+def _rect_ray_point(angle: float, y_half: float, z_lo: float, z_hi: float) -> np.ndarray:
+    """Where the ray from the door centre at ``angle`` (in the y, z plane) leaves the front rectangle."""
+    d = np.array([np.cos(angle), np.sin(angle)])
+    ts = []
+    if abs(d[0]) > 1e-12:
+        ts.append(y_half / abs(d[0]))
+    if d[1] > 1e-12:
+        ts.append(z_hi / d[1])
+    if d[1] < -1e-12:
+        ts.append(-z_lo / d[1])
+    return d * min(ts)
+
+
+def washer_mesh(g: WasherGeometry = WasherGeometry()) -> tuple[np.ndarray, np.ndarray]:
+    """Vertices (V, 3) float64 in the washer frame and triangles (F, 3) int32 of the visible surfaces."""
+    verts: list[np.ndarray] = []
+    faces: list[np.ndarray] = []
+
+    def add(poly: np.ndarray, tris: np.ndarray):
+        faces.append(tris + sum(len(v) for v in verts))
+        verts.append(poly)
+
+    def fan(poly: np.ndarray):  # convex polygon
+        n = len(poly)
+        add(poly, np.array([[0, i, i + 1] for i in range(1, n - 1)]))
+
+    def quad(a, b, c, d):
+        add(np.array([a, b, c, d]), np.array([[0, 1, 2], [0, 2, 3]]))
+
+    zc, r, t = g.door_center_height_m, g.door_radius_m, g.panel_thickness_m
+    y_half, z_lo, z_hi = g.width_m / 2, zc, g.height_m - zc  # rectangle relative to the door centre
+    angles = np.linspace(0.0, 2 * np.pi, g.n_segments + 1)
+    corners = [np.arctan2(s_z, s_y) % (2 * np.pi) for s_y, s_z in
+               ((y_half, z_hi), (-y_half, z_hi), (-y_half, -z_lo), (y_half, -z_lo))]
+    ring = np.column_stack([np.cos(angles), np.sin(angles)])
+
+    def yz(p2, x):  # (y, z) relative to the door centre -> washer frame point
+        return np.array([x, p2[0], p2[1] + zc])
+
+    # Front face: one convex sector per opening segment (opening chord, two rays, rectangle boundary).
+    for a0, a1 in zip(angles[:-1], angles[1:]):
+        poly2 = [r * np.array([np.cos(a0), np.sin(a0)]), r * np.array([np.cos(a1), np.sin(a1)]),
+                 _rect_ray_point(a1, y_half, z_lo, z_hi)]
+        poly2 += [_rect_ray_point(ca, y_half, z_lo, z_hi) for ca in sorted(corners, reverse=True) if a0 < ca < a1]
+        poly2.append(_rect_ray_point(a0, y_half, z_lo, z_hi))
+        fan(np.array([yz(p, 0.0) for p in poly2]))
+    # Rim of the opening, drum wall, drum back.
+    R, x_back = g.drum_radius_m, -t - g.drum_depth_m
+    for k in range(g.n_segments):
+        p0, p1 = ring[k], ring[k + 1]
+        quad(yz(r * p0, 0.0), yz(r * p1, 0.0), yz(r * p1, -t), yz(r * p0, -t))
+        quad(yz(R * p0, -t), yz(R * p1, -t), yz(R * p1, x_back), yz(R * p0, x_back))
+    fan(np.array([yz(R * p, x_back) for p in ring[:-1]]))
+    # Cabinet sides and top.
+    d, h = g.depth_m, g.height_m
+    for s in (-1.0, 1.0):
+        quad([0, s * y_half, 0], [0, s * y_half, h], [-d, s * y_half, h], [-d, s * y_half, 0])
+    quad([0, -y_half, h], [0, y_half, h], [-d, y_half, h], [-d, -y_half, h])
+    return np.concatenate(verts).astype(np.float64), np.concatenate(faces).astype(np.int32)
+
+
+def transform_points(T: np.ndarray, pts: np.ndarray) -> np.ndarray:
+    pts = np.asarray(pts, dtype=np.float64)
+    return pts @ T[:3, :3].T + T[:3, 3]
+
+
+def look_at(eye: np.ndarray, target: np.ndarray, up: np.ndarray = np.array([0.0, 0.0, 1.0])) -> np.ndarray:
+    """Pose (4x4, maps camera-frame points to the parent frame) of an optical-frame camera (x right, y down,
+    z forward) at ``eye`` looking at ``target`` with the image's up direction as close to ``up`` as possible."""
+    z = np.asarray(target, float) - np.asarray(eye, float)
+    z /= np.linalg.norm(z)
+    y = -np.asarray(up, float)
+    y = y - np.dot(y, z) * z
+    y /= np.linalg.norm(y)
+    T = np.eye(4)
+    T[:3, :3] = np.stack([np.cross(y, z), y, z], axis=1)
+    T[:3, 3] = eye
+    return T
+
+
+def pinhole(width: int, height: int, f_px: float) -> np.ndarray:
+    """K of a pinhole camera with square pixels and the principal point at the image centre."""
+    return np.array([[f_px, 0, (width - 1) / 2], [0, f_px, (height - 1) / 2], [0, 0, 1.0]])
+
+
+#: The camera of paper 001 (pmd pico flexx, eye-in-hand): 224 x 171 px, f = 200 px (as in the simulator).
+PICOFLEXX_K = pinhole(224, 171, 200.0)
+PICOFLEXX_SIZE = (224, 171)
+
+
+def nominal_camera_pose(g: WasherGeometry = WasherGeometry()) -> np.ndarray:
+    """``T_washer_camera`` of the nominal recovery view: 0.65 m in front of the door, 0.15 m above its centre,
+    looking 0.12 m below the door centre (the middle of the simulator's ranges)."""
+    c = g.door_center_m
+    return look_at(c + np.array([0.65, 0.0, 0.15]), c - np.array([0.0, 0.0, 0.12]))
+
+
+def render_depth(meshes: list[tuple[np.ndarray, np.ndarray]], T_frame_camera: np.ndarray, K: np.ndarray,
+                 width: int, height: int) -> tuple[np.ndarray, np.ndarray]:
+    """Ray-cast depth (z in the camera frame, float32 metres, NaN = no hit) and the index of the mesh hit
+    per pixel (uint32, ``2**32 - 1`` = none). Meshes (vertices, faces) are in the frame of ``T_frame_camera``."""
+    scene = o3d.t.geometry.RaycastingScene()
+    for v, f in meshes:
+        scene.add_triangles(o3d.core.Tensor(np.asarray(v, np.float32)), o3d.core.Tensor(np.asarray(f, np.uint32)))
+    u, w = np.meshgrid(np.arange(width, dtype=np.float64), np.arange(height, dtype=np.float64))
+    d_cam = np.stack([(u - K[0, 2]) / K[0, 0], (w - K[1, 2]) / K[1, 1], np.ones_like(u)], axis=-1)
+    R, o = T_frame_camera[:3, :3], T_frame_camera[:3, 3]
+    d = d_cam @ R.T
+    rays = np.concatenate([np.broadcast_to(o, d.shape), d], axis=-1).astype(np.float32)
+    ans = scene.cast_rays(o3d.core.Tensor(rays))
+    t = ans["t_hit"].numpy()
+    depth = np.where(np.isfinite(t), t, np.nan).astype(np.float32)  # |d_cam.z| = 1, so t is the depth
+    return depth, ans["geometry_ids"].numpy().astype(np.uint32)
+
+
+def depth_to_points(depth_m: np.ndarray, K: np.ndarray, stride: int = 1) -> np.ndarray:
+    """Camera-frame points (N, 3) float64 of the valid pixels of a depth image (every ``stride``-th pixel)."""
+    d = np.asarray(depth_m, dtype=np.float64)[::stride, ::stride]
+    h, w = d.shape
+    u, v = np.meshgrid(np.arange(w) * stride, np.arange(h) * stride)
+    ok = np.isfinite(d) & (d > 0)
+    z = d[ok]
+    return np.column_stack([(u[ok] - K[0, 2]) * z / K[0, 0], (v[ok] - K[1, 2]) * z / K[1, 1], z])
+
+
+def hanging_cloth_mesh(g: WasherGeometry, rng: np.random.Generator, width_m: float = 0.26,
+                       drop_m: float = 0.30, nx: int = 14, nz: int = 20) -> tuple[np.ndarray, np.ndarray]:
+    """A sheet draped over the lower edge of the door opening: it lies across the rim, comes out of the
+    opening and hangs down in front of the panel, bulging 1-6 cm off it with random folds (washer frame).
+    A stand-in for the simulator's cloth in fast tests, not a physical model."""
+    zc, r = g.door_center_height_m, g.door_radius_m
+    y0 = rng.uniform(-0.05, 0.05)
+    ys = y0 + np.linspace(-width_m / 2, width_m / 2, nx)
+    s = np.linspace(0.0, 1.0, nz)
+    n_folds = rng.integers(2, 5)
+    phase, freq = rng.uniform(0, 2 * np.pi, n_folds), rng.uniform(8.0, 20.0, n_folds)
+    amp = rng.uniform(0.005, 0.015, n_folds)
+    V = np.zeros((nz, nx, 3))
+    for i, si in enumerate(s):
+        inside = 0.12 * (1 - si) if si < 0.3 else 0.0  # first part runs over the rim into the drum
+        x = -inside / 0.12 * 0.08 if si < 0.3 else 0.0
+        z_top = zc - r * 0.75
+        z = z_top + 0.01 - max(0.0, si - 0.3) / 0.7 * drop_m
+        bulge = 0.012 + 0.03 * np.sin(np.pi * max(0.0, si - 0.3) / 0.7) if si >= 0.3 else 0.008
+        folds = sum(a * np.sin(f * ys + p) for a, f, p in zip(amp, freq, phase))
+        V[i, :, 0] = x + bulge + np.maximum(folds, -bulge + 0.004)
+        V[i, :, 1] = ys
+        V[i, :, 2] = z
+    idx = np.arange(nz * nx).reshape(nz, nx)
+    a, b, c, d = idx[:-1, :-1].ravel(), idx[:-1, 1:].ravel(), idx[1:, 1:].ravel(), idx[1:, :-1].ravel()
+    F = np.concatenate([np.column_stack([a, b, c]), np.column_stack([a, c, d])]).astype(np.int32)
+    return V.reshape(-1, 3), F
+
+
+@dataclass
+class SyntheticScene:
+    """One rendered frame with its ground truth (see ``synthetic_scene``)."""
+
+    depth_m: np.ndarray          # (H, W) float32, NaN = no data
+    K: np.ndarray
+    T_camera_washer: np.ndarray  # true pose of the machine in the camera frame
+    cloth_mask: np.ndarray       # (H, W) bool, first surface is the cloth
+    geometry: WasherGeometry
+
+
+def random_offset(rng: np.random.Generator, max_angle_rad: float, max_translation_m: float) -> np.ndarray:
+    """A rigid transform with a uniformly random axis, angle in [0, max_angle_rad], translation in a ball."""
+    from scipy.spatial.transform import Rotation
+
+    axis = rng.normal(size=3)
+    axis /= np.linalg.norm(axis)
+    T = np.eye(4)
+    T[:3, :3] = Rotation.from_rotvec(axis * rng.uniform(0, max_angle_rad)).as_matrix()
+    tdir = rng.normal(size=3)
+    T[:3, 3] = tdir / np.linalg.norm(tdir) * max_translation_m * rng.uniform(0, 1) ** (1 / 3)
+    return T
+
+
+def synthetic_scene(seed: int, with_cloth: bool = True, g: WasherGeometry = WasherGeometry(),
+                    max_view_angle_rad: float = np.deg2rad(15), max_view_shift_m: float = 0.05,
+                    noise_sigma_rel: float = 0.005, K: np.ndarray = PICOFLEXX_K,
+                    size: tuple[int, int] = PICOFLEXX_SIZE) -> SyntheticScene:
+    """The machine seen from the nominal view moved by a random offset (rotation about the door centre up to
+    ``max_view_angle_rad``, shift up to ``max_view_shift_m``), with the floor (z = 0), optionally a hanging
+    cloth, and Gaussian range noise of ``noise_sigma_rel`` times the depth (ToF-like)."""
+    rng = np.random.default_rng([seed, 7])
+    T_wc = nominal_camera_pose(g)
+    off = random_offset(rng, max_view_angle_rad, max_view_shift_m)
+    c = g.door_center_m
+    P = np.eye(4)
+    P[:3, 3] = c
+    Pinv = np.eye(4)
+    Pinv[:3, 3] = -c
+    T_wc = P @ off @ Pinv @ T_wc  # rotate the camera about the door centre, then shift
+    floor = (np.array([[2.0, -2, 0], [2, 2, 0], [-2, 2, 0], [-2, -2, 0]]), np.array([[0, 1, 2], [0, 2, 3]], np.int32))
+    meshes = [washer_mesh(g), floor]
+    if with_cloth:
+        meshes.append(hanging_cloth_mesh(g, rng))
+    w, h = size
+    depth, gid = render_depth(meshes, T_wc, K, w, h)
+    cloth = gid == 2 if with_cloth else np.zeros_like(depth, dtype=bool)
+    depth = depth + (rng.normal(size=depth.shape) * noise_sigma_rel * depth).astype(np.float32)
+    return SyntheticScene(depth, K, np.linalg.inv(T_wc), cloth, g)

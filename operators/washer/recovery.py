@@ -1,0 +1,82 @@
+"""Recovery grasp poses from the segmented difference map (paper 001 sec. IV-C and VI).
+
+"The segmented P_D is employed directly from step 2" of the wrinkle algorithm (sec. III), and the pose
+most distant from the drum centre is preferred "since this would allow the insertion of a greater
+portion of the cloth inside the drum" (sec. VI). ``recovery_poses`` is that boundary: when the wrinkle
+operator (``operators.wrinkles``) is importable its ``grasps_from_cloud`` does steps 2-4 with the
+washer's front plane as the reference plane; until then (and when it finds no wrinkle) a stand-in
+places one pose per ``cell_m`` cell of P_D:
+
+- origin: the centroid of the cell's points;
+- z (approach): into the machine front, -n of the reference plane;
+- x (gripper sliding axis): the principal direction, within the plane, of the P_D points within
+  ``neighbourhood_m``, the direction along which the cloth hangs (for a sheet hanging from the door: the
+  direction of its folds);
+- ranked farthest from the drum centre first (sec. VI).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+
+@dataclass
+class RecoveryParams:
+    cell_m: float = 0.04
+    neighbourhood_m: float = 0.05
+    min_cell_points: int = 10
+    max_poses: int = 20
+
+
+def _stand_in_poses(points: np.ndarray, plane: np.ndarray, drum_centre: np.ndarray, p: RecoveryParams) -> np.ndarray:
+    from scipy.spatial import cKDTree
+
+    n = plane[:3] / np.linalg.norm(plane[:3])
+    keys = np.floor(points / p.cell_m).astype(np.int64)
+    _, inv, counts = np.unique(keys, axis=0, return_inverse=True, return_counts=True)
+    inv = inv.reshape(-1)
+    tree = cKDTree(points)
+    poses = []
+    for c in np.flatnonzero(counts >= p.min_cell_points):
+        o = points[inv == c].mean(axis=0)
+        nb = points[tree.query_ball_point(o, p.neighbourhood_m)]
+        q = nb - nb.mean(axis=0)
+        q = q - np.outer(q @ n, n)
+        x = np.linalg.svd(q, full_matrices=False)[2][0] if len(q) >= 3 else np.cross(n, [1.0, 0, 0])
+        x = x - (x @ n) * n
+        if np.linalg.norm(x) < 1e-9:
+            continue
+        x /= np.linalg.norm(x)
+        z = -n
+        T = np.eye(4)
+        T[:3, :3] = np.column_stack([x, np.cross(z, x), z])
+        T[:3, 3] = o
+        poses.append(T)
+    if not poses:
+        return np.zeros((0, 4, 4))
+    P = np.array(poses)
+    order = np.argsort(-np.linalg.norm(P[:, :3, 3] - drum_centre, axis=1), kind="stable")
+    return P[order][: p.max_poses]
+
+
+def recovery_poses(P_D: np.ndarray, plane: np.ndarray, drum_centre: np.ndarray,
+                   params: RecoveryParams = RecoveryParams()) -> tuple[np.ndarray, str]:
+    """Grasp poses (N, 4, 4) in the frame of ``P_D`` (camera), ranked farthest from ``drum_centre`` first,
+    and the name of the method that made them (``wrinkles`` or ``stand_in``). ``plane``: (4,) reference
+    plane n.x + d = 0 with n toward the camera (the machine front)."""
+    pts = np.asarray(P_D, np.float64).reshape(-1, 3)
+    pts = pts[np.all(np.isfinite(pts), axis=1)]
+    centre = np.asarray(drum_centre, np.float64)
+    if len(pts) < 3:
+        return np.zeros((0, 4, 4)), "none"
+    try:
+        from operators.wrinkles.core import grasps_from_cloud
+    except ImportError:
+        grasps_from_cloud = None
+    if grasps_from_cloud is not None:
+        res = grasps_from_cloud(pts, np.asarray(plane, np.float64), drum_centre=centre)
+        if len(res.poses):
+            return res.poses, "wrinkles"
+    return _stand_in_poses(pts, np.asarray(plane, np.float64), centre, params), "stand_in"

@@ -1,0 +1,195 @@
+"""Registration of the model P_O to the scene P_S (paper 001 sec. IV-A): FPFH features [18], sample
+consensus with prerejective checks [17] for the rough transform, point-to-plane ICP [19] to refine it.
+
+Direction: the *scene* is the source and the *model* the target, so Open3D's ``fitness`` (inlier
+correspondences / source points) is the share of the scene the model explains, and the result is
+``T_washer_camera``; ``RegistrationResult.T_camera_washer`` (its inverse) brings P_O onto P_S (P_Ô).
+
+Choices (the paper gives no parameters):
+
+- scene and model are voxel-downsampled to ``voxel_m`` (15 mm) for features and RANSAC, normals from
+  ``normal_radius_factor`` x voxel, FPFH from ``feature_radius_factor`` x voxel (Open3D's usual 2 and 5);
+- prerejective checks: edge-length similarity 0.9, correspondence distance 1.5 x voxel, normals within
+  30 deg (Open3D ``CorrespondenceChecker*``); RANSAC with 3-point samples, mutual filter off;
+- RANSAC is seeded (``o3d.utility.random.seed``) and runs single-threaded so results are reproducible;
+- the scene is first cropped to ``max_range_m`` (the machine stands within 1.5 m; the far floor only
+  feeds wrong matches);
+- rotational symmetry: the front face, the round opening and the drum look the same rotated about the
+  door axis, and RANSAC alone often returned such a rotated copy (measured on 20 synthetic frames with up
+  to 30 deg / 10 cm view offsets: 6 of 20 right, the others rotated by 11-150 deg about the door axis with
+  the door centre within 5 mm). So the RANSAC pose is followed by a search over rotations about the model's
+  door axis in ``roll_step_rad`` (5 deg) steps, scored by the share of coarse scene points with a model
+  point within the RANSAC distance (a KD-tree query, about 1 ms per hypothesis); the best one goes to ICP;
+- ICP (point-to-plane) on ``icp_voxel_m`` (8 mm) clouds with correspondences up to ``icp_distance_m``;
+- the result is accepted only if ICP fitness >= ``min_fitness`` and inlier RMSE <= ``max_rmse_m``, and,
+  when a prior pose is given, the result is within ``max_prior_angle_rad`` / ``max_prior_translation_m``
+  of it; otherwise ``status`` says why and ``ok`` is False (the transform is still returned for display,
+  never to be used).
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+import open3d as o3d
+
+STATUSES = ("ok", "no_points", "poor_fit", "implausible_pose")
+
+
+@dataclass
+class RegistrationParams:
+    voxel_m: float = 0.02
+    normal_radius_factor: float = 2.0
+    feature_radius_factor: float = 5.0
+    max_range_m: float = 1.5
+    ransac_max_iterations: int = 100_000
+    ransac_confidence: float = 0.999
+    ransac_distance_factor: float = 1.5
+    edge_length_similarity: float = 0.9
+    normal_angle_rad: float = np.deg2rad(30)
+    roll_step_rad: float = np.deg2rad(5)
+    icp_voxel_m: float = 0.01
+    icp_distance_m: float = 0.02
+    icp_max_iterations: int = 30
+    min_fitness: float = 0.4
+    max_rmse_m: float = 0.012
+    max_prior_angle_rad: float = np.deg2rad(45)
+    max_prior_translation_m: float = 0.25
+    min_points: int = 200
+    seed: int = 0
+
+
+@dataclass
+class RegistrationResult:
+    status: str
+    detail: str
+    T_washer_camera: np.ndarray = field(default_factory=lambda: np.eye(4))
+    fitness: float = 0.0           # ICP: share of scene points (after downsampling) with a model point within icp_distance_m
+    inlier_rmse_m: float = float("inf")
+    ransac_fitness: float = 0.0
+    ransac_correspondences: int = 0
+    timings_s: dict = field(default_factory=dict)
+
+    @property
+    def ok(self) -> bool:
+        return self.status == "ok"
+
+    @property
+    def T_camera_washer(self) -> np.ndarray:
+        """Pose of the model in the camera frame: maps P_O (washer frame) onto the scene (P_Ô)."""
+        return np.linalg.inv(self.T_washer_camera)
+
+
+def _cloud(points: np.ndarray, voxel_m: float, normal_radius_m: float) -> o3d.geometry.PointCloud:
+    pc = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(np.asarray(points, np.float64)))
+    pc = pc.voxel_down_sample(voxel_m)
+    pc.estimate_normals(o3d.geometry.KDTreeSearchParamHybrid(radius=normal_radius_m, max_nn=30))
+    return pc
+
+
+class ModelFeatures:
+    """The model side, prepared once: downsampled clouds with normals and FPFH features."""
+
+    def __init__(self, model_points: np.ndarray, p: RegistrationParams, door_center: np.ndarray,
+                 door_axis: np.ndarray, view_point: np.ndarray | None = None):
+        from scipy.spatial import cKDTree
+
+        self.params = p
+        self.door_center = np.asarray(door_center, np.float64)
+        self.door_axis = np.asarray(door_axis, np.float64) / np.linalg.norm(door_axis)
+        self.coarse = _cloud(model_points, p.voxel_m, p.normal_radius_factor * p.voxel_m)
+        self.fine = _cloud(model_points, p.icp_voxel_m, p.normal_radius_factor * p.icp_voxel_m)
+        if view_point is not None:  # model normals toward the nominal camera, like the scene's
+            for pc in (self.coarse, self.fine):
+                pc.orient_normals_towards_camera_location(np.asarray(view_point, np.float64))
+        self.fpfh = o3d.pipelines.registration.compute_fpfh_feature(
+            self.coarse, o3d.geometry.KDTreeSearchParamHybrid(radius=p.feature_radius_factor * p.voxel_m, max_nn=100))
+        self.coarse_tree = cKDTree(np.asarray(self.coarse.points))
+
+    @classmethod
+    def of(cls, model, p: RegistrationParams | None = None) -> "ModelFeatures":
+        """From a ``model.WasherModel``."""
+        return cls(model.points, p or RegistrationParams(), model.door_center, model.door_axis,
+                   model.T_washer_camera_nominal[:3, 3])
+
+    def roll_hypotheses(self, T_washer_camera: np.ndarray, scene_coarse: np.ndarray, distance_m: float):
+        """Rotations of ``T_washer_camera`` about the door axis, each with its inlier share; best first."""
+        from scipy.spatial.transform import Rotation
+
+        p = self.params
+        angles = np.arange(0.0, 2 * np.pi, p.roll_step_rad)
+        pts = scene_coarse @ T_washer_camera[:3, :3].T + T_washer_camera[:3, 3] - self.door_center
+        out = []
+        for a in angles:
+            R = Rotation.from_rotvec(self.door_axis * a).as_matrix()
+            d, _ = self.coarse_tree.query(pts @ R.T + self.door_center, distance_upper_bound=distance_m)
+            S = np.eye(4)
+            S[:3, :3] = R
+            S[:3, 3] = self.door_center - R @ self.door_center
+            out.append((float(np.mean(np.isfinite(d))), S @ T_washer_camera))
+        out.sort(key=lambda x: -x[0])
+        return out
+
+
+def rotation_angle_rad(R: np.ndarray) -> float:
+    return float(np.arccos(np.clip((np.trace(R) - 1) / 2, -1.0, 1.0)))
+
+
+def register(scene_points: np.ndarray, model: ModelFeatures,
+             T_washer_camera_prior: np.ndarray | None = None) -> RegistrationResult:
+    """Align the scene (camera-frame points, (N, 3)) to the model; see the module docstring."""
+    p = model.params
+    timings: dict = {}
+    t0 = time.perf_counter()
+    pts = np.asarray(scene_points, np.float64).reshape(-1, 3)
+    pts = pts[np.all(np.isfinite(pts), axis=1)]
+    pts = pts[np.linalg.norm(pts, axis=1) <= p.max_range_m]
+    if len(pts) < p.min_points:
+        return RegistrationResult("no_points", f"{len(pts)} valid scene points within {p.max_range_m} m (< {p.min_points})")
+    src = _cloud(pts, p.voxel_m, p.normal_radius_factor * p.voxel_m)
+    src.orient_normals_towards_camera_location(np.zeros(3))
+    if len(src.points) < 30:
+        return RegistrationResult("no_points", f"{len(src.points)} scene voxels")
+    src_fpfh = o3d.pipelines.registration.compute_fpfh_feature(
+        src, o3d.geometry.KDTreeSearchParamHybrid(radius=p.feature_radius_factor * p.voxel_m, max_nn=100))
+    timings["features"] = time.perf_counter() - t0
+
+    t = time.perf_counter()
+    reg = o3d.pipelines.registration
+    dist = p.ransac_distance_factor * p.voxel_m
+    o3d.utility.random.seed(p.seed)
+    checkers = [reg.CorrespondenceCheckerBasedOnEdgeLength(p.edge_length_similarity),
+                reg.CorrespondenceCheckerBasedOnDistance(dist),
+                reg.CorrespondenceCheckerBasedOnNormal(p.normal_angle_rad)]
+    coarse = reg.registration_ransac_based_on_feature_matching(
+        src, model.coarse, src_fpfh, model.fpfh, False, dist,
+        reg.TransformationEstimationPointToPoint(False), 3, checkers,
+        reg.RANSACConvergenceCriteria(p.ransac_max_iterations, p.ransac_confidence))
+    timings["ransac"] = time.perf_counter() - t
+
+    t = time.perf_counter()
+    roll_share, T_start = model.roll_hypotheses(np.asarray(coarse.transformation), np.asarray(src.points), dist)[0]
+    timings["roll_search"] = time.perf_counter() - t
+
+    t = time.perf_counter()
+    fine_src = _cloud(pts, p.icp_voxel_m, p.normal_radius_factor * p.icp_voxel_m)
+    icp = reg.registration_icp(fine_src, model.fine, p.icp_distance_m, T_start,
+                               reg.TransformationEstimationPointToPlane(),
+                               reg.ICPConvergenceCriteria(max_iteration=p.icp_max_iterations))
+    timings["icp"] = time.perf_counter() - t
+    res = RegistrationResult("ok", "", np.asarray(icp.transformation).copy(), float(icp.fitness),
+                             float(icp.inlier_rmse) if icp.fitness > 0 else float("inf"),
+                             float(coarse.fitness), len(coarse.correspondence_set), timings)
+    res.detail = f"fitness {res.fitness:.2f}, rmse {res.inlier_rmse_m * 1000:.1f} mm"
+    if res.fitness < p.min_fitness or res.inlier_rmse_m > p.max_rmse_m:
+        res.status = "poor_fit"
+        res.detail += f" (need fitness >= {p.min_fitness}, rmse <= {p.max_rmse_m * 1000:.0f} mm)"
+    elif T_washer_camera_prior is not None:
+        D = np.linalg.inv(T_washer_camera_prior) @ res.T_washer_camera
+        ang, tr = rotation_angle_rad(D[:3, :3]), float(np.linalg.norm(T_washer_camera_prior[:3, 3] - res.T_washer_camera[:3, 3]))
+        if ang > p.max_prior_angle_rad or tr > p.max_prior_translation_m:
+            res.status = "implausible_pose"
+            res.detail += f"; {np.rad2deg(ang):.0f} deg / {tr * 100:.0f} cm from the expected pose"
+    return res

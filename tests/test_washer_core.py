@@ -1,0 +1,99 @@
+"""Washer recovery core: model, registration, difference map, recovery poses (synthetic scenes, seeded)."""
+
+import numpy as np
+import pytest
+
+from operators.washer.core import WasherRecovery
+from operators.washer.difference import DifferenceParams, difference_map
+from operators.washer.geometry import (PICOFLEXX_K, WasherGeometry, depth_to_points, synthetic_scene,
+                                       transform_points, washer_mesh)
+from operators.washer.model import MODEL_PATH, WasherModel, build_model, default_model
+from operators.washer.recovery import recovery_poses
+from operators.washer.registration import rotation_angle_rad
+
+
+@pytest.fixture(scope="module")
+def core():
+    return WasherRecovery(default_model())
+
+
+def pose_errors(T_est, T_true, point):
+    D = np.linalg.inv(T_true) @ T_est
+    e = np.linalg.norm(transform_points(T_est, point[None]) - transform_points(T_true, point[None]))
+    return np.rad2deg(rotation_angle_rad(D[:3, :3])), e
+
+
+def iou(a, b):
+    return (a & b).sum() / max(1, (a | b).sum())
+
+
+def test_stored_model_is_small_and_matches_its_generator(tmp_path):
+    assert MODEL_PATH.stat().st_size < 400_000
+    stored = default_model()
+    fresh = WasherModel.load(build_model().save(tmp_path / "m.npz"))
+    assert abs(len(fresh.points) - len(stored.points)) <= 0.01 * len(stored.points)
+    assert np.allclose(stored.plane, [1, 0, 0, 0], atol=1e-3)   # the front face x = 0, toward the camera
+    assert np.allclose(fresh.plane, stored.plane, atol=1e-6)
+
+
+def test_mesh_front_has_the_door_opening():
+    v, f = washer_mesh(WasherGeometry())
+    assert len(f) > 100 and f.max() < len(v)
+    front = v[np.abs(v[:, 0]) < 1e-9]
+    r = np.linalg.norm(front[:, 1:] - [0, 0.5], axis=1)
+    assert r.min() == pytest.approx(0.16, abs=1e-6)   # nothing of the front face inside the opening
+
+
+@pytest.mark.parametrize("seed", [3, 4])
+def test_registration_within_2deg_5mm_from_30deg_10cm_offsets(core, seed):
+    s = synthetic_scene(seed, with_cloth=True, max_view_angle_rad=np.deg2rad(30), max_view_shift_m=0.10)
+    r = core.process(s.depth_m, s.K)
+    assert r.registration.ok, r.detail
+    ang, e = pose_errors(r.registration.T_camera_washer, s.T_camera_washer, core.model.door_center)
+    assert ang < 2.0 and e < 0.005, (ang, e)
+    assert r.status == "ok"
+    assert iou(r.difference.mask, s.cloth_mask) > 0.85
+    P = r.poses
+    assert len(P) > 0
+    assert np.allclose(P[:, :3, :3] @ P[:, :3, :3].transpose(0, 2, 1), np.eye(3), atol=1e-6)
+    d = np.linalg.norm(P[:, :3, 3] - r.drum_centre, axis=1)
+    assert np.all(np.diff(d) <= 1e-9)   # farthest from the drum centre first
+    assert np.all(P[:, :3, 2] @ r.difference.plane[:3] < -0.99)   # approach into the machine front
+
+
+def test_no_cloth_is_recognised(core):
+    s = synthetic_scene(11, with_cloth=False)
+    r = core.process(s.depth_m, s.K)
+    assert r.registration.ok, r.detail
+    assert r.status == "no_misplaced_cloth"
+    assert len(r.poses) == 0
+
+
+def test_bad_input_gives_a_status_not_an_exception(core):
+    assert core.process(np.full((171, 224), np.nan, np.float32), PICOFLEXX_K).status == "no_valid_depth"
+    wall = np.full((171, 224), 0.9, np.float32)           # no washer in view: a flat wall
+    r = core.process(wall, PICOFLEXX_K)
+    assert r.status in ("poor_fit", "implausible_pose") and r.T_camera_washer is None
+    assert core.process(np.zeros((0, 0), np.float32), PICOFLEXX_K).status == "no_valid_depth"
+
+
+def test_difference_map_with_true_pose_separates_cloth_from_noise():
+    m = default_model()
+    s = synthetic_scene(5, with_cloth=True)
+    r = difference_map(s.depth_m, s.K, s.T_camera_washer, m.points, m.plane)
+    assert r.found and iou(r.mask, s.cloth_mask) > 0.9
+    assert np.all(r.point_difference_m > DifferenceParams().grow_difference_m)
+    s0 = synthetic_scene(5, with_cloth=False)
+    r0 = difference_map(s0.depth_m, s0.K, s0.T_camera_washer, m.points, m.plane)
+    assert r0.status == "no_misplaced_cloth" and not r0.mask.any()
+
+
+def test_recovery_poses_stand_in_ranks_by_distance_from_drum_centre():
+    rng = np.random.default_rng(0)
+    pts = np.column_stack([rng.uniform(-0.1, 0.1, 2000), rng.uniform(0, 0.3, 2000), np.full(2000, 0.6)])
+    plane = np.array([0, 0, -1.0, 0.62])     # n toward the camera (at the origin)
+    P, how = recovery_poses(pts, plane, np.array([0, -0.2, 1.0]))
+    assert len(P) > 3 and how in ("stand_in", "wrinkles")
+    d = np.linalg.norm(P[:, :3, 3] - [0, -0.2, 1.0], axis=1)
+    assert np.all(np.diff(d) <= 1e-9)
+    assert recovery_poses(np.zeros((0, 3)), plane, np.zeros(3))[0].shape == (0, 4, 4)
