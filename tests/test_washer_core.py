@@ -5,7 +5,7 @@ import pytest
 
 from operators.washer.core import WasherRecovery
 from operators.washer.difference import DifferenceParams, difference_map
-from operators.washer.geometry import (PICOFLEXX_K, WasherGeometry, depth_to_points, synthetic_scene,
+from operators.washer.geometry import (PICOFLEXX_K, WasherGeometry, depth_to_points, random_offset, synthetic_scene,
                                        transform_points, washer_mesh)
 from operators.washer.model import MODEL_PATH, WasherModel, build_model, default_model
 from operators.washer.recovery import recovery_poses
@@ -97,3 +97,20 @@ def test_recovery_poses_stand_in_ranks_by_distance_from_drum_centre():
     d = np.linalg.norm(P[:, :3, 3] - [0, -0.2, 1.0], axis=1)
     assert np.all(np.diff(d) <= 1e-9)
     assert recovery_poses(np.zeros((0, 3)), plane, np.zeros(3))[0].shape == (0, 4, 4)
+
+
+def test_tracking_from_previous_pose_skips_the_global_search(core):
+    s = synthetic_scene(21, with_cloth=True)
+    first = core.process(s.depth_m, s.K)
+    assert first.registration.ok
+    s2 = synthetic_scene(22, with_cloth=True, max_view_angle_rad=0.0, max_view_shift_m=0.0)
+    near = np.linalg.inv(s2.T_camera_washer) @ np.linalg.inv(random_offset(np.random.default_rng(1), np.deg2rad(3), 0.02))
+    r = core.process(s2.depth_m, s2.K, T_washer_camera_init=near)
+    assert r.registration.detail.startswith("tracked") and "ransac" not in r.registration.timings_s
+    ang, e = pose_errors(r.registration.T_camera_washer, s2.T_camera_washer, core.model.door_center)
+    assert ang < 2.0 and e < 0.005
+    # a wrong initial pose: tracking fails, the global search recovers
+    far = np.linalg.inv(s2.T_camera_washer) @ np.linalg.inv(random_offset(np.random.default_rng(2), np.deg2rad(40), 0.3))
+    r2 = core.process(s2.depth_m, s2.K, T_washer_camera_init=far)
+    ang, e = pose_errors(r2.registration.T_camera_washer, s2.T_camera_washer, core.model.door_center)
+    assert r2.registration.ok and ang < 2.0 and e < 0.005

@@ -26,7 +26,7 @@ from .difference import DifferenceParams, DifferenceResult, difference_map
 from .geometry import depth_to_points, transform_points
 from .model import WasherModel
 from .recovery import RecoveryParams, recovery_poses
-from .registration import ModelFeatures, RegistrationParams, RegistrationResult, register
+from .registration import IMAGE_UP, ModelFeatures, RegistrationParams, RegistrationResult, register
 
 STATUSES = ("ok", "no_valid_depth", "no_points", "poor_fit", "implausible_pose", "no_overlap",
             "no_misplaced_cloth", "no_grasp")
@@ -69,7 +69,11 @@ class WasherRecovery:
         self.params = params or WasherRecoveryParams()
         self.features = ModelFeatures.of(model, self.params.registration)
 
-    def process(self, depth_m: np.ndarray, K: np.ndarray, T_washer_camera_prior: np.ndarray | None = None) -> RecoveryResult:
+    def process(self, depth_m: np.ndarray, K: np.ndarray, up_hint_camera: np.ndarray | None = IMAGE_UP,
+                T_washer_camera_init: np.ndarray | None = None) -> RecoveryResult:
+        """One frame: depth (H, W) float32 metres, NaN = no data; K 3x3; ``up_hint_camera`` the world's up in
+        the camera frame (default: the image's up), see ``registration``. ``T_washer_camera_init``: the
+        previous frame's pose to track from (ICP only); when that fails the global search runs."""
         p = self.params
         t0 = time.perf_counter()
         depth = np.asarray(depth_m, dtype=np.float32)
@@ -77,7 +81,12 @@ class WasherRecovery:
         if depth.ndim != 2 or valid < p.min_valid_px:
             return RecoveryResult("no_valid_depth", f"{valid} valid pixels (< {p.min_valid_px})")
         pts = depth_to_points(depth, K, p.registration_stride_px)
-        reg = register(pts, self.features, T_washer_camera_prior)
+        reg = None
+        if T_washer_camera_init is not None:
+            reg = register(pts, self.features, up_hint_camera, T_washer_camera_init)
+            reg.detail = "tracked: " + reg.detail
+        if reg is None or not reg.ok:
+            reg = register(pts, self.features, up_hint_camera)
         timings = {f"registration.{k}": v for k, v in reg.timings_s.items()}
         res = RecoveryResult(reg.status, reg.detail, registration=reg, timings_s=timings)
         if not reg.ok:

@@ -230,7 +230,7 @@ def random_offset(rng: np.random.Generator, max_angle_rad: float, max_translatio
 
 def synthetic_scene(seed: int, with_cloth: bool = True, g: WasherGeometry = WasherGeometry(),
                     max_view_angle_rad: float = np.deg2rad(15), max_view_shift_m: float = 0.05,
-                    noise_sigma_rel: float = 0.005, K: np.ndarray = PICOFLEXX_K,
+                    noise_sigma_rel: float = 0.01, K: np.ndarray = PICOFLEXX_K,
                     size: tuple[int, int] = PICOFLEXX_SIZE) -> SyntheticScene:
     """The machine seen from the nominal view moved by a random offset (rotation about the door centre up to
     ``max_view_angle_rad``, shift up to ``max_view_shift_m``), with the floor (z = 0), optionally a hanging

@@ -20,11 +20,18 @@ Choices (the paper gives no parameters):
   the door centre within 5 mm). So the RANSAC pose is followed by a search over rotations about the model's
   door axis in ``roll_step_rad`` (5 deg) steps, scored by the share of coarse scene points with a model
   point within the RANSAC distance (a KD-tree query, about 1 ms per hypothesis); the best one goes to ICP;
-- ICP (point-to-plane) on ``icp_voxel_m`` (8 mm) clouds with correspondences up to ``icp_distance_m``;
-- the result is accepted only if ICP fitness >= ``min_fitness`` and inlier RMSE <= ``max_rmse_m``, and,
-  when a prior pose is given, the result is within ``max_prior_angle_rad`` / ``max_prior_translation_m``
-  of it; otherwise ``status`` says why and ``ok`` is False (the transform is still returned for display,
-  never to be used).
+- ICP (point-to-plane) in two stages: on the coarse clouds with correspondences up to 2 x
+  ``icp_distance_m``, then on ``icp_voxel_m`` (10 mm) clouds up to ``icp_distance_m`` (20 mm) with a
+  Tukey loss of width ``icp_tukey_m`` (10 mm, about the ToF noise): cloth hanging 1-3 cm in front of the
+  machine pulled plain least squares toward it (2 of 24 synthetic frames off by 10-14 mm);
+- the machine stands upright and the camera roughly knows where up is (eye-in-hand: from the arm's
+  kinematics; by default the image's up, -y of the optical frame, as in the recovery view): roll
+  hypotheses whose machine "up" is more than ``max_up_angle_rad`` (45 deg) from ``up_hint`` are not
+  considered. Without it a frame with much floor in view was registered upside down (156 deg off) with a
+  higher inlier share than the truth (0.73 against 0.64; 1 of 24 frames);
+- the result is accepted only if ICP fitness >= ``min_fitness``, inlier RMSE <= ``max_rmse_m`` and the
+  machine's up is within ``max_up_angle_rad`` of the hint; otherwise ``status`` says why and ``ok`` is
+  False (the transform is still returned for display, never to be used).
 """
 
 from __future__ import annotations
@@ -53,10 +60,10 @@ class RegistrationParams:
     icp_voxel_m: float = 0.01
     icp_distance_m: float = 0.02
     icp_max_iterations: int = 30
+    icp_tukey_m: float = 0.01
     min_fitness: float = 0.4
     max_rmse_m: float = 0.012
-    max_prior_angle_rad: float = np.deg2rad(45)
-    max_prior_translation_m: float = 0.25
+    max_up_angle_rad: float = np.deg2rad(45)
     min_points: int = 200
     seed: int = 0
 
@@ -93,12 +100,13 @@ class ModelFeatures:
     """The model side, prepared once: downsampled clouds with normals and FPFH features."""
 
     def __init__(self, model_points: np.ndarray, p: RegistrationParams, door_center: np.ndarray,
-                 door_axis: np.ndarray, view_point: np.ndarray | None = None):
+                 door_axis: np.ndarray, up: np.ndarray, view_point: np.ndarray | None = None):
         from scipy.spatial import cKDTree
 
         self.params = p
         self.door_center = np.asarray(door_center, np.float64)
         self.door_axis = np.asarray(door_axis, np.float64) / np.linalg.norm(door_axis)
+        self.up = np.asarray(up, np.float64) / np.linalg.norm(up)
         self.coarse = _cloud(model_points, p.voxel_m, p.normal_radius_factor * p.voxel_m)
         self.fine = _cloud(model_points, p.icp_voxel_m, p.normal_radius_factor * p.icp_voxel_m)
         if view_point is not None:  # model normals toward the nominal camera, like the scene's
@@ -111,24 +119,38 @@ class ModelFeatures:
     @classmethod
     def of(cls, model, p: RegistrationParams | None = None) -> "ModelFeatures":
         """From a ``model.WasherModel``."""
-        return cls(model.points, p or RegistrationParams(), model.door_center, model.door_axis,
+        return cls(model.points, p or RegistrationParams(), model.door_center, model.door_axis, model.up,
                    model.T_washer_camera_nominal[:3, 3])
 
-    def roll_hypotheses(self, T_washer_camera: np.ndarray, scene_coarse: np.ndarray, distance_m: float):
-        """Rotations of ``T_washer_camera`` about the door axis, each with its inlier share; best first."""
+    def up_angle_rad(self, T_washer_camera: np.ndarray, up_hint_camera: np.ndarray) -> float:
+        """Angle between the machine's up (in the camera frame, by ``T_washer_camera``) and the hint."""
+        up_cam = T_washer_camera[:3, :3].T @ self.up
+        h = np.asarray(up_hint_camera, np.float64)
+        return float(np.arccos(np.clip(up_cam @ h / np.linalg.norm(h), -1.0, 1.0)))
+
+    def roll_hypotheses(self, T_washer_camera: np.ndarray, scene_coarse: np.ndarray, distance_m: float,
+                        up_hint_camera: np.ndarray | None = None):
+        """Rotations of ``T_washer_camera`` about the door axis (those within ``max_up_angle_rad`` of the up
+        hint), each with its inlier share; best first. Scored on at most 1000 scene points."""
         from scipy.spatial.transform import Rotation
 
         p = self.params
         angles = np.arange(0.0, 2 * np.pi, p.roll_step_rad)
-        pts = scene_coarse @ T_washer_camera[:3, :3].T + T_washer_camera[:3, 3] - self.door_center
+        step = max(1, len(scene_coarse) // 1000)
+        pts = scene_coarse[::step] @ T_washer_camera[:3, :3].T + T_washer_camera[:3, 3] - self.door_center
         out = []
         for a in angles:
             R = Rotation.from_rotvec(self.door_axis * a).as_matrix()
-            d, _ = self.coarse_tree.query(pts @ R.T + self.door_center, distance_upper_bound=distance_m)
             S = np.eye(4)
             S[:3, :3] = R
             S[:3, 3] = self.door_center - R @ self.door_center
-            out.append((float(np.mean(np.isfinite(d))), S @ T_washer_camera))
+            T = S @ T_washer_camera
+            if up_hint_camera is not None and self.up_angle_rad(T, up_hint_camera) > p.max_up_angle_rad:
+                continue
+            d, _ = self.coarse_tree.query(pts @ R.T + self.door_center, distance_upper_bound=distance_m)
+            out.append((float(np.mean(np.isfinite(d))), T))
+        if not out:  # the RANSAC door axis itself is far from the hint: keep it, the final check rejects it
+            out = [(0.0, T_washer_camera)]
         out.sort(key=lambda x: -x[0])
         return out
 
@@ -137,9 +159,16 @@ def rotation_angle_rad(R: np.ndarray) -> float:
     return float(np.arccos(np.clip((np.trace(R) - 1) / 2, -1.0, 1.0)))
 
 
+IMAGE_UP = np.array([0.0, -1.0, 0.0])  # "up" of an upright optical frame (y points down)
+
+
 def register(scene_points: np.ndarray, model: ModelFeatures,
-             T_washer_camera_prior: np.ndarray | None = None) -> RegistrationResult:
-    """Align the scene (camera-frame points, (N, 3)) to the model; see the module docstring."""
+             up_hint_camera: np.ndarray | None = IMAGE_UP,
+             T_washer_camera_init: np.ndarray | None = None) -> RegistrationResult:
+    """Align the scene (camera-frame points, (N, 3)) to the model; see the module docstring.
+    ``up_hint_camera``: the world's up in the camera frame (None: no constraint).
+    ``T_washer_camera_init``: a pose to start ICP from (tracking: the previous frame's result); features,
+    RANSAC and the roll search are skipped. The caller falls back to the global search when it fails."""
     p = model.params
     timings: dict = {}
     t0 = time.perf_counter()
@@ -152,12 +181,15 @@ def register(scene_points: np.ndarray, model: ModelFeatures,
     src.orient_normals_towards_camera_location(np.zeros(3))
     if len(src.points) < 30:
         return RegistrationResult("no_points", f"{len(src.points)} scene voxels")
+    reg = o3d.pipelines.registration
+    timings["features"] = time.perf_counter() - t0
+    if T_washer_camera_init is not None:
+        return _refine(pts, src, model, np.asarray(T_washer_camera_init, np.float64), up_hint_camera, None, timings)
     src_fpfh = o3d.pipelines.registration.compute_fpfh_feature(
         src, o3d.geometry.KDTreeSearchParamHybrid(radius=p.feature_radius_factor * p.voxel_m, max_nn=100))
     timings["features"] = time.perf_counter() - t0
 
     t = time.perf_counter()
-    reg = o3d.pipelines.registration
     dist = p.ransac_distance_factor * p.voxel_m
     o3d.utility.random.seed(p.seed)
     checkers = [reg.CorrespondenceCheckerBasedOnEdgeLength(p.edge_length_similarity),
@@ -170,26 +202,34 @@ def register(scene_points: np.ndarray, model: ModelFeatures,
     timings["ransac"] = time.perf_counter() - t
 
     t = time.perf_counter()
-    roll_share, T_start = model.roll_hypotheses(np.asarray(coarse.transformation), np.asarray(src.points), dist)[0]
+    roll_share, T_start = model.roll_hypotheses(np.asarray(coarse.transformation), np.asarray(src.points), dist,
+                                                up_hint_camera)[0]
     timings["roll_search"] = time.perf_counter() - t
+    return _refine(pts, src, model, T_start, up_hint_camera, coarse, timings)
 
+
+def _refine(pts, src, model: ModelFeatures, T_start, up_hint_camera, coarse, timings) -> RegistrationResult:
+    """Two-stage point-to-plane ICP from ``T_start`` and the acceptance checks."""
+    p = model.params
+    reg = o3d.pipelines.registration
     t = time.perf_counter()
+    icp0 = reg.registration_icp(src, model.coarse, 2 * p.icp_distance_m, T_start,
+                                reg.TransformationEstimationPointToPlane(),
+                                reg.ICPConvergenceCriteria(max_iteration=p.icp_max_iterations))
     fine_src = _cloud(pts, p.icp_voxel_m, p.normal_radius_factor * p.icp_voxel_m)
-    icp = reg.registration_icp(fine_src, model.fine, p.icp_distance_m, T_start,
-                               reg.TransformationEstimationPointToPlane(),
+    icp = reg.registration_icp(fine_src, model.fine, p.icp_distance_m, icp0.transformation,
+                               reg.TransformationEstimationPointToPlane(reg.TukeyLoss(k=p.icp_tukey_m)),
                                reg.ICPConvergenceCriteria(max_iteration=p.icp_max_iterations))
     timings["icp"] = time.perf_counter() - t
     res = RegistrationResult("ok", "", np.asarray(icp.transformation).copy(), float(icp.fitness),
                              float(icp.inlier_rmse) if icp.fitness > 0 else float("inf"),
-                             float(coarse.fitness), len(coarse.correspondence_set), timings)
+                             float(coarse.fitness) if coarse else 0.0,
+                             len(coarse.correspondence_set) if coarse else 0, timings)
     res.detail = f"fitness {res.fitness:.2f}, rmse {res.inlier_rmse_m * 1000:.1f} mm"
     if res.fitness < p.min_fitness or res.inlier_rmse_m > p.max_rmse_m:
         res.status = "poor_fit"
         res.detail += f" (need fitness >= {p.min_fitness}, rmse <= {p.max_rmse_m * 1000:.0f} mm)"
-    elif T_washer_camera_prior is not None:
-        D = np.linalg.inv(T_washer_camera_prior) @ res.T_washer_camera
-        ang, tr = rotation_angle_rad(D[:3, :3]), float(np.linalg.norm(T_washer_camera_prior[:3, 3] - res.T_washer_camera[:3, 3]))
-        if ang > p.max_prior_angle_rad or tr > p.max_prior_translation_m:
-            res.status = "implausible_pose"
-            res.detail += f"; {np.rad2deg(ang):.0f} deg / {tr * 100:.0f} cm from the expected pose"
+    elif up_hint_camera is not None and model.up_angle_rad(res.T_washer_camera, up_hint_camera) > p.max_up_angle_rad:
+        res.status = "implausible_pose"
+        res.detail += f"; machine up {np.rad2deg(model.up_angle_rad(res.T_washer_camera, up_hint_camera)):.0f} deg from the hint"
     return res
