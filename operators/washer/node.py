@@ -1,0 +1,107 @@
+"""Shells: ``WasherRecovery`` (depth -> model pose, difference map, recovery grasps; paper 001 sec. IV)
+and ``SyntheticWasherCamera`` (a source of rendered washer depth frames for tests and demos)."""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+from pipeline import msgs
+from pipeline.node import Input, Operator, Output, Param
+
+from .core import WasherRecovery as WasherRecoveryCore
+from .core import WasherRecoveryParams
+from .difference import DifferenceParams
+from .geometry import synthetic_scene
+from .model import MODEL_PATH, WasherModel
+
+
+class WasherRecovery(Operator):
+    """Washing-machine recovery (paper 001 sec. IV): registers the machine model to each depth frame,
+    computes the difference map and the recovery grasp poses. ``status`` carries the core's status
+    (``ok``, ``no_misplaced_cloth``, ``poor_fit``, ``no_valid_depth``, ... see ``core``) every frame."""
+
+    inputs = {"depth": Input("sensor_msgs/msg/Image", queue=1, policy="latest"),
+              "camera_info": Input("sensor_msgs/msg/CameraInfo", queue=1, policy="latest")}
+    outputs = {"transform": Output("geometry_msgs/msg/TransformStamped",
+                                   "pose of the washer model in the camera frame (only when registration succeeds)"),
+               "difference": Output("sensor_msgs/msg/PointCloud2", "segmented difference map P_D (camera frame)"),
+               "difference_map": Output("sensor_msgs/msg/Image", "32FC1 difference per pixel (m), NaN = not judged"),
+               "grasps": Output("geometry_msgs/msg/PoseArray", "recovery grasps, farthest from the drum centre first"),
+               "status": Output("laundry_msgs/msg/Status", "outcome of each frame")}
+    params = {"model_path": Param(str, "", "washer model npz (empty: the stored nominal model)"),
+              "min_difference_m": Param(float, DifferenceParams.min_difference_m,
+                                        "difference-map threshold (sec. IV-B)", unit="m"),
+              "track": Param(bool, True, "start ICP from the previous frame's pose; global search when it fails"),
+              "up_hint": Param(list, [0.0, -1.0, 0.0], "the world's up in the camera frame (x, y, z)")}
+
+    def setup(self):
+        model = WasherModel.load(self.params.model_path or MODEL_PATH)
+        p = WasherRecoveryParams()
+        p.difference.min_difference_m = self.params.min_difference_m
+        self.core = WasherRecoveryCore(model, p)
+        self.K = None
+        self.last_T_washer_camera = None
+        self.up_hint = np.asarray(self.params.up_hint, dtype=np.float64)
+
+    def on_input(self, name, msg, meta):
+        if name == "camera_info":
+            self.K = msgs.intrinsics(msg)
+            return
+        stamp = meta.stamp_ns if meta.stamp_ns is not None else time.time_ns()
+        frame = msg.header.frame_id or "camera"
+        if self.K is None:
+            self._status("no_camera_info", "no camera_info received yet", stamp, frame)
+            return
+        try:
+            depth = msgs.depth_array(msg)
+            init = self.last_T_washer_camera if self.params.track else None
+            res = self.core.process(depth, self.K, self.up_hint, init)
+        except Exception as exc:  # bad frame: report, keep running
+            self.log.exception("frame failed")
+            self._status("error", f"{type(exc).__name__}: {exc}", stamp, frame)
+            return
+        reg = res.registration
+        self.last_T_washer_camera = reg.T_washer_camera.copy() if reg is not None and reg.ok else None
+        if res.T_camera_washer is not None:
+            self.publish("transform", msgs.transform_stamped(frame, "washer", res.T_camera_washer, stamp))
+        pts = res.difference.points if res.difference is not None else np.zeros((0, 3))
+        self.publish("difference", msgs.point_cloud(pts, stamp, frame))
+        if res.difference is not None:
+            self.publish("difference_map", msgs.depth_image(res.difference.difference_m, stamp, frame))
+        self.publish("grasps", msgs.pose_array(res.poses, stamp, frame))
+        self._status(res.status, res.detail, stamp, frame)
+
+    def _status(self, code, detail, stamp, frame):
+        self.publish("status", msgs.status(code, detail, stamp, frame))
+        self.set_status(code, detail)
+
+
+class SyntheticWasherCamera(Operator):
+    """Publishes rendered depth frames of the machine (``geometry.synthetic_scene``: random view offset,
+    ToF-like noise), with or without a cloth hanging out of the door, and the camera info."""
+
+    outputs = {"depth": Output("sensor_msgs/msg/Image"), "camera_info": Output("sensor_msgs/msg/CameraInfo")}
+    params = {"rate_hz": Param(float, 2.0, "frame rate", unit="Hz"),
+              "seed": Param(int, 0, "scene seed (frames cycle through seed, seed+1, ...)"),
+              "scenes": Param(int, 1, "number of distinct scenes to cycle through"),
+              "with_cloth": Param(bool, True, "a cloth hangs out of the door"),
+              "blank": Param(bool, False, "publish all-NaN depth instead (bad-input tests)"),
+              "count": Param(int, 0, "stop after this many frames (0 = never)")}
+
+    def setup(self):
+        self.frames = [synthetic_scene(self.params.seed + i, self.params.with_cloth) for i in range(self.params.scenes)]
+        self.n = 0
+        self.add_timer(1.0 / self.params.rate_hz, self.tick)
+
+    def tick(self):
+        s = self.frames[self.n % len(self.frames)]
+        stamp = time.time_ns()
+        h, w = s.depth_m.shape
+        depth = np.full_like(s.depth_m, np.nan) if self.params.blank else s.depth_m
+        self.publish("camera_info", msgs.camera_info(s.K, w, h, stamp, "camera"))
+        self.publish("depth", msgs.depth_image(depth, stamp, "camera"))
+        self.n += 1
+        if self.params.count and self.n >= self.params.count:
+            self.request_stop()

@@ -1,0 +1,56 @@
+"""WasherRecovery in a real graph: real processes over real Zenoh, fed by a synthetic washer camera."""
+
+import numpy as np
+
+from pipeline import msgs
+from pipeline.testing import RunningGraph, wait_for
+
+GRAPH = """\
+name: washer-test
+nodes:
+  - id: camera
+    operator: operators.washer.node:SyntheticWasherCamera
+    params: {{rate_hz: 2, seed: 5, with_cloth: {cloth}, blank: {blank}}}
+  - id: washer
+    operator: operators.washer.node:WasherRecovery
+    inputs: {{depth: camera/depth, camera_info: camera/camera_info}}
+"""
+
+
+def collect(run, key, typename, n, timeout=90):
+    out = []
+    with run.tap(key, typename) as tap:
+        wait_for(lambda: out.extend(m for _, m, _ in tap.drain()) or len(out) >= n, timeout, what=f"{n} on {key}")
+    return out
+
+
+def test_graph_publishes_pose_difference_and_ranked_grasps(tmp_path):
+    with RunningGraph(tmp_path, GRAPH.format(cloth="true", blank="false")) as run:
+        with run.tap("laundry/washer/grasps", "geometry_msgs/msg/PoseArray") as g, \
+                run.tap("laundry/washer/transform", "geometry_msgs/msg/TransformStamped") as tf, \
+                run.tap("laundry/washer/difference", "sensor_msgs/msg/PointCloud2") as dif:
+            st = collect(run, "laundry/washer/status", "laundry_msgs/msg/Status", 2)
+            grasps = [m for _, m, _ in g.drain()] or [g.next(timeout=30)[1]]
+            t = tf.next(timeout=30)[1]
+            d = dif.next(timeout=30)[1]
+        assert run.stop() == 0
+    assert all(s.code == "ok" for s in st), [(s.code, s.detail) for s in st]
+    P = msgs.pose_matrices(grasps[-1])
+    assert len(P) > 0 and grasps[-1].header.frame_id == "camera"
+    assert t.header.frame_id == "camera" and t.child_frame_id == "washer"
+    assert 0.4 < t.transform.translation.z < 1.2           # the machine is in front of the camera
+    assert len(msgs.cloud_xyz(d)) > 100
+    assert st[-1].header.stamp.sec > 0                      # the camera frame's stamp is carried through
+
+
+def test_graph_reports_no_cloth_and_bad_depth_without_crashing(tmp_path):
+    with RunningGraph(tmp_path, GRAPH.format(cloth="false", blank="false")) as run:
+        st = collect(run, "laundry/washer/status", "laundry_msgs/msg/Status", 2)
+        assert run.stop() == 0
+    assert {s.code for s in st} == {"no_misplaced_cloth"}, [(s.code, s.detail) for s in st]
+    (tmp_path / "b").mkdir()
+    with RunningGraph(tmp_path / "b", GRAPH.format(cloth="true", blank="true")) as run:
+        st = collect(run, "laundry/washer/status", "laundry_msgs/msg/Status", 3)
+        assert run.stop() == 0
+    assert {s.code for s in st} == {"no_valid_depth"}
+    assert "restarting" not in run.output
