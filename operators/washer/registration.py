@@ -29,9 +29,12 @@ Choices (the paper gives no parameters):
   hypotheses whose machine "up" is more than ``max_up_angle_rad`` (45 deg) from ``up_hint`` are not
   considered. Without it a frame with much floor in view was registered upside down (156 deg off) with a
   higher inlier share than the truth (0.73 against 0.64; 1 of 24 frames);
-- the result is accepted only if ICP fitness >= ``min_fitness``, inlier RMSE <= ``max_rmse_m`` and the
-  machine's up is within ``max_up_angle_rad`` of the hint; otherwise ``status`` says why and ``ok`` is
-  False (the transform is still returned for display, never to be used).
+- the camera looks at the front: hypotheses with the camera behind the front plane are not considered;
+- the result is accepted only if ICP fitness >= ``min_fitness``, inlier RMSE <= ``max_rmse_m``, the
+  machine's up is within ``max_up_angle_rad`` of the hint and the camera is in front of the machine;
+  when it is not, RANSAC runs again with the next seed, up to ``ransac_attempts`` times (on 8 simulator
+  scenes x 3 offsets, one attempt failed 4 of 48 trials: RANSAC poses 65-180 deg off). Then ``status``
+  says why and ``ok`` is False (the transform is still returned for display, never to be used).
 """
 
 from __future__ import annotations
@@ -64,6 +67,7 @@ class RegistrationParams:
     min_fitness: float = 0.4
     max_rmse_m: float = 0.012
     max_up_angle_rad: float = np.deg2rad(45)
+    ransac_attempts: int = 3
     min_points: int = 200
     seed: int = 0
 
@@ -77,6 +81,7 @@ class RegistrationResult:
     inlier_rmse_m: float = float("inf")
     ransac_fitness: float = 0.0
     ransac_correspondences: int = 0
+    ransac_attempts: int = 0
     timings_s: dict = field(default_factory=dict)
 
     @property
@@ -128,6 +133,10 @@ class ModelFeatures:
         h = np.asarray(up_hint_camera, np.float64)
         return float(np.arccos(np.clip(up_cam @ h / np.linalg.norm(h), -1.0, 1.0)))
 
+    def camera_in_front(self, T_washer_camera: np.ndarray) -> bool:
+        """The camera (origin of the camera frame, in the washer frame) is on the outer side of the front."""
+        return float((T_washer_camera[:3, 3] - self.door_center) @ self.door_axis) > 0.0
+
     def roll_hypotheses(self, T_washer_camera: np.ndarray, scene_coarse: np.ndarray, distance_m: float,
                         up_hint_camera: np.ndarray | None = None):
         """Rotations of ``T_washer_camera`` about the door axis (those within ``max_up_angle_rad`` of the up
@@ -146,6 +155,8 @@ class ModelFeatures:
             S[:3, 3] = self.door_center - R @ self.door_center
             T = S @ T_washer_camera
             if up_hint_camera is not None and self.up_angle_rad(T, up_hint_camera) > p.max_up_angle_rad:
+                continue
+            if not self.camera_in_front(T):
                 continue
             d, _ = self.coarse_tree.query(pts @ R.T + self.door_center, distance_upper_bound=distance_m)
             out.append((float(np.mean(np.isfinite(d))), T))
@@ -189,23 +200,28 @@ def register(scene_points: np.ndarray, model: ModelFeatures,
         src, o3d.geometry.KDTreeSearchParamHybrid(radius=p.feature_radius_factor * p.voxel_m, max_nn=100))
     timings["features"] = time.perf_counter() - t0
 
-    t = time.perf_counter()
     dist = p.ransac_distance_factor * p.voxel_m
-    o3d.utility.random.seed(p.seed)
     checkers = [reg.CorrespondenceCheckerBasedOnEdgeLength(p.edge_length_similarity),
                 reg.CorrespondenceCheckerBasedOnDistance(dist),
                 reg.CorrespondenceCheckerBasedOnNormal(p.normal_angle_rad)]
-    coarse = reg.registration_ransac_based_on_feature_matching(
-        src, model.coarse, src_fpfh, model.fpfh, False, dist,
-        reg.TransformationEstimationPointToPoint(False), 3, checkers,
-        reg.RANSACConvergenceCriteria(p.ransac_max_iterations, p.ransac_confidence))
-    timings["ransac"] = time.perf_counter() - t
-
-    t = time.perf_counter()
-    roll_share, T_start = model.roll_hypotheses(np.asarray(coarse.transformation), np.asarray(src.points), dist,
-                                                up_hint_camera)[0]
-    timings["roll_search"] = time.perf_counter() - t
-    return _refine(pts, src, model, T_start, up_hint_camera, coarse, timings)
+    res = None
+    for attempt in range(max(1, p.ransac_attempts)):
+        t = time.perf_counter()
+        o3d.utility.random.seed(p.seed + attempt)
+        coarse = reg.registration_ransac_based_on_feature_matching(
+            src, model.coarse, src_fpfh, model.fpfh, False, dist,
+            reg.TransformationEstimationPointToPoint(False), 3, checkers,
+            reg.RANSACConvergenceCriteria(p.ransac_max_iterations, p.ransac_confidence))
+        timings["ransac"] = timings.get("ransac", 0.0) + time.perf_counter() - t
+        t = time.perf_counter()
+        roll_share, T_start = model.roll_hypotheses(np.asarray(coarse.transformation), np.asarray(src.points), dist,
+                                                    up_hint_camera)[0]
+        timings["roll_search"] = timings.get("roll_search", 0.0) + time.perf_counter() - t
+        res = _refine(pts, src, model, T_start, up_hint_camera, coarse, timings)
+        res.ransac_attempts = attempt + 1
+        if res.ok:
+            break
+    return res
 
 
 def _refine(pts, src, model: ModelFeatures, T_start, up_hint_camera, coarse, timings) -> RegistrationResult:
@@ -220,7 +236,7 @@ def _refine(pts, src, model: ModelFeatures, T_start, up_hint_camera, coarse, tim
     icp = reg.registration_icp(fine_src, model.fine, p.icp_distance_m, icp0.transformation,
                                reg.TransformationEstimationPointToPlane(reg.TukeyLoss(k=p.icp_tukey_m)),
                                reg.ICPConvergenceCriteria(max_iteration=p.icp_max_iterations))
-    timings["icp"] = time.perf_counter() - t
+    timings["icp"] = timings.get("icp", 0.0) + time.perf_counter() - t
     res = RegistrationResult("ok", "", np.asarray(icp.transformation).copy(), float(icp.fitness),
                              float(icp.inlier_rmse) if icp.fitness > 0 else float("inf"),
                              float(coarse.fitness) if coarse else 0.0,
@@ -232,4 +248,7 @@ def _refine(pts, src, model: ModelFeatures, T_start, up_hint_camera, coarse, tim
     elif up_hint_camera is not None and model.up_angle_rad(res.T_washer_camera, up_hint_camera) > p.max_up_angle_rad:
         res.status = "implausible_pose"
         res.detail += f"; machine up {np.rad2deg(model.up_angle_rad(res.T_washer_camera, up_hint_camera)):.0f} deg from the hint"
+    elif not model.camera_in_front(res.T_washer_camera):
+        res.status = "implausible_pose"
+        res.detail += "; the camera would be behind the machine front"
     return res

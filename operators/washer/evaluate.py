@@ -1,0 +1,193 @@
+"""``laundry eval washer --data DIR``: registration success, segmentation IoU, no-cloth recognition and
+(when the simulator is importable) physics success of the recovery grasp, on simulator scenes.
+
+``DIR`` holds simulator scenes (``scene_XXXXX.npz`` + ``.json``, format ``laundry-sim-scene/1``, any
+depth of sub-folders): washer scenes with a cloth and without (``--cloth none``).
+
+Per scene:
+
+- the model P_O is built for that scene's machine (``scene_params.washer``: the door height and radius
+  vary between simulated scenes; in the paper P_O is a model of the actual machine);
+- the true pose of the machine in the camera frame comes from ``scene_params`` (``center_m``,
+  ``yaw_rad``: the washer frame in the world) and ``T_world_camera``; the up hint is the world's z axis in
+  the camera frame (the arm's kinematics give it on the robot);
+- registration: ``offsets`` trials, each with the scene points moved by a random rigid offset (rotation
+  up to ``max_offset_deg`` about a random axis through the door centre, translation up to
+  ``max_offset_m``; the up hint and the truth moved with them). Global registration uses no initial
+  pose, so this measures that the result does not depend on where the machine is. Success: rotation error
+  < 2 deg and translation error at the door centre < 5 mm, with status ok;
+- the whole pipeline on the scene as rendered (noisy depth): IoU of the segmented difference map with the
+  true ``cloth_mask`` (scenes with cloth; 0 when registration failed), ``no_misplaced_cloth`` for scenes
+  without;
+- recovery (hook): with ``physics=True`` and ``sim.grasp`` importable, the best pose (world frame) goes
+  to ``sim.grasp.check_grasp``; success = the cloth was pinched and lifted.
+
+Goals (issue 7): registration >= 99 %, IoU >= 0.9, no-cloth recognised >= 99 %, recovery >= 90 %.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+from pathlib import Path
+
+import numpy as np
+
+from .core import WasherRecovery
+from .geometry import WasherGeometry, depth_to_points, random_offset, transform_points
+from .model import build_model
+from .registration import register, rotation_angle_rad
+
+GOALS = {"registration_success": 0.99, "iou_mean": 0.9, "no_cloth_recognised": 0.99, "recovery_success": 0.9}
+
+
+def scene_truth(meta: dict, T_world_camera: np.ndarray) -> np.ndarray:
+    """``T_camera_washer`` of a simulator scene."""
+    sp = meta["scene_params"]
+    c, s = np.cos(sp["yaw_rad"]), np.sin(sp["yaw_rad"])
+    T_world_washer = np.eye(4)
+    T_world_washer[:3, :3] = [[c, -s, 0], [s, c, 0], [0, 0, 1]]
+    T_world_washer[:3, 3] = sp["center_m"]
+    return np.linalg.inv(T_world_camera) @ T_world_washer
+
+
+def pose_error(T_est: np.ndarray, T_true: np.ndarray, point: np.ndarray) -> tuple[float, float]:
+    """Rotation error (deg) and translation error (m) at ``point`` (model frame) of two model poses."""
+    ang = np.rad2deg(rotation_angle_rad((np.linalg.inv(T_true) @ T_est)[:3, :3]))
+    e = float(np.linalg.norm(transform_points(T_est, point[None]) - transform_points(T_true, point[None])))
+    return float(ang), e
+
+
+def _iou(a: np.ndarray, b: np.ndarray) -> float:
+    u = (a | b).sum()
+    return float((a & b).sum() / u) if u else 1.0
+
+
+def evaluate(data_dir, offsets: int = 3, max_offset_deg: float = 30.0, max_offset_m: float = 0.10,
+             physics: bool = False, seed: int = 0, limit: int = 0, verbose: bool = True) -> dict:
+    """Run the evaluation over the scenes in ``data_dir``; prints a table and a JSON line, returns the dict."""
+    files = sorted(Path(data_dir).rglob("scene_*.npz"))
+    if limit:
+        files = files[:limit]
+    rng = np.random.default_rng(seed)
+    check_grasp = None
+    if physics:
+        try:
+            from sim.grasp import check_grasp
+        except ImportError:
+            check_grasp = None
+    cores: dict = {}
+    rows = []
+    t_start = time.perf_counter()
+    for f in files:
+        meta = json.loads(f.with_suffix(".json").read_text())
+        if meta.get("scene") != "washer":
+            continue
+        z = np.load(f)
+        g = WasherGeometry.from_dict(meta["scene_params"]["washer"])
+        if g not in cores:
+            cores[g] = WasherRecovery(build_model(g))
+        core = cores[g]
+        T_wc = z["T_world_camera"]
+        T_true = scene_truth(meta, T_wc)
+        up = T_wc[:3, :3].T @ np.array([0.0, 0.0, 1.0])
+        door_cam = transform_points(T_true, core.model.door_center[None])[0]
+        pts = depth_to_points(z["depth_m"], z["K"], core.params.registration_stride_px)
+        trials = []
+        for _ in range(offsets):
+            O = random_offset(rng, np.deg2rad(max_offset_deg), max_offset_m)
+            P = np.eye(4)
+            P[:3, 3] = door_cam
+            O = P @ O @ np.linalg.inv(P)          # rotate about the door centre, then shift
+            t = time.perf_counter()
+            r = register(transform_points(O, pts), core.features, O[:3, :3] @ up)
+            dt = time.perf_counter() - t
+            ang, e = pose_error(r.T_camera_washer, O @ T_true, core.model.door_center)
+            trials.append({"ok": bool(r.ok and ang < 2.0 and e < 0.005), "status": r.status, "rot_deg": ang,
+                           "trans_mm": e * 1000, "fitness": r.fitness, "rmse_mm": r.inlier_rmse_m * 1000, "s": dt})
+        t = time.perf_counter()
+        res = core.process(z["depth_m"], z["K"], up)
+        row = {"scene": str(f.relative_to(data_dir)), "has_cloth": bool(meta["has_cloth"]), "status": res.status,
+               "trials": trials, "frame_s": time.perf_counter() - t, "pose_method": res.pose_method}
+        if res.registration is not None:
+            row["rot_deg"], row["trans_mm"] = pose_error(res.registration.T_camera_washer, T_true, core.model.door_center)
+            row["trans_mm"] *= 1000
+        mask = res.difference.mask if res.difference is not None else np.zeros_like(z["cloth_mask"])
+        if meta["has_cloth"]:
+            row["iou"] = _iou(mask, z["cloth_mask"]) if res.registration is not None and res.registration.ok else 0.0
+            if check_grasp is not None and len(res.poses):
+                out = check_grasp(f, (T_wc @ res.poses[0])[None])
+                row["recovered"] = bool(out.lifted)
+                row["recovery_reason"] = out.reason
+        else:
+            row["no_cloth_ok"] = res.status == "no_misplaced_cloth"
+        rows.append(row)
+        if verbose:
+            tr = " ".join(f"{x['rot_deg']:.2f}deg/{x['trans_mm']:.1f}mm{'' if x['ok'] else '!'}" for x in trials)
+            extra = f"iou {row['iou']:.3f}" if "iou" in row else f"no-cloth {'ok' if row['no_cloth_ok'] else 'MISSED'}"
+            print(f"{row['scene']:<28} {res.status:<20} {extra:<16} {row['frame_s'] * 1000:6.0f} ms  {tr}", flush=True)
+    summary = summarise(rows)
+    summary["wall_s"] = time.perf_counter() - t_start
+    summary["physics"] = check_grasp is not None
+    if verbose:
+        print_table(summary)
+        print(json.dumps({k: v for k, v in summary.items() if k != "rows"}))
+    summary["rows"] = rows
+    return summary
+
+
+def summarise(rows: list[dict]) -> dict:
+    trials = [t for r in rows for t in r["trials"]]
+    cloth = [r for r in rows if r["has_cloth"]]
+    empty = [r for r in rows if not r["has_cloth"]]
+    rec = [r["recovered"] for r in cloth if "recovered" in r]
+    s = {
+        "scenes": len(rows), "cloth_scenes": len(cloth), "empty_scenes": len(empty),
+        "registration_trials": len(trials),
+        "registration_success": float(np.mean([t["ok"] for t in trials])) if trials else None,
+        "rot_err_deg_median": float(np.median([t["rot_deg"] for t in trials])) if trials else None,
+        "trans_err_mm_median": float(np.median([t["trans_mm"] for t in trials])) if trials else None,
+        "iou_mean": float(np.mean([r["iou"] for r in cloth])) if cloth else None,
+        "iou_median": float(np.median([r["iou"] for r in cloth])) if cloth else None,
+        "cloth_detected": float(np.mean([r["status"] == "ok" for r in cloth])) if cloth else None,
+        "no_cloth_recognised": float(np.mean([r["no_cloth_ok"] for r in empty])) if empty else None,
+        "recovery_success": float(np.mean(rec)) if rec else None,
+        "recovery_trials": len(rec),
+        "frame_s_median": float(np.median([r["frame_s"] for r in rows])) if rows else None,
+        "registration_s_median": float(np.median([t["s"] for t in trials])) if trials else None,
+    }
+    s["goals_met"] = {k: (s[k] is not None and s[k] >= v) for k, v in GOALS.items()}
+    return s
+
+
+def print_table(s: dict) -> None:
+    def f(v, fmt):
+        return "n/a" if v is None else format(v, fmt)
+    lines = [("scenes (cloth / empty)", f"{s['scenes']} ({s['cloth_scenes']} / {s['empty_scenes']})", ""),
+             ("registration success", f(s["registration_success"], ".3f") + f" of {s['registration_trials']}", ">= 0.99"),
+             ("  median rot / trans error", f(s["rot_err_deg_median"], ".2f") + " deg / " + f(s["trans_err_mm_median"], ".1f") + " mm", "< 2 / < 5"),
+             ("segmentation IoU mean (median)", f(s["iou_mean"], ".3f") + f" ({f(s['iou_median'], '.3f')})", ">= 0.9"),
+             ("cloth detected", f(s["cloth_detected"], ".3f"), ""),
+             ("no cloth recognised", f(s["no_cloth_recognised"], ".3f"), ">= 0.99"),
+             ("recovery success (physics)", f(s["recovery_success"], ".3f") + f" of {s['recovery_trials']}", ">= 0.9"),
+             ("frame / registration median", f(s["frame_s_median"], ".3f") + " s / " + f(s["registration_s_median"], ".3f") + " s", "")]
+    w = max(len(a) for a, _, _ in lines)
+    print(f"{'washer evaluation':<{w}}  {'value':<28} goal")
+    for a, b, c in lines:
+        print(f"{a:<{w}}  {b:<28} {c}")
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(prog="laundry eval washer", description=__doc__.split("\n")[0])
+    ap.add_argument("--data", required=True, help="folder of simulator washer scenes")
+    ap.add_argument("--offsets", type=int, default=3, help="registration trials per scene")
+    ap.add_argument("--physics", action="store_true", help="check the best grasp with sim.grasp.check_grasp")
+    ap.add_argument("--limit", type=int, default=0, help="at most this many scenes (0 = all)")
+    a = ap.parse_args(argv)
+    evaluate(a.data, offsets=a.offsets, physics=a.physics, limit=a.limit)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
