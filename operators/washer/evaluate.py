@@ -11,11 +11,13 @@ Per scene:
 - the true pose of the machine in the camera frame comes from ``scene_params`` (``center_m``,
   ``yaw_rad``: the washer frame in the world) and ``T_world_camera``; the up hint is the world's z axis in
   the camera frame (the arm's kinematics give it on the robot);
-- registration: ``offsets`` trials, each with the scene points moved by a random rigid offset (rotation
-  up to ``max_offset_deg`` about a random axis through the door centre, translation up to
-  ``max_offset_m``; the up hint and the truth moved with them). Global registration uses no initial
-  pose, so this measures that the result does not depend on where the machine is. Success: rotation error
-  < 2 deg and translation error at the door centre < 5 mm, with status ok;
+- registration: ``offsets`` trials, each with the model P_O (and its door centre, door axis, up) moved
+  by a random rigid offset O (rotation up to ``max_offset_deg`` about a random axis through the door
+  centre, translation up to ``max_offset_m``): the initial model pose is off by O, the truth becomes
+  ``T_camera_washer @ inv(O)``. Global registration uses no initial pose, so this measures that the
+  result does not depend on where the model starts (the scene is left as the camera saw it, so
+  visibility and normals stay physical). Success: rotation error < 2 deg and translation error at the
+  door centre < 5 mm, with status ok;
 - the whole pipeline on the scene as rendered (noisy depth): IoU of the segmented difference map with the
   true ``cloth_mask`` (scenes with cloth; 0 when registration failed), ``no_misplaced_cloth`` for scenes
   without;
@@ -37,7 +39,7 @@ import numpy as np
 from .core import WasherRecovery
 from .geometry import WasherGeometry, depth_to_points, random_offset, transform_points
 from .model import build_model
-from .registration import register, rotation_angle_rad
+from .registration import ModelFeatures, register, rotation_angle_rad
 
 GOALS = {"registration_success": 0.99, "iou_mean": 0.9, "no_cloth_recognised": 0.99, "recovery_success": 0.9}
 
@@ -92,18 +94,21 @@ def evaluate(data_dir, offsets: int = 3, max_offset_deg: float = 30.0, max_offse
         T_wc = z["T_world_camera"]
         T_true = scene_truth(meta, T_wc)
         up = T_wc[:3, :3].T @ np.array([0.0, 0.0, 1.0])
-        door_cam = transform_points(T_true, core.model.door_center[None])[0]
+        m = core.model
         pts = depth_to_points(z["depth_m"], z["K"], core.params.registration_stride_px)
         trials = []
         for _ in range(offsets):
             O = random_offset(rng, np.deg2rad(max_offset_deg), max_offset_m)
             P = np.eye(4)
-            P[:3, 3] = door_cam
+            P[:3, 3] = m.door_center
             O = P @ O @ np.linalg.inv(P)          # rotate about the door centre, then shift
+            feats = ModelFeatures(transform_points(O, m.points), core.params.registration,
+                                  transform_points(O, m.door_center[None])[0], O[:3, :3] @ m.door_axis,
+                                  O[:3, :3] @ m.up, transform_points(O, m.T_washer_camera_nominal[:3, 3][None])[0])
             t = time.perf_counter()
-            r = register(transform_points(O, pts), core.features, O[:3, :3] @ up)
+            r = register(pts, feats, up)
             dt = time.perf_counter() - t
-            ang, e = pose_error(r.T_camera_washer, O @ T_true, core.model.door_center)
+            ang, e = pose_error(r.T_camera_washer @ O, T_true, m.door_center)
             trials.append({"ok": bool(r.ok and ang < 2.0 and e < 0.005), "status": r.status, "rot_deg": ang,
                            "trans_mm": e * 1000, "fitness": r.fitness, "rmse_mm": r.inlier_rmse_m * 1000, "s": dt})
         t = time.perf_counter()

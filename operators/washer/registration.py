@@ -240,7 +240,7 @@ def _refine(pts, src, model: ModelFeatures, T_start, up_hint_camera, coarse, tim
     res = RegistrationResult("ok", "", np.asarray(icp.transformation).copy(), float(icp.fitness),
                              float(icp.inlier_rmse) if icp.fitness > 0 else float("inf"),
                              float(coarse.fitness) if coarse else 0.0,
-                             len(coarse.correspondence_set) if coarse else 0, timings)
+                             len(coarse.correspondence_set) if coarse else 0, timings_s=timings)
     res.detail = f"fitness {res.fitness:.2f}, rmse {res.inlier_rmse_m * 1000:.1f} mm"
     if res.fitness < p.min_fitness or res.inlier_rmse_m > p.max_rmse_m:
         res.status = "poor_fit"
