@@ -23,7 +23,10 @@ Choices (the paper does not say how points are matched):
   either misses it or lets noise through: the segmentation is a hysteresis threshold, pixels above
   ``grow_difference_m`` joined into the connected regions (8-neighbour) that contain a pixel above the
   user threshold ``min_difference_m``; regions smaller than ``min_region_px`` pixels are dropped;
-- scene pixels with no model point (beyond the model's floor patch, background) are not judged.
+- scene pixels with no model point (beyond the model's floor patch, background) are not judged;
+- pixels without depth (ToF drop-outs, flying-pixel rejection at depth jumps) next to the segmented
+  region (8-neighbour) join the mask image, not P_D (they have no point): in the simulator 2-6 % of the
+  cloth's pixels have no depth and were the larger part of the missed cloth pixels.
 """
 
 from __future__ import annotations
@@ -122,7 +125,10 @@ def difference_map(depth_m: np.ndarray, K: np.ndarray, T_camera_washer: np.ndarr
         mask = keep[lab]
     n_judged = int(judged.sum())
     pts = (ray[mask] * depth[mask, None]).astype(np.float64)
-    res = DifferenceResult("ok", "", diff, mask, pts, diff[mask].astype(np.float64), plane, n_judged)
+    pd = diff[mask].astype(np.float64)
+    if mask.any():
+        mask = mask | (~np.isfinite(depth) & ndimage.binary_dilation(mask, structure=np.ones((3, 3))))
+    res = DifferenceResult("ok", "", diff, mask, pts, pd, plane, n_judged)
     if n_judged == 0:
         res.status, res.detail = "no_overlap", "no scene pixel has a model point on its line of sight"
     elif len(pts) < p.min_points:

@@ -7,7 +7,9 @@ depth of sub-folders): washer scenes with a cloth and without (``--cloth none``)
 Per scene:
 
 - the model P_O is built for that scene's machine (``scene_params.washer``: the door height and radius
-  vary between simulated scenes; in the paper P_O is a model of the actual machine);
+  vary between simulated scenes; in the paper P_O is a model of the actual machine); ``model="nominal"``
+  uses the stored model of the nominal machine for every scene instead (what the operator does), to
+  measure what a model of the wrong machine costs;
 - the true pose of the machine in the camera frame comes from ``scene_params`` (``center_m``,
   ``yaw_rad``: the washer frame in the world) and ``T_world_camera``; the up hint is the world's z axis in
   the camera frame (the arm's kinematics give it on the robot);
@@ -38,7 +40,7 @@ import numpy as np
 
 from .core import WasherRecovery
 from .geometry import WasherGeometry, depth_to_points, random_offset, transform_points
-from .model import build_model
+from .model import build_model, default_model
 from .registration import ModelFeatures, register, rotation_angle_rad
 
 GOALS = {"registration_success": 0.99, "iou_mean": 0.9, "no_cloth_recognised": 0.99, "recovery_success": 0.9}
@@ -67,7 +69,8 @@ def _iou(a: np.ndarray, b: np.ndarray) -> float:
 
 
 def evaluate(data_dir, offsets: int = 3, max_offset_deg: float = 30.0, max_offset_m: float = 0.10,
-             physics: bool = False, seed: int = 0, limit: int = 0, verbose: bool = True) -> dict:
+             physics: bool = False, seed: int = 0, limit: int = 0, verbose: bool = True,
+             model: str = "scene") -> dict:
     """Run the evaluation over the scenes in ``data_dir``; prints a table and a JSON line, returns the dict."""
     files = sorted(Path(data_dir).rglob("scene_*.npz"))
     if limit:
@@ -87,9 +90,9 @@ def evaluate(data_dir, offsets: int = 3, max_offset_deg: float = 30.0, max_offse
         if meta.get("scene") != "washer":
             continue
         z = np.load(f)
-        g = WasherGeometry.from_dict(meta["scene_params"]["washer"])
+        g = WasherGeometry.from_dict(meta["scene_params"]["washer"]) if model == "scene" else WasherGeometry()
         if g not in cores:
-            cores[g] = WasherRecovery(build_model(g))
+            cores[g] = WasherRecovery(build_model(g) if model == "scene" else default_model())
         core = cores[g]
         T_wc = z["T_world_camera"]
         T_true = scene_truth(meta, T_wc)
@@ -135,6 +138,7 @@ def evaluate(data_dir, offsets: int = 3, max_offset_deg: float = 30.0, max_offse
     summary = summarise(rows)
     summary["wall_s"] = time.perf_counter() - t_start
     summary["physics"] = check_grasp is not None
+    summary["model"] = model
     if verbose:
         print_table(summary)
         print(json.dumps({k: v for k, v in summary.items() if k != "rows"}))
@@ -189,8 +193,10 @@ def main(argv=None) -> int:
     ap.add_argument("--offsets", type=int, default=3, help="registration trials per scene")
     ap.add_argument("--physics", action="store_true", help="check the best grasp with sim.grasp.check_grasp")
     ap.add_argument("--limit", type=int, default=0, help="at most this many scenes (0 = all)")
+    ap.add_argument("--model", choices=("scene", "nominal"), default="scene",
+                    help="scene: P_O of each scene's machine; nominal: the stored model for all")
     a = ap.parse_args(argv)
-    evaluate(a.data, offsets=a.offsets, physics=a.physics, limit=a.limit)
+    evaluate(a.data, offsets=a.offsets, physics=a.physics, limit=a.limit, model=a.model)
     return 0
 
 
