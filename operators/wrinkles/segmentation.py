@@ -1,0 +1,277 @@
+"""Step 1 of paper 001 sec. III: find the bin and keep the points inside it.
+
+The paper only says the bin is identified in the scene and only its interior points are kept.
+Choices made here (no bin size is assumed, bins vary):
+
+* Planes are extracted with Open3D RANSAC (``segment_plane``) from a seeded random subset of the
+  valid pixels, one after another on the remaining points.
+* The *reference up* direction is the normal of the largest plane facing the camera.
+* Walls are planes perpendicular to it (within ``wall_perpendicular_tolerance_rad``) whose inliers
+  span at least ``min_wall_height_m`` in height and ``min_wall_length_m`` along the wall.
+* Every plane normal is oriented towards the camera (``d > 0`` for ``n.x + d = 0``). The camera looks
+  into the bin, so it sees the *inner* faces of the walls: the interior lies on the positive side of
+  every wall.
+* Walls are refitted by least squares on their inliers; the bottom normal is the direction most
+  perpendicular to all walls (smallest right singular vector of the stacked wall normals). RANSAC on
+  the thin layers floor / bottom / flat cloth (a few mm apart) gives tilted planes straddling them; the
+  tall walls do not have that problem.
+* The bottom offset is the lowest significant peak (``min_plane_fraction`` of the subset within
+  1.5 ``ransac_distance_m``) of the heights of the points inside all walls: the floor around the bin
+  is outside, flat cloth lying on the bottom makes a higher peak. Then two rounds of least squares on
+  the points within half ``ransac_distance_m`` of the plane (too thin a band to straddle layers), the
+  last one on the full-resolution points.
+* Parallel walls closer than ``wall_merge_distance_m`` are one wall (the one with more inliers).
+* The rim height: per wall, the 99th percentile height above the bottom of all points within
+  ``wall_merge_distance_m`` of the wall plane (inner face and top of the rim); then the second highest
+  over the walls (a draped wall overestimates it).
+* A wall without an opposite wall (out of view or hidden) gets a virtual opposite bound at the far end
+  of the perpendicular walls' inliers.
+* ``cloth_over_wall``: enough points just outside a wall (within ``over_wall_band_m``) but higher than
+  the rim by ``over_wall_height_m``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+
+@dataclass
+class SegmentationParams:
+    """Bin finding. All distances in metres, angles in radians."""
+
+    ransac_distance_m: float = 0.004
+    ransac_iterations: int = 200
+    ransac_max_points: int = 2500
+    max_planes: int = 10
+    min_plane_fraction: float = 0.02           # of the RANSAC subset
+    max_bottom_tilt_rad: float = np.deg2rad(50.0)   # reference-up vs camera -z
+    wall_perpendicular_tolerance_rad: float = np.deg2rad(15.0)
+    min_wall_height_m: float = 0.04
+    min_wall_length_m: float = 0.12
+    min_wall_count: int = 2
+    wall_merge_distance_m: float = 0.03        # parallel walls closer than this are one wall
+    wall_margin_m: float = 0.012               # interior points must be this far inside every wall
+    cloth_min_height_m: float = 0.006          # above the bottom: counts as cloth
+    min_cloth_fraction: float = 0.004          # of the valid pixels, above cloth_min_height_m
+    over_wall_band_m: float = 0.08
+    over_wall_height_m: float = 0.006
+    min_over_wall_fraction: float = 0.002      # of the valid pixels
+    min_valid_points: int = 500
+    random_seed: int = 0
+
+
+@dataclass
+class BinSegmentation:
+    status: str                      # ok | no_valid_depth | no_bin | empty_bin | cloth_over_wall
+    detail: str
+    bottom_plane: np.ndarray | None = None      # (4,) n.x + d = 0, n towards camera (camera frame)
+    wall_planes: np.ndarray = field(default_factory=lambda: np.zeros((0, 4)))
+    rim_height_m: float = float("nan")
+    interior_mask: np.ndarray | None = None     # (H,W) bool for organized input
+    points: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))   # interior points (camera)
+    wall_axis: np.ndarray | None = None         # in-plane direction along the longest wall
+    over_wall_points: int = 0
+
+
+def back_project(depth_m: np.ndarray, K: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(H,W,3) camera-frame points and the (H,W) validity mask (finite, > 0)."""
+    h, w = depth_m.shape
+    z = np.asarray(depth_m, dtype=np.float32)
+    valid = np.isfinite(z) & (z > 0)
+    u = np.arange(w, dtype=np.float32)
+    v = np.arange(h, dtype=np.float32)
+    x = (u[None, :] - np.float32(K[0, 2])) * (z / np.float32(K[0, 0]))
+    y = (v[:, None] - np.float32(K[1, 2])) * (z / np.float32(K[1, 1]))
+    return np.stack([x, y, z], axis=-1), valid
+
+
+def depth_noise_m(depth_m: np.ndarray) -> float:
+    """Robust depth-noise sigma of an organized depth image: 1.4826 MAD of the horizontal second
+    difference d[u] - (d[u-1] + d[u+1]) / 2, divided by sqrt(1.5) (its variance is 1.5 sigma^2 for white
+    noise). Smooth surfaces contribute ~0, edges and flying pixels are outliers the median ignores."""
+    d = np.asarray(depth_m, dtype=np.float32)
+    e = d[:, 1:-1] - 0.5 * (d[:, :-2] + d[:, 2:])
+    e = e[np.isfinite(e)]
+    if len(e) < 100:
+        return 0.0
+    return float(1.4826 * np.median(np.abs(e)) / np.sqrt(1.5))
+
+
+def _oriented(model) -> np.ndarray:
+    p = np.asarray(model, dtype=np.float64).ravel()
+    p = p / np.linalg.norm(p[:3])
+    return -p if p[3] < 0 else p
+
+
+def fit_plane_lsq(points: np.ndarray) -> np.ndarray:
+    """Least-squares plane (total least squares via SVD), oriented towards the camera origin."""
+    c = points.mean(axis=0)
+    _, _, vt = np.linalg.svd(points - c, full_matrices=False)
+    n = vt[2]
+    return _oriented(np.r_[n, -n @ c])
+
+
+def extract_planes(points: np.ndarray, p: SegmentationParams) -> list[tuple[np.ndarray, np.ndarray]]:
+    """Sequential RANSAC planes: list of (plane (4,), inlier points)."""
+    import open3d as o3d
+
+    o3d.utility.random.seed(p.random_seed)
+    remaining = np.asarray(points, dtype=np.float64)
+    min_pts = max(10, int(p.min_plane_fraction * len(points)))
+    out = []
+    for _ in range(p.max_planes):
+        if len(remaining) < min_pts:
+            break
+        pcd = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(remaining))
+        model, inl = pcd.segment_plane(p.ransac_distance_m, 3, p.ransac_iterations)
+        inl = np.asarray(inl, dtype=np.int64)
+        if len(inl) < min_pts:
+            break
+        out.append((_oriented(model), remaining[inl]))
+        keep = np.ones(len(remaining), bool)
+        keep[inl] = False
+        remaining = remaining[keep]
+    return out
+
+
+def _extent(x: np.ndarray) -> float:
+    lo, hi = np.percentile(x, [5, 95])
+    return float(hi - lo)
+
+
+def segment_bin(depth_m: np.ndarray, K: np.ndarray, p: SegmentationParams) -> BinSegmentation:
+    """Find bottom plane and walls of the bin in a depth image; keep the interior points."""
+    xyz, valid = back_project(depth_m, K)
+    n_valid = int(valid.sum())
+    if n_valid < p.min_valid_points:
+        return BinSegmentation("no_valid_depth", f"{n_valid} valid depth pixels (< {p.min_valid_points})")
+    pts = xyz[valid]
+    rng = np.random.default_rng(p.random_seed)
+    sub = pts if len(pts) <= p.ransac_max_points else pts[rng.choice(len(pts), p.ransac_max_points, replace=False)]
+    sub = sub.astype(np.float64)
+    planes = extract_planes(sub, p)
+    facing = [(pl, q) for pl, q in planes if -pl[2] >= np.cos(p.max_bottom_tilt_rad)]
+    if not facing:
+        return BinSegmentation("no_bin", "no plane facing the camera")
+    up = max(facing, key=lambda t: len(t[1]))[0][:3]
+    sin_tol, cos_tol = np.sin(p.wall_perpendicular_tolerance_rad), np.cos(p.wall_perpendicular_tolerance_rad)
+    walls, wall_pts = [], []
+    for pl, q in planes:
+        if abs(pl[:3] @ up) < sin_tol:
+            along = np.cross(pl[:3], up)
+            if _extent(q @ up) >= p.min_wall_height_m and _extent(q @ along) >= p.min_wall_length_m:
+                walls.append(pl)
+                wall_pts.append(q)
+    # near-duplicate walls (a cloth hanging along a wall, a wall split in two): keep the larger one
+    keep = []
+    for i in np.argsort([-len(q) for q in wall_pts]):
+        if all(walls[i][:3] @ walls[j][:3] < cos_tol or abs(walls[i][3] - walls[j][3]) > p.wall_merge_distance_m
+               for j in keep):
+            keep.append(i)
+    walls, wall_pts = [walls[i] for i in keep], [wall_pts[i] for i in keep]
+    if len(walls) < p.min_wall_count:
+        return BinSegmentation("no_bin", f"{len(walls)} wall planes found (< {p.min_wall_count})")
+    W = np.array([fit_plane_lsq(wp) for wp in wall_pts])
+    # a wall without an opposite one (out of view, hidden): bound that side by the far end of the
+    # perpendicular walls' inliers, so the floor beyond the missing wall is not taken as interior
+    extra = []
+    for i, n_i in enumerate(W[:, :3]):
+        if not np.any(W[:, :3] @ n_i < -cos_tol):
+            perp = [wp for j, wp in enumerate(wall_pts) if abs(W[j, :3] @ n_i) < sin_tol]
+            if perp:
+                far = max(float(np.percentile(wp @ n_i, 99)) for wp in perp)
+                extra.append(np.r_[-n_i, far])          # x . n_i < far
+    W_all = np.vstack([W] + [e[None] for e in extra])
+
+    def inside(q):
+        return np.all(q @ W_all[:, :3].T + W_all[:, 3] > p.wall_margin_m, axis=1)
+
+    # up = the direction most perpendicular to all walls (walls are tall, well-conditioned planes);
+    # with parallel walls only, the reference up made perpendicular to them
+    _, sv, vt = np.linalg.svd(W[:, :3])
+    if len(W) >= 2 and sv[1] >= 0.5:
+        up_w = vt[2]
+    else:
+        up_w = up - (up @ vt[0]) * vt[0]
+    up_w = up_w / np.linalg.norm(up_w) * np.sign(up_w @ up)
+    # bottom offset: the lowest significant peak of the interior heights along up_w (the floor outside
+    # the walls is excluded; flat cloth on the bottom makes a higher peak)
+    sub_in = sub[inside(sub)]
+    if len(sub_in) < 10:
+        return BinSegmentation("no_bin", "no points inside the walls")
+    sh = sub_in @ up_w
+    width = 0.5 * p.ransac_distance_m
+    edges = np.arange(sh.min() - width, sh.max() + 2 * width, width)
+    counts = np.histogram(sh, edges)[0]
+    window = np.convolve(counts, np.ones(3, int), mode="same")
+    need = max(10, int(p.min_plane_fraction * len(sub)))
+    hits = np.flatnonzero(window >= need)
+    if len(hits) == 0:
+        return BinSegmentation("no_bin", "no bottom plane inside the walls")
+    k = hits[0] + int(np.argmax(window[hits[0]:hits[0] + 4]))
+    centre = 0.5 * (edges[k] + edges[k + 1])
+    s0 = float(np.median(sh[np.abs(sh - centre) < p.ransac_distance_m]))
+    bottom = np.r_[up_w, -s0]
+    for _ in range(2):          # local least-squares refinement in a band too thin to straddle layers
+        band = np.abs(sub_in @ bottom[:3] + bottom[3]) < 0.5 * p.ransac_distance_m
+        if band.sum() < 10:
+            break
+        bottom = fit_plane_lsq(sub_in[band])
+    # walls perpendicular to the refined bottom: re-orthogonalise their normals
+    Wn = W[:, :3] - np.outer(W[:, :3] @ bottom[:3], bottom[:3])
+    Wn /= np.linalg.norm(Wn, axis=1, keepdims=True)
+    W = np.c_[Wn, [-(n @ wp.mean(axis=0)) for n, wp in zip(Wn, wall_pts)]]
+    W_all = np.vstack([W] + [e[None] for e in extra])
+    longest = int(np.argmax([_extent(wp @ np.cross(n, bottom[:3])) for n, wp in zip(Wn, wall_pts)]))
+    wall_axis = np.cross(Wn[longest], bottom[:3])
+
+    # rim from the RANSAC subset (enough points, much cheaper than the full cloud)
+    s_sub = sub @ W_all[:, :3].T + W_all[:, 3]
+    h_sub = sub @ bottom[:3] + bottom[3]
+    rims = []
+    for i in range(len(W)):
+        others = np.delete(s_sub[:, :len(W)], i, axis=1)
+        near_wall = (np.abs(s_sub[:, i]) < p.wall_merge_distance_m) & np.all(others > -p.wall_merge_distance_m, axis=1)
+        if near_wall.sum() >= 10:
+            rims.append(float(np.percentile(h_sub[near_wall], 99)))
+    if not rims:
+        return BinSegmentation("no_bin", "no points on the walls' tops")
+    rim = sorted(rims)[-2] if len(rims) > 1 else rims[0]   # second highest: a draped wall is too high
+
+    # full-resolution tests, one plane at a time (matrix-vector products are far cheaper here than
+    # an (N,3) x (3,k) product)
+    Wf, bf = W_all.astype(np.float32), bottom.astype(np.float32)
+    height = pts @ bf[:3] + bf[3]
+    in_walls = np.ones(len(pts), bool)
+    n_outside = np.zeros(len(pts), np.int8)
+    smin = np.full(len(pts), np.inf, np.float32)
+    for w in Wf:
+        sw = pts @ w[:3] + w[3]
+        in_walls &= sw > p.wall_margin_m
+        n_outside += sw <= p.wall_margin_m
+        np.minimum(smin, sw, out=smin)
+    # final least-squares refinement of the bottom on the full-resolution points in its band
+    band = in_walls & (np.abs(height) < 0.5 * p.ransac_distance_m)
+    if band.sum() >= 10:
+        bottom = fit_plane_lsq(pts[band].astype(np.float64))
+        bf = bottom.astype(np.float32)
+        height = pts @ bf[:3] + bf[3]
+    interior = in_walls & (height > -2.0 * p.ransac_distance_m)
+    mask = np.zeros(valid.shape, bool)
+    mask[valid] = interior
+    seg = BinSegmentation("ok", "", bottom, W, rim, mask, pts[interior], wall_axis)
+    n_cloth = int(np.sum(height[interior] > p.cloth_min_height_m))
+    if n_cloth < p.min_cloth_fraction * n_valid:
+        seg.status, seg.detail = "empty_bin", f"{n_cloth} of {n_valid} points above the bottom"
+        return seg
+    # beyond a single wall only (not the corners of the floor far outside)
+    over = (n_outside == 1) & (smin > -p.over_wall_band_m) & (height > rim + p.over_wall_height_m)
+    seg.over_wall_points = int(over.sum())
+    if seg.over_wall_points >= p.min_over_wall_fraction * n_valid:
+        seg.status = "cloth_over_wall"
+        seg.detail = f"{seg.over_wall_points} points above the rim ({rim:.3f} m) over a wall"
+    else:
+        seg.detail = f"{len(walls)} walls, rim {rim:.3f} m, {int(interior.sum())} interior points"
+    return seg
