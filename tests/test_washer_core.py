@@ -5,9 +5,9 @@ import pytest
 
 from operators.washer.core import WasherRecovery
 from operators.washer.difference import DifferenceParams, difference_map
-from operators.washer.geometry import (PICOFLEXX_K, WasherGeometry, depth_to_points, random_offset, synthetic_scene,
-                                       transform_points, washer_mesh)
-from operators.washer.model import MODEL_PATH, WasherModel, build_model, default_model
+from operators.washer.geometry import (PICOFLEXX_K, WasherGeometry, depth_to_points, random_offset, static_mesh, synthetic_scene,
+                                       transform_points)
+from operators.washer.model import MODEL_PATH, WasherModel, build_model, default_model, estimate_door_angle
 from operators.washer.recovery import recovery_poses
 from operators.washer.registration import rotation_angle_rad
 
@@ -37,7 +37,7 @@ def test_stored_model_is_small_and_matches_its_generator(tmp_path):
 
 
 def test_mesh_front_has_the_door_opening():
-    v, f = washer_mesh(WasherGeometry())
+    v, f = static_mesh(WasherGeometry())
     assert len(f) > 100 and f.max() < len(v)
     front = v[np.abs(v[:, 0]) < 1e-9]
     r = np.linalg.norm(front[:, 1:] - [0, 0.5], axis=1)
@@ -80,12 +80,25 @@ def test_bad_input_gives_a_status_not_an_exception(core):
 def test_difference_map_with_true_pose_separates_cloth_from_noise():
     m = default_model()
     s = synthetic_scene(5, with_cloth=True)
-    r = difference_map(s.depth_m, s.K, s.T_camera_washer, m.points, m.plane)
+    pts = np.concatenate([m.points, m.door_points_at(s.geometry.door_open_rad)])
+    r = difference_map(s.depth_m, s.K, s.T_camera_washer, pts, m.plane)
     assert r.found and iou(r.mask, s.cloth_mask) > 0.9
     assert np.all(r.point_difference_m > DifferenceParams().grow_difference_m)
     s0 = synthetic_scene(5, with_cloth=False)
-    r0 = difference_map(s0.depth_m, s0.K, s0.T_camera_washer, m.points, m.plane)
+    r0 = difference_map(s0.depth_m, s0.K, s0.T_camera_washer, pts, m.plane)
     assert r0.status == "no_misplaced_cloth" and not r0.mask.any()
+    # without the door in the model, the open door is "something in front of the machine"
+    r1 = difference_map(s0.depth_m, s0.K, s0.T_camera_washer, m.points, m.plane)
+    assert r1.status == "ok"
+
+
+def test_door_angle_is_estimated_from_the_registered_scene():
+    m = default_model()
+    for seed in (6, 7):
+        s = synthetic_scene(seed, with_cloth=True)
+        pts = transform_points(np.linalg.inv(s.T_camera_washer), depth_to_points(s.depth_m, s.K, 2))
+        a, share = estimate_door_angle(pts, m)
+        assert abs(np.rad2deg(a - s.geometry.door_open_rad)) < 3.0 and share > 0.1
 
 
 def test_recovery_poses_stand_in_ranks_by_distance_from_drum_centre():

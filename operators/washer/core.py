@@ -9,6 +9,8 @@ what happened:
 - ``no_points`` / ``poor_fit`` / ``implausible_pose``: registration failed (no washer in view, or the
   fit is under the thresholds of ``registration.RegistrationParams``): no transform is to be used;
 - ``no_overlap``: the aligned model covers no scene pixel;
+- the door's angle is estimated in the registered scene and the door added to the model for the
+  difference map (``model.estimate_door_angle``);
 - ``no_misplaced_cloth``: the difference map has no region above the threshold (sec. IV-B);
 - ``no_grasp``: cloth found but no pose could be placed on it.
 
@@ -24,7 +26,7 @@ import numpy as np
 
 from .difference import DifferenceParams, DifferenceResult, difference_map
 from .geometry import depth_to_points, transform_points
-from .model import WasherModel
+from .model import WasherModel, estimate_door_angle
 from .recovery import RecoveryParams, recovery_poses
 from .registration import IMAGE_UP, ModelFeatures, RegistrationParams, RegistrationResult, register
 
@@ -41,6 +43,8 @@ class RecoveryResult:
     poses: np.ndarray = field(default_factory=lambda: np.zeros((0, 4, 4)))  # camera frame, best first
     pose_method: str = ""
     drum_centre: np.ndarray | None = None      # camera frame
+    door_open_rad: float | None = None         # estimated door angle
+    door_share: float = 0.0                    # share of the door's (2 cm) points matched at that angle
     timings_s: dict = field(default_factory=dict)
 
     @property
@@ -95,7 +99,11 @@ class WasherRecovery:
         T = reg.T_camera_washer
         res.drum_centre = transform_points(T, self.model.drum_centre[None])[0]
         t = time.perf_counter()
-        diff = difference_map(depth, K, T, self.model.points, self.model.plane, p.difference)
+        res.door_open_rad, res.door_share = estimate_door_angle(transform_points(reg.T_washer_camera, pts), self.model)
+        model_pts = np.concatenate([self.model.points, self.model.door_points_at(res.door_open_rad)])
+        res.timings_s["door"] = time.perf_counter() - t
+        t = time.perf_counter()
+        diff = difference_map(depth, K, T, model_pts, self.model.plane, p.difference)
         res.timings_s["difference"] = time.perf_counter() - t
         res.difference = diff
         res.status, res.detail = diff.status, f"{reg.detail}; {diff.detail}"

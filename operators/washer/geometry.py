@@ -1,27 +1,27 @@
-"""Front-loading washing machine as a triangle mesh, depth rendering by ray casting, and small
-synthetic scenes (machine + a cloth hanging out of the door) for tests, benchmarks and the demo source.
+"""The front-loading washing machine of the project's simulator (``sim.washer``) as triangle meshes,
+depth rendering by ray casting, and small synthetic scenes (machine + a cloth hanging out of the door)
+for tests, benchmarks and the demo source.
 
-Washer frame (the same convention as the project's simulator, ``sim.washer``): origin on the floor below
-the door centre, x out of the front face (toward the camera), y to the machine's left, z up. The front
-face is the plane x = 0; the machine extends to x = -depth. The door opening and the drum are regular
-``n_segments``-gons, as in the simulator, so a model built here from the simulator's scene parameters
-has the same surfaces as the simulated machine.
-
-Only the surfaces a camera in front of the machine can see are meshed: the front face around the
-opening, the rim of the opening (panel thickness), the drum wall and back, the cabinet sides and top.
+Washer frame (``sim.washer``): origin on the floor below the door centre, x out of the front face (toward
+the camera), y to the machine's left, z up. The front face is the plane x = 0. The open door is a disc
+swung outward about a vertical hinge on the opening's +y side by ``door_open_rad`` (95-130 deg in the
+simulator's scenes). The machine is split here into its static part and the door, because the door's
+angle changes from one scene to the next (see ``model`` and ``difference``).
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import asdict, dataclass
 
 import numpy as np
 import open3d as o3d
+from sim import washer as sim_washer
+from sim.geometry import merge_convex_parts
 
 
 @dataclass(frozen=True)
 class WasherGeometry:
-    """Dimensions of the machine (defaults: the simulator's nominal machine)."""
+    """Dimensions of the machine (the fields and defaults of ``sim.washer.WasherParams``)."""
 
     width_m: float = 0.60
     height_m: float = 0.85
@@ -31,13 +31,20 @@ class WasherGeometry:
     door_radius_m: float = 0.16
     drum_radius_m: float = 0.23
     drum_depth_m: float = 0.42
+    wall_m: float = 0.01
     n_segments: int = 24
+    door_open_rad: float = 1.9
+    door_thickness_m: float = 0.05
+    door_rim_m: float = 0.04
 
     @classmethod
     def from_dict(cls, d: dict) -> "WasherGeometry":
         """From a dict with (a superset of) these field names, e.g. a sim scene's ``scene_params.washer``."""
         names = cls.__dataclass_fields__.keys()
         return cls(**{k: (int(v) if k == "n_segments" else float(v)) for k, v in d.items() if k in names})
+
+    def sim_params(self, **changes) -> "sim_washer.WasherParams":
+        return sim_washer.WasherParams(**{**asdict(self), **changes})
 
     @property
     def door_center_m(self) -> np.ndarray:
@@ -49,66 +56,29 @@ class WasherGeometry:
         """Centre of the drum volume (the point recovery grasps are ranked away from), washer frame."""
         return np.array([-self.panel_thickness_m - self.drum_depth_m / 2, 0.0, self.door_center_height_m])
 
+    @property
+    def hinge_point_m(self) -> np.ndarray:
+        """A point on the door's vertical hinge axis (``sim.washer.door_part``)."""
+        return np.array([0.0, self.door_radius_m + self.door_rim_m + 0.01, 0.0])
 
-def _rect_ray_point(angle: float, y_half: float, z_lo: float, z_hi: float) -> np.ndarray:
-    """Where the ray from the door centre at ``angle`` (in the y, z plane) leaves the front rectangle."""
-    d = np.array([np.cos(angle), np.sin(angle)])
-    ts = []
-    if abs(d[0]) > 1e-12:
-        ts.append(y_half / abs(d[0]))
-    if d[1] > 1e-12:
-        ts.append(z_hi / d[1])
-    if d[1] < -1e-12:
-        ts.append(-z_lo / d[1])
-    return d * min(ts)
+
+def static_mesh(g: WasherGeometry = WasherGeometry()) -> tuple[np.ndarray, np.ndarray]:
+    """The machine without its door: vertices (V, 3) float64 (washer frame), triangles (F, 3)."""
+    p = g.sim_params()
+    door = sim_washer.door_part(p)
+    parts = [q for q in sim_washer.washer_parts(p) if not (q.shape == door.shape and np.allclose(q, door))]
+    return merge_convex_parts(parts)
+
+
+def door_mesh(g: WasherGeometry = WasherGeometry(), door_open_rad: float | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """The door alone, open by ``door_open_rad`` (default ``g.door_open_rad``; 0 = closed)."""
+    a = g.door_open_rad if door_open_rad is None else door_open_rad
+    return merge_convex_parts([sim_washer.door_part(g.sim_params(door_open_rad=a))])
 
 
 def washer_mesh(g: WasherGeometry = WasherGeometry()) -> tuple[np.ndarray, np.ndarray]:
-    """Vertices (V, 3) float64 in the washer frame and triangles (F, 3) int32 of the visible surfaces."""
-    verts: list[np.ndarray] = []
-    faces: list[np.ndarray] = []
-
-    def add(poly: np.ndarray, tris: np.ndarray):
-        faces.append(tris + sum(len(v) for v in verts))
-        verts.append(poly)
-
-    def fan(poly: np.ndarray):  # convex polygon
-        n = len(poly)
-        add(poly, np.array([[0, i, i + 1] for i in range(1, n - 1)]))
-
-    def quad(a, b, c, d):
-        add(np.array([a, b, c, d]), np.array([[0, 1, 2], [0, 2, 3]]))
-
-    zc, r, t = g.door_center_height_m, g.door_radius_m, g.panel_thickness_m
-    y_half, z_lo, z_hi = g.width_m / 2, zc, g.height_m - zc  # rectangle relative to the door centre
-    angles = np.linspace(0.0, 2 * np.pi, g.n_segments + 1)
-    corners = [np.arctan2(s_z, s_y) % (2 * np.pi) for s_y, s_z in
-               ((y_half, z_hi), (-y_half, z_hi), (-y_half, -z_lo), (y_half, -z_lo))]
-    ring = np.column_stack([np.cos(angles), np.sin(angles)])
-
-    def yz(p2, x):  # (y, z) relative to the door centre -> washer frame point
-        return np.array([x, p2[0], p2[1] + zc])
-
-    # Front face: one convex sector per opening segment (opening chord, two rays, rectangle boundary).
-    for a0, a1 in zip(angles[:-1], angles[1:]):
-        poly2 = [r * np.array([np.cos(a0), np.sin(a0)]), r * np.array([np.cos(a1), np.sin(a1)]),
-                 _rect_ray_point(a1, y_half, z_lo, z_hi)]
-        poly2 += [_rect_ray_point(ca, y_half, z_lo, z_hi) for ca in sorted(corners, reverse=True) if a0 < ca < a1]
-        poly2.append(_rect_ray_point(a0, y_half, z_lo, z_hi))
-        fan(np.array([yz(p, 0.0) for p in poly2]))
-    # Rim of the opening, drum wall, drum back.
-    R, x_back = g.drum_radius_m, -t - g.drum_depth_m
-    for k in range(g.n_segments):
-        p0, p1 = ring[k], ring[k + 1]
-        quad(yz(r * p0, 0.0), yz(r * p1, 0.0), yz(r * p1, -t), yz(r * p0, -t))
-        quad(yz(R * p0, -t), yz(R * p1, -t), yz(R * p1, x_back), yz(R * p0, x_back))
-    fan(np.array([yz(R * p, x_back) for p in ring[:-1]]))
-    # Cabinet sides and top.
-    d, h = g.depth_m, g.height_m
-    for s in (-1.0, 1.0):
-        quad([0, s * y_half, 0], [0, s * y_half, h], [-d, s * y_half, h], [-d, s * y_half, 0])
-    quad([0, -y_half, h], [0, y_half, h], [-d, y_half, h], [-d, -y_half, h])
-    return np.concatenate(verts).astype(np.float64), np.concatenate(faces).astype(np.int32)
+    """The whole machine with its door open by ``g.door_open_rad`` (``sim.washer.washer_mesh``)."""
+    return sim_washer.washer_mesh(g.sim_params())
 
 
 def transform_points(T: np.ndarray, pts: np.ndarray) -> np.ndarray:
@@ -231,11 +201,14 @@ def random_offset(rng: np.random.Generator, max_angle_rad: float, max_translatio
 def synthetic_scene(seed: int, with_cloth: bool = True, g: WasherGeometry = WasherGeometry(),
                     max_view_angle_rad: float = np.deg2rad(15), max_view_shift_m: float = 0.05,
                     noise_sigma_rel: float = 0.01, K: np.ndarray = PICOFLEXX_K,
-                    size: tuple[int, int] = PICOFLEXX_SIZE) -> SyntheticScene:
+                    size: tuple[int, int] = PICOFLEXX_SIZE, randomise_door: bool = True) -> SyntheticScene:
     """The machine seen from the nominal view moved by a random offset (rotation about the door centre up to
-    ``max_view_angle_rad``, shift up to ``max_view_shift_m``), with the floor (z = 0), optionally a hanging
-    cloth, and Gaussian range noise of ``noise_sigma_rel`` times the depth (ToF-like)."""
+    ``max_view_angle_rad``, shift up to ``max_view_shift_m``), with the floor (z = 0), the door open by a
+    random 95-130 deg (``randomise_door``), optionally a hanging cloth, and Gaussian range noise of
+    ``noise_sigma_rel`` times the depth (ToF-like)."""
     rng = np.random.default_rng([seed, 7])
+    if randomise_door:
+        g = WasherGeometry(**{**asdict(g), "door_open_rad": float(rng.uniform(np.deg2rad(95), np.deg2rad(130)))})
     T_wc = nominal_camera_pose(g)
     off = random_offset(rng, max_view_angle_rad, max_view_shift_m)
     c = g.door_center_m

@@ -1,5 +1,5 @@
 """The model point cloud P_O of the machine with the door open (paper 001 sec. IV-A: "computed offline"),
-and its reference plane (the machine's front face, sec. IV-B).
+its reference plane (the machine's front face, sec. IV-B) and its door.
 
 P_O is the machine as a camera sees it from the nominal recovery view (``geometry.nominal_camera_pose``),
 ray cast with Open3D's ``RaycastingScene``. Choices (the paper gives none):
@@ -7,6 +7,11 @@ ray cast with Open3D's ``RaycastingScene``. Choices (the paper gives none):
 - the virtual camera has the pico flexx focal length but a wider image (``model_image_size``, 77 x 66 deg
   instead of 58 x 46 deg), so P_O holds the whole front face even when the real camera looks from the
   side: a scene point on the front must find its model counterpart for the difference map;
+- the door is not in P_O: its opening angle changes between scenes (95-130 deg in the simulator), a
+  door at the wrong angle misleads the registration and shows up in the difference map as a large
+  "something in front of the machine". The model keeps the door's surface instead, sampled every
+  ``model_voxel_m`` in its closed position (``door_points``), with its hinge axis; ``door_points_at``
+  swings it open and ``estimate_door_angle`` finds the angle in a registered scene (1 deg steps);
 - the points are kept in the washer frame, voxel-downsampled to ``model_voxel_m`` (5 mm: finer than the
   registration voxels, the difference map matches against it);
 - the floor the machine stands on is part of the model (``floor_extent_m`` around the cabinet): the
@@ -31,8 +36,8 @@ from pathlib import Path
 import numpy as np
 import open3d as o3d
 
-from .geometry import (PICOFLEXX_K, WasherGeometry, depth_to_points, nominal_camera_pose, pinhole,
-                       render_depth, transform_points, washer_mesh)
+from .geometry import (WasherGeometry, depth_to_points, door_mesh, nominal_camera_pose, pinhole, render_depth,
+                       static_mesh, transform_points)
 
 MODEL_PATH = Path(__file__).parent / "model" / "washer_model.npz"
 
@@ -51,6 +56,9 @@ class WasherModel:
     T_washer_camera_nominal: np.ndarray
     geometry: WasherGeometry
     voxel_m: float
+    door_points: np.ndarray       # (D, 3) surface of the closed door
+    hinge_point: np.ndarray       # (3,) on the door's hinge axis
+    hinge_axis: np.ndarray        # (3,) unit; opening = rotation about it by a positive angle
 
     def save(self, path: str | Path) -> Path:
         path = Path(path)
@@ -58,7 +66,9 @@ class WasherModel:
         np.savez_compressed(path, points=self.points.astype(np.float32), plane=self.plane, up=self.up,
                             floor_height_m=self.floor_height_m, drum_centre=self.drum_centre,
                             door_axis=self.door_axis, door_center=self.door_center, T_washer_camera_nominal=self.T_washer_camera_nominal,
-                            voxel_m=self.voxel_m, geometry=json.dumps(asdict(self.geometry)))
+                            voxel_m=self.voxel_m, geometry=json.dumps(asdict(self.geometry)),
+                            door_points=self.door_points.astype(np.float32), hinge_point=self.hinge_point,
+                            hinge_axis=self.hinge_axis)
         return path
 
     @classmethod
@@ -67,7 +77,16 @@ class WasherModel:
         return cls(points=z["points"].astype(np.float64), plane=z["plane"], up=z["up"],
                    floor_height_m=float(z["floor_height_m"]), drum_centre=z["drum_centre"], door_axis=z["door_axis"],
                    door_center=z["door_center"], T_washer_camera_nominal=z["T_washer_camera_nominal"],
-                   geometry=WasherGeometry.from_dict(json.loads(str(z["geometry"]))), voxel_m=float(z["voxel_m"]))
+                   geometry=WasherGeometry.from_dict(json.loads(str(z["geometry"]))), voxel_m=float(z["voxel_m"]),
+                   door_points=z["door_points"].astype(np.float64), hinge_point=z["hinge_point"],
+                   hinge_axis=z["hinge_axis"])
+
+    def door_points_at(self, door_open_rad: float) -> np.ndarray:
+        """The door's surface points open by ``door_open_rad`` (washer frame)."""
+        from scipy.spatial.transform import Rotation
+
+        R = Rotation.from_rotvec(self.hinge_axis * door_open_rad).as_matrix()
+        return (self.door_points - self.hinge_point) @ R.T + self.hinge_point
 
 
 def fit_plane(points: np.ndarray, distance_m: float = 0.005, seed: int = 0) -> np.ndarray:
@@ -96,16 +115,47 @@ def build_model(g: WasherGeometry = WasherGeometry(), model_voxel_m: float = 0.0
     T_wc = nominal_camera_pose(g)
     w, h = model_image_size
     K = pinhole(w, h, f_px)
-    depth, _ = render_depth([washer_mesh(g), floor_mesh(g, floor_extent_m)], T_wc, K, w, h)
+    depth, _ = render_depth([static_mesh(g), floor_mesh(g, floor_extent_m)], T_wc, K, w, h)
     pts = transform_points(T_wc, depth_to_points(depth, K))
     pc = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(pts)).voxel_down_sample(model_voxel_m)
     pts = np.asarray(pc.points)
     plane = fit_plane(pts[pts[:, 2] > 0.05])  # the front face: the largest plane above the floor
     if plane[:3] @ T_wc[:3, 3] + plane[3] < 0:  # toward the camera
         plane = -plane
+    dv, df = door_mesh(g, 0.0)
+    dm = o3d.geometry.TriangleMesh(o3d.utility.Vector3dVector(dv), o3d.utility.Vector3iVector(df.astype(np.int32)))
+    area = dm.get_surface_area()
+    o3d.utility.random.seed(0)
+    door = dm.sample_points_uniformly(int(4 * area / model_voxel_m ** 2)).voxel_down_sample(model_voxel_m)
     return WasherModel(points=pts, plane=plane, up=np.array([0.0, 0.0, 1.0]), floor_height_m=0.0,
-                       drum_centre=g.drum_centre_m, door_axis=plane[:3].copy(), door_center=g.door_center_m, T_washer_camera_nominal=T_wc,
-                       geometry=g, voxel_m=model_voxel_m)
+                       drum_centre=g.drum_centre_m, door_axis=plane[:3].copy(), door_center=g.door_center_m,
+                       T_washer_camera_nominal=T_wc, geometry=g, voxel_m=model_voxel_m,
+                       door_points=np.asarray(door.points), hinge_point=g.hinge_point_m,
+                       hinge_axis=np.array([0.0, 0.0, 1.0]))
+
+
+def estimate_door_angle(scene_points_washer: np.ndarray, model: WasherModel,
+                        range_rad: tuple[float, float] = (np.deg2rad(80), np.deg2rad(145)),
+                        step_rad: float = np.deg2rad(1), distance_m: float = 0.01) -> tuple[float, float]:
+    """The door angle whose door surface has the most scene points (washer frame) within ``distance_m``,
+    and that share of door points (0 when the door is out of view: the angle is then the middle of
+    ``range_rad``). The door is subsampled to 2 cm for the search."""
+    from scipy.spatial import cKDTree
+
+    pts = np.asarray(scene_points_washer, np.float64)
+    if len(pts) == 0:
+        return float(np.mean(range_rad)), 0.0
+    tree = cKDTree(pts)
+    keep = np.unique(np.floor(model.door_points / 0.02).astype(np.int64), axis=0, return_index=True)[1]
+    sub = WasherModel.__new__(WasherModel)
+    sub.door_points, sub.hinge_point, sub.hinge_axis = model.door_points[keep], model.hinge_point, model.hinge_axis
+    best = (float(np.mean(range_rad)), 0.0)
+    for a in np.arange(range_rad[0], range_rad[1] + 1e-9, step_rad):
+        d, _ = tree.query(sub.door_points_at(a), distance_upper_bound=distance_m)
+        share = float(np.mean(np.isfinite(d)))
+        if share > best[1]:
+            best = (float(a), share)
+    return best
 
 
 _CACHE: dict = {}
