@@ -121,6 +121,8 @@ def evaluate(data_dir, offsets: int = 3, max_offset_deg: float = 30.0, max_offse
         if res.registration is not None:
             row["rot_deg"], row["trans_mm"] = pose_error(res.registration.T_camera_washer, T_true, core.model.door_center)
             row["trans_mm"] *= 1000
+        if res.door_open_rad is not None and "door_open_rad" in meta["scene_params"]["washer"]:
+            row["door_err_deg"] = float(np.rad2deg(abs(res.door_open_rad - meta["scene_params"]["washer"]["door_open_rad"])))
         mask = res.difference.mask if res.difference is not None else np.zeros_like(z["cloth_mask"])
         if meta["has_cloth"]:
             row["iou"] = _iou(mask, z["cloth_mask"]) if res.registration is not None and res.registration.ok else 0.0
@@ -163,6 +165,8 @@ def summarise(rows: list[dict]) -> dict:
         "no_cloth_recognised": float(np.mean([r["no_cloth_ok"] for r in empty])) if empty else None,
         "recovery_success": float(np.mean(rec)) if rec else None,
         "recovery_trials": len(rec),
+        "door_err_deg_median": float(np.median([r["door_err_deg"] for r in rows if "door_err_deg" in r]))
+        if any("door_err_deg" in r for r in rows) else None,
         "frame_s_median": float(np.median([r["frame_s"] for r in rows])) if rows else None,
         "registration_s_median": float(np.median([t["s"] for t in trials])) if trials else None,
     }
@@ -178,6 +182,7 @@ def print_table(s: dict) -> None:
              ("  median rot / trans error", f(s["rot_err_deg_median"], ".2f") + " deg / " + f(s["trans_err_mm_median"], ".1f") + " mm", "< 2 / < 5"),
              ("segmentation IoU mean (median)", f(s["iou_mean"], ".3f") + f" ({f(s['iou_median'], '.3f')})", ">= 0.9"),
              ("cloth detected", f(s["cloth_detected"], ".3f"), ""),
+             ("door angle error median", f(s["door_err_deg_median"], ".1f") + " deg", ""),
              ("no cloth recognised", f(s["no_cloth_recognised"], ".3f"), ">= 0.99"),
              ("recovery success (physics)", f(s["recovery_success"], ".3f") + f" of {s['recovery_trials']}", ">= 0.9"),
              ("frame / registration median", f(s["frame_s_median"], ".3f") + " s / " + f(s["registration_s_median"], ".3f") + " s", "")]
