@@ -5,7 +5,7 @@ from dataclasses import asdict
 
 import numpy as np
 
-from operators.washer.evaluate import evaluate, scene_truth
+from operators.washer.evaluate import evaluate, scene_truth, write_synthetic_scenes
 from operators.washer.geometry import synthetic_scene
 
 
@@ -32,8 +32,7 @@ def test_scene_truth_inverts_the_file_pose(tmp_path):
 
 
 def test_evaluate_reports_goals_on_cloth_and_empty_scenes(tmp_path):
-    write_scene(tmp_path / "towel", 0, 2, True)
-    write_scene(tmp_path / "none", 0, 3, False)
+    write_synthetic_scenes(tmp_path, 2, seed=2)
     s = evaluate(tmp_path, offsets=1, verbose=False)
     assert s["scenes"] == 2 and s["registration_trials"] == 2
     assert s["registration_success"] == 1.0

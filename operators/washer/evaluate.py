@@ -192,16 +192,59 @@ def print_table(s: dict) -> None:
         print(f"{a:<{w}}  {b:<28} {c}")
 
 
+def write_synthetic_scenes(folder, count: int, seed: int = 0) -> Path:
+    """``count`` scenes from ``geometry.synthetic_scene`` (every other one without cloth) in the simulator's
+    file layout (npz: depth_m, K, T_world_camera, cloth_mask; json: scene, has_cloth, scene_params)."""
+    from dataclasses import asdict
+
+    from .geometry import synthetic_scene
+
+    folder = Path(folder)
+    folder.mkdir(parents=True, exist_ok=True)
+    for i in range(count):
+        s = synthetic_scene(seed + i, with_cloth=i % 2 == 0)
+        yaw, centre = np.pi + 0.1 * np.sin(i), np.array([0.9, 0.02, 0.0])
+        c, sn = np.cos(yaw), np.sin(yaw)
+        T_world_washer = np.eye(4)
+        T_world_washer[:3, :3] = [[c, -sn, 0], [sn, c, 0], [0, 0, 1]]
+        T_world_washer[:3, 3] = centre
+        np.savez_compressed(folder / f"scene_{i:05d}.npz", depth_m=s.depth_m, K=s.K, cloth_mask=s.cloth_mask,
+                            T_world_camera=T_world_washer @ np.linalg.inv(s.T_camera_washer))
+        meta = {"format": "laundry-sim-scene/1", "scene": "washer", "seed": seed + i, "has_cloth": i % 2 == 0,
+                "scene_params": {"washer": asdict(s.geometry), "yaw_rad": yaw, "center_m": centre.tolist()}}
+        (folder / f"scene_{i:05d}.json").write_text(json.dumps(meta))
+    return folder
+
+
 def main(argv=None) -> int:
+    """Command line; ``argv`` may also be the ``laundry eval`` namespace (``data``, ``limit``). Without
+    ``--data`` it evaluates on synthetic scenes written to a temporary folder."""
+    if isinstance(argv, argparse.Namespace):
+        data, limit = argv.data, argv.limit or 0
+        if data is None:
+            return _synthetic(limit or 8)
+        evaluate(data, limit=limit, physics=bool(getattr(argv, "physics", False)))
+        return 0
     ap = argparse.ArgumentParser(prog="laundry eval washer", description=__doc__.split("\n")[0])
-    ap.add_argument("--data", required=True, help="folder of simulator washer scenes")
+    ap.add_argument("--data", default=None, help="folder of simulator washer scenes (default: synthetic ones)")
     ap.add_argument("--offsets", type=int, default=3, help="registration trials per scene")
     ap.add_argument("--physics", action="store_true", help="check the best grasp with sim.grasp.check_grasp")
     ap.add_argument("--limit", type=int, default=0, help="at most this many scenes (0 = all)")
     ap.add_argument("--model", choices=("scene", "nominal"), default="scene",
                     help="scene: P_O of each scene's machine; nominal: the stored model for all")
     a = ap.parse_args(argv)
+    if a.data is None:
+        return _synthetic(a.limit or 8, offsets=a.offsets)
     evaluate(a.data, offsets=a.offsets, physics=a.physics, limit=a.limit, model=a.model)
+    return 0
+
+
+def _synthetic(count: int, **kw) -> int:
+    import tempfile
+
+    with tempfile.TemporaryDirectory() as tmp:
+        print(f"no --data: {count} synthetic scenes (operators.washer.geometry), not the simulator's")
+        evaluate(write_synthetic_scenes(tmp, count), **kw)
     return 0
 
 
