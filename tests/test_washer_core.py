@@ -47,7 +47,7 @@ def test_mesh_front_has_the_door_opening():
 @pytest.mark.parametrize("seed", [3, 4])
 def test_registration_within_2deg_5mm_from_30deg_10cm_offsets(core, seed):
     s = synthetic_scene(seed, with_cloth=True, max_view_angle_rad=np.deg2rad(30), max_view_shift_m=0.10)
-    r = core.process(s.depth_m, s.K)
+    r = core.process(s.depth_m, s.K, up_hint_camera=s.T_camera_washer[:3, :3] @ [0, 0, 1.0])  # the arm knows up
     assert r.registration.ok, r.detail
     ang, e = pose_errors(r.registration.T_camera_washer, s.T_camera_washer, core.model.door_center)
     assert ang < 2.0 and e < 0.005, (ang, e)

@@ -56,13 +56,16 @@ class RecoveryResult:
 @dataclass
 class WasherRecoveryParams:
     """``registration_stride_px``: the registration uses every n-th pixel (its 2 cm voxels are coarser
-    than the pixels anyway); the difference map uses every pixel."""
+    than the pixels anyway); the difference map uses every pixel. ``min_door_share``: the door joins the
+    model only when at least this share of its (2 cm) points found scene points at the estimated angle
+    (measured with the door in view: 0.19-0.28 on synthetic frames)."""
 
     registration: RegistrationParams = field(default_factory=RegistrationParams)
     difference: DifferenceParams = field(default_factory=DifferenceParams)
     recovery: RecoveryParams = field(default_factory=RecoveryParams)
     registration_stride_px: int = 2
     min_valid_px: int = 500
+    min_door_share: float = 0.05
 
 
 class WasherRecovery:
@@ -100,7 +103,11 @@ class WasherRecovery:
         res.drum_centre = transform_points(T, self.model.drum_centre[None])[0]
         t = time.perf_counter()
         res.door_open_rad, res.door_share = estimate_door_angle(transform_points(reg.T_washer_camera, pts), self.model)
-        model_pts = np.concatenate([self.model.points, self.model.door_points_at(res.door_open_rad)])
+        model_pts = self.model.points
+        if res.door_share >= p.min_door_share:
+            model_pts = np.concatenate([model_pts, self.model.door_points_at(res.door_open_rad)])
+        else:
+            res.door_open_rad = None  # door not in view (or no door): a guessed door could hide cloth
         res.timings_s["door"] = time.perf_counter() - t
         t = time.perf_counter()
         diff = difference_map(depth, K, T, model_pts, self.model.plane, p.difference)

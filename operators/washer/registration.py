@@ -18,17 +18,21 @@ Choices (the paper gives no parameters):
   door axis, and RANSAC alone often returned such a rotated copy (measured on 20 synthetic frames with up
   to 30 deg / 10 cm view offsets: 6 of 20 right, the others rotated by 11-150 deg about the door axis with
   the door centre within 5 mm). So the RANSAC pose is followed by a search over rotations about the model's
-  door axis in ``roll_step_rad`` (5 deg) steps, scored by the share of coarse scene points with a model
-  point within the RANSAC distance (a KD-tree query, about 1 ms per hypothesis); the best one goes to ICP;
+  door axis in ``roll_step_rad`` (2 deg) steps, scored by the share of coarse scene points with a model
+  point within the RANSAC distance (a KD-tree query on at most 1000 points); the best
+  ``roll_icp_candidates`` (2) that differ by more than 10 deg go to ICP and the higher fitness wins (with
+  the single best and 5 deg steps one of 72 simulator trials ended 8 deg off about the door axis);
 - ICP (point-to-plane) in two stages: on the coarse clouds with correspondences up to 2 x
   ``icp_distance_m``, then on ``icp_voxel_m`` (10 mm) clouds up to ``icp_distance_m`` (20 mm) with a
   Tukey loss of width ``icp_tukey_m`` (10 mm, about the ToF noise): cloth hanging 1-3 cm in front of the
   machine pulled plain least squares toward it (2 of 24 synthetic frames off by 10-14 mm);
-- the machine stands upright and the camera roughly knows where up is (eye-in-hand: from the arm's
-  kinematics; by default the image's up, -y of the optical frame, as in the recovery view): roll
-  hypotheses whose machine "up" is more than ``max_up_angle_rad`` (45 deg) from ``up_hint`` are not
-  considered. Without it a frame with much floor in view was registered upside down (156 deg off) with a
-  higher inlier share than the truth (0.73 against 0.64; 1 of 24 frames);
+- the machine stands upright and the camera knows where up is (eye-in-hand: from the arm's kinematics;
+  by default the image's up, -y of the optical frame, as in the recovery view): roll hypotheses whose
+  machine "up" is more than ``max_up_angle_rad`` (20 deg) from ``up_hint``, both projected on the plane
+  normal to the door axis, are not considered. Without
+  it a frame with much floor in view was registered upside down (156 deg off) with a higher inlier
+  share than the truth (0.73 against 0.64; 1 of 24 frames); with 45 deg, 2 of 24 synthetic frames with
+  the open door in view were accepted 46-48 deg off about the door axis;
 - the camera looks at the front: hypotheses with the camera behind the front plane are not considered;
 - the result is accepted only if ICP fitness >= ``min_fitness``, inlier RMSE <= ``max_rmse_m``, the
   machine's up is within ``max_up_angle_rad`` of the hint and the camera is in front of the machine;
@@ -59,14 +63,15 @@ class RegistrationParams:
     ransac_distance_factor: float = 1.5
     edge_length_similarity: float = 0.9
     normal_angle_rad: float = np.deg2rad(30)
-    roll_step_rad: float = np.deg2rad(5)
+    roll_step_rad: float = np.deg2rad(2)
+    roll_icp_candidates: int = 2
     icp_voxel_m: float = 0.01
     icp_distance_m: float = 0.02
     icp_max_iterations: int = 30
     icp_tukey_m: float = 0.01
     min_fitness: float = 0.4
     max_rmse_m: float = 0.012
-    max_up_angle_rad: float = np.deg2rad(45)
+    max_up_angle_rad: float = np.deg2rad(20)
     ransac_attempts: int = 3
     min_points: int = 200
     seed: int = 0
@@ -128,10 +133,17 @@ class ModelFeatures:
                    model.T_washer_camera_nominal[:3, 3])
 
     def up_angle_rad(self, T_washer_camera: np.ndarray, up_hint_camera: np.ndarray) -> float:
-        """Angle between the machine's up (in the camera frame, by ``T_washer_camera``) and the hint."""
-        up_cam = T_washer_camera[:3, :3].T @ self.up
+        """Roll error about the door axis: the angle between the machine's up and the hint (camera frame,
+        by ``T_washer_camera``), both projected on the plane normal to the door axis. The projection
+        makes a hint that is only the image's up (the camera's pitch unknown) usable."""
+        R = T_washer_camera[:3, :3]
+        a, u = R.T @ self.door_axis, R.T @ self.up
         h = np.asarray(up_hint_camera, np.float64)
-        return float(np.arccos(np.clip(up_cam @ h / np.linalg.norm(h), -1.0, 1.0)))
+        u, h = u - (u @ a) * a, h - (h @ a) * a
+        nu, nh = np.linalg.norm(u), np.linalg.norm(h)
+        if nu < 1e-9 or nh < 1e-9:
+            return 0.0
+        return float(np.arccos(np.clip(u @ h / (nu * nh), -1.0, 1.0)))
 
     def camera_in_front(self, T_washer_camera: np.ndarray) -> bool:
         """The camera (origin of the camera frame, in the washer frame) is on the outer side of the front."""
@@ -214,14 +226,29 @@ def register(scene_points: np.ndarray, model: ModelFeatures,
             reg.RANSACConvergenceCriteria(p.ransac_max_iterations, p.ransac_confidence))
         timings["ransac"] = timings.get("ransac", 0.0) + time.perf_counter() - t
         t = time.perf_counter()
-        roll_share, T_start = model.roll_hypotheses(np.asarray(coarse.transformation), np.asarray(src.points), dist,
-                                                    up_hint_camera)[0]
+        hyps = model.roll_hypotheses(np.asarray(coarse.transformation), np.asarray(src.points), dist, up_hint_camera)
+        starts = _distinct_starts(hyps, p.roll_icp_candidates, np.deg2rad(10))
         timings["roll_search"] = timings.get("roll_search", 0.0) + time.perf_counter() - t
-        res = _refine(pts, src, model, T_start, up_hint_camera, coarse, timings)
+        res = None
+        for T_start in starts:
+            r = _refine(pts, src, model, T_start, up_hint_camera, coarse, timings)
+            if res is None or (r.ok, r.fitness) > (res.ok, res.fitness):
+                res = r
         res.ransac_attempts = attempt + 1
         if res.ok:
             break
     return res
+
+
+def _distinct_starts(hyps, n: int, min_angle_rad: float) -> list:
+    """The ``n`` best roll hypotheses that differ pairwise by more than ``min_angle_rad``."""
+    out = []
+    for _, T in hyps:
+        if all(rotation_angle_rad(T[:3, :3] @ U[:3, :3].T) > min_angle_rad for U in out):
+            out.append(T)
+        if len(out) >= n:
+            break
+    return out
 
 
 def _refine(pts, src, model: ModelFeatures, T_start, up_hint_camera, coarse, timings) -> RegistrationResult:
