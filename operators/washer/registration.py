@@ -7,11 +7,12 @@ correspondences / source points) is the share of the scene the model explains, a
 
 Choices (the paper gives no parameters):
 
-- scene and model are voxel-downsampled to ``voxel_m`` (15 mm) for features and RANSAC, normals from
+- scene and model are voxel-downsampled to ``voxel_m`` (20 mm) for features and RANSAC, normals from
   ``normal_radius_factor`` x voxel, FPFH from ``feature_radius_factor`` x voxel (Open3D's usual 2 and 5);
 - prerejective checks: edge-length similarity 0.9, correspondence distance 1.5 x voxel, normals within
   30 deg (Open3D ``CorrespondenceChecker*``); RANSAC with 3-point samples, mutual filter off;
-- RANSAC is seeded (``o3d.utility.random.seed``) and runs single-threaded so results are reproducible;
+- RANSAC is seeded (``o3d.utility.random.seed``): the same frame gives the same transform (checked: 3 runs
+  bit-identical);
 - the scene is first cropped to ``max_range_m`` (the machine stands within 1.5 m; the far floor only
   feeds wrong matches);
 - rotational symmetry: the front face, the round opening and the drum look the same rotated about the
