@@ -37,9 +37,11 @@ Choices (the paper gives no parameters):
 - the camera looks at the front: hypotheses with the camera behind the front plane are not considered;
 - the result is accepted only if ICP fitness >= ``min_fitness``, inlier RMSE <= ``max_rmse_m``, the
   machine's up is within ``max_up_angle_rad`` of the hint and the camera is in front of the machine;
-  when it is not, RANSAC runs again with the next seed, up to ``ransac_attempts`` times (on 8 simulator
-  scenes x 3 offsets, one attempt failed 4 of 48 trials: RANSAC poses 65-180 deg off). Then ``status``
-  says why and ``ok`` is False (the transform is still returned for display, never to be used).
+  when it is not, or its fitness is under ``good_fitness`` (0.6), RANSAC runs again with the next seed,
+  up to ``ransac_attempts`` times, and the best result is kept (on 8 simulator scenes x 3 offsets, one
+  attempt failed 4 of 48 trials: RANSAC poses 65-180 deg off; accepted wrong poses had fitness 0.29-0.55,
+  right ones with cloth and the open door in view 0.67-0.9). Then ``status`` says why and ``ok`` is
+  False (the transform is still returned for display, never to be used).
 """
 
 from __future__ import annotations
@@ -70,7 +72,8 @@ class RegistrationParams:
     icp_distance_m: float = 0.02
     icp_max_iterations: int = 30
     icp_tukey_m: float = 0.01
-    min_fitness: float = 0.4
+    min_fitness: float = 0.5
+    good_fitness: float = 0.6
     max_rmse_m: float = 0.012
     max_up_angle_rad: float = np.deg2rad(20)
     ransac_attempts: int = 3
@@ -217,7 +220,7 @@ def register(scene_points: np.ndarray, model: ModelFeatures,
     checkers = [reg.CorrespondenceCheckerBasedOnEdgeLength(p.edge_length_similarity),
                 reg.CorrespondenceCheckerBasedOnDistance(dist),
                 reg.CorrespondenceCheckerBasedOnNormal(p.normal_angle_rad)]
-    res = None
+    best = None
     for attempt in range(max(1, p.ransac_attempts)):
         t = time.perf_counter()
         o3d.utility.random.seed(p.seed + attempt)
@@ -236,9 +239,12 @@ def register(scene_points: np.ndarray, model: ModelFeatures,
             if res is None or (r.ok, r.fitness) > (res.ok, res.fitness):
                 res = r
         res.ransac_attempts = attempt + 1
-        if res.ok:
+        if best is None or (res.ok, res.fitness) > (best.ok, best.fitness):
+            best = res
+        if best.ok and best.fitness >= p.good_fitness:
             break
-    return res
+    best.ransac_attempts = res.ransac_attempts
+    return best
 
 
 def _distinct_starts(hyps, n: int, min_angle_rad: float) -> list:
