@@ -116,7 +116,8 @@ class WasherRecovery:
         res.status, res.detail = diff.status, f"{reg.detail}; {diff.detail}"
         if diff.found:
             t = time.perf_counter()
-            res.poses, res.pose_method = recovery_poses(diff.points, diff.plane, res.drum_centre, p.recovery)
+            res.poses, res.pose_method = recovery_poses(diff.points, diff.plane, res.drum_centre, p.recovery,
+                                                        snap_points=diff.interior_points)
             res.timings_s["poses"] = time.perf_counter() - t
             if not len(res.poses):
                 res.status = "no_grasp"

@@ -59,6 +59,7 @@ class DifferenceResult:
     point_difference_m: np.ndarray      # (M,) their differences
     plane: np.ndarray                   # (4,) reference plane in the camera frame, n toward the camera
     judged_px: int = 0
+    interior_points: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))  # >= 2 px inside the region
 
     @property
     def found(self) -> bool:
@@ -126,9 +127,11 @@ def difference_map(depth_m: np.ndarray, K: np.ndarray, T_camera_washer: np.ndarr
     n_judged = int(judged.sum())
     pts = (ray[mask] * depth[mask, None]).astype(np.float64)
     pd = diff[mask].astype(np.float64)
+    inner = ndimage.binary_erosion(mask, structure=np.ones((5, 5))) & np.isfinite(depth)
+    interior = (ray[inner] * depth[inner, None]).astype(np.float64)
     if mask.any():
         mask = mask | (~np.isfinite(depth) & ndimage.binary_dilation(mask, structure=np.ones((3, 3))))
-    res = DifferenceResult("ok", "", diff, mask, pts, pd, plane, n_judged)
+    res = DifferenceResult("ok", "", diff, mask, pts, pd, plane, n_judged, interior)
     if n_judged == 0:
         res.status, res.detail = "no_overlap", "no scene pixel has a model point on its line of sight"
     elif len(pts) < p.min_points:

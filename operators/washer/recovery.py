@@ -13,6 +13,13 @@ places one pose per ``cell_m`` cell of P_D:
   ``neighbourhood_m``, the direction along which the cloth hangs (for a sheet hanging from the door: the
   direction of its folds);
 - ranked farthest from the drum centre first (sec. VI).
+
+Whichever made them, each pose origin is then moved to the nearest of ``snap_points`` (default P_D;
+the core passes the P_D points at least 2 pixels inside the segmented region, whose depth is the
+cloth's and not the machine's behind a border pixel), orientation kept:
+the wrinkle splines are smoothed through supervoxel centroids and their outermost pose, the one the
+ranking picks, may lie off the cloth (1 of 3 simulator recoveries failed "off_cloth", more than 1.5 cm
+from the cloth surface, before this).
 """
 
 from __future__ import annotations
@@ -62,7 +69,8 @@ def _stand_in_poses(points: np.ndarray, plane: np.ndarray, drum_centre: np.ndarr
 
 
 def recovery_poses(P_D: np.ndarray, plane: np.ndarray, drum_centre: np.ndarray,
-                   params: RecoveryParams = RecoveryParams()) -> tuple[np.ndarray, str]:
+                   params: RecoveryParams = RecoveryParams(),
+                   snap_points: np.ndarray | None = None) -> tuple[np.ndarray, str]:
     """Grasp poses (N, 4, 4) in the frame of ``P_D`` (camera), ranked farthest from ``drum_centre`` first,
     and the name of the method that made them (``wrinkles`` or ``stand_in``). ``plane``: (4,) reference
     plane n.x + d = 0 with n toward the camera (the machine front)."""
@@ -75,8 +83,18 @@ def recovery_poses(P_D: np.ndarray, plane: np.ndarray, drum_centre: np.ndarray,
         from operators.wrinkles.core import grasps_from_cloud
     except ImportError:
         grasps_from_cloud = None
+    poses, how = np.zeros((0, 4, 4)), "stand_in"
     if grasps_from_cloud is not None:
         res = grasps_from_cloud(pts, np.asarray(plane, np.float64), drum_centre=centre)
         if len(res.poses):
-            return res.poses, "wrinkles"
-    return _stand_in_poses(pts, np.asarray(plane, np.float64), centre, params), "stand_in"
+            poses, how = res.poses.copy(), "wrinkles"
+    if not len(poses):
+        poses = _stand_in_poses(pts, np.asarray(plane, np.float64), centre, params)
+    if len(poses):
+        from scipy.spatial import cKDTree
+
+        snap = pts if snap_points is None or len(snap_points) == 0 else np.asarray(snap_points, np.float64)
+        poses[:, :3, 3] = snap[cKDTree(snap).query(poses[:, :3, 3])[1]]
+        order = np.argsort(-np.linalg.norm(poses[:, :3, 3] - centre, axis=1), kind="stable")
+        poses = poses[order]
+    return poses, how
