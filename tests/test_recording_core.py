@@ -200,6 +200,8 @@ except RecordingError as exc:
         n = sum(1 for _ in NonSeekingReader(f, validate_crcs=True).iter_messages(log_time_order=False))
     kept = int(out.stdout.split("keeps the ")[1].split()[0])
     assert n == kept > 0
+    if "(closed with its index)" in out.stdout:
+        assert read_info(path).indexed and read_info(path).messages == n
     assert recover(path, tmp_path / "r.mcap").messages == n
 
 
@@ -224,3 +226,66 @@ def test_compare_exact_close_and_different(tmp_path):
     x = rows["k/x"]
     assert (x.equal, x.close, x.n_different, x.status) == (3, 1, 1, "differs")
     assert "message 4: msg.data: 5.0 != 6.0" in x.differences[0]
+
+
+def test_pairing_by_stamp_and_by_best_shift():
+    from pipeline.recording.compare import pair_messages
+
+    a = [f64(v) for v in range(3, 20)]             # the recorded node missed inputs 0..2 and 20..21
+    b = [f64(v) for v in range(0, 22)]
+    pairs, missing, extra, how = pair_messages(a, b, "std_msgs/msg/Float64")
+    assert (missing, extra) == (0, 5) and all(a[i] == b[j] for i, j in pairs) and how.startswith("order")
+    a2 = a[:5] + a[6:]                            # and one dropped in the middle (keep-latest input)
+    pairs, missing, extra, _ = pair_messages(a2, b, "std_msgs/msg/Float64")
+    assert (missing, extra) == (0, 6) and all(a2[i] == b[j] for i, j in pairs)
+    imgs = [image(i, T0 + i) for i in range(6)]
+    pairs, missing, extra, how = pair_messages(imgs[2:5], imgs[::-1], "sensor_msgs/msg/Image")
+    assert how == "header.stamp" and (missing, extra) == (0, 3)
+    assert all(imgs[2:5][i] == imgs[::-1][j] for i, j in pairs)
+    pairs, missing, extra, _ = pair_messages(imgs, imgs[:4], "sensor_msgs/msg/Image")
+    assert (missing, extra) == (2, 0)
+
+
+def test_index_in_place_gives_a_cut_file_its_summary(tmp_path):
+    from pipeline.recording.fileinfo import index_in_place
+
+    path = tmp_path / "full.mcap"
+    write_some(path, n=200, params=WriterParams(chunk_size_bytes=50_000))
+    cut = tmp_path / "cut.mcap"
+    cut.write_bytes(path.read_bytes()[: path.stat().st_size // 2])
+    before = read_info(cut)
+    assert not before.indexed
+    assert index_in_place(cut) == before.messages
+    after = read_info(cut)
+    assert after.indexed and after.messages == before.messages and after.chunks == before.chunks
+    with open(cut, "rb") as f:
+        r = make_reader(f, validate_crcs=True)
+        assert sum(1 for _ in r.iter_messages()) == before.messages
+        assert r.get_summary().statistics.message_count == before.messages
+
+
+def test_plan_graph_replay_replaces_sources_and_runs_the_rest_live():
+    from pipeline.graph import loads
+    from pipeline.recording.cli import plan_graph_replay
+    from pipeline.recording.replay import ReplayParams
+
+    g = loads("""\
+name: t
+nodes:
+  - id: src
+    operator: pipeline.examples:Counter
+  - id: scale
+    operator: pipeline.examples:Scale
+    inputs: {x: src/value}
+  - id: ext
+    operator: pipeline.examples:Scale
+    inputs: {x: /laundry/outside/x}
+""")
+    rec = {"laundry/src/value", "laundry/scale/y", "laundry/ext/y", "laundry/_health/src"}
+    skip, replayed, regenerated = plan_graph_replay(g, rec, ReplayParams())
+    assert skip == {"src", "ext"}          # ext: its input is neither recorded nor produced by the graph
+    assert replayed == ["laundry/ext/y", "laundry/src/value"]
+    assert regenerated == ["laundry/scale/y"]
+    assert plan_graph_replay(g, rec, ReplayParams(), {"scale"})[0] == {"src", "scale", "ext"}
+    # Not held: runs live even when asked for (the CLI refuses such a --replace).
+    assert plan_graph_replay(g, {"laundry/src/value"}, ReplayParams(), {"scale"})[0] == {"src"}
