@@ -21,7 +21,8 @@ Choices (the paper gives no parameters):
   the door centre within 5 mm). So the RANSAC pose is followed by a search over rotations about the model's
   door axis in ``roll_step_rad`` (2 deg) steps, scored by the share of coarse scene points with a model
   point within the RANSAC distance (a KD-tree query on at most 1000 points); the best
-  ``roll_icp_candidates`` (2) that differ by more than 10 deg go to ICP and the higher fitness wins (with
+  ``roll_icp_candidates`` (2) that differ by more than 10 deg go to ICP (the second only when the first
+  result is not ok or under ``good_fitness``) and the higher fitness wins (with
   the single best and 5 deg steps one of 72 simulator trials ended 8 deg off about the door axis);
 - ICP (point-to-plane) in two stages: on the coarse clouds with correspondences up to 2 x
   ``icp_distance_m``, then on ``icp_voxel_m`` (10 mm) clouds up to ``icp_distance_m`` (20 mm) with a
@@ -238,6 +239,8 @@ def register(scene_points: np.ndarray, model: ModelFeatures,
             r = _refine(pts, src, model, T_start, up_hint_camera, coarse, timings)
             if res is None or (r.ok, r.fitness) > (res.ok, res.fitness):
                 res = r
+            if res.ok and res.fitness >= p.good_fitness:
+                break  # the next roll hypothesis only when this one is doubtful
         res.ransac_attempts = attempt + 1
         if best is None or (res.ok, res.fitness) > (best.ok, best.fitness):
             best = res
