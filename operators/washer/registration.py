@@ -41,7 +41,8 @@ Choices (the paper gives no parameters):
   when it is not, or its fitness is under ``good_fitness`` (0.6), RANSAC runs again with the next seed,
   up to ``ransac_attempts`` times, and the best result is kept (on 8 simulator scenes x 3 offsets, one
   attempt failed 4 of 48 trials: RANSAC poses 65-180 deg off; accepted wrong poses had fitness 0.29-0.55,
-  right ones with cloth and the open door in view 0.67-0.9). Then ``status`` says why and ``ok`` is
+  right ones with cloth and the open door in view 0.67-0.9; a bath towel covering much of the machine
+  needed 4 attempts, so 6 are allowed: they cost time only on doubtful frames). Then ``status`` says why and ``ok`` is
   False (the transform is still returned for display, never to be used).
 """
 
@@ -77,7 +78,7 @@ class RegistrationParams:
     good_fitness: float = 0.6
     max_rmse_m: float = 0.012
     max_up_angle_rad: float = np.deg2rad(20)
-    ransac_attempts: int = 3
+    ransac_attempts: int = 6
     min_points: int = 200
     seed: int = 0
 
