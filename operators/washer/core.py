@@ -1,0 +1,127 @@
+"""Washing-machine recovery (paper 001 sec. IV) as a pure core: depth image -> registration of the model
+P_O (sec. IV-A) -> difference map P_D (sec. IV-B) -> recovery grasp poses (sec. IV-C).
+
+``WasherRecovery(model).process(depth_m, K)`` never raises on bad input; the result's ``status`` says
+what happened:
+
+- ``ok``: misplaced cloth found and grasp poses computed;
+- ``no_valid_depth``: the image holds fewer than ``min_valid_px`` valid pixels;
+- ``no_points`` / ``poor_fit`` / ``implausible_pose``: registration failed (no washer in view, or the
+  fit is under the thresholds of ``registration.RegistrationParams``): no transform is to be used;
+- ``no_overlap``: the aligned model covers no scene pixel;
+- the door's angle is estimated in the registered scene and the door added to the model for the
+  difference map (``model.estimate_door_angle``);
+- ``no_misplaced_cloth``: the difference map has no region above the threshold (sec. IV-B);
+- ``no_grasp``: cloth found but no pose could be placed on it.
+
+Everything is in the camera frame of the input except ``registration.T_washer_camera``.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .difference import DifferenceParams, DifferenceResult, difference_map
+from .geometry import depth_to_points, transform_points
+from .model import WasherModel, estimate_door_angle
+from .recovery import RecoveryParams, recovery_poses
+from .registration import IMAGE_UP, ModelFeatures, RegistrationParams, RegistrationResult, register
+
+STATUSES = ("ok", "no_valid_depth", "no_points", "poor_fit", "implausible_pose", "no_overlap",
+            "no_misplaced_cloth", "no_grasp")
+
+
+@dataclass
+class RecoveryResult:
+    status: str
+    detail: str
+    registration: RegistrationResult | None = None
+    difference: DifferenceResult | None = None
+    poses: np.ndarray = field(default_factory=lambda: np.zeros((0, 4, 4)))  # camera frame, best first
+    pose_method: str = ""
+    drum_centre: np.ndarray | None = None      # camera frame
+    door_open_rad: float | None = None         # estimated door angle
+    door_share: float = 0.0                    # share of the door's (2 cm) points matched at that angle
+    timings_s: dict = field(default_factory=dict)
+
+    @property
+    def T_camera_washer(self) -> np.ndarray | None:
+        """Pose of the model in the camera frame, only when registration succeeded."""
+        return self.registration.T_camera_washer if self.registration is not None and self.registration.ok else None
+
+
+@dataclass
+class WasherRecoveryParams:
+    """``registration_stride_px``: the registration uses every n-th pixel (its 2 cm voxels are coarser
+    than the pixels anyway); the difference map uses every pixel. ``min_door_share``: the door joins the
+    model only when at least this share of its (2 cm) points found scene points at the estimated angle
+    (measured with the door in view: 0.19-0.28 on synthetic frames)."""
+
+    registration: RegistrationParams = field(default_factory=RegistrationParams)
+    difference: DifferenceParams = field(default_factory=DifferenceParams)
+    recovery: RecoveryParams = field(default_factory=RecoveryParams)
+    registration_stride_px: int = 2
+    min_valid_px: int = 500
+    min_door_share: float = 0.05
+
+
+class WasherRecovery:
+    """The model prepared once (features, KD-trees), then one ``process`` call per depth frame."""
+
+    def __init__(self, model: WasherModel, params: WasherRecoveryParams | None = None):
+        self.model = model
+        self.params = params or WasherRecoveryParams()
+        self.features = ModelFeatures.of(model, self.params.registration)
+
+    def process(self, depth_m: np.ndarray, K: np.ndarray, up_hint_camera: np.ndarray | None = IMAGE_UP,
+                T_washer_camera_init: np.ndarray | None = None) -> RecoveryResult:
+        """One frame: depth (H, W) float32 metres, NaN = no data; K 3x3; ``up_hint_camera`` the world's up in
+        the camera frame (default: the image's up), see ``registration``. ``T_washer_camera_init``: the
+        previous frame's pose to track from (ICP only); when that fails the global search runs."""
+        p = self.params
+        t0 = time.perf_counter()
+        depth = np.asarray(depth_m, dtype=np.float32)
+        valid = int(np.count_nonzero(np.isfinite(depth) & (depth > 0)))
+        if depth.ndim != 2 or valid < p.min_valid_px:
+            return RecoveryResult("no_valid_depth", f"{valid} valid pixels (< {p.min_valid_px})")
+        pts = depth_to_points(depth, K, p.registration_stride_px)
+        reg = None
+        if T_washer_camera_init is not None:
+            reg = register(pts, self.features, up_hint_camera, T_washer_camera_init)
+            reg.detail = "tracked: " + reg.detail
+        if reg is None or not reg.ok:
+            reg = register(pts, self.features, up_hint_camera)
+        timings = {f"registration.{k}": v for k, v in reg.timings_s.items()}
+        res = RecoveryResult(reg.status, reg.detail, registration=reg, timings_s=timings)
+        if not reg.ok:
+            res.timings_s["total"] = time.perf_counter() - t0
+            return res
+        T = reg.T_camera_washer
+        res.drum_centre = transform_points(T, self.model.drum_centre[None])[0]
+        t = time.perf_counter()
+        res.door_open_rad, res.door_share = estimate_door_angle(transform_points(reg.T_washer_camera, pts), self.model)
+        model_pts = self.model.points
+        if res.door_share >= p.min_door_share:
+            model_pts = np.concatenate([model_pts, self.model.door_points_at(res.door_open_rad)])
+        else:
+            res.door_open_rad = None  # door not in view (or no door): a guessed door could hide cloth
+        res.timings_s["door"] = time.perf_counter() - t
+        t = time.perf_counter()
+        diff = difference_map(depth, K, T, model_pts, self.model.plane, p.difference)
+        res.timings_s["difference"] = time.perf_counter() - t
+        res.difference = diff
+        res.status, res.detail = diff.status, f"{reg.detail}; {diff.detail}"
+        if diff.found:
+            t = time.perf_counter()
+            res.poses, res.pose_method = recovery_poses(diff.points, diff.plane, res.drum_centre, p.recovery,
+                                                        snap_points=diff.interior_points)
+            res.timings_s["poses"] = time.perf_counter() - t
+            if not len(res.poses):
+                res.status = "no_grasp"
+            else:
+                res.detail += f"; {len(res.poses)} poses ({res.pose_method})"
+        res.timings_s["total"] = time.perf_counter() - t0
+        return res
