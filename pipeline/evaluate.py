@@ -6,12 +6,13 @@ import argparse
 import importlib
 import importlib.util
 
-# name -> (module:function, help, how it is called: "argv" = fn([DATA] + extra args), "args" = fn(args))
+# name -> (module:function, help, how --data reaches its own argv: "positional" = [DATA, ...],
+# "flag" = ["--data", DATA, ...]; further options after WHAT pass through)
 EVALS = {
     "wrinkles": ("operators.wrinkles.evaluate:main", "wrinkle grasp poses: physics and geometric success vs baselines",
-                 "argv"),
-    "hems": ("operators.hems.evaluate:main", "towel grasp points: our Table I (leave-one-out)", "argv"),
-    "washer": ("operators.washer.evaluate:main", "washer recovery: registration, segmentation IoU, no-cloth", "argv"),
+                 "positional"),
+    "hems": ("operators.hems.evaluate:main", "towel grasp points: our Table I (leave-one-out)", "positional"),
+    "washer": ("operators.washer.evaluate:main", "washer recovery: registration, segmentation IoU, no-cloth", "flag"),
 }
 
 
@@ -28,10 +29,8 @@ def cmd_eval(args) -> int:
     target, _, style = EVALS[args.what]
     mod, _, fn = target.partition(":")
     func = getattr(importlib.import_module(mod), fn)
-    if style == "args":
-        return func(args) or 0
-    argv = ([args.data] if args.data else []) + list(args.extra)
-    return func(argv) or 0
+    data = [] if args.data is None else ([args.data] if style == "positional" else ["--data", args.data])
+    return func(data + list(args.extra)) or 0
 
 
 def register(sub) -> None:
