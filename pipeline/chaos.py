@@ -97,28 +97,29 @@ def recorded_runs(mcap_path: Path) -> dict[str, list[list[int]]]:
     return runs
 
 
-def audit(g, ledger_dir: Path, mcap_path: Path, killed_pids_epochs: set[int] | None = None) -> list[KeyAudit]:
+def audit(g, ledger_dir: Path, mcap_path: Path) -> list[KeyAudit]:
     ledger = read_ledger(ledger_dir)
     runs = recorded_runs(mcap_path)
     keys = []
     for rn in g.resolved.values():
         for oname, (port, _) in rn.outputs.items():
-            epochs = [e for e in ledger.get((rn.id, oname), []) if e[2] > 0]
-            a = KeyAudit(port.key, publishers=len(epochs))
+            epochs = ledger.get((rn.id, oname), [])        # every process start, in order
+            a = KeyAudit(port.key, publishers=sum(1 for e in epochs if e[2] > 0))
             key_runs = list(runs.get(port.key, []))
             for i, (_start, _epoch, last) in enumerate(epochs):
+                if last == 0:
+                    continue                                # put nothing (e.g. stopped while starting)
                 a.published += last
                 seqs = key_runs.pop(0) if key_runs else []
                 got = len(set(seqs))
                 a.recorded += got
                 top = max(seqs) if seqs else 0
                 a.missed += top - got          # holes below the highest recorded seq
-                tail = last - top              # put but never recorded
-                # A publisher that did not live to the end (a later run exists) was killed.
-                if tail and i < len(epochs) - 1:
-                    a.lost_at_kill += tail
-                elif tail:
-                    a.lost_at_kill += 0        # the final run was stopped cleanly: a tail is a real loss
+                # Put but never recorded, by a publisher that did not live to the end (a later one
+                # exists): lost inside the killed process. The last publisher was stopped cleanly, so
+                # a tail of its would stay unaccounted.
+                if i < len(epochs) - 1:
+                    a.lost_at_kill += last - top
             keys.append(a)
     return keys
 

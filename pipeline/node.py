@@ -127,7 +127,7 @@ class Operator:
         """Called once at shutdown."""
 
     # --- actions -------------------------------------------------------------------------------
-    def publish(self, output: str, msg: Any, stamp_ns: int | None = None) -> None:
+    def publish(self, output: str, msg: Any) -> None:
         """Encode ``msg`` as the output's declared type and publish it."""
         self._runtime.publish(output, msg)
 
