@@ -7,6 +7,12 @@ framework's ``RecordingWriter`` exactly as a live ``Camera`` node would have pub
 per-publisher sequence numbers. So ``laundry replay FILE --graph pipeline.yaml`` can stand the file
 in for the camera node. The scene's ground truth goes beside it as ``<stem>_scene.npz`` / ``.json``
 (the npz + JSON format of sim/README.md), for scoring what the graph made of the stream.
+
+The ground truth also travels in the recording, once per scene at the first frame's stamp (the scene
+and the camera do not move), on ``<ns>/<node>/truth/...`` keys that replay with the stream:
+``depth_clean`` (32FC1 m, NaN = nothing hit), ``cloth_mask`` and ``hem_mask`` (mono8, 255 = in),
+``ridge_map`` (32FC1: +1 ridge, -1 valley, 0), ``uv`` (32FC2 material coordinates, NaN off cloth) and
+``corners`` (``laundry_msgs/msg/Corners``).
 """
 
 from __future__ import annotations
@@ -53,7 +59,10 @@ def record(out: str | Path, scene: str = "bin", cloth: str = "hand_towel", frame
     keys = {"depth": (f"{namespace}/{node_id}/depth", "sensor_msgs/msg/Image"),
             "camera_info": (f"{namespace}/{node_id}/camera_info", "sensor_msgs/msg/CameraInfo"),
             "tf": (f"{namespace}/tf", "tf2_msgs/msg/TFMessage")}
+    truth = truth_messages(a, start_ns, namespace, node_id)
     try:
+        for key, typename, m in truth:
+            writer.write(key, typename, bytes(msgs.encode(m, typename)), start_ns, attachment=(1, start_ns, epoch))
         for i in range(frames):
             stamp = start_ns + int(round(i * 1e9 / rate_hz))
             f = render_frame(sample.scene, sample.spec, verts, faces, prof, T, np.random.default_rng([scene_seed, 5, i]),
@@ -68,6 +77,31 @@ def record(out: str | Path, scene: str = "bin", cloth: str = "hand_towel", frame
         writer.close()
     gt = save_sample_as(sample, out.with_name(out.stem + "_scene"))
     summary = {"mcap": str(out), "ground_truth": str(gt), "frames": frames,
-               "scene_seed": scene_seed, "keys": [k for k, _ in keys.values()],
+               "scene_seed": scene_seed, "keys": [k for k, _ in keys.values()] + [k for k, _, _ in truth],
                "wall_s": round(time.perf_counter() - t0, 2), "settle": stats}
     return json.loads(json.dumps(summary, default=str))
+
+
+def truth_messages(a: dict, stamp_ns: int, namespace: str = "laundry", node_id: str = "camera") -> list:
+    """(key, type, message) of a scene's ground truth, for ``<ns>/<node>/truth/...``."""
+    from pipeline import msgs
+
+    base = f"{namespace}/{node_id}/truth"
+    image = "sensor_msgs/msg/Image"
+    uv = np.ascontiguousarray(a["uv"], dtype=np.float32)
+    h, w = uv.shape[:2]
+    uv_msg = msgs.msg_class(image)(header=msgs.header(stamp_ns, "camera"), height=h, width=w, encoding="32FC2",
+                                   is_bigendian=0, step=w * 8, data=uv.view(np.uint8).reshape(-1))
+    corners = msgs.make("laundry_msgs/msg/Corners", header=msgs.header(stamp_ns, "camera"),
+                        ids=np.asarray(a["corner_ids"], dtype=np.int32),
+                        x_px=np.asarray(a["corner_px"], dtype=np.float64).reshape(-1, 2)[:, 0].copy(),
+                        y_px=np.asarray(a["corner_px"], dtype=np.float64).reshape(-1, 2)[:, 1].copy(),
+                        visible=np.asarray(a["corner_visible"], dtype=bool))
+    return [
+        (f"{base}/depth_clean", image, msgs.depth_image(a["depth_clean_m"], stamp_ns, "camera")),
+        (f"{base}/cloth_mask", image, msgs.mono8_image(np.asarray(a["cloth_mask"], np.uint8) * 255, stamp_ns, "camera")),
+        (f"{base}/hem_mask", image, msgs.mono8_image(np.asarray(a["hem_mask"], np.uint8) * 255, stamp_ns, "camera")),
+        (f"{base}/ridge_map", image, msgs.depth_image(np.asarray(a["ridge_map"], np.float32), stamp_ns, "camera")),
+        (f"{base}/uv", image, uv_msg),
+        (f"{base}/corners", "laundry_msgs/msg/Corners", corners),
+    ]

@@ -97,7 +97,21 @@ def test_sim_record_writes_a_camera_stream_and_ground_truth(tmp_path):
     out = record(tmp_path / "w.mcap", "washer", "none", frames=3, seed=1)
     info = read_info(out["mcap"])
     counts = {k: c.count for k, c in info.channels.items()}
-    assert counts == {"laundry/camera/depth": 3, "laundry/camera/camera_info": 3, "laundry/tf": 3}
+    truth = {f"laundry/camera/truth/{k}": 1 for k in ("depth_clean", "cloth_mask", "hem_mask", "ridge_map", "uv",
+                                                      "corners")}
+    assert counts == {"laundry/camera/depth": 3, "laundry/camera/camera_info": 3, "laundry/tf": 3, **truth}
     assert all(c.missed == 0 for c in info.channels.values())
     arrays, meta = load_sample(out["ground_truth"])
     assert meta["scene"] == "washer" and arrays["depth_m"].shape == (171, 224)
+    # The truth in the recording is the truth beside it.
+    from mcap.reader import make_reader
+
+    from pipeline import msgs
+
+    with open(out["mcap"], "rb") as f:
+        got = {ch.topic: msgs.decode(m.data, sch.name) for sch, ch, m in make_reader(f).iter_messages()
+               if "/truth/" in ch.topic}
+    np.testing.assert_array_equal(msgs.float_array(got["laundry/camera/truth/depth_clean"]), arrays["depth_clean_m"])
+    mask = np.asarray(got["laundry/camera/truth/cloth_mask"].data).reshape(171, 224) > 0
+    np.testing.assert_array_equal(mask, arrays["cloth_mask"])
+    assert list(got["laundry/camera/truth/corners"].ids) == list(arrays["corner_ids"])
