@@ -10,8 +10,11 @@ nodes:
   - id: camera
     operator: operators.camera:Camera
     # The first run simulates the scene (15-60 s); it is cached in runs/sim_cache for the next ones.
+    # sim_origin_m places the simulated world in the robot's: the floor 0.64 m below Baxter's torso
+    # frame and the bin in front of the left arm, where grasp, 1 m lift and release are reachable
+    # (measured: at -0.61 m the lift falls 4 cm short, at -0.72 m the approach 8 cm).
     params: {source: sim, scene: bin, cloth: hand_towel, profile: picoflexx, rate_hz: 5, seed: 0,
-             cache_dir: runs/sim_cache}
+             cache_dir: runs/sim_cache, sim_origin_m: [-0.15, 0.26, -0.64]}
     restart: on-failure
 
   - id: wrinkles

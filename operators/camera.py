@@ -272,6 +272,8 @@ class Camera(Operator):
         "loop": Param(bool, True, "files: start over at the end (else stop)"),
         "K": Param(list, [], "files: intrinsics [fx, fy, cx, cy] for PNG / npy", unit="px"),
         "T_world_camera": Param(list, LOOK_DOWN_1M, "files/realsense: camera pose, 16 numbers row-major"),
+        "sim_origin_m": Param(list, [0.0, 0.0, 0.0], "sim: where the simulated world's origin (floor level) "
+                              "lies in the robot's world frame; shifts the published camera pose", unit="m"),
         "count": Param(int, 0, "stop after this many frames (0 = never)"),
     }
 
@@ -290,6 +292,9 @@ class Camera(Operator):
             self.request_stop()
             return
         depth, K, T = out
+        if self.params.source == "sim" and any(self.params.sim_origin_m):
+            T = T.copy()
+            T[:3, 3] += np.asarray(self.params.sim_origin_m, dtype=float)
         stamp = time.time_ns()
         fid = self.params.frame_id
         H, W = depth.shape
