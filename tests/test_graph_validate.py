@@ -138,3 +138,5 @@ def test_default_graph_validates():
 
     g = load(Path(__file__).parent.parent / "pipeline.yaml")
     assert {"camera", "wrinkles", "executive", "controller", "driver"} <= {n.id for n in g.nodes}
+    for other in (Path(__file__).parent.parent / "graphs").glob("*.yaml"):
+        load(other)
