@@ -19,23 +19,10 @@ from sim import washer as sim_washer
 from sim.geometry import merge_convex_parts
 
 
-@dataclass(frozen=True)
-class WasherGeometry:
-    """Dimensions of the machine (the fields and defaults of ``sim.washer.WasherParams``)."""
-
-    width_m: float = 0.60
-    height_m: float = 0.85
-    depth_m: float = 0.55
-    panel_thickness_m: float = 0.02
-    door_center_height_m: float = 0.50
-    door_radius_m: float = 0.16
-    drum_radius_m: float = 0.23
-    drum_depth_m: float = 0.42
-    wall_m: float = 0.01
-    n_segments: int = 24
-    door_open_rad: float = 1.9
-    door_thickness_m: float = 0.05
-    door_rim_m: float = 0.04
+@dataclass
+class WasherGeometry(sim_washer.WasherParams):
+    """Dimensions of the machine: the fields and defaults of ``sim.washer.WasherParams`` (the
+    simulated washer is the one we model), plus what registration needs from them."""
 
     @classmethod
     def from_dict(cls, d: dict) -> "WasherGeometry":
