@@ -19,7 +19,7 @@ from sim import washer as sim_washer
 from sim.geometry import merge_convex_parts
 
 
-@dataclass
+@dataclass(unsafe_hash=True)   # models are cached per geometry: hash by value (treat it as frozen)
 class WasherGeometry(sim_washer.WasherParams):
     """Dimensions of the machine: the fields and defaults of ``sim.washer.WasherParams`` (the
     simulated washer is the one we model), plus what registration needs from them."""
