@@ -10,12 +10,12 @@ DEMO_SECONDS ?= 60
 
 setup: $(VENV)/.installed
 
-# System packages: open3d needs libusb-1.0; iproute2 for the multi-host tests (network namespaces).
+# System packages: open3d needs libusb-1.0; iproute2 (ss, ip netns) and openssl for the multi-host tests.
 system-deps:
-	@if ! ldconfig -p | grep -q libusb-1.0.so.0 || ! command -v ss >/dev/null; then \
-	  echo "installing system packages (libusb-1.0-0, iproute2)"; \
+	@if ! ldconfig -p | grep -q libusb-1.0.so.0 || ! command -v ss >/dev/null || ! command -v openssl >/dev/null; then \
+	  echo "installing system packages (libusb-1.0-0, iproute2, openssl)"; \
 	  SUDO=$$( [ "$$(id -u)" = 0 ] || echo sudo ); \
-	  $$SUDO apt-get update -qq && $$SUDO apt-get install -y -qq libusb-1.0-0 iproute2 >/dev/null; \
+	  $$SUDO apt-get update -qq && $$SUDO apt-get install -y -qq libusb-1.0-0 iproute2 openssl >/dev/null; \
 	fi
 
 $(VENV)/.installed: pyproject.toml | system-deps
