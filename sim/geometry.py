@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import numpy as np
-from scipy.spatial import ConvexHull
 
 
 def rot_z(angle_rad: float) -> np.ndarray:
@@ -59,6 +58,8 @@ def box_vertices(center: np.ndarray, half_size: np.ndarray, R: np.ndarray | None
 
 def convex_triangles(vertices: np.ndarray) -> np.ndarray:
     """Outward-wound triangles (F, 3) of the convex hull of ``vertices`` (indices into ``vertices``)."""
+    from scipy.spatial import ConvexHull   # here, not at import: every `laundry` verb imports sim.cli
+
     hull = ConvexHull(vertices)
     faces = hull.simplices.copy()
     centroid = vertices.mean(axis=0)

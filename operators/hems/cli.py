@@ -6,18 +6,16 @@ from __future__ import annotations
 def cmd_train(args) -> int:
     from .database import main
 
-    main([args.data, args.out, "--k", str(args.k)])
+    main([args.data, args.out] + (["--k", str(args.k)] if args.k is not None else []))
     return 0
 
 
 def register(sub) -> None:
-    from .core import HemParams
-
     h = sub.add_parser("hems", help="towel grasp points (paper 000): learning database")
     hs = h.add_subparsers(dest="hems_verb", metavar="VERB")
     hs.required = True
     t = hs.add_parser("train", help="label simulated scenes and build the learning database (.npz)")
     t.add_argument("--data", required=True, help="scenes from `laundry sim generate --scene table`")
     t.add_argument("-o", "--out", required=True, help="database file to write (.npz)")
-    t.add_argument("--k", type=int, default=HemParams().n_clusters, help="k-means clusters per image")
+    t.add_argument("--k", type=int, default=None, help="k-means clusters per image (default: HemParams.n_clusters)")
     t.set_defaults(func=cmd_train)
