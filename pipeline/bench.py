@@ -6,7 +6,6 @@ Benchmarks are not tests: speed and memory targets live here, never in timed tes
 from __future__ import annotations
 
 import importlib
-import importlib.util
 
 # name -> (module:function, help, how it is called: "args" = fn(parsed args), prints its own table
 # and JSON line; "repeats" = fn(repeats=N) and "plain" = fn(), returning a dict printed as JSON here)

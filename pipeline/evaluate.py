@@ -4,7 +4,8 @@ from __future__ import annotations
 
 import argparse
 import importlib
-import importlib.util
+
+from .bench import _available
 
 # name -> (module:function, help, how --data reaches its own argv: "positional" = [DATA, ...],
 # "flag" = ["--data", DATA, ...]; further options after WHAT pass through)
@@ -14,15 +15,6 @@ EVALS = {
     "hems": ("operators.hems.evaluate:main", "towel grasp points: our Table I (leave-one-out)", "positional"),
     "washer": ("operators.washer.evaluate:main", "washer recovery: registration, segmentation IoU, no-cloth", "flag"),
 }
-
-
-def _available(target: str) -> bool:
-    """Whether that part of the project has landed, without importing it (verbs stay fast)."""
-    from pathlib import Path
-
-    parts = target.split(":")[0].split(".")
-    base = Path(__file__).resolve().parent.parent
-    return (base.joinpath(*parts).with_suffix(".py")).exists() or (base.joinpath(*parts) / "__init__.py").exists()
 
 
 def cmd_eval(args) -> int:
