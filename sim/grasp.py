@@ -1,21 +1,46 @@
 """Physics grasp check: pinch the settled cloth at one or two gripper poses, lift, (spread), judge.
 
-Pinch rule. A gripper pose ``T`` (4x4, world) has its fingertip centre at ``p = T[:3, 3]``, x = sliding
-axis (along the hem / wrinkle), z = approach direction, y = the direction the jaws close along. The
-pinch succeeds only if
+Gripper model. A parallel gripper with two flat finger pads. A pose ``T`` (4x4, world) has its
+fingertip centre at ``p = T[:3, 3]``, x = sliding axis (along the hem / wrinkle), z = approach
+direction, y = the direction the jaws close along. Each pad is ``finger_width_m`` (2 cm) along x,
+``finger_thickness_m`` (8 mm) along y and ``pad_length_m`` (3 cm) along z back from the tip; open,
+the inner pad faces are ``jaw_opening_m`` (4 cm) apart, centred on ``p``.
 
-1. the pose is on the cloth: ``p`` is within ``on_cloth_tol_m`` (1.5 cm) of the cloth surface
-   (exact point-to-mesh distance), and
-2. fabric lies between the fingers: at least one cloth vertex ``v`` has, with ``o = v - p``,
-   ``|o . y| <= jaw_opening_m / 2`` (1 cm: between the jaws as they close), ``|o . x| <=
-   finger_width_m / 2`` (1 cm: under the finger pads) and ``-pad_length_m <= o . z <= overreach_m`` (from
-   2 cm behind the tips to 1 cm beyond them along the approach). Every layer of fabric in that box is
-   pinched (a crumpled corner may give several).
+Pinch rule (``pinch_analysis``; all distances along the approach z measured from ``p``):
 
-Those vertices (nearest first, at most ``sim.physics.PINCH_SLOTS``) are then attached rigidly to the
-gripper's mocap body with ``connect`` equality constraints where they are: the jaws close on them
-without dragging cloth in. If any pose fails the rule, nothing is simulated: the outcome carries the first failure as
-``reason`` and ``lifted`` / ``fabric_held`` False.
+1. On the cloth: ``p`` within ``on_cloth_tol_m`` (1.5 cm) of the cloth mesh, else ``off_cloth``.
+2. Approach: the open gripper travels along +z from far behind ``p`` (``approach_standoff_m``, 0.3 m).
+   The fingertips stop at the first of
+   - ``max_insertion_m`` (2 cm) beyond ``p`` (a limited fingertip depth below the surface point),
+   - ``static_clearance_m`` (1 mm) short of static geometry (bin floor, walls and rim, table) under
+     either pad: rays cast along z over each pad's footprint; a pad landing on a wall's rim stops the
+     whole gripper there (the jaws are rigid),
+   - ``cloth_compression_m`` (4 mm) into the cloth under either pad (fabric under a pad is soft, but a
+     pile does not let fingers sink in freely: a force-limited descent stops after a few mm).
+3. Close: the jaws close along y and squeeze whatever fabric is between the pads above the tips. The
+   pinch holds if either
+   - a fold: the cloth surface between the pads (|x| <= width / 2, |y| <= opening / 2) rises at least
+     ``min_fold_height_m`` (1 cm) above the fingertips: a wrinkle or fold the pads can close on (the
+     pads' lower edge is rounded: material flush with the tips slides out beneath them), or
+   - an edge: a free edge of the cloth (a mesh boundary edge) crosses the gap between the pads at
+     more than ``min_edge_angle_rad`` (45 deg) to y and lies at least ``edge_catch_m`` (1.5 mm) above
+     the tips: a closing finger running under its level pushes the edge against the other pad (the
+     hem / corner pinch of paper 000).
+   Flat cloth has no fold and no edge between the pads: the tips stop on the support (or 4 mm into the
+   cloth) level with the fabric, and closing slides over it: ``no_fold_between_fingers``. If the pads
+   are stopped by static geometry before the tips get down to the fabric under the gap, the reason is
+   ``fingers_blocked``. Across a ridge the pads land on the crest and nothing rises between them.
+   The rule is judged on the continuous cloth surface (triangles sampled every ``sample_spacing_m``,
+   3 mm; the simulated mesh's 1.5-2.8 cm edges are far coarser than a pad).
+4. Weld (no slip): only fabric squeezed between the pads is attached, i.e. the cloth vertices of the
+   triangles whose surface is between the pads at least ``edge_catch_m`` above the tips (fold) or of the
+   boundary edges caught (edge), nearest the fingertip centre first, at most ``sim.physics.PINCH_SLOTS``,
+   rigidly to the gripper's mocap body with ``connect`` equality constraints where they are (the
+   jaws close on them without dragging cloth in). Coulomb friction does not depend on the pad area and
+   a 10-20 N squeeze holds far more than a towel weighs (3.4 N for the bath towel), so squeezed fabric
+   is taken as held; fabric not squeezed is never attached. If any pose fails the rule, nothing is
+   simulated: the outcome carries the first failure as ``reason`` and ``lifted`` / ``fabric_held``
+   False, and ``pinch`` the per-pose analysis.
 
 Motion. One pose: pinch, lift straight up until the cloth can hang free (pinch point to
 ``support + cloth diagonal + 0.1 m``), hold. Two poses: pinch both, lift both to that height, then
@@ -41,16 +66,25 @@ import numpy as np
 import open3d as o3d
 
 from .cloth import ClothSpec, material_uv
-from .physics import ClothSim, SimParams
+from .geometry import merge_convex_parts
+from .physics import PINCH_SLOTS, ClothSim, SimParams
 from .scenes import make_scene
 
 
 @dataclass
 class GraspCheckParams:
-    jaw_opening_m: float = 0.02
+    jaw_opening_m: float = 0.04
     finger_width_m: float = 0.02
-    pad_length_m: float = 0.02
-    overreach_m: float = 0.01
+    finger_thickness_m: float = 0.008
+    pad_length_m: float = 0.03
+    max_insertion_m: float = 0.02
+    cloth_compression_m: float = 0.004
+    static_clearance_m: float = 0.001
+    min_fold_height_m: float = 0.01
+    edge_catch_m: float = 0.0015
+    min_edge_angle_rad: float = float(np.deg2rad(45.0))
+    sample_spacing_m: float = 0.003
+    approach_standoff_m: float = 0.3
     on_cloth_tol_m: float = 0.015
     lift_s: float = 1.2
     spread_s: float = 1.0
@@ -58,6 +92,18 @@ class GraspCheckParams:
     spread_fraction: float = 0.95
     taut_error_m: float = 0.005
     coverage_cell_m: float = 0.005
+
+
+@dataclass
+class PinchAnalysis:
+    """What the pinch rule saw at one pose (distances along the approach from the pose origin)."""
+    vertex_ids: np.ndarray        # welded vertices, nearest the fingertip centre first
+    reason: str                   # "ok", "off_cloth", "no_fold_between_fingers", "fingers_blocked"
+    tip_depth_m: float = float("nan")       # where the fingertips stopped (+ = beyond the pose origin)
+    stopped_by: str = ""                    # "insertion", "static", "cloth"
+    fold_height_m: float = 0.0              # highest fabric between the pads above the tips
+    edge_caught: bool = False
+    distance_to_cloth_m: float = float("nan")
 
 
 @dataclass
@@ -69,10 +115,11 @@ class GraspOutcome:
     held_fraction: float
     coverage: float | None = None
     width_m: float | None = None
-    reason: str = "ok"            # "ok", "off_cloth", "no_fabric_between_fingers", "unstable"
+    reason: str = "ok"            # "ok", "off_cloth", "no_fold_between_fingers", "fingers_blocked", "unstable"
     vertices: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
     sim_time_s: float = 0.0
     wall_time_s: float = 0.0
+    pinch: list = field(default_factory=list)   # per pose: PinchAnalysis
 
 
 def _load(scene) -> tuple[dict, dict]:
@@ -84,23 +131,129 @@ def _load(scene) -> tuple[dict, dict]:
     return scene.arrays, scene.meta  # SceneSample
 
 
-def pinch_vertices(T: np.ndarray, verts: np.ndarray, faces: np.ndarray,
-                   p: GraspCheckParams) -> tuple[np.ndarray, str]:
-    """Vertex ids the gripper at ``T`` pinches (nearest first) and "ok", or an empty array and why."""
+def _raycaster(verts: np.ndarray, faces: np.ndarray) -> o3d.t.geometry.RaycastingScene:
     rs = o3d.t.geometry.RaycastingScene()
-    rs.add_triangles(o3d.core.Tensor(verts.astype(np.float32)), o3d.core.Tensor(faces.astype(np.uint32)))
-    pos = T[:3, 3]
-    dist = float(rs.compute_distance(o3d.core.Tensor(pos[None].astype(np.float32))).numpy()[0])
+    if len(faces):
+        rs.add_triangles(o3d.core.Tensor(np.asarray(verts, np.float32)),
+                         o3d.core.Tensor(np.asarray(faces, np.uint32)))
+    return rs
+
+
+def static_raycaster(scene) -> o3d.t.geometry.RaycastingScene:
+    """Ray-casting scene of a ``sim.scenes.Scene``'s static parts (floor, bin, table, washer)."""
+    return _raycaster(*merge_convex_parts(scene.parts))
+
+
+def _first_hit(rs, origins: np.ndarray, direction: np.ndarray) -> np.ndarray:
+    rays = np.concatenate([origins, np.broadcast_to(direction, origins.shape)], axis=1).astype(np.float32)
+    return rs.cast_rays(o3d.core.Tensor(rays))["t_hit"].numpy().astype(np.float64)
+
+
+def _surface_samples(verts: np.ndarray, faces: np.ndarray, centre: np.ndarray, radius_m: float,
+                     spacing_m: float) -> tuple[np.ndarray, np.ndarray]:
+    """Points every ~``spacing_m`` on the triangles near ``centre`` and the triangle of each point."""
+    tri = verts[faces]                                            # (F, 3, 3)
+    edge = np.linalg.norm(tri - np.roll(tri, 1, axis=1), axis=2).max(axis=1)
+    near = np.nonzero(np.linalg.norm(tri.mean(axis=1) - centre, axis=1) <= radius_m + edge)[0]
+    if len(near) == 0:
+        return np.zeros((0, 3)), np.zeros(0, int)
+    n = max(1, int(np.ceil(edge[near].max() / spacing_m)))
+    i, j = np.meshgrid(np.arange(n + 1), np.arange(n + 1), indexing="ij")
+    keep = i + j <= n
+    b1, b2 = i[keep] / n, j[keep] / n
+    b = np.stack([1 - b1 - b2, b1, b2], axis=1)                   # (S, 3) barycentric
+    pts = np.einsum("sk,fkd->fsd", b, tri[near]).reshape(-1, 3)
+    return pts, np.repeat(near, len(b))
+
+
+def _boundary_edges(faces: np.ndarray) -> np.ndarray:
+    """(E, 2) vertex pairs of the edges used by exactly one triangle (the cloth's free edges)."""
+    e = np.sort(np.concatenate([faces[:, [0, 1]], faces[:, [1, 2]], faces[:, [2, 0]]]), axis=1)
+    uniq, count = np.unique(e, axis=0, return_counts=True)
+    return uniq[count == 1]
+
+
+def pinch_analysis(T: np.ndarray, verts: np.ndarray, faces: np.ndarray, p: GraspCheckParams,
+                   static=None) -> PinchAnalysis:
+    """The pinch rule of the module docstring at pose ``T`` on the cloth mesh ``verts``, ``faces``;
+    ``static``: the static world as a ``RaycastingScene``, a ``(vertices, faces)`` mesh or a
+    ``sim.scenes.Scene`` (None: nothing static, only the cloth stops the fingers)."""
+    T = np.asarray(T, float)
+    verts, faces = np.asarray(verts, float), np.asarray(faces, np.int64)
+    pos, X, Y, Z = T[:3, 3], T[:3, 0], T[:3, 1], T[:3, 2]
+    cloth_rs = _raycaster(verts, faces)
+    dist = float(cloth_rs.compute_distance(o3d.core.Tensor(pos[None].astype(np.float32))).numpy()[0])
     if dist > p.on_cloth_tol_m:
-        return np.zeros(0, int), "off_cloth"
-    o = verts - pos
-    ox, oy, oz = o @ T[:3, 0], o @ T[:3, 1], o @ T[:3, 2]
-    inside = ((np.abs(oy) <= p.jaw_opening_m / 2) & (np.abs(ox) <= p.finger_width_m / 2)
-              & (oz >= -p.pad_length_m) & (oz <= p.overreach_m))
-    ids = np.nonzero(inside)[0]
+        return PinchAnalysis(np.zeros(0, int), "off_cloth", distance_to_cloth_m=dist)
+    if static is not None and not isinstance(static, o3d.t.geometry.RaycastingScene):
+        static = static_raycaster(static) if hasattr(static, "parts") else _raycaster(*static)
+    # 2. approach: rays along z over both pads' footprints, from the standoff
+    half_gap = p.jaw_opening_m / 2
+    gx = np.linspace(-p.finger_width_m / 2, p.finger_width_m / 2, 5)
+    gy = np.linspace(-p.finger_thickness_m / 2, p.finger_thickness_m / 2, 3)
+    foot = []
+    for side in (-1.0, 1.0):
+        cy = side * (half_gap + p.finger_thickness_m / 2)
+        a, b = np.meshgrid(gx, cy + gy, indexing="ij")
+        foot.append(pos + np.outer(a.ravel(), X) + np.outer(b.ravel(), Y))
+    origins = np.concatenate(foot) - p.approach_standoff_m * Z
+    stops = {"insertion": p.max_insertion_m}
+    t_cloth = _first_hit(cloth_rs, origins, Z)
+    if np.isfinite(t_cloth).any():
+        stops["cloth"] = float(t_cloth[np.isfinite(t_cloth)].min()) - p.approach_standoff_m + p.cloth_compression_m
+    if static is not None:
+        t_static = _first_hit(static, origins, Z)
+        if np.isfinite(t_static).any():
+            stops["static"] = float(t_static[np.isfinite(t_static)].min()) - p.approach_standoff_m - p.static_clearance_m
+    stopped_by = min(stops, key=stops.get)
+    tip = stops[stopped_by]
+    # 3. close: the fabric between the pads, above the tips
+    reach = np.hypot(half_gap + p.finger_thickness_m, p.finger_width_m)
+    pts, tri_of = _surface_samples(verts, faces, pos, reach, p.sample_spacing_m)
+    o = pts - pos
+    ox, oy, oz = o @ X, o @ Y, o @ Z
+    column = (np.abs(ox) <= p.finger_width_m / 2) & (np.abs(oy) <= half_gap)
+    gap = column & (oz <= tip) & (oz >= tip - p.pad_length_m)
+    height = tip - oz
+    fold_height = float(height[gap].max()) if gap.any() else 0.0
+    squeezed = gap & (height >= p.edge_catch_m)
+    ids = np.unique(faces[tri_of[squeezed]].ravel()) if fold_height >= p.min_fold_height_m else np.zeros(0, int)
+    # edges: sample the free edges crossing the gap
+    be = _boundary_edges(faces)
+    edge_caught = False
+    if len(be):
+        a, b = verts[be[:, 0]], verts[be[:, 1]]
+        d = b - a
+        length = np.linalg.norm(d, axis=1)
+        near = np.nonzero(np.minimum(np.linalg.norm(a - pos, axis=1), np.linalg.norm(b - pos, axis=1))
+                          <= reach + length)[0]
+        if len(near):
+            n = max(1, int(np.ceil(length[near].max() / p.sample_spacing_m)))
+            s = np.linspace(0.0, 1.0, n + 1)
+            q = a[near, None, :] + s[None, :, None] * d[near, None, :] - pos       # (E, n+1, 3)
+            qx, qy, qz = q @ X, q @ Y, q @ Z
+            crossing = np.abs((d[near] / np.maximum(length[near, None], 1e-12)) @ Y) <= np.cos(p.min_edge_angle_rad)
+            inside = ((np.abs(qx) <= p.finger_width_m / 2) & (np.abs(qy) <= half_gap)
+                      & (qz <= tip - p.edge_catch_m) & (qz >= tip - p.pad_length_m))
+            caught = near[inside.any(axis=1) & crossing]
+            if len(caught):
+                edge_caught = True
+                ids = np.union1d(ids, be[caught].ravel())
     if len(ids) == 0:
-        return ids, "no_fabric_between_fingers"
-    return ids[np.argsort(np.linalg.norm(o[ids], axis=1))], "ok"
+        under = oz[column]
+        blocked = stopped_by == "static" and (len(under) == 0 or tip < under.min() - p.edge_catch_m)
+        return PinchAnalysis(np.zeros(0, int), "fingers_blocked" if blocked else "no_fold_between_fingers",
+                             tip, stopped_by, fold_height, False, dist)
+    ids = ids[np.argsort(np.linalg.norm(verts[ids] - (pos + tip * Z), axis=1))]
+    return PinchAnalysis(ids[:PINCH_SLOTS], "ok", tip, stopped_by, fold_height, edge_caught, dist)
+
+
+def pinch_vertices(T: np.ndarray, verts: np.ndarray, faces: np.ndarray,
+                   p: GraspCheckParams, static=None) -> tuple[np.ndarray, str]:
+    """Vertex ids the gripper at ``T`` pinches (nearest first) and "ok", or an empty array and why
+    (the rule of ``pinch_analysis``; ``static`` as there)."""
+    a = pinch_analysis(T, verts, faces, p, static)
+    return a.vertex_ids, a.reason
 
 
 def side_coverage(verts: np.ndarray, faces: np.ndarray, a: np.ndarray, b: np.ndarray, cell_m: float) -> tuple[float, float]:
@@ -181,12 +334,14 @@ def check_grasp(scene, grasps_world: np.ndarray, params: GraspCheckParams = Gras
     spec = ClothSpec(**meta["cloth"])
     sc = make_scene(meta["scene"], meta["seed"], has_cloth=True)
     verts, faces = arrays["mesh_vertices"], arrays["mesh_faces"]
-    picks, reasons = zip(*(pinch_vertices(T, verts, faces, params) for T in G))
+    static = static_raycaster(sc)
+    analyses = [pinch_analysis(T, verts, faces, params, static) for T in G]
+    picks = [a.vertex_ids for a in analyses]
     pinched = [len(p) > 0 for p in picks]
-    bad = [r for r in reasons if r != "ok"]
+    bad = [a.reason for a in analyses if a.reason != "ok"]
     if bad:
         return GraspOutcome(pinched=pinched, pinched_vertices=[p.tolist() for p in picks], lifted=False,
-                            fabric_held=False, held_fraction=0.0, reason=bad[0], vertices=verts)
+                            fabric_held=False, held_fraction=0.0, reason=bad[0], vertices=verts, pinch=analyses)
     sim = ClothSim(sc, spec, sim_params)
     sim.set_vertices(verts, arrays.get("plastic"))
     for g, T in enumerate(G):
@@ -232,4 +387,4 @@ def check_grasp(scene, grasps_world: np.ndarray, params: GraspCheckParams = Gras
     return GraspOutcome(pinched=pinched, pinched_vertices=[p.tolist() for p in picks], lifted=bool(lifted),
                         fabric_held=bool(lifted and held >= 0.98), held_fraction=held, coverage=coverage,
                         width_m=width, reason="ok" if ok else "unstable", vertices=v,
-                        sim_time_s=sim.sim_time_s, wall_time_s=sim.wall_time_s)
+                        sim_time_s=sim.sim_time_s, wall_time_s=sim.wall_time_s, pinch=analyses)
