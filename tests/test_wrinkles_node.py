@@ -19,7 +19,7 @@ nodes:
   - id: wrinkles
     operator: operators.wrinkles.node:WrinkleGrasps
     inputs: {depth: camera/depth, camera_info: camera/camera_info}
-    params: {seed_resolution_m: 0.02}
+    params: {seed_resolution_m: 0.02, selection: height}
 """
 
 
@@ -46,7 +46,7 @@ def test_graph_publishes_ranked_grasps(tmp_path):
     T = msgs.pose_matrices(pa)
     assert pa.header.frame_id == "camera" and len(T) >= 4
     assert np.allclose(T[:, :3, 2] @ [0, 0, 1], 1.0, atol=0.05)      # approach: down into the bin
-    assert np.all(np.diff(T[:, 2, 3]) >= -1e-9)                       # highest (closest to camera) first
+    assert np.all(np.diff(T[:, 2, 3]) >= -1e-9)     # selection: height (the paper) -> highest (closest to camera) first
     e = msgs.float_array(ent)
     assert e.shape == (171, 224) and np.nanmax(e) > 0.1
     assert len(msgs.strips_from_markers(ma)) >= 2

@@ -6,7 +6,8 @@ wrinkle paths (``graph``), 4 splines, frames and selection (``poses``).
 Entry points:
 
 * ``detect_grasps(depth_m, K, params)``: organized depth image (H,W float32 metres, NaN = no data) and
-  intrinsics; finds the bin itself (bin picking). Poses ranked by height above the bin bottom.
+  intrinsics; finds the bin itself (bin picking). Poses ranked by the fold between the fingers
+  (``poses``; ``selection = "height"``: the paper's height above the bin bottom).
 * ``grasps_from_cloud(points, plane, params, ...)``: an already segmented cloud and its reference plane
   (the washer recovery feeds its difference-map points here, sec. IV-C: "directly from step 2");
   optional ``drum_centre`` ranks by distance from it instead.
@@ -24,7 +25,8 @@ import numpy as np
 
 from .entropy import EntropyParams, ProjectedMap, projected_entropy_map
 from .graph import GraphParams, SupervoxelGraph, build_paths, supervoxels
-from .poses import PoseParams, fit_spline, frames_on_spline, rank_by_distance, rank_by_height
+from .poses import (PoseParams, fit_spline, fold_heights, frames_on_spline, rank_by_distance, rank_by_fold,
+                    rank_by_height, refine_fold)
 from .segmentation import BinSegmentation, SegmentationParams, depth_noise_m, segment_bin
 
 STATUSES = ("ok", "no_valid_depth", "no_bin", "empty_bin", "cloth_over_wall", "no_wrinkles", "error")
@@ -61,6 +63,7 @@ class WrinkleResult:
     poses: np.ndarray = field(default_factory=lambda: np.zeros((0, 4, 4)))   # ranked best first
     pose_heights_m: np.ndarray = field(default_factory=lambda: np.zeros(0))  # above the reference plane
     pose_spline: np.ndarray = field(default_factory=lambda: np.zeros(0, int))  # spline index of each pose
+    pose_fold_heights_m: np.ndarray = field(default_factory=lambda: np.zeros(0))  # poses.fold_heights
     splines: list = field(default_factory=list)          # list of (M,3) camera-frame samples
     paths: list = field(default_factory=list)            # node indices per spline
     nodes_xyz: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
@@ -143,9 +146,20 @@ def _grasps_from_cloud(points, plane, p: WrinkleParams, axis_hint, drum_centre, 
         return res
     P = np.concatenate(poses)
     S = np.concatenate(spl_idx)
-    order = rank_by_height(P, plane) if drum_centre is None else rank_by_distance(P, drum_centre)
+    def fold_of(poses):
+        return fold_heights(poses, pm.height_m, pm.origin, pm.axes, pm.lower_uv_m, pm.resolution_m, p)
+
+    if drum_centre is not None:
+        order, folds = rank_by_distance(P, drum_centre), fold_of(P)
+    elif p.selection == "fold":
+        P, folds = refine_fold(P, fold_of, p)
+        order = rank_by_fold(P, plane, folds)
+    elif p.selection == "height":
+        order, folds = rank_by_height(P, plane), fold_of(P)
+    else:
+        raise ValueError(f"selection {p.selection!r}: expected 'fold' or 'height'")
     n = plane[:3] / np.linalg.norm(plane[:3])
-    res.poses, res.pose_spline = P[order], S[order]
+    res.poses, res.pose_spline, res.pose_fold_heights_m = P[order], S[order], folds[order]
     res.pose_heights_m = res.poses[:, :3, 3] @ n + plane[3]
     res.detail = f"{len(res.splines)} splines, {len(P)} poses from {len(g.intensity)} supervoxels"
     res.timings_s = timings

@@ -16,9 +16,24 @@ Measured and rejected: dropping the frames within ``tangent_window_m`` / 2 of th
 most wrong top-ranked axes are) leaves half the scenes without any frame (synthetic success
 0.90 -> 0.38, simulated towels 0.6 -> 0.3).
 
-Selection: bin picking ranks by height above the bottom plane, highest first (sec. VI: "the one with the
-greatest depth from the bin bottom plane"); washer recovery ranks by distance from the drum centre,
-farthest first.
+Selection. The paper's bin-picking rule ranks by height above the bottom plane, highest first (sec. VI:
+"the one with the greatest depth from the bin bottom plane"; ``selection = "height"``). Choice, beyond
+the paper (default ``selection = "fold"``): rank by the fold the gripper's fingers can close on,
+estimated on the projected height map (``fold_heights``): the open fingers (pads ``finger_width_m``
+along x, ``finger_thickness_m`` along y, inner faces ``gripper_opening_m`` apart) come down along -n and
+stop ``finger_compression_m`` into the cloth under the higher pad (or on the bottom); the fold height is
+how far the cloth between the pads rises above the fingertips. A pad over a cell outside the projected
+map (a wall, outside the bin) would land on the rim: no fold (-inf). Each frame is first refined
+(``refine_fold``): of the frame turned by 0, +-``refine_yaw_rad`` about the approach and shifted by 0,
++-``refine_shift_m`` across its sliding axis (9 variants: the spline's tangent and position are only
+as good as the 2 cm supervoxels), the variant with the largest fold is kept; then frames are ranked by
+fold, largest first (ties: higher above the bottom first). Why: the highest wrinkle point is often the
+crest of a broad mound where both pads land on fabric and nothing rises between them. Measured with the
+physics pinch rule (``sim.grasp``) on 20 simulated bin scenes before the full evaluation: highest
+frame 15/20, largest fold without refinement 17/20, with refinement 18/20 (a wider search, +-20 deg and
++-1 cm, also 18/20); the paper's rule stays measurable as the ``wrinkles_height`` row of
+``laundry eval wrinkles``.
+Washer recovery ranks by distance from the drum centre, farthest first.
 """
 
 from __future__ import annotations
@@ -36,6 +51,13 @@ class PoseParams:
     tangent_window_m: float = 0.03         # 0 = spline derivative; see fit_spline
     max_turn_rad: float = np.deg2rad(30.0)   # a frame needs the projected spline this straight
     min_tangent_norm: float = 1e-6
+    selection: str = "fold"                # "fold" (gripper-aware, default) or "height" (the paper's sec. VI)
+    gripper_opening_m: float = 0.04        # inner pad faces apart, open
+    finger_width_m: float = 0.02           # pad extent along the sliding axis
+    finger_thickness_m: float = 0.008      # pad extent along the closing axis
+    finger_compression_m: float = 0.004    # the fingers stop this far into the cloth under a pad
+    refine_yaw_rad: float = np.deg2rad(10.0)   # refine_fold: turns tried about the approach axis
+    refine_shift_m: float = 0.005          # refine_fold: shifts tried across the sliding axis
 
 
 def fit_spline(nodes_xyz: np.ndarray, spacing_m: float, smoothing_m: float = 0.0,
@@ -110,3 +132,66 @@ def rank_by_height(poses: np.ndarray, plane: np.ndarray) -> np.ndarray:
 def rank_by_distance(poses: np.ndarray, centre: np.ndarray) -> np.ndarray:
     """Indices of ``poses`` by distance of their origin from ``centre``, farthest first (washer drum)."""
     return np.argsort(-np.linalg.norm(poses[:, :3, 3] - np.asarray(centre), axis=1), kind="stable")
+
+
+def fold_heights(poses: np.ndarray, height_m: np.ndarray, origin: np.ndarray, axes: np.ndarray,
+                 lower_uv_m: np.ndarray, resolution_m: float, p: PoseParams) -> np.ndarray:
+    """Estimated fold (m) between the open fingers at each pose (see the module docstring) on the
+    projected height map ``height_m`` (cells ``resolution_m`` from ``lower_uv_m``, plane frame
+    ``origin``, rows of ``axes`` = e1, e2, n). -inf where a pad would be off the map (on a wall)."""
+    from scipy import ndimage
+
+    if len(poses) == 0:
+        return np.zeros(0)
+    step = resolution_m / 2
+    s = np.arange(-p.finger_width_m / 2, p.finger_width_m / 2 + 1e-9, step)
+    t_gap = np.arange(-p.gripper_opening_m / 2, p.gripper_opening_m / 2 + 1e-9, step)
+    t_pad = p.gripper_opening_m / 2 + np.arange(0.0, p.finger_thickness_m + 1e-9, step)
+    rel = poses[:, :3, 3] - origin
+    uv = np.stack([rel @ axes[0], rel @ axes[1]], axis=1)
+    x = np.stack([poses[:, :3, 0] @ axes[0], poses[:, :3, 0] @ axes[1]], axis=1)
+    x /= np.maximum(np.linalg.norm(x, axis=1, keepdims=True), 1e-12)
+    y = np.stack([-x[:, 1], x[:, 0]], axis=1)
+
+    def sample(ss, tt):
+        S, Tt = np.meshgrid(ss, tt, indexing="ij")
+        q = uv[:, None, :] + S.ravel()[None, :, None] * x[:, None, :] + Tt.ravel()[None, :, None] * y[:, None, :]
+        c = (q - lower_uv_m) / resolution_m - 0.5
+        inside = np.all((c >= 0) & (c <= np.array(height_m.shape) - 1), axis=2)
+        h = ndimage.map_coordinates(height_m, [c[..., 0].ravel(), c[..., 1].ravel()], order=1, mode="nearest")
+        return h.reshape(c.shape[:2]), inside
+
+    h_gap, _ = sample(s, t_gap)
+    h_a, in_a = sample(s, t_pad)
+    h_b, in_b = sample(s, -t_pad)
+    pad_top = np.maximum(h_a.max(axis=1), h_b.max(axis=1))
+    tip = np.maximum(pad_top - p.finger_compression_m, 0.0)
+    fold = h_gap.max(axis=1) - tip
+    return np.where(in_a.all(axis=1) & in_b.all(axis=1), fold, -np.inf)
+
+
+def refine_fold(poses: np.ndarray, fold_of, p: PoseParams) -> tuple[np.ndarray, np.ndarray]:
+    """Each pose replaced by the variant (turned by 0, +-``refine_yaw_rad`` about its z axis, shifted by
+    0, +-``refine_shift_m`` along its y axis) with the largest ``fold_of(poses)``; returns (poses, folds)."""
+    if len(poses) == 0:
+        return poses, np.zeros(0)
+    variants = []
+    for yaw in (0.0, -p.refine_yaw_rad, p.refine_yaw_rad):
+        c, s = np.cos(yaw), np.sin(yaw)
+        for shift in (0.0, -p.refine_shift_m, p.refine_shift_m):
+            V = poses.copy()
+            V[:, :3, 0] = c * poses[:, :3, 0] + s * poses[:, :3, 1]
+            V[:, :3, 1] = -s * poses[:, :3, 0] + c * poses[:, :3, 1]
+            V[:, :3, 3] = poses[:, :3, 3] + shift * V[:, :3, 1]
+            variants.append(V)
+    V = np.stack(variants)                                  # (9, N, 4, 4), the unchanged pose first
+    F = fold_of(V.reshape(-1, 4, 4)).reshape(len(variants), len(poses))
+    best = np.argmax(F, axis=0)                              # first maximum: unchanged wins ties
+    k = np.arange(len(poses))
+    return V[best, k], F[best, k]
+
+
+def rank_by_fold(poses: np.ndarray, plane: np.ndarray, folds: np.ndarray) -> np.ndarray:
+    """Indices of ``poses`` by ``folds``, largest first; ties: higher above ``plane`` first."""
+    n = plane[:3] / np.linalg.norm(plane[:3])
+    return np.lexsort((-(poses[:, :3, 3] @ n + plane[3]), -folds))
