@@ -20,7 +20,32 @@ def test_evaluate_reports_every_method_and_calls_physics_hook(tmp_path):
     assert r["frames"] == 3 and set(r["methods"]) == set(METHODS)
     for m in r["methods"].values():
         assert 0.0 <= m["success"] <= 1.0 and m["physics_success"] == 1.0
-    assert len(calls) == 3 * len(METHODS)
+    # one call per distinct pose: ours and the paper's rule often pick the same one
+    assert 3 * (len(METHODS) - 1) <= len(calls) <= 3 * len(METHODS)
+
+
+def test_main_prints_table_and_json_per_folder_group(tmp_path, capsys):
+    import json
+
+    from operators.wrinkles.evaluate import main
+
+    for name, seed in (("towel_a", 3), ("towel_b", 5)):
+        write_dataset(tmp_path / "parent" / name, 2, seed=seed)
+    cache = tmp_path / "cache.jsonl"
+    assert main([str(tmp_path / "parent"), "--cache", str(cache)]) == 0
+    out = capsys.readouterr().out.splitlines()
+    assert out[0].split() == ["cloth", "method", "physics", "geometric", "n"]
+    rows = [l.split() for l in out[1:-1] if not l.strip().startswith("statuses")]
+    assert {(r[0], r[1]) for r in rows} >= {(g, m) for g in ("towel_a", "towel_b", "all") for m in METHODS}
+    j = json.loads(out[-1])
+    assert j["eval"] == "wrinkles" and j["groups"]["all"]["frames"] == 4
+    assert j["groups"]["towel_a"]["methods"]["wrinkles"]["n"] == 2
+    assert len(cache.read_text().splitlines()) == 4
+    # several folders; the cache answers without recomputing
+    assert main([str(tmp_path / "parent" / "towel_a"), str(tmp_path / "parent" / "towel_b"),
+                 "--cache", str(cache)]) == 0
+    assert json.loads(capsys.readouterr().out.splitlines()[-1])["groups"]["all"] == j["groups"]["all"]
+    assert len(cache.read_text().splitlines()) == 4
 
 
 def test_check_grasp_geometry():

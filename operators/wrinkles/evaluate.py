@@ -1,10 +1,16 @@
-"""Geometric evaluation of the top-ranked wrinkle grasp against region-based baselines (paper 001 sec. II).
+"""Evaluation of the top-ranked wrinkle grasp, with physics, against region-based baselines (paper 001 sec. II).
 
-``evaluate(data_dir)`` reads every ``*.npz`` scene in ``data_dir`` (keys ``depth_m``, ``K``,
-``T_world_camera``, ``cloth_mask``, ``ridge_map`` (> 0 = ridge); as written by the simulator or by
-``synthetic.write_dataset``) and checks one grasp per method:
+``laundry eval wrinkles --data DIR [DIR ...]`` (or ``python -m operators.wrinkles.evaluate DIR ...``):
+every ``*.npz`` scene in each DIR (keys ``depth_m``, ``K``, ``T_world_camera``, ``cloth_mask``,
+``ridge_map`` (> 0 = ridge); as written by the simulator or by ``synthetic.write_dataset``); a DIR without
+scenes stands for its sub-folders that have some. Rows are grouped by cloth type (the simulator's JSON
+sidecar ``cloth.name``, else the folder name). Prints a table (per cloth and method: physics success,
+geometric success, n) and one JSON line. One grasp per method and scene:
 
-* ``wrinkles``: the top-ranked pose of ``detect_grasps``;
+* ``wrinkles``: the top-ranked pose of ``detect_grasps`` (default selection: the fold between the
+  fingers, ``poses`` module docstring);
+* ``wrinkles_height``: the same pipeline with the paper's selection rule (sec. VI: greatest height above
+  the bin bottom, ``selection = "height"``);
 * ``highest``: the highest point above the bottom (height-based, paper ref. [14]), taken on the
   smoothed projected height map (robust to flying pixels);
 * ``centroid``: the cloth point nearest to the centroid of the cloth points (ref. [9]);
@@ -13,6 +19,13 @@
 
 Region-based methods give no orientation; choice: their sliding axis is the principal axis of the
 segmented cloth projected on the bottom plane, approach = -bottom normal (as for ours).
+
+Physics success (simulated scenes: those with ``mesh_vertices``; off with ``--no-physics``): the
+simulator's ``sim.grasp.check_grasp`` holds the fabric after the lift (its pinch rule: fingers stop on
+the bin or in the cloth, a fold or a free edge between the pads; then MuJoCo lifts the cloth).
+``physics_check(scene_path, T_world_grasp)`` is the hook: it returns a bool or ``(bool, reason)``.
+A pose equal to another method's on the same scene reuses that result. ``--cache FILE`` keeps one JSON
+line per scene and reuses it on the next run while the scene file and every parameter are unchanged.
 
 Geometric check of a grasp (all must hold):
 ``on_cloth`` the origin projects onto a cloth pixel; ``on_ridge`` a ridge pixel's 3D point lies within
@@ -23,15 +36,11 @@ grasp), for any ridge passing within ``ridge_radius_m`` (crossing wrinkles:
 pinching along either works). Ridges are told apart by ``ridge_id_map`` when the scene has it
 (synthetic scenes), else by 8-connected components of ``ridge_map``; ``tall_ok`` the cloth at both finger positions (``finger_offset_m`` either side of the
 sliding axis) is at least ``min_ridge_height_m`` lower than under the grasp. Heights are world z.
-
-``physics_check(scene_path, T_world_grasp) -> bool`` is called for every method's grasp when given,
-and its success rate reported; ``sim_physics_check`` wraps the simulator's ``sim.grasp.check_grasp``
-(the fabric is held after the lift). It simulates ~10 s per grasp: use it on a few scenes.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Callable
 
@@ -42,7 +51,7 @@ from scipy.spatial import cKDTree
 from .core import WrinkleParams, detect_grasps
 from .segmentation import back_project
 
-METHODS = ("wrinkles", "highest", "centroid", "farthest_from_border")
+METHODS = ("wrinkles", "wrinkles_height", "highest", "centroid", "farthest_from_border")
 
 
 @dataclass
@@ -154,52 +163,142 @@ def check_grasp(T_cam_grasp: np.ndarray, scene: dict, p: GraspCheckParams) -> di
     return out
 
 
-def sim_physics_check(scene_path, T_world_grasp: np.ndarray) -> bool:
+def sim_physics_check(scene_path, T_world_grasp: np.ndarray) -> tuple[bool, str]:
     """The simulator's physics grasp check (``sim.grasp.check_grasp``): is the fabric held after the lift?"""
     from sim.grasp import check_grasp as sim_check_grasp
 
-    return bool(sim_check_grasp(str(scene_path), np.asarray(T_world_grasp, dtype=np.float64)).fabric_held)
+    out = sim_check_grasp(str(scene_path), np.asarray(T_world_grasp, dtype=np.float64))
+    reason = out.reason if out.reason != "ok" or out.fabric_held else "dropped"
+    return bool(out.fabric_held), reason
+
+
+_FAILED = {"success": False, "on_cloth": False, "on_ridge": False, "axis_ok": False, "tall_ok": False,
+           "axis_error_deg": float("nan"), "prominence_m": float("nan")}
+
+
+def scene_group(path: Path) -> str:
+    """Cloth type of a scene (the simulator's JSON sidecar), else its folder's name."""
+    side = path.with_suffix(".json")
+    if side.exists():
+        import json
+
+        try:
+            cloth = json.loads(side.read_text()).get("cloth") or {}
+            if cloth.get("name"):
+                return str(cloth["name"])
+        except (ValueError, OSError):
+            pass
+    return path.parent.name
+
+
+def scene_files(paths) -> list[Path]:
+    """``*.npz`` scenes of each path: a file, a folder with scenes, or a folder of such folders."""
+    out = []
+    for p in map(Path, paths):
+        if p.is_file():
+            out.append(p)
+        elif any(p.glob("*.npz")):
+            out.extend(sorted(p.glob("*.npz")))
+        else:
+            out.extend(sorted(q for d in sorted(x for x in p.iterdir() if x.is_dir()) for q in d.glob("*.npz")))
+    return out
+
+
+def evaluate_scene(path, params: WrinkleParams, check: GraspCheckParams, physics_check=None) -> dict:
+    """Every method's grasp on one scene: geometric check, physics (if given), status."""
+    path = Path(path)
+    with np.load(path) as z:
+        scene = {k: z[k] for k in z.files}
+    r = detect_grasps(scene["depth_m"], scene["K"], params)
+    grasps = baseline_grasps(r, scene["depth_m"], scene["K"], check.cloth_height_m)
+    if r.best is not None:
+        grasps["wrinkles"] = r.best
+    paper = detect_grasps(scene["depth_m"], scene["K"], replace(params, selection="height"))
+    if paper.best is not None:
+        grasps["wrinkles_height"] = paper.best
+    row = {"scene": str(path), "group": scene_group(path), "status": r.status, "detail": r.detail, "methods": {}}
+    done: list = []                                  # (pose, physics result) already simulated
+    for m in METHODS:
+        if m not in grasps:
+            row["methods"][m] = dict(_FAILED, physics=False if physics_check else None, physics_reason="no_grasp")
+            continue
+        g = check_grasp(grasps[m], scene, check)
+        g = {k: (bool(v) if isinstance(v, (bool, np.bool_)) else float(v)) for k, v in g.items()}
+        g["success"] = bool(g.get("success", False))
+        if physics_check is not None:
+            T_w = scene["T_world_camera"] @ grasps[m]
+            hit = next((res for T, res in done if np.allclose(T, T_w, atol=1e-9)), None)
+            if hit is None:
+                res = physics_check(str(path), T_w)
+                hit = (bool(res[0]), str(res[1])) if isinstance(res, tuple) else (bool(res), "")
+                done.append((T_w, hit))
+            g["physics"], g["physics_reason"] = hit
+        else:
+            g["physics"], g["physics_reason"] = None, ""
+        row["methods"][m] = g
+    return row
+
+
+def summarise(rows: list) -> dict:
+    """Success rates per method over ``rows`` of ``evaluate_scene``."""
+    statuses: dict = {}
+    for r in rows:
+        statuses[r["status"]] = statuses.get(r["status"], 0) + 1
+    out = {"frames": len(rows), "status_counts": statuses, "methods": {}}
+    for m in METHODS:
+        per = [r["methods"][m] for r in rows if m in r["methods"]]
+        if not per:
+            continue
+        s = {k: float(np.mean([x[k] for x in per])) for k in ("success", "on_cloth", "on_ridge", "axis_ok", "tall_ok")}
+        err = [x["axis_error_deg"] for x in per if np.isfinite(x["axis_error_deg"])]
+        s["median_axis_error_deg"] = float(np.median(err)) if err else float("nan")
+        s["n"] = len(per)
+        phys = [x["physics"] for x in per if x.get("physics") is not None]
+        if phys:
+            s["physics_success"] = float(np.mean(phys))
+            s["physics_held"] = int(sum(phys))
+            reasons: dict = {}
+            for x in per:
+                if not x["physics"]:
+                    reasons[x["physics_reason"]] = reasons.get(x["physics_reason"], 0) + 1
+            s["physics_failures"] = reasons
+        out["methods"][m] = s
+    return out
 
 
 def evaluate(data_dir, params: WrinkleParams | None = None, check: GraspCheckParams | None = None,
-             physics_check: Callable[[str, np.ndarray], bool] | None = None) -> dict:
+             physics_check: Callable | None = None) -> dict:
     """Success rates of every method over the scenes in ``data_dir`` (see module docstring)."""
     params, check = params or WrinkleParams(), check or GraspCheckParams()
-    files = sorted(Path(data_dir).glob("*.npz"))
-    per = {m: [] for m in METHODS}
-    physics = {m: [] for m in METHODS}
-    statuses: dict = {}
-    for f in files:
-        with np.load(f) as z:
-            scene = {k: z[k] for k in z.files}
-        r = detect_grasps(scene["depth_m"], scene["K"], params)
-        statuses[r.status] = statuses.get(r.status, 0) + 1
-        grasps = baseline_grasps(r, scene["depth_m"], scene["K"], check.cloth_height_m)
-        if r.best is not None:
-            grasps["wrinkles"] = r.best
-        for m in METHODS:
-            if m not in grasps:
-                per[m].append({"success": False, "on_cloth": False, "on_ridge": False, "axis_ok": False,
-                               "tall_ok": False, "axis_error_deg": np.nan, "prominence_m": np.nan})
-                continue
-            per[m].append(check_grasp(grasps[m], scene, check))
-            if physics_check is not None:
-                physics[m].append(bool(physics_check(str(f), scene["T_world_camera"] @ grasps[m])))
-    summary = {"frames": len(files), "status_counts": statuses, "methods": {}}
-    for m in METHODS:
-        rows = per[m]
-        if not rows:
-            continue
-        s = {k: float(np.mean([r[k] for r in rows])) for k in ("success", "on_cloth", "on_ridge", "axis_ok", "tall_ok")}
-        err = [r["axis_error_deg"] for r in rows if np.isfinite(r["axis_error_deg"])]
-        s["median_axis_error_deg"] = float(np.median(err)) if err else float("nan")
-        if physics[m]:
-            s["physics_success"] = float(np.mean(physics[m]))
-        summary["methods"][m] = s
-    return summary
+    return summarise([evaluate_scene(f, params, check, physics_check) for f in scene_files([data_dir])])
 
 
-def main(argv=None) -> None:
+def format_table(groups: dict) -> str:
+    """Text table: per group (cloth) and method, physics success, geometric success, n."""
+    lines = [f"{'cloth':<14} {'method':<22} {'physics':>14} {'geometric':>10} {'n':>4}"]
+    for g, summ in groups.items():
+        for m, s in summ["methods"].items():
+            if "physics_success" in s:
+                phys = f"{s['physics_held']}/{s['n']} {s['physics_success']:.2f}"
+            else:
+                phys = "-"
+            lines.append(f"{g:<14} {m:<22} {phys:>14} {s['success']:>10.2f} {s['n']:>4}")
+        lines.append(f"{'':<14} statuses {summ['status_counts']}")
+    return "\n".join(lines)
+
+
+def _params_key(params, check) -> str:
+    from sim.grasp import GraspCheckParams as PhysicsParams
+
+    return repr((params, check, PhysicsParams()))
+
+
+def _work(args):
+    f, params, check, physics = args
+    return evaluate_scene(f, params, check, sim_physics_check if physics else None)
+
+
+def main(argv=None) -> int:
     import argparse
     import json
     import tempfile
@@ -207,18 +306,76 @@ def main(argv=None) -> None:
     from .synthetic import write_dataset
 
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("data_dir", nargs="?", help="directory of npz scenes (default: generate synthetic ones)")
-    ap.add_argument("--count", type=int, default=20)
+    ap.add_argument("data", nargs="*", help="folders of npz scenes, or a parent folder of such folders "
+                                            "(default: generate synthetic ones, no physics)")
+    ap.add_argument("--data", nargs="+", action="extend", default=[], dest="data_flag", metavar="DIR",
+                    help="same as the positional folders (`laundry eval wrinkles --data DIR [DIR ...]`)")
+    ap.add_argument("--count", type=int, default=20, help="synthetic scenes when no folder is given")
     ap.add_argument("--seed", type=int, default=100)
-    ap.add_argument("--physics", action="store_true", help="also run sim.grasp.check_grasp (slow)")
+    ap.add_argument("--no-physics", action="store_true", help="skip sim.grasp.check_grasp (~5-15 s per grasp)")
+    ap.add_argument("--limit", type=int, default=0, help="at most this many scenes per folder group (0 = all)")
+    ap.add_argument("--jobs", type=int, default=1, help="worker processes")
+    ap.add_argument("--cache", default="", help="JSON-lines file of per-scene results, reused when unchanged")
+    ap.add_argument("--rows", action="store_true", help="also print one line per scene")
     a = ap.parse_args(argv)
-    if a.data_dir:
-        print(json.dumps(evaluate(a.data_dir, physics_check=sim_physics_check if a.physics else None), indent=2))
-        return
+    a.data = list(a.data) + list(a.data_flag)
+    params, check = WrinkleParams(), GraspCheckParams()
     with tempfile.TemporaryDirectory() as tmp:
-        write_dataset(tmp, a.count, a.seed)
-        print(json.dumps(evaluate(tmp), indent=2))
+        files = scene_files(a.data) if a.data else []
+        if not a.data:
+            write_dataset(tmp, a.count, a.seed)
+            files = scene_files([tmp])
+        if a.limit:
+            by: dict = {}
+            for f in files:
+                by.setdefault(scene_group(f), []).append(f)
+            files = [f for fs in by.values() for f in fs[:a.limit]]
+        key = _params_key(params, check)
+        cached: dict = {}
+        if a.cache and Path(a.cache).exists():
+            for line in Path(a.cache).read_text().splitlines():
+                try:
+                    c = json.loads(line)
+                except ValueError:
+                    continue
+                cached[(c["scene"], c["mtime"], c["key"], c["physics"])] = c["row"]
+        jobs, rows = [], {}
+        for f in files:
+            physics = (not a.no_physics) and bool(a.data) and "mesh_vertices" in np.load(f).files
+            k = (str(f), f.stat().st_mtime, key, physics)
+            if k in cached:
+                rows[str(f)] = cached[k]
+            else:
+                jobs.append((f, params, check, physics))
+        if a.jobs > 1 and len(jobs) > 1:
+            import multiprocessing as mp
+
+            with mp.get_context("spawn").Pool(a.jobs) as pool:
+                results = list(pool.imap(_work, jobs))
+        else:
+            results = [_work(j) for j in jobs]
+        for (f, _, _, physics), row in zip(jobs, results):
+            rows[str(f)] = row
+            if a.cache:
+                with open(a.cache, "a") as fh:
+                    fh.write(json.dumps({"scene": str(f), "mtime": f.stat().st_mtime, "key": key,
+                                         "physics": physics, "row": row}, default=float) + "\n")
+        ordered = [rows[str(f)] for f in files]
+        if a.rows:
+            for r in ordered:
+                ms = " ".join(f"{m}:{'P' if x.get('physics') else ('-' if x.get('physics') is None else 'x')}"
+                              f"{'G' if x['success'] else 'x'}" for m, x in r["methods"].items())
+                print(f"{r['group']:<12} {Path(r['scene']).name:<18} {r['status']:<16} {ms}")
+        groups: dict = {}
+        for r in ordered:
+            groups.setdefault(r["group"] if a.data else "synthetic", []).append(r)
+        summaries = {g: summarise(rs) for g, rs in groups.items()}
+        if len(summaries) > 1:
+            summaries["all"] = summarise(ordered)
+    print(format_table(summaries))
+    print(json.dumps({"eval": "wrinkles", "groups": summaries}, default=float))
+    return 0
 
 
 if __name__ == "__main__":
-    main()
+    raise SystemExit(main())
