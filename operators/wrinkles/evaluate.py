@@ -199,7 +199,7 @@ def scene_files(paths) -> list[Path]:
             out.append(p)
         elif any(p.glob("*.npz")):
             out.extend(sorted(p.glob("*.npz")))
-        else:
+        elif p.is_dir():
             out.extend(sorted(q for d in sorted(x for x in p.iterdir() if x.is_dir()) for q in d.glob("*.npz")))
     return out
 
@@ -347,19 +347,21 @@ def main(argv=None) -> int:
                 rows[str(f)] = cached[k]
             else:
                 jobs.append((f, params, check, physics))
+        pool = None
         if a.jobs > 1 and len(jobs) > 1:
             import multiprocessing as mp
 
-            with mp.get_context("spawn").Pool(a.jobs) as pool:
-                results = list(pool.imap(_work, jobs))
-        else:
-            results = [_work(j) for j in jobs]
-        for (f, _, _, physics), row in zip(jobs, results):
-            rows[str(f)] = row
-            if a.cache:
-                with open(a.cache, "a") as fh:
-                    fh.write(json.dumps({"scene": str(f), "mtime": f.stat().st_mtime, "key": key,
-                                         "physics": physics, "row": row}, default=float) + "\n")
+            pool = mp.get_context("spawn").Pool(a.jobs)
+        try:
+            for (f, _, _, physics), row in zip(jobs, pool.imap(_work, jobs) if pool else map(_work, jobs)):
+                rows[str(f)] = row
+                if a.cache:                                  # as each scene is done: an interrupted run resumes
+                    with open(a.cache, "a") as fh:
+                        fh.write(json.dumps({"scene": str(f), "mtime": f.stat().st_mtime, "key": key,
+                                             "physics": physics, "row": row}, default=float) + "\n")
+        finally:
+            if pool:
+                pool.close()
         ordered = [rows[str(f)] for f in files]
         if a.rows:
             for r in ordered:
