@@ -36,6 +36,10 @@ def _ridge(y, height_m, sigma_m):
 
 @pytest.fixture(scope="module")
 def towels():
+    return make_towels()
+
+
+def make_towels():
     """Flat and ridged hand towels lying on a table (world-aligned, long side along y)."""
     scene = make_scene("table", 4)
     spec = cloth_spec("hand_towel", GRID)
