@@ -123,7 +123,8 @@ def test_detect_grasps_top_pose_on_ridge(scene):
     ridge0 = scene["ridge_direction_world"][0]
     assert np.degrees(np.arccos(abs(best_w[:3, 0] @ ridge0))) < 20
     assert np.linalg.norm(best_w[:2, 3] - [-0.08, 0.04]) < 0.04
-    assert set(r.timings_s) >= {"denoise", "segmentation", "entropy", "supervoxels", "paths", "splines_poses", "total"}
+    assert set(r.timings_s) >= {"denoise", "segmentation", "entropy", "supervoxels", "paths", "splines_poses", "selection",
+                                "total"}
 
 
 @pytest.mark.parametrize("depth,K,status", [

@@ -146,6 +146,8 @@ def _grasps_from_cloud(points, plane, p: WrinkleParams, axis_hint, drum_centre, 
         return res
     P = np.concatenate(poses)
     S = np.concatenate(spl_idx)
+    t = time.perf_counter()
+
     def fold_of(poses):
         return fold_heights(poses, pm.height_m, pm.origin, pm.axes, pm.lower_uv_m, pm.resolution_m, p)
 
@@ -158,6 +160,7 @@ def _grasps_from_cloud(points, plane, p: WrinkleParams, axis_hint, drum_centre, 
         order, folds = rank_by_height(P, plane), fold_of(P)
     else:
         raise ValueError(f"selection {p.selection!r}: expected 'fold' or 'height'")
+    timings["selection"] = time.perf_counter() - t
     n = plane[:3] / np.linalg.norm(plane[:3])
     res.poses, res.pose_spline, res.pose_fold_heights_m = P[order], S[order], folds[order]
     res.pose_heights_m = res.poses[:, :3, 3] @ n + plane[3]
