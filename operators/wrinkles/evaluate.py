@@ -295,7 +295,13 @@ def _params_key(params, check) -> str:
 
 def _work(args):
     f, params, check, physics = args
-    return evaluate_scene(f, params, check, sim_physics_check if physics else None)
+    try:
+        return evaluate_scene(f, params, check, sim_physics_check if physics else None)
+    except (OSError, ValueError, KeyError, EOFError) as exc:     # an unreadable scene file: skip it, say so
+        import sys
+
+        print(f"skipped {f}: {type(exc).__name__}: {exc}", file=sys.stderr)
+        return None
 
 
 def main(argv=None) -> int:
@@ -354,6 +360,8 @@ def main(argv=None) -> int:
             pool = mp.get_context("spawn").Pool(a.jobs)
         try:
             for (f, _, _, physics), row in zip(jobs, pool.imap(_work, jobs) if pool else map(_work, jobs)):
+                if row is None:
+                    continue
                 rows[str(f)] = row
                 if a.cache:                                  # as each scene is done: an interrupted run resumes
                     with open(a.cache, "a") as fh:
@@ -362,7 +370,7 @@ def main(argv=None) -> int:
         finally:
             if pool:
                 pool.close()
-        ordered = [rows[str(f)] for f in files]
+        ordered = [rows[str(f)] for f in files if str(f) in rows]
         if a.rows:
             for r in ordered:
                 ms = " ".join(f"{m}:{'P' if x.get('physics') else ('-' if x.get('physics') is None else 'x')}"
