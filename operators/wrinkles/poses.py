@@ -23,16 +23,21 @@ estimated on the projected height map (``fold_heights``): the open fingers (pads
 along x, ``finger_thickness_m`` along y, inner faces ``gripper_opening_m`` apart) come down along -n and
 stop ``finger_compression_m`` into the cloth under the higher pad (or on the bottom); the fold height is
 how far the cloth between the pads rises above the fingertips. A pad over a cell outside the projected
-map (a wall, outside the bin) would land on the rim: no fold (-inf). Each frame is first refined
-(``refine_fold``): of the frame turned by 0, +-``refine_yaw_rad`` about the approach and shifted by 0,
-+-``refine_shift_m`` across its sliding axis (9 variants: the spline's tangent and position are only
-as good as the 2 cm supervoxels), the variant with the largest fold is kept; then frames are ranked by
-fold, largest first (ties: higher above the bottom first). Why: the highest wrinkle point is often the
-crest of a broad mound where both pads land on fabric and nothing rises between them. Measured with the
-physics pinch rule (``sim.grasp``) on 20 simulated bin scenes before the full evaluation: highest
-frame 15/20, largest fold without refinement 17/20, with refinement 18/20 (a wider search, +-20 deg and
-+-1 cm, also 18/20); the paper's rule stays measurable as the ``wrinkles_height`` row of
-``laundry eval wrinkles``.
+map (a wall, outside the bin) would land on the rim: no fold (-inf). Each frame is refined and scored
+(``refine_fold``) over 9 variants: turned by 0, +-``refine_yaw_rad`` about the approach and shifted by
+0, +-``refine_shift_m`` across its sliding axis (the spline's tangent and position are only as good as
+the 2 cm supervoxels, and the robot places the gripper with an error of that order). The frame becomes
+its variant with the largest fold; frames are ranked by the mean fold over their variants, largest
+first (ties: higher above the bottom first): the fold expected under small pose errors, which the
+noisy ToF height map estimates more reliably than any single pose's. Why: the highest wrinkle point is
+often the crest of a broad mound where both pads land on fabric and nothing rises between them.
+Measured with the physics pinch rule (``sim.grasp.pinch_analysis``, no lift) on the 32 simulated bin
+scenes available at the time with grasps found (hand towel, bath towel, shirt; these scenes chose
+the rule, so they are not a held-out test): highest frame (the paper) 15/20 on the first 20, largest
+single-pose fold 17/20 on those; over 32: largest fold after refinement 27/32, mean over the
+variants keeping the unrefined frame 28/32, this rule 30/32, the same over +-20 deg, +-1 cm (25
+variants) 28/32. The paper's rule stays
+measurable as the ``wrinkles_height`` row of ``laundry eval wrinkles``.
 Washer recovery ranks by distance from the drum centre, farthest first.
 """
 
@@ -171,8 +176,10 @@ def fold_heights(poses: np.ndarray, height_m: np.ndarray, origin: np.ndarray, ax
 
 
 def refine_fold(poses: np.ndarray, fold_of, p: PoseParams) -> tuple[np.ndarray, np.ndarray]:
-    """Each pose replaced by the variant (turned by 0, +-``refine_yaw_rad`` about its z axis, shifted by
-    0, +-``refine_shift_m`` along its y axis) with the largest ``fold_of(poses)``; returns (poses, folds)."""
+    """Each pose's 9 variants (turned by 0, +-``refine_yaw_rad`` about its z axis, shifted by 0,
+    +-``refine_shift_m`` along its y axis) scored by ``fold_of``; returns (the variant with the largest
+    fold per pose, the mean fold over its variants). A variant with a pad off the map counts as -1 m,
+    which ranks that pose after every pose whose variants all stay on the map."""
     if len(poses) == 0:
         return poses, np.zeros(0)
     variants = []
@@ -188,7 +195,7 @@ def refine_fold(poses: np.ndarray, fold_of, p: PoseParams) -> tuple[np.ndarray, 
     F = fold_of(V.reshape(-1, 4, 4)).reshape(len(variants), len(poses))
     best = np.argmax(F, axis=0)                              # first maximum: unchanged wins ties
     k = np.arange(len(poses))
-    return V[best, k], F[best, k]
+    return V[best, k], np.where(np.isfinite(F), F, -1.0).mean(axis=0)
 
 
 def rank_by_fold(poses: np.ndarray, plane: np.ndarray, folds: np.ndarray) -> np.ndarray:
