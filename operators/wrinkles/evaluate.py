@@ -353,6 +353,12 @@ def main(argv=None) -> int:
                 rows[str(f)] = cached[k]
             else:
                 jobs.append((f, params, check, physics))
+        # round-robin over cloth types: an interrupted run has results for each
+        by_group: dict = {}
+        for j in jobs:
+            by_group.setdefault(scene_group(j[0]), []).append(j)
+        queues = list(by_group.values())
+        jobs = [q[i] for i in range(max(map(len, queues), default=0)) for q in queues if i < len(q)]
         pool = None
         if a.jobs > 1 and len(jobs) > 1:
             import multiprocessing as mp
