@@ -82,6 +82,63 @@ def parse_attachment(att: zenoh.ZBytes | None) -> tuple[int, int, int] | None:
 FRAMEWORK_CHUNKS = ("_health", "_log", "_live")
 
 
+# Viewer taps: every publisher of the graph (node runtime, replayer) also offers a decimated copy of
+# each output on ``_tap/<key>``, best effort (DROP) and only while some viewer subscribes to it. The
+# monitor subscribes to the taps instead of the streams themselves, so that it never costs a
+# saturated publisher its throughput (measured: any extra subscriber of a 1.2 MB stream at the
+# publisher's full rate halved it, even one that did nothing). The root is outside ``<ns>/**`` on
+# purpose: a recorder subscribed to the namespace never receives, and never matches, a tap.
+TAP_ROOT = "_tap"
+TAP_RATE_HZ = 30.0
+
+
+def tap_key(key: str) -> str:
+    return f"{TAP_ROOT}/{key}"
+
+
+def untapped(key: str) -> str:
+    """The stream key of a tap key (other keys unchanged)."""
+    return key[len(TAP_ROOT) + 1:] if key.startswith(TAP_ROOT + "/") else key
+
+
+class Tap:
+    """The decimated viewer copy of one output: ``offer`` every message, at most ``rate_hz`` of them
+    are put on ``_tap/<key>``, and only while a subscriber matches (a Zenoh matching listener keeps
+    the flag, so an unwatched tap costs one attribute test per message). The copy carries the
+    stream's attachment, so a viewer counts what the tap skipped from the sequence numbers."""
+
+    def __init__(self, session: "zenoh.Session", key: str, enc: zenoh.Encoding | None, rate_hz: float = TAP_RATE_HZ):
+        self.key = tap_key(key)
+        self.pub = session.declare_publisher(self.key, encoding=enc, congestion_control=zenoh.CongestionControl.DROP)
+        self.period_ns = int(1e9 / rate_hz) if rate_hz > 0 else 0
+        self.next_ns = 0
+        self.sent = 0
+        self.matched = False
+        self.listener = self.pub.declare_matching_listener(self._on_matching)
+        self.matched = bool(self.pub.matching_status.matching)
+
+    def _on_matching(self, status) -> None:
+        self.matched = bool(status.matching)
+
+    def offer(self, data, attachment_bytes: bytes, now_ns: int) -> bool:
+        if not self.matched or now_ns < self.next_ns:
+            return False
+        self.next_ns = max(self.next_ns + self.period_ns, now_ns)
+        try:
+            self.pub.put(data, attachment=attachment_bytes)
+        except Exception:   # a viewer copy must never break the stream
+            return False
+        self.sent += 1
+        return True
+
+    def undeclare(self) -> None:
+        for x in (self.listener, self.pub):
+            try:
+                x.undeclare()
+            except Exception:
+                pass
+
+
 def health_key(namespace: str, node_id: str) -> str:
     return f"{namespace}/_health/{node_id}"
 

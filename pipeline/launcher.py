@@ -58,7 +58,18 @@ def node_spec(g: Graph, rn: ResolvedNode, zenoh_section: dict[str, Any]) -> dict
         "outputs": {n: {"key": p.key, "type": p.type, "reliable": o.reliable} for n, (p, o) in rn.outputs.items()},
         "zenoh": zenoh_section,
         "host": rn.decl.host or "",
+        "tap_rate_hz": tap_rate_hz(g),
     }
+
+
+def tap_rate_hz(g: Graph) -> float:
+    """The viewer taps' rate: the monitor's per-key rate (graph ``rerun.max_rate_hz``), so a tap never
+    sends what the monitor would skip anyway."""
+    r = (g.rerun or {}).get("max_rate_hz", bus.TAP_RATE_HZ) if isinstance(g.rerun, dict) else bus.TAP_RATE_HZ
+    try:
+        return max(0.0, float(r))
+    except (TypeError, ValueError):
+        return bus.TAP_RATE_HZ
 
 
 @dataclass

@@ -122,6 +122,7 @@ class Runtime:
         self.queues: dict[str, _InputQueue] = {}
         self.out_counters: dict[str, KeyCounters] = {}
         self.publishers: dict[str, Any] = {}
+        self.taps: dict[str, bus.Tap] = {}      # output -> its decimated viewer copy (bus.Tap)
         self.seq: dict[str, int] = {}
         self.log_pub = None
         self._refused: set[str] = set()
@@ -147,7 +148,12 @@ class Runtime:
                             f"got a {msg.__msgtype__}")
         data = msgs.encode(msg, typename)
         seq = self.seq[output] = self.seq[output] + 1
-        pub.put(data, attachment=bus.attachment(seq, time.time_ns(), self.epoch))
+        now_ns = time.time_ns()
+        att = bus.attachment(seq, now_ns, self.epoch)
+        pub.put(data, attachment=att)
+        tap = self.taps.get(output)
+        if tap is not None and tap.matched:
+            tap.offer(data, att, now_ns)
         fd = self.ledger.get(output)
         if fd is not None:
             os.pwrite(fd, LEDGER.pack(seq), 8)
@@ -247,6 +253,9 @@ class Runtime:
             cc = zenoh.CongestionControl.BLOCK if o.get("reliable", True) else zenoh.CongestionControl.DROP
             self.publishers[name] = s.declare_publisher(o["key"], encoding=bus.encoding(o["type"]),
                                                         congestion_control=cc)
+            tap_hz = float(self.spec.get("tap_rate_hz", bus.TAP_RATE_HZ))
+            if tap_hz > 0:
+                self.taps[name] = bus.Tap(s, o["key"], bus.encoding(o["type"]), tap_hz)
             self.seq[name] = 0
             self.out_counters[name] = KeyCounters(o["key"], "out")
             if ledger_dir:
@@ -285,6 +294,8 @@ class Runtime:
             self.log.error("stop() failed:\n%s", traceback.format_exc())
         for sub in subs:
             sub.undeclare()
+        for tap in self.taps.values():
+            tap.undeclare()
         token.undeclare()
         return code
 

@@ -95,7 +95,8 @@ def hub_overrides(g, host: str) -> dict[str, Any]:
 
 def _node_keys(g, node_id: str) -> tuple[list[str], list[str]]:
     rn = g.resolved[node_id]
-    pub = [p.key for p, _ in rn.outputs.values()] + [f"{g.namespace}/{k}/{node_id}" for k in SELF_KEYS]
+    outs = [p.key for p, _ in rn.outputs.values()]
+    pub = outs + [bus.tap_key(k) for k in outs] + [f"{g.namespace}/{k}/{node_id}" for k in SELF_KEYS]
     sub = [p.key for p, _ in rn.inputs.values()]
     extra = ((g.security or {}).get("allow") or {}).get(node_id) or {}
     return pub + list(extra.get("publish", [])), sub + list(extra.get("subscribe", []))

@@ -157,12 +157,15 @@ def test_grasps_are_placed_in_world_through_tf(tmp_path):
     rec.disconnect()
 
 
-def test_excluded_keys_are_not_subscribed():
+def test_monitor_subscribes_taps_not_streams():
     from pipeline.monitor.monitor import Monitor, MonitorParams
 
     rec = rr.RecordingStream("laundry-test")
     types = {"laundry/src/image": fakes.IMG, "laundry/relay/image": fakes.IMG, "laundry/tf": "tf2_msgs/msg/TFMessage"}
-    assert Monitor(rec, "laundry", MonitorParams(), types).subscription_keys() == ["laundry/**"]
+    # Streams only through their viewer taps (outside laundry/**, so a recorder never sees them).
+    assert Monitor(rec, "laundry", MonitorParams(), types).subscription_keys() == [
+        "_tap/laundry/**", "laundry/_health/*", "laundry/_log/*"]
     m = Monitor(rec, "laundry", MonitorParams.from_mapping({"exclude": ["/src/"]}), types)
-    assert m.subscription_keys() == ["laundry/relay/image", "laundry/tf", "laundry/_health/*", "laundry/_log/*"]
+    assert m.subscription_keys() == ["_tap/laundry/relay/image", "_tap/laundry/tf", "laundry/_health/*",
+                                     "laundry/_log/*"]
     assert m.excluded("laundry/src/image") and not m.excluded("laundry/relay/image")

@@ -251,6 +251,11 @@ def test_a_recording_of_the_recorder_views_like_the_live_run(tmp_path):
     with RunningGraph(tmp_path, GRAPH, args=["--rerun", "save", str(live), "--record", str(rec)]) as run:
         wait_for_traffic(run)
         assert run.stop(timeout=60) == 0, run.output
+    # The monitor watched the viewer taps; the recorder (subscribed to laundry/**) never saw one.
+    from rosbags.highlevel import AnyReader
+    with AnyReader([rec]) as reader:
+        topics = {c.topic for c in reader.connections}
+    assert "laundry/camera/depth" in topics and not any("_tap" in t for t in topics), topics
     out = tmp_path / "review.rrd"
     r = subprocess.run([sys.executable, "-m", "pipeline", "view", str(rec), "--save", str(out)],
                        capture_output=True, text=True, timeout=120)

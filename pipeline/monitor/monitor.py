@@ -174,6 +174,7 @@ class Monitor:
         self.framework_prefixes = tuple(f"{namespace}/{c}/" for c in bus.FRAMEWORK_CHUNKS)
         self.slots = Slots(self._depth_for)
         self.logged: dict[str, int] = {}
+        self.last_seq: dict[str, tuple[int, int]] = {}   # key -> (epoch, seq) of the last sample received
         self.decode_errors: dict[str, int] = {}
         self.last_logged: dict[str, tuple[float, float]] = {}   # key -> (tokens, time)
         self.stopping = threading.Event()
@@ -191,21 +192,31 @@ class Monitor:
 
     # --- Zenoh side -----------------------------------------------------------------------------
     def on_sample(self, sample: zenoh.Sample) -> None:
-        key = str(sample.key_expr)
-        if self.params.exclude and self.excluded(key):   # subscribed to <ns>/** (no graph known)
+        key = bus.untapped(str(sample.key_expr))
+        if self.params.exclude and self.excluded(key):   # subscribed to every tap (no graph known)
             return
+        att = bus.parse_attachment(sample.attachment)
+        if att is not None:
+            # What the tap decimated (or dropped) at the publisher shows as a sequence gap.
+            seq, _, epoch = att
+            last = self.last_seq.get(key)
+            if last is not None and last[0] == epoch and seq > last[1] + 1:
+                self.slots.skip(key, seq - last[1] - 1)
+            self.last_seq[key] = (epoch, seq)
         self.slots.put(key, (sample.payload, sample.encoding, time.time_ns()))
 
     def excluded(self, key: str) -> bool:
         return any(re.search(p, key) for p in self.params.exclude)
 
     def subscription_keys(self) -> list[str]:
-        """``<ns>/**``; with ``exclude`` and a known graph, the graph's keys that are not excluded
-        plus the framework's health and log keys, so excluded streams never reach this process."""
+        """The viewer taps of the namespace (``_tap/<ns>/**``, see ``bus.Tap``: decimated copies, so
+        the monitor never subscribes to a stream itself) plus the framework's health and log keys;
+        with ``exclude`` and a known graph, only the taps of the graph's keys that are not excluded."""
+        framework = [bus.health_key(self.ns, "*"), bus.log_key(self.ns, "*")]
         if not self.params.exclude or not self.key_types:
-            return [f"{self.ns}/**"]
-        keep = sorted(k for k in self.key_types if not self.excluded(k))
-        return keep + [bus.health_key(self.ns, "*"), bus.log_key(self.ns, "*")]
+            return [bus.tap_key(f"{self.ns}/**")] + framework
+        keep = sorted(bus.tap_key(k) for k in self.key_types if not self.excluded(k))
+        return keep + framework
 
     def connect(self, endpoint: str) -> None:
         cfg = bus.config(connect=[endpoint], listen=["tcp/127.0.0.1:0"])
@@ -386,8 +397,8 @@ def main(argv: list[str] | None = None) -> int:
     mon.start()
     if args.ready_file:
         Path(args.ready_file).write_text(json.dumps({"pid": os.getpid()}))
-    print(f"monitor: {args.mode}{' ' + args.arg if args.arg else ''}; subscribed to {args.namespace}/** "
-          f"at {args.connect}; {len(stages)} stages in the blueprint", flush=True)
+    print(f"monitor: {args.mode}{' ' + args.arg if args.arg else ''}; watching {bus.tap_key(args.namespace + '/**')} (taps, "
+          f"<= {mon.params.max_rate_hz:g} Hz per key) and health/logs at {args.connect}; {len(stages)} stages in the blueprint", flush=True)
     stop.wait(args.duration)
     report = mon.stop()
     print(format_report(report), flush=True)

@@ -35,6 +35,11 @@ class Slots:
             self.received[key] += 1
             self._ready.notify()
 
+    def skip(self, key: str, n: int) -> None:
+        """Count ``n`` items of ``key`` skipped before they reached the slot (a tap's decimation)."""
+        with self._lock:
+            self.skipped[key] += n
+
     def take(self, key: str) -> Any | None:
         """The oldest pending item of ``key`` (the only one for depth-1 slots), or None."""
         with self._lock:

@@ -127,6 +127,8 @@ class Player:
                                                      congestion_control=zenoh.CongestionControl.BLOCK,
                                                      reliability=zenoh.Reliability.RELIABLE)
             self.seq[k] = 0
+        # The replayer stands in for the nodes that published these keys: it offers viewer taps too.
+        self.taps = {k: bus.Tap(session, self.keymap[k], bus.encoding(t)) for k, t in channels.items()}
 
     def unmatched(self) -> list[str]:
         return [self.keymap[k] for k, p in self.pubs.items() if not p.matching_status.matching]
@@ -141,7 +143,12 @@ class Player:
 
     def send(self, key: str, data: bytes) -> None:
         s = self.seq[key] = self.seq[key] + 1
-        self.pubs[key].put(data, attachment=bus.attachment(s, time.time_ns(), self.epoch))
+        now_ns = time.time_ns()
+        att = bus.attachment(s, now_ns, self.epoch)
+        self.pubs[key].put(data, attachment=att)
+        tap = self.taps[key]
+        if tap.matched:
+            tap.offer(data, att, now_ns)
 
     def play(self, source, rate: float, loop: bool, stop: threading.Event) -> PlayResult:
         """``source()`` gives a fresh iterator of (key, data, log_time) for each pass."""
