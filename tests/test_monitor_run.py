@@ -266,3 +266,41 @@ def test_a_recording_of_the_recorder_views_like_the_live_run(tmp_path):
     for path in STAGE_ENTITIES:
         if "_monitor" not in path:
             assert live_found[path] == review_found[path], path
+
+
+def test_spawn_mode_opens_a_native_viewer_on_loopback(tmp_path):
+    """``--rerun spawn PORT`` on a real X display (Xvfb, software rendering): the native viewer
+    starts, listens on 127.0.0.1 only, receives the run, and stays open after the run stops."""
+    import os
+    import shutil
+    import signal
+
+    from pipeline import bus
+
+    if not shutil.which("Xvfb"):
+        pytest.skip("Xvfb not installed (make setup installs it)")
+    display = f":{100 + os.getpid() % 400}"
+    xvfb = subprocess.Popen(["Xvfb", display, "-screen", "0", "1280x800x24", "-nolisten", "tcp"],
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    port = bus.free_port()
+    viewer_pid = None
+    try:
+        wait_for(lambda: Path(f"/tmp/.X11-unix/X{display[1:]}").exists(), 20, what="Xvfb")
+        env = {"DISPLAY": display, "XDG_RUNTIME_DIR": str(tmp_path)}
+        with RunningGraph(tmp_path, GRAPH, args=["--rerun", "spawn", str(port)], env=env) as run:
+            run.wait_output("started a Rerun viewer (pid", 90)
+            viewer_pid = int(run.output.split("started a Rerun viewer (pid ")[1].split(")")[0])
+            wait_for_traffic(run, n=1)
+            assert _listening(port) == ["0100007F"]        # 127.0.0.1, nothing else
+            assert run.stop(timeout=60) == 0, run.output
+        report = json.loads((run.run_dir / "monitor-report.json").read_text())
+        assert report["logged"] > 0 and report["log_errors"] == 0, report
+        os.kill(viewer_pid, 0)                             # the viewer outlives the run
+    finally:
+        if viewer_pid:
+            try:
+                os.kill(viewer_pid, signal.SIGTERM)
+            except ProcessLookupError:
+                pass
+        xvfb.terminate()
+        xvfb.wait(10)

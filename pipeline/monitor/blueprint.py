@@ -117,7 +117,8 @@ def build(stages: list[Stage], namespace: str = "laundry", robot: bool = False) 
         rrb.TimeSeriesView(name="monitor skipped", origin=entity(f"{namespace}/{MONITOR_CHUNK}")),
         name="health and logs")
     root = rrb.Vertical(flow, bottom, row_shares=[3, 1]) if flow is not None else bottom
-    return rrb.Blueprint(root, collapse_panels=False)
+    # Follow the newest data: live, the views show the graph now; a saved .rrd opens at its end.
+    return rrb.Blueprint(root, rrb.TimePanel(timeline="stamp", play_state="following"), collapse_panels=False)
 
 
 def layout_summary(stages: list[Stage], namespace: str = "laundry") -> list[tuple[str, list[str]]]:

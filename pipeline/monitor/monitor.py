@@ -47,6 +47,7 @@ from .slots import Slots
 MODES = ("spawn", "connect", "serve", "save")
 LOG_SLOT_DEPTH = 256
 DEFAULT_SERVE_PORT = 9876
+MONITOR_NICE = 10        # the monitor's scheduling niceness: the operators come first
 
 
 @dataclass
@@ -141,7 +142,19 @@ def open_sink(rec: rr.RecordingStream, mode: str, arg: str | None, blueprint) ->
         rec.connect_grpc(arg or f"rerun+http://127.0.0.1:{DEFAULT_SERVE_PORT}/proxy", default_blueprint=blueprint)
         return None
     if mode == "spawn":
-        rr.spawn(recording=rec, executable_path=rerun_executable(), default_blueprint=blueprint)
+        # rr.spawn() starts the viewer with its gRPC server on every interface (0.0.0.0, measured);
+        # we start the same native viewer bound to loopback. A viewer already on the port is reused,
+        # as rr.spawn does; the viewer is detached (own session) so it stays open after the run.
+        port = int(arg) if arg else DEFAULT_SERVE_PORT
+        url = f"rerun+http://127.0.0.1:{port}/proxy"
+        if _port_free(port):
+            viewer = subprocess.Popen([rerun_executable(), "--bind", "127.0.0.1", "--port", str(port),
+                                       "--expect-data-soon"],
+                                      stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+                                      start_new_session=True)
+            _wait_port(port, 30.0, viewer)
+            print(f"monitor: started a Rerun viewer (pid {viewer.pid}) on {url}", flush=True)
+        rec.connect_grpc(url, default_blueprint=blueprint)
         return None
     if mode == "serve":
         port = int(arg) if arg else DEFAULT_SERVE_PORT
@@ -392,6 +405,13 @@ def main(argv: list[str] | None = None) -> int:
 
     rec = rr.RecordingStream("laundry", recording_id=f"laundry-{int(time.time())}")
     child = open_sink(rec, args.mode, args.arg, blueprint)
+    # Best effort by design: on a machine the graph keeps busy, the monitor yields the CPU to it (its
+    # keep-latest slots then skip more) rather than taking cores from the operators. After open_sink,
+    # so that a viewer it starts keeps the normal priority.
+    try:
+        os.nice(MONITOR_NICE)
+    except OSError:
+        pass
     mon = Monitor(rec, args.namespace, params, key_types, robot=load_robot(params.robot_urdf))
     mon.connect(args.connect)
     mon.start()
