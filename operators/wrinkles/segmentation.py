@@ -26,6 +26,16 @@ Choices made here (no bin size is assumed, bins vary):
   over the walls (a draped wall overestimates it).
 * A wall without an opposite wall (out of view or hidden) gets a virtual opposite bound at the far end
   of the perpendicular walls' inliers.
+* Fewer than ``min_wall_count`` walls (a camera looking straight down sees the inner faces edge-on,
+  the ToF noise then leaves too few inliers): the walls come from the rim instead (``walls_from_rim``):
+  a camera-facing plane parallel to the largest one and ``min_wall_height_m`` or more above it whose
+  inliers form a frame -- at least three sides of their minimum-area rectangle (1st-99th percentile
+  extents), each a band of points within ``wall_merge_distance_m`` of the side that is at least
+  ``min_wall_length_m`` long and thinner than 2/3 of it (2nd-98th percentile; a filled top spreads
+  over the whole band), and fewer than half of the points inside the bands (cloth piled up to the rim
+  puts some there: 23 % in the measured straight-down scene). A
+  wall's inner face is the inner edge of its band. A bare floor has no such plane, a floor with one
+  wall only one band, a box or table top a filled rectangle: all three stay ``no_bin``.
 * ``cloth_over_wall``: enough points just outside a wall (within ``over_wall_band_m``) but higher than
   the rim by ``over_wall_height_m``.
 """
@@ -141,6 +151,78 @@ def _extent(x: np.ndarray) -> float:
     return float(hi - lo)
 
 
+def walls_from_rim(points: np.ndarray, planes: list, up: np.ndarray, p: SegmentationParams) -> list:
+    """Walls from the top faces of the rim (module docstring): list of (wall plane (4,), points on its
+    inner face) as RANSAC would give them, or [] when no layer parallel to the largest camera-facing
+    plane and above it forms a frame. Candidate layers: the 8 fullest peaks (3-bin window of
+    ``ransac_distance_m / 2`` bins, >= 30 points) of the full-resolution heights above that plane. ``points`` (N,3) camera frame (full resolution), ``planes`` the RANSAC planes,
+    ``up`` the largest camera-facing plane's normal."""
+    cos_tol = np.cos(p.wall_perpendicular_tolerance_rad)
+    facing = [(pl, q) for pl, q in planes if pl[:3] @ up >= cos_tol]
+    if not facing:
+        return []
+    ref = max(facing, key=lambda t: len(t[1]))[0]
+    n = ref[:3]
+    band_m = p.wall_merge_distance_m
+    # candidate rim heights: peaks of the full-resolution height histogram (the rim is too small a
+    # plane for the RANSAC subset), highest count first
+    height = points @ n + ref[3]
+    width = 0.5 * p.ransac_distance_m
+    edges = np.arange(p.min_wall_height_m, max(height.max(), p.min_wall_height_m) + 2 * width, width)
+    if len(edges) < 3:
+        return []
+    window = np.convolve(np.histogram(height, edges)[0], np.ones(3, int), mode="same")
+    peaks = [k for k in np.argsort(-window)[:8] if window[k] >= 30]
+    for k in peaks:
+        rim_height = float(0.5 * (edges[k] + edges[k + 1]))
+        rim = points[np.abs(height - rim_height) < p.ransac_distance_m]
+        if len(rim) < 30:
+            continue
+        rim_plane = np.r_[n, -float(np.median(rim @ n))]     # parallel to the largest plane
+        rim_height = float(ref[3] - rim_plane[3])
+        e1 = np.cross(n, [1.0, 0.0, 0.0] if abs(n[0]) < 0.9 else [0.0, 1.0, 0.0])
+        e1 /= np.linalg.norm(e1)
+        e2 = np.cross(n, e1)
+        uv = rim @ np.c_[e1, e2]
+        best = None
+        for ang in np.deg2rad(np.arange(0.0, 90.0, 1.0)):    # minimum-area rectangle, robust extents
+            c, s = np.cos(ang), np.sin(ang)
+            ab = uv @ np.array([[c, -s], [s, c]])
+            lo, hi = np.percentile(ab, [1, 99], axis=0)
+            area = float(np.prod(hi - lo))
+            if best is None or area < best[0]:
+                best = (area, ang, ab, lo, hi)
+        _, ang, ab, lo, hi = best
+        centre, half = 0.5 * (lo + hi), 0.5 * (hi - lo)
+        if np.any(2 * half < p.min_wall_length_m):
+            continue
+        axes = np.c_[e1, e2] @ np.array([[np.cos(ang), -np.sin(ang)], [np.sin(ang), np.cos(ang)]])  # (3,2)
+        origin = -rim_plane[3] * n + axes @ centre      # rectangle centre on the rim plane
+        rel = ab - centre
+        in_bands = np.zeros(len(rim), bool)
+        walls = []
+        for k in (0, 1):
+            o = 1 - k
+            for sign in (1.0, -1.0):
+                t = sign * rel[:, k]
+                sel = (t > half[k] - band_m) & (np.abs(rel[:, o]) < half[o] - band_m)
+                in_bands |= (t > half[k] - band_m)
+                if sel.sum() < 10 or _extent(rel[sel, o]) < p.min_wall_length_m:
+                    continue
+                inner, outer = np.percentile(t[sel], [2, 98])
+                if outer - inner > 2.0 / 3.0 * band_m:      # a filled top, not a rim band
+                    continue
+                along = np.linspace(*np.percentile(rel[sel, o], [2, 98]), 12)
+                depth = np.linspace(0.0, rim_height, 5)
+                A, D = np.meshgrid(along, depth)
+                q = (origin + sign * inner * axes[:, k] + A.reshape(-1, 1) * axes[:, o]
+                     - D.reshape(-1, 1) * n)
+                walls.append((fit_plane_lsq(q), q))
+        if len(walls) >= 3 and np.mean(~in_bands) < 0.5:
+            return walls
+    return []
+
+
 def segment_bin(depth_m: np.ndarray, K: np.ndarray, p: SegmentationParams) -> BinSegmentation:
     """Find bottom plane and walls of the bin in a depth image; keep the interior points."""
     xyz, valid = back_project(depth_m, K)
@@ -171,8 +253,13 @@ def segment_bin(depth_m: np.ndarray, K: np.ndarray, p: SegmentationParams) -> Bi
                for j in keep):
             keep.append(i)
     walls, wall_pts = [walls[i] for i in keep], [wall_pts[i] for i in keep]
+    rim_note = ""
     if len(walls) < p.min_wall_count:
-        return BinSegmentation("no_bin", f"{len(walls)} wall planes found (< {p.min_wall_count})")
+        rim_walls = walls_from_rim(pts.astype(np.float64), planes, up, p)
+        if not rim_walls:
+            return BinSegmentation("no_bin", f"{len(walls)} wall planes found (< {p.min_wall_count}), no rim")
+        walls, wall_pts = [w for w, _ in rim_walls], [q for _, q in rim_walls]
+        rim_note = " (from the rim)"
     W = np.array([fit_plane_lsq(wp) for wp in wall_pts])
     # a wall without an opposite one (out of view, hidden): bound that side by the far end of the
     # perpendicular walls' inliers, so the floor beyond the missing wall is not taken as interior
@@ -273,5 +360,5 @@ def segment_bin(depth_m: np.ndarray, K: np.ndarray, p: SegmentationParams) -> Bi
         seg.status = "cloth_over_wall"
         seg.detail = f"{seg.over_wall_points} points above the rim ({rim:.3f} m) over a wall"
     else:
-        seg.detail = f"{len(walls)} walls, rim {rim:.3f} m, {int(interior.sum())} interior points"
+        seg.detail = f"{len(walls)} walls{rim_note}, rim {rim:.3f} m, {int(interior.sum())} interior points"
     return seg

@@ -1,0 +1,65 @@
+"""Bin walls from the rim's top faces when the camera looks straight down (inner faces edge-on), and
+what must stay ``no_bin``: a bare floor, a floor with one wall, a filled box top."""
+
+import numpy as np
+
+from operators.wrinkles.core import WrinkleParams, detect_grasps
+from operators.wrinkles.segmentation import SegmentationParams, segment_bin
+
+H_CAM_M = 0.85
+W_PX, H_PX = 224, 171
+K = np.array([[210.0, 0.0, 111.5], [0.0, 210.0, 85.0], [0.0, 0.0, 1.0]])
+
+
+def _top_down(height_fn, noise_m=0.001, seed=0):
+    """Depth of a height field seen straight down from H_CAM_M; vertical faces are edge-on (unseen)."""
+    u, v = np.meshgrid(np.arange(W_PX), np.arange(H_PX))
+    x = (u - K[0, 2]) * H_CAM_M / K[0, 0]
+    y = (v - K[1, 2]) * H_CAM_M / K[1, 1]
+    for _ in range(2):      # fixed point: the ray hits the height field at depth z
+        z = H_CAM_M - height_fn(x, y)
+        x = (u - K[0, 2]) * z / K[0, 0]
+        y = (v - K[1, 2]) * z / K[1, 1]
+    z = H_CAM_M - height_fn(x, y)
+    return (z + np.random.default_rng(seed).normal(0.0, noise_m, z.shape)).astype(np.float32)
+
+
+def _bin(x, y, inner=(0.46, 0.30), wall_m=0.012, rim_m=0.22, cloth=True):
+    ax, ay = np.abs(x), np.abs(y)
+    h = np.zeros_like(x)
+    outer = (ax < inner[0] / 2 + wall_m) & (ay < inner[1] / 2 + wall_m)
+    inside = (ax < inner[0] / 2) & (ay < inner[1] / 2)
+    h[outer] = rim_m
+    h[inside] = 0.012
+    if cloth:       # a cloth patch with a ridge on part of the bottom
+        patch = inside & (np.abs(x + 0.03) < 0.13) & (np.abs(y) < 0.09)
+        h[patch] += 0.008 + 0.05 * np.exp(-((x[patch] + 0.03) ** 2 / 0.004 + (y[patch] - 0.02) ** 2 / 0.0004))
+    return h
+
+
+def test_walls_from_the_rim_when_faces_are_edge_on():
+    depth = _top_down(_bin)
+    seg = segment_bin(depth, K, SegmentationParams())
+    assert seg.status == "ok", seg.detail
+    assert "from the rim" in seg.detail and len(seg.wall_planes) == 4
+    assert abs(seg.rim_height_m - 0.21) < 0.01
+    # interior: inside the walls (nothing of the floor around the bin), the bottom 0.85 - 0.012 m away
+    assert np.all(np.abs(seg.points[:, 0]) < 0.23 + 0.01)
+    assert np.all(np.abs(seg.points[:, 1]) < 0.15 + 0.01)
+    assert abs(-seg.bottom_plane[3] / seg.bottom_plane[2] - (H_CAM_M - 0.012)) < 0.005
+    r = detect_grasps(depth, K, WrinkleParams())
+    assert r.status == "ok" and r.best is not None, r.detail
+
+
+def test_empty_bin_from_the_rim():
+    seg = segment_bin(_top_down(lambda x, y: _bin(x, y, cloth=False)), K, SegmentationParams())
+    assert seg.status == "empty_bin", seg.detail
+
+
+def test_bare_floor_one_wall_and_box_top_are_not_a_bin():
+    floor = _top_down(lambda x, y: np.zeros_like(x))
+    one_wall = _top_down(lambda x, y: np.where(np.abs(x - 0.1) < 0.006, 0.22, 0.0) * (np.abs(y) < 0.2))
+    box_top = _top_down(lambda x, y: np.where((np.abs(x) < 0.2) & (np.abs(y) < 0.12), 0.22, 0.0))
+    for depth in (floor, one_wall, box_top):
+        seg = segment_bin(depth, K, SegmentationParams())
+        assert seg.status == "no_bin", seg.detail
