@@ -36,7 +36,15 @@ scenes available at the time with grasps found (hand towel, bath towel, shirt; t
 the rule, so they are not a held-out test): highest frame (the paper) 15/20 on the first 20, largest
 single-pose fold 17/20 on those; over 32: largest fold after refinement 27/32, mean over the
 variants keeping the unrefined frame 28/32, this rule 30/32, the same over +-20 deg, +-1 cm (25
-variants) 28/32. The paper's rule stays
+variants) 28/32. Pads land on the highest fabric under them, and the projected map (cell means,
+Gaussian-smoothed) is lower than that next to a steep flank: the pad heights are read from the map's
+maximum over a ``pad_height_window_m`` square window (the fold between the pads from the map itself).
+Measured the same way on the 37 scenes of the first physics table (pinch rule on the top-ranked frame):
+no window 33/37, 1.5 cm (3 cells) 35/37, 2.5 cm 30/37 (too pessimistic: it keeps the pads off the
+crest's own flanks); the two hand-towel failures where the physics fingers stopped 1-4 cm above the
+frame on cloth the map showed lower pass with 1.5 cm. Scoring the 9 variants by their minimum, median,
+25th percentile or mean minus std instead of the mean: 34, 31, 32, 32 of 37 (not adopted). The
+paper's rule stays
 measurable as the ``wrinkles_height`` row of ``laundry eval wrinkles``.
 Washer recovery ranks by distance from the drum centre, farthest first.
 """
@@ -63,6 +71,7 @@ class PoseParams:
     finger_compression_m: float = 0.004    # the fingers stop this far into the cloth under a pad
     refine_yaw_rad: float = np.deg2rad(10.0)   # refine_fold: turns tried about the approach axis
     refine_shift_m: float = 0.005          # refine_fold: shifts tried across the sliding axis
+    pad_height_window_m: float = 0.015     # fold_heights: pads read the map's maximum over this window
 
 
 def fit_spline(nodes_xyz: np.ndarray, spacing_m: float, smoothing_m: float = 0.0,
@@ -158,17 +167,19 @@ def fold_heights(poses: np.ndarray, height_m: np.ndarray, origin: np.ndarray, ax
     x /= np.maximum(np.linalg.norm(x, axis=1, keepdims=True), 1e-12)
     y = np.stack([-x[:, 1], x[:, 0]], axis=1)
 
-    def sample(ss, tt):
+    def sample(height_map, ss, tt):
         S, Tt = np.meshgrid(ss, tt, indexing="ij")
         q = uv[:, None, :] + S.ravel()[None, :, None] * x[:, None, :] + Tt.ravel()[None, :, None] * y[:, None, :]
         c = (q - lower_uv_m) / resolution_m - 0.5
-        inside = np.all((c >= 0) & (c <= np.array(height_m.shape) - 1), axis=2)
-        h = ndimage.map_coordinates(height_m, [c[..., 0].ravel(), c[..., 1].ravel()], order=1, mode="nearest")
+        inside = np.all((c >= 0) & (c <= np.array(height_map.shape) - 1), axis=2)
+        h = ndimage.map_coordinates(height_map, [c[..., 0].ravel(), c[..., 1].ravel()], order=1, mode="nearest")
         return h.reshape(c.shape[:2]), inside
 
-    h_gap, _ = sample(s, t_gap)
-    h_a, in_a = sample(s, t_pad)
-    h_b, in_b = sample(s, -t_pad)
+    h_gap, _ = sample(height_m, s, t_gap)
+    cells = max(1, int(round(p.pad_height_window_m / resolution_m)))
+    pad_map = ndimage.maximum_filter(height_m, cells) if cells > 1 else height_m
+    h_a, in_a = sample(pad_map, s, t_pad)
+    h_b, in_b = sample(pad_map, s, -t_pad)
     pad_top = np.maximum(h_a.max(axis=1), h_b.max(axis=1))
     tip = np.maximum(pad_top - p.finger_compression_m, 0.0)
     fold = h_gap.max(axis=1) - tip
