@@ -1,20 +1,27 @@
 # The default graph: what `laundry run` and `make demo` launch. Paper 001's bin picking on the
 # simulated world: an eye-in-hand ToF camera over a bin of crumpled cloth, wrinkle-based grasp
 # poses, and a 7-DoF arm (Baxter's left arm) executing the best one through the task-priority
-# controller. Nodes are added here as their operators land, so `laundry run` always runs the
+# controller; the simulated world closes the loop (the physics decides each grasp's outcome, the
+# executive prints the success rate per cloth). Nodes are added here as their operators land, so `laundry run` always runs the
 # most complete graph that exists.
 name: laundry
 namespace: laundry
 rerun: {robot_urdf: baxter}   # the monitor draws the arm from the joint states
 nodes:
   - id: camera
-    operator: operators.camera:Camera
-    # The first run simulates the scene (15-60 s); it is cached in runs/sim_cache for the next ones.
-    # sim_origin_m places the simulated world in the robot's: the floor 0.64 m below Baxter's torso
+    # The simulated world (sim/world.py): the bin of cloth under the depth camera, whose gripper follows
+    # the arm's end effector; the physics decides whether a grasp held. Same outputs as the Camera node
+    # (depth, camera_info, tf), plus world_state and grasp_outcome. The first run simulates the scene
+    # (~10 s at this grid); it is cached in runs/sim_cache for the next ones. The 12x20 cloth grid keeps
+    # the physics near real time on 2 cores (20x32: 3-5x slower than real time, see robot/README.md).
+    # seed 1: the bin all the arm's checks were made with (other seeds place bins up to 0.30 m deep and
+    # farther away, where some grasps are out of reach). sim_origin_m places the simulated world in the robot's: the floor 0.64 m below Baxter's torso
     # frame and the bin in front of the left arm, where grasp, 1 m lift and release are reachable
     # (measured: at -0.61 m the lift falls 4 cm short, at -0.72 m the approach 8 cm).
-    params: {source: sim, scene: bin, cloth: hand_towel, profile: picoflexx, rate_hz: 5, seed: 0,
-             cache_dir: runs/sim_cache, sim_origin_m: [-0.15, 0.26, -0.64]}
+    operator: sim.world:SimWorld
+    params: {cloth: hand_towel, clothes: 1, grid: [12, 20], profile: picoflexx, rate_hz: 5, seed: 1,
+             cache_dir: runs/sim_cache, sim_origin_m: [-0.15, 0.26, -0.64], arm: baxter_left}
+    inputs: {joint_states: driver/joint_states, gripper: driver/gripper_state}
     restart: on-failure
 
   - id: wrinkles
@@ -25,7 +32,7 @@ nodes:
   - id: executive
     operator: robot.nodes:GraspExecutive
     params: {arm: baxter_left, destination: bin}
-    inputs: {grasps: wrinkles/grasps, tf: camera/tf, joint_states: driver/joint_states}
+    inputs: {grasps: wrinkles/grasps, tf: camera/tf, joint_states: driver/joint_states, outcome: camera/grasp_outcome}
     restart: on-failure
 
   - id: controller

@@ -18,6 +18,7 @@ EXTENSIONS = [
     "pipeline.evaluate",        # eval <what>
     "sim.cli",                  # sim generate|record
     "operators.hems.cli",       # hems train
+    "robot.experiment",         # experiment bin-picking|empty-bin
 ]
 
 

@@ -24,6 +24,9 @@ import pinocchio as pin
 from robot.tasks import smooth_step
 
 
+DESTINATIONS = ("drum", "bin", "outside")
+
+
 class Phase(str, enum.Enum):
     IDLE = "idle"
     PRE_GRASP = "pre_grasp"
@@ -50,15 +53,21 @@ class Scene:
     drum_door_center_m: tuple[float, float, float]
     drum_axis: tuple[float, float, float]
     lift_height_m: float = 1.0
+    outside_center_m: tuple[float, float, float] | None = None  # a destination outside the bin (on the floor)
 
+
+OUTSIDE_LEFT = (0.15, 0.90, -0.30)
+OUTSIDE_RIGHT = (0.15, -0.90, -0.30)
 
 # Placements checked reachable by tests/test_robot_grasp.py (grasp in the bin, 1 m lift, release).
 SCENES = {
     # Baxter's base is its torso (~0.93 m above the floor; left shoulder at (0.11, 0.31, 0.40)): the bin
     # stands on the floor in front, the washer door faces the robot, front-left. A 1 m lift with the
     # gripper pointing down needs the bin this low and close.
-    "baxter_left": Scene((0.50, 0.30, -0.50), -0.60, (0.75, 0.70, -0.10), (1.0, 0.0, 0.0), 1.0),
-    "baxter_right": Scene((0.50, -0.30, -0.50), -0.60, (0.75, -0.70, -0.10), (1.0, 0.0, 0.0), 1.0),
+    # The "outside" destination (emptying a bin): beside the robot, clear of every bin the simulated
+    # world draws (robot x 0.40-0.55, y 0.16-0.36 for the left arm, inner half-sizes up to 0.30 m).
+    "baxter_left": Scene((0.50, 0.30, -0.50), -0.60, (0.75, 0.70, -0.10), (1.0, 0.0, 0.0), 1.0, OUTSIDE_LEFT),
+    "baxter_right": Scene((0.50, -0.30, -0.50), -0.60, (0.75, -0.70, -0.10), (1.0, 0.0, 0.0), 1.0, OUTSIDE_RIGHT),
     # Panda's base is on a bench; shoulder at (0, 0, 0.33). Its 0.85 m reach does not allow a 1 m
     # vertical lift with the gripper down over a bin: it lifts 0.6 m.
     "panda": Scene((0.50, 0.0, -0.25), -0.35, (0.30, 0.40, 0.10), (0.0, 1.0, 0.0), 0.6),
@@ -115,9 +124,13 @@ def plan_grasp(T_world_grasp: np.ndarray, scene: Scene, destination: str = "drum
     ``destination`` ``"drum"``: lift, then into the drum door along ``scene.drum_axis`` and release
     (bin to washer; also the washer recovery of sec. IV, where the cloth is moved to the drum centre).
     ``"bin"``: lift and release over the bin (the bin-picking experiment of sec. VI-A).
+    ``"outside"``: lift, move over ``scene.outside_center_m`` (a place on the floor beside the bin) and
+    release there (emptying a bin, sec. VI-A's second experiment).
     """
-    if destination not in ("drum", "bin"):
-        raise ValueError(f"destination must be 'drum' or 'bin', not {destination!r}")
+    if destination not in DESTINATIONS:
+        raise ValueError(f"destination must be one of {DESTINATIONS}, not {destination!r}")
+    if destination == "outside" and scene.outside_center_m is None:
+        raise ValueError("this scene has no 'outside' destination")
     p = params or PlanParams()
     G = np.asarray(T_world_grasp, float)
     if T_world_ee is not None:
@@ -134,7 +147,8 @@ def plan_grasp(T_world_grasp: np.ndarray, scene: Scene, destination: str = "drum
         place[:3, 3] = np.asarray(scene.drum_door_center_m) + p.drum_insert_m * axis / np.linalg.norm(axis)
     else:
         place[:3, :3] = _frame_with_z(np.array([0.0, 0.0, -1.0]), G[:3, 0])
-        place[:3, 3] = np.asarray(scene.bin_center_m) + np.array([0.0, 0.0, p.release_height_m])
+        centre = scene.bin_center_m if destination == "bin" else scene.outside_center_m
+        place[:3, 3] = np.asarray(centre) + np.array([0.0, 0.0, p.release_height_m if destination == "bin" else 0.0])
     retreat = place.copy()
     retreat[:3, 3] -= p.retreat_distance_m * place[:3, 2]
     return [
@@ -172,6 +186,7 @@ class ExecutiveParams:
     orientation_tolerance_rad: float = 0.05
     gripper_time_s: float = 0.5  # dwell while the gripper closes / opens
     settle_timeout_s: float = 5.0  # after the interpolation ends, this long to reach tolerance
+    lift_timeout_s: float = 1.0  # a lift not reached by then ends where the arm got (out of reach above)
 
 
 @dataclass
@@ -199,7 +214,9 @@ class GraspExecutive:
     Motion phases end when the interpolation is over and the end effector is within tolerance of the
     way-point; gripper phases after ``gripper_time_s``. A motion phase that does not settle within
     ``settle_timeout_s`` after its interpolation ends fails the execution (``Phase.FAILED``), holding
-    the current target. ``history`` reports every phase with its times and final errors.
+    the current target; except the lift, which ends ``lift_timeout_s`` after its interpolation wherever
+    the arm got (a grasp high on a pile asks for more than the arm reaches above the shoulder; the
+    lift achieved is what the world measures), with ``lift_shortfall_m`` recorded. ``history`` reports every phase with its times and final errors.
     """
 
     def __init__(self, plan: list[Waypoint], params: ExecutiveParams | None = None):
@@ -213,6 +230,7 @@ class GraspExecutive:
         self._duration_s = 0.0
         self._target = np.eye(4)
         self._gripper_closed = False
+        self.lift_shortfall_m = 0.0  # how far below the lift way-point the lift ended (0 = reached)
 
     @property
     def finished(self) -> bool:
@@ -261,6 +279,9 @@ class GraspExecutive:
             if t >= self._duration_s:
                 dp, dr = pose_error(T_world_ee, wp.T_world_ee)
                 done = dp <= p.position_tolerance_m and dr <= p.orientation_tolerance_rad
+                if not done and wp.phase == Phase.LIFT and t >= self._duration_s + p.lift_timeout_s:
+                    done = True   # best effort: lift as high as the arm reaches, then go on (reported)
+                    self.lift_shortfall_m = dp
                 if not done and t >= self._duration_s + p.settle_timeout_s:
                     rec = self.history[-1]
                     rec.end_s, rec.position_error_m, rec.orientation_error_rad = now_s, dp, dr

@@ -14,6 +14,8 @@ controller that computes from stale states. Times on the bus are wall-clock nano
 
 from __future__ import annotations
 
+import dataclasses
+import json
 import time
 
 import numpy as np
@@ -22,7 +24,7 @@ from pipeline import msgs
 from pipeline.node import Input, Operator, Output, Param
 from robot.controller import ControllerParams, TaskPriorityController
 from robot.driver import DriverParams, SimulatedArmDriver
-from robot.grasp import SCENES, Phase, grasp_in_world, plan_grasp
+from robot.grasp import DESTINATIONS, SCENES, Phase, grasp_in_world, plan_grasp
 from robot.grasp import GraspExecutive as ExecutiveCore
 from robot.model import ARM_NAMES, load_arm
 
@@ -161,18 +163,29 @@ class GraspExecutive(Operator):
     drives the controller's target and the gripper through pre-grasp, approach, close, lift,
     transfer, release, retreat; reports every phase. Then waits for a grasp whose stamp (camera
     acquisition time) is later than the end of that execution: grasps seen while the arm was in
-    the way, or of the cloth before it was moved, are dropped."""
+    the way, or of the cloth before it was moved, are dropped.
+
+    Closing the loop (paper 001, sec. VI-A): with ``outcome`` wired to the simulated world's
+    ``grasp_outcome`` (``sim.world:SimWorld``), every measured outcome (held / dropped / missed) is
+    tallied per cloth type; the success rate per cloth (held / grasps) is logged and published on
+    ``stats`` (Status, code ``bin_picking``, detail JSON ``{cloth: {grasps, held, dropped, missed,
+    success_rate}}``). Where tf carries ``world -> bin`` (the simulated world publishes it), releases
+    over the bin go above that bin instead of the arm's fixed placement."""
 
     inputs = {"grasps": Input("geometry_msgs/msg/PoseArray", queue=1, policy="latest", doc="ranked best first"),
-              "tf": Input("tf2_msgs/msg/TFMessage", queue=4, policy="latest", doc="world -> camera"),
-              "joint_states": Input("sensor_msgs/msg/JointState", queue=1, policy="latest")}
+              "tf": Input("tf2_msgs/msg/TFMessage", queue=4, policy="latest", doc="world -> camera (and bin)"),
+              "joint_states": Input("sensor_msgs/msg/JointState", queue=1, policy="latest"),
+              "outcome": Input("laundry_msgs/msg/Status", queue=8, policy="block",
+                               doc="measured grasp outcome (held / dropped / missed, detail JSON)")}
     outputs = {"target": Output("geometry_msgs/msg/PoseStamped", reliable=False),
                "target_velocity": Output("geometry_msgs/msg/TwistStamped", reliable=False),
                "gripper": Output("std_msgs/msg/Bool"),
-               "phase": Output("laundry_msgs/msg/Status", doc="code = phase name; detail = progress")}
+               "phase": Output("laundry_msgs/msg/Status", doc="code = phase name; detail = progress"),
+               "stats": Output("laundry_msgs/msg/Status", doc="success rate per cloth (detail JSON)")}
     params = {"arm": ARM,
-              "destination": Param(str, "drum", "where the cloth goes", choices=("drum", "bin")),
-              "camera_frame": Param(str, "camera", "frame id of camera-frame grasps")}
+              "destination": Param(str, "drum", "where the cloth goes", choices=DESTINATIONS),
+              "camera_frame": Param(str, "camera", "frame id of camera-frame grasps"),
+              "bin_frame": Param(str, "bin", "frame id of the bin in tf (release above it when present)")}
 
     def setup(self):
         self.arm = load_arm(self.params.arm)
@@ -182,13 +195,22 @@ class GraspExecutive(Operator):
         self.last_grasp_stamp = None
         self.accept_after_ns = 0
         self.executive = None
+        self.tally: dict[str, dict[str, int]] = {}
         self.set_status(Phase.IDLE.value, "waiting for grasps")
 
     def on_input(self, name, msg, meta):
         if name == "tf":
-            T = msgs.transforms(msg).get(("world", self.params.camera_frame))
+            tfs = msgs.transforms(msg)
+            T = tfs.get(("world", self.params.camera_frame))
             if T is not None:
                 self.T_world_camera = T
+            B = tfs.get(("world", self.params.bin_frame))
+            if B is not None:
+                self.scene = dataclasses.replace(SCENES[self.params.arm], bin_center_m=tuple(B[:3, 3] + [0.0, 0.0, 0.10]),
+                                                 bin_floor_z_m=float(B[2, 3]))
+            return
+        if name == "outcome":
+            self._count(msg)
             return
         if name == "grasps":
             stamp = msgs.stamp_ns(msg.header)
@@ -216,6 +238,22 @@ class GraspExecutive(Operator):
         if self.executive.finished:
             self.accept_after_ns = now_ns
             self.pending = None
+
+    def _count(self, msg):
+        try:
+            detail = json.loads(msg.detail)
+        except ValueError:
+            detail = {}
+        names = detail.get("cloth_names") or [detail.get("cloth", "unknown")]
+        t = self.tally.setdefault("+".join(sorted(set(names))), {"grasps": 0, "held": 0, "dropped": 0, "missed": 0})
+        t["grasps"] += 1
+        if msg.code in t:
+            t[msg.code] += 1
+        for v in self.tally.values():
+            v["success_rate"] = round(v["held"] / v["grasps"], 3)
+        line = "; ".join(f"{k}: {v['held']}/{v['grasps']} held ({100 * v['success_rate']:.0f}%)" for k, v in self.tally.items())
+        self.log.info("grasp %s: %s; success rate %s", detail.get("attempt", "?"), msg.code, line)
+        self.publish("stats", msgs.status("bin_picking", json.dumps(self.tally), msgs.now_ns(), "world"))
 
     def _start(self, T_ee, now_ns):
         stamp, frame, T = self.pending

@@ -1,0 +1,173 @@
+"""Paper 001's experiments (sec. VI-A) on the simulated world, through the real graph.
+
+``laundry experiment bin-picking --cloth hand_towel --grasps N``: the default graph (``pipeline.yaml``)
+runs repeated cycles of perceive, grasp, lift 1 m, release over the bin (the cloth falls back into a
+new configuration); the world node measures each grasp (held / dropped / missed) and this command
+collects the outcomes until N grasps were made. The paper: 76% success over 100 grasps.
+
+``laundry experiment empty-bin --clothes 4``: four clothes in the bin; every grasp is carried to a
+destination outside the bin (``executive.destination: outside``) and released there, until the bin is
+empty; prints the grasps needed. The paper: 5.2 grasps on average for four clothes.
+
+Both launch ``laundry run`` of the graph in a subprocess (every node its own process, Zenoh between
+them: the same graph ``laundry run`` starts, with ``--set`` overrides) and listen to
+``<ns>/camera/grasp_outcome``, ``<ns>/camera/world_state`` and ``<ns>/executive/phase``. A grasp is a
+gripper closure (``missed`` = nothing between the fingers); executions the arm abandoned before
+closing (pose out of reach) are counted apart as ``not_executed``. Output: a table and one JSON line.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+
+OUTCOMES = ("held", "dropped", "missed")
+
+
+def summarise(records: list[dict], not_executed: int, wall_s: float, **extra) -> dict:
+    """Counts and rates of a list of outcome records (``GraspRecord`` JSON)."""
+    by_cloth: dict[str, dict] = {}
+    for r in records:
+        key = "+".join(sorted(set(r.get("cloth_names") or ["none"])))
+        t = by_cloth.setdefault(key, {o: 0 for o in OUTCOMES} | {"grasps": 0})
+        t["grasps"] += 1
+        t[r["outcome"]] += 1
+    n = len(records)
+    held = sum(r["outcome"] == "held" for r in records)
+    out = {"grasps": n, **{o: sum(r["outcome"] == o for r in records) for o in OUTCOMES},
+           "success_rate": round(held / n, 3) if n else None, "not_executed": not_executed,
+           "by_cloth": by_cloth, "wall_s": round(wall_s, 1)}
+    if n:
+        out["mean_lift_m"] = round(sum(r["lift_m"] for r in records) / n, 3)
+        out["mean_physics_wall_s"] = round(sum(r["wall_time_s"] for r in records) / n, 1)
+    out.update(extra)
+    return out
+
+
+def table(summary: dict) -> str:
+    rows = [f"{'cloth':<24} {'grasps':>6} {'held':>5} {'dropped':>7} {'missed':>6} {'success':>8}"]
+    for k, t in summary["by_cloth"].items():
+        rate = f"{100 * t['held'] / t['grasps']:.0f}%" if t["grasps"] else "-"
+        rows.append(f"{k:<24} {t['grasps']:>6} {t['held']:>5} {t['dropped']:>7} {t['missed']:>6} {rate:>8}")
+    rate = f"{100 * summary['success_rate']:.0f}%" if summary["success_rate"] is not None else "-"
+    rows.append(f"{'all':<24} {summary['grasps']:>6} {summary['held']:>5} {summary['dropped']:>7} "
+                f"{summary['missed']:>6} {rate:>8}")
+    rows.append(f"not executed (out of reach, before closing): {summary['not_executed']}; "
+                f"wall time {summary['wall_s']:.0f} s")
+    if "grasps_to_empty" in summary:
+        rows.append(f"bin emptied: {summary['emptied']}; grasps needed: {summary['grasps_to_empty']} "
+                    f"(clothes {summary['clothes']}, left in the bin {summary['left_in_bin']})")
+    return "\n".join(rows)
+
+
+def run_experiment(kind: str, graph: Path, sets: list[str], grasps: int | None, timeout_s: float,
+                   run_dir: Path, progress=print) -> dict:
+    """Launch the graph, collect outcomes until ``grasps`` (bin-picking) or an empty bin (empty-bin)."""
+    import queue as queue_mod
+
+    from pipeline.testing import RunningGraph
+
+    run_dir.mkdir(parents=True, exist_ok=True)
+    records, not_executed = [], 0
+    state = {"code": "", "in_bin": None}
+    t0 = time.monotonic()
+    with RunningGraph(run_dir, graph.resolve(), args=sum((["--set", s] for s in sets), [])) as run:
+        outcome = run.tap("laundry/camera/grasp_outcome", "laundry_msgs/msg/Status")
+        world = run.tap("laundry/camera/world_state", "laundry_msgs/msg/Status")
+        phase = run.tap("laundry/executive/phase", "laundry_msgs/msg/Status")
+        try:
+            while time.monotonic() - t0 < timeout_s:
+                if run.proc.poll() is not None:
+                    progress("the graph exited early:\n" + "\n".join(run.lines[-20:]))
+                    break
+                try:
+                    _, msg, _ = outcome.next(timeout=0.5)
+                    rec = json.loads(msg.detail)
+                    records.append(rec)
+                    progress(f"grasp {len(records)}: {rec['outcome']} (pinched {rec['pinched_vertices']}, "
+                             f"lift {rec['lift_m']:.2f} m, peak pull {rec.get('peak_pull_n', 0):.1f} N, "
+                             f"in bin {rec['in_bin']}, {time.monotonic() - t0:.0f} s)")
+                    if kind == "empty-bin" and rec["in_bin"] == 0:
+                        state["code"], state["in_bin"] = "empty", 0
+                except queue_mod.Empty:
+                    pass
+                for _, m, _ in phase.drain():
+                    if m.code == "failed" and not m.detail.startswith(("lift", "transfer", "release", "retreat")):
+                        not_executed += 1
+                for _, m, _ in world.drain():
+                    state["code"] = m.code
+                    state["in_bin"] = json.loads(m.detail).get("in_bin")
+                if kind == "bin-picking" and grasps and len(records) >= grasps:
+                    break
+                if kind == "empty-bin" and (state["code"] == "empty" or (grasps and len(records) >= grasps)):
+                    break
+        finally:
+            for t in (outcome, world, phase):
+                t.close()
+    extra = {"experiment": kind, "graph": str(graph), "set": sets}
+    if kind == "empty-bin":
+        extra.update(emptied=state["in_bin"] == 0, grasps_to_empty=len(records), left_in_bin=state["in_bin"])
+    return summarise(records, not_executed, time.monotonic() - t0, **extra)
+
+
+def cmd_experiment(args) -> int:
+    from pipeline.launcher import utc_stamp
+
+    graph = Path(args.graph)
+    sets = [f"camera.cloth={args.cloth}", f"camera.seed={args.seed}"]
+    if args.grid:
+        sets.append(f"camera.grid=[{args.grid.replace('x', ', ')}]")
+    cache = Path(args.cache_dir).resolve()
+    sets.append(f"camera.cache_dir={cache}")
+    if args.kind == "bin-picking":
+        sets += ["camera.clothes=1", "camera.return_outside=true", "executive.destination=bin"]
+        grasps, timeout = args.grasps, args.timeout or 240.0 * args.grasps + 120
+    else:
+        sets += [f"camera.clothes={args.clothes}", "camera.return_outside=false", "executive.destination=outside"]
+        grasps, timeout = args.max_grasps, args.timeout or 240.0 * args.max_grasps + 120
+        extra_clothes = args.clothes
+    sets += args.set
+    run_dir = Path(args.run_dir) if args.run_dir else Path("runs") / f"experiment-{args.kind}-{utc_stamp()}"
+    print(f"laundry experiment {args.kind}: {graph} with {' '.join(sets)}; run directory {run_dir}", flush=True)
+    summary = run_experiment(args.kind, graph, sets, grasps, timeout, run_dir,
+                             progress=lambda s: print(s, flush=True))
+    if args.kind == "empty-bin":
+        summary["clothes"] = extra_clothes
+    summary["paper"] = ({"success_rate": 0.76, "grasps": 100} if args.kind == "bin-picking"
+                        else {"grasps_to_empty": 5.2, "clothes": 4})
+    print(table(summary))
+    print(json.dumps(summary))
+    return 0 if summary["grasps"] else 1
+
+
+def register(sub) -> None:
+    e = sub.add_parser("experiment", help="paper 001's experiments on the simulated world through the real graph: "
+                       "bin-picking (success rate) and empty-bin (grasps needed)")
+    e.add_argument("kind", choices=["bin-picking", "empty-bin"])
+    e.add_argument("--graph", default="pipeline.yaml", help="graph YAML (default: pipeline.yaml)")
+    e.add_argument("--cloth", default="hand_towel", help="cloth(s), comma-separated (cycled over the clothes)")
+    e.add_argument("--grasps", type=int, default=20, help="bin-picking: grasps to make (default 20)")
+    e.add_argument("--clothes", type=int, default=4, help="empty-bin: clothes in the bin (default 4)")
+    e.add_argument("--max-grasps", type=int, default=15, help="empty-bin: give up after this many (default 15)")
+    e.add_argument("--seed", type=int, default=1, help="scene seed (default 1, the graph's)")
+    e.add_argument("--grid", default="", help="cloth grid NXxNY (default: the graph's)")
+    e.add_argument("--cache-dir", default="runs/sim_cache", help="simulated scenes cache (default runs/sim_cache)")
+    e.add_argument("--timeout", type=float, default=None, metavar="S", help="give up after S seconds")
+    e.add_argument("--run-dir", default=None, help="run directory (default runs/experiment-<kind>-<UTC time>)")
+    e.add_argument("--set", action="append", default=[], metavar="NODE.PARAM=VALUE",
+                   help="further graph parameter overrides; repeatable")
+    e.set_defaults(func=cmd_experiment)
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(prog="python -m robot.experiment")
+    register(p.add_subparsers(dest="verb", required=True))
+    args = p.parse_args(["experiment"] + list(argv if argv is not None else sys.argv[1:]))
+    return args.func(args)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,693 @@
+"""The simulated world of the closed loop: a bin with one or more MuJoCo flex cloths, one mocap gripper
+that follows the robot's end effector, and the depth camera over the bin.
+
+Core (no Zenoh): ``World`` owns the physics (``world_xml``: the scene's convex parts, ``n`` flex cloths,
+one mocap gripper with ``PINCH_SLOTS`` re-targetable ``connect`` constraints, as in ``sim.physics``) and
+does what the robot does to the cloth:
+
+* ``close(T)``: the pinch rule ``sim.grasp.pinch_vertices`` at the fingertip pose ``T`` (sim world) over
+  the mesh of every cloth still in the bin (so one grasp may pick two clothes); the pinched vertices are
+  welded to the gripper where they are.
+* ``follow(T, dt)``: the gripper moves to ``T`` over ``dt`` (physics stepped). Slip (a choice; the paper
+  does not model it; the welds alone would never let go): when the net force the pinched vertices pull
+  with exceeds the pinch's capacity, ``hold_stress_n_m2`` (5000 N/m^2 = 0.5 N/cm^2) times the fabric
+  area between the jaws (pinched vertices times the area one grid vertex stands for), the cloth slips
+  out. So a pinch on a corner tip tears out under the cloth's weight, the lift's acceleration or a
+  cloth snagged under the pile, while a pinch on folded layers holds. Measured: lifting a hand towel
+  out of a settled pile pulls 0.5-5 N at the start (friction and layers on top), ~1 N hanging. The
+  outcome is the physics', not a rule's: ``held`` = still attached after the lift.
+* ``open()``: release, the cloth falls and the world settles (``sim.physics`` settle test, windows of
+  0.5 s, 99th percentile of displacement < 8 mm, mean < 2 mm, at most ``max_settle_s``).
+* ``render(rng)``: a noisy depth frame (``sim.dataset.render_frame``) of the static scene plus every
+  cloth still in the bin, from a fixed camera pose over the bin. The paper's camera is on the wrist
+  (eye-in-hand); ours stays where ``sim.camera.sample_camera_pose`` put it for the scene, looking into the
+  bin from above, which is where the wrist camera is when the robot perceives.
+
+Clothes that end fully outside the bin's inner footprint (released over a destination outside the
+bin, or fallen over a wall) are parked: moved out of the camera's view onto the floor behind the robot
+and no longer pinched or rendered (``removed``). In bin-picking mode (``return_outside``) a cloth
+that lands more than half outside the bin is dropped back in, as a person keeping the experiment going
+would do.
+
+Shell: ``SimWorld`` (operator ``sim.world:SimWorld``). Outputs ``depth``, ``camera_info`` and ``tf``
+exactly as ``operators.camera:Camera`` (in the default graph its node id is ``camera``, so every
+consumer and recording is unchanged), plus ``world_state`` (laundry_msgs/Status: ``ready`` / ``holding``
+/ ``simulating`` / ``settling`` / ``empty``) and ``grasp_outcome`` (laundry_msgs/Status, code ``held``,
+``dropped`` or ``missed``; detail = JSON with the cloth, attempt number, pinched vertex count, lift).
+
+Physics runs slower than real time (a 20x32 cloth: ~1-3 s of wall time per simulated second on this
+machine). The world therefore does not pretend to be in lock-step with the arm: it timestamps every
+joint state while the gripper is closed and replays that trajectory in simulated time on a worker
+thread (the gripper follows exactly the path the end effector took, at the speed it took it, only
+later in wall time); on open it releases, settles and renders. While it is busy it publishes no depth
+frames, so the next frame (stamped after the settle) shows the new configuration: the executive, which
+accepts only grasps from frames stamped after its last execution ended, waits for it with no extra
+protocol. ``world_state`` says what the world is doing.
+"""
+
+from __future__ import annotations
+
+import json
+import queue
+import threading
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import mujoco
+import numpy as np
+
+from .cloth import ClothSpec, cloth_spec, flexcomp_xml, material_uv
+from .geometry import merge_convex_parts, quat_wxyz, rot_z
+from .physics import SimParams, _mesh_xml
+from .scenes import Scene
+
+PINCH_SLOTS = 16
+PARK_X_M = -1.0   # parked clothes lie flat on the floor here (sim world), behind the robot
+
+
+@dataclass
+class WorldParams:
+    """``hold_stress_n_m2``: what a pinch holds per square metre of fabric between the jaws (choice,
+    see the module docstring and README).
+    ``min_lift_m``: a grasp counts as held if the cloth was still attached after the gripper rose this
+    far above the close pose (the paper lifts 1 m; 0.8 m leaves room for the controller's tolerance)."""
+
+    hold_stress_n_m2: float = 5000.0
+    min_lift_m: float = 0.8
+    follow_substep_s: float = 0.02
+    settle_window_s: float = 0.5
+    settle_max_disp_m: float = 0.008
+    settle_mean_disp_m: float = 0.002
+    max_settle_s: float = 6.0
+    drop_lower_speed_m_s: float = 0.5
+    drop_release_height_m: tuple[float, float] = (0.0, 0.15)   # gripper above the rim when dropping in
+
+
+@dataclass
+class PinchResult:
+    vertex_ids: np.ndarray       # global vertex ids attached (nearest first)
+    clothes: list                # cloth indices touched
+    reason: str                  # "ok" or the pinch rule's failure
+
+
+@dataclass
+class GraspRecord:
+    """One grasp from close to settle."""
+
+    attempt: int
+    outcome: str                 # "held", "dropped", "missed"
+    clothes: list                # cloths pinched
+    cloth_names: list
+    pinched_vertices: int
+    attached_at_top: int         # vertices still attached at the highest point
+    lift_m: float                # highest rise of the gripper above the close pose while attached
+    slipped: int                 # vertices let go by the slip rule
+    reason: str
+    removed: list = field(default_factory=list)    # clothes that left the bin at this release
+    returned: list = field(default_factory=list)   # clothes put back into the bin
+    in_bin: int = 0
+    sim_time_s: float = 0.0
+    wall_time_s: float = 0.0
+    settled: bool = True
+    peak_pull_n: float = 0.0     # largest net pull on the gripper while attached (N)
+
+    def to_json(self) -> str:
+        return json.dumps({k: (v.tolist() if isinstance(v, np.ndarray) else v) for k, v in self.__dict__.items()})
+
+
+def world_xml(scene: Scene, specs: list[ClothSpec], params: SimParams = SimParams()) -> str:
+    """MJCF of the scene with ``len(specs)`` cloths (``cloth``, ``cloth1``, ...) and one mocap gripper."""
+    assets, geoms = _mesh_xml(scene.parts)
+    cloths = []
+    for i, spec in enumerate(specs):
+        x = flexcomp_xml(spec, np.array([0.0, 0.0, 0.5 + 0.1 * i]), np.array([1.0, 0, 0, 0]))
+        cloths.append(x.replace('name="cloth"', f'name="{_cloth_name(i)}"', 1))
+    eqs = "\n".join(f'<connect name="pin{k}" body1="cloth_0" body2="grip" anchor="0 0 0" active="false" '
+                    f'solref="0.01 1" solimp="0.99 0.9999 0.001"/>' for k in range(PINCH_SLOTS))
+    return f"""<mujoco model="laundry_world_{scene.kind}">
+  <option timestep="{params.timestep_s}" integrator="discrete" solver="{params.solver}"
+          iterations="{params.iterations}" cone="{params.cone}" impratio="{params.impratio}"/>
+  <asset>{assets}</asset>
+  <worldbody>
+    {geoms}
+    <body name="grip" mocap="true" pos="0 0 3"/>
+    {''.join(cloths)}
+  </worldbody>
+  <equality>{eqs}</equality>
+</mujoco>"""
+
+
+def _cloth_name(i: int) -> str:
+    return "cloth" if i == 0 else f"cloth{i}"
+
+
+class World:
+    """Bin scene + cloths + one gripper (see module docstring)."""
+
+    def __init__(self, scene: Scene, specs: list[ClothSpec], params: WorldParams = WorldParams(),
+                 sim_params: SimParams = SimParams()):
+        self.scene, self.specs, self.params = scene, list(specs), params
+        self.model = mujoco.MjModel.from_xml_string(world_xml(scene, self.specs, sim_params))
+        self.data = mujoco.MjData(self.model)
+        m = self.model
+        self.vert_body, self.faces, self.cloth_of, self.ranges = [], [], [], []
+        start = 0
+        for i in range(len(self.specs)):
+            vb = m.flex_vertbodyid[m.flex_vertadr[i]: m.flex_vertadr[i] + m.flex_vertnum[i]]
+            f = m.flex_elem[m.flex_elemdataadr[i]: m.flex_elemdataadr[i] + 3 * m.flex_elemnum[i]].reshape(-1, 3)
+            self.vert_body.append(vb)
+            self.faces.append(f + start)
+            self.cloth_of.append(np.full(len(vb), i))
+            self.ranges.append((start, start + len(vb)))
+            start += len(vb)
+        self.vert_body = np.concatenate(self.vert_body)
+        self.faces_all = np.concatenate(self.faces)
+        self.cloth_of = np.concatenate(self.cloth_of)
+        self.vert_qadr = m.jnt_qposadr[m.body_jntadr[self.vert_body]]
+        self.body0 = m.body_pos[self.vert_body].copy()
+        self.grip_mocap = m.body_mocapid[m.body("grip").id]
+        self.eq_ids = np.array([m.equality(f"pin{k}").id for k in range(PINCH_SLOTS)])
+        self.attached: list[int] = []          # global vertex id per active slot (slot k -> attached[k])
+        self.in_bin = np.ones(len(self.specs), bool)
+        self.sim_time_s = 0.0
+        self.wall_time_s = 0.0
+        self.slipped = 0
+        self.peak_pull_n = 0.0
+        sv, sf = merge_convex_parts(scene.parts)
+        self.static_mesh = (sv, sf)
+        for i in range(len(self.specs)):   # start every cloth parked until placed
+            self.park(i)
+
+    # --- state -------------------------------------------------------------------------------------
+    def vertices(self, cloth: int | None = None) -> np.ndarray:
+        v = self.data.qpos[self.vert_qadr[:, None] + np.arange(3)] + self.body0
+        if cloth is None:
+            return v
+        a, b = self.ranges[cloth]
+        return v[a:b]
+
+    def set_cloth_vertices(self, cloth: int, xyz: np.ndarray, plastic: np.ndarray | None = None) -> None:
+        a, b = self.ranges[cloth]
+        d = self.data
+        d.qpos[self.vert_qadr[a:b, None] + np.arange(3)] = np.asarray(xyz) - self.body0[a:b]
+        d.qvel[self.model.jnt_dofadr[self.model.body_jntadr[self.vert_body[a:b]]][:, None] + np.arange(3)] = 0
+        if plastic is not None and len(self.specs) == 1 and self.model.nplastic and len(plastic) == len(d.plastic):
+            d.plastic[:] = plastic
+        mujoco.mj_forward(self.model, d)
+
+    def flat_cloth(self, cloth: int) -> np.ndarray:
+        """(V, 3) the cloth's flat rest grid centred at the origin."""
+        a, b = self.ranges[cloth]
+        local = self.body0[a:b]
+        return local - local.mean(axis=0)
+
+    def park(self, cloth: int) -> None:
+        """Flat on the floor behind the robot, out of the camera's view; out of the bin."""
+        y = (cloth - (len(self.specs) - 1) / 2) * 1.0
+        self.set_cloth_vertices(cloth, self.flat_cloth(cloth) + [PARK_X_M, y, 0.01])
+        self.in_bin[cloth] = False
+
+    def bin_fraction(self, cloth: int) -> float:
+        """Fraction of the cloth's vertices over the bin's inner footprint."""
+        T = self.scene.T_world_object
+        local = (self.vertices(cloth) - T[:3, 3]) @ T[:3, :3]
+        hx, hy = np.asarray(self.scene.params["inner_size_m"][:2]) / 2
+        return float(np.mean((np.abs(local[:, 0]) <= hx) & (np.abs(local[:, 1]) <= hy)))
+
+    def mesh(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(vertices, faces, global ids) of the clothes in the bin, as one mesh (faces index it)."""
+        ids = np.nonzero(self.in_bin[self.cloth_of])[0]
+        remap = np.full(len(self.cloth_of), -1)
+        remap[ids] = np.arange(len(ids))
+        faces = np.concatenate([self.faces[i] for i in range(len(self.specs)) if self.in_bin[i]] or
+                               [np.zeros((0, 3), int)])
+        return self.vertices()[ids], remap[faces], ids
+
+    def ok(self) -> bool:
+        d = self.data
+        return bool(np.all(np.isfinite(d.qpos)) and d.warning[mujoco.mjtWarning.mjWARN_BADQACC].number == 0)
+
+    # --- gripper ---------------------------------------------------------------------------------
+    def gripper_pose(self) -> np.ndarray:
+        T = np.eye(4)
+        R = np.zeros(9)
+        mujoco.mju_quat2Mat(R, self.data.mocap_quat[self.grip_mocap])
+        T[:3, :3] = R.reshape(3, 3)
+        T[:3, 3] = self.data.mocap_pos[self.grip_mocap]
+        return T
+
+    def set_gripper(self, T: np.ndarray) -> None:
+        self.data.mocap_pos[self.grip_mocap] = T[:3, 3]
+        self.data.mocap_quat[self.grip_mocap] = quat_wxyz(T[:3, :3])
+
+    def attach(self, vertex_ids) -> None:
+        """Weld ``vertex_ids`` (global, at most PINCH_SLOTS) to the gripper where they are now."""
+        self.release()
+        m, d = self.model, self.data
+        mujoco.mj_forward(m, d)
+        G = self.gripper_pose()
+        v = self.vertices()
+        for k, vid in enumerate(list(vertex_ids)[:PINCH_SLOTS]):
+            e = self.eq_ids[k]
+            m.eq_obj1id[e] = self.vert_body[vid]
+            m.eq_data[e, :3] = 0.0
+            m.eq_data[e, 3:6] = G[:3, :3].T @ (v[vid] - G[:3, 3])
+            d.eq_active[e] = 1
+            self.attached.append(int(vid))
+
+    def close(self, T: np.ndarray, pinch_params=None) -> PinchResult:
+        """Gripper at ``T`` (sim world, fingertip centre, x sliding, z approach) closes: the pinch rule
+        of ``sim.grasp.pinch_vertices`` over every cloth in the bin, then attach."""
+        from .grasp import GraspCheckParams, pinch_vertices
+
+        self.set_gripper(T)
+        verts, faces, gids = self.mesh()
+        if len(gids) == 0:
+            return PinchResult(np.zeros(0, int), [], "off_cloth")
+        ids, reason = pinch_vertices(T, verts, faces, pinch_params or GraspCheckParams())
+        ids = gids[ids]
+        self.slipped = 0
+        self.peak_pull_n = 0.0
+        if len(ids):
+            self.attach(ids)
+        return PinchResult(ids, sorted(set(self.cloth_of[ids].tolist())), reason)
+
+    def release(self) -> None:
+        for e in self.eq_ids:
+            self.data.eq_active[e] = 0
+        self.attached = []
+
+    def _slot_forces(self) -> np.ndarray:
+        """(slots, 3) constraint force of each active pinch slot (N, from the last step)."""
+        d = self.data
+        n = len(self.attached)
+        out = np.zeros((n, 3))
+        rows = np.nonzero(d.efc_type[:d.nefc] == mujoco.mjtConstraint.mjCNSTR_EQUALITY)[0]
+        for k in range(n):
+            r = rows[d.efc_id[rows] == self.eq_ids[k]]
+            if len(r) == 3:   # connect rows are the world-frame force components (contact frame = world)
+                out[k] = d.efc_force[r]
+        return out
+
+    def pull_n(self) -> float:
+        """Magnitude of the net force the pinched vertices pull on the gripper with (N)."""
+        return float(np.linalg.norm(self._slot_forces().sum(axis=0))) if self.attached else 0.0
+
+    def hold_capacity_n(self) -> float:
+        """What the pinch holds: ``hold_stress_n_m2`` times the fabric area pinched (vertex count times
+        the area one grid vertex stands for, so the figure does not depend on the grid)."""
+        area = sum(np.prod(self.specs[self.cloth_of[v]].spacing_m) for v in self.attached)
+        return self.params.hold_stress_n_m2 * area
+
+    def step(self, seconds: float, slip: bool = True) -> None:
+        n = max(1, int(round(seconds / self.model.opt.timestep)))
+        t = time.perf_counter()
+        for _ in range(n):
+            mujoco.mj_step(self.model, self.data)
+            if slip and self.attached and self.pull_n() > self.hold_capacity_n():
+                self.slipped += len(self.attached)
+                self.peak_pull_n = max(self.peak_pull_n, self.pull_n())
+                self.release()
+            elif slip and self.attached:
+                self.peak_pull_n = max(self.peak_pull_n, self.pull_n())
+        self.sim_time_s += n * self.model.opt.timestep
+        self.wall_time_s += time.perf_counter() - t
+
+    def follow(self, T: np.ndarray, duration_s: float) -> None:
+        """Move the gripper to ``T`` on a straight line (orientation blended) over ``duration_s``."""
+        T0 = self.gripper_pose()
+        n = max(1, int(round(duration_s / self.params.follow_substep_s)))
+        for i in range(1, n + 1):
+            s = i / n
+            Ti = np.eye(4)
+            Ti[:3, 3] = (1 - s) * T0[:3, 3] + s * T[:3, 3]
+            u, _, vt = np.linalg.svd((1 - s) * T0[:3, :3] + s * T[:3, :3])
+            Ti[:3, :3] = u @ vt
+            self.set_gripper(Ti)
+            self.step(duration_s / n)
+
+    def settle(self) -> bool:
+        p = self.params
+        t, prev = 0.0, self.vertices()
+        while t < p.max_settle_s - 1e-9:
+            self.step(p.settle_window_s, slip=False)
+            t += p.settle_window_s
+            if not self.ok():
+                return False
+            cur = self.vertices()
+            disp = np.linalg.norm(cur - prev, axis=1)[self.in_bin[self.cloth_of]]
+            prev = cur
+            if len(disp) == 0 or (np.quantile(disp, 0.99) < p.settle_max_disp_m and disp.mean() < p.settle_mean_disp_m):
+                return True
+        return False
+
+    # --- placing clothes ---------------------------------------------------------------------------
+    def drop_into_bin(self, cloth: int, rng: np.random.Generator) -> None:
+        """The cloth hangs as a vertical sheet from a random point of one of its edges above a random
+        point of the bin's drop area (random yaw), is lowered at ``drop_lower_speed_m_s`` until the
+        gripper is 0-15 cm above the rim (the hanging part piles up) and released (as sim.crumple)."""
+        sc, spec = self.scene, self.specs[cloth]
+        uv = material_uv(spec)
+        long_is_y = spec.size_y_m >= spec.size_x_m
+        along = (uv[:, 0] * spec.size_x_m) if long_is_y else (uv[:, 1] * spec.size_y_m)
+        down = (uv[:, 1] * spec.size_y_m) if long_is_y else (uv[:, 0] * spec.size_x_m)
+        if rng.random() < 0.5:
+            down = down.max() - down
+        c = sc.drop_center_world + np.r_[rng.uniform(-1, 1, 2) * sc.drop_half_extent_m, 0.0]
+        top = sc.drop_center_world[2] + down.max() + 0.1
+        yaw = rng.uniform(-np.pi, np.pi)
+        a = rng.uniform(0.2, 0.8) * along.max()
+        local = np.stack([along - a, np.zeros_like(along), top - down], axis=1)
+        R = rot_z(yaw)
+        xyz = local @ R.T + np.r_[c[:2], 0.0]
+        self.in_bin[cloth] = True
+        self.set_cloth_vertices(cloth, xyz)
+        pinch = np.nonzero((np.abs(along - a) <= 1.1 * max(spec.spacing_m)) & (down <= 1e-6))[0]
+        a0 = self.ranges[cloth][0]
+        G = np.eye(4)
+        G[:3, :3] = R
+        G[:3, 3] = np.r_[c[:2], top]
+        self.set_gripper(G)
+        self.attach(pinch + a0)
+        self.step(0.3, slip=False)
+        z_rel = sc.drop_center_world[2] + rng.uniform(*self.params.drop_release_height_m)
+        T1 = G.copy()
+        T1[2, 3] = z_rel
+        self.follow(T1, max(0.2, (top - z_rel) / self.params.drop_lower_speed_m_s))
+        self.release()
+        self.settle()
+
+    def place_from_sample(self, cloth: int, vertices: np.ndarray, plastic: np.ndarray | None = None) -> None:
+        self.set_cloth_vertices(cloth, vertices, plastic)
+        self.in_bin[cloth] = True
+
+    def after_release(self, return_outside: bool, rng: np.random.Generator) -> tuple[list, list]:
+        """Park clothes fully outside the bin; with ``return_outside``, drop back in those more than
+        half outside. Returns (removed, returned) cloth indices."""
+        removed, returned = [], []
+        for i in range(len(self.specs)):
+            if not self.in_bin[i]:
+                continue
+            f = self.bin_fraction(i)
+            if return_outside and f < 0.5:
+                self.drop_into_bin(i, rng)
+                returned.append(i)
+            elif not return_outside and f == 0.0:
+                self.park(i)
+                removed.append(i)
+        return removed, returned
+
+    # --- camera ------------------------------------------------------------------------------------
+    def render(self, profile, T_world_camera: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+        """Noisy depth (float32 m, NaN = none) of the static scene and the clothes in the bin."""
+        from .dataset import render_frame
+        from .render import Renderer
+
+        verts, faces, gids = self.mesh()
+        r = Renderer(*self.static_mesh, verts if len(gids) else None, faces if len(gids) else None)
+        f = render_frame(self.scene, None, None, None, profile, T_world_camera, rng, renderer=r,
+                         with_ground_truth=False)
+        return f.arrays["depth_m"]
+
+
+# --- the grasp cycle, from the robot's trajectory ------------------------------------------------
+
+class GraspCycle:
+    """Replays one grasp on a ``World``: ``close(T)`` at the first pose, ``move(T, dt)`` for every
+    following end-effector pose, ``open(...)`` returns the ``GraspRecord``. Poses in the sim world."""
+
+    def __init__(self, world: World, attempt: int):
+        self.world, self.attempt = world, attempt
+        self.pinch: PinchResult | None = None
+        self.z0 = 0.0
+        self.top_rise_m = 0.0
+        self.attached_at_top = 0
+        self.t0_sim, self.t0_wall = world.sim_time_s, world.wall_time_s
+
+    def close(self, T: np.ndarray) -> PinchResult:
+        self.pinch = self.world.close(T)
+        self.z0 = float(T[2, 3])
+        self.attached_at_top = len(self.world.attached)
+        return self.pinch
+
+    def move(self, T: np.ndarray, dt_s: float) -> None:
+        w = self.world
+        if w.attached:
+            w.follow(T, dt_s)
+        else:   # nothing held: the gripper's path does not matter to the cloth, no physics needed
+            w.set_gripper(T)
+        rise = float(w.gripper_pose()[2, 3]) - self.z0
+        if w.attached and rise > self.top_rise_m:
+            self.top_rise_m = rise
+            self.attached_at_top = len(w.attached)
+
+    def open(self, return_outside: bool, rng: np.random.Generator) -> GraspRecord:
+        w = self.world
+        p = self.pinch
+        held = bool(p is not None and len(p.vertex_ids) and self.attached_at_top > 0
+                    and self.top_rise_m >= w.params.min_lift_m)
+        w.release()
+        settled = w.settle() if p is not None and len(p.vertex_ids) else True
+        removed, returned = w.after_release(return_outside, rng)
+        if p is None or len(p.vertex_ids) == 0:
+            outcome = "missed"
+        else:
+            outcome = "held" if held else "dropped"
+        return GraspRecord(
+            attempt=self.attempt, outcome=outcome, clothes=p.clothes if p else [],
+            cloth_names=[w.specs[i].name for i in (p.clothes if p else [])],
+            pinched_vertices=int(len(p.vertex_ids)) if p else 0, attached_at_top=int(self.attached_at_top),
+            lift_m=round(self.top_rise_m, 3), slipped=int(w.slipped), peak_pull_n=round(w.peak_pull_n, 2), reason=p.reason if p else "no_close",
+            removed=removed, returned=returned, in_bin=int(w.in_bin.sum()),
+            sim_time_s=round(w.sim_time_s - self.t0_sim, 2), wall_time_s=round(w.wall_time_s - self.t0_wall, 2),
+            settled=bool(settled))
+
+
+# --- building the initial world --------------------------------------------------------------------
+
+def initial_sample(scene_kind: str, cloth: str, seed: int, profile: str, grid, cache_dir: str | None, log=None):
+    """A settled single-cloth scene (``sim.dataset.make_sample``) of scene seed ``seed`` (rejected
+    crumples retry with ``seed + 1000 k``: the first bin is kept where it can be), kept in ``cache_dir``
+    under the names ``operators.camera``'s cache uses, so either node reuses the other's scenes."""
+    from .dataset import make_sample, sample_from_file, save_sample_as
+
+    g = "x".join(map(str, grid)) if grid else "default"
+    cache = Path(cache_dir) if cache_dir else None
+    for attempt in range(20):
+        s = seed + 1000 * attempt
+        stem = cache / f"{scene_kind}_{cloth}_{profile}_{g}_{s}" if cache else None
+        if stem is not None and stem.with_name(stem.name + ".npz").exists():
+            return sample_from_file(stem.with_name(stem.name + ".npz"))
+        if stem is not None and stem.with_name(stem.name + ".rejected").exists():
+            continue
+        sample, stats = make_sample(scene_kind, cloth, s, profile, tuple(grid) if grid else None)
+        if sample is not None:
+            if stem is not None:
+                save_sample_as(sample, stem)
+            return sample
+        if log:
+            log.info("sim scene seed %d rejected: %s", s, stats["reason"])
+        if stem is not None:
+            stem.parent.mkdir(parents=True, exist_ok=True)
+            stem.with_name(stem.name + ".rejected").write_text(stats["reason"])
+    raise RuntimeError(f"no usable {scene_kind} scene in 20 attempts from seed {seed}")
+
+
+def build_world(cloths: list[str], seed: int, profile: str = "picoflexx", grid=None, cache_dir: str | None = None,
+                params: WorldParams = WorldParams(), log=None):
+    """(World, T_world_camera (sim world), K, profile) of a bin with ``cloths``: the first from the
+    settled sample of ``seed`` (cached), the others dropped in one after another (the state after all
+    drops is cached as ``world_<...>.npz`` beside the samples)."""
+    from .camera import PROFILES
+
+    sample = initial_sample("bin", cloths[0], seed, profile, grid, cache_dir, log)
+    specs = [cloth_spec(c, tuple(grid) if grid else None) for c in cloths]
+    world = World(sample.scene, specs, params)
+    world.place_from_sample(0, sample.arrays["mesh_vertices"], sample.arrays.get("plastic"))
+    if len(cloths) > 1:
+        g = "x".join(map(str, grid)) if grid else "default"
+        stem = f"world_bin_{'+'.join(cloths)}_{g}_{sample.seed}.npz"
+        cached = Path(cache_dir) / stem if cache_dir else None
+        if cached is not None and cached.exists():
+            with np.load(cached) as z:
+                v = z["vertices"]
+            for i in range(1, len(cloths)):
+                a, b = world.ranges[i]
+                world.place_from_sample(i, v[a:b])
+        else:
+            rng = np.random.default_rng([seed, 7])
+            for i in range(1, len(cloths)):
+                world.drop_into_bin(i, rng)
+            if cached is not None:
+                cached.parent.mkdir(parents=True, exist_ok=True)
+                np.savez_compressed(cached, vertices=world.vertices())
+    prof = PROFILES[profile]
+    return world, sample.arrays["T_world_camera"], sample.arrays["K"], prof
+
+
+# --- shell -----------------------------------------------------------------------------------------
+
+from pipeline import msgs  # noqa: E402
+from pipeline.node import Input, Operator, Output, Param  # noqa: E402
+
+
+class SimWorld(Operator):
+    """The simulated world (see module docstring): depth camera over a bin of cloth whose gripper
+    follows the arm; publishes frames, the world's state and each grasp's measured outcome."""
+
+    inputs = {"joint_states": Input("sensor_msgs/msg/JointState", queue=8, policy="latest",
+                                    doc="the arm's joint states (driver)"),
+              "gripper": Input("std_msgs/msg/Bool", queue=4, policy="latest", doc="gripper state, true = closed")}
+    outputs = {"depth": Output("sensor_msgs/msg/Image", "depth, 32FC1 metres, NaN = no data"),
+               "camera_info": Output("sensor_msgs/msg/CameraInfo", "intrinsics of the depth image"),
+               "tf": Output("tf2_msgs/msg/TFMessage", "world -> camera, world -> bin", key="tf"),
+               "world_state": Output("laundry_msgs/msg/Status", "ready / holding / simulating / settling / empty"),
+               "grasp_outcome": Output("laundry_msgs/msg/Status", "code held / dropped / missed; detail JSON")}
+    params = {
+        "arm": Param(str, "baxter_left", "arm model whose end effector moves the gripper"),
+        "cloth": Param(str, "hand_towel", "cloth(s) in the bin, comma-separated (hand_towel, bath_towel, shirt)"),
+        "clothes": Param(int, 1, "number of clothes in the bin (the cloth list is cycled)"),
+        "seed": Param(int, 0, "scene seed"),
+        "profile": Param(str, "picoflexx", "camera profile"),
+        "grid": Param(list, [], "cloth grid [nx, ny] (empty = the cloth's own)"),
+        "rate_hz": Param(float, 5.0, "frame rate while the world is idle", unit="Hz"),
+        "frame_id": Param(str, "camera", "frame of the depth image"),
+        "cache_dir": Param(str, "", "folder keeping simulated scenes (empty = none)"),
+        "sim_origin_m": Param(list, [0.0, 0.0, 0.0], "where the simulated world's origin lies in the robot's "
+                              "world frame", unit="m"),
+        "return_outside": Param(bool, True, "drop clothes that land outside the bin back in (bin picking); "
+                                "false: they leave the bin (emptying a bin)"),
+        "hold_stress_n_m2": Param(float, WorldParams.hold_stress_n_m2, "what a pinch holds per area of fabric "
+                                  "between the jaws (slip threshold)", unit="N/m^2"),
+        "min_lift_m": Param(float, WorldParams.min_lift_m, "lift above the close pose that makes a grasp held",
+                            unit="m"),
+        "sample_period_s": Param(float, 0.02, "end-effector trajectory sampling while closed", unit="s"),
+    }
+
+    def setup(self):
+        from robot.model import load_arm
+
+        p = self.params
+        self.set_status("starting", "simulating the scene")
+        names = [c.strip() for c in p.cloth.split(",") if c.strip()]
+        cloths = [names[i % len(names)] for i in range(max(1, p.clothes))]
+        wp = WorldParams(hold_stress_n_m2=p.hold_stress_n_m2, min_lift_m=p.min_lift_m)
+        self.world, T_wc, self.K, self.profile = build_world(cloths, p.seed, p.profile, p.grid or None,
+                                                             p.cache_dir or None, wp, self.log)
+        self.origin = np.asarray(p.sim_origin_m, float)
+        self.T_wc_sim = T_wc
+        self.T_wc = T_wc.copy()
+        self.T_wc[:3, 3] += self.origin
+        self.T_wb = self.world.scene.T_world_object.copy()   # bin frame: centre of the inner bottom face
+        self.T_wb[:3, 3] += self.origin
+        self.arm = load_arm(p.arm)
+        self.rng = np.random.default_rng([p.seed, 11])
+        self.jobs: queue.Queue = queue.Queue()
+        self.results: queue.Queue = queue.Queue()
+        self.closed = False
+        self.last_sample_s = -1.0
+        self.attempt = 0
+        self.q = None
+        self.state = "ready"
+        self.frame = self.world.render(self.profile, self.T_wc_sim, self.rng)
+        self.frame_index = 0
+        self.published_state = None
+        self.worker = threading.Thread(target=self._physics, daemon=True)
+        self.worker.start()
+        self.set_status("ok", f"{len(cloths)} cloth(s) in the bin")
+        self.add_timer(1.0 / p.rate_hz, self.tick)
+
+    def _T_sim(self, q) -> np.ndarray:
+        T = self.arm.ee_pose(q).copy()
+        T[:3, 3] -= self.origin
+        return T
+
+    def on_input(self, name, msg, meta):
+        if name == "gripper":
+            closed = bool(msg.data)
+            if closed != self.closed and self.q is not None:
+                self.closed = closed
+                stamp_s = time.time()
+                if closed:
+                    self.attempt += 1
+                    self.state = "holding"
+                    self.jobs.put(("close", stamp_s, self._T_sim(self.q), self.attempt))
+                else:
+                    self.state = "simulating"
+                    self.jobs.put(("open", stamp_s, self._T_sim(self.q), None))
+            return
+        from robot.nodes import _ordered
+
+        q = _ordered(msg, self.arm.joint_names)
+        if q is None:
+            return
+        self.q = q
+        stamp_s = (msgs.stamp_ns(msg.header) or msgs.now_ns()) * 1e-9
+        if self.closed and stamp_s - self.last_sample_s >= self.params.sample_period_s:
+            self.last_sample_s = stamp_s
+            self.jobs.put(("move", stamp_s, self._T_sim(q), None))
+
+    def _physics(self):
+        cycle, last_s = None, None
+        while True:
+            kind, stamp_s, T, attempt = self.jobs.get()
+            if kind == "stop":
+                return
+            if kind == "close":
+                cycle = GraspCycle(self.world, attempt)
+                cycle.close(T)
+                last_s = stamp_s
+            elif kind == "move" and cycle is not None:
+                cycle.move(T, max(1e-3, stamp_s - last_s))
+                last_s = stamp_s
+            elif kind == "open" and cycle is not None:
+                cycle.move(T, max(1e-3, stamp_s - last_s))
+                self.results.put(("settling", None, None))
+                rec = cycle.open(self.params.return_outside, self.rng)
+                frame = self.world.render(self.profile, self.T_wc_sim, self.rng)
+                self.results.put(("record", rec, frame))
+                cycle = None
+
+    def tick(self):
+        while True:
+            try:
+                kind, rec, frame = self.results.get_nowait()
+            except queue.Empty:
+                break
+            if kind == "settling":
+                self.state = "settling"
+                continue
+            self.frame = frame
+            self.frame_index = 0
+            if self.state != "holding":   # a new close may already be queued
+                self.state = "ready" if self.world.in_bin.any() else "empty"
+            stamp = msgs.now_ns()
+            self.publish("grasp_outcome", msgs.status(rec.outcome, rec.to_json(), stamp, "world"))
+            self.log.info("grasp %d: %s (%s)", rec.attempt, rec.outcome, rec.to_json())
+        stamp = msgs.now_ns()
+        busy = self.state in ("holding", "simulating", "settling") or not self.jobs.empty()
+        if self.state != self.published_state or self.frame_index % 5 == 0:
+            self.publish("world_state", msgs.status(self.state, json.dumps(
+                {"in_bin": int(self.world.in_bin.sum()), "attempts": self.attempt,
+                 "sim_time_s": round(self.world.sim_time_s, 1), "physics_wall_s": round(self.world.wall_time_s, 1)}),
+                stamp, "world"))
+            self.published_state = self.state
+            self.set_status(self.state, f"{int(self.world.in_bin.sum())} in bin, {self.attempt} grasps")
+        if busy:   # no frames while the world is changing: the next one shows where the cloth settled
+            self.frame_index += 1
+            return
+        if self.frame_index > 0:   # fresh sensor noise on every frame of the same scene
+            self.frame = self.world.render(self.profile, self.T_wc_sim, self.rng)
+        self.frame_index += 1
+        H, W = self.frame.shape
+        fid = self.params.frame_id
+        self.publish("depth", msgs.depth_image(self.frame, stamp, fid))
+        self.publish("camera_info", msgs.camera_info(self.K, W, H, stamp, fid))
+        self.publish("tf", msgs.tf_message([("world", fid, self.T_wc, stamp), ("world", "bin", self.T_wb, stamp)]))
+
+    def stop(self):
+        self.jobs.put(("stop", 0.0, None, None))
+
+
+__all__ = ["World", "WorldParams", "GraspCycle", "GraspRecord", "PinchResult", "build_world", "world_xml", "SimWorld"]
