@@ -104,6 +104,8 @@ def run_experiment(kind: str, graph: Path, sets: list[str], grasps: int | None, 
                     break
                 if kind == "empty-bin" and (state["code"] == "empty" or (grasps and len(records) >= grasps)):
                     break
+        except KeyboardInterrupt:
+            progress("interrupted: the figures so far")
         finally:
             for t in (outcome, world, phase):
                 t.close()

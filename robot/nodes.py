@@ -236,6 +236,10 @@ class GraspExecutive(Operator):
             self.log.info("phase %s %s", cmd.phase.value, cmd.message)
             self.set_status(cmd.phase.value, cmd.message)
         if self.executive.finished:
+            if cmd.phase == Phase.FAILED and cmd.gripper_closed:
+                # abandoned while holding (a way-point out of reach): let go here rather than hold the
+                # cloth until the next grasp; the world sees the release and the cloth falls
+                self.publish("gripper", msgs.make("std_msgs/msg/Bool", data=False))
             self.accept_after_ns = now_ns
             self.pending = None
 
