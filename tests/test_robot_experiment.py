@@ -1,0 +1,29 @@
+"""laundry experiment: the summary and table of measured outcomes, and the verb is registered."""
+
+import json
+
+from pipeline.cli import build_parser
+from robot.experiment import summarise, table
+
+
+def rec(outcome, cloth="hand_towel", lift=1.0, in_bin=1):
+    return {"outcome": outcome, "cloth_names": [cloth] if outcome != "missed" else [], "lift_m": lift,
+            "wall_time_s": 2.0, "in_bin": in_bin}
+
+
+def test_summary_counts_rates_and_table():
+    records = [rec("held"), rec("held"), rec("dropped", lift=0.1), rec("missed", lift=0.0)]
+    s = summarise(records, not_executed=2, wall_s=80.0, experiment="bin-picking")
+    assert (s["grasps"], s["held"], s["dropped"], s["missed"], s["not_executed"]) == (4, 2, 1, 1, 2)
+    assert s["success_rate"] == 0.5 and s["by_cloth"]["hand_towel"]["grasps"] == 3
+    json.dumps(s)
+    t = table(s)
+    assert "50%" in t and "not executed" in t
+
+
+def test_empty_bin_summary_and_verb_registered():
+    s = summarise([rec("held", in_bin=3), rec("missed"), rec("held", in_bin=0)], 0, 10.0,
+                  emptied=True, grasps_to_empty=3, left_in_bin=0, clothes=4)
+    assert "grasps needed: 3" in table(s)
+    args = build_parser().parse_args(["experiment", "empty-bin", "--clothes", "4"])
+    assert args.kind == "empty-bin" and args.clothes == 4
