@@ -31,7 +31,7 @@ def summarise(records: list[dict], not_executed: int, wall_s: float, **extra) ->
     """Counts and rates of a list of outcome records (``GraspRecord`` JSON)."""
     by_cloth: dict[str, dict] = {}
     for r in records:
-        key = "+".join(sorted(set(r.get("cloth_names") or ["none"])))
+        key = "+".join(sorted(set(r.get("bin_cloth_names") or r.get("cloth_names") or ["unknown"])))
         t = by_cloth.setdefault(key, {o: 0 for o in OUTCOMES} | {"grasps": 0})
         t["grasps"] += 1
         t[r["outcome"]] += 1
@@ -41,7 +41,8 @@ def summarise(records: list[dict], not_executed: int, wall_s: float, **extra) ->
            "success_rate": round(held / n, 3) if n else None, "not_executed": not_executed,
            "by_cloth": by_cloth, "wall_s": round(wall_s, 1)}
     if n:
-        out["mean_lift_m"] = round(sum(r["lift_m"] for r in records) / n, 3)
+        lifted = [r["lift_m"] for r in records if r["outcome"] == "held"]
+        out["mean_held_lift_m"] = round(sum(lifted) / len(lifted), 3) if lifted else None
         out["mean_physics_wall_s"] = round(sum(r["wall_time_s"] for r in records) / n, 1)
     out.update(extra)
     return out

@@ -167,7 +167,7 @@ class GraspExecutive(Operator):
 
     Closing the loop (paper 001, sec. VI-A): with ``outcome`` wired to the simulated world's
     ``grasp_outcome`` (``sim.world:SimWorld``), every measured outcome (held / dropped / missed) is
-    tallied per cloth type; the success rate per cloth (held / grasps) is logged and published on
+    tallied per cloth type (the types in the bin at the grasp); the success rate per cloth (held / grasps) is logged and published on
     ``stats`` (Status, code ``bin_picking``, detail JSON ``{cloth: {grasps, held, dropped, missed,
     success_rate}}``). Where tf carries ``world -> bin`` (the simulated world publishes it), releases
     over the bin go above that bin instead of the arm's fixed placement."""
@@ -248,7 +248,7 @@ class GraspExecutive(Operator):
             detail = json.loads(msg.detail)
         except ValueError:
             detail = {}
-        names = detail.get("cloth_names") or [detail.get("cloth", "unknown")]
+        names = detail.get("bin_cloth_names") or detail.get("cloth_names") or ["unknown"]
         t = self.tally.setdefault("+".join(sorted(set(names))), {"grasps": 0, "held": 0, "dropped": 0, "missed": 0})
         t["grasps"] += 1
         if msg.code in t:

@@ -104,6 +104,7 @@ class GraspRecord:
     lift_m: float                # highest rise of the gripper above the close pose while attached
     slipped: int                 # vertices let go by the slip rule
     reason: str
+    bin_cloth_names: list = field(default_factory=list)   # cloth types in the bin when the gripper closed
     removed: list = field(default_factory=list)    # clothes that left the bin at this release
     returned: list = field(default_factory=list)   # clothes put back into the bin
     in_bin: int = 0
@@ -420,13 +421,16 @@ class GraspCycle:
     def __init__(self, world: World, attempt: int):
         self.world, self.attempt = world, attempt
         self.pinch: PinchResult | None = None
+        self.bin_names: list = []
         self.z0 = 0.0
         self.top_rise_m = 0.0
         self.attached_at_top = 0
         self.t0_sim, self.t0_wall = world.sim_time_s, world.wall_time_s
 
     def close(self, T: np.ndarray) -> PinchResult:
-        self.pinch = self.world.close(T)
+        w = self.world
+        self.bin_names = sorted({w.specs[i].name for i in range(len(w.specs)) if w.in_bin[i]})
+        self.pinch = w.close(T)
         self.z0 = float(T[2, 3])
         self.attached_at_top = len(self.world.attached)
         return self.pinch
@@ -459,7 +463,7 @@ class GraspCycle:
             cloth_names=[w.specs[i].name for i in (p.clothes if p else [])],
             pinched_vertices=int(len(p.vertex_ids)) if p else 0, attached_at_top=int(self.attached_at_top),
             lift_m=round(self.top_rise_m, 3), slipped=int(w.slipped), peak_pull_n=round(w.peak_pull_n, 2), reason=p.reason if p else "no_close",
-            removed=removed, returned=returned, in_bin=int(w.in_bin.sum()),
+            bin_cloth_names=self.bin_names, removed=removed, returned=returned, in_bin=int(w.in_bin.sum()),
             sim_time_s=round(w.sim_time_s - self.t0_sim, 2), wall_time_s=round(w.wall_time_s - self.t0_wall, 2),
             settled=bool(settled))
 

@@ -7,7 +7,8 @@ from robot.experiment import summarise, table
 
 
 def rec(outcome, cloth="hand_towel", lift=1.0, in_bin=1):
-    return {"outcome": outcome, "cloth_names": [cloth] if outcome != "missed" else [], "lift_m": lift,
+    return {"outcome": outcome, "cloth_names": [cloth] if outcome != "missed" else [], "bin_cloth_names": [cloth],
+            "lift_m": lift,
             "wall_time_s": 2.0, "in_bin": in_bin}
 
 
@@ -15,7 +16,7 @@ def test_summary_counts_rates_and_table():
     records = [rec("held"), rec("held"), rec("dropped", lift=0.1), rec("missed", lift=0.0)]
     s = summarise(records, not_executed=2, wall_s=80.0, experiment="bin-picking")
     assert (s["grasps"], s["held"], s["dropped"], s["missed"], s["not_executed"]) == (4, 2, 1, 1, 2)
-    assert s["success_rate"] == 0.5 and s["by_cloth"]["hand_towel"]["grasps"] == 3
+    assert s["success_rate"] == 0.5 and s["by_cloth"]["hand_towel"]["grasps"] == 4
     json.dumps(s)
     t = table(s)
     assert "50%" in t and "not executed" in t

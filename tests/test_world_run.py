@@ -19,7 +19,7 @@ def test_default_graph_publishes_and_records_a_measured_grasp_outcome(tmp_path):
             _, msg, _ = outcomes.next(timeout=150)
             assert msg.code in ("held", "dropped", "missed")
             detail = json.loads(msg.detail)
-            assert detail["attempt"] == 1 and detail["cloth_names"] in ([], ["hand_towel"])
+            assert detail["attempt"] == 1 and detail["bin_cloth_names"] == ["hand_towel"]
         run.wait_output("success rate hand_towel", timeout=10)
         assert run.stop() == 0
     got = {}
