@@ -9,13 +9,14 @@ does what the robot does to the cloth:
   the mesh of every cloth still in the bin (so one grasp may pick two clothes); the pinched vertices are
   welded to the gripper where they are.
 * ``follow(T, dt)``: the gripper moves to ``T`` over ``dt`` (physics stepped). Slip (a choice; the paper
-  does not model it; the welds alone would never let go): when the net force the pinched vertices pull
-  with exceeds the pinch's capacity, ``hold_stress_n_m2`` (5000 N/m^2 = 0.5 N/cm^2) times the fabric
-  area between the jaws (pinched vertices times the area one grid vertex stands for), the cloth slips
-  out. So a pinch on a corner tip tears out under the cloth's weight, the lift's acceleration or a
-  cloth snagged under the pile, while a pinch on folded layers holds. Measured: lifting a hand towel
-  out of a settled pile pulls 0.5-5 N at the start (friction and layers on top), ~1 N hanging. The
-  outcome is the physics', not a rule's: ``held`` = still attached after the lift.
+  does not model it, and the welds alone would never let go): Coulomb friction at the two pads, the
+  cloth slips out when the net force the pinched vertices pull on the gripper with exceeds
+  ``2 pad_friction grip_force_n`` (0.4 x 20 N x 2 = 16 N; what a parallel gripper holds by friction,
+  independent of how much fabric is between the pads, which the pinch rule judges). A hand towel
+  (1 N) lifted out of a settled pile pulls 1.3-2.6 N, so it slips only if snagged (under other clothes, a
+  wall); the outcome is still the physics': ``held`` = still attached after the lift. An earlier model
+  (capacity proportional to the pinched fabric area) made the figures depend on the cloth grid: with one
+  vertex standing for 7 cm^2 (12x20) every pinch held, with 2.6 cm^2 (20x32) every one slipped.
 * ``open()``: release, the cloth falls and the world settles (``sim.physics`` settle test, windows of
   0.5 s, 99th percentile of displacement < 8 mm, mean < 2 mm, at most ``max_settle_s``).
 * ``render(rng)``: a noisy depth frame (``sim.dataset.render_frame``) of the static scene plus every
@@ -68,12 +69,13 @@ PARK_X_M = -1.0   # parked clothes lie flat on the floor here (sim world), behin
 
 @dataclass
 class WorldParams:
-    """``hold_stress_n_m2``: what a pinch holds per square metre of fabric between the jaws (choice,
-    see the module docstring and README).
+    """``grip_force_n``, ``pad_friction``: the pinch holds ``2 pad_friction grip_force_n`` by friction
+    (choices: a moderate parallel-gripper force, fabric on rubber pads; see the module docstring).
     ``min_lift_m``: a grasp counts as held if the cloth was still attached after the gripper rose this
     far above the close pose (the paper lifts 1 m; 0.8 m leaves room for the controller's tolerance)."""
 
-    hold_stress_n_m2: float = 5000.0
+    grip_force_n: float = 20.0
+    pad_friction: float = 0.4
     min_lift_m: float = 0.8
     follow_substep_s: float = 0.02
     settle_window_s: float = 0.5
@@ -296,10 +298,8 @@ class World:
         return float(np.linalg.norm(self._slot_forces().sum(axis=0))) if self.attached else 0.0
 
     def hold_capacity_n(self) -> float:
-        """What the pinch holds: ``hold_stress_n_m2`` times the fabric area pinched (vertex count times
-        the area one grid vertex stands for, so the figure does not depend on the grid)."""
-        area = sum(np.prod(self.specs[self.cloth_of[v]].spacing_m) for v in self.attached)
-        return self.params.hold_stress_n_m2 * area
+        """What the pinch holds by friction at its two pads (N)."""
+        return 2.0 * self.params.pad_friction * self.params.grip_force_n
 
     def step(self, seconds: float, slip: bool = True) -> None:
         n = max(1, int(round(seconds / self.model.opt.timestep)))
@@ -562,8 +562,9 @@ class SimWorld(Operator):
                               "world frame", unit="m"),
         "return_outside": Param(bool, True, "drop clothes that land outside the bin back in (bin picking); "
                                 "false: they leave the bin (emptying a bin)"),
-        "hold_stress_n_m2": Param(float, WorldParams.hold_stress_n_m2, "what a pinch holds per area of fabric "
-                                  "between the jaws (slip threshold)", unit="N/m^2"),
+        "grip_force_n": Param(float, WorldParams.grip_force_n, "gripper closing force (slip threshold: "
+                              "2 x pad_friction x this)", unit="N"),
+        "pad_friction": Param(float, WorldParams.pad_friction, "friction coefficient fabric on the pads"),
         "min_lift_m": Param(float, WorldParams.min_lift_m, "lift above the close pose that makes a grasp held",
                             unit="m"),
         "sample_period_s": Param(float, 0.02, "end-effector trajectory sampling while closed", unit="s"),
@@ -576,7 +577,7 @@ class SimWorld(Operator):
         self.set_status("starting", "simulating the scene")
         names = [c.strip() for c in p.cloth.split(",") if c.strip()]
         cloths = [names[i % len(names)] for i in range(max(1, p.clothes))]
-        wp = WorldParams(hold_stress_n_m2=p.hold_stress_n_m2, min_lift_m=p.min_lift_m)
+        wp = WorldParams(grip_force_n=p.grip_force_n, pad_friction=p.pad_friction, min_lift_m=p.min_lift_m)
         self.world, T_wc, self.K, self.profile = build_world(cloths, p.seed, p.profile, p.grid or None,
                                                              p.cache_dir or None, wp, self.log)
         self.origin = np.asarray(p.sim_origin_m, float)

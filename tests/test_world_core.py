@@ -75,7 +75,7 @@ def test_off_cloth_is_missed_and_moves_nothing():
 
 
 def test_weak_pinch_slips_and_is_dropped():
-    w = flat_world(WorldParams(hold_stress_n_m2=50.0, max_settle_s=2.0))   # holds ~0.03 N per vertex
+    w = flat_world(WorldParams(grip_force_n=0.05, max_settle_s=2.0))   # holds 0.04 N: less than the cloth weighs
     T = down_at(centre_vertex(w))
     c = GraspCycle(w, 1)
     assert len(c.close(T).vertex_ids) >= 1
