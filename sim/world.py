@@ -639,20 +639,30 @@ class SimWorld(Operator):
             kind, stamp_s, T, attempt = self.jobs.get()
             if kind == "stop":
                 return
-            if kind == "close":
-                cycle = GraspCycle(self.world, attempt)
-                cycle.close(T)
-                last_s = stamp_s
-            elif kind == "move" and cycle is not None:
-                cycle.move(T, max(1e-3, stamp_s - last_s))
-                last_s = stamp_s
-            elif kind == "open" and cycle is not None:
-                cycle.move(T, max(1e-3, stamp_s - last_s))
-                self.results.put(("settling", None, None))
-                rec = cycle.open(self.params.return_outside, self.rng)
-                frame = self.world.render(self.profile, self.T_wc_sim, self.rng)
-                self.results.put(("record", rec, frame))
+            try:
+                cycle, last_s = self._job(kind, stamp_s, T, attempt, cycle, last_s)
+            except Exception:   # never leave the world "holding" for ever: log, let go, go on
+                self.log.exception("physics failed on %s", kind)
+                self.world.release()
                 cycle = None
+                self.results.put(("error", None, self.world.render(self.profile, self.T_wc_sim, self.rng)))
+
+    def _job(self, kind, stamp_s, T, attempt, cycle, last_s):
+        """One trajectory event on the physics thread; returns the (cycle, last stamp) carried on."""
+        if kind == "close":
+            cycle = GraspCycle(self.world, attempt)
+            cycle.close(T)
+            return cycle, stamp_s
+        if cycle is None:
+            return None, last_s
+        cycle.move(T, max(1e-3, stamp_s - last_s))
+        if kind == "open":
+            self.results.put(("settling", None, None))
+            rec = cycle.open(self.params.return_outside, self.rng)
+            frame = self.world.render(self.profile, self.T_wc_sim, self.rng)
+            self.results.put(("record", rec, frame))
+            return None, stamp_s
+        return cycle, stamp_s
 
     def tick(self):
         while True:
@@ -662,6 +672,10 @@ class SimWorld(Operator):
                 break
             if kind == "settling":
                 self.state = "settling"
+                continue
+            if kind == "error":
+                self.frame, self.frame_index = frame, 0
+                self.state = "ready" if self.world.in_bin.any() else "empty"
                 continue
             self.frame = frame
             self.frame_index = 0
