@@ -12,7 +12,8 @@ empty; prints the grasps needed. The paper: 5.2 grasps on average for four cloth
 Both launch ``laundry run`` of the graph in a subprocess (every node its own process, Zenoh between
 them: the same graph ``laundry run`` starts, with ``--set`` overrides) and listen to
 ``<ns>/camera/grasp_outcome``, ``<ns>/camera/world_state`` and ``<ns>/executive/phase``. A grasp is a
-gripper closure (``missed`` = nothing between the fingers); executions the arm abandoned before
+gripper closure (``missed`` = nothing between the fingers, ``dropped`` = slipped out before the
+lift, ``low_lift`` = still held but the arm rose less than the world's ``min_lift_m``, 0.8 m); executions the arm abandoned before
 closing (pose out of reach) are counted apart as ``not_executed``. Output: a table and one JSON line.
 """
 
@@ -24,7 +25,7 @@ import sys
 import time
 from pathlib import Path
 
-OUTCOMES = ("held", "dropped", "missed")
+OUTCOMES = ("held", "dropped", "missed", "low_lift")
 
 
 def summarise(records: list[dict], not_executed: int, wall_s: float, **extra) -> dict:
@@ -49,13 +50,11 @@ def summarise(records: list[dict], not_executed: int, wall_s: float, **extra) ->
 
 
 def table(summary: dict) -> str:
-    rows = [f"{'cloth':<24} {'grasps':>6} {'held':>5} {'dropped':>7} {'missed':>6} {'success':>8}"]
-    for k, t in summary["by_cloth"].items():
+    rows = [f"{'cloth':<24} {'grasps':>6} {'held':>5} {'dropped':>7} {'missed':>6} {'low_lift':>8} {'success':>8}"]
+    for k, t in list(summary["by_cloth"].items()) + [("all", summary)]:
         rate = f"{100 * t['held'] / t['grasps']:.0f}%" if t["grasps"] else "-"
-        rows.append(f"{k:<24} {t['grasps']:>6} {t['held']:>5} {t['dropped']:>7} {t['missed']:>6} {rate:>8}")
-    rate = f"{100 * summary['success_rate']:.0f}%" if summary["success_rate"] is not None else "-"
-    rows.append(f"{'all':<24} {summary['grasps']:>6} {summary['held']:>5} {summary['dropped']:>7} "
-                f"{summary['missed']:>6} {rate:>8}")
+        rows.append(f"{k:<24} {t['grasps']:>6} {t['held']:>5} {t['dropped']:>7} {t['missed']:>6} "
+                    f"{t['low_lift']:>8} {rate:>8}")
     rows.append(f"not executed (out of reach, before closing): {summary['not_executed']}; "
                 f"wall time {summary['wall_s']:.0f} s")
     if "grasps_to_empty" in summary:

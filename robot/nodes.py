@@ -166,7 +166,8 @@ class GraspExecutive(Operator):
     the way, or of the cloth before it was moved, are dropped.
 
     Closing the loop (paper 001, sec. VI-A): with ``outcome`` wired to the simulated world's
-    ``grasp_outcome`` (``sim.world:SimWorld``), every measured outcome (held / dropped / missed) is
+    ``grasp_outcome`` (``sim.world:SimWorld``), every measured outcome (held / dropped / missed /
+    low_lift) is
     tallied per cloth type (the types in the bin at the grasp); the success rate per cloth (held / grasps) is logged and published on
     ``stats`` (Status, code ``bin_picking``, detail JSON ``{cloth: {grasps, held, dropped, missed,
     success_rate}}``). Where tf carries ``world -> bin`` (the simulated world publishes it), releases
@@ -249,7 +250,8 @@ class GraspExecutive(Operator):
         except ValueError:
             detail = {}
         names = detail.get("bin_cloth_names") or detail.get("cloth_names") or ["unknown"]
-        t = self.tally.setdefault("+".join(sorted(set(names))), {"grasps": 0, "held": 0, "dropped": 0, "missed": 0})
+        t = self.tally.setdefault("+".join(sorted(set(names))),
+                                  {"grasps": 0, "held": 0, "dropped": 0, "missed": 0, "low_lift": 0})
         t["grasps"] += 1
         if msg.code in t:
             t[msg.code] += 1

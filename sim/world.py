@@ -34,7 +34,7 @@ Shell: ``SimWorld`` (operator ``sim.world:SimWorld``). Outputs ``depth``, ``came
 exactly as ``operators.camera:Camera`` (in the default graph its node id is ``camera``, so every
 consumer and recording is unchanged), plus ``world_state`` (laundry_msgs/Status: ``ready`` / ``holding``
 / ``simulating`` / ``settling`` / ``empty``) and ``grasp_outcome`` (laundry_msgs/Status, code ``held``,
-``dropped`` or ``missed``; detail = JSON with the cloth, attempt number, pinched vertex count, lift).
+``dropped``, ``missed`` or ``low_lift``: still in the gripper but the arm rose less than ``min_lift_m``; detail = JSON with the cloth, attempt number, pinched vertex count, lift).
 
 Physics runs slower than real time (a 20x32 cloth: ~1-3 s of wall time per simulated second on this
 machine). The world therefore does not pretend to be in lock-step with the arm: it timestamps every
@@ -98,7 +98,7 @@ class GraspRecord:
     """One grasp from close to settle."""
 
     attempt: int
-    outcome: str                 # "held", "dropped", "missed"
+    outcome: str                 # "held", "dropped", "missed", "low_lift"
     clothes: list                # cloths pinched
     cloth_names: list
     pinched_vertices: int
@@ -451,13 +451,14 @@ class GraspCycle:
         p = self.pinch
         held = bool(p is not None and len(p.vertex_ids) and self.attached_at_top > 0
                     and self.top_rise_m >= w.params.min_lift_m)
+        slipped = w.slipped > 0
         w.release()
         settled = w.settle() if p is not None and len(p.vertex_ids) else True
         removed, returned = w.after_release(return_outside, rng)
         if p is None or len(p.vertex_ids) == 0:
             outcome = "missed"
-        else:
-            outcome = "held" if held else "dropped"
+        else:   # not held: it slipped out, or it stayed in the gripper but the arm never rose min_lift_m
+            outcome = "held" if held else ("dropped" if slipped else "low_lift")
         return GraspRecord(
             attempt=self.attempt, outcome=outcome, clothes=p.clothes if p else [],
             cloth_names=[w.specs[i].name for i in (p.clothes if p else [])],
@@ -547,7 +548,7 @@ class SimWorld(Operator):
                "camera_info": Output("sensor_msgs/msg/CameraInfo", "intrinsics of the depth image"),
                "tf": Output("tf2_msgs/msg/TFMessage", "world -> camera, world -> bin", key="tf"),
                "world_state": Output("laundry_msgs/msg/Status", "ready / holding / simulating / settling / empty"),
-               "grasp_outcome": Output("laundry_msgs/msg/Status", "code held / dropped / missed; detail JSON")}
+               "grasp_outcome": Output("laundry_msgs/msg/Status", "code held / dropped / missed / low_lift; detail JSON")}
     params = {
         "arm": Param(str, "baxter_left", "arm model whose end effector moves the gripper"),
         "cloth": Param(str, "hand_towel", "cloth(s) in the bin, comma-separated (hand_towel, bath_towel, shirt)"),

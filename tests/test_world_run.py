@@ -17,7 +17,7 @@ def test_default_graph_publishes_and_records_a_measured_grasp_outcome(tmp_path):
     with RunningGraph(tmp_path, DEFAULT_GRAPH, args=["--record", str(rec)]) as run:
         with run.tap("laundry/camera/grasp_outcome", "laundry_msgs/msg/Status") as outcomes:
             _, msg, _ = outcomes.next(timeout=150)
-            assert msg.code in ("held", "dropped", "missed")
+            assert msg.code in ("held", "dropped", "missed", "low_lift")
             detail = json.loads(msg.detail)
             assert detail["attempt"] == 1 and detail["bin_cloth_names"] == ["hand_towel"]
         run.wait_output("success rate hand_towel", timeout=10)
