@@ -297,7 +297,9 @@ class GraspExecutive:
             changed = True
             if self.finished:
                 return ExecutiveCommand(self.phase, self._target.copy(), np.zeros(6), self._gripper_closed, True)
-            return ExecutiveCommand(self.phase, self._start_pose.copy(), np.zeros(6), self._gripper_closed, True)
+            msg = f"lift ended {self.lift_shortfall_m:.2f} m short (out of reach)" if (
+                wp.phase == Phase.LIFT and self.lift_shortfall_m > 0) else ""
+            return ExecutiveCommand(self.phase, self._start_pose.copy(), np.zeros(6), self._gripper_closed, True, msg)
         return ExecutiveCommand(self.phase, self._target.copy(), velocity, self._gripper_closed, changed)
 
 
