@@ -14,7 +14,8 @@ them: the same graph ``laundry run`` starts, with ``--set`` overrides) and liste
 ``<ns>/camera/grasp_outcome``, ``<ns>/camera/world_state`` and ``<ns>/executive/phase``. A grasp is a
 gripper closure (``missed`` = nothing between the fingers, ``dropped`` = slipped out before the
 lift, ``low_lift`` = still held but the arm rose less than the world's ``min_lift_m``, 0.8 m); executions the arm abandoned before
-closing (pose out of reach) are counted apart as ``not_executed``. Output: a table and one JSON line.
+closing (pose out of reach) are counted apart as ``not_executed``. A run stops early (``stalled``) when
+no grasp was made for ``--stall`` seconds while the world was ready (perception found no grasp). Output: a table and one JSON line.
 """
 
 from __future__ import annotations
@@ -55,6 +56,8 @@ def table(summary: dict) -> str:
         rate = f"{100 * t['held'] / t['grasps']:.0f}%" if t["grasps"] else "-"
         rows.append(f"{k:<24} {t['grasps']:>6} {t['held']:>5} {t['dropped']:>7} {t['missed']:>6} "
                     f"{t['low_lift']:>8} {rate:>8}")
+    if summary.get("stalled"):
+        rows.append("stalled: no grasp candidates for the cloth left in the bin")
     rows.append(f"not executed (out of reach, before closing): {summary['not_executed']}; "
                 f"wall time {summary['wall_s']:.0f} s")
     if "grasps_to_empty" in summary:
@@ -64,7 +67,7 @@ def table(summary: dict) -> str:
 
 
 def run_experiment(kind: str, graph: Path, sets: list[str], grasps: int | None, timeout_s: float,
-                   run_dir: Path, progress=print) -> dict:
+                   run_dir: Path, progress=print, stall_s: float = 180.0) -> dict:
     """Launch the graph, collect outcomes until ``grasps`` (bin-picking) or an empty bin (empty-bin)."""
     import queue as queue_mod
 
@@ -74,6 +77,8 @@ def run_experiment(kind: str, graph: Path, sets: list[str], grasps: int | None, 
     records, not_executed = [], 0
     state = {"code": "", "in_bin": None}
     t0 = time.monotonic()
+    last_outcome = t0
+    stalled = False
     with RunningGraph(run_dir, graph.resolve(), args=sum((["--set", s] for s in sets), [])) as run:
         outcome = run.tap("laundry/camera/grasp_outcome", "laundry_msgs/msg/Status")
         world = run.tap("laundry/camera/world_state", "laundry_msgs/msg/Status")
@@ -87,6 +92,7 @@ def run_experiment(kind: str, graph: Path, sets: list[str], grasps: int | None, 
                     _, msg, _ = outcome.next(timeout=0.5)
                     rec = json.loads(msg.detail)
                     records.append(rec)
+                    last_outcome = time.monotonic()
                     progress(f"grasp {len(records)}: {rec['outcome']} (pinched {rec['pinched_vertices']}, "
                              f"lift {rec['lift_m']:.2f} m, peak pull {rec.get('peak_pull_n', 0):.1f} N, "
                              f"in bin {rec['in_bin']}, {time.monotonic() - t0:.0f} s)")
@@ -102,6 +108,10 @@ def run_experiment(kind: str, graph: Path, sets: list[str], grasps: int | None, 
                     state["in_bin"] = json.loads(m.detail).get("in_bin")
                 if kind == "bin-picking" and grasps and len(records) >= grasps:
                     break
+                if state["code"] == "ready" and time.monotonic() - last_outcome > stall_s:
+                    stalled = True   # the world waits, no grasp came (perception found none to make)
+                    progress(f"no grasp for {stall_s:.0f} s with the world ready: stopping")
+                    break
                 if kind == "empty-bin" and (state["code"] == "empty" or (grasps and len(records) >= grasps)):
                     break
         except KeyboardInterrupt:
@@ -109,7 +119,7 @@ def run_experiment(kind: str, graph: Path, sets: list[str], grasps: int | None, 
         finally:
             for t in (outcome, world, phase):
                 t.close()
-    extra = {"experiment": kind, "graph": str(graph), "set": sets}
+    extra = {"experiment": kind, "graph": str(graph), "set": sets, "stalled": stalled}
     if kind == "empty-bin":
         extra.update(emptied=state["in_bin"] == 0, grasps_to_empty=len(records), left_in_bin=state["in_bin"])
     return summarise(records, not_executed, time.monotonic() - t0, **extra)
@@ -135,7 +145,7 @@ def cmd_experiment(args) -> int:
     run_dir = Path(args.run_dir) if args.run_dir else Path("runs") / f"experiment-{args.kind}-{utc_stamp()}"
     print(f"laundry experiment {args.kind}: {graph} with {' '.join(sets)}; run directory {run_dir}", flush=True)
     summary = run_experiment(args.kind, graph, sets, grasps, timeout, run_dir,
-                             progress=lambda s: print(s, flush=True))
+                             progress=lambda s: print(s, flush=True), stall_s=args.stall)
     if args.kind == "empty-bin":
         summary["clothes"] = extra_clothes
     summary["paper"] = ({"success_rate": 0.76, "grasps": 100} if args.kind == "bin-picking"
@@ -158,6 +168,8 @@ def register(sub) -> None:
     e.add_argument("--grid", default="", help="cloth grid NXxNY (default: the graph's)")
     e.add_argument("--cache-dir", default="runs/sim_cache", help="simulated scenes cache (default runs/sim_cache)")
     e.add_argument("--timeout", type=float, default=None, metavar="S", help="give up after S seconds")
+    e.add_argument("--stall", type=float, default=180.0, metavar="S",
+                   help="stop when no grasp was made for S seconds while the world was ready (default 180)")
     e.add_argument("--run-dir", default=None, help="run directory (default runs/experiment-<kind>-<UTC time>)")
     e.add_argument("--set", action="append", default=[], metavar="NODE.PARAM=VALUE",
                    help="further graph parameter overrides; repeatable")

@@ -500,10 +500,10 @@ def initial_sample(scene_kind: str, cloth: str, seed: int, profile: str, grid, c
 
 
 def build_world(cloths: list[str], seed: int, profile: str = "picoflexx", grid=None, cache_dir: str | None = None,
-                params: WorldParams = WorldParams(), log=None):
+                params: WorldParams = WorldParams(), log=None, drop_seed: int | None = None):
     """(World, T_world_camera (sim world), K, profile) of a bin with ``cloths``: the first from the
-    settled sample of ``seed`` (cached), the others dropped in one after another (the state after all
-    drops is cached as ``world_<...>.npz`` beside the samples)."""
+    settled sample of ``seed`` (cached), the others dropped in one after another from ``drop_seed``
+    (default ``seed``; the state after all drops is cached as ``world_<...>.npz`` beside the samples)."""
     from .camera import PROFILES
 
     sample = initial_sample("bin", cloths[0], seed, profile, grid, cache_dir, log)
@@ -512,7 +512,8 @@ def build_world(cloths: list[str], seed: int, profile: str = "picoflexx", grid=N
     world.place_from_sample(0, sample.arrays["mesh_vertices"], sample.arrays.get("plastic"))
     if len(cloths) > 1:
         g = "x".join(map(str, grid)) if grid else "default"
-        stem = f"world_bin_{'+'.join(cloths)}_{g}_{sample.seed}.npz"
+        ds = seed if drop_seed is None else drop_seed
+        stem = f"world_bin_{'+'.join(cloths)}_{g}_{sample.seed}" + (f"_drop{ds}" if ds != seed else "") + ".npz"
         cached = Path(cache_dir) / stem if cache_dir else None
         if cached is not None and cached.exists():
             with np.load(cached) as z:
@@ -521,7 +522,7 @@ def build_world(cloths: list[str], seed: int, profile: str = "picoflexx", grid=N
                 a, b = world.ranges[i]
                 world.place_from_sample(i, v[a:b])
         else:
-            rng = np.random.default_rng([seed, 7])
+            rng = np.random.default_rng([ds, 7])
             for i in range(1, len(cloths)):
                 world.drop_into_bin(i, rng)
             if cached is not None:
@@ -554,6 +555,7 @@ class SimWorld(Operator):
         "cloth": Param(str, "hand_towel", "cloth(s) in the bin, comma-separated (hand_towel, bath_towel, shirt)"),
         "clothes": Param(int, 1, "number of clothes in the bin (the cloth list is cycled)"),
         "seed": Param(int, 0, "scene seed"),
+        "drop_seed": Param(int, -1, "seed of how the second and further clothes are dropped in (-1 = seed)"),
         "profile": Param(str, "picoflexx", "camera profile"),
         "grid": Param(list, [], "cloth grid [nx, ny] (empty = the cloth's own)"),
         "rate_hz": Param(float, 5.0, "frame rate while the world is idle", unit="Hz"),
@@ -580,7 +582,8 @@ class SimWorld(Operator):
         cloths = [names[i % len(names)] for i in range(max(1, p.clothes))]
         wp = WorldParams(grip_force_n=p.grip_force_n, pad_friction=p.pad_friction, min_lift_m=p.min_lift_m)
         self.world, T_wc, self.K, self.profile = build_world(cloths, p.seed, p.profile, p.grid or None,
-                                                             p.cache_dir or None, wp, self.log)
+                                                             p.cache_dir or None, wp, self.log,
+                                                             None if p.drop_seed < 0 else p.drop_seed)
         self.origin = np.asarray(p.sim_origin_m, float)
         self.T_wc_sim = T_wc
         self.T_wc = T_wc.copy()
