@@ -555,7 +555,8 @@ class SimWorld(Operator):
         "cloth": Param(str, "hand_towel", "cloth(s) in the bin, comma-separated (hand_towel, bath_towel, shirt)"),
         "clothes": Param(int, 1, "number of clothes in the bin (the cloth list is cycled)"),
         "seed": Param(int, 0, "scene seed"),
-        "drop_seed": Param(int, -1, "seed of how the second and further clothes are dropped in (-1 = seed)"),
+        "drop_seed": Param(int, -1, "seed of how the second and further clothes are dropped in, and of the "
+                                   "sensor noise (-1 = seed); vary it for independent runs on the same bin"),
         "profile": Param(str, "picoflexx", "camera profile"),
         "grid": Param(list, [], "cloth grid [nx, ny] (empty = the cloth's own)"),
         "rate_hz": Param(float, 5.0, "frame rate while the world is idle", unit="Hz"),
@@ -591,7 +592,7 @@ class SimWorld(Operator):
         self.T_wb = self.world.scene.T_world_object.copy()   # bin frame: centre of the inner bottom face
         self.T_wb[:3, 3] += self.origin
         self.arm = load_arm(p.arm)
-        self.rng = np.random.default_rng([p.seed, 11])
+        self.rng = np.random.default_rng([p.seed, max(p.drop_seed, 0), 11])   # sensor noise, drops
         self.jobs: queue.Queue = queue.Queue()
         self.results: queue.Queue = queue.Queue()
         self.closed = False
