@@ -24,7 +24,7 @@ from pipeline import msgs
 from pipeline.node import Input, Operator, Output, Param
 from robot.controller import ControllerParams, TaskPriorityController
 from robot.driver import DriverParams, SimulatedArmDriver
-from robot.grasp import DESTINATIONS, SCENES, Phase, grasp_in_world, plan_grasp
+from robot.grasp import DESTINATIONS, SCENES, ExecutiveParams, Phase, grasp_in_world, plan_grasp
 from robot.grasp import GraspExecutive as ExecutiveCore
 from robot.model import ARM_NAMES, load_arm
 
@@ -186,7 +186,8 @@ class GraspExecutive(Operator):
     params = {"arm": ARM,
               "destination": Param(str, "drum", "where the cloth goes", choices=DESTINATIONS),
               "camera_frame": Param(str, "camera", "frame id of camera-frame grasps"),
-              "bin_frame": Param(str, "bin", "frame id of the bin in tf (release above it when present)")}
+              "bin_frame": Param(str, "bin", "frame id of the bin in tf (release above it when present)"),
+              "linear_speed_m_s": Param(float, ExecutiveParams.linear_speed_m_s, "way-point speed limit", unit="m/s")}
 
     def setup(self):
         self.arm = load_arm(self.params.arm)
@@ -274,7 +275,8 @@ class GraspExecutive(Operator):
             self.set_status("bad_frame", f"grasps in {frame!r}")
             return
         self.last_grasp_stamp = stamp
-        self.executive = ExecutiveCore(plan_grasp(T, self.scene, self.params.destination, T_world_ee=T_ee))
+        self.executive = ExecutiveCore(plan_grasp(T, self.scene, self.params.destination, T_world_ee=T_ee),
+                                       ExecutiveParams(linear_speed_m_s=self.params.linear_speed_m_s))
 
 
 class TargetCircle(Operator):
