@@ -104,6 +104,8 @@ def run_experiment(kind: str, graph: Path, sets: list[str], grasps: int | None, 
                     if m.code == "failed" and not m.detail.startswith(("lift", "transfer", "release", "retreat")):
                         not_executed += 1
                 for _, m, _ in world.drain():
+                    if state["code"] in ("", "starting") and m.code == "ready":
+                        last_outcome = time.monotonic()   # the stall clock starts when the world is up
                     state["code"] = m.code
                     state["in_bin"] = json.loads(m.detail).get("in_bin")
                 if kind == "bin-picking" and grasps and len(records) >= grasps:
