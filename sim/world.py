@@ -179,6 +179,7 @@ class World:
         self.peak_pull_n = 0.0
         sv, sf = merge_convex_parts(scene.parts)
         self.static_mesh = (sv, sf)
+        self._static_rs = None
         for i in range(len(self.specs)):   # start every cloth parked until placed
             self.park(i)
 
@@ -268,7 +269,10 @@ class World:
         verts, faces, gids = self.mesh()
         if len(gids) == 0:
             return PinchResult(np.zeros(0, int), [], "off_cloth")
-        ids, reason = pinch_vertices(T, verts, faces, pinch_params or GraspCheckParams())
+        if self._static_rs is None:   # the bin stops the fingers (sim.grasp's approach model)
+            from .grasp import static_raycaster
+            self._static_rs = static_raycaster(self.scene)
+        ids, reason = pinch_vertices(T, verts, faces, pinch_params or GraspCheckParams(), self._static_rs)
         ids = gids[ids]
         self.slipped = 0
         self.peak_pull_n = 0.0

@@ -13,15 +13,18 @@ SPEC = ClothSpec("test", 0.20, 0.20, 7, 7, mass_kg=0.05)
 
 
 def flat_world(params=WorldParams(max_settle_s=3.0), n=1):
-    """Seed-1 bin with ``n`` (1 or 2) small flat cloths side by side on its floor (no crumpling: fast)."""
+    """Seed-1 bin with ``n`` (1 or 2) small cloths side by side on its floor, each with a 2.5 cm tent
+    fold along its middle column (the pinch rule of sim.grasp needs a fold or an edge between the
+    pads); no crumpling, no settling before the grasp: fast."""
     scene = make_scene("bin", 1)
     w = World(scene, [SPEC] * n, params)
     T = scene.T_world_object
     for i in range(n):
         dx = 0.0 if n == 1 else (i - 0.5) * 0.22
-        flat = (w.flat_cloth(i) + [dx, 0, 0]) @ T[:3, :3].T + T[:3, 3] + [0, 0, SPEC.radius_m + 0.004]
+        local = w.flat_cloth(i)
+        local[:, 2] += 0.025 * np.clip(1.0 - np.abs(local[:, 0]) / SPEC.spacing_m[0], 0.0, 1.0)
+        flat = (local + [dx, 0, 0]) @ T[:3, :3].T + T[:3, 3] + [0, 0, SPEC.radius_m + 0.002]
         w.place_from_sample(i, flat)
-    w.step(0.2, slip=False)
     return w
 
 
@@ -29,6 +32,19 @@ def down_at(p):
     T = np.eye(4)
     T[:3, :3] = np.diag([1.0, -1.0, -1.0])   # approach (z) down
     T[:3, 3] = p
+    return T
+
+
+def fold_grasp(w, cloth=0):
+    """Fingertips at the fold's crest in the middle, x along the fold, approach down."""
+    v = w.vertices(cloth)
+    top = v[v[:, 2] > v[:, 2].min() + 0.02]
+    c = top[np.argmin(np.linalg.norm(top - top.mean(axis=0), axis=1))]
+    X = w.scene.T_world_object[:3, 1]
+    Z = np.array([0.0, 0.0, -1.0])
+    T = np.eye(4)
+    T[:3, :3] = np.column_stack([X, np.cross(Z, X), Z])
+    T[:3, 3] = c
     return T
 
 
@@ -40,14 +56,9 @@ def lift(cycle, T, height_m=1.0, duration_s=2.0, steps=25):
         cycle.move(Ti, duration_s / steps)
 
 
-def centre_vertex(w, cloth=0):
-    v = w.vertices(cloth)
-    return v[np.argmin(np.linalg.norm(v - v.mean(axis=0), axis=1))]
-
-
 def test_pinch_hold_release_settles_back_in_the_bin():
     w = flat_world()
-    T = down_at(centre_vertex(w))
+    T = fold_grasp(w)
     c = GraspCycle(w, 1)
     pinch = c.close(T)
     assert pinch.reason == "ok" and len(pinch.vertex_ids) >= 1 and pinch.clothes == [0]
@@ -76,7 +87,7 @@ def test_off_cloth_is_missed_and_moves_nothing():
 
 def test_weak_pinch_slips_and_is_dropped():
     w = flat_world(WorldParams(grip_force_n=0.05, max_settle_s=2.0))   # holds 0.04 N: less than the cloth weighs
-    T = down_at(centre_vertex(w))
+    T = fold_grasp(w)
     c = GraspCycle(w, 1)
     assert len(c.close(T).vertex_ids) >= 1
     lift(c, T)
@@ -88,7 +99,7 @@ def test_released_outside_the_bin_is_removed_and_not_rendered():
     from sim.camera import PROFILES, sample_camera_pose
 
     w = flat_world(n=2)
-    T = down_at(centre_vertex(w, 1))
+    T = fold_grasp(w, 1)
     c = GraspCycle(w, 1)
     assert c.close(T).clothes == [1]
     lift(c, T, height_m=0.6, duration_s=1.5)
