@@ -281,18 +281,55 @@ def extract_hem_elements(depth_m: np.ndarray, K: np.ndarray, params: HemParams |
     empty = HemElements(np.zeros((0, 4, 4)), np.zeros((0, 2), int), np.zeros(0, int), np.zeros((H, W), bool))
     if depth_m.ndim != 2 or not np.isfinite(depth_m).any():
         return empty
-    depth_m = prepare_depth(depth_m, p)
-    P = backproject(depth_m, K)
-    above = None
+    plane, (v0, v1, u0, u1) = None, (0, H, 0, W)
     if p.support_plane:
+        P = backproject(depth_m, K)
         fin = np.isfinite(P[..., 2])
         plane = fit_support_plane(P[fin], p.support_inlier_m)
         if plane is not None:
-            with np.errstate(invalid="ignore"):
-                above = (P @ plane[0] + plane[1]) > p.support_margin_m   # height above the plane
-                # drop specks of sensor noise above the support, fill pinholes in the cloth
-                above = ndimage.binary_closing(ndimage.binary_opening(above, np.ones((3, 3), bool)),
-                                               np.ones((3, 3), bool))
+            v0, v1, u0, u1 = _cloth_window(P, plane, p)
+    Kw = np.array(K, dtype=np.float64)
+    Kw[0, 2] -= u0
+    Kw[1, 2] -= v0
+    el = _extract_in_window(np.asarray(depth_m, np.float32)[v0:v1, u0:u1], Kw, p, plane)
+    full_mask = np.zeros((H, W), bool)
+    full_mask[v0:v1, u0:u1] = el.hem_pixel_mask
+    el.hem_pixel_mask = full_mask
+    if len(el.pixels):
+        el.pixels = el.pixels + np.array([u0, v0])
+    return el
+
+
+def _cloth_window(P: np.ndarray, plane, p: HemParams):
+    """Bounding box (v0, v1, u0, u1) of the pixels more than ``support_margin_m`` above the support
+    plane (raw depth, 5x5 opening against noise specks), grown by the filters' reach plus the
+    ellipsoid sphere (24 px); the whole image when nothing is above the plane.  Choice: the
+    filters, jump test and fits then run on the towel's window only (640x480 xtion image,
+    towel ~300x250 px: extraction 0.27 -> ~0.1 s CPU, measured in the README)."""
+    H, W = P.shape[:2]
+    with np.errstate(invalid="ignore"):
+        above = (P @ plane[0] + plane[1]) > p.support_margin_m
+    above = ndimage.binary_opening(above, np.ones((5, 5), bool))
+    rows, cols = np.nonzero(above.any(axis=1))[0], np.nonzero(above.any(axis=0))[0]
+    if len(rows) == 0:
+        return 0, H, 0, W
+    m = 24
+    return max(rows[0] - m, 0), min(rows[-1] + m + 1, H), max(cols[0] - m, 0), min(cols[-1] + m + 1, W)
+
+
+def _extract_in_window(depth_m: np.ndarray, K: np.ndarray, p: HemParams, plane) -> HemElements:
+    """:func:`extract_hem_elements` on one window with the support ``plane`` (or None) known."""
+    H, W = depth_m.shape
+    empty = HemElements(np.zeros((0, 4, 4)), np.zeros((0, 2), int), np.zeros(0, int), np.zeros((H, W), bool))
+    depth_m = prepare_depth(depth_m, p)
+    P = backproject(depth_m, K)
+    above = None
+    if plane is not None:
+        with np.errstate(invalid="ignore"):
+            above = (P @ plane[0] + plane[1]) > p.support_margin_m   # height above the plane
+            # drop specks of sensor noise above the support, fill pinholes in the cloth
+            above = ndimage.binary_closing(ndimage.binary_opening(above, np.ones((3, 3), bool)),
+                                           np.ones((3, 3), bool))
     mask, count, outward = hem_pixels(depth_m, p, above)
     empty.hem_pixel_mask = mask
     vs, us = np.nonzero(mask)
