@@ -27,6 +27,7 @@ Database file (``numpy.savez``, one file)::
 from __future__ import annotations
 
 import json
+import time
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
@@ -120,6 +121,8 @@ class Sample:
     elements: HemElements
     grasp_index: tuple[int, int]
     grasp_corner_ids: tuple[int, int]
+    extract_s: tuple[float, float] = (0.0, 0.0)
+    """(wall, CPU) seconds of the hem-element extraction (evaluation timing)."""
 
 
 def prepare_samples(paths, params: HemParams, label: LabelParams | None = None):
@@ -127,12 +130,14 @@ def prepare_samples(paths, params: HemParams, label: LabelParams | None = None):
     samples, rejected = [], 0
     for path in paths:
         scene = load_scene(path)
+        t0, c0 = time.perf_counter(), time.process_time()
         elements = extract_hem_elements(scene["depth_m"], scene["K"], params)
+        took = (time.perf_counter() - t0, time.process_time() - c0)
         lab = label_scene(scene, elements, label)
         if lab is None or len(elements) < params.min_elements:
             rejected += 1
             continue
-        samples.append(Sample(Path(path).stem, elements, lab[0], lab[1]))
+        samples.append(Sample(Path(path).stem, elements, lab[0], lab[1], took))
     return samples, rejected
 
 

@@ -1,6 +1,9 @@
 """Leave-one-out evaluation of the hem-element grasp detector (paper 000, sec. VI, Table I).
 
-Every labelled scene is once the query, the other labelled scenes the learning data.  A query
+Every labelled image is once the query, the labelled images of the *other* towels the learning
+data: images made by ``operators.hems.views`` (several camera poses of one settled towel, sidecar
+``source_scene``) leave the learning set together with the query (leave-one-scene-out,
+:func:`scene_group`), so no view of the test towel is ever in the database.  A query
 succeeds at "best of N" when two of its best N candidates spread the towel.  "Spreads" is judged
 by a cheap proxy: the two candidates' material points (``uv`` at their pixels) lie within
 ``corner_radius_m`` (on the flat cloth) of two different visible corners that share an edge.
@@ -37,6 +40,12 @@ from .core import (HemParams, backproject, coarse_descriptor, describe_shape, ma
                    vote_grasp_likelihood)
 from .database import (LabelParams, element_corner_distance_m, load_scene,
                        prepare_samples, scene_paths, visible_corner_ids)
+
+
+def scene_group(scene: dict) -> str:
+    """The settled towel an image shows: the sidecar's ``source_scene`` (views) or the file stem."""
+    meta = scene.get("meta") or {}
+    return str(meta.get("source_scene") or Path(scene.get("path", "")).stem)
 
 
 def proxy_spreads(scene: dict, pixels: np.ndarray, label: LabelParams) -> bool:
@@ -124,13 +133,22 @@ def spin_descriptor(scene: dict, frames: np.ndarray, bins: int = 8, radius_m: fl
 
 # ----------------------------------------------------------------------------- LOO core
 
+_EVAL_KEYS = ("depth_m", "K", "uv", "cloth_mask", "corner_visible", "corner_ids", "T_world_camera", "size_m",
+              "cloth_size_m", "path", "meta")
+
+
+def _evaluation_view(scene: dict) -> dict:
+    """The arrays the judges and baselines read (~4 MB per xtion image instead of ~9)."""
+    return {k: v for k, v in scene.items() if k in _EVAL_KEYS}
+
+
 def _run_queries(samples, scenes, retrieve, params, label, queries, learning_of, spread_check,
                  query_time_s):
     """Leave-one-out over ``queries``; ``retrieve(q, learning) -> best learning index``."""
     ok5 = ok3 = 0
-    times = []
+    times, cpu = [], []
     for q in queries:
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         learning = learning_of(q)
         best = retrieve(q, learning)
         s = samples[best]
@@ -139,14 +157,16 @@ def _run_queries(samples, scenes, retrieve, params, label, queries, learning_of,
         frames = samples[q].elements.frames
         L = vote_grasp_likelihood(frames, rel, params)
         ranked = select_candidates(frames, L, params.n_candidates, params.candidate_separation_m)
-        times.append(time.perf_counter() - t0 + query_time_s[q])
+        times.append(time.perf_counter() - t0 + query_time_s[q][0])
+        cpu.append(time.process_time() - c0 + query_time_s[q][1])
         pix = samples[q].elements.pixels
         memo: dict = {}
         ok3 += spreads(scenes[q], frames, pix, ranked, 3, label, spread_check, memo)
         ok5 += spreads(scenes[q], frames, pix, ranked, 5, label, spread_check, memo)
     n = max(len(queries), 1)
     return {"best5_pct": 100.0 * ok5 / n, "best3_pct": 100.0 * ok3 / n,
-            "s_per_image": float(np.median(times)) if times else 0.0, "queries": len(queries)}
+            "s_per_image": float(np.median(times)) if times else 0.0,
+            "cpu_s_per_image": float(np.median(cpu)) if cpu else 0.0, "queries": len(queries)}
 
 
 def evaluate(data_dir, k_values=(10, 100, 200, 500, 1000), learning_sizes=(50, 100, 300, 400),
@@ -160,12 +180,14 @@ def evaluate(data_dir, k_values=(10, 100, 200, 500, 1000), learning_sizes=(50, 1
     paths = scene_paths(data_dir)
     samples, rejected = prepare_samples(paths, p, lp)
     by_id = {Path(x).stem: x for x in paths}
-    scenes = [load_scene(by_id[s.sample_id]) for s in samples]
+    scenes = [_evaluation_view(load_scene(by_id[s.sample_id])) for s in samples]
     n = len(samples)
+    groups = np.array([scene_group(sc) for sc in scenes])
+    extract_s = np.array([s.extract_s for s in samples]).reshape(-1, 2) if samples else np.zeros((0, 2))
     rng = np.random.default_rng(seed)
     all_q = np.arange(n)
     queries = all_q if max_queries is None or max_queries >= n else np.sort(rng.choice(n, max_queries, replace=False))
-    out = {"n_scenes": len(paths), "n_labelled": n, "rows": [], "sweep": []}
+    out = {"n_scenes": len(paths), "n_labelled": n, "n_towels": int(len(set(groups))), "rows": [], "sweep": []}
     if n < 2:
         return out
 
@@ -176,7 +198,7 @@ def evaluate(data_dir, k_values=(10, 100, 200, 500, 1000), learning_sizes=(50, 1
         return out_row
 
     def loo(q):
-        return np.delete(all_q, q)
+        return all_q[groups != groups[q]]
 
     # (a) original: all ordered pairs, no clustering
     if original_queries > 0:
@@ -188,7 +210,7 @@ def evaluate(data_dir, k_values=(10, 100, 200, 500, 1000), learning_sizes=(50, 1
                 v = unit_rows(posture_vectors(samples[i].elements.frames, p.alpha_per_m))
                 cache[i] = (v, cKDTree(v))
             return cache[i]
-        qt = np.zeros(n)
+        qt = extract_s.copy()
 
         def retrieve_original(q, learning):
             if len(learning) > original_max_learning:
@@ -207,11 +229,11 @@ def evaluate(data_dir, k_values=(10, 100, 200, 500, 1000), learning_sizes=(50, 1
     desc_by_k, qtime_by_k = {}, {}
     for k in k_values:
         pk = replace(p, n_clusters=int(k))
-        descs, coarse, qt = [], [], np.zeros(n)
+        descs, coarse, qt = [], [], extract_s.copy()
         for i, s in enumerate(samples):
-            t0 = time.perf_counter()
+            t0, c0 = time.perf_counter(), time.process_time()
             descs.append(unit_rows(describe_shape(s.elements.frames, pk)))
-            qt[i] = time.perf_counter() - t0
+            qt[i] += (time.perf_counter() - t0, time.process_time() - c0)
             coarse.append(coarse_descriptor(descs[-1], pk.coarse_clusters, pk.kmeans_seed))
         D, C = np.stack(descs), np.stack(coarse)
         desc_by_k[k], qtime_by_k[k] = (D, C), qt
@@ -231,15 +253,15 @@ def evaluate(data_dir, k_values=(10, 100, 200, 500, 1000), learning_sizes=(50, 1
         if name == "random":
             def retrieve_random(q, learning):
                 return int(np.random.default_rng(seed + 2000 + q).choice(learning))
-            row = _run_queries(samples, scenes, retrieve_random, p, lp, queries, loo, spread_check, np.zeros(n))
+            row = _run_queries(samples, scenes, retrieve_random, p, lp, queries, loo, spread_check, extract_s)
             out["rows"].append(log({"method": "random", **row}))
             continue
-        qt = np.zeros(n)
+        qt = extract_s.copy()
         G = []
         for i, s in enumerate(samples):
-            t0 = time.perf_counter()
+            t0, c0 = time.perf_counter(), time.process_time()
             G.append(fpfh_descriptor(scenes[i]) if name == "fpfh" else spin_descriptor(scenes[i], s.elements.frames))
-            qt[i] = time.perf_counter() - t0
+            qt[i] += (time.perf_counter() - t0, time.process_time() - c0)
         G = np.stack(G)
 
         def retrieve_g(q, learning, G=G):
@@ -253,7 +275,7 @@ def evaluate(data_dir, k_values=(10, 100, 200, 500, 1000), learning_sizes=(50, 1
         (D, C), qt = desc_by_k[k], qtime_by_k[k]
         pk = replace(p, n_clusters=int(k))
         for size in learning_sizes:
-            if size > n - 1:
+            if size > min(len(loo(q)) for q in queries):
                 continue
 
             def learning_subset(q, size=size):
@@ -268,13 +290,12 @@ def evaluate(data_dir, k_values=(10, 100, 200, 500, 1000), learning_sizes=(50, 1
 
 
 def format_table(result: dict) -> str:
-    lines = [f"scenes {result['n_scenes']}, labelled {result['n_labelled']}",
-             f"{'method':<12}{'best5 %':>9}{'best3 %':>9}{'s/image':>10}{'queries':>9}"]
-    for r in result["rows"]:
-        lines.append(f"{r['method']:<12}{r['best5_pct']:>9.1f}{r['best3_pct']:>9.1f}{r['s_per_image']:>10.3f}{r['queries']:>9}")
-    for r in result["sweep"]:
-        lines.append(f"{r['method'] + ' n=' + str(r['learning']):<12}{r['best5_pct']:>9.1f}{r['best3_pct']:>9.1f}"
-                     f"{r['s_per_image']:>10.3f}{r['queries']:>9}")
+    lines = [f"images {result['n_scenes']}, labelled {result['n_labelled']}, towels {result.get('n_towels', '?')}",
+             f"{'method':<14}{'best5 %':>9}{'best3 %':>9}{'s/image':>10}{'cpu s':>8}{'queries':>9}"]
+    for r in result["rows"] + result["sweep"]:
+        name = r["method"] + (f" n={r['learning']}" if "learning" in r else "")
+        lines.append(f"{name:<14}{r['best5_pct']:>9.1f}{r['best3_pct']:>9.1f}{r['s_per_image']:>10.3f}"
+                     f"{r.get('cpu_s_per_image', 0.0):>8.3f}{r['queries']:>9}")
     return "\n".join(lines)
 
 
