@@ -48,6 +48,11 @@ def scene_group(scene: dict) -> str:
     return str(meta.get("source_scene") or Path(scene.get("path", "")).stem)
 
 
+def leave_one_scene_out(groups: np.ndarray, q: int) -> np.ndarray:
+    """Learning indices for query ``q``: every image of another towel."""
+    return np.nonzero(groups != groups[q])[0]
+
+
 def proxy_spreads(scene: dict, pixels: np.ndarray, label: LabelParams) -> bool:
     """True when two of the given element pixels are at two visible, adjacent corners."""
     if len(pixels) < 2:
@@ -198,7 +203,7 @@ def evaluate(data_dir, k_values=(10, 100, 200, 500, 1000), learning_sizes=(50, 1
         return out_row
 
     def loo(q):
-        return all_q[groups != groups[q]]
+        return leave_one_scene_out(groups, q)
 
     # (a) original: all ordered pairs, no clustering
     if original_queries > 0:
