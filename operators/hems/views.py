@@ -6,7 +6,7 @@ with the simulator's own pose sampler (``sim.camera.sample_camera_pose``, 1.0-1.
 table, up to 10 cm lateral offset, +-0.2 rad about the optical axis) and new sensor noise, and
 recomputes the ground truth (corners, ``uv``, masks) with the simulator's ``render_frame``.
 
-Files: ``<out>/<scene stem>_v<NN>.npz`` + ``.json`` (the sidecar of the source scene plus
+Files: ``<out>/<prefix><scene stem>_v<NN>.npz`` + ``.json`` (the sidecar of the source scene plus
 ``"source_scene"`` = the source stem and ``"view"`` = NN); view 0 is the source image itself
 (copied).  The mesh is the settled one, so ``sim.grasp.check_grasp`` runs on every view.
 
@@ -27,9 +27,10 @@ from pathlib import Path
 import numpy as np
 
 
-def render_views(src_npz, out_dir, views: int) -> list[Path]:
+def render_views(src_npz, out_dir, views: int, prefix: str = "") -> list[Path]:
     """Write ``views`` images (view 0 = the source) of the settled scene ``src_npz``; existing
-    view files are kept.  Returns the npz paths."""
+    view files are kept; ``prefix`` keeps stems of several source folders apart.  Returns the npz
+    paths."""
     from sim.camera import sample_camera_pose
     from sim.dataset import render_frame, sample_from_file, save_sample_as
 
@@ -38,7 +39,8 @@ def render_views(src_npz, out_dir, views: int) -> list[Path]:
     out.mkdir(parents=True, exist_ok=True)
     paths, sample = [], None
     for v in range(views):
-        stem = out / f"{src.stem}_v{v:02d}"
+        name = prefix + src.stem
+        stem = out / f"{name}_v{v:02d}"
         npz = stem.with_name(stem.name + ".npz")
         paths.append(npz)
         if npz.exists():
@@ -46,7 +48,7 @@ def render_views(src_npz, out_dir, views: int) -> list[Path]:
         if v == 0:
             shutil.copyfile(src, npz)
             meta = json.loads(src.with_suffix(".json").read_text())
-            meta.update(source_scene=src.stem, view=0)
+            meta.update(source_scene=name, view=0)
             stem.with_name(stem.name + ".json").write_text(json.dumps(meta, indent=1))
             continue
         if sample is None:
@@ -57,7 +59,7 @@ def render_views(src_npz, out_dir, views: int) -> list[Path]:
                              np.random.default_rng([sample.seed, 4, v]))
         arrays = dict(frame.arrays, plastic=a.get("plastic", np.zeros(0)))
         view = type(sample)(sample.scene, sample.spec, sample.profile, sample.seed, arrays,
-                            dict(sample.meta, source_scene=src.stem, view=v))
+                            dict(sample.meta, source_scene=name, view=v))
         save_sample_as(view, stem, v)
     return paths
 
@@ -67,11 +69,12 @@ def main(argv=None):
     ap.add_argument("src_dir")
     ap.add_argument("out_dir")
     ap.add_argument("--views", type=int, default=10)
+    ap.add_argument("--prefix", default="", help="prepended to every output stem and source_scene")
     a = ap.parse_args(argv)
     srcs = sorted(p for p in Path(a.src_dir).glob("*.npz") if "_v" not in p.stem)
     t0 = time.perf_counter()
     for i, s in enumerate(srcs):
-        render_views(s, a.out_dir, a.views)
+        render_views(s, a.out_dir, a.views, a.prefix)
         print(f"[{i + 1}/{len(srcs)}] {s.stem}: {a.views} views, {time.perf_counter() - t0:.1f} s", flush=True)
 
 
