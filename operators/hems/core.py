@@ -80,11 +80,13 @@ class HemParams:
     """Weight of position against angle in the posture vector: 0.1 m counts like 1 rad."""
     n_clusters: int = 200
     """k of the k-means representation (sec. V-B); 0 = no clustering (the 'original')."""
-    max_pairs_for_clustering: int = 20000
-    """The ordered pairs are randomly subsampled (seeded) to this many before k-means, to keep
-    clustering within ~0.1-1 s; measured in evaluate.py."""
+    max_pairs_for_clustering: int = 6000
+    """The ordered pairs are randomly subsampled (seeded) to this many before k-means.  With
+    ``kmeans_max_iter`` = 5 this is 0.07 s CPU at k = 1000 instead of 0.69 s (20000 pairs, 20
+    iterations); 120 synthetic leave-one-out queries, k = 1000: best 5 / best 3 75.8 / 65.0 %
+    against 68.3 / 63.3 % (within query noise; operators/hems/README.md)."""
     kmeans_seed: int = 0
-    kmeans_max_iter: int = 20
+    kmeans_max_iter: int = 5
     coarse_clusters: int = 50
     """Size of the coarse descriptor stored per learning sample for the shortlist."""
     match_shortlist: int = 16
@@ -302,18 +304,19 @@ def extract_hem_elements(depth_m: np.ndarray, K: np.ndarray, params: HemParams |
 
 def _cloth_window(P: np.ndarray, plane, p: HemParams):
     """Bounding box (v0, v1, u0, u1) of the pixels more than ``support_margin_m`` above the support
-    plane (raw depth, 5x5 opening against noise specks), grown by the filters' reach plus the
+    plane (raw depth on every 4th pixel, 3x3 opening there against noise specks), grown by the filters' reach and the
     ellipsoid sphere (24 px); the whole image when nothing is above the plane.  Choice: the
     filters, jump test and fits then run on the towel's window only (640x480 xtion image,
     towel ~300x250 px: extraction 0.27 -> ~0.1 s CPU, measured in the README)."""
     H, W = P.shape[:2]
+    s = 4                                     # on every 4th pixel: the opening is 16x cheaper
     with np.errstate(invalid="ignore"):
-        above = (P @ plane[0] + plane[1]) > p.support_margin_m
-    above = ndimage.binary_opening(above, np.ones((5, 5), bool))
-    rows, cols = np.nonzero(above.any(axis=1))[0], np.nonzero(above.any(axis=0))[0]
+        above = (P[::s, ::s] @ plane[0] + plane[1]) > p.support_margin_m
+    above = ndimage.binary_opening(above, np.ones((3, 3), bool))
+    rows, cols = np.nonzero(above.any(axis=1))[0] * s, np.nonzero(above.any(axis=0))[0] * s
     if len(rows) == 0:
         return 0, H, 0, W
-    m = 24
+    m = 24 + s
     return max(rows[0] - m, 0), min(rows[-1] + m + 1, H), max(cols[0] - m, 0), min(cols[-1] + m + 1, W)
 
 
