@@ -34,6 +34,11 @@ STATUSES = ("ok", "no_valid_depth", "no_points", "poor_fit", "implausible_pose",
             "no_misplaced_cloth", "no_grasp")
 
 
+def world_up_in_camera(T_world_camera: np.ndarray) -> np.ndarray:
+    """The world's z axis (up) in the camera frame: the ``up_hint_camera`` of ``WasherRecovery.process``."""
+    return np.asarray(T_world_camera, np.float64)[:3, :3].T @ np.array([0.0, 0.0, 1.0])
+
+
 @dataclass
 class RecoveryResult:
     status: str

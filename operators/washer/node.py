@@ -11,10 +11,34 @@ from pipeline import msgs
 from pipeline.node import Input, Operator, Output, Param
 
 from .core import WasherRecovery as WasherRecoveryCore
-from .core import WasherRecoveryParams
+from .core import WasherRecoveryParams, world_up_in_camera
 from .difference import DifferenceParams
-from .geometry import synthetic_scene
-from .model import MODEL_PATH, WasherModel
+from .geometry import WasherGeometry, synthetic_scene
+from .model import MODEL_PATH, WasherModel, build_model
+
+
+class TfUpHint:
+    """The world's up in the camera frame from the world -> camera transforms that came on tf: the one
+    whose stamp is nearest the depth frame's, within ``max_offset_ns`` (an eye-in-hand camera moves, so
+    a frame is paired with the pose it was taken at: the camera node stamps both alike); ``None`` when
+    there is none. The depth image often arrives before its own transform (measured in a 2 Hz run: 22
+    of 36 frames), and a slow frame (1-3 s on a loaded machine) leaves the tf queue behind: so the node's
+    tf input keeps only the newest transform (queue 1: the runtime serves inputs in turn, the tf delivered
+    before a depth frame is then at most a frame or two off) and the default tolerance is 1 s; the up
+    hint only has to be right within ``RegistrationParams.max_up_angle_rad`` (20 deg)."""
+
+    def __init__(self, max_offset_ns: int, keep: int = 16):
+        self.max_offset_ns, self.keep = max_offset_ns, keep
+        self.poses: list[tuple[int, np.ndarray]] = []
+
+    def add(self, stamp_ns: int, T_world_camera: np.ndarray) -> None:
+        self.poses = (self.poses + [(stamp_ns, T_world_camera)])[-self.keep:]
+
+    def at(self, stamp_ns: int) -> np.ndarray | None:
+        if not self.poses:
+            return None
+        s, T = min(self.poses, key=lambda p: abs(p[0] - stamp_ns))
+        return world_up_in_camera(T) if abs(s - stamp_ns) <= self.max_offset_ns else None
 
 
 class WasherRecovery(Operator):
@@ -23,7 +47,9 @@ class WasherRecovery(Operator):
     (``ok``, ``no_misplaced_cloth``, ``poor_fit``, ``no_valid_depth``, ... see ``core``) every frame."""
 
     inputs = {"depth": Input("sensor_msgs/msg/Image", queue=1, policy="latest"),
-              "camera_info": Input("sensor_msgs/msg/CameraInfo", queue=1, policy="latest")}
+              "camera_info": Input("sensor_msgs/msg/CameraInfo", queue=1, policy="latest"),
+              "tf": Input("tf2_msgs/msg/TFMessage", queue=1, policy="latest",
+                          doc="world -> camera (optional): the world's up for registration")}
     outputs = {"transform": Output("geometry_msgs/msg/TransformStamped",
                                    "pose of the washer model in the camera frame (only when registration succeeds)"),
                "difference": Output("sensor_msgs/msg/PointCloud2", "segmented difference map P_D (camera frame)"),
@@ -31,23 +57,40 @@ class WasherRecovery(Operator):
                "grasps": Output("geometry_msgs/msg/PoseArray", "recovery grasps, farthest from the drum centre first"),
                "status": Output("laundry_msgs/msg/Status", "outcome of each frame")}
     params = {"model_path": Param(str, "", "washer model npz (empty: the stored nominal model)"),
+              "machine": Param(dict, {}, "dimensions of the machine (fields of geometry.WasherGeometry, e.g. "
+                               "door_center_height_m, door_radius_m): P_O is built for it at start (about 1 s); "
+                               "empty: model_path"),
               "min_difference_m": Param(float, DifferenceParams.min_difference_m,
                                         "difference-map threshold (sec. IV-B)", unit="m"),
               "track": Param(bool, True, "start ICP from the previous frame's pose; global search when it fails"),
-              "up_hint": Param(list, [0.0, -1.0, 0.0], "the world's up in the camera frame (x, y, z)")}
+              "up_hint": Param(list, [0.0, -1.0, 0.0], "the world's up in the camera frame (x, y, z), used "
+                               "while no world -> camera transform near the frame's stamp came on tf"),
+              "camera_frame": Param(str, "camera", "child frame of the world -> camera transform on tf"),
+              "max_tf_offset_s": Param(float, 1.0, "a tf is used for a depth frame when their stamps differ "
+                                       "by at most this", unit="s")}
 
     def setup(self):
-        model = WasherModel.load(self.params.model_path or MODEL_PATH)
+        if self.params.machine:
+            model = build_model(WasherGeometry.from_dict(self.params.machine))
+        else:
+            model = WasherModel.load(self.params.model_path or MODEL_PATH)
         p = WasherRecoveryParams()
         p.difference.min_difference_m = self.params.min_difference_m
         self.core = WasherRecoveryCore(model, p)
         self.K = None
         self.last_T_washer_camera = None
         self.up_hint = np.asarray(self.params.up_hint, dtype=np.float64)
+        self.tf_up = TfUpHint(int(self.params.max_tf_offset_s * 1e9))
 
     def on_input(self, name, msg, meta):
         if name == "camera_info":
             self.K = msgs.intrinsics(msg)
+            return
+        if name == "tf":
+            key = ("world", self.params.camera_frame)
+            for ts in msg.transforms:
+                if (ts.header.frame_id, ts.child_frame_id) == key:
+                    self.tf_up.add(msgs.stamp_ns(ts.header), msgs.transforms(msg)[key])
             return
         stamp = meta.stamp_ns if meta.stamp_ns is not None else time.time_ns()
         frame = msg.header.frame_id or "camera"
@@ -57,7 +100,9 @@ class WasherRecovery(Operator):
         try:
             depth = msgs.depth_array(msg)
             init = self.last_T_washer_camera if self.params.track else None
-            res = self.core.process(depth, self.K, self.up_hint, init)
+            up = self.tf_up.at(stamp)
+            up_source = "up from tf" if up is not None else "up from param (no world -> camera on tf near the frame)"
+            res = self.core.process(depth, self.K, self.up_hint if up is None else up, init)
         except Exception as exc:  # bad frame: report, keep running
             self.log.exception("frame failed")
             self._status("error", f"{type(exc).__name__}: {exc}", stamp, frame)
@@ -71,7 +116,7 @@ class WasherRecovery(Operator):
         if res.difference is not None:
             self.publish("difference_map", msgs.depth_image(res.difference.difference_m, stamp, frame))
         self.publish("grasps", msgs.pose_array(res.poses, stamp, frame))
-        self._status(res.status, res.detail, stamp, frame)
+        self._status(res.status, f"{res.detail}; {up_source}", stamp, frame)
 
     def _status(self, code, detail, stamp, frame):
         self.publish("status", msgs.status(code, detail, stamp, frame))
