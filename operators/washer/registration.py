@@ -43,7 +43,23 @@ Choices (the paper gives no parameters):
   attempt failed 4 of 48 trials: RANSAC poses 65-180 deg off; accepted wrong poses had fitness 0.29-0.55,
   right ones with cloth and the open door in view 0.67-0.9; a bath towel covering much of the machine
   needed 4 attempts, so 6 are allowed: they cost time only on doubtful frames). Then ``status`` says why and ``ok`` is
-  False (the transform is still returned for display, never to be used).
+  False (the transform is still returned for display, never to be used);
+- plane start (multi-start; the paper has none): when the first RANSAC attempt gives no good result, the
+  pose is also sought from the scene's front face: the largest vertical plane (normal within
+  ``max_up_angle_rad`` of perpendicular to the up hint, >= 10 % of the voxels, among the 3 largest
+  planes) gives the door axis, the up hint the rest of the rotation, and the door centre is searched on
+  that plane (+-30 cm, 4 cm then 1 cm steps, scored like the roll hypotheses); the best two go through
+  the roll search and ICP. Why: on the bath towel scenes the FPFH matches are nearly all wrong (share of
+  scene-to-model feature matches within 3 cm of the truth, scene 4 and 7 of the 8 bath scenes: 0.1-1.1 %;
+  mutual matches 0-15 %: the front and the floor are planes, every plane point has the same histogram,
+  and a large towel hides the opening's rim, the distinctive part), so 3-point samples with all three
+  right are rare (1e-6 to 1e-9 per sample): for 2 of 24 model offsets no sample in 6 x 100k passed the
+  normal checker (0 correspondences) and the trials failed as ``poor_fit``. A 2-deg model rotation was
+  enough to tip one of them; the plane start registers both (0.1-0.2 deg, 0.5-1.8 mm);
+- every result must also show the machine's opening: at least ``min_opening_share`` (0.5 %) of the scene
+  points inside the door opening (within ``opening_radius_m`` = 12 cm of the door axis, deeper than 3 cm
+  behind the front). A flat wall matched the front face with fitness 0.57 from a plane start; on every
+  simulator scene (106, with and without cloth, the truth pose) that share is >= 3.4 % (median 4.5 %).
 """
 
 from __future__ import annotations
@@ -79,6 +95,13 @@ class RegistrationParams:
     max_rmse_m: float = 0.012
     max_up_angle_rad: float = np.deg2rad(20)
     ransac_attempts: int = 6
+    opening_radius_m: float = 0.12
+    opening_depth_m: float = 0.03
+    min_opening_share: float = 0.005
+    plane_start: bool = True
+    plane_distance_m: float = 0.015
+    plane_search_m: float = 0.30
+    plane_step_m: float = 0.04
     min_points: int = 200
     seed: int = 0
 
@@ -151,9 +174,74 @@ class ModelFeatures:
             return 0.0
         return float(np.arccos(np.clip(u @ h / (nu * nh), -1.0, 1.0)))
 
+    def opening_share(self, T_washer_camera: np.ndarray, scene_points: np.ndarray) -> float:
+        """Share of the scene points that lie inside the door opening, deeper than ``opening_depth_m``
+        behind the front and within ``opening_radius_m`` of the door axis (the drum seen through it)."""
+        p = self.params
+        q = scene_points @ T_washer_camera[:3, :3].T + T_washer_camera[:3, 3] - self.door_center
+        depth = q @ self.door_axis
+        radial = np.linalg.norm(q - depth[:, None] * self.door_axis, axis=1)
+        return float(np.mean((depth < -p.opening_depth_m) & (radial < p.opening_radius_m))) if len(q) else 0.0
+
     def camera_in_front(self, T_washer_camera: np.ndarray) -> bool:
         """The camera (origin of the camera frame, in the washer frame) is on the outer side of the front."""
         return float((T_washer_camera[:3, 3] - self.door_center) @ self.door_axis) > 0.0
+
+    def plane_starts(self, scene_coarse: np.ndarray, up_hint_camera: np.ndarray, distance_m: float) -> list:
+        """Starting poses from the scene's front face instead of feature matches (see the module docstring,
+        "plane start"): the largest vertical plane facing the camera gives the door axis and, with the up
+        hint, the whole rotation; the door centre is then searched on that plane over +-``plane_search_m``
+        in ``plane_step_m`` steps (then 1 cm steps about the best), each position scored like the roll
+        hypotheses. Returns ``T_washer_camera`` poses, best first (at most ``roll_icp_candidates``)."""
+        p = self.params
+        h = np.asarray(up_hint_camera, np.float64)
+        h = h / np.linalg.norm(h)
+        pc = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(scene_coarse))
+        front = None
+        for _ in range(3):  # the front is among the few largest planes (the floor may be larger)
+            if len(pc.points) < 50:
+                break
+            o3d.utility.random.seed(p.seed)
+            plane, inl = pc.segment_plane(p.plane_distance_m, 3, 500)
+            n = np.asarray(plane[:3], np.float64)
+            q = np.asarray(pc.points)[inl]
+            if plane[3] < 0:  # normal toward the camera (the origin)
+                n = -n
+            if abs(n @ h) < np.sin(p.max_up_angle_rad) and len(inl) >= 0.1 * len(scene_coarse):
+                front = (n, q.mean(axis=0))
+                break
+            pc = pc.select_by_index(inl, invert=True)
+        if front is None:
+            return []
+        n, q0 = front
+        z = h - (h @ n) * n
+        z /= np.linalg.norm(z)
+        S = np.column_stack([n, np.cross(z, n), z])                 # scene basis: front normal, left, up
+        a, u = self.door_axis, self.up - (self.up @ self.door_axis) * self.door_axis
+        u /= np.linalg.norm(u)
+        M = np.column_stack([a, np.cross(u, a), u])                 # the model's
+        R = S @ M.T                                                 # model -> camera
+        step = max(1, len(scene_coarse) // 1000)
+        pts = scene_coarse[::step]
+
+        def score(offsets):
+            out = []
+            for dy, dz in offsets:
+                c = q0 + dy * S[:, 1] + dz * S[:, 2]                 # door centre, camera frame
+                T = np.eye(4)
+                T[:3, :3] = R.T
+                T[:3, 3] = self.door_center - R.T @ c               # camera -> model
+                d, _ = self.coarse_tree.query(pts @ T[:3, :3].T + T[:3, 3], distance_upper_bound=distance_m)
+                out.append((float(np.mean(np.isfinite(d))), (dy, dz), T))
+            return sorted(out, key=lambda x: -x[0])
+
+        g = np.arange(-p.plane_search_m, p.plane_search_m + 1e-9, p.plane_step_m)
+        coarse = score([(y, zz) for y in g for zz in g])
+        fine_g = np.arange(-p.plane_step_m, p.plane_step_m + 1e-9, 0.01)
+        best = []
+        for _, (y0, z0), _ in coarse[:p.roll_icp_candidates]:
+            best += score([(y0 + y, z0 + zz) for y in fine_g for zz in fine_g])[:1]
+        return [T for _, _, T in sorted(best, key=lambda x: -x[0])]
 
     def roll_hypotheses(self, T_washer_camera: np.ndarray, scene_coarse: np.ndarray, distance_m: float,
                         up_hint_camera: np.ndarray | None = None):
@@ -247,6 +335,20 @@ def register(scene_points: np.ndarray, model: ModelFeatures,
             best = res
         if best.ok and best.fitness >= p.good_fitness:
             break
+        if attempt == 0 and p.plane_start and up_hint_camera is not None:
+            t = time.perf_counter()
+            starts = model.plane_starts(np.asarray(src.points), up_hint_camera, dist)
+            hyps = [h for T in starts for h in model.roll_hypotheses(T, np.asarray(src.points), dist, up_hint_camera)[:1]]
+            timings["plane_start"] = time.perf_counter() - t
+            for _, T_start in sorted(hyps, key=lambda x: -x[0]):
+                r = _refine(pts, src, model, T_start, up_hint_camera, None, timings)
+                r.ransac_attempts, r.detail = 1, r.detail + " (plane start)"
+                if (r.ok, r.fitness) > (best.ok, best.fitness):
+                    best = r
+                if best.ok and best.fitness >= p.good_fitness:
+                    break
+            if best.ok and best.fitness >= p.good_fitness:
+                break
     best.ransac_attempts = res.ransac_attempts
     return best
 
@@ -289,4 +391,8 @@ def _refine(pts, src, model: ModelFeatures, T_start, up_hint_camera, coarse, tim
     elif not model.camera_in_front(res.T_washer_camera):
         res.status = "implausible_pose"
         res.detail += "; the camera would be behind the machine front"
+    elif model.opening_share(res.T_washer_camera, pts) < p.min_opening_share:
+        res.status = "implausible_pose"
+        res.detail += (f"; {model.opening_share(res.T_washer_camera, pts):.1%} of the scene inside the opening "
+                       f"(need {p.min_opening_share:.1%}): a plane, not the machine")
     return res
