@@ -127,3 +127,20 @@ def test_tracking_from_previous_pose_skips_the_global_search(core):
     r2 = core.process(s2.depth_m, s2.K, T_washer_camera_init=far)
     ang, e = pose_errors(r2.registration.T_camera_washer, s2.T_camera_washer, core.model.door_center)
     assert r2.registration.ok and ang < 2.0 and e < 0.005
+
+
+def test_plane_start_registers_when_ransac_finds_nothing():
+    """RANSAC starved (one iteration, one attempt): the plane start (front face + up hint) still finds the pose."""
+    from operators.washer.registration import ModelFeatures, RegistrationParams, register
+
+    p = RegistrationParams(ransac_max_iterations=1, ransac_attempts=1)
+    feats = ModelFeatures.of(default_model(), p)
+    s = synthetic_scene(3, with_cloth=True)
+    up = s.T_camera_washer[:3, :3] @ np.array([0.0, 0.0, 1.0])
+    r = register(depth_to_points(s.depth_m, s.K, 2), feats, up)
+    assert r.ok and "plane start" in r.detail, r.detail
+    rot, e = pose_errors(r.T_camera_washer, s.T_camera_washer, default_model().door_center)
+    assert rot < 2.0 and e < 0.005
+    off = register(depth_to_points(s.depth_m, s.K, 2), ModelFeatures.of(default_model(),
+                   RegistrationParams(ransac_max_iterations=1, ransac_attempts=1, plane_start=False)), up)
+    assert not off.ok                                       # without it this frame fails

@@ -40,3 +40,8 @@ def test_evaluate_reports_goals_on_cloth_and_empty_scenes(tmp_path):
     assert s["no_cloth_recognised"] == 1.0
     assert s["recovery_success"] is None          # physics hook off
     assert set(s["goals_met"]) == {"registration_success", "iou_mean", "no_cloth_recognised", "recovery_success"}
+    assert set(s["by_cloth"]) == {"cloth", "none"}          # per cloth type (synthetic scenes name none)
+    for b in s["by_cloth"].values():
+        assert set(s["goals_met"]) <= set(b)
+    assert s["by_cloth"]["none"]["no_cloth_recognised"] == 1.0 and s["by_cloth"]["none"]["iou_mean"] is None
+

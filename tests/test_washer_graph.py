@@ -55,6 +55,7 @@ def test_washer_graph_runs_and_records_pose_difference_and_recovery_poses(tmp_pa
     washer["params"]["machine"] = {k: machine[k] for k in ("door_center_height_m", "door_radius_m")}
     rec = tmp_path / "washer.mcap"
     with RunningGraph(tmp_path, yaml.safe_dump(g), args=["--record", str(rec)]) as run:
+        wait_for(lambda: (run.run_dir / "bus.json").read_text().strip(), 10, what="bus.json written")  # not atomic
         with run.tap("laundry/washer/status", "laundry_msgs/msg/Status") as tap:
             seen = []
             wait_for(lambda: seen.extend(m for _, m, _ in tap.drain()) or

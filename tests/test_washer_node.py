@@ -18,6 +18,7 @@ nodes:
 
 
 def collect(run, key, typename, n, timeout=90):
+    wait_for(lambda: (run.run_dir / "bus.json").read_text().strip(), 10, what="bus.json written")  # not atomic
     out = []
     with run.tap(key, typename) as tap:
         wait_for(lambda: out.extend(m for _, m, _ in tap.drain()) or len(out) >= n, timeout, what=f"{n} on {key}")
@@ -26,6 +27,7 @@ def collect(run, key, typename, n, timeout=90):
 
 def test_graph_publishes_pose_difference_and_ranked_grasps(tmp_path):
     with RunningGraph(tmp_path, GRAPH.format(cloth="true", blank="false")) as run:
+        wait_for(lambda: (run.run_dir / "bus.json").read_text().strip(), 10, what="bus.json written")  # not atomic
         with run.tap("laundry/washer/grasps", "geometry_msgs/msg/PoseArray") as g, \
                 run.tap("laundry/washer/transform", "geometry_msgs/msg/TransformStamped") as tf, \
                 run.tap("laundry/washer/difference", "sensor_msgs/msg/PointCloud2") as dif:

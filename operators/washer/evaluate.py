@@ -44,6 +44,7 @@ from .model import build_model, default_model
 from .registration import ModelFeatures, register, rotation_angle_rad
 
 GOALS = {"registration_success": 0.99, "iou_mean": 0.9, "no_cloth_recognised": 0.99, "recovery_success": 0.9}
+FIGURES = tuple(GOALS)
 
 
 def scene_truth(meta: dict, T_world_camera: np.ndarray) -> np.ndarray:
@@ -72,7 +73,8 @@ def evaluate(data_dir, offsets: int = 3, max_offset_deg: float = 30.0, max_offse
              physics: bool = False, seed: int = 0, limit: int = 0, verbose: bool = True,
              model: str = "scene") -> dict:
     """Run the evaluation over the scenes in ``data_dir``; prints a table and a JSON line, returns the dict."""
-    files = sorted(Path(data_dir).rglob("scene_*.npz"))
+    dirs = [Path(d) for d in ([data_dir] if isinstance(data_dir, (str, Path)) else data_dir)]
+    files = [(d, f) for d in dirs for f in sorted(d.rglob("scene_*.npz"))]
     if limit:
         files = files[:limit]
     rng = np.random.default_rng(seed)
@@ -85,7 +87,7 @@ def evaluate(data_dir, offsets: int = 3, max_offset_deg: float = 30.0, max_offse
     cores: dict = {}
     rows = []
     t_start = time.perf_counter()
-    for f in files:
+    for root, f in files:
         meta = json.loads(f.with_suffix(".json").read_text())
         if meta.get("scene") != "washer":
             continue
@@ -116,7 +118,9 @@ def evaluate(data_dir, offsets: int = 3, max_offset_deg: float = 30.0, max_offse
                            "trans_mm": e * 1000, "fitness": r.fitness, "rmse_mm": r.inlier_rmse_m * 1000, "s": dt})
         t = time.perf_counter()
         res = core.process(z["depth_m"], z["K"], up)
-        row = {"scene": str(f.relative_to(data_dir)), "has_cloth": bool(meta["has_cloth"]), "status": res.status,
+        row = {"scene": str(f.relative_to(root.parent)), "has_cloth": bool(meta["has_cloth"]),
+               "cloth": (meta.get("cloth") or {}).get("name", "cloth") if meta["has_cloth"] else "none",
+               "status": res.status,
                "trials": trials, "frame_s": time.perf_counter() - t, "pose_method": res.pose_method}
         if res.registration is not None:
             row["rot_deg"], row["trans_mm"] = pose_error(res.registration.T_camera_washer, T_true, core.model.door_center)
@@ -136,8 +140,13 @@ def evaluate(data_dir, offsets: int = 3, max_offset_deg: float = 30.0, max_offse
         if verbose:
             tr = " ".join(f"{x['rot_deg']:.2f}deg/{x['trans_mm']:.1f}mm{'' if x['ok'] else '!'}" for x in trials)
             extra = f"iou {row['iou']:.3f}" if "iou" in row else f"no-cloth {'ok' if row['no_cloth_ok'] else 'MISSED'}"
-            print(f"{row['scene']:<28} {res.status:<20} {extra:<16} {row['frame_s'] * 1000:6.0f} ms  {tr}", flush=True)
+            if "recovered" in row:
+                extra += f" rec {'ok' if row['recovered'] else row['recovery_reason']}"
+            print(f"{row['scene']:<34} {res.status:<20} {extra:<24} {row['frame_s'] * 1000:6.0f} ms  {tr}", flush=True)
     summary = summarise(rows)
+    summary["by_cloth"] = {c: {k: v for k, v in summarise([r for r in rows if r["cloth"] == c]).items()
+                               if k in FIGURES or k.endswith(("_trials", "scenes"))}
+                           for c in sorted({r["cloth"] for r in rows})}
     summary["wall_s"] = time.perf_counter() - t_start
     summary["physics"] = check_grasp is not None
     summary["model"] = model
@@ -190,6 +199,13 @@ def print_table(s: dict) -> None:
     print(f"{'washer evaluation':<{w}}  {'value':<28} goal")
     for a, b, c in lines:
         print(f"{a:<{w}}  {b:<28} {c}")
+    if s.get("by_cloth"):
+        print(f"\n{'cloth':<12} {'scenes':>6}  {'registration':>16}  {'IoU mean':>8}  {'no cloth':>8}  {'recovery':>14}")
+        for c, b in s["by_cloth"].items():
+            print(f"{c:<12} {b['scenes']:>6}  {f(b['registration_success'], '.3f'):>7} of {b['registration_trials']:<5}  "
+                  f"{f(b['iou_mean'], '.3f'):>8}  {f(b['no_cloth_recognised'], '.3f'):>8}  "
+                  f"{f(b['recovery_success'], '.3f'):>7} of {b['recovery_trials']:<3}")
+        print(f"{'goal':<12} {'':>6}  {'>= 0.99':>16}  {'>= 0.9':>8}  {'>= 0.99':>8}  {'>= 0.9':>14}")
 
 
 def write_synthetic_scenes(folder, count: int, seed: int = 0) -> Path:
@@ -226,7 +242,8 @@ def main(argv=None) -> int:
         evaluate(data, limit=limit, physics=bool(getattr(argv, "physics", False)))
         return 0
     ap = argparse.ArgumentParser(prog="laundry eval washer", description=__doc__.split("\n")[0])
-    ap.add_argument("--data", default=None, help="folder of simulator washer scenes (default: synthetic ones)")
+    ap.add_argument("--data", nargs="+", default=None,
+                    help="folders of simulator washer scenes, searched recursively (default: synthetic ones)")
     ap.add_argument("--offsets", type=int, default=3, help="registration trials per scene")
     ap.add_argument("--physics", action="store_true", help="check the best grasp with sim.grasp.check_grasp")
     ap.add_argument("--limit", type=int, default=0, help="at most this many scenes (0 = all)")
