@@ -48,8 +48,12 @@ Choices (the paper gives no parameters):
   pose is also sought from the scene's front face: the largest vertical plane (normal within
   ``max_up_angle_rad`` of perpendicular to the up hint, >= 10 % of the voxels, among the 3 largest
   planes) gives the door axis, the up hint the rest of the rotation, and the door centre is searched on
-  that plane (+-30 cm, 4 cm then 1 cm steps, scored like the roll hypotheses); the best two go through
-  the roll search and ICP. Why: on the bath towel scenes the FPFH matches are nearly all wrong (share of
+  that plane (+-30 cm in 4 cm steps, then +-6 cm in 1 cm steps about a cell, scored like the roll
+  hypotheses); the best
+  ``plane_candidates`` (3) cells at least 8 cm apart each go through the roll search and ICP and the
+  highest fitness wins; the remaining RANSAC attempts still run and compete with it (stopping at a good
+  plane start accepted a pose 6 cm off, fitness 0.72 against the true 0.83, on 1 of 72 empty-scene
+  trials: the front and floor planes leave the position along them weakly constrained). Why: on the bath towel scenes the FPFH matches are nearly all wrong (share of
   scene-to-model feature matches within 3 cm of the truth, scene 4 and 7 of the 8 bath scenes: 0.1-1.1 %;
   mutual matches 0-15 %: the front and the floor are planes, every plane point has the same histogram,
   and a large towel hides the opening's rim, the distinctive part), so 3-point samples with all three
@@ -102,6 +106,7 @@ class RegistrationParams:
     plane_distance_m: float = 0.015
     plane_search_m: float = 0.30
     plane_step_m: float = 0.04
+    plane_candidates: int = 3
     min_points: int = 200
     seed: int = 0
 
@@ -237,10 +242,14 @@ class ModelFeatures:
 
         g = np.arange(-p.plane_search_m, p.plane_search_m + 1e-9, p.plane_step_m)
         coarse = score([(y, zz) for y in g for zz in g])
-        fine_g = np.arange(-p.plane_step_m, p.plane_step_m + 1e-9, 0.01)
-        best = []
-        for _, (y0, z0), _ in coarse[:p.roll_icp_candidates]:
-            best += score([(y0 + y, z0 + zz) for y in fine_g for zz in fine_g])[:1]
+        fine_g = np.arange(-1.5 * p.plane_step_m, 1.5 * p.plane_step_m + 1e-9, 0.01)   # overlaps the next cells
+        cells = []  # the best coarse cells at least two steps apart
+        for _, (y0, z0), _ in coarse:
+            if all(max(abs(y0 - y1), abs(z0 - z1)) >= 2 * p.plane_step_m - 1e-9 for y1, z1 in cells):
+                cells.append((y0, z0))
+            if len(cells) >= p.plane_candidates:
+                break
+        best = [score([(y0 + y, z0 + zz) for y in fine_g for zz in fine_g])[0] for y0, z0 in cells]
         return [T for _, _, T in sorted(best, key=lambda x: -x[0])]
 
     def roll_hypotheses(self, T_washer_camera: np.ndarray, scene_coarse: np.ndarray, distance_m: float,
@@ -321,9 +330,11 @@ def register(scene_points: np.ndarray, model: ModelFeatures,
         timings["ransac"] = timings.get("ransac", 0.0) + time.perf_counter() - t
         t = time.perf_counter()
         hyps = model.roll_hypotheses(np.asarray(coarse.transformation), np.asarray(src.points), dist, up_hint_camera)
-        starts = _distinct_starts(hyps, p.roll_icp_candidates, np.deg2rad(10))
+        # no hypothesis passed the checkers: the identity it returns is no start (ICP from it once ended
+        # 6 cm off with fitness 0.72 and was accepted)
+        starts = _distinct_starts(hyps, p.roll_icp_candidates, np.deg2rad(10)) if len(coarse.correspondence_set) else []
         timings["roll_search"] = timings.get("roll_search", 0.0) + time.perf_counter() - t
-        res = None
+        res = RegistrationResult("poor_fit", "RANSAC: no hypothesis passed the checkers", timings_s=timings) if not starts else None
         for T_start in starts:
             r = _refine(pts, src, model, T_start, up_hint_camera, coarse, timings)
             if res is None or (r.ok, r.fitness) > (res.ok, res.fitness):
@@ -340,15 +351,12 @@ def register(scene_points: np.ndarray, model: ModelFeatures,
             starts = model.plane_starts(np.asarray(src.points), up_hint_camera, dist)
             hyps = [h for T in starts for h in model.roll_hypotheses(T, np.asarray(src.points), dist, up_hint_camera)[:1]]
             timings["plane_start"] = time.perf_counter() - t
-            for _, T_start in sorted(hyps, key=lambda x: -x[0]):
+            for _, T_start in sorted(hyps, key=lambda x: -x[0]):  # all of them: a start 6 cm off gave fitness 0.72
                 r = _refine(pts, src, model, T_start, up_hint_camera, None, timings)
                 r.ransac_attempts, r.detail = 1, r.detail + " (plane start)"
                 if (r.ok, r.fitness) > (best.ok, best.fitness):
                     best = r
-                if best.ok and best.fitness >= p.good_fitness:
-                    break
-            if best.ok and best.fitness >= p.good_fitness:
-                break
+            # no early stop here: the remaining RANSAC attempts still run and the higher fitness wins
     best.ransac_attempts = res.ransac_attempts
     return best
 
