@@ -63,7 +63,7 @@ Choices (the paper gives no parameters):
 - every result must also show the machine's opening: at least ``min_opening_share`` (0.5 %) of the scene
   points inside the door opening (within ``opening_radius_m`` = 12 cm of the door axis, deeper than 3 cm
   behind the front). A flat wall matched the front face with fitness 0.57 from a plane start; on every
-  simulator scene (106, with and without cloth, the truth pose) that share is >= 3.4 % (median 4.5 %).
+  simulator scene (117, with and without cloth, the truth pose) that share is >= 3.4 % (median 4.5 %).
 """
 
 from __future__ import annotations
