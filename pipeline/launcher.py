@@ -277,7 +277,10 @@ class Launcher:
         self._watch_liveliness()
         info = {"graph": self.g.name, "namespace": self.g.namespace, "endpoint": self.hub_endpoint,
                 "pid": os.getpid(), "source": self.g.source, "nodes": list(self.procs), "host": self.host}
-        (self.run_dir / "bus.json").write_text(json.dumps(info, indent=2))
+        # Atomically: a reader (laundry monitor --run, tests) never sees a half-written file.
+        tmp = self.run_dir / "bus.json.tmp"
+        tmp.write_text(json.dumps(info, indent=2))
+        os.replace(tmp, self.run_dir / "bus.json")
         latest = self.run_dir.parent / "latest"
         try:
             if latest.is_symlink() or latest.exists():
