@@ -80,11 +80,13 @@ class HemParams:
     """Weight of position against angle in the posture vector: 0.1 m counts like 1 rad."""
     n_clusters: int = 200
     """k of the k-means representation (sec. V-B); 0 = no clustering (the 'original')."""
-    max_pairs_for_clustering: int = 20000
-    """The ordered pairs are randomly subsampled (seeded) to this many before k-means, to keep
-    clustering within ~0.1-1 s; measured in evaluate.py."""
+    max_pairs_for_clustering: int = 6000
+    """The ordered pairs are randomly subsampled (seeded) to this many before k-means.  With
+    ``kmeans_max_iter`` = 5 this is 0.07 s CPU at k = 1000 instead of 0.69 s (20000 pairs, 20
+    iterations); 120 synthetic leave-one-out queries, k = 1000: best 5 / best 3 75.8 / 65.0 %
+    against 68.3 / 63.3 % (within query noise; operators/hems/README.md)."""
     kmeans_seed: int = 0
-    kmeans_max_iter: int = 20
+    kmeans_max_iter: int = 5
     coarse_clusters: int = 50
     """Size of the coarse descriptor stored per learning sample for the shortlist."""
     match_shortlist: int = 16
@@ -281,18 +283,56 @@ def extract_hem_elements(depth_m: np.ndarray, K: np.ndarray, params: HemParams |
     empty = HemElements(np.zeros((0, 4, 4)), np.zeros((0, 2), int), np.zeros(0, int), np.zeros((H, W), bool))
     if depth_m.ndim != 2 or not np.isfinite(depth_m).any():
         return empty
-    depth_m = prepare_depth(depth_m, p)
-    P = backproject(depth_m, K)
-    above = None
+    plane, (v0, v1, u0, u1) = None, (0, H, 0, W)
     if p.support_plane:
+        P = backproject(depth_m, K)
         fin = np.isfinite(P[..., 2])
         plane = fit_support_plane(P[fin], p.support_inlier_m)
         if plane is not None:
-            with np.errstate(invalid="ignore"):
-                above = (P @ plane[0] + plane[1]) > p.support_margin_m   # height above the plane
-                # drop specks of sensor noise above the support, fill pinholes in the cloth
-                above = ndimage.binary_closing(ndimage.binary_opening(above, np.ones((3, 3), bool)),
-                                               np.ones((3, 3), bool))
+            v0, v1, u0, u1 = _cloth_window(P, plane, p)
+    Kw = np.array(K, dtype=np.float64)
+    Kw[0, 2] -= u0
+    Kw[1, 2] -= v0
+    el = _extract_in_window(np.asarray(depth_m, np.float32)[v0:v1, u0:u1], Kw, p, plane)
+    full_mask = np.zeros((H, W), bool)
+    full_mask[v0:v1, u0:u1] = el.hem_pixel_mask
+    el.hem_pixel_mask = full_mask
+    if len(el.pixels):
+        el.pixels = el.pixels + np.array([u0, v0])
+    return el
+
+
+def _cloth_window(P: np.ndarray, plane, p: HemParams):
+    """Bounding box (v0, v1, u0, u1) of the pixels more than ``support_margin_m`` above the support
+    plane (raw depth on every 4th pixel, 3x3 opening there against noise specks), grown by the filters' reach and the
+    ellipsoid sphere (24 px); the whole image when nothing is above the plane.  Choice: the
+    filters, jump test and fits then run on the towel's window only (640x480 xtion image,
+    towel ~300x250 px: extraction 0.27 -> ~0.1 s CPU, measured in the README)."""
+    H, W = P.shape[:2]
+    s = 4                                     # on every 4th pixel: the opening is 16x cheaper
+    with np.errstate(invalid="ignore"):
+        above = (P[::s, ::s] @ plane[0] + plane[1]) > p.support_margin_m
+    above = ndimage.binary_opening(above, np.ones((3, 3), bool))
+    rows, cols = np.nonzero(above.any(axis=1))[0] * s, np.nonzero(above.any(axis=0))[0] * s
+    if len(rows) == 0:
+        return 0, H, 0, W
+    m = 24 + s
+    return max(rows[0] - m, 0), min(rows[-1] + m + 1, H), max(cols[0] - m, 0), min(cols[-1] + m + 1, W)
+
+
+def _extract_in_window(depth_m: np.ndarray, K: np.ndarray, p: HemParams, plane) -> HemElements:
+    """:func:`extract_hem_elements` on one window with the support ``plane`` (or None) known."""
+    H, W = depth_m.shape
+    empty = HemElements(np.zeros((0, 4, 4)), np.zeros((0, 2), int), np.zeros(0, int), np.zeros((H, W), bool))
+    depth_m = prepare_depth(depth_m, p)
+    P = backproject(depth_m, K)
+    above = None
+    if plane is not None:
+        with np.errstate(invalid="ignore"):
+            above = (P @ plane[0] + plane[1]) > p.support_margin_m   # height above the plane
+            # drop specks of sensor noise above the support, fill pinholes in the cloth
+            above = ndimage.binary_closing(ndimage.binary_opening(above, np.ones((3, 3), bool)),
+                                           np.ones((3, 3), bool))
     mask, count, outward = hem_pixels(depth_m, p, above)
     empty.hem_pixel_mask = mask
     vs, us = np.nonzero(mask)
