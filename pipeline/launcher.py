@@ -156,6 +156,8 @@ class Launcher:
             for o in np_.spec["outputs"].values():
                 o["consumers"] = sorted(set(consumers.get(o["key"], [])) - {np_.rn.id})
                 o["wait_match"] = bool(o["reliable"] and (o["consumers"] or self.extras))
+            # A recorder or monitor takes the node's log lines too: its first line waits for the route.
+            np_.spec["wait_log_match"] = bool(self.extras)
 
     # --- process management ------------------------------------------------------------------
     def _start(self, np_: NodeProc) -> None:

@@ -53,6 +53,9 @@ DRAIN_S = 1.0   # at a stop, time allowed to handle what is already queued
 EXIT_SETUP_ERROR = 3
 
 
+LOG_MATCH_WAIT_S = 2.0   # how long a node's first log line waits for the recorder / monitor route
+
+
 @dataclass
 class KeyCounters:
     key: str
@@ -247,6 +250,12 @@ class Runtime:
         self.log_pub = s.declare_publisher(bus.log_key(self.namespace, self.node_id),
                                            encoding=bus.encoding("rcl_interfaces/msg/Log"),
                                            congestion_control=zenoh.CongestionControl.DROP)
+        if self.spec.get("wait_log_match"):
+            # The log publisher is DROP: lines sent before Zenoh routes them to the recorder are
+            # lost, and the first ones (set-up, "running") are the ones a user looks for.
+            t_end = time.monotonic() + LOG_MATCH_WAIT_S
+            while not self.log_pub.matching_status.matching and time.monotonic() < t_end:
+                time.sleep(0.005)
         logging.getLogger().addHandler(_PublishLogHandler(self))
         ledger_dir = os.environ.get("LAUNDRY_LEDGER_DIR")
         for name, o in self.spec["outputs"].items():
