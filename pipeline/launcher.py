@@ -156,6 +156,8 @@ class Launcher:
             for o in np_.spec["outputs"].values():
                 o["consumers"] = sorted(set(consumers.get(o["key"], [])) - {np_.rn.id})
                 o["wait_match"] = bool(o["reliable"] and (o["consumers"] or self.extras))
+            # A recorder or monitor takes the node's log lines too: its first line waits for the route.
+            np_.spec["wait_log_match"] = bool(self.extras)
 
     # --- process management ------------------------------------------------------------------
     def _start(self, np_: NodeProc) -> None:
@@ -277,7 +279,10 @@ class Launcher:
         self._watch_liveliness()
         info = {"graph": self.g.name, "namespace": self.g.namespace, "endpoint": self.hub_endpoint,
                 "pid": os.getpid(), "source": self.g.source, "nodes": list(self.procs), "host": self.host}
-        (self.run_dir / "bus.json").write_text(json.dumps(info, indent=2))
+        # Atomically: a reader (laundry monitor --run, tests) never sees a half-written file.
+        tmp = self.run_dir / "bus.json.tmp"
+        tmp.write_text(json.dumps(info, indent=2))
+        os.replace(tmp, self.run_dir / "bus.json")
         latest = self.run_dir.parent / "latest"
         try:
             if latest.is_symlink() or latest.exists():
