@@ -56,9 +56,13 @@ def test_registration_within_2deg_5mm_from_30deg_10cm_offsets(core, seed):
     P = r.poses
     assert len(P) > 0
     assert np.allclose(P[:, :3, :3] @ P[:, :3, :3].transpose(0, 2, 1), np.eye(3), atol=1e-6)
-    d = np.linalg.norm(P[:, :3, 3] - r.drum_centre, axis=1)
-    assert np.all(np.diff(d) <= 1e-9)   # farthest from the drum centre first
     assert np.all(P[:, :3, 2] @ r.difference.plane[:3] < -0.99)   # approach into the machine front
+    from operators.washer.recovery import RecoveryParams
+
+    P_paper, _ = recovery_poses(r.difference.points, r.difference.plane, r.drum_centre,
+                                RecoveryParams(selection="distance"), snap_points=r.difference.interior_points)
+    d = np.linalg.norm(P_paper[:, :3, 3] - r.drum_centre, axis=1)
+    assert len(P_paper) == len(P) and np.all(np.diff(d) <= 1e-9)   # the paper's rule: farthest first
 
 
 def test_no_cloth_is_recognised(core):
@@ -105,8 +109,11 @@ def test_recovery_poses_stand_in_ranks_by_distance_from_drum_centre():
     rng = np.random.default_rng(0)
     pts = np.column_stack([rng.uniform(-0.1, 0.1, 2000), rng.uniform(0, 0.3, 2000), np.full(2000, 0.6)])
     plane = np.array([0, 0, -1.0, 0.62])     # n toward the camera (at the origin)
-    P, how = recovery_poses(pts, plane, np.array([0, -0.2, 1.0]))
+    from operators.washer.recovery import RecoveryParams
+
+    P, how = recovery_poses(pts, plane, np.array([0, -0.2, 1.0]), RecoveryParams(selection="distance"))
     assert len(P) > 3 and how in ("stand_in", "wrinkles")
+    assert len(recovery_poses(pts, plane, np.array([0, -0.2, 1.0]))[0]) == len(P)   # "fold" keeps every pose
     d = np.linalg.norm(P[:, :3, 3] - [0, -0.2, 1.0], axis=1)
     assert np.all(np.diff(d) <= 1e-9)
     assert recovery_poses(np.zeros((0, 3)), plane, np.zeros(3))[0].shape == (0, 4, 4)
@@ -144,3 +151,46 @@ def test_plane_start_registers_when_ransac_finds_nothing():
     off = register(depth_to_points(s.depth_m, s.K, 2), ModelFeatures.of(default_model(),
                    RegistrationParams(ransac_max_iterations=1, ransac_attempts=1, plane_start=False)), up)
     assert not off.ok                                       # without it this frame fails
+
+
+def _sheet_with_a_fold(seed=0):
+    """A flat sheet 2 cm in front of the plane z = 0.62 (v = y in 0..0.3 m), hanging away from the drum
+    centre (y = -0.2), with one fold (a 3 cm high ridge along x, 4 cm wide) at y = 0.08 m."""
+    rng = np.random.default_rng(seed)
+    x, y = rng.uniform(-0.1, 0.1, 12000), rng.uniform(0.0, 0.3, 12000)
+    ridge = 0.03 * np.clip(1 - np.abs(y - 0.08) / 0.02, 0, None)
+    z = 0.60 - ridge + rng.normal(0, 0.001, x.size)
+    return np.column_stack([x, y, z]), np.array([0, 0, -1.0, 0.62]), np.array([0, -0.2, 1.0])
+
+
+def _pose(y, z):
+    T = np.eye(4)
+    T[:3, :3] = np.column_stack([[1.0, 0, 0], [0, -1.0, 0], [0, 0, 1.0]])   # x along the ridge, z into the front
+    T[:3, 3] = [0.0, y, z]
+    return T
+
+
+def test_recovery_fold_selection_prefers_a_fold_over_the_farthest_flat_sheet():
+    from operators.washer.recovery import RecoveryParams, _fold_ranked
+
+    pts, plane, centre = _sheet_with_a_fold()
+    P = np.array([_pose(0.28, 0.60), _pose(0.20, 0.60), _pose(0.08, 0.57)])   # farthest (flat) first
+    ranked, folds = _fold_ranked(P, pts, plane, centre, None, RecoveryParams())
+    assert abs(ranked[0, 1, 3] - 0.08) < 0.01 and folds[0] >= 0.01       # the fold, although nearer the drum
+    assert np.all(folds[1:] < 0.01) and np.all(np.diff(folds[1:]) <= 0)   # then the flat ones, by fold
+    P_fold, _ = recovery_poses(pts, plane, centre)
+    assert len(P_fold) and abs(P_fold[0, 1, 3] - 0.08) < 0.03
+
+
+def test_recovery_fold_selection_takes_the_farthest_of_the_folded_poses():
+    from operators.washer.recovery import RecoveryParams, _fold_ranked
+
+    pts, plane, centre = _sheet_with_a_fold()
+    P, _ = recovery_poses(pts, plane, centre, RecoveryParams(selection="distance"))
+    ranked, folds = _fold_ranked(P, pts, plane, centre, None, RecoveryParams())
+    k = int((folds >= 0.01).sum())
+    assert k >= 1 and np.all(folds[:k] >= 0.01)      # folded poses first
+    d = np.linalg.norm(ranked[:k, :3, 3] - centre, axis=1)
+    assert np.all(np.diff(d) <= 1e-9)                # farthest first among them
+    with pytest.raises(ValueError):
+        recovery_poses(pts, plane, centre, RecoveryParams(selection="height"))

@@ -24,7 +24,11 @@ Per scene:
   true ``cloth_mask`` (scenes with cloth; 0 when registration failed), ``no_misplaced_cloth`` for scenes
   without;
 - recovery (hook): with ``physics=True`` and ``sim.grasp`` importable, the best pose (world frame) goes
-  to ``sim.grasp.check_grasp``; success = the cloth was pinched and lifted.
+  to ``sim.grasp.check_grasp``; success = the cloth was pinched and lifted. The paper's plain rule
+  (``RecoveryParams.selection = "distance"``, farthest from the drum centre) is checked on the same
+  frame too (``recovered_distance``; one check when both pick the same pose), as ``recovery_distance``;
+- ``cache``: a JSON-lines file; each scene's row is appended when done and scenes already in it are
+  not run again (a crash or a stop loses at most one scene).
 
 Goals (issue 7): registration >= 99 %, IoU >= 0.9, no-cloth recognised >= 99 %, recovery >= 90 %.
 """
@@ -36,11 +40,14 @@ import json
 import time
 from pathlib import Path
 
+from dataclasses import replace
+
 import numpy as np
 
 from .core import WasherRecovery
 from .geometry import WasherGeometry, depth_to_points, random_offset, transform_points
 from .model import build_model, default_model
+from .recovery import recovery_poses
 from .registration import ModelFeatures, register, rotation_angle_rad
 
 GOALS = {"registration_success": 0.99, "iou_mean": 0.9, "no_cloth_recognised": 0.99, "recovery_success": 0.9}
@@ -71,7 +78,7 @@ def _iou(a: np.ndarray, b: np.ndarray) -> float:
 
 def evaluate(data_dir, offsets: int = 3, max_offset_deg: float = 30.0, max_offset_m: float = 0.10,
              physics: bool = False, seed: int = 0, limit: int = 0, verbose: bool = True,
-             model: str = "scene") -> dict:
+             model: str = "scene", cache: str | Path | None = None) -> dict:
     """Run the evaluation over the scenes in ``data_dir``; prints a table and a JSON line, returns the dict."""
     dirs = [Path(d) for d in ([data_dir] if isinstance(data_dir, (str, Path)) else data_dir)]
     files = [(d, f) for d in dirs for f in sorted(d.rglob("scene_*.npz"))]
@@ -86,10 +93,19 @@ def evaluate(data_dir, offsets: int = 3, max_offset_deg: float = 30.0, max_offse
             check_grasp = None
     cores: dict = {}
     rows = []
+    done: dict = {}
+    if cache is not None and Path(cache).exists():
+        for line in Path(cache).read_text().splitlines():
+            if line.strip():
+                r = json.loads(line)
+                done[r["scene"]] = r
     t_start = time.perf_counter()
     for root, f in files:
         meta = json.loads(f.with_suffix(".json").read_text())
         if meta.get("scene") != "washer":
+            continue
+        if str(f.relative_to(root.parent)) in done:
+            rows.append(done[str(f.relative_to(root.parent))])
             continue
         z = np.load(f)
         g = WasherGeometry.from_dict(meta["scene_params"]["washer"]) if model == "scene" else WasherGeometry()
@@ -134,18 +150,32 @@ def evaluate(data_dir, offsets: int = 3, max_offset_deg: float = 30.0, max_offse
                 out = check_grasp(f, (T_wc @ res.poses[0])[None])
                 row["recovered"] = bool(out.lifted)
                 row["recovery_reason"] = out.reason
+                d = res.difference
+                P_dist = recovery_poses(d.points, d.plane, res.drum_centre,
+                                        replace(core.params.recovery, selection="distance"),
+                                        snap_points=d.interior_points)[0]
+                if len(P_dist) and np.allclose(P_dist[0], res.poses[0], atol=1e-9):
+                    row["recovered_distance"], row["recovery_distance_reason"] = row["recovered"], out.reason
+                elif len(P_dist):
+                    o2 = check_grasp(f, (T_wc @ P_dist[0])[None])
+                    row["recovered_distance"], row["recovery_distance_reason"] = bool(o2.lifted), o2.reason
         else:
             row["no_cloth_ok"] = res.status == "no_misplaced_cloth"
         rows.append(row)
+        if cache is not None:
+            with open(cache, "a") as fh:
+                fh.write(json.dumps(row) + "\n")
         if verbose:
             tr = " ".join(f"{x['rot_deg']:.2f}deg/{x['trans_mm']:.1f}mm{'' if x['ok'] else '!'}" for x in trials)
             extra = f"iou {row['iou']:.3f}" if "iou" in row else f"no-cloth {'ok' if row['no_cloth_ok'] else 'MISSED'}"
             if "recovered" in row:
                 extra += f" rec {'ok' if row['recovered'] else row['recovery_reason']}"
+            if "recovered_distance" in row:
+                extra += f" paper {'ok' if row['recovered_distance'] else row['recovery_distance_reason']}"
             print(f"{row['scene']:<34} {res.status:<20} {extra:<24} {row['frame_s'] * 1000:6.0f} ms  {tr}", flush=True)
     summary = summarise(rows)
     summary["by_cloth"] = {c: {k: v for k, v in summarise([r for r in rows if r["cloth"] == c]).items()
-                               if k in FIGURES or k.endswith(("_trials", "scenes"))}
+                               if k in FIGURES or k.endswith(("_trials", "scenes")) or k == "recovery_distance_success"}
                            for c in sorted({r["cloth"] for r in rows})}
     summary["wall_s"] = time.perf_counter() - t_start
     summary["physics"] = check_grasp is not None
@@ -162,6 +192,7 @@ def summarise(rows: list[dict]) -> dict:
     cloth = [r for r in rows if r["has_cloth"]]
     empty = [r for r in rows if not r["has_cloth"]]
     rec = [r["recovered"] for r in cloth if "recovered" in r]
+    rec_d = [r["recovered_distance"] for r in cloth if "recovered_distance" in r]
     s = {
         "scenes": len(rows), "cloth_scenes": len(cloth), "empty_scenes": len(empty),
         "registration_trials": len(trials),
@@ -174,6 +205,8 @@ def summarise(rows: list[dict]) -> dict:
         "no_cloth_recognised": float(np.mean([r["no_cloth_ok"] for r in empty])) if empty else None,
         "recovery_success": float(np.mean(rec)) if rec else None,
         "recovery_trials": len(rec),
+        "recovery_distance_success": float(np.mean(rec_d)) if rec_d else None,
+        "recovery_distance_trials": len(rec_d),
         "door_err_deg_median": float(np.median([r["door_err_deg"] for r in rows if "door_err_deg" in r]))
         if any("door_err_deg" in r for r in rows) else None,
         "frame_s_median": float(np.median([r["frame_s"] for r in rows])) if rows else None,
@@ -194,17 +227,19 @@ def print_table(s: dict) -> None:
              ("door angle error median", f(s["door_err_deg_median"], ".1f") + " deg", ""),
              ("no cloth recognised", f(s["no_cloth_recognised"], ".3f"), ">= 0.99"),
              ("recovery success (physics)", f(s["recovery_success"], ".3f") + f" of {s['recovery_trials']}", ">= 0.9"),
+             ("  paper rule (farthest from drum)", f(s.get("recovery_distance_success"), ".3f") + f" of {s.get('recovery_distance_trials', 0)}", ""),
              ("frame / registration median", f(s["frame_s_median"], ".3f") + " s / " + f(s["registration_s_median"], ".3f") + " s", "")]
     w = max(len(a) for a, _, _ in lines)
     print(f"{'washer evaluation':<{w}}  {'value':<28} goal")
     for a, b, c in lines:
         print(f"{a:<{w}}  {b:<28} {c}")
     if s.get("by_cloth"):
-        print(f"\n{'cloth':<12} {'scenes':>6}  {'registration':>16}  {'IoU mean':>8}  {'no cloth':>8}  {'recovery':>14}")
+        print(f"\n{'cloth':<12} {'scenes':>6}  {'registration':>16}  {'IoU mean':>8}  {'no cloth':>8}  {'recovery':>14}  {'paper rule':>14}")
         for c, b in s["by_cloth"].items():
             print(f"{c:<12} {b['scenes']:>6}  {f(b['registration_success'], '.3f'):>7} of {b['registration_trials']:<5}  "
                   f"{f(b['iou_mean'], '.3f'):>8}  {f(b['no_cloth_recognised'], '.3f'):>8}  "
-                  f"{f(b['recovery_success'], '.3f'):>7} of {b['recovery_trials']:<3}")
+                  f"{f(b['recovery_success'], '.3f'):>7} of {b['recovery_trials']:<3}  "
+                  f"{f(b.get('recovery_distance_success'), '.3f'):>7} of {b.get('recovery_distance_trials', 0):<3}")
         print(f"{'goal':<12} {'':>6}  {'>= 0.99':>16}  {'>= 0.9':>8}  {'>= 0.99':>8}  {'>= 0.9':>14}")
 
 
@@ -247,12 +282,13 @@ def main(argv=None) -> int:
     ap.add_argument("--offsets", type=int, default=3, help="registration trials per scene")
     ap.add_argument("--physics", action="store_true", help="check the best grasp with sim.grasp.check_grasp")
     ap.add_argument("--limit", type=int, default=0, help="at most this many scenes (0 = all)")
+    ap.add_argument("--cache", default=None, help="JSON-lines file: rows appended per scene, scenes in it skipped")
     ap.add_argument("--model", choices=("scene", "nominal"), default="scene",
                     help="scene: P_O of each scene's machine; nominal: the stored model for all")
     a = ap.parse_args(argv)
     if a.data is None:
         return _synthetic(a.limit or 8, offsets=a.offsets)
-    evaluate(a.data, offsets=a.offsets, physics=a.physics, limit=a.limit, model=a.model)
+    evaluate(a.data, offsets=a.offsets, physics=a.physics, limit=a.limit, model=a.model, cache=a.cache)
     return 0
 
 

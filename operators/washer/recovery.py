@@ -20,6 +20,22 @@ cloth's and not the machine's behind a border pixel), orientation kept:
 the wrinkle splines are smoothed through supervoxel centroids and their outermost pose, the one the
 ranking picks, may lie off the cloth (1 of 3 simulator recoveries failed "off_cloth", more than 1.5 cm
 from the cloth surface, before this).
+
+Selection (``RecoveryParams.selection``). ``"distance"`` is the paper's plain rule: farthest from the
+drum centre first. Measured with main's physics pinch rule (``sim.grasp``: a fold >= 1 cm above the
+fingertips or a free edge between the pads) that pose often lands on the flat sheet hanging down the
+front, where the fingers close on nothing (``no_fold_between_fingers``; bath towel 8/14 on a subset).
+Choice, beyond the paper (default ``"fold"``): keep the paper's intent (push back the part farthest from
+the drum) among the poses the gripper can close on. Each (snapped) pose is scored with the wrinkle
+operator's gripper-aware fold estimate (``operators.wrinkles.poses.refine_fold`` over
+``fold_heights`` on the wrinkle step's projected height map of P_D above the front plane; reused, not
+copied): the pose becomes its best of 9 variants (+-10 deg, +-5 mm) and its score is the mean fold over
+the variants (the fold expected under small pose errors). Poses whose score is at least
+``min_fold_m`` come first, farthest from the drum centre first; then the others, largest fold first
+(when no pose has a fold the best-folded one is the best guess). ``min_fold_m`` (1 cm) is the physics
+rule's fold height; the estimate is on a 2.5 mm-ish ToF height map, so it is an estimate, not the
+rule. The free hem at the far end (the rule's edge pinch) is not scored here: P_D does not tell the
+mesh boundary apart from a fold of the sheet. Figures: operators/washer/README.md.
 """
 
 from __future__ import annotations
@@ -35,6 +51,29 @@ class RecoveryParams:
     neighbourhood_m: float = 0.05
     min_cell_points: int = 10
     max_poses: int = 20
+    selection: str = "fold"      # "fold" (farthest among poses with a fold, default) or "distance" (the paper)
+    min_fold_m: float = 0.01     # "fold": estimated fold (mean over the refine variants) a pose needs
+
+
+def _fold_ranked(poses: np.ndarray, pts: np.ndarray, plane: np.ndarray, centre: np.ndarray, projected,
+                 p: RecoveryParams) -> tuple[np.ndarray, np.ndarray]:
+    """``poses`` refined and ranked by the ``"fold"`` selection (module docstring), with their scores (m).
+    ``projected``: the wrinkle step's ``ProjectedMap`` of ``pts`` (computed here when None)."""
+    from operators.wrinkles.core import WrinkleParams
+    from operators.wrinkles.entropy import projected_entropy_map
+    from operators.wrinkles.poses import fold_heights, refine_fold
+
+    wp = WrinkleParams()
+    pm = projected if projected is not None else projected_entropy_map(pts, plane, wp, None)
+
+    def fold_of(T):
+        return fold_heights(T, pm.height_m, pm.origin, pm.axes, pm.lower_uv_m, pm.resolution_m, wp)
+
+    refined, folds = refine_fold(poses, fold_of, wp)
+    dist = np.linalg.norm(refined[:, :3, 3] - centre, axis=1)
+    folded = folds >= p.min_fold_m
+    order = np.lexsort((np.where(folded, -dist, -folds), ~folded))
+    return refined[order], folds[order]
 
 
 def _stand_in_poses(points: np.ndarray, plane: np.ndarray, drum_centre: np.ndarray, p: RecoveryParams) -> np.ndarray:
@@ -71,9 +110,12 @@ def _stand_in_poses(points: np.ndarray, plane: np.ndarray, drum_centre: np.ndarr
 def recovery_poses(P_D: np.ndarray, plane: np.ndarray, drum_centre: np.ndarray,
                    params: RecoveryParams = RecoveryParams(),
                    snap_points: np.ndarray | None = None) -> tuple[np.ndarray, str]:
-    """Grasp poses (N, 4, 4) in the frame of ``P_D`` (camera), ranked farthest from ``drum_centre`` first,
-    and the name of the method that made them (``wrinkles`` or ``stand_in``). ``plane``: (4,) reference
-    plane n.x + d = 0 with n toward the camera (the machine front)."""
+    """Grasp poses (N, 4, 4) in the frame of ``P_D`` (camera), ranked by ``params.selection`` (module
+    docstring; ``"distance"``: farthest from ``drum_centre`` first), and the name of the method that made
+    them (``wrinkles`` or ``stand_in``). ``plane``: (4,) reference plane n.x + d = 0 with n toward the
+    camera (the machine front)."""
+    if params.selection not in ("fold", "distance"):
+        raise ValueError(f"selection {params.selection!r}: expected 'fold' or 'distance'")
     pts = np.asarray(P_D, np.float64).reshape(-1, 3)
     pts = pts[np.all(np.isfinite(pts), axis=1)]
     centre = np.asarray(drum_centre, np.float64)
@@ -83,9 +125,10 @@ def recovery_poses(P_D: np.ndarray, plane: np.ndarray, drum_centre: np.ndarray,
         from operators.wrinkles.core import grasps_from_cloud
     except ImportError:
         grasps_from_cloud = None
-    poses, how = np.zeros((0, 4, 4)), "stand_in"
+    poses, how, projected = np.zeros((0, 4, 4)), "stand_in", None
     if grasps_from_cloud is not None:
         res = grasps_from_cloud(pts, np.asarray(plane, np.float64), drum_centre=centre)
+        projected = res.projected
         if len(res.poses):
             poses, how = res.poses.copy(), "wrinkles"
     if not len(poses):
@@ -97,4 +140,6 @@ def recovery_poses(P_D: np.ndarray, plane: np.ndarray, drum_centre: np.ndarray,
         poses[:, :3, 3] = snap[cKDTree(snap).query(poses[:, :3, 3])[1]]
         order = np.argsort(-np.linalg.norm(poses[:, :3, 3] - centre, axis=1), kind="stable")
         poses = poses[order]
+        if params.selection == "fold" and grasps_from_cloud is not None:
+            poses = _fold_ranked(poses, pts, np.asarray(plane, np.float64), centre, projected, params)[0]
     return poses, how
