@@ -52,7 +52,7 @@ class RecoveryParams:
     min_cell_points: int = 10
     max_poses: int = 20
     selection: str = "fold"      # "fold" (farthest among poses with a fold, default) or "distance" (the paper)
-    min_fold_m: float = 0.01     # "fold": estimated fold (mean over the refine variants) a pose needs
+    min_fold_m: float = 0.02     # "fold": estimated fold (mean over the refine variants) a pose needs
 
 
 def _fold_ranked(poses: np.ndarray, pts: np.ndarray, plane: np.ndarray, centre: np.ndarray, projected,
@@ -76,7 +76,8 @@ def _fold_ranked(poses: np.ndarray, pts: np.ndarray, plane: np.ndarray, centre: 
     return refined[order], folds[order]
 
 
-def _stand_in_poses(points: np.ndarray, plane: np.ndarray, drum_centre: np.ndarray, p: RecoveryParams) -> np.ndarray:
+def _stand_in_poses(points: np.ndarray, plane: np.ndarray, drum_centre: np.ndarray, p: RecoveryParams,
+                    max_poses: int | None = None) -> np.ndarray:
     from scipy.spatial import cKDTree
 
     n = plane[:3] / np.linalg.norm(plane[:3])
@@ -104,7 +105,7 @@ def _stand_in_poses(points: np.ndarray, plane: np.ndarray, drum_centre: np.ndarr
         return np.zeros((0, 4, 4))
     P = np.array(poses)
     order = np.argsort(-np.linalg.norm(P[:, :3, 3] - drum_centre, axis=1), kind="stable")
-    return P[order][: p.max_poses]
+    return P[order][: p.max_poses if max_poses is None else max_poses]
 
 
 def recovery_poses(P_D: np.ndarray, plane: np.ndarray, drum_centre: np.ndarray,
@@ -132,7 +133,9 @@ def recovery_poses(P_D: np.ndarray, plane: np.ndarray, drum_centre: np.ndarray,
         if len(res.poses):
             poses, how = res.poses.copy(), "wrinkles"
     if not len(poses):
-        poses = _stand_in_poses(pts, np.asarray(plane, np.float64), centre, params)
+        # "fold" scores every cell: the max_poses farthest cells are all on the flat far end of a sheet
+        poses = _stand_in_poses(pts, np.asarray(plane, np.float64), centre, params,
+                                None if params.selection == "distance" else len(pts))
     if len(poses):
         from scipy.spatial import cKDTree
 
@@ -142,4 +145,5 @@ def recovery_poses(P_D: np.ndarray, plane: np.ndarray, drum_centre: np.ndarray,
         poses = poses[order]
         if params.selection == "fold" and grasps_from_cloud is not None:
             poses = _fold_ranked(poses, pts, np.asarray(plane, np.float64), centre, projected, params)[0]
+        poses = poses[: params.max_poses]
     return poses, how
