@@ -26,16 +26,24 @@ drum centre first. Measured with main's physics pinch rule (``sim.grasp``: a fol
 fingertips or a free edge between the pads) that pose often lands on the flat sheet hanging down the
 front, where the fingers close on nothing (``no_fold_between_fingers``; bath towel 8/14 on a subset).
 Choice, beyond the paper (default ``"fold"``): keep the paper's intent (push back the part farthest from
-the drum) among the poses the gripper can close on. Each (snapped) pose is scored with the wrinkle
-operator's gripper-aware fold estimate (``operators.wrinkles.poses.refine_fold`` over
-``fold_heights`` on the wrinkle step's projected height map of P_D above the front plane; reused, not
-copied): the pose becomes its best of 9 variants (+-10 deg, +-5 mm) and its score is the mean fold over
-the variants (the fold expected under small pose errors). Poses whose score is at least
-``min_fold_m`` come first, farthest from the drum centre first; then the others, largest fold first
-(when no pose has a fold the best-folded one is the best guess). ``min_fold_m`` (1 cm) is the physics
-rule's fold height; the estimate is on a 2.5 mm-ish ToF height map, so it is an estimate, not the
-rule. The free hem at the far end (the rule's edge pinch) is not scored here: P_D does not tell the
-mesh boundary apart from a fold of the sheet. Figures: operators/washer/README.md.
+the drum) among the poses the gripper can close on. Every candidate (every wrinkle frame, or with the
+stand-in every ``cell_m`` cell, not only the ``max_poses`` farthest: those all lie on the flat far end of
+the sheet) is snapped and scored with the wrinkle operator's gripper-aware fold estimate
+(``operators.wrinkles.poses.refine_fold`` over ``fold_heights`` on the wrinkle step's projected height
+map of P_D above the front plane; imported, not copied): the pose becomes its best of 9 variants (+-10
+deg, +-5 mm) and its score is the mean fold over the variants. Poses scoring at least ``min_fold_m``
+come first, farthest from the drum centre first; then the others, largest fold first (with no fold
+anywhere the best-folded pose is the best guess); ``max_poses`` are kept.
+``min_fold_m`` = 2 cm, twice the physics rule's 1 cm: the estimate is made on the noisy ToF height map
+and a pose scoring 1.1-1.8 cm often has no fold on the mesh. Measured (``sim.grasp.pinch_analysis`` on
+every candidate of bath-towel scenes 0 and 3, the scenes that chose the value, so not held out): score
+>= 1 cm 10 / 17 candidates pinchable, >= 2 cm 5 / 5; first runs with 1 cm and the 20 farthest cells
+only: bath towel 7 / 11, shirt 6 / 11 (paper rule 5 / 11, 2 / 11).
+Measured and rejected: a hem pose at the far end (the P_D point farthest from the drum, x along the
+far boundary, y radial, centred 0 / 5 / 10 mm inside the edge, on P_D or its interior points): 0 / 5
+scenes pinchable (``off_cloth`` or ``no_fold_between_fingers``): the edge the camera sees there is not
+a free hem the fingers can reach.
+Figures: operators/washer/README.md.
 """
 
 from __future__ import annotations
