@@ -45,3 +45,14 @@ def test_evaluate_reports_goals_on_cloth_and_empty_scenes(tmp_path):
         assert set(s["goals_met"]) <= set(b)
     assert s["by_cloth"]["none"]["no_cloth_recognised"] == 1.0 and s["by_cloth"]["none"]["iou_mean"] is None
 
+
+
+def test_evaluate_cache_keeps_rows_and_skips_scenes_done(tmp_path):
+    data = write_synthetic_scenes(tmp_path / "data", 2, seed=2)
+    cache = tmp_path / "rows.jsonl"
+    s1 = evaluate(data, offsets=0, verbose=False, cache=cache)
+    lines = cache.read_text().splitlines()
+    assert len(lines) == 2 and all("path" in json.loads(x) for x in lines)
+    s2 = evaluate(data, offsets=0, verbose=False, cache=cache)      # every scene from the cache
+    assert len(cache.read_text().splitlines()) == 2
+    assert s2["iou_mean"] == s1["iou_mean"] and s2["recovery_distance_success"] is None

@@ -98,14 +98,14 @@ def evaluate(data_dir, offsets: int = 3, max_offset_deg: float = 30.0, max_offse
         for line in Path(cache).read_text().splitlines():
             if line.strip():
                 r = json.loads(line)
-                done[r["scene"]] = r
+                done[r.get("path", r["scene"])] = r
     t_start = time.perf_counter()
     for root, f in files:
         meta = json.loads(f.with_suffix(".json").read_text())
         if meta.get("scene") != "washer":
             continue
-        if str(f.relative_to(root.parent)) in done:
-            rows.append(done[str(f.relative_to(root.parent))])
+        if str(f.resolve()) in done:          # the full path: "towel/scene_00000.npz" is in several folders
+            rows.append(done[str(f.resolve())])
             continue
         z = np.load(f)
         g = WasherGeometry.from_dict(meta["scene_params"]["washer"]) if model == "scene" else WasherGeometry()
@@ -134,7 +134,7 @@ def evaluate(data_dir, offsets: int = 3, max_offset_deg: float = 30.0, max_offse
                            "trans_mm": e * 1000, "fitness": r.fitness, "rmse_mm": r.inlier_rmse_m * 1000, "s": dt})
         t = time.perf_counter()
         res = core.process(z["depth_m"], z["K"], up)
-        row = {"scene": str(f.relative_to(root.parent)), "has_cloth": bool(meta["has_cloth"]),
+        row = {"scene": str(f.relative_to(root.parent)), "path": str(f.resolve()), "has_cloth": bool(meta["has_cloth"]),
                "cloth": (meta.get("cloth") or {}).get("name", "cloth") if meta["has_cloth"] else "none",
                "status": res.status,
                "trials": trials, "frame_s": time.perf_counter() - t, "pose_method": res.pose_method}
