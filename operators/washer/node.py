@@ -15,6 +15,7 @@ from .core import WasherRecoveryParams, world_up_in_camera
 from .difference import DifferenceParams
 from .geometry import WasherGeometry, synthetic_scene
 from .model import MODEL_PATH, WasherModel, build_model
+from .recovery import RecoveryParams
 
 
 class TfUpHint:
@@ -54,7 +55,7 @@ class WasherRecovery(Operator):
                                    "pose of the washer model in the camera frame (only when registration succeeds)"),
                "difference": Output("sensor_msgs/msg/PointCloud2", "segmented difference map P_D (camera frame)"),
                "difference_map": Output("sensor_msgs/msg/Image", "32FC1 difference per pixel (m), NaN = not judged"),
-               "grasps": Output("geometry_msgs/msg/PoseArray", "recovery grasps, farthest from the drum centre first"),
+               "grasps": Output("geometry_msgs/msg/PoseArray", "recovery grasps, best first (param selection)"),
                "status": Output("laundry_msgs/msg/Status", "outcome of each frame")}
     params = {"model_path": Param(str, "", "washer model npz (empty: the stored nominal model)"),
               "machine": Param(dict, {}, "dimensions of the machine (fields of geometry.WasherGeometry, e.g. "
@@ -62,6 +63,9 @@ class WasherRecovery(Operator):
                                "empty: model_path"),
               "min_difference_m": Param(float, DifferenceParams.min_difference_m,
                                         "difference-map threshold (sec. IV-B)", unit="m"),
+              "selection": Param(str, RecoveryParams.selection, "recovery ranking: fold (farthest from the drum "
+                                 "centre among poses with an estimated fold, default) or distance (the paper's "
+                                 "farthest first); see recovery.py", choices=("fold", "distance")),
               "track": Param(bool, True, "start ICP from the previous frame's pose; global search when it fails"),
               "up_hint": Param(list, [0.0, -1.0, 0.0], "the world's up in the camera frame (x, y, z), used "
                                "while no world -> camera transform near the frame's stamp came on tf"),
@@ -76,6 +80,7 @@ class WasherRecovery(Operator):
             model = WasherModel.load(self.params.model_path or MODEL_PATH)
         p = WasherRecoveryParams()
         p.difference.min_difference_m = self.params.min_difference_m
+        p.recovery.selection = self.params.selection
         self.core = WasherRecoveryCore(model, p)
         self.K = None
         self.last_T_washer_camera = None
