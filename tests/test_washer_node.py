@@ -31,12 +31,15 @@ def test_graph_publishes_pose_difference_and_ranked_grasps(tmp_path):
         with run.tap("laundry/washer/grasps", "geometry_msgs/msg/PoseArray") as g, \
                 run.tap("laundry/washer/transform", "geometry_msgs/msg/TransformStamped") as tf, \
                 run.tap("laundry/washer/difference", "sensor_msgs/msg/PointCloud2") as dif:
-            st = collect(run, "laundry/washer/status", "laundry_msgs/msg/Status", 2)
+            st = collect(run, "laundry/washer/status", "laundry_msgs/msg/Status", 3)
             grasps = [m for _, m, _ in g.drain()] or [g.next(timeout=30)[1]]
             t = tf.next(timeout=30)[1]
             d = dif.next(timeout=30)[1]
         assert run.stop() == 0
-    assert all(s.code == "ok" for s in st), [(s.code, s.detail) for s in st]
+    # A depth frame may arrive before the first camera_info (their order is not fixed): that frame
+    # says so; every other frame is ok.
+    assert st[-1].code == "ok" and all(s.code in ("ok", "no_camera_info") for s in st), \
+        [(s.code, s.detail) for s in st]
     P = msgs.pose_matrices(grasps[-1])
     assert len(P) > 0 and grasps[-1].header.frame_id == "camera"
     assert t.header.frame_id == "camera" and t.child_frame_id == "washer"

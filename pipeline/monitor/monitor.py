@@ -117,6 +117,19 @@ def _child_dies_with_us() -> None:
         pass
 
 
+def _viewer_priority() -> None:
+    """In a viewer / server child: back to normal priority where allowed (root), else stay niced."""
+    try:
+        os.nice(-MONITOR_NICE)
+    except OSError:
+        pass
+
+
+def _serve_child_setup() -> None:
+    _child_dies_with_us()
+    _viewer_priority()
+
+
 def _wait_port(port: int, timeout_s: float, proc: subprocess.Popen | None = None) -> None:
     t_end = time.monotonic() + timeout_s
     while time.monotonic() < t_end:
@@ -151,7 +164,7 @@ def open_sink(rec: rr.RecordingStream, mode: str, arg: str | None, blueprint) ->
             viewer = subprocess.Popen([rerun_executable(), "--bind", "127.0.0.1", "--port", str(port),
                                        "--expect-data-soon"],
                                       stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
-                                      start_new_session=True)
+                                      start_new_session=True, preexec_fn=_viewer_priority)
             _wait_port(port, 30.0, viewer)
             print(f"monitor: started a Rerun viewer (pid {viewer.pid}) on {url}", flush=True)
         rec.connect_grpc(url, default_blueprint=blueprint)
@@ -163,7 +176,7 @@ def open_sink(rec: rr.RecordingStream, mode: str, arg: str | None, blueprint) ->
                                "pass another: --rerun serve PORT")
         child = subprocess.Popen([rerun_executable(), "--serve-grpc", "--bind", "127.0.0.1", "--port", str(port)],
                                  stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
-                                 preexec_fn=_child_dies_with_us)
+                                 preexec_fn=_serve_child_setup)
         _wait_port(port, 20.0, child)
         url = f"rerun+http://127.0.0.1:{port}/proxy"
         rec.connect_grpc(url, default_blueprint=blueprint)
@@ -394,6 +407,13 @@ def main(argv: list[str] | None = None) -> int:
         print("monitor: no hub endpoint (--connect or LAUNDRY_HUB)", file=sys.stderr)
         return 2
 
+    # Best effort by design: on a machine the graph keeps busy, the monitor yields the CPU to it (its
+    # keep-latest slots then skip more) rather than taking cores from the operators. First thing, so
+    # that every thread (Zenoh's, the Rerun SDK's) inherits it: Linux niceness is per thread.
+    try:
+        os.nice(MONITOR_NICE)
+    except OSError:
+        pass
     stop = threading.Event()
     signal.signal(signal.SIGTERM, lambda *_: stop.set())
     signal.signal(signal.SIGINT, lambda *_: stop.set())
@@ -405,13 +425,6 @@ def main(argv: list[str] | None = None) -> int:
 
     rec = rr.RecordingStream("laundry", recording_id=f"laundry-{int(time.time())}")
     child = open_sink(rec, args.mode, args.arg, blueprint)
-    # Best effort by design: on a machine the graph keeps busy, the monitor yields the CPU to it (its
-    # keep-latest slots then skip more) rather than taking cores from the operators. After open_sink,
-    # so that a viewer it starts keeps the normal priority.
-    try:
-        os.nice(MONITOR_NICE)
-    except OSError:
-        pass
     mon = Monitor(rec, args.namespace, params, key_types, robot=load_robot(params.robot_urdf))
     mon.connect(args.connect)
     mon.start()
