@@ -71,7 +71,10 @@ def _fold_ranked(poses: np.ndarray, pts: np.ndarray, plane: np.ndarray, centre: 
     from operators.wrinkles.entropy import projected_entropy_map
     from operators.wrinkles.poses import fold_heights, refine_fold
 
-    wp = WrinkleParams()
+    # The fold estimate as the recovery figures were measured with (README): pads read the height map
+    # cell by cell. The wrinkle operator's later pad window (max over 1.5 cm, tuned on bin scenes)
+    # lowers the estimate, so ``min_fold_m`` would need recalibrating on washer scenes first.
+    wp = WrinkleParams(pad_height_window_m=0.0)
     pm = projected if projected is not None else projected_entropy_map(pts, plane, wp, None)
 
     def fold_of(T):
