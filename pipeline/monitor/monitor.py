@@ -374,7 +374,8 @@ class Monitor:
 
 
 def format_report(r: dict) -> str:
-    lines = [f"monitor: {r['received']} received, {r['logged']} logged, {r['skipped']} skipped (keep latest)",
+    lines = [f"monitor: {r['received']} received, {r['logged']} logged, {r['skipped']} skipped "
+             "(by design: at most max_rate_hz per key is shown)",
              f"  {'KEY':<44} {'RECEIVED':>9} {'LOGGED':>8} {'SKIPPED':>8}"]
     for k, v in r["keys"].items():
         lines.append(f"  {k:<44} {v['received']:>9} {v['logged']:>8} {v['skipped']:>8}")
