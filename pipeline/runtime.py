@@ -155,7 +155,7 @@ class Runtime:
         att = bus.attachment(seq, now_ns, self.epoch)
         pub.put(data, attachment=att)
         tap = self.taps.get(output)
-        if tap is not None and tap.matched:
+        if tap is not None:
             tap.offer(data, att, now_ns)
         fd = self.ledger.get(output)
         if fd is not None:
@@ -258,11 +258,11 @@ class Runtime:
                 time.sleep(0.005)
         logging.getLogger().addHandler(_PublishLogHandler(self))
         ledger_dir = os.environ.get("LAUNDRY_LEDGER_DIR")
+        tap_hz = float(self.spec.get("tap_rate_hz", bus.TAP_RATE_HZ))
         for name, o in self.spec["outputs"].items():
             cc = zenoh.CongestionControl.BLOCK if o.get("reliable", True) else zenoh.CongestionControl.DROP
             self.publishers[name] = s.declare_publisher(o["key"], encoding=bus.encoding(o["type"]),
                                                         congestion_control=cc)
-            tap_hz = float(self.spec.get("tap_rate_hz", bus.TAP_RATE_HZ))
             if tap_hz > 0:
                 self.taps[name] = bus.Tap(s, o["key"], bus.encoding(o["type"]), tap_hz)
             self.seq[name] = 0

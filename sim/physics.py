@@ -47,27 +47,42 @@ def _mesh_xml(parts: list[np.ndarray]) -> tuple[str, str]:
     return "\n".join(assets), "\n".join(geoms)
 
 
-def model_xml(scene: Scene, spec: ClothSpec | None, params: SimParams = SimParams()) -> str:
-    """Complete MJCF of the scene; the cloth's rest shape is the flat grid centred at the origin."""
+def scene_mjcf(model_name: str, scene: Scene, bodies: str, equalities: str, params: SimParams = SimParams()) -> str:
+    """Complete MJCF: the simulation options, the scene's static convex parts, then ``bodies`` (mocap
+    grippers, flexcomp cloths) and ``equalities`` (the pinch welds). Shared by ``model_xml`` and
+    ``sim.world.world_xml``."""
     assets, geoms = _mesh_xml(scene.parts)
-    grippers = "\n".join(f'<body name="grip{g}" mocap="true" pos="0 0 3"/>' for g in range(N_GRIPPERS))
-    cloth = flexcomp_xml(spec, np.zeros(3), np.array([1.0, 0, 0, 0])) if spec else ""
-    eqs = ""
-    if spec:
-        eqs = "\n".join(f'<connect name="pin{g}_{k}" body1="cloth_0" body2="grip{g}" anchor="0 0 0" '
-                        f'active="false" solref="0.01 1" solimp="0.99 0.9999 0.001"/>'
-                        for g in range(N_GRIPPERS) for k in range(PINCH_SLOTS))
-    return f"""<mujoco model="laundry_{scene.kind}">
+    return f"""<mujoco model="{model_name}">
   <option timestep="{params.timestep_s}" integrator="discrete" solver="{params.solver}"
           iterations="{params.iterations}" cone="{params.cone}" impratio="{params.impratio}"/>
   <asset>{assets}</asset>
   <worldbody>
     {geoms}
-    {grippers}
-    {cloth}
+    {bodies}
   </worldbody>
-  <equality>{eqs}</equality>
+  <equality>{equalities}</equality>
 </mujoco>"""
+
+
+def pin_xml(name: str, gripper_body: str) -> str:
+    """An inactive ``connect`` weld slot (its cloth vertex and anchor are set when it pinches)."""
+    return (f'<connect name="{name}" body1="cloth_0" body2="{gripper_body}" anchor="0 0 0" active="false" '
+            f'solref="0.01 1" solimp="0.99 0.9999 0.001"/>')
+
+
+def simulation_ok(data: mujoco.MjData) -> bool:
+    """False if the simulation blew up (NaN or bad accelerations)."""
+    return bool(np.all(np.isfinite(data.qpos)) and data.warning[mujoco.mjtWarning.mjWARN_BADQACC].number == 0)
+
+
+def model_xml(scene: Scene, spec: ClothSpec | None, params: SimParams = SimParams()) -> str:
+    """Complete MJCF of the scene; the cloth's rest shape is the flat grid centred at the origin."""
+    grippers = "\n".join(f'<body name="grip{g}" mocap="true" pos="0 0 3"/>' for g in range(N_GRIPPERS))
+    cloth = flexcomp_xml(spec, np.zeros(3), np.array([1.0, 0, 0, 0])) if spec else ""
+    eqs = ""
+    if spec:
+        eqs = "\n".join(pin_xml(f"pin{g}_{k}", f"grip{g}") for g in range(N_GRIPPERS) for k in range(PINCH_SLOTS))
+    return scene_mjcf(f"laundry_{scene.kind}", scene, grippers + "\n" + cloth, eqs, params)
 
 
 class ClothSim:
@@ -186,9 +201,7 @@ class ClothSim:
 
     def ok(self) -> bool:
         """False if the simulation blew up (NaN or bad accelerations)."""
-        d = self.data
-        bad = d.warning[mujoco.mjtWarning.mjWARN_BADQACC].number > 0
-        return bool(np.all(np.isfinite(d.qpos)) and not bad)
+        return simulation_ok(self.data)
 
     def settle(self, window_s: float, max_disp_m: float, mean_disp_m: float, max_s: float) -> bool:
         """Step in windows of ``window_s`` until, over one window, the 99th percentile of the vertex

@@ -60,10 +60,9 @@ import numpy as np
 
 from .cloth import ClothSpec, cloth_spec, flexcomp_xml, material_uv
 from .geometry import merge_convex_parts, quat_wxyz, rot_z
-from .physics import SimParams, _mesh_xml
+from .physics import PINCH_SLOTS, SimParams, pin_xml, scene_mjcf, simulation_ok
 from .scenes import Scene
 
-PINCH_SLOTS = 16
 PARK_X_M = -1.0   # parked clothes lie flat on the floor here (sim world), behind the robot
 
 
@@ -121,24 +120,13 @@ class GraspRecord:
 
 def world_xml(scene: Scene, specs: list[ClothSpec], params: SimParams = SimParams()) -> str:
     """MJCF of the scene with ``len(specs)`` cloths (``cloth``, ``cloth1``, ...) and one mocap gripper."""
-    assets, geoms = _mesh_xml(scene.parts)
     cloths = []
     for i, spec in enumerate(specs):
         x = flexcomp_xml(spec, np.array([0.0, 0.0, 0.5 + 0.1 * i]), np.array([1.0, 0, 0, 0]))
         cloths.append(x.replace('name="cloth"', f'name="{_cloth_name(i)}"', 1))
-    eqs = "\n".join(f'<connect name="pin{k}" body1="cloth_0" body2="grip" anchor="0 0 0" active="false" '
-                    f'solref="0.01 1" solimp="0.99 0.9999 0.001"/>' for k in range(PINCH_SLOTS))
-    return f"""<mujoco model="laundry_world_{scene.kind}">
-  <option timestep="{params.timestep_s}" integrator="discrete" solver="{params.solver}"
-          iterations="{params.iterations}" cone="{params.cone}" impratio="{params.impratio}"/>
-  <asset>{assets}</asset>
-  <worldbody>
-    {geoms}
-    <body name="grip" mocap="true" pos="0 0 3"/>
-    {''.join(cloths)}
-  </worldbody>
-  <equality>{eqs}</equality>
-</mujoco>"""
+    eqs = "\n".join(pin_xml(f"pin{k}", "grip") for k in range(PINCH_SLOTS))
+    bodies = '<body name="grip" mocap="true" pos="0 0 3"/>\n' + "".join(cloths)
+    return scene_mjcf(f"laundry_world_{scene.kind}", scene, bodies, eqs, params)
 
 
 def _cloth_name(i: int) -> str:
@@ -229,8 +217,7 @@ class World:
         return self.vertices()[ids], remap[faces], ids
 
     def ok(self) -> bool:
-        d = self.data
-        return bool(np.all(np.isfinite(d.qpos)) and d.warning[mujoco.mjtWarning.mjWARN_BADQACC].number == 0)
+        return simulation_ok(self.data)
 
     # --- gripper ---------------------------------------------------------------------------------
     def gripper_pose(self) -> np.ndarray:

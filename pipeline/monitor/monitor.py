@@ -54,7 +54,7 @@ MONITOR_NICE = 10        # the monitor's scheduling niceness: the operators come
 class MonitorParams:
     """The monitor's own knobs (graph file: top-level ``rerun:`` mapping; CLI: ``--param K=V``)."""
 
-    max_rate_hz: float = 30.0     # per key; newer samples replace older ones in the slot meanwhile
+    max_rate_hz: float = bus.TAP_RATE_HZ   # per key (the taps' rate too); newer samples replace older ones
     robot_urdf: str = ""          # URDF path (or example-robot-data name such as ``panda``) to draw links
     depth_key_words: tuple[str, ...] = ("depth",)
     world_frame: str = "world"

@@ -146,9 +146,7 @@ class Player:
         now_ns = time.time_ns()
         att = bus.attachment(s, now_ns, self.epoch)
         self.pubs[key].put(data, attachment=att)
-        tap = self.taps[key]
-        if tap.matched:
-            tap.offer(data, att, now_ns)
+        self.taps[key].offer(data, att, now_ns)
 
     def play(self, source, rate: float, loop: bool, stop: threading.Event) -> PlayResult:
         """``source()`` gives a fresh iterator of (key, data, log_time) for each pass."""
