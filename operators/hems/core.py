@@ -175,6 +175,22 @@ def rotation_angle(Ra: np.ndarray, Rb: np.ndarray) -> np.ndarray:
     return np.arccos(np.clip(c, -1.0, 1.0))
 
 
+def _quaternions(R: np.ndarray) -> np.ndarray:
+    """(n,3,3) rotations -> (n,4) unit quaternions (x, y, z, w)."""
+    from scipy.spatial.transform import Rotation
+    return Rotation.from_matrix(R).as_quat() if len(R) else np.zeros((0, 4))
+
+
+def _quaternion_product(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Hamilton product of (..., 4) quaternions (x, y, z, w), broadcasting."""
+    ax, ay, az, aw = np.moveaxis(a, -1, 0)
+    bx, by, bz, bw = np.moveaxis(b, -1, 0)
+    return np.stack([aw * bx + ax * bw + ay * bz - az * by,
+                     aw * by - ax * bz + ay * bw + az * bx,
+                     aw * bz + ax * by - ay * bx + az * bw,
+                     aw * bw - ax * bx - ay * by - az * bz], axis=-1)
+
+
 def invert_frames(T: np.ndarray) -> np.ndarray:
     R = T[..., :3, :3]
     t = T[..., :3, 3]
@@ -567,10 +583,11 @@ def vote_grasp_likelihood(frames: np.ndarray, relative: np.ndarray, params: HemP
     if n < 2 or len(relative) == 0:
         return np.zeros(n)
     M = len(relative)
-    prop = frames[:, None, None] @ relative[None]            # (N, M, 2, 4, 4)
-    pos = prop[..., :3, 3].reshape(-1, 3)
-    rot = prop[..., :3, :3].reshape(-1, 3, 3)
-    tree = cKDTree(frames[:, :3, 3])
+    # positions of the tentative frames only (N*M*2 x 3); rotations below only for the hits
+    Rl, tl = frames[:, :3, :3], frames[:, :3, 3]
+    Rk, tk = relative[..., :3, :3], relative[..., :3, 3]               # (M, 2, 3, 3), (M, 2, 3)
+    pos = (np.swapaxes(Rl @ tk.reshape(-1, 3).T, 1, 2) + tl[:, None]).reshape(-1, 3)
+    tree = cKDTree(tl)
     r = 3.0 * params.vote_position_sigma_m
     knn = min(4, n)
     dist, idx = tree.query(pos, k=knn, distance_upper_bound=r)
@@ -579,7 +596,12 @@ def vote_grasp_likelihood(frames: np.ndarray, relative: np.ndarray, params: HemP
     w = np.zeros((len(pos), knn))
     hit = np.isfinite(dist)
     hp, hc = np.nonzero(hit)
-    ang = rotation_angle(rot[hp], frames[idx[hp, hc], :3, :3])
+    # geodesic angle between the tentative frame R_l kR_g and R_m, with unit quaternions:
+    # 2 acos |q_m . (q_l q_g)| (4 products per hit instead of a 3x3 matrix product)
+    q_el = _quaternions(Rl)
+    q_prop = _quaternion_product(q_el[:, None], _quaternions(Rk.reshape(-1, 3, 3))[None]).reshape(-1, 4)
+    dot = np.abs(np.einsum("hi,hi->h", q_prop[hp], q_el[idx[hp, hc]]))
+    ang = 2.0 * np.arccos(np.clip(dot, 0.0, 1.0))
     w[hp, hc] = np.exp(-dist[hp, hc] ** 2 / (2 * params.vote_position_sigma_m ** 2)
                        - ang ** 2 / (2 * params.vote_angle_sigma_rad ** 2))
     best = np.argmax(w, axis=1)
@@ -598,13 +620,18 @@ def vote_grasp_likelihood(frames: np.ndarray, relative: np.ndarray, params: HemP
 
 
 def likelihood_image(shape, pixels: np.ndarray, values: np.ndarray, radius_px: int) -> np.ndarray:
-    """Splat element likelihoods into an image (max over discs of ``radius_px``)."""
+    """Splat element likelihoods into an image (max over discs of ``radius_px``): each element
+    writes its disc directly (a few hundred discs of ~30 px instead of dilating the whole image)."""
     img = np.zeros(shape, np.float32)
     if len(pixels):
-        np.maximum.at(img, (pixels[:, 1], pixels[:, 0]), values.astype(np.float32))
-        if radius_px > 0:
-            yy, xx = np.mgrid[-radius_px:radius_px + 1, -radius_px:radius_px + 1]
-            img = ndimage.grey_dilation(img, footprint=(xx ** 2 + yy ** 2) <= radius_px ** 2)
+        yy, xx = np.mgrid[-radius_px:radius_px + 1, -radius_px:radius_px + 1]
+        disc = (xx ** 2 + yy ** 2) <= radius_px ** 2
+        du, dv = xx[disc], yy[disc]
+        u = (pixels[:, 0, None] + du[None]).ravel()
+        v = (pixels[:, 1, None] + dv[None]).ravel()
+        val = np.repeat(values.astype(np.float32), len(du))
+        ok = (u >= 0) & (u < shape[1]) & (v >= 0) & (v < shape[0])
+        np.maximum.at(img, (v[ok], u[ok]), val[ok])
     return img
 
 

@@ -5,18 +5,24 @@ data: images made by ``operators.hems.views`` (several camera poses of one settl
 ``source_scene``) leave the learning set together with the query (leave-one-scene-out,
 :func:`scene_group`), so no view of the test towel is ever in the database.  A query
 succeeds at "best of N" when two of its best N candidates spread the towel.  "Spreads" is judged
-by a cheap proxy: the two candidates' material points (``uv`` at their pixels) lie within
-``corner_radius_m`` (on the flat cloth) of two different visible corners that share an edge.
-``spread_check(scene, poses_world (2,4,4)) -> bool`` replaces the proxy when given (e.g. a
-wrapper of the simulator's ``sim.grasp.check_grasp`` with coverage >= 0.8); poses are passed in
+by a cheap proxy of the paper's criterion, :func:`edge_proxy_spreads`: the two candidates'
+material points (``uv`` at their pixels) lie on one outer edge of the flat towel, at least
+``EdgeProxyParams.min_span_fraction`` of its length apart (validated against the physics judge
+``operators.hems.judge``, README "hems3"); rows also report the stricter older proxy
+(:func:`proxy_spreads`: within ``corner_radius_m`` of two visible corners sharing an edge) as
+``corner5_pct`` / ``corner3_pct``.
+``spread_check(scene, poses_world (2,4,4)) -> bool`` replaces the proxy when given (e.g.
+``judge.judge_spread_check()``); poses are passed in
 the world frame (``T_world_camera @ pose``).
 
 Rows (Table I): ``original`` (all ordered pairs, no clustering; exact max-cosine through a
 KD-tree on unit vectors, on ``original_queries`` queries against at most
 ``original_max_learning`` samples because it costs tens of seconds per image), ``k=<k>``
 (sec. V-B), ``fpfh`` (mean Open3D FPFH histogram of the cloth cloud, cosine similarity) and
-``spin`` (mean spin image of the hem elements, cosine similarity), and ``random`` (a random
-learning sample: what voting alone achieves without shape retrieval).  Baselines only change the
+``spin`` (mean spin image of the hem elements, cosine similarity), ``random`` (a random
+learning sample: what voting alone achieves without shape retrieval) and ``chance`` (five random
+hem elements of the query: the judge's chance level; ``ceiling_pct`` = queries with any passing
+pair of elements).  Baselines only change the
 retrieval of the most similar learning sample; voting is the same for all rows.  The cloth mask
 is used to pick the baselines' cloth points (evaluation only).  The learning-set sweep repeats
 ``k=max(k_values)`` with random learning subsets of the given sizes.
@@ -29,7 +35,7 @@ from __future__ import annotations
 import argparse
 import json
 import time
-from dataclasses import replace
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -38,7 +44,7 @@ from scipy.spatial import cKDTree
 from .core import (HemParams, backproject, coarse_descriptor, describe_shape, match_sample, posture_vectors,
                    relative_grasp_transforms, select_candidates, shape_similarity, unit_rows,
                    vote_grasp_likelihood)
-from .database import (LabelParams, element_corner_distance_m, load_scene,
+from .database import (LabelParams, cloth_size_m, element_corner_distance_m, load_scene,
                        prepare_samples, scene_paths, visible_corner_ids)
 
 
@@ -69,12 +75,51 @@ def proxy_spreads(scene: dict, pixels: np.ndarray, label: LabelParams) -> bool:
     return False
 
 
+@dataclass
+class EdgeProxyParams:
+    """The paper's criterion (sec. VI-A: "spread by picking two grasp points out of five
+    candidates", judged by a person) as a geometric rule on the flat cloth: two candidates whose
+    material points lie on the same outer edge, far enough apart along it.  Validated against the
+    physics judge ``operators.hems.judge`` (README, "hems3")."""
+
+    edge_band_m: float = 0.03
+    """A material point is on an edge when it is this close to it on the flat cloth (the sim's
+    hem band, ``ground_truth.hem_width_m``)."""
+    min_span_fraction: float = 0.6
+    """Their distance along that edge is at least this fraction of the edge's length."""
+
+
+def edge_pairs(scene: dict, pixels: np.ndarray, label: LabelParams,
+               edge: EdgeProxyParams = EdgeProxyParams()) -> np.ndarray:
+    """(n, n) bool: element pairs ``(i, j)`` (pixels) on one outer edge at least
+    ``min_span_fraction`` of its length apart.  Edges: 0 = v=0 (corners 0-1), 1 = u=1 (1-2),
+    2 = v=1 (2-3), 3 = u=0 (3-0); an element's material point is the ``uv`` at its pixel."""
+    pixels = np.asarray(pixels, int).reshape(-1, 2)
+    size = cloth_size_m(scene, label)
+    uv = np.asarray(scene["uv"], float)[pixels[:, 1], pixels[:, 0]]
+    m = uv * size                                                   # (n, 2) on the flat cloth
+    ok = np.isfinite(m).all(axis=1)
+    m = np.where(ok[:, None], m, -1.0)
+    across = np.stack([m[:, 1], size[0] - m[:, 0], size[1] - m[:, 1], m[:, 0]], axis=1)   # (n, 4)
+    along = np.stack([m[:, 0], m[:, 1], m[:, 0], m[:, 1]], axis=1)
+    length = np.array([size[0], size[1], size[0], size[1]])
+    on = (np.abs(across) <= edge.edge_band_m) & ok[:, None]
+    span = np.abs(along[:, None, :] - along[None, :, :]) >= edge.min_span_fraction * length   # (n, n, 4)
+    return (on[:, None, :] & on[None, :, :] & span).any(axis=2)
+
+
+def edge_proxy_spreads(scene: dict, pixels: np.ndarray, label: LabelParams,
+                       edge: EdgeProxyParams = EdgeProxyParams()) -> bool:
+    """True when two of the given element pixels lie on one outer edge, far apart along it."""
+    return len(pixels) >= 2 and bool(edge_pairs(scene, pixels, label, edge).any())
+
+
 def spreads(scene, frames, pixels, ranked, n_best, label, spread_check=None, memo=None) -> bool:
     """Do two of the best ``n_best`` candidates spread the towel?  ``memo`` caches the
     ``spread_check`` answer per candidate pair across calls (best of 3 reuses best of 5)."""
     top = ranked[:n_best]
     if spread_check is None:
-        return proxy_spreads(scene, pixels[top], label)
+        return edge_proxy_spreads(scene, pixels[top], label)
     memo = {} if memo is None else memo
     T_wc = np.asarray(scene["T_world_camera"], float)
     for a in range(len(top)):
@@ -85,17 +130,6 @@ def spreads(scene, frames, pixels, ranked, n_best, label, spread_check=None, mem
             if memo[key]:
                 return True
     return False
-
-
-def sim_spread_check(min_coverage: float = 0.8):
-    """``spread_check`` hook backed by the simulator: ``sim.grasp.check_grasp(scene file, two
-    world poses)`` spreads when its ``coverage`` is at least ``min_coverage`` (~10 s per call)."""
-    from sim.grasp import check_grasp
-
-    def check(scene: dict, poses_world: np.ndarray) -> bool:
-        outcome = check_grasp(scene["path"], poses_world)
-        return outcome.coverage is not None and outcome.coverage >= min_coverage
-    return check
 
 
 # ----------------------------------------------------------------------------- baselines
@@ -150,7 +184,7 @@ def _evaluation_view(scene: dict) -> dict:
 def _run_queries(samples, scenes, retrieve, params, label, queries, learning_of, spread_check,
                  query_time_s):
     """Leave-one-out over ``queries``; ``retrieve(q, learning) -> best learning index``."""
-    ok5 = ok3 = 0
+    ok5 = ok3 = corner5 = corner3 = 0
     times, cpu = [], []
     for q in queries:
         t0, c0 = time.perf_counter(), time.process_time()
@@ -168,16 +202,34 @@ def _run_queries(samples, scenes, retrieve, params, label, queries, learning_of,
         memo: dict = {}
         ok3 += spreads(scenes[q], frames, pix, ranked, 3, label, spread_check, memo)
         ok5 += spreads(scenes[q], frames, pix, ranked, 5, label, spread_check, memo)
+        corner3 += proxy_spreads(scenes[q], pix[ranked[:3]], label)
+        corner5 += proxy_spreads(scenes[q], pix[ranked[:5]], label)
     n = max(len(queries), 1)
     return {"best5_pct": 100.0 * ok5 / n, "best3_pct": 100.0 * ok3 / n,
+            "corner5_pct": 100.0 * corner5 / n, "corner3_pct": 100.0 * corner3 / n,
             "s_per_image": float(np.median(times)) if times else 0.0,
             "cpu_s_per_image": float(np.median(cpu)) if cpu else 0.0, "queries": len(queries)}
+
+
+def _chance_row(samples, scenes, label, queries, params, seed):
+    """Five distinct random hem elements of the query as the candidates (no retrieval, no voting):
+    the chance level of the judge; ``ceiling_pct``: queries where any pair of elements passes."""
+    ok5 = ok3 = ceiling = 0
+    for q in queries:
+        pix = samples[q].elements.pixels
+        ranked = np.random.default_rng(seed + 3000 + q).permutation(len(pix))[:params.n_candidates]
+        ok5 += edge_proxy_spreads(scenes[q], pix[ranked[:5]], label)
+        ok3 += edge_proxy_spreads(scenes[q], pix[ranked[:3]], label)
+        ceiling += edge_proxy_spreads(scenes[q], pix, label)
+    n = max(len(queries), 1)
+    return {"best5_pct": 100.0 * ok5 / n, "best3_pct": 100.0 * ok3 / n, "ceiling_pct": 100.0 * ceiling / n,
+            "s_per_image": 0.0, "cpu_s_per_image": 0.0, "queries": len(queries)}
 
 
 def evaluate(data_dir, k_values=(10, 100, 200, 500, 1000), learning_sizes=(50, 100, 300, 400),
              params: HemParams | None = None, label: LabelParams | None = None,
              max_queries: int | None = None, original_queries: int = 5, original_max_learning: int = 100,
-             baselines=("fpfh", "spin", "random"), spread_check=None, seed: int = 0, verbose: bool = True) -> dict:
+             baselines=("fpfh", "spin", "random", "chance"), spread_check=None, seed: int = 0, verbose: bool = True) -> dict:
     """Leave-one-out table (see module docstring).  Returns ``{"rows": [...], "sweep": [...],
     "n_scenes", "n_labelled"}``; each row has method, best5_pct, best3_pct, s_per_image."""
     p = params or HemParams()
@@ -255,6 +307,9 @@ def evaluate(data_dir, k_values=(10, 100, 200, 500, 1000), learning_sizes=(50, 1
 
     # (c), (d) baselines
     for name in baselines:
+        if name == "chance":
+            out["rows"].append(log({"method": "chance", **_chance_row(samples, scenes, lp, queries, p, seed)}))
+            continue
         if name == "random":
             def retrieve_random(q, learning):
                 return int(np.random.default_rng(seed + 2000 + q).choice(learning))
@@ -296,10 +351,12 @@ def evaluate(data_dir, k_values=(10, 100, 200, 500, 1000), learning_sizes=(50, 1
 
 def format_table(result: dict) -> str:
     lines = [f"images {result['n_scenes']}, labelled {result['n_labelled']}, towels {result.get('n_towels', '?')}",
-             f"{'method':<14}{'best5 %':>9}{'best3 %':>9}{'s/image':>10}{'cpu s':>8}{'queries':>9}"]
+             f"{'method':<14}{'best5 %':>9}{'best3 %':>9}{'corner5 %':>10}{'corner3 %':>10}"
+             f"{'s/image':>10}{'cpu s':>8}{'queries':>9}"]
     for r in result["rows"] + result["sweep"]:
         name = r["method"] + (f" n={r['learning']}" if "learning" in r else "")
-        lines.append(f"{name:<14}{r['best5_pct']:>9.1f}{r['best3_pct']:>9.1f}{r['s_per_image']:>10.3f}"
+        lines.append(f"{name:<14}{r['best5_pct']:>9.1f}{r['best3_pct']:>9.1f}{r.get('corner5_pct', float('nan')):>10.1f}"
+                     f"{r.get('corner3_pct', float('nan')):>10.1f}{r['s_per_image']:>10.3f}"
                      f"{r.get('cpu_s_per_image', 0.0):>8.3f}{r['queries']:>9}")
     return "\n".join(lines)
 
@@ -311,12 +368,14 @@ def main(argv=None):
     ap.add_argument("--learning", type=int, nargs="*", default=[50, 100, 300, 400])
     ap.add_argument("--max-queries", type=int, default=None)
     ap.add_argument("--original-queries", type=int, default=5)
-    ap.add_argument("--baselines", nargs="*", default=["fpfh", "spin", "random"])
-    ap.add_argument("--sim-check", action="store_true", help="judge spreading with sim.grasp.check_grasp")
+    ap.add_argument("--baselines", nargs="*", default=["fpfh", "spin", "random", "chance"])
+    ap.add_argument("--sim-check", action="store_true",
+                    help="judge spreading with the physics judge (operators.hems.judge, ~20-60 s per pair)")
     a = ap.parse_args(argv)
+    from .judge import judge_spread_check
     res = evaluate(a.data_dir, a.k, a.learning, max_queries=a.max_queries,
                    original_queries=a.original_queries, baselines=a.baselines, verbose=False,
-                   spread_check=sim_spread_check() if a.sim_check else None)
+                   spread_check=judge_spread_check() if a.sim_check else None)
     print(format_table(res))
     print(json.dumps(res))
 
