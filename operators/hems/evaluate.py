@@ -89,11 +89,12 @@ class EdgeProxyParams:
     """Their distance along that edge is at least this fraction of the edge's length."""
 
 
-def edge_pairs(scene: dict, pixels: np.ndarray, label: LabelParams,
+def edge_spans(scene: dict, pixels: np.ndarray, label: LabelParams,
                edge: EdgeProxyParams = EdgeProxyParams()) -> np.ndarray:
-    """(n, n) bool: element pairs ``(i, j)`` (pixels) on one outer edge at least
-    ``min_span_fraction`` of its length apart.  Edges: 0 = v=0 (corners 0-1), 1 = u=1 (1-2),
-    2 = v=1 (2-3), 3 = u=0 (3-0); an element's material point is the ``uv`` at its pixel."""
+    """(n, n) float: for element pairs ``(i, j)`` (pixels) on one outer edge, their distance along
+    it as a fraction of its length (the largest over shared edges; 0 where they share none).
+    Edges: 0 = v=0 (corners 0-1), 1 = u=1 (1-2), 2 = v=1 (2-3), 3 = u=0 (3-0); an element's
+    material point is the ``uv`` at its pixel."""
     pixels = np.asarray(pixels, int).reshape(-1, 2)
     size = cloth_size_m(scene, label)
     uv = np.asarray(scene["uv"], float)[pixels[:, 1], pixels[:, 0]]
@@ -104,8 +105,21 @@ def edge_pairs(scene: dict, pixels: np.ndarray, label: LabelParams,
     along = np.stack([m[:, 0], m[:, 1], m[:, 0], m[:, 1]], axis=1)
     length = np.array([size[0], size[1], size[0], size[1]])
     on = (np.abs(across) <= edge.edge_band_m) & ok[:, None]
-    span = np.abs(along[:, None, :] - along[None, :, :]) >= edge.min_span_fraction * length   # (n, n, 4)
-    return (on[:, None, :] & on[None, :, :] & span).any(axis=2)
+    span = np.abs(along[:, None, :] - along[None, :, :]) / length            # (n, n, 4)
+    return np.where(on[:, None, :] & on[None, :, :], span, 0.0).max(axis=2)
+
+
+def edge_pairs(scene: dict, pixels: np.ndarray, label: LabelParams,
+               edge: EdgeProxyParams = EdgeProxyParams()) -> np.ndarray:
+    """(n, n) bool: element pairs on one outer edge at least ``min_span_fraction`` of its length
+    apart (:func:`edge_spans`)."""
+    return edge_spans(scene, pixels, label, edge) >= edge.min_span_fraction
+
+
+def best_edge_span(scene: dict, pixels: np.ndarray, label: LabelParams,
+                   edge: EdgeProxyParams = EdgeProxyParams()) -> float:
+    """Largest :func:`edge_spans` over the pairs of the given pixels (0 with fewer than two)."""
+    return float(edge_spans(scene, pixels, label, edge).max()) if len(pixels) >= 2 else 0.0
 
 
 def edge_proxy_spreads(scene: dict, pixels: np.ndarray, label: LabelParams,
@@ -185,7 +199,7 @@ def _run_queries(samples, scenes, retrieve, params, label, queries, learning_of,
                  query_time_s):
     """Leave-one-out over ``queries``; ``retrieve(q, learning) -> best learning index``."""
     ok5 = ok3 = corner5 = corner3 = 0
-    times, cpu = [], []
+    times, cpu, spans = [], [], []
     for q in queries:
         t0, c0 = time.perf_counter(), time.process_time()
         learning = learning_of(q)
@@ -204,9 +218,12 @@ def _run_queries(samples, scenes, retrieve, params, label, queries, learning_of,
         ok5 += spreads(scenes[q], frames, pix, ranked, 5, label, spread_check, memo)
         corner3 += proxy_spreads(scenes[q], pix[ranked[:3]], label)
         corner5 += proxy_spreads(scenes[q], pix[ranked[:5]], label)
+        spans.append((best_edge_span(scenes[q], pix[ranked[:5]], label),
+                      best_edge_span(scenes[q], pix[ranked[:3]], label)))
     n = max(len(queries), 1)
     return {"best5_pct": 100.0 * ok5 / n, "best3_pct": 100.0 * ok3 / n,
             "corner5_pct": 100.0 * corner5 / n, "corner3_pct": 100.0 * corner3 / n,
+            "edge_spans": [[round(a, 3), round(b, 3)] for a, b in spans],
             "s_per_image": float(np.median(times)) if times else 0.0,
             "cpu_s_per_image": float(np.median(cpu)) if cpu else 0.0, "queries": len(queries)}
 
@@ -215,14 +232,18 @@ def _chance_row(samples, scenes, label, queries, params, seed):
     """Five distinct random hem elements of the query as the candidates (no retrieval, no voting):
     the chance level of the judge; ``ceiling_pct``: queries where any pair of elements passes."""
     ok5 = ok3 = ceiling = 0
+    spans = []
     for q in queries:
         pix = samples[q].elements.pixels
         ranked = np.random.default_rng(seed + 3000 + q).permutation(len(pix))[:params.n_candidates]
         ok5 += edge_proxy_spreads(scenes[q], pix[ranked[:5]], label)
         ok3 += edge_proxy_spreads(scenes[q], pix[ranked[:3]], label)
         ceiling += edge_proxy_spreads(scenes[q], pix, label)
+        spans.append((best_edge_span(scenes[q], pix[ranked[:5]], label),
+                      best_edge_span(scenes[q], pix[ranked[:3]], label), best_edge_span(scenes[q], pix, label)))
     n = max(len(queries), 1)
     return {"best5_pct": 100.0 * ok5 / n, "best3_pct": 100.0 * ok3 / n, "ceiling_pct": 100.0 * ceiling / n,
+            "edge_spans": [[round(x, 3) for x in t] for t in spans],
             "s_per_image": 0.0, "cpu_s_per_image": 0.0, "queries": len(queries)}
 
 
