@@ -1,29 +1,37 @@
 """Physics judge of "the towel spreads" from two grasp points (paper 000, sec. VI-A), on the simulator.
 
-The paper's judge is a person: "target cloth can be spread by picking two grasp points out of
-five candidates".  ``sim.grasp.check_grasp`` (pinch rule, lift, pull apart, side coverage >= 0.8)
-spreads only about a third of the towels even from the perfect label pair (two visible adjacent
-corners; README, "hems3").  Measured causes, and what this judge does instead (``sim.grasp`` is
-used as is: its pinch rule, its ``ClothSim``, its ``side_coverage``):
+The paper's judge is a person: "target cloth can be spread by picking two grasp points out of five
+candidates" (into "a planar state", sec. II).  ``sim.grasp.check_grasp`` (its pinch rule, lift,
+pull apart, side coverage >= 0.8) spread only about a third of the towels even from the perfect
+label pair (two visible adjacent corners; README, "hems3").  This judge uses ``sim.grasp``'s
+pinch rule, ``ClothSim`` and ``side_coverage`` unchanged and changes how they are called, each
+step measured on label pairs of the sim table towels:
 
-1. **Approach.**  A hem element's z axis is the minor axis of the PCA ellipsoid; at corners and
-   on folds it is tilted by up to 50 deg from the vertical, and the jaws (closing along the
-   element's y) often do not close across the free edge: ``no_fold_between_fingers`` /
-   ``fingers_blocked`` for 5 of the first 8 label pairs.  A robot picks a hem point from above
-   and turns its jaws to close across the edge: here the approach is vertical (z = -world z),
-   x = the element's hem direction made horizontal, and the first of ``yaws_deg`` x
-   ``offsets_m`` (turn about z, shift along y) for which ``sim.grasp.pinch_analysis`` holds is
-   used (the pinch rule itself is unchanged).
-2. **Hanging.**  Lifted by two corners and pulled apart, a folded towel stays folded: on scene
-   00004 coverage 0.42 after 4 s of hold, also with its creases reset (0.43), shaken 3 x 5 cm
-   (0.44) or with cloth friction 0.05 (0.43); with self-collision off once the towel hangs free,
-   0.80 after 1 s, 0.84 after 4 s.  The layers of the coarse flex mesh (1.5 x 1.6 cm cells,
-   3 mm radius) lock into each other through self-contact, which a real towel shaken by a person
-   does not.  So once both grippers hold the towel in the air, self-collision is switched off
-   (``shake_out``) for the spread and the hold; creases (plastic state) stay.
-3. **Spread and coverage** as ``check_grasp``: lift to support + cloth diagonal + 0.1 m, pull apart
-   horizontally to ``spread_fraction`` of the flat-cloth distance between the pinched points (back
-   off 1 cm when taut), hold ``hold_s``, coverage = side-projected area / flat area.
+1. **Approach.**  A hem element's z axis is the minor axis of its PCA ellipsoid; at corners and on
+   folds it is tilted by up to 50 deg, and the jaws (closing along the element's y) did not close
+   across the free edge for 5 of the first 8 label pairs (``no_fold_between_fingers``,
+   ``fingers_blocked``).  A robot picks a hem point from above and turns its jaws across the edge:
+   the approach is vertical (z = -world z, x = the element's hem direction made horizontal); jaw
+   turns ``yaws_deg`` and fingertip shifts ``offsets_m`` along x and y (smallest first) are tried
+   until ``sim.grasp.pinch_analysis`` holds.  Shifts were needed next to piles (scene 00020: the
+   pads land on the pile beside the corner); a shifted pinch counts only when the vertex it holds
+   is within ``same_layer_m`` on the flat cloth of the material under the candidate (otherwise it
+   grasps a neighbouring fold: 0.44 m apart on the flat cloth instead of 0.30).
+2. **Holding.**  ``check_grasp`` welds up to 16 pinched vertices rigidly to each gripper, which keeps
+   each corner patch at its crumpled orientation: the hanging towel stays twisted (t2_scene_00008,
+   short edge: coverage 0.72-0.74 with 2-6 s of hold).  Holding one vertex per gripper (the
+   nearest, ``attach_vertices``; a pinch the cloth can swivel in) gives 0.95.
+3. **Shake-out.**  Lifted by two corners, a folded towel stayed folded: scene 00004 coverage 0.42
+   after 4 s, also with its creases reset (0.43), shaken 3 x 5 cm (0.44) or with cloth friction
+   0.05 (0.43); with self-collision off once it hangs free 0.80 after 1 s, 0.84 after 4 s: the
+   layers of the coarse flex mesh (1.6 cm cells, 3 mm radius) lock into each other, which a real
+   towel held up by a person does not.  So once both grippers hold the towel in the air,
+   self-collision is switched off and the creases (plastic state) are reset (``shake_out``).
+   Tried and not kept: laying the hanging towel down on the table by dragging (scene 00020:
+   0.53 -> 0.40) and shaking (no change).
+4. **Spread and coverage** as ``check_grasp``: lift to support + cloth diagonal + 0.1 m, pull apart
+   horizontally to ``spread_fraction`` of the flat-cloth distance between the held points (back
+   off 1 cm when taut), hold ``hold_s``; coverage = side-projected area / flat area >= 0.8.
 """
 
 from __future__ import annotations
