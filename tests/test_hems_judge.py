@@ -21,19 +21,22 @@ def test_edge_proxy_needs_one_edge_and_a_long_span():
            [0.29, 0.49], [0.29, 0.30]]    # u=1 edge, 0.19 of 0.5 apart (38 %)
     scene = _uv_scene(pts)
     px = np.stack([np.arange(len(pts)), np.zeros(len(pts), int)], axis=1)
-    E = edge_pairs(scene, px, LabelParams())
+    loose = EdgeProxyParams(min_span_fraction=0.6)
+    E = edge_pairs(scene, px, LabelParams(), loose)
     assert E[0, 1] and E[1, 0] and E[2, 3] and E[0, 3]       # 0 and 3 both on u=0, 0.40 apart
     assert not E[5, 6] and not E[4].any() and not E[0, 0]
     assert not E[1, 2]                                        # different edges
-    assert edge_proxy_spreads(scene, px[[4, 2, 3]], LabelParams())
-    assert not edge_proxy_spreads(scene, px[[4, 5, 6]], LabelParams())
+    assert edge_proxy_spreads(scene, px[[4, 2, 3]], LabelParams(), loose)
+    assert not edge_proxy_spreads(scene, px[[4, 2, 3]], LabelParams())          # 70 % < the default 90 %
+    assert edge_proxy_spreads(scene, px[[4, 0, 1]], LabelParams())
+    assert not edge_proxy_spreads(scene, px[[4, 5, 6]], LabelParams(), loose)
     assert not edge_proxy_spreads(scene, px[[5, 6]], LabelParams(), EdgeProxyParams(min_span_fraction=0.5))
     assert edge_proxy_spreads(scene, px[[5, 6]], LabelParams(), EdgeProxyParams(min_span_fraction=0.3))
     # the corner proxy is the strict special case
     assert proxy_spreads(scene, px[[0, 1]], LabelParams()) and not proxy_spreads(scene, px[[2, 3]], LabelParams())
     # pixels without cloth never pass
     scene["uv"][0, 1] = np.nan
-    assert not edge_pairs(scene, px, LabelParams())[0, 1]
+    assert not edge_pairs(scene, px, LabelParams(), loose)[0, 1]
 
 
 def _random_frames(n, rng):

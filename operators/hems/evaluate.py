@@ -85,8 +85,12 @@ class EdgeProxyParams:
     edge_band_m: float = 0.03
     """A material point is on an edge when it is this close to it on the flat cloth (the sim's
     hem band, ``ground_truth.hem_width_m``)."""
-    min_span_fraction: float = 0.6
-    """Their distance along that edge is at least this fraction of the edge's length."""
+    min_span_fraction: float = 0.9
+    """Their distance along that edge is at least this fraction of the edge's length.  Validated
+    on 42 pairs of 14 sim towels against ``judge.judge_spread``: agreement 73.8 / 76.2 / 81.0 /
+    83.3 / 85.7 % at 0.5 / 0.6 / 0.7 / 0.8 / 0.9 (corner proxy 88.1 %): pairs 50-85 % of an edge
+    apart hang with their ends flopped over (coverage 0.5-0.8), so the physics asks for nearly
+    the whole edge."""
 
 
 def edge_spans(scene: dict, pixels: np.ndarray, label: LabelParams,
