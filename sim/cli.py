@@ -10,13 +10,16 @@ import json
 
 from .camera import PROFILES
 from .cloth import CLOTHS
-from .scenes import SCENE_KINDS
+from .scenes import BIN_INNER_RANGE_M, SCENE_KINDS, bin_inner_range
 
 
 def _generate(args: argparse.Namespace) -> int:
     from .dataset import generate
+    if args.bin_size and args.scene != "bin":
+        raise SystemExit("--bin-size is for --scene bin")
     summary = generate(args.scene, args.cloth, args.count, args.out, seed=args.seed, jobs=args.jobs,
-                       profile=args.camera, grid=tuple(args.grid) if args.grid else None)
+                       profile=args.camera, grid=tuple(args.grid) if args.grid else None,
+                       bin_inner_range_m=bin_inner_range(args.bin_size) if args.bin_size else None)
     print(summary.table())
     print(json.dumps({k: v for k, v in summary.__dict__.items() if k != "files"}))
     return 0 if summary.kept == args.count else 1
@@ -50,6 +53,9 @@ def add_subcommands(subparsers) -> None:
                    help="camera profile (default: picoflexx for bin/washer, xtion for table)")
     g.add_argument("--grid", type=int, nargs=2, metavar=("NX", "NY"), default=None,
                    help="cloth grid resolution (default: the cloth's own, e.g. 20 32)")
+    g.add_argument("--bin-size", type=float, nargs=4, metavar=("XMIN", "XMAX", "YMIN", "YMAX"), default=None,
+                   help="bin scenes: range of the bin's inner size, metres (default %s %s %s %s; "
+                   "e.g. 0.50 0.70 0.40 0.55 for shirts)" % tuple(x for r in BIN_INNER_RANGE_M for x in r))
     g.set_defaults(func=_generate)
     r = subparsers.add_parser("record", help="simulate one scene and write its camera stream to MCAP "
                               "(depth, camera_info, tf as a Camera node publishes them) + ground truth")

@@ -25,7 +25,7 @@ from .crumple import CrumpleParams, crumple
 from .geometry import merge_convex_parts
 from .groundtruth import GroundTruthParams, ground_truth
 from .render import Renderer, pixel_rays_camera
-from .scenes import Scene, make_scene
+from .scenes import Scene, make_scene, scene_from_meta
 
 FORMAT = "laundry-sim-scene/1"
 
@@ -99,12 +99,15 @@ def render_frame(scene: Scene, spec: ClothSpec | None, vertices: np.ndarray | No
 
 def make_sample(kind: str, cloth: str, seed: int, profile: str | None = None, grid: tuple[int, int] | None = None,
                 params: CrumpleParams = CrumpleParams(),
-                gt_params: GroundTruthParams = GroundTruthParams()) -> tuple[SceneSample | None, dict]:
+                gt_params: GroundTruthParams = GroundTruthParams(),
+                bin_inner_range_m=None) -> tuple[SceneSample | None, dict]:
     """Simulate one scene from ``seed``. ``cloth="none"`` gives the empty scene (no physics).
+    ``bin_inner_range_m``: bin scenes, the inner size ranges ((x lo, hi), (y lo, hi)) m the bin is
+    drawn from (``sim.scenes.bin_inner_range``; default the original 0.40-0.60 x 0.30-0.45 m).
     Returns (sample or None if rejected, stats with ``reason``)."""
     t0 = time.perf_counter()
     has_cloth = cloth != "none"
-    scene = make_scene(kind, seed, has_cloth=has_cloth)
+    scene = make_scene(kind, seed, has_cloth=has_cloth, bin_inner_range_m=bin_inner_range_m)
     prof = PROFILES[profile or DEFAULT_PROFILE[kind]]
     spec, verts, faces, plastic = None, None, None, np.zeros(0)
     stats: dict = {"reason": "ok", "settled": True, "sim_time_s": 0.0, "physics_wall_s": 0.0}
@@ -168,7 +171,7 @@ def load_sample(path: str | Path) -> tuple[dict, dict]:
 def sample_from_file(path: str | Path) -> SceneSample:
     """A stored scene back as a ``SceneSample`` (static scene rebuilt from its seed)."""
     arrays, meta = load_sample(path)
-    scene = make_scene(meta["scene"], meta["seed"], has_cloth=meta["has_cloth"])
+    scene = scene_from_meta(meta)
     spec = ClothSpec(**meta["cloth"]) if meta.get("cloth") else None
     return SceneSample(scene, spec, PROFILES[meta["camera"]["profile"]], meta["seed"], arrays, meta)
 
@@ -198,19 +201,19 @@ class GenerateSummary:
 
 
 def _attempt(args):
-    kind, cloth, seed, profile, grid, params = args
-    sample, stats = make_sample(kind, cloth, seed, profile, grid, params)
+    kind, cloth, seed, profile, grid, params, bin_range = args
+    sample, stats = make_sample(kind, cloth, seed, profile, grid, params, bin_inner_range_m=bin_range)
     return seed, sample, stats
 
 
 def generate(scene: str, cloth: str, count: int, out_dir: str | Path, seed: int = 0, jobs: int = 1,
              profile: str | None = None, grid: tuple[int, int] | None = None,
              params: CrumpleParams = CrumpleParams(), max_attempts: int | None = None,
-             progress=None) -> GenerateSummary:
+             progress=None, bin_inner_range_m=None) -> GenerateSummary:
     """Generate ``count`` kept scenes into ``out_dir``. Attempt ``a`` uses scene seed
     ``seed * 1_000_000 + a`` (stored in each JSON, so any scene can be remade alone with
     ``make_sample``); rejected attempts are counted by reason and retried with the next seed, up to
-    ``max_attempts`` (default 4 * count). ``progress`` is called with a line of text per attempt
+    ``max_attempts`` (default 4 * count). ``bin_inner_range_m``: see ``make_sample``. ``progress`` is called with a line of text per attempt
     (default: print to stderr)."""
     progress = progress or (lambda s: print(s, file=sys.stderr, flush=True))
     max_attempts = max_attempts or 4 * count
@@ -226,7 +229,7 @@ def generate(scene: str, cloth: str, count: int, out_dir: str | Path, seed: int 
         while summ.kept < count:
             while len(pending) < max(1, jobs) and summ.attempts + len(pending) < max_attempts:
                 s = next(seeds)
-                a = (scene, cloth, s, profile, grid, params)
+                a = (scene, cloth, s, profile, grid, params, bin_inner_range_m)
                 pending.append(pool.apply_async(_attempt, (a,)) if pool else a)
             if not pending:
                 break

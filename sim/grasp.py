@@ -68,7 +68,7 @@ import open3d as o3d
 from .cloth import ClothSpec, material_uv
 from .geometry import merge_convex_parts
 from .physics import PINCH_SLOTS, ClothSim, SimParams
-from .scenes import make_scene
+from .scenes import scene_from_meta
 
 
 @dataclass
@@ -332,7 +332,7 @@ def check_grasp(scene, grasps_world: np.ndarray, params: GraspCheckParams = Gras
     if len(G) not in (1, 2):
         raise ValueError("check_grasp takes one or two poses")
     spec = ClothSpec(**meta["cloth"])
-    sc = make_scene(meta["scene"], meta["seed"], has_cloth=True)
+    sc = scene_from_meta(dict(meta, has_cloth=True))
     verts, faces = arrays["mesh_vertices"], arrays["mesh_faces"]
     static = static_raycaster(sc)
     analyses = [pinch_analysis(T, verts, faces, params, static) for T in G]

@@ -7,8 +7,11 @@ the floor is the plane z = 0, the scenes sit in front of the robot (+x).
 
 Randomised per scene from a seed (ranges are choices, meant to cover the papers' set-ups):
 
-- ``bin``: open box, inner size x 0.40-0.60 m, y 0.30-0.45 m, depth 0.15-0.30 m, walls 12 mm, centre at
-  x 0.55-0.70 m, y -0.10..0.10 m, yaw -30..30 deg, standing on the floor (paper 001's laundry bin).
+- ``bin``: open box, inner size x 0.40-0.60 m, y 0.30-0.45 m by default (``bin_inner_range_m``: bins
+  vary, e.g. ``((0.50, 0.70), (0.40, 0.55))`` so a shirt fits), depth 0.15-0.30 m, walls 12 mm, centre at
+  x 0.55-0.70 m, y -0.10..0.10 m, yaw -30..30 deg, standing on the floor (paper 001's laundry bin). The
+  size is drawn as ``lo + (hi - lo) u`` from the same random stream whatever the range, so a seed's other
+  draws (depth, pose) do not depend on it and the default range remakes every earlier scene exactly.
 - ``table``: table top 1.2 x 0.8 m at 0.70-0.78 m height, centre x 0.65-0.75 m, yaw -10..10 deg
   (paper 000: clothing on a horizontal plane under a fixed camera).
 - ``washer``: a front-loader (sim.washer) at 0.85-0.95 m, yaw 170-190 deg so its door faces the robot,
@@ -25,6 +28,7 @@ from .geometry import box_vertices, pose, rot_z, transform
 from . import washer as washer_mod
 
 SCENE_KINDS = ("bin", "table", "washer")
+BIN_INNER_RANGE_M = ((0.40, 0.60), (0.30, 0.45))  # default inner size ranges of a bin: (x lo, hi), (y lo, hi)
 
 
 @dataclass
@@ -59,8 +63,20 @@ def floor_part() -> np.ndarray:
     return box_vertices([0.6, 0.0, -0.05], [2.0, 2.0, 0.05])
 
 
-def make_bin(rng: np.random.Generator, seed: int) -> Scene:
-    inner = np.array([rng.uniform(0.40, 0.60), rng.uniform(0.30, 0.45), rng.uniform(0.15, 0.30)])
+def bin_inner_range(r=None) -> tuple[tuple[float, float], tuple[float, float]]:
+    """``r`` as ((x lo, x hi), (y lo, y hi)) metres, checked; ``None`` = ``BIN_INNER_RANGE_M``.
+    Also takes the flat form (x lo, x hi, y lo, y hi) of the CLI's ``--bin-size``."""
+    if r is None:
+        return BIN_INNER_RANGE_M
+    a = np.asarray(r, float).reshape(2, 2)
+    if not (np.all(a > 0.05) and np.all(a[:, 0] <= a[:, 1]) and np.all(a < 2.0)):
+        raise ValueError(f"bin inner size range {a.tolist()} must be 0.05 < lo <= hi < 2 m per axis")
+    return (float(a[0, 0]), float(a[0, 1])), (float(a[1, 0]), float(a[1, 1]))
+
+
+def make_bin(rng: np.random.Generator, seed: int, inner_range_m=None) -> Scene:
+    (x0, x1), (y0, y1) = bin_inner_range(inner_range_m)
+    inner = np.array([rng.uniform(x0, x1), rng.uniform(y0, y1), rng.uniform(0.15, 0.30)])
     wall = 0.012
     center = np.array([rng.uniform(0.55, 0.70), rng.uniform(-0.10, 0.10), 0.0])
     yaw = rng.uniform(-np.pi / 6, np.pi / 6)
@@ -79,7 +95,8 @@ def make_bin(rng: np.random.Generator, seed: int) -> Scene:
                  drop_center_world=top, drop_half_extent_m=inner[:2] / 4,
                  camera_target_world=transform(T, np.array([[0, 0, 0.0]]))[0],
                  params={"inner_size_m": inner.tolist(), "wall_m": wall, "yaw_rad": float(yaw),
-                         "center_m": center.tolist()})
+                         "center_m": center.tolist(),
+                         "inner_range_m": [list(r) for r in bin_inner_range(inner_range_m)]})
 
 
 def make_table(rng: np.random.Generator, seed: int) -> Scene:
@@ -116,13 +133,23 @@ def make_washer(rng: np.random.Generator, seed: int, has_cloth: bool = True) -> 
                  params={"washer": p.__dict__, "yaw_rad": float(yaw), "center_m": center.tolist()})
 
 
-def make_scene(kind: str, seed: int, has_cloth: bool = True) -> Scene:
-    """Scene ``kind`` randomised from ``seed`` (same seed, same scene)."""
+def make_scene(kind: str, seed: int, has_cloth: bool = True, bin_inner_range_m=None) -> Scene:
+    """Scene ``kind`` randomised from ``seed`` (same seed and options, same scene).
+    ``bin_inner_range_m``: bin scenes only, see ``bin_inner_range`` (default ``BIN_INNER_RANGE_M``)."""
     rng = np.random.default_rng([seed, 1])
     if kind == "bin":
-        return make_bin(rng, seed)
+        return make_bin(rng, seed, bin_inner_range_m)
+    if bin_inner_range_m is not None:
+        raise ValueError(f"bin_inner_range_m is for bin scenes, not {kind!r}")
     if kind == "table":
         return make_table(rng, seed)
     if kind == "washer":
         return make_washer(rng, seed, has_cloth)
     raise ValueError(f"unknown scene {kind!r}, expected one of {SCENE_KINDS}")
+
+
+def scene_from_meta(meta: dict) -> Scene:
+    """The static scene of a stored scene's JSON (``scene``, ``seed``, ``has_cloth``, the bin's
+    ``scene_params.inner_range_m``; files written before that key existed used the default range)."""
+    r = meta.get("scene_params", {}).get("inner_range_m") if meta["scene"] == "bin" else None
+    return make_scene(meta["scene"], meta["seed"], has_cloth=meta.get("has_cloth", True), bin_inner_range_m=r)
