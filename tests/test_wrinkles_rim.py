@@ -63,3 +63,20 @@ def test_bare_floor_one_wall_and_box_top_are_not_a_bin():
     for depth in (floor, one_wall, box_top):
         seg = segment_bin(depth, K, SegmentationParams())
         assert seg.status == "no_bin", seg.detail
+
+
+def test_two_opposite_rim_bands_make_a_bin():
+    """Straight down over a long bin whose ends are out of view: only the two long rims are seen."""
+    long_bin = lambda x, y: _bin(x, y, inner=(1.4, 0.30))
+    seg = segment_bin(_top_down(long_bin), K, SegmentationParams())
+    assert seg.status == "ok", seg.detail
+    assert "from the rim" in seg.detail
+    assert np.all(np.abs(seg.points[:, 1]) < 0.15 + 0.01)
+    r = detect_grasps(_top_down(long_bin), K, WrinkleParams())
+    assert r.status == "ok" and r.best is not None, r.detail
+    # two parallel walls standing on a bare floor, nothing between them but floor: an empty channel,
+    # still not a bin with cloth; a single long wall stays no_bin
+    empty = _top_down(lambda x, y: _bin(x, y, inner=(1.4, 0.30), cloth=False))
+    assert segment_bin(empty, K, SegmentationParams()).status == "empty_bin"
+    one_long_wall = _top_down(lambda x, y: np.where(np.abs(y - 0.05) < 0.006, 0.22, 0.0))
+    assert segment_bin(one_long_wall, K, SegmentationParams()).status == "no_bin"

@@ -33,7 +33,11 @@ Choices made here (no bin size is assumed, bins vary):
   extents), each a band of points within ``wall_merge_distance_m`` of the side that is at least
   ``min_wall_length_m`` long and thinner than 2/3 of it (2nd-98th percentile; a filled top spreads
   over the whole band), and fewer than half of the points inside the bands (cloth piled up to the rim
-  puts some there: 23 % in the measured straight-down scene). A
+  puts some there: 23 % in the measured straight-down scene). Two opposite bands also make a frame
+  (the bin's ends out of view, or cloth heaped against an end wall thickens its band: both measured
+  straight-down sim scenes); the ends are then bounded a band's width inside the rim points' extent.
+  Candidate layers are the local maxima of the height histogram (a broad cloth layer would otherwise
+  fill every candidate slot with its neighbouring bins). A
   wall's inner face is the inner edge of its band. A bare floor has no such plane, a floor with one
   wall only one band, a box or table top a filled rectangle: all three stay ``no_bin``.
 * ``cloth_over_wall``: enough points just outside a wall (within ``over_wall_band_m``) but higher than
@@ -45,6 +49,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import numpy as np
+from scipy import ndimage
 
 
 @dataclass
@@ -154,7 +159,7 @@ def _extent(x: np.ndarray) -> float:
 def walls_from_rim(points: np.ndarray, planes: list, up: np.ndarray, p: SegmentationParams) -> list:
     """Walls from the top faces of the rim (module docstring): list of (wall plane (4,), points on its
     inner face) as RANSAC would give them, or [] when no layer parallel to the largest camera-facing
-    plane and above it forms a frame. Candidate layers: the 8 fullest peaks (3-bin window of
+    plane and above it forms a frame. Candidate layers: the 8 fullest local maxima (3-bin window of
     ``ransac_distance_m / 2`` bins, >= 30 points) of the full-resolution heights above that plane. ``points`` (N,3) camera frame (full resolution), ``planes`` the RANSAC planes,
     ``up`` the largest camera-facing plane's normal."""
     cos_tol = np.cos(p.wall_perpendicular_tolerance_rad)
@@ -172,7 +177,10 @@ def walls_from_rim(points: np.ndarray, planes: list, up: np.ndarray, p: Segmenta
     if len(edges) < 3:
         return []
     window = np.convolve(np.histogram(height, edges)[0], np.ones(3, int), mode="same")
-    peaks = [k for k in np.argsort(-window)[:8] if window[k] >= 30]
+    # local maxima only (a broad layer -- cloth heaped in a corner -- fills many adjacent bins and
+    # would take every candidate slot), at least ransac_distance_m apart
+    local = window == ndimage.maximum_filter1d(window, 5, mode="constant")
+    peaks = [k for k in np.argsort(-window, kind="stable") if local[k] and window[k] >= 30][:8]
     for k in peaks:
         rim_height = float(0.5 * (edges[k] + edges[k + 1]))
         rim = points[np.abs(height - rim_height) < p.ransac_distance_m]
@@ -199,8 +207,15 @@ def walls_from_rim(points: np.ndarray, planes: list, up: np.ndarray, p: Segmenta
         axes = np.c_[e1, e2] @ np.array([[np.cos(ang), -np.sin(ang)], [np.sin(ang), np.cos(ang)]])  # (3,2)
         origin = -rim_plane[3] * n + axes @ centre      # rectangle centre on the rim plane
         rel = ab - centre
+
+        def face(k, sign, inner, along_range):
+            """(plane, points) of the inner face at ``inner`` along rectangle axis ``k``, side ``sign``."""
+            A, D = np.meshgrid(np.linspace(*along_range, 12), np.linspace(0.0, rim_height, 5))
+            q = (origin + sign * inner * axes[:, k] + A.reshape(-1, 1) * axes[:, 1 - k] - D.reshape(-1, 1) * n)
+            return fit_plane_lsq(q), q
+
         in_bands = np.zeros(len(rim), bool)
-        walls = []
+        walls, sides = [], []
         for k in (0, 1):
             o = 1 - k
             for sign in (1.0, -1.0):
@@ -212,13 +227,15 @@ def walls_from_rim(points: np.ndarray, planes: list, up: np.ndarray, p: Segmenta
                 inner, outer = np.percentile(t[sel], [2, 98])
                 if outer - inner > 2.0 / 3.0 * band_m:      # a filled top, not a rim band
                     continue
-                along = np.linspace(*np.percentile(rel[sel, o], [2, 98]), 12)
-                depth = np.linspace(0.0, rim_height, 5)
-                A, D = np.meshgrid(along, depth)
-                q = (origin + sign * inner * axes[:, k] + A.reshape(-1, 1) * axes[:, o]
-                     - D.reshape(-1, 1) * n)
-                walls.append((fit_plane_lsq(q), q))
-        if len(walls) >= 3 and np.mean(~in_bands) < 0.5:
+                walls.append(face(k, sign, inner, np.percentile(rel[sel, o], [2, 98])))
+                sides.append(k)
+        # a frame: three or four sides, or two opposite ones (the bin's ends out of view, or cloth
+        # heaped against them); a single wall gives one band, a filled top fails the band tests
+        opposite = len(walls) == 2 and sides[0] == sides[1]
+        if (len(walls) >= 3 or opposite) and np.mean(~in_bands) < 0.5:
+            if opposite:     # bound the ends a band's width inside the rim's extent (a wall there
+                k = 1 - sides[0]  # hidden under cloth, or the edge of the view)
+                walls += [face(k, sign, half[k] - band_m, [-half[1 - k], half[1 - k]]) for sign in (1.0, -1.0)]
             return walls
     return []
 
