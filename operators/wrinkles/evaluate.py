@@ -239,6 +239,56 @@ def evaluate_scene(path, params: WrinkleParams, check: GraspCheckParams, physics
     return row
 
 
+def fold_calibration(scene: dict, params: WrinkleParams, static=None, max_poses: int = 0) -> list:
+    """The selection's fold estimate against the physics pinch rule's fold measure, for every ranked
+    pose (the first ``max_poses``; 0 = all) of one scene with a cloth mesh (``depth_m``, ``K``,
+    ``T_world_camera``, ``mesh_vertices`` and ``mesh_faces`` in the world frame; ``static``: what
+    ``sim.grasp.pinch_analysis`` takes, e.g. the scene's ``sim.scenes.Scene``). Per pose: ``rank``,
+    ``estimate_m`` (``poses.fold_heights`` of the pose itself), ``score_m`` (the ranking's mean over
+    the 9 variants), ``physics_m`` (``PinchAnalysis.fold_height_m``: highest fabric between the pads
+    above where the physics fingertips stop), ``physics_ok`` (the pinch rule holds) and
+    ``stopped_by``."""
+    from sim.grasp import GraspCheckParams as PhysicsParams, pinch_analysis
+    from .poses import fold_heights
+
+    r = detect_grasps(scene["depth_m"], scene["K"], params)
+    if r.best is None or r.projected is None:
+        return []
+    pm = r.projected
+    P = r.poses[:max_poses] if max_poses else r.poses
+    est = fold_heights(P, pm.height_m, pm.origin, pm.axes, pm.lower_uv_m, pm.resolution_m, params)
+    out = []
+    for i, T in enumerate(P):
+        a = pinch_analysis(scene["T_world_camera"] @ T, scene["mesh_vertices"], scene["mesh_faces"],
+                           PhysicsParams(), static)
+        out.append({"rank": i, "estimate_m": float(est[i]), "score_m": float(r.pose_fold_heights_m[i]),
+                    "physics_m": float(a.fold_height_m), "physics_ok": a.reason == "ok",
+                    "stopped_by": a.stopped_by})
+    return out
+
+
+def calibration_summary(pairs: list) -> dict:
+    """Bias of the fold estimate (estimate - physics, m) over ``fold_calibration`` rows, and how often
+    the pinch rule holds per band of the ranking score."""
+    fin = [q for q in pairs if np.isfinite(q["estimate_m"]) and q["estimate_m"] > -1.0]
+    if not fin:
+        return {"n": 0}
+    e = np.array([q["estimate_m"] - q["physics_m"] for q in fin])
+    top = [q for q in fin if q["rank"] == 0]
+    out = {"n": len(fin), "median_bias_m": float(np.median(e)), "mean_bias_m": float(e.mean()),
+           "bias_p10_m": float(np.percentile(e, 10)), "bias_p90_m": float(np.percentile(e, 90)),
+           "top1_n": len(top), "top1_pinch_ok": int(sum(q["physics_ok"] for q in top)),
+           "top1_median_bias_m": float(np.median([q["estimate_m"] - q["physics_m"] for q in top])) if top else float("nan"),
+           "pinch_ok_by_score": {}}
+    score = np.array([q["score_m"] for q in pairs])
+    ok = np.array([q["physics_ok"] for q in pairs])
+    for lo, hi in ((-np.inf, 0.0), (0.0, 0.004), (0.004, 0.006), (0.006, 0.008), (0.008, 0.010), (0.010, np.inf)):
+        sel = (score >= lo) & (score < hi)
+        if sel.any():
+            out["pinch_ok_by_score"][f"[{lo * 100:g}, {hi * 100:g}) cm"] = [int(ok[sel].sum()), int(sel.sum())]
+    return out
+
+
 def summarise(rows: list) -> dict:
     """Success rates per method over ``rows`` of ``evaluate_scene``."""
     statuses: dict = {}
@@ -323,8 +373,13 @@ def main(argv=None) -> int:
     ap.add_argument("--jobs", type=int, default=1, help="worker processes")
     ap.add_argument("--cache", default="", help="JSON-lines file of per-scene results, reused when unchanged")
     ap.add_argument("--rows", action="store_true", help="also print one line per scene")
+    ap.add_argument("--fold-calibration", action="store_true",
+                    help="instead: the fold estimate of every ranked pose against the physics pinch rule's "
+                         "fold measure (simulated scenes; no lift, ~1 s per scene), per cloth")
     a = ap.parse_args(argv)
     a.data = list(a.data) + list(a.data_flag)
+    if a.fold_calibration:
+        return _fold_calibration_main(scene_files(a.data))
     params, check = WrinkleParams(), GraspCheckParams()
     with tempfile.TemporaryDirectory() as tmp:
         files = scene_files(a.data) if a.data else []
@@ -390,6 +445,30 @@ def main(argv=None) -> int:
             summaries["all"] = summarise(ordered)
     print(format_table(summaries))
     print(json.dumps({"eval": "wrinkles", "groups": summaries}, default=float))
+    return 0
+
+
+def _fold_calibration_main(files) -> int:
+    import json
+
+    from sim.dataset import load_sample
+    from sim.scenes import scene_from_meta
+
+    by: dict = {}
+    for f in files:
+        arrays, meta = load_sample(f)
+        if "mesh_vertices" not in arrays or not len(arrays["mesh_vertices"]):
+            continue
+        by.setdefault(scene_group(Path(f)), []).extend(
+            fold_calibration(arrays, WrinkleParams(), scene_from_meta(meta)))
+    by["all"] = [q for g in list(by) for q in by[g]]
+    out = {g: calibration_summary(q) for g, q in by.items()}
+    print(f"{'cloth':<12} {'poses':>6} {'bias median':>12} {'mean':>7} {'p10..p90':>14} {'top-1 pinch':>12}")
+    for g, c in out.items():
+        if c["n"]:
+            print(f"{g:<12} {c['n']:>6} {c['median_bias_m'] * 100:>10.2f}cm {c['mean_bias_m'] * 100:>6.2f} "
+                  f"{c['bias_p10_m'] * 100:>6.2f}..{c['bias_p90_m'] * 100:.2f} {c['top1_pinch_ok']:>6}/{c['top1_n']}")
+    print(json.dumps({"eval": "wrinkles_fold_calibration", "groups": out}, default=float))
     return 0
 
 
