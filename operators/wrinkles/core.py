@@ -86,23 +86,24 @@ class WrinkleResult:
 
 def grasps_from_cloud(points: np.ndarray, plane: np.ndarray, params: WrinkleParams | None = None,
                       axis_hint: np.ndarray | None = None, drum_centre: np.ndarray | None = None,
-                      timings_s: dict | None = None) -> WrinkleResult:
+                      timings_s: dict | None = None, view=None) -> WrinkleResult:
     """Steps 2-4 on a segmented cloud (N,3) with its reference plane n.x + d = 0 (n towards the camera).
 
     ``axis_hint``: in-plane direction for the projected grid's first axis (e.g. along a bin wall);
-    ``drum_centre``: rank by distance from this point (washer) instead of by height (bin).
+    ``drum_centre``: rank by distance from this point (washer) instead of by height (bin);
+    ``view`` = (K, (H, W)): the camera the points come from (``poses.fold_heights``).
     """
     try:
         plane = np.asarray(plane, dtype=np.float64).reshape(4)
         if not np.all(np.isfinite(plane)) or np.linalg.norm(plane[:3]) < 1e-9:
             return WrinkleResult("no_bin", f"invalid reference plane {plane}", timings_s=dict(timings_s or {}))
         plane = plane / np.linalg.norm(plane[:3])
-        return _grasps_from_cloud(points, plane, params or WrinkleParams(), axis_hint, drum_centre, timings_s)
+        return _grasps_from_cloud(points, plane, params or WrinkleParams(), axis_hint, drum_centre, timings_s, view)
     except Exception as exc:  # never raise on bad input; report instead
         return WrinkleResult("error", f"{type(exc).__name__}: {exc}", timings_s=dict(timings_s or {}))
 
 
-def _grasps_from_cloud(points, plane, p: WrinkleParams, axis_hint, drum_centre, timings_s) -> WrinkleResult:
+def _grasps_from_cloud(points, plane, p: WrinkleParams, axis_hint, drum_centre, timings_s, view=None) -> WrinkleResult:
     timings = dict(timings_s or {})
     pts = np.asarray(points, dtype=np.float64).reshape(-1, 3)
     pts = pts[np.all(np.isfinite(pts), axis=1)]
@@ -149,7 +150,8 @@ def _grasps_from_cloud(points, plane, p: WrinkleParams, axis_hint, drum_centre, 
     t = time.perf_counter()
 
     def fold_of(poses):
-        return fold_heights(poses, pm.height_m, pm.origin, pm.axes, pm.lower_uv_m, pm.resolution_m, p)
+        return fold_heights(poses, pm.height_m, pm.origin, pm.axes, pm.lower_uv_m, pm.resolution_m, p, view,
+                            pm.height_raw_m)
 
     if drum_centre is not None:
         order, folds = rank_by_distance(P, drum_centre), fold_of(P)
@@ -217,7 +219,8 @@ def detect_grasps(depth_m: np.ndarray, K: np.ndarray, params: WrinkleParams | No
             res = WrinkleResult(seg.status, seg.detail, bottom_plane=seg.bottom_plane, wall_planes=seg.wall_planes,
                                 cloud_xyz=seg.points.astype(np.float32), timings_s=timings)
         else:
-            res = grasps_from_cloud(seg.points, seg.bottom_plane, p, seg.wall_axis, timings_s=timings)
+            res = grasps_from_cloud(seg.points, seg.bottom_plane, p, seg.wall_axis, timings_s=timings,
+                                    view=(K, depth.shape))
             res.wall_planes = seg.wall_planes
             if seg.status == "cloth_over_wall":
                 res.status, res.detail = seg.status, seg.detail + "; " + res.detail

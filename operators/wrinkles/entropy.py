@@ -73,6 +73,7 @@ class ProjectedMap:
     depth_edges: np.ndarray
     entropy: np.ndarray           # E (zero outside valid)
     segmented: np.ndarray         # E thresholded
+    height_raw_m: np.ndarray | None = None   # (Gu,Gv) cell means, hole-filled, not smoothed
 
     def to_camera(self, uvh: np.ndarray) -> np.ndarray:
         """Plane coordinates (u, v, h) -> camera-frame points."""
@@ -157,4 +158,4 @@ def projected_entropy_map(points: np.ndarray, plane: np.ndarray, p: EntropyParam
     E = np.where(valid & ~edge & clear, W * C * (K + D) / 2.0, 0.0).astype(np.float32)
     S = np.where(E >= p.entropy_threshold, E, 0.0).astype(np.float32)
     return ProjectedMap(origin, axes, lower, res, flat, h, valid, W, C.astype(np.float32),
-                        K.astype(np.float32), D.astype(np.float32), E, S)
+                        K.astype(np.float32), D.astype(np.float32), E, S, h_fill)

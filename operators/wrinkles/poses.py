@@ -43,9 +43,25 @@ Measured the same way on the 37 scenes of the first physics table (pinch rule on
 no window 33/37, 1.5 cm (3 cells) 35/37, 2.5 cm 30/37 (too pessimistic: it keeps the pads off the
 crest's own flanks); the two hand-towel failures where the physics fingers stopped 1-4 cm above the
 frame on cloth the map showed lower pass with 1.5 cm. Scoring the 9 variants by their minimum, median,
-25th percentile or mean minus std instead of the mean: 34, 31, 32, 32 of 37 (not adopted). The
-paper's rule stays
-measurable as the ``wrinkles_height`` row of ``laundry eval wrinkles``.
+25th percentile or mean minus std instead of the mean: 34, 31, 32, 32 of 37 (not adopted).
+Calibration against the physics (``laundry eval wrinkles --fold-calibration``: every ranked pose's
+single-pose estimate against ``sim.grasp.pinch_analysis``'s fold measure, 1055 poses of 62 scenes):
+the estimate is *pessimistic*, median -0.52 cm (p10 -1.34, p90 +0.10 cm), alike for the three
+cloths, so no bias correction or ranking margin helps (a constant shift does not change the ranking;
+thresholded rules -- the fraction of the 9 variants above 0.6 / 0.8 / 1.0 / 1.2 cm, then the mean
+-- gave 56, 56, 57, 56 of 60 against 58 for the mean; penalties near depth jumps or unobserved
+cells 47-58). The failures are the right tail, and the two causes found: (1) a depth jump (cliff)
+beside the pads: the Gaussian-smoothed map lowers the jump's high side over ~2 cm, so a pad that
+really stops on a plateau's edge seems to drop beside the fold; the pads therefore read the higher
+of the smoothed map and the 3x3 median of the unsmoothed cell heights (``height_raw_m``; the median
+rejects single-cell flying pixels), then the window maximum. (2) a pad beyond the image border: the
+map there holds the bin bottom seen past the cloth, not the fabric under the pad; such a variant
+counts as off the map (``pad_view_margin_px``). Measured with the pinch rule on the top-ranked frame
+over 76 scenes (62 old, 14 shirts in larger bins), before -> after: old 59/62 -> 61/62 (shirts
+17 -> 19 of 19), shirts in larger bins 9/14 -> 12/14; (1) alone 73/76 overall, (2) alone fixes 1
+shirt; raw heights only on the jump cells (the dilated edge mask): 70/76; unfiltered raw heights: 58
+of 62 old. The paper's rule stays measurable as the ``wrinkles_height`` row of ``laundry eval
+wrinkles``.
 Washer recovery ranks by distance from the drum centre, farthest first.
 """
 
@@ -72,6 +88,7 @@ class PoseParams:
     refine_yaw_rad: float = np.deg2rad(10.0)   # refine_fold: turns tried about the approach axis
     refine_shift_m: float = 0.005          # refine_fold: shifts tried across the sliding axis
     pad_height_window_m: float = 0.015     # fold_heights: pads read the map's maximum over this window
+    pad_view_margin_px: float = 1.0        # fold_heights: pads must project this far inside the image
 
 
 def fit_spline(nodes_xyz: np.ndarray, spacing_m: float, smoothing_m: float = 0.0,
@@ -149,10 +166,16 @@ def rank_by_distance(poses: np.ndarray, centre: np.ndarray) -> np.ndarray:
 
 
 def fold_heights(poses: np.ndarray, height_m: np.ndarray, origin: np.ndarray, axes: np.ndarray,
-                 lower_uv_m: np.ndarray, resolution_m: float, p: PoseParams) -> np.ndarray:
+                 lower_uv_m: np.ndarray, resolution_m: float, p: PoseParams, view=None,
+                 height_raw_m: np.ndarray | None = None) -> np.ndarray:
     """Estimated fold (m) between the open fingers at each pose (see the module docstring) on the
     projected height map ``height_m`` (cells ``resolution_m`` from ``lower_uv_m``, plane frame
-    ``origin``, rows of ``axes`` = e1, e2, n). -inf where a pad would be off the map (on a wall)."""
+    ``origin``, rows of ``axes`` = e1, e2, n). -inf where a pad would be off the map (on a wall).
+    ``view`` = (K, (H, W)) of the camera the map comes from (poses in its frame): -inf also where a
+    pad's footprint, at the map's height, projects outside the image (less than
+    ``pad_view_margin_px`` from its border): the map there holds no fabric the camera saw under it.
+    ``height_raw_m``: the unsmoothed (hole-filled) cell heights; given, the pads read the higher of
+    the smoothed map and the 3x3 median of the raw one (module docstring)."""
     from scipy import ndimage
 
     if len(poses) == 0:
@@ -173,11 +196,22 @@ def fold_heights(poses: np.ndarray, height_m: np.ndarray, origin: np.ndarray, ax
         c = (q - lower_uv_m) / resolution_m - 0.5
         inside = np.all((c >= 0) & (c <= np.array(height_map.shape) - 1), axis=2)
         h = ndimage.map_coordinates(height_map, [c[..., 0].ravel(), c[..., 1].ravel()], order=1, mode="nearest")
-        return h.reshape(c.shape[:2]), inside
+        h = h.reshape(c.shape[:2])
+        if view is not None:
+            K, (H, W) = view
+            X = origin + q[..., :1] * axes[0] + q[..., 1:] * axes[1] + h[..., None] * axes[2]
+            z = np.maximum(X[..., 2], 1e-6)
+            px, py = K[0, 0] * X[..., 0] / z + K[0, 2], K[1, 1] * X[..., 1] / z + K[1, 2]
+            m = p.pad_view_margin_px
+            inside &= (X[..., 2] > 0) & (px >= m) & (px <= W - 1 - m) & (py >= m) & (py <= H - 1 - m)
+        return h, inside
 
     h_gap, _ = sample(height_m, s, t_gap)
     cells = max(1, int(round(p.pad_height_window_m / resolution_m)))
-    pad_map = ndimage.maximum_filter(height_m, cells) if cells > 1 else height_m
+    pad_src = height_m
+    if height_raw_m is not None:   # the smoothed map lowers the high side of a jump; the median keeps it
+        pad_src = np.maximum(height_m, ndimage.median_filter(height_raw_m, 3))
+    pad_map = ndimage.maximum_filter(pad_src, cells) if cells > 1 else pad_src
     h_a, in_a = sample(pad_map, s, t_pad)
     h_b, in_b = sample(pad_map, s, -t_pad)
     pad_top = np.maximum(h_a.max(axis=1), h_b.max(axis=1))
