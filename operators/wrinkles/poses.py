@@ -59,7 +59,7 @@ map there holds the bin bottom seen past the cloth, not the fabric under the pad
 counts as off the map (``pad_view_margin_px``). Measured with the pinch rule on the top-ranked frame
 over 76 scenes (62 old, 14 shirts in larger bins), before -> after: old 59/62 -> 61/62 (shirts
 17 -> 19 of 19), shirts in larger bins 9/14 -> 12/14; (1) alone 73/76 overall, (2) alone fixes 1
-shirt; raw heights only on the jump cells (the dilated edge mask): 70/76; unfiltered raw heights: 58
+shirt; the median only on the jump cells (the dilated edge mask): 70/76; unfiltered raw heights there: 54
 of 62 old. The paper's rule stays measurable as the ``wrinkles_height`` row of ``laundry eval
 wrinkles``.
 Washer recovery ranks by distance from the drum centre, farthest first.
