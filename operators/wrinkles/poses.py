@@ -190,14 +190,14 @@ def fold_heights(poses: np.ndarray, height_m: np.ndarray, origin: np.ndarray, ax
     x /= np.maximum(np.linalg.norm(x, axis=1, keepdims=True), 1e-12)
     y = np.stack([-x[:, 1], x[:, 0]], axis=1)
 
-    def sample(height_map, ss, tt):
+    def sample(height_map, ss, tt, in_view=False):
         S, Tt = np.meshgrid(ss, tt, indexing="ij")
         q = uv[:, None, :] + S.ravel()[None, :, None] * x[:, None, :] + Tt.ravel()[None, :, None] * y[:, None, :]
         c = (q - lower_uv_m) / resolution_m - 0.5
         inside = np.all((c >= 0) & (c <= np.array(height_map.shape) - 1), axis=2)
         h = ndimage.map_coordinates(height_map, [c[..., 0].ravel(), c[..., 1].ravel()], order=1, mode="nearest")
         h = h.reshape(c.shape[:2])
-        if view is not None:
+        if in_view:      # the points, at the map's height, project inside the image
             K, (H, W) = view
             X = origin + q[..., :1] * axes[0] + q[..., 1:] * axes[1] + h[..., None] * axes[2]
             z = np.maximum(X[..., 2], 1e-6)
@@ -212,8 +212,8 @@ def fold_heights(poses: np.ndarray, height_m: np.ndarray, origin: np.ndarray, ax
     if height_raw_m is not None:   # the smoothed map lowers the high side of a jump; the median keeps it
         pad_src = np.maximum(height_m, ndimage.median_filter(height_raw_m, 3))
     pad_map = ndimage.maximum_filter(pad_src, cells) if cells > 1 else pad_src
-    h_a, in_a = sample(pad_map, s, t_pad)
-    h_b, in_b = sample(pad_map, s, -t_pad)
+    h_a, in_a = sample(pad_map, s, t_pad, view is not None)
+    h_b, in_b = sample(pad_map, s, -t_pad, view is not None)
     pad_top = np.maximum(h_a.max(axis=1), h_b.max(axis=1))
     tip = np.maximum(pad_top - p.finger_compression_m, 0.0)
     fold = h_gap.max(axis=1) - tip
