@@ -47,7 +47,7 @@ from .slots import Slots
 MODES = ("spawn", "connect", "serve", "save")
 LOG_SLOT_DEPTH = 256
 DEFAULT_SERVE_PORT = 9876
-MONITOR_NICE = 10        # the monitor's scheduling niceness: the operators come first
+MONITOR_NICE = 10        # fallback where SCHED_IDLE is not available: niceness, the operators come first
 
 
 @dataclass
@@ -117,12 +117,53 @@ def _child_dies_with_us() -> None:
         pass
 
 
-def _viewer_priority() -> None:
-    """In a viewer / server child: back to normal priority where allowed (root), else stay niced."""
+def _thread_ids() -> list[int]:
     try:
-        os.nice(-MONITOR_NICE)
+        return [int(t) for t in os.listdir("/proc/self/task")]
+    except OSError:
+        return [0]
+
+
+def yield_cpu() -> str:
+    """Make every thread of the process (and every thread started later: Zenoh's, the Rerun SDK's, the
+    logging thread) run only on CPU time that nothing else wants: Linux ``SCHED_IDLE``. On a machine
+    the graph saturates the monitor then gets (almost) nothing and its keep-latest slots skip more,
+    instead of taking a share of the cores from the operators, as a niced process still does (nice 10
+    keeps ~10 % of a core against each busy operator thread). Where ``SCHED_IDLE`` is refused, falls
+    back to niceness ``MONITOR_NICE``. Zenoh's shared-memory watchdog thread stays real-time, as
+    Zenoh makes it (it only confirms segments alive, periodically). Returns what was applied (for the
+    start-up line)."""
+    try:
+        for tid in _thread_ids():   # importing rerun already started some (tokio, jemalloc)
+            os.sched_setscheduler(tid, os.SCHED_IDLE, os.sched_param(0))
+        return "SCHED_IDLE"
+    except (AttributeError, OSError):
+        pass
+    try:
+        os.nice(MONITOR_NICE)
+        return f"nice {MONITOR_NICE}"
+    except OSError:
+        return "normal priority"
+
+
+def normal_priority(all_threads: bool = False) -> None:
+    """Back to normal scheduling: the calling thread, or every thread of the process (at stop, so the
+    final flush and the .rrd's close do not wait for an idle core). Best effort."""
+    for tid in _thread_ids() if all_threads else [0]:
+        try:
+            os.sched_setscheduler(tid, os.SCHED_OTHER, os.sched_param(0))
+        except (AttributeError, OSError):
+            pass
+    try:
+        if os.nice(0) > 0:
+            os.nice(-os.nice(0))   # root only; else stays niced
     except OSError:
         pass
+
+
+def _viewer_priority() -> None:
+    """In a viewer / server child: the viewer is the user's window, not a background task."""
+    normal_priority()
 
 
 def _serve_child_setup() -> None:
@@ -410,11 +451,8 @@ def main(argv: list[str] | None = None) -> int:
 
     # Best effort by design: on a machine the graph keeps busy, the monitor yields the CPU to it (its
     # keep-latest slots then skip more) rather than taking cores from the operators. First thing, so
-    # that every thread (Zenoh's, the Rerun SDK's) inherits it: Linux niceness is per thread.
-    try:
-        os.nice(MONITOR_NICE)
-    except OSError:
-        pass
+    # that every thread (Zenoh's, the Rerun SDK's) inherits it: Linux scheduling is per thread.
+    priority = yield_cpu()
     stop = threading.Event()
     signal.signal(signal.SIGTERM, lambda *_: stop.set())
     signal.signal(signal.SIGINT, lambda *_: stop.set())
@@ -432,8 +470,10 @@ def main(argv: list[str] | None = None) -> int:
     if args.ready_file:
         Path(args.ready_file).write_text(json.dumps({"pid": os.getpid()}))
     print(f"monitor: {args.mode}{' ' + args.arg if args.arg else ''}; watching {bus.tap_key(args.namespace + '/**')} (taps, "
-          f"<= {mon.params.max_rate_hz:g} Hz per key) and health/logs at {args.connect}; {len(stages)} stages in the blueprint", flush=True)
+          f"<= {mon.params.max_rate_hz:g} Hz per key) and health/logs at {args.connect}; {len(stages)} stages in the blueprint; "
+          f"scheduling: {priority}", flush=True)
     stop.wait(args.duration)
+    normal_priority(all_threads=True)   # the graph may still be busy: finish promptly
     report = mon.stop()
     print(format_report(report), flush=True)
     print("MONITOR_REPORT " + json.dumps({k: report[k] for k in ("received", "logged", "skipped")}), flush=True)
