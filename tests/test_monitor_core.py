@@ -169,3 +169,12 @@ def test_monitor_subscribes_taps_not_streams():
     assert m.subscription_keys() == ["_tap/laundry/relay/image", "_tap/laundry/tf", "laundry/_health/*",
                                      "laundry/_log/*"]
     assert m.excluded("laundry/src/image") and not m.excluded("laundry/relay/image")
+
+
+def test_status_levels_warn_on_trouble_only():
+    from pipeline.monitor.mapping import status_level
+
+    for code in ("ok", "starting", "ready", "pre_grasp", "lift", "done", "stats"):
+        assert status_level(code) == "INFO", code
+    for code in ("no_camera_info", "bad_frame", "no_bin", "over_wall", "poor_fit", "empty_bin", "error"):
+        assert status_level(code) == "WARN", code

@@ -110,12 +110,15 @@ def test_laundry_monitor_attaches_to_a_running_graph(tmp_path):
             wait_for(lambda: rrd.exists() or mon.poll() is not None, 60, what="monitor started")
             time.sleep(0.5)
             wait_for_traffic(run)
-            # Every thread of the monitor (Zenoh's and the SDK's too) runs only on idle CPU, except
-            # Zenoh's shared-memory watchdog, which Zenoh makes real-time on purpose (tiny, periodic).
-            tids = [int(t) for t in os.listdir(f"/proc/{mon.pid}/task")]
-            pol = {t: (open(f"/proc/{mon.pid}/task/{t}/comm").read().strip(), os.sched_getscheduler(t)) for t in tids}
-            assert len(tids) > 3
-            assert [c for c, p in pol.values() if p != os.SCHED_IDLE and not c.startswith("Watchdog")] == [], pol
+            # The monitor's work (the Rerun SDK's threads, the logging thread) runs at the lowest
+            # priority; its main thread (waits for the stop) and Zenoh's receive threads do not.
+            nice = {}
+            for t in os.listdir(f"/proc/{mon.pid}/task"):
+                comm = Path(f"/proc/{mon.pid}/task/{t}/comm").read_text().strip()
+                nice.setdefault(comm, set()).add(os.getpriority(os.PRIO_PROCESS, int(t)))
+            assert os.getpriority(os.PRIO_PROCESS, mon.pid) == 0, nice
+            assert nice["ChunkBatcher::c"] == {19} and nice["RecordingStream"] == {19}, nice
+            assert 19 in nice["python"], nice                  # the logging thread
         finally:
             mon.send_signal(subprocess.signal.SIGINT)
             out = mon.communicate(timeout=30)[0]
@@ -303,7 +306,7 @@ def test_spawn_mode_opens_a_native_viewer_on_loopback(tmp_path):
         report = json.loads((run.run_dir / "monitor-report.json").read_text())
         assert report["logged"] > 0 and report["log_errors"] == 0, report
         os.kill(viewer_pid, 0)                             # the viewer outlives the run
-        assert os.sched_getscheduler(viewer_pid) == os.SCHED_OTHER   # the user's window, not SCHED_IDLE
+        assert os.getpriority(os.PRIO_PROCESS, viewer_pid) == 0   # the user's window: normal priority
     finally:
         if viewer_pid:
             try:

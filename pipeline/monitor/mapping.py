@@ -43,6 +43,7 @@ Mapping (type -> archetype):
 from __future__ import annotations
 
 import math
+import re
 import time
 from dataclasses import dataclass, field
 from typing import Any, Callable, Protocol
@@ -78,6 +79,15 @@ TEXT_TYPES = (LOG, STATUS, STRING)
 MONITOR_CHUNK = "_monitor"   # the monitor's own entities: <ns>/_monitor/... (like the framework's _health)
 
 _LOG_LEVELS = {10: "DEBUG", 20: "INFO", 30: "WARN", 40: "ERROR", 50: "CRITICAL"}
+# Health / status codes that mean trouble (the operators' vocabulary: no_camera_info, bad_frame,
+# no_bin, over_wall, poor_fit, empty_bin, error, ...) are shown as WARN; any other code is a state
+# (ok, starting, ready, an executive phase such as pre_grasp or lift) and is INFO.
+_TROUBLE = re.compile(r"^(no_|bad_|error|fail|poor_|over_|implausible|stale|timeout|empty|not_)")
+
+
+def status_level(code: str) -> str:
+    """TextLog level of a node's status code: WARN for trouble (``_TROUBLE``), else INFO."""
+    return "WARN" if _TROUBLE.match(code or "") else "INFO"
 _MARKER_LINE_STRIP, _MARKER_LINE_LIST, _MARKER_DELETEALL = 4, 5, 3
 
 
@@ -376,7 +386,7 @@ class Mapper:
         status = (h.status, h.detail)
         if self.health_status.get(key) != status:
             self.health_status[key] = status
-            level = "INFO" if h.status in ("ok", "starting") else "WARN"
+            level = status_level(h.status)
             self.rec.log(f"{base}/status", rr.TextLog(f"{h.node}: {h.status}" + (f" ({h.detail})" if h.detail else ""),
                                                       level=level))
         return "Scalars"
@@ -387,7 +397,7 @@ class Mapper:
         return "TextLog"
 
     def _status(self, key: str, m) -> str:
-        level = "INFO" if m.code == "ok" else "WARN"
+        level = status_level(m.code)
         self.rec.log(entity(key), rr.TextLog(m.code + (f": {m.detail}" if m.detail else ""), level=level))
         return "TextLog"
 

@@ -47,7 +47,7 @@ from .slots import Slots
 MODES = ("spawn", "connect", "serve", "save")
 LOG_SLOT_DEPTH = 256
 DEFAULT_SERVE_PORT = 9876
-MONITOR_NICE = 10        # fallback where SCHED_IDLE is not available: niceness, the operators come first
+MONITOR_NICE = 19        # the monitor's niceness: the lowest, the operators come first
 
 
 @dataclass
@@ -124,41 +124,34 @@ def _thread_ids() -> list[int]:
         return [0]
 
 
-def yield_cpu() -> str:
-    """Make every thread of the process (and every thread started later: Zenoh's, the Rerun SDK's, the
-    logging thread) run only on CPU time that nothing else wants: Linux ``SCHED_IDLE``. On a machine
-    the graph saturates the monitor then gets (almost) nothing and its keep-latest slots skip more,
-    instead of taking a share of the cores from the operators, as a niced process still does (nice 10
-    keeps ~10 % of a core against each busy operator thread). Where ``SCHED_IDLE`` is refused, falls
-    back to niceness ``MONITOR_NICE``. Zenoh's shared-memory watchdog thread stays real-time, as
-    Zenoh makes it (it only confirms segments alive, periodically). Returns what was applied (for the
-    start-up line)."""
+def yield_cpu(tids: list[int] | None = None) -> str:
+    """Give the monitor's working threads the lowest priority, niceness ``MONITOR_NICE`` (19):
+    against a busy operator thread such a thread keeps ~1.5 % of a core (CFS weights 15 vs 1024), so
+    on a machine the graph saturates the monitor's keep-latest slots skip more instead of the
+    operators losing throughput, and it still makes progress. ``tids`` (default: the calling thread)
+    are the Rerun SDK's threads (encoding, batching, the sink) and the logging thread (decoding,
+    mapping). The main thread, which only waits for the stop signal, and Zenoh's receive threads,
+    which only put samples into slots, keep normal priority: so a stop is handled at once and
+    publishers never see a slow subscriber. (``SCHED_IDLE`` and niceness for every thread were
+    tried: the stop then missed the launcher's 15 s deadline while other processes kept the
+    machine busy.) Returns what was applied."""
     try:
-        for tid in _thread_ids():   # importing rerun already started some (tokio, jemalloc)
-            os.sched_setscheduler(tid, os.SCHED_IDLE, os.sched_param(0))
-        return "SCHED_IDLE"
-    except (AttributeError, OSError):
-        pass
-    try:
-        os.nice(MONITOR_NICE)
+        for tid in tids if tids is not None else [0]:
+            os.setpriority(os.PRIO_PROCESS, tid, MONITOR_NICE)   # Linux: per thread
         return f"nice {MONITOR_NICE}"
     except OSError:
         return "normal priority"
 
 
 def normal_priority(all_threads: bool = False) -> None:
-    """Back to normal scheduling: the calling thread, or every thread of the process (at stop, so the
-    final flush and the .rrd's close do not wait for an idle core). Best effort."""
+    """Back to niceness 0: the calling thread, or every thread of the process (at stop, so the final
+    flush and the .rrd's close do not wait behind a still busy machine). Needs root (or RLIMIT_NICE);
+    else stays niced. Best effort."""
     for tid in _thread_ids() if all_threads else [0]:
         try:
-            os.sched_setscheduler(tid, os.SCHED_OTHER, os.sched_param(0))
-        except (AttributeError, OSError):
+            os.setpriority(os.PRIO_PROCESS, tid, 0)
+        except OSError:
             pass
-    try:
-        if os.nice(0) > 0:
-            os.nice(-os.nice(0))   # root only; else stays niced
-    except OSError:
-        pass
 
 
 def _viewer_priority() -> None:
@@ -340,6 +333,7 @@ class Monitor:
         return now + (1.0 - tokens) / rate
 
     def _loop(self) -> None:
+        yield_cpu()
         next_stats = time.monotonic() + 1.0
         while not self.stopping.is_set():
             self.slots.wait(0.05)
@@ -449,10 +443,6 @@ def main(argv: list[str] | None = None) -> int:
         print("monitor: no hub endpoint (--connect or LAUNDRY_HUB)", file=sys.stderr)
         return 2
 
-    # Best effort by design: on a machine the graph keeps busy, the monitor yields the CPU to it (its
-    # keep-latest slots then skip more) rather than taking cores from the operators. First thing, so
-    # that every thread (Zenoh's, the Rerun SDK's) inherits it: Linux scheduling is per thread.
-    priority = yield_cpu()
     stop = threading.Event()
     signal.signal(signal.SIGTERM, lambda *_: stop.set())
     signal.signal(signal.SIGINT, lambda *_: stop.set())
@@ -464,6 +454,11 @@ def main(argv: list[str] | None = None) -> int:
 
     rec = rr.RecordingStream("laundry", recording_id=f"laundry-{int(time.time())}")
     child = open_sink(rec, args.mode, args.arg, blueprint)
+    # Best effort by design: on a machine the graph keeps busy, the monitor's work yields the CPU to
+    # it (its keep-latest slots then skip more) rather than taking cores from the operators. Every
+    # thread so far but this one is the Rerun SDK's; the logging thread lowers itself.
+    main_tid = threading.get_native_id()
+    priority = yield_cpu([t for t in _thread_ids() if t != main_tid])
     mon = Monitor(rec, args.namespace, params, key_types, robot=load_robot(params.robot_urdf))
     mon.connect(args.connect)
     mon.start()
