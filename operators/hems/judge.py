@@ -124,12 +124,12 @@ def judge_spread(scene, poses_world: np.ndarray, params: SpreadJudgeParams = Spr
     from sim.cloth import ClothSpec, material_uv
     from sim.grasp import GraspCheckParams, _load, _max_anchor_error, side_coverage, static_raycaster
     from sim.physics import ClothSim
-    from sim.scenes import make_scene
+    from sim.scenes import scene_from_meta
 
     t0 = time.perf_counter()
     arrays, meta = _load(scene)
     spec = ClothSpec(**meta["cloth"])
-    sc = make_scene(meta["scene"], meta["seed"], has_cloth=True)
+    sc = scene_from_meta(dict(meta, has_cloth=True))
     verts, faces = arrays["mesh_vertices"], arrays["mesh_faces"]
     gp = GraspCheckParams()
     static = static_raycaster(sc)
