@@ -12,6 +12,9 @@ Modules
               CLI ``python -m operators.hems.database DATA_DIR OUT.npz --k 200``.
 ``evaluate``  leave-one-out table of paper 000's Table I (``evaluate(data_dir, k_values, ...)``);
               CLI ``python -m operators.hems.evaluate DATA_DIR``.
+``judge``     physics judge of "the towel spreads" on ``sim.grasp`` (vertical approach, jaw search,
+              one held vertex per gripper, shake-out): ``judge_spread(scene, poses) -> SpreadOutcome``;
+              ``evaluate --sim-check`` uses it.
 ``synthetic`` seeded folded-towel scenes in the sim's file layout, for tests.
 ``node``      the shell ``HemGrasps`` (inputs ``depth``, ``camera_info``; outputs ``grasps``,
               ``likelihood``, ``elements``, ``match``; param ``database``).
