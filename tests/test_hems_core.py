@@ -1,6 +1,5 @@
 """Core of the hem-element grasp detector (paper 000): extraction, description, matching, voting."""
 
-import time
 
 import numpy as np
 import pytest
@@ -78,22 +77,17 @@ def test_clustering_is_seeded_and_pads_short_inputs():
     assert short.shape == (20, 6) and len(np.unique(short, axis=0)) == 7
 
 
-def test_similarity_matches_eq9_and_is_fast():
+def test_similarity_matches_eq9_and_the_shortlist_scores_exactly():
     rng = np.random.default_rng(1)
     D = core.unit_rows(rng.normal(size=(300, 1000, 6)))
     q = core.unit_rows(rng.normal(size=(1000, 6)))
     ref = np.array([(q @ D[n].T).max(axis=1).mean() for n in range(5)])
     assert np.allclose(core.shape_similarity(q, D[:5]), ref, atol=1e-5)
     assert core.coarse_descriptor(D[0], 50).shape == (50, 6)
-    C = np.ascontiguousarray(D[:, :50])          # any coarse descriptor: this is about speed
-    core.match_sample(q, D[:20], C[:20], 4)      # warm-up
-    t = time.perf_counter()
-    best, sim = core.match_sample(q, D, C, 16)
-    elapsed = time.perf_counter() - t
-    print(f"match 300 samples at k=1000 with shortlist: {elapsed:.3f} s")
+    C = np.ascontiguousarray(D[:, :50])          # any coarse descriptor
+    best, sim = core.match_sample(q, D, C, 16)   # speed: laundry bench hems, not a test
     exact = core.shape_similarity(q, D)
     assert sim == pytest.approx(float(exact[best]), abs=1e-5)
-    assert elapsed < 1.0          # ~0.03 s on an idle 2-core machine; generous for a loaded one
 
 
 def test_self_match_votes_for_the_labelled_corners():
