@@ -27,7 +27,7 @@ import numpy as np
 from .difference import DifferenceParams, DifferenceResult, difference_map
 from .geometry import depth_to_points, transform_points
 from .model import WasherModel, estimate_door_angle
-from .recovery import RecoveryParams, recovery_poses
+from .recovery import RecoveryParams, hem_poses, recovery_poses
 from .registration import IMAGE_UP, ModelFeatures, RegistrationParams, RegistrationResult, register
 
 STATUSES = ("ok", "no_valid_depth", "no_points", "poor_fit", "implausible_pose", "no_overlap",
@@ -121,8 +121,10 @@ class WasherRecovery:
         res.status, res.detail = diff.status, f"{reg.detail}; {diff.detail}"
         if diff.found:
             t = time.perf_counter()
+            hem = (hem_poses(diff.mask, depth, K, diff.plane, res.drum_centre, p.recovery)
+                   if p.recovery.selection == "fold" else None)
             res.poses, res.pose_method = recovery_poses(diff.points, diff.plane, res.drum_centre, p.recovery,
-                                                        snap_points=diff.interior_points)
+                                                        snap_points=diff.interior_points, hem=hem)
             res.timings_s["poses"] = time.perf_counter() - t
             if not len(res.poses):
                 res.status = "no_grasp"

@@ -59,32 +59,114 @@ class RecoveryParams:
     neighbourhood_m: float = 0.05
     min_cell_points: int = 10
     max_poses: int = 20
-    selection: str = "fold"      # "fold" (farthest among poses with a fold, default) or "distance" (the paper)
-    min_fold_m: float = 0.02     # "fold": estimated fold (mean over the refine variants) a pose needs
+    selection: str = "fold"      # "fold" (free hem at the tip, else farthest robust fold; default) or "distance" (the paper)
+    min_fold_m: float = 0.02     # "fold": the smallest estimated fold over a pose's 9 variants it needs
+    hem_reach_m: float = 0.02    # "fold": a free-edge pose this close to P_D's farthest distance comes first
+    hem_border_px: int = 4       # free edges: ignore the region's boundary this close to the image border
+    hem_background_m: float = 0.01   # free edges: every outside pixel within 3 px this far behind the cloth
+    hem_cell_m: float = 0.02     # free edges: one pose per cell of this size
+
+
+def hem_poses(mask: np.ndarray, depth_m: np.ndarray, K: np.ndarray, plane: np.ndarray, drum_centre: np.ndarray,
+              p: RecoveryParams = RecoveryParams()) -> np.ndarray:
+    """Poses across the cloth's free edges in the image, (N, 4, 4) camera frame, farthest from
+    ``drum_centre`` first (module docstring, "fold"). ``mask``: the segmented difference region (H, W);
+    ``depth_m``: the depth image it came from; ``plane``: the reference plane (n toward the camera).
+
+    A boundary pixel of the region (valid depth, 3x3 erosion) is a free-edge pixel when it is at least
+    ``hem_border_px`` from the image border and every pixel outside the region within 3 px has depth and lies
+    at least ``hem_background_m`` behind the cloth (the machine or the floor seen past the cloth's edge, not
+    the image border, a hole or something in front). Its point: the pixel's ray at the median depth of the
+    region's interior pixels (5x5 erosion) within 4 px (ToF edge pixels mix cloth and background). Pose:
+    origin there, z = -n (into the front, as the wrinkle frames), y = outward across the edge (from the mean
+    of the region's points within 3 cm, in the plane), x = y cross z, along the edge; one per
+    ``hem_cell_m`` cell."""
+    from scipy import ndimage
+    from scipy.spatial import cKDTree
+
+    depth = np.asarray(depth_m, np.float64)
+    K = np.asarray(K, np.float64)
+    H, W = depth.shape
+    M = np.asarray(mask, bool) & np.isfinite(depth) & (depth > 0)
+    if M.sum() < 10:
+        return np.zeros((0, 4, 4))
+    B = M & ~ndimage.binary_erosion(M, np.ones((3, 3)))
+    b = p.hem_border_px
+    B[:b], B[H - b:], B[:, :b], B[:, W - b:] = False, False, False, False
+    u, v = np.meshgrid(np.arange(W, dtype=np.float64), np.arange(H, dtype=np.float64))
+    ray = np.stack([(u - K[0, 2]) / K[0, 0], (v - K[1, 2]) / K[1, 1], np.ones_like(u)], axis=-1)
+    deep = ndimage.binary_erosion(M, np.ones((5, 5)))
+    z_in = np.where(deep, depth, np.nan)
+    pts = ray[M] * depth[M, None]
+    tree = cKDTree(pts)
+    n = np.asarray(plane[:3], np.float64) / np.linalg.norm(plane[:3])
+    out = []
+    for r, c in zip(*np.nonzero(B)):
+        win = (slice(max(r - 3, 0), r + 4), slice(max(c - 3, 0), c + 4))
+        outside = ~M[win]
+        d_in = z_in[max(r - 4, 0):r + 5, max(c - 4, 0):c + 5]
+        d_in = d_in[np.isfinite(d_in)]
+        if not len(d_in) or not outside.any():
+            continue
+        zc = float(np.median(d_in))
+        behind = depth[win][outside]
+        if not np.isfinite(behind).all() or (behind < zc + p.hem_background_m).any():
+            continue
+        o = ray[r, c] * zc
+        nb = pts[tree.query_ball_point(o, 0.03)]
+        if len(nb) < 10:
+            continue
+        y = o - nb.mean(axis=0)
+        y -= (y @ n) * n
+        if np.linalg.norm(y) < 1e-4:
+            continue
+        y /= np.linalg.norm(y)
+        T = np.eye(4)
+        T[:3, :3] = np.column_stack([np.cross(y, -n), y, -n])
+        T[:3, 3] = o
+        out.append(T)
+    if not out:
+        return np.zeros((0, 4, 4))
+    P = np.array(out)
+    P = P[np.argsort(-np.linalg.norm(P[:, :3, 3] - np.asarray(drum_centre, np.float64), axis=1), kind="stable")]
+    _, first = np.unique(np.floor(P[:, :3, 3] / p.hem_cell_m).astype(np.int64), axis=0, return_index=True)
+    return P[np.sort(first)]
 
 
 def _fold_ranked(poses: np.ndarray, pts: np.ndarray, plane: np.ndarray, centre: np.ndarray, projected,
                  p: RecoveryParams) -> tuple[np.ndarray, np.ndarray]:
-    """``poses`` refined and ranked by the ``"fold"`` selection (module docstring), with their scores (m).
-    ``projected``: the wrinkle step's ``ProjectedMap`` of ``pts`` (computed here when None)."""
+    """``poses`` refined and ranked by the ``"fold"`` selection's fold part (module docstring), with their
+    robust scores (m, the smallest fold over the variants). ``projected``: the wrinkle step's
+    ``ProjectedMap`` of ``pts`` (computed here when None)."""
     from operators.wrinkles.core import WrinkleParams
     from operators.wrinkles.entropy import projected_entropy_map
-    from operators.wrinkles.poses import fold_heights, refine_fold
+    from operators.wrinkles.poses import fold_heights
 
     # The fold estimate as the recovery figures were measured with (README): pads read the height map
-    # cell by cell. The wrinkle operator's later pad window (max over 1.5 cm, tuned on bin scenes)
-    # lowers the estimate, so ``min_fold_m`` would need recalibrating on washer scenes first.
+    # cell by cell (the wrinkle operator's pad window, tuned on bin scenes, is off).
     wp = WrinkleParams(pad_height_window_m=0.0)
     pm = projected if projected is not None else projected_entropy_map(pts, plane, wp, None)
-
-    def fold_of(T):
-        return fold_heights(T, pm.height_m, pm.origin, pm.axes, pm.lower_uv_m, pm.resolution_m, wp)
-
-    refined, folds = refine_fold(poses, fold_of, wp)
+    if len(poses) == 0:
+        return poses, np.zeros(0)
+    variants = []
+    for yaw in (0.0, -wp.refine_yaw_rad, wp.refine_yaw_rad):
+        c, s = np.cos(yaw), np.sin(yaw)
+        for shift in (0.0, -wp.refine_shift_m, wp.refine_shift_m):
+            V = poses.copy()
+            V[:, :3, 0] = c * poses[:, :3, 0] + s * poses[:, :3, 1]
+            V[:, :3, 1] = -s * poses[:, :3, 0] + c * poses[:, :3, 1]
+            V[:, :3, 3] = poses[:, :3, 3] + shift * V[:, :3, 1]
+            variants.append(V)
+    V = np.stack(variants)                                   # (9, N, 4, 4), the unchanged pose first
+    F = fold_heights(V.reshape(-1, 4, 4), pm.height_m, pm.origin, pm.axes, pm.lower_uv_m, pm.resolution_m, wp)
+    F = np.where(np.isfinite(F), F, -1.0).reshape(len(variants), len(poses))
+    k = np.arange(len(poses))
+    refined = V[np.argmax(F, axis=0), k]                     # first maximum: the unchanged pose wins ties
+    robust, own = F.min(axis=0), F[0]
     dist = np.linalg.norm(refined[:, :3, 3] - centre, axis=1)
-    folded = folds >= p.min_fold_m
-    order = np.lexsort((np.where(folded, -dist, -folds), ~folded))
-    return refined[order], folds[order]
+    folded = robust >= p.min_fold_m
+    order = np.lexsort((np.where(folded, -dist, -own), ~folded))
+    return refined[order], robust[order]
 
 
 def _stand_in_poses(points: np.ndarray, plane: np.ndarray, drum_centre: np.ndarray, p: RecoveryParams,
@@ -121,11 +203,13 @@ def _stand_in_poses(points: np.ndarray, plane: np.ndarray, drum_centre: np.ndarr
 
 def recovery_poses(P_D: np.ndarray, plane: np.ndarray, drum_centre: np.ndarray,
                    params: RecoveryParams = RecoveryParams(),
-                   snap_points: np.ndarray | None = None) -> tuple[np.ndarray, str]:
+                   snap_points: np.ndarray | None = None,
+                   hem: np.ndarray | None = None) -> tuple[np.ndarray, str]:
     """Grasp poses (N, 4, 4) in the frame of ``P_D`` (camera), ranked by ``params.selection`` (module
     docstring; ``"distance"``: farthest from ``drum_centre`` first), and the name of the method that made
-    them (``wrinkles`` or ``stand_in``). ``plane``: (4,) reference plane n.x + d = 0 with n toward the
-    camera (the machine front)."""
+    them (``wrinkles``, ``stand_in``, ``wrinkles+stand_in`` or, with the free hem first, ``hem+...``).
+    ``plane``: (4,) reference plane n.x + d = 0 with n toward the camera (the machine front). ``hem``:
+    ``hem_poses`` of the same frame ("fold" only; None = no free edge known)."""
     if params.selection not in ("fold", "distance"):
         raise ValueError(f"selection {params.selection!r}: expected 'fold' or 'distance'")
     pts = np.asarray(P_D, np.float64).reshape(-1, 3)
@@ -138,15 +222,20 @@ def recovery_poses(P_D: np.ndarray, plane: np.ndarray, drum_centre: np.ndarray,
     except ImportError:
         grasps_from_cloud = None
     poses, how, projected = np.zeros((0, 4, 4)), "stand_in", None
+    fold = params.selection == "fold" and grasps_from_cloud is not None
     if grasps_from_cloud is not None:
         res = grasps_from_cloud(pts, np.asarray(plane, np.float64), drum_centre=centre)
         projected = res.projected
         if len(res.poses):
             poses, how = res.poses.copy(), "wrinkles"
-    if not len(poses):
-        # "fold" scores every cell: the max_poses farthest cells are all on the flat far end of a sheet
-        poses = _stand_in_poses(pts, np.asarray(plane, np.float64), centre, params,
-                                None if params.selection == "distance" else len(pts))
+    if fold:
+        # every cell too: the wrinkle frames can be few and flat, the cells find the folds between them
+        cells = _stand_in_poses(pts, np.asarray(plane, np.float64), centre, params, len(pts))
+        if len(cells):
+            how = "wrinkles+stand_in" if len(poses) else "stand_in"
+            poses = np.concatenate([poses, cells])
+    elif not len(poses):
+        poses = _stand_in_poses(pts, np.asarray(plane, np.float64), centre, params)
     if len(poses):
         from scipy.spatial import cKDTree
 
@@ -154,7 +243,10 @@ def recovery_poses(P_D: np.ndarray, plane: np.ndarray, drum_centre: np.ndarray,
         poses[:, :3, 3] = snap[cKDTree(snap).query(poses[:, :3, 3])[1]]
         order = np.argsort(-np.linalg.norm(poses[:, :3, 3] - centre, axis=1), kind="stable")
         poses = poses[order]
-        if params.selection == "fold" and grasps_from_cloud is not None:
+        if fold:
             poses = _fold_ranked(poses, pts, np.asarray(plane, np.float64), centre, projected, params)[0]
-        poses = poses[: params.max_poses]
-    return poses, how
+    if fold and hem is not None and len(hem):
+        tip_m = float(np.linalg.norm(pts - centre, axis=1).max())
+        if np.linalg.norm(hem[0, :3, 3] - centre) >= tip_m - params.hem_reach_m:
+            poses, how = np.concatenate([hem[:1], poses]), "hem+" + how
+    return poses[: params.max_poses], how
