@@ -195,3 +195,47 @@ def test_recovery_fold_selection_takes_the_farthest_of_the_folded_poses():
     assert np.all(np.diff(d) <= 1e-9)                # farthest first among them
     with pytest.raises(ValueError):
         recovery_poses(pts, plane, centre, RecoveryParams(selection="height"))
+
+
+def _hanging_sheet_image(bottom_in_view=True):
+    """Depth image (60 x 80 px, fx = fy = 100) of a machine front at 0.8 m with a sheet 5 cm in front of it,
+    hanging down from the top of the image (the drum centre above it); its lower hem at row 45, or cut by
+    the image's bottom border."""
+    H, W = 60, 80
+    K = np.array([[100.0, 0, W / 2], [0, 100.0, H / 2], [0, 0, 1]])
+    depth = np.full((H, W), 0.80, np.float32)
+    mask = np.zeros((H, W), bool)
+    mask[:45 if bottom_in_view else H, 25:55] = True
+    depth[mask] = 0.75
+    plane = np.array([0, 0, -1.0, 0.80])                  # the front, n toward the camera
+    centre = np.array([0.0, -0.40, 1.00])                 # behind the front, above the image
+    return mask, depth, K, plane, centre
+
+
+def test_hem_poses_lie_across_the_free_edges_and_the_tip_hem_comes_first():
+    from operators.washer.recovery import RecoveryParams, hem_poses
+
+    mask, depth, K, plane, centre = _hanging_sheet_image()
+    H = hem_poses(mask, depth, K, plane, centre)
+    assert len(H)
+    assert np.allclose(H[:, :3, :3] @ H[:, :3, :3].transpose(0, 2, 1), np.eye(3), atol=1e-9)
+    assert np.all(np.abs(H[:, 2, 3] - 0.75) < 1e-9)       # on the sheet, not on the machine behind it
+    assert np.allclose(H[:, :3, 2], [0, 0, 1.0])          # approach into the front
+    v = K[1, 1] * H[:, 1, 3] / H[:, 2, 3] + K[1, 2]
+    assert abs(v[0] - 44) <= 1 and H[0, 1, 1] > 0.6         # farthest: on the lower hem (a corner), y outward
+    u = K[0, 0] * H[:, 0, 3] / H[:, 2, 3] + K[0, 2]
+    mid = (np.abs(v - 44) <= 1) & (np.abs(u - 40) < 8)
+    assert mid.any() and np.all(H[mid, 1, 1] > 0.99) and np.all(np.abs(H[mid, 0, 0]) > 0.99)  # across / along the hem
+    rows, cols = np.nonzero(mask)
+    pts = np.column_stack([(cols - K[0, 2]) / K[0, 0], (rows - K[1, 2]) / K[1, 1], np.ones(len(rows))]) * 0.75
+    P, how = recovery_poses(pts, plane, centre, RecoveryParams(), hem=H)
+    assert how.startswith("hem+") and np.allclose(P[0], H[0])
+    assert not recovery_poses(pts, plane, centre, RecoveryParams(selection="distance"), hem=H)[1].startswith("hem")
+    # cut by the image border: no free edge at the far end, the border is not a hem
+    mask, depth, K, plane, centre = _hanging_sheet_image(bottom_in_view=False)
+    H = hem_poses(mask, depth, K, plane, centre)
+    v = K[1, 1] * H[:, 1, 3] / H[:, 2, 3] + K[1, 2]
+    assert len(H) and v.max() < 60 - RecoveryParams().hem_border_px   # only the side edges
+    rows, cols = np.nonzero(mask)
+    pts = np.column_stack([(cols - K[0, 2]) / K[0, 0], (rows - K[1, 2]) / K[1, 1], np.ones(len(rows))]) * 0.75
+    assert not recovery_poses(pts, plane, centre, RecoveryParams(), hem=H)[1].startswith("hem")

@@ -87,48 +87,46 @@ def hem_poses(mask: np.ndarray, depth_m: np.ndarray, K: np.ndarray, plane: np.nd
     depth = np.asarray(depth_m, np.float64)
     K = np.asarray(K, np.float64)
     H, W = depth.shape
-    M = np.asarray(mask, bool) & np.isfinite(depth) & (depth > 0)
+    valid = np.isfinite(depth) & (depth > 0)
+    M = np.asarray(mask, bool) & valid
     if M.sum() < 10:
         return np.zeros((0, 4, 4))
     B = M & ~ndimage.binary_erosion(M, np.ones((3, 3)))
     b = p.hem_border_px
     B[:b], B[H - b:], B[:, :b], B[:, W - b:] = False, False, False, False
-    u, v = np.meshgrid(np.arange(W, dtype=np.float64), np.arange(H, dtype=np.float64))
-    ray = np.stack([(u - K[0, 2]) / K[0, 0], (v - K[1, 2]) / K[1, 1], np.ones_like(u)], axis=-1)
     deep = ndimage.binary_erosion(M, np.ones((5, 5)))
+    # the cloth's depth at each pixel: median of the interior pixels within 4 px
     z_in = np.where(deep, depth, np.nan)
-    pts = ray[M] * depth[M, None]
-    tree = cKDTree(pts)
-    n = np.asarray(plane[:3], np.float64) / np.linalg.norm(plane[:3])
-    out = []
-    for r, c in zip(*np.nonzero(B)):
-        win = (slice(max(r - 3, 0), r + 4), slice(max(c - 3, 0), c + 4))
-        outside = ~M[win]
-        d_in = z_in[max(r - 4, 0):r + 5, max(c - 4, 0):c + 5]
-        d_in = d_in[np.isfinite(d_in)]
-        if not len(d_in) or not outside.any():
-            continue
-        zc = float(np.median(d_in))
-        behind = depth[win][outside]
-        if not np.isfinite(behind).all() or (behind < zc + p.hem_background_m).any():
-            continue
-        o = ray[r, c] * zc
-        nb = pts[tree.query_ball_point(o, 0.03)]
-        if len(nb) < 10:
-            continue
-        y = o - nb.mean(axis=0)
-        y -= (y @ n) * n
-        if np.linalg.norm(y) < 1e-4:
-            continue
-        y /= np.linalg.norm(y)
-        T = np.eye(4)
-        T[:3, :3] = np.column_stack([np.cross(y, -n), y, -n])
-        T[:3, 3] = o
-        out.append(T)
-    if not out:
+    rows, cols = np.nonzero(B & ndimage.maximum_filter(deep, 9))
+    if not len(rows):
         return np.zeros((0, 4, 4))
-    P = np.array(out)
-    P = P[np.argsort(-np.linalg.norm(P[:, :3, 3] - np.asarray(drum_centre, np.float64), axis=1), kind="stable")]
+    win = np.lib.stride_tricks.sliding_window_view(np.pad(z_in, 4, constant_values=np.nan), (9, 9))[rows, cols]
+    zc = np.nanmedian(win.reshape(len(rows), -1), axis=1)
+    # outside the region within 3 px: every pixel valid and hem_background_m behind the cloth
+    behind = np.where(M, np.inf, np.where(valid, depth, -np.inf))
+    nearest_behind = ndimage.minimum_filter(behind, 7, mode="constant", cval=np.inf)[rows, cols]
+    has_outside = ndimage.maximum_filter(~M, 7, mode="constant", cval=False)[rows, cols]
+    keep = has_outside & (nearest_behind >= zc + p.hem_background_m)
+    rows, cols, zc = rows[keep], cols[keep], zc[keep]
+    if not len(rows):
+        return np.zeros((0, 4, 4))
+    v, u = np.nonzero(M)
+    pts = np.column_stack([(u - K[0, 2]) / K[0, 0], (v - K[1, 2]) / K[1, 1], np.ones(len(u))]) * depth[v, u, None]
+    O = np.column_stack([(cols - K[0, 2]) / K[0, 0], (rows - K[1, 2]) / K[1, 1], np.ones(len(cols))]) * zc[:, None]
+    nbs = cKDTree(pts).query_ball_point(O, 0.03)
+    count = np.array([len(i) for i in nbs])
+    mean = np.array([pts[i].mean(axis=0) if len(i) else np.zeros(3) for i in nbs])
+    n = np.asarray(plane[:3], np.float64) / np.linalg.norm(plane[:3])
+    y = O - mean
+    y -= np.outer(y @ n, n)
+    norm = np.linalg.norm(y, axis=1)
+    ok = (count >= 10) & (norm >= 1e-4)
+    if not ok.any():
+        return np.zeros((0, 4, 4))
+    O, y = O[ok], y[ok] / norm[ok, None]
+    P = np.tile(np.eye(4), (len(O), 1, 1))
+    P[:, :3, 0], P[:, :3, 1], P[:, :3, 2], P[:, :3, 3] = np.cross(y, -n), y, -n, O
+    P = P[np.argsort(-np.linalg.norm(O - np.asarray(drum_centre, np.float64), axis=1), kind="stable")]
     _, first = np.unique(np.floor(P[:, :3, 3] / p.hem_cell_m).astype(np.int64), axis=0, return_index=True)
     return P[np.sort(first)]
 
@@ -177,26 +175,38 @@ def _stand_in_poses(points: np.ndarray, plane: np.ndarray, drum_centre: np.ndarr
     keys = np.floor(points / p.cell_m).astype(np.int64)
     _, inv, counts = np.unique(keys, axis=0, return_inverse=True, return_counts=True)
     inv = inv.reshape(-1)
-    tree = cKDTree(points)
-    poses = []
-    for c in np.flatnonzero(counts >= p.min_cell_points):
-        o = points[inv == c].mean(axis=0)
-        nb = points[tree.query_ball_point(o, p.neighbourhood_m)]
-        q = nb - nb.mean(axis=0)
-        q = q - np.outer(q @ n, n)
-        x = np.linalg.svd(q, full_matrices=False)[2][0] if len(q) >= 3 else np.cross(n, [1.0, 0, 0])
-        x = x - (x @ n) * n
-        if np.linalg.norm(x) < 1e-9:
-            continue
-        x /= np.linalg.norm(x)
-        z = -n
-        T = np.eye(4)
-        T[:3, :3] = np.column_stack([x, np.cross(z, x), z])
-        T[:3, 3] = o
-        poses.append(T)
-    if not poses:
+    cells = np.flatnonzero(counts >= p.min_cell_points)
+    if not len(cells):
         return np.zeros((0, 4, 4))
-    P = np.array(poses)
+    sums = np.zeros((len(counts), 3))
+    np.add.at(sums, inv, points)
+    O = sums[cells] / counts[cells, None]                 # cell centroids
+    # in-plane principal direction of the points within neighbourhood_m of each centroid (the first
+    # right singular vector of the centred, projected neighbours: the top eigenvector of their scatter)
+    nbs = cKDTree(points).query_ball_point(O, p.neighbourhood_m)
+    owner = np.repeat(np.arange(len(O)), [len(i) for i in nbs])
+    idx = np.concatenate([np.asarray(i, np.int64) for i in nbs]) if len(owner) else np.zeros(0, np.int64)
+    k = np.bincount(owner, minlength=len(O)).astype(float)
+    Q = points[idx] - np.outer(points[idx] @ n, n)
+    s1, s2 = np.zeros((len(O), 3)), np.zeros((len(O), 9))
+    if len(owner):                                       # owner is sorted: segment sums
+        starts = np.flatnonzero(np.r_[True, owner[1:] != owner[:-1]])
+        s1[owner[starts]] = np.add.reduceat(Q, starts, axis=0)
+        s2[owner[starts]] = np.add.reduceat((Q[:, :, None] * Q[:, None, :]).reshape(-1, 9), starts, axis=0)
+    s2 = s2.reshape(-1, 3, 3)
+    kk = np.maximum(k, 1.0)
+    scatter = s2 - s1[:, :, None] * s1[:, None, :] / kk[:, None, None]
+    x = np.linalg.eigh(scatter)[1][:, :, -1]
+    x[k < 3] = np.cross(n, [1.0, 0, 0])
+    x -= np.outer(x @ n, n)
+    norm = np.linalg.norm(x, axis=1)
+    ok = norm >= 1e-9
+    if not ok.any():
+        return np.zeros((0, 4, 4))
+    x, O = x[ok] / norm[ok, None], O[ok]
+    z = np.broadcast_to(-n, x.shape)
+    P = np.tile(np.eye(4), (len(O), 1, 1))
+    P[:, :3, 0], P[:, :3, 1], P[:, :3, 2], P[:, :3, 3] = x, np.cross(z, x), z, O
     order = np.argsort(-np.linalg.norm(P[:, :3, 3] - drum_centre, axis=1), kind="stable")
     return P[order][: p.max_poses if max_poses is None else max_poses]
 
