@@ -26,23 +26,44 @@ drum centre first. Measured with main's physics pinch rule (``sim.grasp``: a fol
 fingertips or a free edge between the pads) that pose often lands on the flat sheet hanging down the
 front, where the fingers close on nothing (``no_fold_between_fingers``; bath towel 8/14 on a subset).
 Choice, beyond the paper (default ``"fold"``): keep the paper's intent (push back the part farthest from
-the drum) among the poses the gripper can close on. Every candidate (every wrinkle frame, or with the
-stand-in every ``cell_m`` cell, not only the ``max_poses`` farthest: those all lie on the flat far end of
-the sheet) is snapped and scored with the wrinkle operator's gripper-aware fold estimate
-(``operators.wrinkles.poses.refine_fold`` over ``fold_heights`` on the wrinkle step's projected height
-map of P_D above the front plane; imported, not copied): the pose becomes its best of 9 variants (+-10
-deg, +-5 mm) and its score is the mean fold over the variants. Poses scoring at least ``min_fold_m``
-come first, farthest from the drum centre first; then the others, largest fold first (with no fold
-anywhere the best-folded pose is the best guess); ``max_poses`` are kept.
-``min_fold_m`` = 2 cm, twice the physics rule's 1 cm: the estimate is made on the noisy ToF height map
-and a pose scoring 1.1-1.8 cm often has no fold on the mesh. Measured (``sim.grasp.pinch_analysis`` on
-every candidate of bath-towel scenes 0 and 3, the scenes that chose the value, so not held out): score
->= 1 cm 10 / 17 candidates pinchable, >= 2 cm 5 / 5; first runs with 1 cm and the 20 farthest cells
-only: bath towel 7 / 11, shirt 6 / 11 (paper rule 5 / 11, 2 / 11).
-Measured and rejected: a hem pose at the far end (the P_D point farthest from the drum, x along the
-far boundary, y radial, centred 0 / 5 / 10 mm inside the edge, on P_D or its interior points): 0 / 5
-scenes pinchable (``off_cloth`` or ``no_fold_between_fingers``): the edge the camera sees there is not
-a free hem the fingers can reach.
+the drum) with a pose the gripper can close on, in two steps.
+
+1. The free hem at the hanging tip. ``hem_poses`` (the core passes them from the difference mask and the
+   depth image) finds the region's boundary pixels where the cloth ends in front of the machine or the
+   floor (every outside pixel within 3 px valid and >= ``hem_background_m`` behind; not within
+   ``hem_border_px`` of the image border, where the cloth leaves the view) and puts a pose across the
+   edge there (z = -n, y outward across the edge, x along it: the pads straddle the free edge, the
+   physics rule's edge pinch). When the farthest of them is within ``hem_reach_m`` (2 cm) of the
+   farthest P_D point, i.e. the tip the paper would push back ends in a visible free edge, it is the
+   first pose. Hand towels: the whole towel is in view and its lower hem is the tip; bath towels run
+   out of the view at the bottom (on the floor), there the tip is the image border and step 2 decides.
+2. The farthest robust fold. Candidates: every wrinkle frame and every ``cell_m`` stand-in cell (the
+   frames alone were 3-6 in some scenes and all flat), snapped as above, scored with the wrinkle
+   operator's gripper-aware fold estimate (``operators.wrinkles.poses.fold_heights`` on the wrinkle
+   step's projected height map of P_D above the front plane, imported) at 9 variants (0, +-10 deg about
+   z x 0, +-5 mm along y, as ``refine_fold``); the pose becomes its best variant. Robust score = the
+   smallest fold over the 9 variants. Poses with a robust score >= ``min_fold_m`` (2 cm) come first,
+   farthest from the drum centre first; then the others by the fold at the candidate itself (unshifted).
+
+Measured on the 62 cloth scenes of the previous shift's table (``sim.grasp.pinch_analysis`` at the top
+pose; these scenes chose the rule, so they are not held out; the new shirt scenes are):
+previous "fold" (wrinkle frames only, mean fold over the variants >= 2 cm) bath towel 21 / 27, hand
+towel 18 / 22, shirt 9 / 13; frames + cells with the robust score (step 2 alone) 25 / 27, 17 / 22,
+11 / 13; with step 1: 25 / 27, 19 / 22, 11 / 13. The fold estimate's calibration over all 3414
+candidates (share pinchable): mean fold over the variants 1-2 cm 0.73, 2-3 cm 0.90, >= 3 cm 0.95; robust
+score 1-2 cm 0.85, >= 2 cm 1.0 (11 candidates). Measured and rejected (same scenes, top pose):
+- the pinch rule replayed on the P_D points (pads' columns, the model P_O as the static world) instead
+  of the height map: 5-11 / 16 bath towels, with the approach along the front normal, the local
+  surface normal or straight down (the map: 14 / 16);
+- approach along the camera's optical axis (height map on the image plane): 13-14 vs 14 / 16;
+- a local search per candidate (yaw 0-165 deg x shift +-1 cm, best robust score): 14 / 20 bath
+  towels against 17 / 20 (previous) and 20 / 20 (step 2): the maximum over 60 noisy estimates picks noise;
+- a logistic model of pinchability on the fold statistics (5-fold cross-validated): 42-46 / 62;
+- free-edge poses as the only rule: hand towel 19 / 22 but bath towel 4 / 23, shirt 4 / 13 (side
+  silhouettes of bath towels and shirts are rolled edges, not free hems); the pose turned to the
+  local surface normal 13 / 27, 12 / 22, 6 / 13; approaching in the sheet's plane (jaws either side of
+  the sheet): 6 / 22 hand towels, the back finger hits the machine front (``fingers_blocked``).
+The earlier rejected hem pose (P_D's farthest point, 0 / 5) was the image border of bath towels.
 Figures: operators/washer/README.md.
 """
 
