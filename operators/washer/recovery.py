@@ -64,6 +64,8 @@ score 1-2 cm 0.85, >= 2 cm 1.0 (11 candidates). Measured and rejected (same scen
   local surface normal 13 / 27, 12 / 22, 6 / 13; approaching in the sheet's plane (jaws either side of
   the sheet): 6 / 22 hand towels, the back finger hits the machine front (``fingers_blocked``).
 The earlier rejected hem pose (P_D's farthest point, 0 / 5) was the image border of bath towels.
+- the wrinkle operator's later pad read (the higher of the smoothed map and the 3x3 median of the raw
+  cell heights, ``height_raw_m``, tuned on bin scenes): 22 / 27, 20 / 22, 10 / 13 against 25, 19, 11.
 Figures: operators/washer/README.md.
 """
 
