@@ -26,23 +26,46 @@ drum centre first. Measured with main's physics pinch rule (``sim.grasp``: a fol
 fingertips or a free edge between the pads) that pose often lands on the flat sheet hanging down the
 front, where the fingers close on nothing (``no_fold_between_fingers``; bath towel 8/14 on a subset).
 Choice, beyond the paper (default ``"fold"``): keep the paper's intent (push back the part farthest from
-the drum) among the poses the gripper can close on. Every candidate (every wrinkle frame, or with the
-stand-in every ``cell_m`` cell, not only the ``max_poses`` farthest: those all lie on the flat far end of
-the sheet) is snapped and scored with the wrinkle operator's gripper-aware fold estimate
-(``operators.wrinkles.poses.refine_fold`` over ``fold_heights`` on the wrinkle step's projected height
-map of P_D above the front plane; imported, not copied): the pose becomes its best of 9 variants (+-10
-deg, +-5 mm) and its score is the mean fold over the variants. Poses scoring at least ``min_fold_m``
-come first, farthest from the drum centre first; then the others, largest fold first (with no fold
-anywhere the best-folded pose is the best guess); ``max_poses`` are kept.
-``min_fold_m`` = 2 cm, twice the physics rule's 1 cm: the estimate is made on the noisy ToF height map
-and a pose scoring 1.1-1.8 cm often has no fold on the mesh. Measured (``sim.grasp.pinch_analysis`` on
-every candidate of bath-towel scenes 0 and 3, the scenes that chose the value, so not held out): score
->= 1 cm 10 / 17 candidates pinchable, >= 2 cm 5 / 5; first runs with 1 cm and the 20 farthest cells
-only: bath towel 7 / 11, shirt 6 / 11 (paper rule 5 / 11, 2 / 11).
-Measured and rejected: a hem pose at the far end (the P_D point farthest from the drum, x along the
-far boundary, y radial, centred 0 / 5 / 10 mm inside the edge, on P_D or its interior points): 0 / 5
-scenes pinchable (``off_cloth`` or ``no_fold_between_fingers``): the edge the camera sees there is not
-a free hem the fingers can reach.
+the drum) with a pose the gripper can close on, in two steps.
+
+1. The free hem at the hanging tip. ``hem_poses`` (the core passes them from the difference mask and the
+   depth image) finds the region's boundary pixels where the cloth ends in front of the machine or the
+   floor (every outside pixel within 3 px valid and >= ``hem_background_m`` behind; not within
+   ``hem_border_px`` of the image border, where the cloth leaves the view) and puts a pose across the
+   edge there (z = -n, y outward across the edge, x along it: the pads straddle the free edge, the
+   physics rule's edge pinch). When the farthest of them is within ``hem_reach_m`` (2 cm) of the
+   farthest P_D point, i.e. the tip the paper would push back ends in a visible free edge, it is the
+   first pose. Hand towels: the whole towel is in view and its lower hem is the tip; bath towels run
+   out of the view at the bottom (on the floor), there the tip is the image border and step 2 decides.
+2. The farthest robust fold. Candidates: every wrinkle frame and every ``cell_m`` stand-in cell (the
+   frames alone were 3-6 in some scenes and all flat), snapped as above, scored with the wrinkle
+   operator's gripper-aware fold estimate (``operators.wrinkles.poses.fold_heights`` on the wrinkle
+   step's projected height map of P_D above the front plane, imported) at 9 variants (0, +-10 deg about
+   z x 0, +-5 mm along y, as ``refine_fold``); the pose becomes its best variant. Robust score = the
+   smallest fold over the 9 variants. Poses with a robust score >= ``min_fold_m`` (2 cm) come first,
+   farthest from the drum centre first; then the others by the fold at the candidate itself (unshifted).
+
+Measured on the 62 cloth scenes of the previous shift's table (``sim.grasp.pinch_analysis`` at the top
+pose; these scenes chose the rule, so they are not held out; the new shirt scenes are):
+previous "fold" (wrinkle frames only, mean fold over the variants >= 2 cm) bath towel 21 / 27, hand
+towel 18 / 22, shirt 9 / 13; frames + cells with the robust score (step 2 alone) 25 / 27, 17 / 22,
+11 / 13; with step 1: 25 / 27, 19 / 22, 11 / 13. The fold estimate's calibration over all 3414
+candidates (share pinchable): mean fold over the variants 1-2 cm 0.73, 2-3 cm 0.90, >= 3 cm 0.95; robust
+score 1-2 cm 0.85, >= 2 cm 1.0 (11 candidates). Measured and rejected (same scenes, top pose):
+- the pinch rule replayed on the P_D points (pads' columns, the model P_O as the static world) instead
+  of the height map: 5-11 / 16 bath towels, with the approach along the front normal, the local
+  surface normal or straight down (the map: 14 / 16);
+- approach along the camera's optical axis (height map on the image plane): 13-14 vs 14 / 16;
+- a local search per candidate (yaw 0-165 deg x shift +-1 cm, best robust score): 14 / 20 bath
+  towels against 17 / 20 (previous) and 20 / 20 (step 2): the maximum over 60 noisy estimates picks noise;
+- a logistic model of pinchability on the fold statistics (5-fold cross-validated): 42-46 / 62;
+- free-edge poses as the only rule: hand towel 19 / 22 but bath towel 4 / 23, shirt 4 / 13 (side
+  silhouettes of bath towels and shirts are rolled edges, not free hems); the pose turned to the
+  local surface normal 13 / 27, 12 / 22, 6 / 13; approaching in the sheet's plane (jaws either side of
+  the sheet): 6 / 22 hand towels, the back finger hits the machine front (``fingers_blocked``).
+The earlier rejected hem pose (P_D's farthest point, 0 / 5) was the image border of bath towels.
+- the wrinkle operator's later pad read (the higher of the smoothed map and the 3x3 median of the raw
+  cell heights, ``height_raw_m``, tuned on bin scenes): 22 / 27, 20 / 22, 10 / 13 against 25, 19, 11.
 Figures: operators/washer/README.md.
 """
 
@@ -59,32 +82,112 @@ class RecoveryParams:
     neighbourhood_m: float = 0.05
     min_cell_points: int = 10
     max_poses: int = 20
-    selection: str = "fold"      # "fold" (farthest among poses with a fold, default) or "distance" (the paper)
-    min_fold_m: float = 0.02     # "fold": estimated fold (mean over the refine variants) a pose needs
+    selection: str = "fold"      # "fold" (free hem at the tip, else farthest robust fold; default) or "distance" (the paper)
+    min_fold_m: float = 0.02     # "fold": the smallest estimated fold over a pose's 9 variants it needs
+    hem_reach_m: float = 0.02    # "fold": a free-edge pose this close to P_D's farthest distance comes first
+    hem_border_px: int = 4       # free edges: ignore the region's boundary this close to the image border
+    hem_background_m: float = 0.01   # free edges: every outside pixel within 3 px this far behind the cloth
+    hem_cell_m: float = 0.02     # free edges: one pose per cell of this size
+
+
+def hem_poses(mask: np.ndarray, depth_m: np.ndarray, K: np.ndarray, plane: np.ndarray, drum_centre: np.ndarray,
+              p: RecoveryParams = RecoveryParams()) -> np.ndarray:
+    """Poses across the cloth's free edges in the image, (N, 4, 4) camera frame, farthest from
+    ``drum_centre`` first (module docstring, "fold"). ``mask``: the segmented difference region (H, W);
+    ``depth_m``: the depth image it came from; ``plane``: the reference plane (n toward the camera).
+
+    A boundary pixel of the region (valid depth, 3x3 erosion) is a free-edge pixel when it is at least
+    ``hem_border_px`` from the image border and every pixel outside the region within 3 px has depth and lies
+    at least ``hem_background_m`` behind the cloth (the machine or the floor seen past the cloth's edge, not
+    the image border, a hole or something in front). Its point: the pixel's ray at the median depth of the
+    region's interior pixels (5x5 erosion) within 4 px (ToF edge pixels mix cloth and background). Pose:
+    origin there, z = -n (into the front, as the wrinkle frames), y = outward across the edge (from the mean
+    of the region's points within 3 cm, in the plane), x = y cross z, along the edge; one per
+    ``hem_cell_m`` cell."""
+    from scipy import ndimage
+    from scipy.spatial import cKDTree
+
+    depth = np.asarray(depth_m, np.float64)
+    K = np.asarray(K, np.float64)
+    H, W = depth.shape
+    valid = np.isfinite(depth) & (depth > 0)
+    M = np.asarray(mask, bool) & valid
+    if M.sum() < 10:
+        return np.zeros((0, 4, 4))
+    B = M & ~ndimage.binary_erosion(M, np.ones((3, 3)))
+    b = p.hem_border_px
+    B[:b], B[H - b:], B[:, :b], B[:, W - b:] = False, False, False, False
+    deep = ndimage.binary_erosion(M, np.ones((5, 5)))
+    # the cloth's depth at each pixel: median of the interior pixels within 4 px
+    z_in = np.where(deep, depth, np.nan)
+    rows, cols = np.nonzero(B & ndimage.maximum_filter(deep, 9))
+    if not len(rows):
+        return np.zeros((0, 4, 4))
+    win = np.lib.stride_tricks.sliding_window_view(np.pad(z_in, 4, constant_values=np.nan), (9, 9))[rows, cols]
+    zc = np.nanmedian(win.reshape(len(rows), -1), axis=1)
+    # outside the region within 3 px: every pixel valid and hem_background_m behind the cloth
+    behind = np.where(M, np.inf, np.where(valid, depth, -np.inf))
+    nearest_behind = ndimage.minimum_filter(behind, 7, mode="constant", cval=np.inf)[rows, cols]
+    has_outside = ndimage.maximum_filter(~M, 7, mode="constant", cval=False)[rows, cols]
+    keep = has_outside & (nearest_behind >= zc + p.hem_background_m)
+    rows, cols, zc = rows[keep], cols[keep], zc[keep]
+    if not len(rows):
+        return np.zeros((0, 4, 4))
+    v, u = np.nonzero(M)
+    pts = np.column_stack([(u - K[0, 2]) / K[0, 0], (v - K[1, 2]) / K[1, 1], np.ones(len(u))]) * depth[v, u, None]
+    O = np.column_stack([(cols - K[0, 2]) / K[0, 0], (rows - K[1, 2]) / K[1, 1], np.ones(len(cols))]) * zc[:, None]
+    nbs = cKDTree(pts).query_ball_point(O, 0.03)
+    count = np.array([len(i) for i in nbs])
+    mean = np.array([pts[i].mean(axis=0) if len(i) else np.zeros(3) for i in nbs])
+    n = np.asarray(plane[:3], np.float64) / np.linalg.norm(plane[:3])
+    y = O - mean
+    y -= np.outer(y @ n, n)
+    norm = np.linalg.norm(y, axis=1)
+    ok = (count >= 10) & (norm >= 1e-4)
+    if not ok.any():
+        return np.zeros((0, 4, 4))
+    O, y = O[ok], y[ok] / norm[ok, None]
+    P = np.tile(np.eye(4), (len(O), 1, 1))
+    P[:, :3, 0], P[:, :3, 1], P[:, :3, 2], P[:, :3, 3] = np.cross(y, -n), y, -n, O
+    P = P[np.argsort(-np.linalg.norm(O - np.asarray(drum_centre, np.float64), axis=1), kind="stable")]
+    _, first = np.unique(np.floor(P[:, :3, 3] / p.hem_cell_m).astype(np.int64), axis=0, return_index=True)
+    return P[np.sort(first)]
 
 
 def _fold_ranked(poses: np.ndarray, pts: np.ndarray, plane: np.ndarray, centre: np.ndarray, projected,
                  p: RecoveryParams) -> tuple[np.ndarray, np.ndarray]:
-    """``poses`` refined and ranked by the ``"fold"`` selection (module docstring), with their scores (m).
-    ``projected``: the wrinkle step's ``ProjectedMap`` of ``pts`` (computed here when None)."""
+    """``poses`` refined and ranked by the ``"fold"`` selection's fold part (module docstring), with their
+    robust scores (m, the smallest fold over the variants). ``projected``: the wrinkle step's
+    ``ProjectedMap`` of ``pts`` (computed here when None)."""
     from operators.wrinkles.core import WrinkleParams
     from operators.wrinkles.entropy import projected_entropy_map
-    from operators.wrinkles.poses import fold_heights, refine_fold
+    from operators.wrinkles.poses import fold_heights
 
     # The fold estimate as the recovery figures were measured with (README): pads read the height map
-    # cell by cell. The wrinkle operator's later pad window (max over 1.5 cm, tuned on bin scenes)
-    # lowers the estimate, so ``min_fold_m`` would need recalibrating on washer scenes first.
+    # cell by cell (the wrinkle operator's pad window, tuned on bin scenes, is off).
     wp = WrinkleParams(pad_height_window_m=0.0)
     pm = projected if projected is not None else projected_entropy_map(pts, plane, wp, None)
-
-    def fold_of(T):
-        return fold_heights(T, pm.height_m, pm.origin, pm.axes, pm.lower_uv_m, pm.resolution_m, wp)
-
-    refined, folds = refine_fold(poses, fold_of, wp)
+    if len(poses) == 0:
+        return poses, np.zeros(0)
+    variants = []
+    for yaw in (0.0, -wp.refine_yaw_rad, wp.refine_yaw_rad):
+        c, s = np.cos(yaw), np.sin(yaw)
+        for shift in (0.0, -wp.refine_shift_m, wp.refine_shift_m):
+            V = poses.copy()
+            V[:, :3, 0] = c * poses[:, :3, 0] + s * poses[:, :3, 1]
+            V[:, :3, 1] = -s * poses[:, :3, 0] + c * poses[:, :3, 1]
+            V[:, :3, 3] = poses[:, :3, 3] + shift * V[:, :3, 1]
+            variants.append(V)
+    V = np.stack(variants)                                   # (9, N, 4, 4), the unchanged pose first
+    F = fold_heights(V.reshape(-1, 4, 4), pm.height_m, pm.origin, pm.axes, pm.lower_uv_m, pm.resolution_m, wp)
+    F = np.where(np.isfinite(F), F, -1.0).reshape(len(variants), len(poses))
+    k = np.arange(len(poses))
+    refined = V[np.argmax(F, axis=0), k]                     # first maximum: the unchanged pose wins ties
+    robust, own = F.min(axis=0), F[0]
     dist = np.linalg.norm(refined[:, :3, 3] - centre, axis=1)
-    folded = folds >= p.min_fold_m
-    order = np.lexsort((np.where(folded, -dist, -folds), ~folded))
-    return refined[order], folds[order]
+    folded = robust >= p.min_fold_m
+    order = np.lexsort((np.where(folded, -dist, -own), ~folded))
+    return refined[order], robust[order]
 
 
 def _stand_in_poses(points: np.ndarray, plane: np.ndarray, drum_centre: np.ndarray, p: RecoveryParams,
@@ -95,37 +198,51 @@ def _stand_in_poses(points: np.ndarray, plane: np.ndarray, drum_centre: np.ndarr
     keys = np.floor(points / p.cell_m).astype(np.int64)
     _, inv, counts = np.unique(keys, axis=0, return_inverse=True, return_counts=True)
     inv = inv.reshape(-1)
-    tree = cKDTree(points)
-    poses = []
-    for c in np.flatnonzero(counts >= p.min_cell_points):
-        o = points[inv == c].mean(axis=0)
-        nb = points[tree.query_ball_point(o, p.neighbourhood_m)]
-        q = nb - nb.mean(axis=0)
-        q = q - np.outer(q @ n, n)
-        x = np.linalg.svd(q, full_matrices=False)[2][0] if len(q) >= 3 else np.cross(n, [1.0, 0, 0])
-        x = x - (x @ n) * n
-        if np.linalg.norm(x) < 1e-9:
-            continue
-        x /= np.linalg.norm(x)
-        z = -n
-        T = np.eye(4)
-        T[:3, :3] = np.column_stack([x, np.cross(z, x), z])
-        T[:3, 3] = o
-        poses.append(T)
-    if not poses:
+    cells = np.flatnonzero(counts >= p.min_cell_points)
+    if not len(cells):
         return np.zeros((0, 4, 4))
-    P = np.array(poses)
+    sums = np.zeros((len(counts), 3))
+    np.add.at(sums, inv, points)
+    O = sums[cells] / counts[cells, None]                 # cell centroids
+    # in-plane principal direction of the points within neighbourhood_m of each centroid (the first
+    # right singular vector of the centred, projected neighbours: the top eigenvector of their scatter)
+    nbs = cKDTree(points).query_ball_point(O, p.neighbourhood_m)
+    owner = np.repeat(np.arange(len(O)), [len(i) for i in nbs])
+    idx = np.concatenate([np.asarray(i, np.int64) for i in nbs]) if len(owner) else np.zeros(0, np.int64)
+    k = np.bincount(owner, minlength=len(O)).astype(float)
+    Q = points[idx] - np.outer(points[idx] @ n, n)
+    s1, s2 = np.zeros((len(O), 3)), np.zeros((len(O), 9))
+    if len(owner):                                       # owner is sorted: segment sums
+        starts = np.flatnonzero(np.r_[True, owner[1:] != owner[:-1]])
+        s1[owner[starts]] = np.add.reduceat(Q, starts, axis=0)
+        s2[owner[starts]] = np.add.reduceat((Q[:, :, None] * Q[:, None, :]).reshape(-1, 9), starts, axis=0)
+    s2 = s2.reshape(-1, 3, 3)
+    kk = np.maximum(k, 1.0)
+    scatter = s2 - s1[:, :, None] * s1[:, None, :] / kk[:, None, None]
+    x = np.linalg.eigh(scatter)[1][:, :, -1]
+    x[k < 3] = np.cross(n, [1.0, 0, 0])
+    x -= np.outer(x @ n, n)
+    norm = np.linalg.norm(x, axis=1)
+    ok = norm >= 1e-9
+    if not ok.any():
+        return np.zeros((0, 4, 4))
+    x, O = x[ok] / norm[ok, None], O[ok]
+    z = np.broadcast_to(-n, x.shape)
+    P = np.tile(np.eye(4), (len(O), 1, 1))
+    P[:, :3, 0], P[:, :3, 1], P[:, :3, 2], P[:, :3, 3] = x, np.cross(z, x), z, O
     order = np.argsort(-np.linalg.norm(P[:, :3, 3] - drum_centre, axis=1), kind="stable")
     return P[order][: p.max_poses if max_poses is None else max_poses]
 
 
 def recovery_poses(P_D: np.ndarray, plane: np.ndarray, drum_centre: np.ndarray,
                    params: RecoveryParams = RecoveryParams(),
-                   snap_points: np.ndarray | None = None) -> tuple[np.ndarray, str]:
+                   snap_points: np.ndarray | None = None,
+                   hem: np.ndarray | None = None) -> tuple[np.ndarray, str]:
     """Grasp poses (N, 4, 4) in the frame of ``P_D`` (camera), ranked by ``params.selection`` (module
     docstring; ``"distance"``: farthest from ``drum_centre`` first), and the name of the method that made
-    them (``wrinkles`` or ``stand_in``). ``plane``: (4,) reference plane n.x + d = 0 with n toward the
-    camera (the machine front)."""
+    them (``wrinkles``, ``stand_in``, ``wrinkles+stand_in`` or, with the free hem first, ``hem+...``).
+    ``plane``: (4,) reference plane n.x + d = 0 with n toward the camera (the machine front). ``hem``:
+    ``hem_poses`` of the same frame ("fold" only; None = no free edge known)."""
     if params.selection not in ("fold", "distance"):
         raise ValueError(f"selection {params.selection!r}: expected 'fold' or 'distance'")
     pts = np.asarray(P_D, np.float64).reshape(-1, 3)
@@ -138,15 +255,20 @@ def recovery_poses(P_D: np.ndarray, plane: np.ndarray, drum_centre: np.ndarray,
     except ImportError:
         grasps_from_cloud = None
     poses, how, projected = np.zeros((0, 4, 4)), "stand_in", None
+    fold = params.selection == "fold" and grasps_from_cloud is not None
     if grasps_from_cloud is not None:
         res = grasps_from_cloud(pts, np.asarray(plane, np.float64), drum_centre=centre)
         projected = res.projected
         if len(res.poses):
             poses, how = res.poses.copy(), "wrinkles"
-    if not len(poses):
-        # "fold" scores every cell: the max_poses farthest cells are all on the flat far end of a sheet
-        poses = _stand_in_poses(pts, np.asarray(plane, np.float64), centre, params,
-                                None if params.selection == "distance" else len(pts))
+    if fold:
+        # every cell too: the wrinkle frames can be few and flat, the cells find the folds between them
+        cells = _stand_in_poses(pts, np.asarray(plane, np.float64), centre, params, len(pts))
+        if len(cells):
+            how = "wrinkles+stand_in" if len(poses) else "stand_in"
+            poses = np.concatenate([poses, cells])
+    elif not len(poses):
+        poses = _stand_in_poses(pts, np.asarray(plane, np.float64), centre, params)
     if len(poses):
         from scipy.spatial import cKDTree
 
@@ -154,7 +276,10 @@ def recovery_poses(P_D: np.ndarray, plane: np.ndarray, drum_centre: np.ndarray,
         poses[:, :3, 3] = snap[cKDTree(snap).query(poses[:, :3, 3])[1]]
         order = np.argsort(-np.linalg.norm(poses[:, :3, 3] - centre, axis=1), kind="stable")
         poses = poses[order]
-        if params.selection == "fold" and grasps_from_cloud is not None:
+        if fold:
             poses = _fold_ranked(poses, pts, np.asarray(plane, np.float64), centre, projected, params)[0]
-        poses = poses[: params.max_poses]
-    return poses, how
+    if fold and hem is not None and len(hem):
+        tip_m = float(np.linalg.norm(pts - centre, axis=1).max())
+        if np.linalg.norm(hem[0, :3, 3] - centre) >= tip_m - params.hem_reach_m:
+            poses, how = np.concatenate([hem[:1], poses]), "hem+" + how
+    return poses[: params.max_poses], how
