@@ -15,12 +15,15 @@ nodes:
     # (~10 s at this grid); it is cached in runs/sim_cache for the next ones. The 12x20 cloth grid keeps
     # the physics near real time on 2 cores (20x32: 3-5x slower than real time, see robot/README.md).
     # seed 1: the bin all the arm's checks were made with (other seeds place bins up to 0.30 m deep and
-    # farther away, where some grasps are out of reach). sim_origin_m places the simulated world in the robot's: the floor 0.64 m below Baxter's torso
-    # frame and the bin in front of the left arm, where grasp, 1 m lift and release are reachable
-    # (measured: at -0.61 m the lift falls 4 cm short, at -0.72 m the approach 8 cm).
+    # farther away, where some grasps are out of reach). sim_origin_m / sim_yaw_rad place the simulated
+    # world in the robot's: turned so that the bin's long side runs across the robot (its centre 0.45 m
+    # in front of Baxter's torso frame, 0.30 m to the left, in front of the left arm; floor 0.57 m below
+    # the torso frame). From there grasp, a 1 m lift straight up and release are reachable over the bin
+    # (python -m robot.reach: 35 of 36 grid cycles, robot/README.md).
     operator: sim.world:SimWorld
     params: {cloth: hand_towel, clothes: 1, grid: [12, 20], profile: picoflexx, rate_hz: 5, seed: 1,
-             cache_dir: runs/sim_cache, sim_origin_m: [-0.15, 0.26, -0.64], arm: baxter_left}
+             cache_dir: runs/sim_cache, sim_origin_m: [0.121, 0.774, -0.582], sim_yaw_rad: -1.07,
+             arm: baxter_left}
     inputs: {joint_states: driver/joint_states, gripper: driver/gripper_state}
     restart: on-failure
 
@@ -38,7 +41,8 @@ nodes:
   - id: controller
     operator: robot.nodes:Controller
     params: {arm: baxter_left, dt_s: 0.01, form: pinv}
-    inputs: {joint_states: driver/joint_states, target: executive/target, target_velocity: executive/target_velocity}
+    inputs: {joint_states: driver/joint_states, target: executive/target, target_velocity: executive/target_velocity,
+             orientation_activation: executive/orientation_activation}
     restart: on-failure
 
   - id: driver

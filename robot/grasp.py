@@ -187,6 +187,12 @@ class ExecutiveParams:
     gripper_time_s: float = 0.5  # dwell while the gripper closes / opens
     settle_timeout_s: float = 5.0  # after the interpolation ends, this long to reach tolerance
     lift_timeout_s: float = 1.0  # a lift not reached by then ends where the arm got (out of reach above)
+    # Lift with the orientation free once the cloth is off the bin (choice, see GraspExecutive): the
+    # end-effector task's orientation rows fade out between these rises of the target above the grasp
+    # (bins are at most 0.30 m deep), and back in over ``orientation_return_s`` at the transfer's start.
+    lift_free_orientation_from_m: float = 0.05
+    lift_free_orientation_width_m: float = 0.20
+    orientation_return_s: float = 1.0
 
 
 @dataclass
@@ -197,6 +203,7 @@ class ExecutiveCommand:
     gripper_closed: bool
     phase_changed: bool
     message: str = ""
+    orientation_activation: float = 1.0  # of the end-effector task's orientation rows (1 pose, 0 position only)
 
 
 @dataclass
@@ -217,6 +224,16 @@ class GraspExecutive:
     the current target; except the lift, which ends ``lift_timeout_s`` after its interpolation wherever
     the arm got (a grasp high on a pile asks for more than the arm reaches above the shoulder; the
     lift achieved is what the world measures), with ``lift_shortfall_m`` recorded. ``history`` reports every phase with its times and final errors.
+
+    The lift goes straight up in world z by the plan's lift height; its orientation is free once the
+    cloth is off the bin (our choice: the paper lifts 1 m without saying how the wrist turns; with the
+    gripper kept pointing down, Baxter's left arm cannot rise 1 m from the near half of a bin on the
+    floor, see robot/README.md): ``orientation_activation`` falls from 1 to 0 (quintic) while the
+    target rises from ``lift_free_orientation_from_m`` to that plus ``lift_free_orientation_width_m``
+    above the grasp, so the controller's end-effector task becomes a position task and the lower
+    levels turn the wrist as the arm needs; the lift ends on position alone. The transfer starts from
+    the pose reached (its interpolation begins there, so the orientation error is zero) and the
+    orientation rows fade back in over ``orientation_return_s``.
     """
 
     def __init__(self, plan: list[Waypoint], params: ExecutiveParams | None = None):
@@ -231,6 +248,7 @@ class GraspExecutive:
         self._target = np.eye(4)
         self._gripper_closed = False
         self.lift_shortfall_m = 0.0  # how far below the lift way-point the lift ended (0 = reached)
+        self.orientation_activation = 1.0
 
     @property
     def finished(self) -> bool:
@@ -264,6 +282,7 @@ class GraspExecutive:
         t = now_s - self._start_s
         gripper_phase = wp.phase in (Phase.CLOSE, Phase.RELEASE)
         velocity = np.zeros(6)
+        self.orientation_activation = self._orientation_activation(wp, t)
         if gripper_phase:
             self._target = wp.T_world_ee
             done = t >= p.gripper_time_s
@@ -278,7 +297,8 @@ class GraspExecutive:
             done = False
             if t >= self._duration_s:
                 dp, dr = pose_error(T_world_ee, wp.T_world_ee)
-                done = dp <= p.position_tolerance_m and dr <= p.orientation_tolerance_rad
+                free = self.orientation_activation < 1.0
+                done = dp <= p.position_tolerance_m and (free or dr <= p.orientation_tolerance_rad)
                 if not done and wp.phase == Phase.LIFT and t >= self._duration_s + p.lift_timeout_s:
                     done = True   # best effort: lift as high as the arm reaches, then go on (reported)
                     self.lift_shortfall_m = dp
@@ -288,7 +308,8 @@ class GraspExecutive:
                     self.phase = Phase.FAILED
                     self.history.append(PhaseRecord(Phase.FAILED, now_s, now_s))
                     msg = f"{wp.phase.value}: not reached ({dp:.3f} m, {dr:.3f} rad)"
-                    return ExecutiveCommand(self.phase, self._target.copy(), np.zeros(6), self._gripper_closed, True, msg)
+                    return ExecutiveCommand(self.phase, self._target.copy(), np.zeros(6), self._gripper_closed, True, msg,
+                                            self.orientation_activation)
         if done:
             rec = self.history[-1]
             rec.end_s = now_s
@@ -299,8 +320,21 @@ class GraspExecutive:
                 return ExecutiveCommand(self.phase, self._target.copy(), np.zeros(6), self._gripper_closed, True)
             msg = f"lift ended {self.lift_shortfall_m:.2f} m short (out of reach)" if (
                 wp.phase == Phase.LIFT and self.lift_shortfall_m > 0) else ""
-            return ExecutiveCommand(self.phase, self._start_pose.copy(), np.zeros(6), self._gripper_closed, True, msg)
-        return ExecutiveCommand(self.phase, self._target.copy(), velocity, self._gripper_closed, changed)
+            self.orientation_activation = self._orientation_activation(self.plan[self.index], 0.0)
+            return ExecutiveCommand(self.phase, self._start_pose.copy(), np.zeros(6), self._gripper_closed, True, msg,
+                                    self.orientation_activation)
+        return ExecutiveCommand(self.phase, self._target.copy(), velocity, self._gripper_closed, changed, "",
+                                self.orientation_activation)
+
+    def _orientation_activation(self, wp: Waypoint, t: float) -> float:
+        """Activation of the orientation rows in phase ``wp`` at ``t`` s into it (class docstring)."""
+        p = self.params
+        if wp.phase == Phase.LIFT:
+            rise = self._target[2, 3] - self._start_pose[2, 3] if t > 0.0 else 0.0
+            return 1.0 - float(smooth_step((rise - p.lift_free_orientation_from_m) / p.lift_free_orientation_width_m))
+        if wp.phase == Phase.TRANSFER:
+            return float(smooth_step(t / p.orientation_return_s))
+        return 1.0
 
 
 @dataclass
@@ -337,6 +371,7 @@ def execute_in_sim(arm, T_world_grasp: np.ndarray, scene: Scene, destination: st
         T_ee = arm.ee_pose(state.q_rad)
         cmd = executive.step(state.stamp_s, T_ee)
         controller.ee.set_target(cmd.T_world_target, cmd.velocity_world)
+        controller.ee.set_orientation_activation(cmd.orientation_activation)
         result = controller.update(state.q_rad)
         driver.command_velocity(result.qdot_rad_s, state.stamp_s)
         driver.command_gripper(cmd.gripper_closed)

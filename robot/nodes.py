@@ -105,7 +105,10 @@ class Controller(Operator):
               "target": Input("geometry_msgs/msg/PoseStamped", queue=1, policy="latest",
                               doc="end-effector target in world"),
               "target_velocity": Input("geometry_msgs/msg/TwistStamped", queue=1, policy="latest",
-                                       doc="feed-forward, used when its stamp equals the target's")}
+                                       doc="feed-forward, used when its stamp equals the target's"),
+              "orientation_activation": Input("std_msgs/msg/Float64", queue=1, policy="latest",
+                                              doc="activation of the target's orientation (1 = pose, 0 = "
+                                                  "position only; 1 until received)")}
     outputs = {"command": Output("sensor_msgs/msg/JointState", doc="joint velocities", reliable=False),
                "task_errors": Output("std_msgs/msg/Float64MultiArray",
                                      doc="activation-weighted error norm per task, labels in layout", reliable=False)}
@@ -130,6 +133,9 @@ class Controller(Operator):
                 return
             self.target = msgs.pose_matrix(msg.pose)
             self.target_stamp = msgs.stamp_ns(msg.header)
+            return
+        if name == "orientation_activation":
+            self.core.ee.set_orientation_activation(msg.data)
             return
         if name == "target_velocity":
             t, r = msg.twist.linear, msg.twist.angular
@@ -180,6 +186,8 @@ class GraspExecutive(Operator):
                                doc="measured grasp outcome (held / dropped / missed, detail JSON)")}
     outputs = {"target": Output("geometry_msgs/msg/PoseStamped", reliable=False),
                "target_velocity": Output("geometry_msgs/msg/TwistStamped", reliable=False),
+               "orientation_activation": Output("std_msgs/msg/Float64", reliable=False,
+                                                doc="1 = pose target, 0 = position only (the lift)"),
                "gripper": Output("std_msgs/msg/Bool"),
                "phase": Output("laundry_msgs/msg/Status", doc="code = phase name; detail = progress"),
                "stats": Output("laundry_msgs/msg/Status", doc="success rate per cloth (detail JSON)")}
@@ -232,6 +240,7 @@ class GraspExecutive(Operator):
         self.publish("target", msgs.make("geometry_msgs/msg/PoseStamped", header=msgs.header(now_ns, "world"),
                                          pose=msgs.pose(cmd.T_world_target)))
         self.publish("target_velocity", _twist(cmd.velocity_world, now_ns, "world"))
+        self.publish("orientation_activation", msgs.make("std_msgs/msg/Float64", data=float(cmd.orientation_activation)))
         self.publish("gripper", msgs.make("std_msgs/msg/Bool", data=cmd.gripper_closed))
         if cmd.phase_changed:
             self.publish("phase", msgs.status(cmd.phase.value, cmd.message, now_ns, "world"))

@@ -129,7 +129,12 @@ class EndEffectorPoseTask(Task):
 
     Error ``e = [p_t - p; log3(R_t R^T)]``; reference ``xdot = v_t + gain e`` (``v_t``: the target's
     own velocity, feed-forward, zero unless given) with linear and angular parts capped separately;
-    ``J`` is Pinocchio's LOCAL_WORLD_ALIGNED frame Jacobian. ``A = I``.
+    ``J`` is Pinocchio's LOCAL_WORLD_ALIGNED frame Jacobian. ``A = diag(1, 1, 1, a, a, a)`` with
+    ``a = orientation_activation`` (default 1: the full pose). With ``a`` < 1 the orientation rows
+    fade out of the hierarchy (eq. 3's activation, as for the inequality tasks) and the lower levels
+    get the freedom they release: at ``a = 0`` the task is the tool centre point's position only
+    (the lift of a grasped cloth, where the gripper's orientation no longer matters). Whoever sets
+    ``a`` changes it smoothly (``set_orientation_activation``), so no velocity jumps.
     """
 
     name = "ee_pose"
@@ -140,6 +145,11 @@ class EndEffectorPoseTask(Task):
         self.frame_id = arm.ee_frame_id
         self.target = np.eye(4)
         self.target_velocity = np.zeros(6)
+        self.orientation_activation = 1.0
+
+    def set_orientation_activation(self, a: float) -> None:
+        """Activation ``a`` in [0, 1] of the three orientation rows (1: pose, 0: position only)."""
+        self.orientation_activation = min(1.0, max(0.0, float(a)))
 
     def set_target(self, T_world_target: np.ndarray, velocity_world: np.ndarray | None = None) -> None:
         """Target pose (4x4) and optionally its velocity ``[v (m/s); w (rad/s)]`` in world axes."""
@@ -159,6 +169,7 @@ class EndEffectorPoseTask(Task):
         _cap_norm(self.reference[:3], p.max_linear_m_s)
         _cap_norm(self.reference[3:], p.max_angular_rad_s)
         self.jacobian[:] = pin.getFrameJacobian(arm.model, arm.data, self.frame_id, pin.LOCAL_WORLD_ALIGNED)
+        self.activation[3:] = self.orientation_activation
 
     @property
     def position_error_m(self) -> float:

@@ -523,6 +523,15 @@ def build_world(cloths: list[str], seed: int, profile: str = "picoflexx", grid=N
     return world, sample.arrays["T_world_camera"], sample.arrays["K"], prof
 
 
+def robot_from_sim(sim_origin_m, sim_yaw_rad: float = 0.0) -> np.ndarray:
+    """4x4 ``T_robot_sim``: the simulated world (floor z = 0) placed in the robot's world, turned by
+    ``sim_yaw_rad`` about the vertical and its origin at ``sim_origin_m``."""
+    T = np.eye(4)
+    T[:3, :3] = rot_z(float(sim_yaw_rad))
+    T[:3, 3] = np.asarray(sim_origin_m, float)
+    return T
+
+
 # --- shell -----------------------------------------------------------------------------------------
 
 from pipeline import msgs  # noqa: E402
@@ -555,6 +564,8 @@ class SimWorld(Operator):
         "cache_dir": Param(str, "", "folder keeping simulated scenes (empty = none)"),
         "sim_origin_m": Param(list, [0.0, 0.0, 0.0], "where the simulated world's origin lies in the robot's "
                               "world frame", unit="m"),
+        "sim_yaw_rad": Param(float, 0.0, "the simulated world's turn about the vertical in the robot's world "
+                             "(robot = Rz(yaw) sim + origin)", unit="rad"),
         "return_outside": Param(bool, True, "drop clothes that land outside the bin back in (bin picking); "
                                 "false: they leave the bin (emptying a bin)"),
         "grip_force_n": Param(float, WorldParams.grip_force_n, "gripper closing force (slip threshold: "
@@ -576,12 +587,11 @@ class SimWorld(Operator):
         self.world, T_wc, self.K, self.profile = build_world(cloths, p.seed, p.profile, p.grid or None,
                                                              p.cache_dir or None, wp, self.log,
                                                              None if p.drop_seed < 0 else p.drop_seed)
-        self.origin = np.asarray(p.sim_origin_m, float)
+        self.T_robot_sim = robot_from_sim(p.sim_origin_m, p.sim_yaw_rad)
+        self.T_sim_robot = np.linalg.inv(self.T_robot_sim)
         self.T_wc_sim = T_wc
-        self.T_wc = T_wc.copy()
-        self.T_wc[:3, 3] += self.origin
-        self.T_wb = self.world.scene.T_world_object.copy()   # bin frame: centre of the inner bottom face
-        self.T_wb[:3, 3] += self.origin
+        self.T_wc = self.T_robot_sim @ T_wc
+        self.T_wb = self.T_robot_sim @ self.world.scene.T_world_object   # bin frame: centre of the inner bottom face
         self.arm = load_arm(p.arm)
         self.rng = np.random.default_rng([p.seed, max(p.drop_seed, 0), 11])   # sensor noise, drops
         self.jobs: queue.Queue = queue.Queue()
@@ -600,9 +610,7 @@ class SimWorld(Operator):
         self.add_timer(1.0 / p.rate_hz, self.tick)
 
     def _T_sim(self, q) -> np.ndarray:
-        T = self.arm.ee_pose(q).copy()
-        T[:3, 3] -= self.origin
-        return T
+        return self.T_sim_robot @ self.arm.ee_pose(q)
 
     def on_input(self, name, msg, meta):
         if name == "gripper":
@@ -705,4 +713,4 @@ class SimWorld(Operator):
         self.jobs.put(("stop", 0.0, None, None))
 
 
-__all__ = ["World", "WorldParams", "GraspCycle", "GraspRecord", "PinchResult", "build_world", "world_xml", "SimWorld"]
+__all__ = ["World", "WorldParams", "GraspCycle", "GraspRecord", "PinchResult", "build_world", "world_xml", "robot_from_sim", "SimWorld"]

@@ -77,7 +77,7 @@ def test_full_grasp_in_closed_loop(name, destination):
     r = execute_in_sim(arm, top_grasp(scene), scene, destination, rate_hz=100.0, max_time_s=40.0)
     assert r.success, r.message
     assert [h.phase for h in r.history] == EXPECTED
-    for h in r.history[:-1]:
-        assert h.position_error_m <= 0.01 and h.orientation_error_rad <= 0.05
+    for h in r.history[:-1]:   # the lift ends on position alone (orientation free once off the bin)
+        assert h.position_error_m <= 0.01 and (h.phase == Phase.LIFT or h.orientation_error_rad <= 0.05)
     assert r.max_abs_qdot_ratio <= 1.0 + 1e-12
     assert np.all((r.q_rad >= arm.q_min_rad) & (r.q_rad <= arm.q_max_rad))

@@ -1,0 +1,124 @@
+"""Reachability of the bin-picking cycle over a bin's footprint: ``python -m robot.reach``.
+
+Paper 001, sec. VI-A: grasp in the bin, lift 1 m, release over the bin. For a grid of grasp points over
+the bin's inner footprint (inset ``inset_m`` from the walls, where the fingers fit; heights above the
+bottom from the bottom layer of a pile to its top) and gripper yaws, the whole cycle is run closed
+loop without a bus (``robot.grasp.execute_in_sim``: simulated driver, task-priority controller,
+executive, exactly the code the graph runs) and the lift reached is measured. The grasp frames are the
+wrinkle operator's: approach straight down (-z of the bin bottom), sliding axis yawed.
+
+The bin is the simulated world's (``sim.scenes.make_scene("bin", seed)``) moved into the robot's world by
+``sim_origin_m`` and ``sim_yaw_rad`` (as ``sim.world:SimWorld`` does); ``--origin`` / ``--yaw`` default to
+``pipeline.yaml``'s.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import sys
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from robot.grasp import SCENES, ExecutiveParams, Phase, Scene, execute_in_sim
+
+
+@dataclass
+class ReachPoint:
+    grasp_m: tuple          # grasp position in world
+    bin_xy_fraction: tuple  # (fx, fy) of the half-sizes, bin frame
+    height_m: float         # above the bin bottom
+    yaw_rad: float
+    success: bool           # every phase reached (the lift may end short: see lift_m)
+    lift_m: float           # rise reached at the end of the lift (the target is the scene's lift height)
+    message: str
+
+
+def bin_in_robot_world(seed: int, sim_origin_m, sim_yaw_rad: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
+    """(T_world_bin (centre of the inner bottom face), inner size (3,)) of the simulated world's bin
+    ``seed``, in the robot's world (``sim.world.robot_from_sim(sim_origin_m, sim_yaw_rad)``)."""
+    from sim.scenes import make_scene
+    from sim.world import robot_from_sim
+
+    s = make_scene("bin", seed)
+    return robot_from_sim(sim_origin_m, sim_yaw_rad) @ s.T_world_object, np.asarray(s.params["inner_size_m"], float)
+
+
+def top_grasp(T_world_bin: np.ndarray, offset_bin_m, yaw_rad: float) -> np.ndarray:
+    """A grasp frame at ``offset_bin_m`` (bin frame): approach (z) straight down, x yawed by ``yaw_rad``."""
+    c, s = np.cos(yaw_rad), np.sin(yaw_rad)
+    G = np.eye(4)
+    G[:3, :3] = T_world_bin[:3, :3] @ np.array([[c, s, 0.0], [s, -c, 0.0], [0.0, 0.0, -1.0]])
+    G[:3, 3] = T_world_bin[:3, :3] @ np.asarray(offset_bin_m, float) + T_world_bin[:3, 3]
+    return G
+
+
+def reach_grid(arm, T_world_bin: np.ndarray, inner_size_m, scene: Scene, fractions=(-1.0, 0.0, 1.0),
+               heights_m=(0.03, 0.20), yaws_rad=(0.0, np.pi / 2), inset_m: float = 0.05,
+               executive_params: ExecutiveParams | None = None) -> list[ReachPoint]:
+    """Run the bin-picking cycle (release over the bin) from every grid point; see the module docstring.
+    ``fractions`` of the inset half-sizes along the bin's x and y."""
+    half = np.asarray(inner_size_m, float)[:2] / 2 - inset_m
+    scene = dataclasses.replace(scene, bin_center_m=tuple(T_world_bin[:3, 3] + [0.0, 0.0, 0.10]),
+                                bin_floor_z_m=float(T_world_bin[2, 3]))
+    out = []
+    for fx in fractions:
+        for fy in fractions:
+            for h in heights_m:
+                for yaw in yaws_rad:
+                    G = top_grasp(T_world_bin, (fx * half[0], fy * half[1], h), yaw)
+                    r = execute_in_sim(arm, G, scene, "bin", rate_hz=100.0, max_time_s=60.0,
+                                       executive_params=executive_params)
+                    lift = [p for p in r.history if p.phase == Phase.LIFT and p.position_error_m is not None]
+                    lift_m = scene.lift_height_m - lift[0].position_error_m if lift else 0.0
+                    out.append(ReachPoint(tuple(np.round(G[:3, 3], 3)), (fx, fy), h, float(yaw), r.success,
+                                          round(float(lift_m), 3), r.message))
+    return out
+
+
+def graph_placement(graph: Path | None = None) -> tuple[list[float], float]:
+    """(sim_origin_m, sim_yaw_rad) of the world node in ``graph`` (default: the repository's pipeline.yaml)."""
+    import yaml
+
+    graph = graph or Path(__file__).resolve().parent.parent / "pipeline.yaml"
+    node = next(n for n in yaml.safe_load(graph.read_text())["nodes"] if n["id"] == "camera")
+    return list(node["params"]["sim_origin_m"]), float(node["params"].get("sim_yaw_rad", 0.0))
+
+
+def main(argv=None) -> int:
+    from robot.model import load_arm
+
+    ap = argparse.ArgumentParser(prog="python -m robot.reach", description=__doc__.splitlines()[0])
+    ap.add_argument("--seed", type=int, default=1, help="bin seed (default 1, the graph's)")
+    ap.add_argument("--origin", default=None, help="sim_origin_m as x,y,z (default: pipeline.yaml's)")
+    ap.add_argument("--yaw", type=float, default=None, help="sim_yaw_rad (default: pipeline.yaml's)")
+    ap.add_argument("--fractions", default="-1,0,1", help="grid over the inset half-sizes (default -1,0,1)")
+    ap.add_argument("--heights", default="0.03,0.2", help="grasp heights above the bottom, m")
+    ap.add_argument("--yaws-deg", default="0,90", help="gripper yaws, degrees")
+    ap.add_argument("--inset", type=float, default=0.05, help="inset from the inner walls, m")
+    a = ap.parse_args(argv)
+    origin, yaw = graph_placement()
+    origin = [float(v) for v in a.origin.split(",")] if a.origin else origin
+    yaw = yaw if a.yaw is None else a.yaw
+    arm = load_arm("baxter_left")
+    T, size = bin_in_robot_world(a.seed, origin, yaw)
+    t0 = time.time()
+    pts = reach_grid(arm, T, size, SCENES["baxter_left"], [float(v) for v in a.fractions.split(",")],
+                     [float(v) for v in a.heights.split(",")], [np.deg2rad(float(v)) for v in a.yaws_deg.split(",")],
+                     a.inset)
+    target = SCENES["baxter_left"].lift_height_m
+    for p in pts:
+        print(f"bin ({p.bin_xy_fraction[0]:+.1f}, {p.bin_xy_fraction[1]:+.1f}) h {p.height_m:.2f} m "
+              f"yaw {np.rad2deg(p.yaw_rad):3.0f}: {'ok' if p.success else 'FAILED'} lift {p.lift_m:.2f} m {p.message}")
+    full = sum(p.success and p.lift_m >= target - 0.02 for p in pts)
+    print(json.dumps({"seed": a.seed, "sim_origin_m": origin, "sim_yaw_rad": yaw, "points": len(pts), "cycle_ok": sum(p.success for p in pts),
+                      "lift_1m": full, "min_lift_m": min(p.lift_m for p in pts), "wall_s": round(time.time() - t0, 1)}))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
