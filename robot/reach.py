@@ -59,9 +59,9 @@ def top_grasp(T_world_bin: np.ndarray, offset_bin_m, yaw_rad: float) -> np.ndarr
 
 def reach_grid(arm, T_world_bin: np.ndarray, inner_size_m, scene: Scene, fractions=(-1.0, 0.0, 1.0),
                heights_m=(0.03, 0.20), yaws_rad=(0.0, np.pi / 2), inset_m: float = 0.05,
-               executive_params: ExecutiveParams | None = None) -> list[ReachPoint]:
-    """Run the bin-picking cycle (release over the bin) from every grid point; see the module docstring.
-    ``fractions`` of the inset half-sizes along the bin's x and y."""
+               executive_params: ExecutiveParams | None = None, destination: str = "bin") -> list[ReachPoint]:
+    """Run the cycle (release over the bin, or at ``destination``) from every grid point; see the module
+    docstring. ``fractions`` of the inset half-sizes along the bin's x and y."""
     half = np.asarray(inner_size_m, float)[:2] / 2 - inset_m
     scene = dataclasses.replace(scene, bin_center_m=tuple(T_world_bin[:3, 3] + [0.0, 0.0, 0.10]),
                                 bin_floor_z_m=float(T_world_bin[2, 3]))
@@ -71,7 +71,7 @@ def reach_grid(arm, T_world_bin: np.ndarray, inner_size_m, scene: Scene, fractio
             for h in heights_m:
                 for yaw in yaws_rad:
                     G = top_grasp(T_world_bin, (fx * half[0], fy * half[1], h), yaw)
-                    r = execute_in_sim(arm, G, scene, "bin", rate_hz=100.0, max_time_s=60.0,
+                    r = execute_in_sim(arm, G, scene, destination, rate_hz=100.0, max_time_s=60.0,
                                        executive_params=executive_params)
                     lift = [p for p in r.history if p.phase == Phase.LIFT and p.position_error_m is not None]
                     lift_m = scene.lift_height_m - lift[0].position_error_m if lift else 0.0
@@ -100,6 +100,10 @@ def main(argv=None) -> int:
     ap.add_argument("--heights", default="0.03,0.2", help="grasp heights above the bottom, m")
     ap.add_argument("--yaws-deg", default="0,90", help="gripper yaws, degrees")
     ap.add_argument("--inset", type=float, default=0.05, help="inset from the inner walls, m")
+    ap.add_argument("--destination", default="bin", choices=("bin", "outside"),
+                    help="release over the bin (bin picking) or outside it (emptying a bin)")
+    ap.add_argument("--keep-orientation", action="store_true",
+                    help="lift with the grasp's orientation held (the lift before the orientation was freed)")
     a = ap.parse_args(argv)
     origin, yaw = graph_placement()
     origin = [float(v) for v in a.origin.split(",")] if a.origin else origin
@@ -109,14 +113,16 @@ def main(argv=None) -> int:
     t0 = time.time()
     pts = reach_grid(arm, T, size, SCENES["baxter_left"], [float(v) for v in a.fractions.split(",")],
                      [float(v) for v in a.heights.split(",")], [np.deg2rad(float(v)) for v in a.yaws_deg.split(",")],
-                     a.inset)
+                     a.inset, ExecutiveParams(lift_free_orientation_from_m=float("inf")) if a.keep_orientation else None,
+                     destination=a.destination)
     target = SCENES["baxter_left"].lift_height_m
     for p in pts:
         print(f"bin ({p.bin_xy_fraction[0]:+.1f}, {p.bin_xy_fraction[1]:+.1f}) h {p.height_m:.2f} m "
               f"yaw {np.rad2deg(p.yaw_rad):3.0f}: {'ok' if p.success else 'FAILED'} lift {p.lift_m:.2f} m {p.message}")
-    full = sum(p.success and p.lift_m >= target - 0.02 for p in pts)
-    print(json.dumps({"seed": a.seed, "sim_origin_m": origin, "sim_yaw_rad": yaw, "points": len(pts), "cycle_ok": sum(p.success for p in pts),
-                      "lift_1m": full, "min_lift_m": min(p.lift_m for p in pts), "wall_s": round(time.time() - t0, 1)}))
+    full = sum(p.success and p.lift_m >= target - 0.02 for p in pts)   # 2 cm: the executive's tolerance and the world's measure
+    print(json.dumps({"destination": a.destination, "keep_orientation": a.keep_orientation, "seed": a.seed, "sim_origin_m": origin, "sim_yaw_rad": yaw, "points": len(pts), "cycle_ok": sum(p.success for p in pts),
+                      "lift_1m": full,
+                      "min_lift_m": min((p.lift_m for p in pts if p.success), default=None), "wall_s": round(time.time() - t0, 1)}))
     return 0
 
 

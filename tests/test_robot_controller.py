@@ -7,7 +7,7 @@ from robot.controller import ControllerParams, TaskPriorityController, velocity_
 from robot.driver import DriverParams, SimulatedArmDriver
 from robot.model import load_arm
 from robot.tasks import (EndEffectorPoseTask, ElbowPositionTask, JointLimitTask, Task, VelocityMinimiserTask,
-                         default_tasks)
+                         default_tasks, smooth_step)
 
 pytestmark = pytest.mark.filterwarnings("ignore::UserWarning", "ignore::PendingDeprecationWarning")
 
@@ -263,3 +263,51 @@ def test_qp_form_with_other_backends(baxter, solver):
 def test_unknown_form(baxter):
     with pytest.raises(ValueError):
         TaskPriorityController(baxter, ControllerParams(form="magic"))
+
+
+@pytest.mark.parametrize("form", ["pinv", "qp"])
+def test_orientation_free_reaches_position_with_any_orientation(baxter, form):
+    """With the end-effector task's orientation activation at 0 the task is the tool centre point's
+    position: a position 0.2 m above a reachable pose is reached with a target orientation that is
+    half a turn off, and the orientation is left where the lower tasks put it."""
+    rng = np.random.default_rng(3)
+    c = TaskPriorityController(baxter, ControllerParams(form=form, dt_s=0.01))
+    T = reachable_target(baxter, rng)
+    T[2, 3] += 0.2
+    T[:3, :3] = T[:3, :3] @ np.diag([1.0, -1.0, -1.0])   # a half turn the lift does not ask for
+    c.ee.set_orientation_activation(0.0)
+    run_to(baxter, c, T, 600)
+    assert np.all(c.ee.activation[3:] == 0.0) and np.all(c.ee.activation[:3] == 1.0)
+    assert c.ee.position_error_m < 1e-3
+    assert c.ee.orientation_error_rad > 0.5   # not pulled to the target orientation
+    c.ee.set_orientation_activation(1.5)
+    assert c.ee.orientation_activation == 1.0
+
+
+def _fade_run(arm, activation_at):
+    """Largest per-tick qdot change while the target rises 0.1 m/s and the orientation activation
+    follows ``activation_at(tick)``."""
+    dt = 0.01
+    c = TaskPriorityController(arm, ControllerParams(dt_s=dt))
+    q = arm.q_home_rad.copy()
+    T0 = arm.ee_pose(q)
+    qdots = []
+    for k in range(200):
+        T = T0.copy()
+        T[2, 3] += 0.1 * k * dt
+        c.ee.set_target(T, np.array([0, 0, 0.1, 0, 0, 0]))
+        c.ee.set_orientation_activation(activation_at(k))
+        res = c.update(q)
+        qdots.append(res.qdot_rad_s.copy())
+        q = q + res.qdot_rad_s * dt
+    return float(np.abs(np.diff(np.array(qdots), axis=0)).max())
+
+
+def test_orientation_fade_has_no_jump(baxter):
+    """Fading the orientation rows out over 1 s (quintic, as the executive's lift does) while the target
+    moves changes qdot by a few hundredths of a rad/s per tick; switching them off at once jumps by
+    ~0.8 rad/s (measured 0.03 and 0.81)."""
+    smooth = _fade_run(baxter, lambda k: 1.0 - smooth_step((k - 50) / 100))
+    abrupt = _fade_run(baxter, lambda k: 0.0 if k >= 100 else 1.0)
+    assert smooth < 0.05, f"largest per-tick velocity change {smooth:.4f} rad/s"
+    assert abrupt > 10 * smooth

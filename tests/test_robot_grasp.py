@@ -81,3 +81,33 @@ def test_full_grasp_in_closed_loop(name, destination):
         assert h.position_error_m <= 0.01 and (h.phase == Phase.LIFT or h.orientation_error_rad <= 0.05)
     assert r.max_abs_qdot_ratio <= 1.0 + 1e-12
     assert np.all((r.q_rad >= arm.q_min_rad) & (r.q_rad <= arm.q_max_rad))
+
+
+def test_lift_frees_the_orientation_once_off_the_bin():
+    """An arm that follows its target exactly: the orientation activation is 1 until the lift has
+    risen ``lift_free_orientation_from_m``, 0 at the top, back to 1 during the transfer, and it never
+    jumps (the quintic profiles)."""
+    scene = SCENES["baxter_left"]
+    G = top_grasp(scene)
+    ex = GraspExecutive(plan_grasp(G, scene, "bin"))
+    p = ex.params
+    T, t, rows = np.eye(4), 0.0, []
+    T[:] = plan_grasp(G, scene, "bin")[0].T_world_ee
+    while not ex.finished and t < 60.0:
+        cmd = ex.step(t, T)
+        rows.append((cmd.phase, cmd.T_world_target[2, 3] - G[2, 3], cmd.orientation_activation))
+        T = cmd.T_world_target
+        t += 0.01
+    assert ex.phase == Phase.DONE
+    by_phase = {}
+    for ph, rise, a in rows:
+        by_phase.setdefault(ph, []).append((rise, a))
+    for ph in (Phase.PRE_GRASP, Phase.APPROACH, Phase.CLOSE, Phase.RELEASE, Phase.RETREAT):
+        assert all(a == 1.0 for _, a in by_phase[ph]), ph
+    lift = by_phase[Phase.LIFT]
+    assert all(a == 1.0 for rise, a in lift if rise <= p.lift_free_orientation_from_m)
+    assert lift[-1][1] == 0.0 and lift[-1][0] == pytest.approx(1.0, abs=0.02)
+    transfer = [a for _, a in by_phase[Phase.TRANSFER]]
+    assert transfer[0] == 0.0 and transfer[-1] == 1.0
+    steps = np.abs(np.diff([a for _, _, a in rows]))
+    assert steps.max() < 0.05
