@@ -103,10 +103,17 @@ def normal_orientation_entropy(height_m, valid, resolution_m, p: EntropyParams) 
     size = max(3, int(round(p.entropy_window_m / resolution_m)) | 1)
     vf = valid.astype(np.float32)
     norm = ndimage.uniform_filter(vf, size, mode="constant")
+    # all occupied bins' indicator maps at once: (bins, Gu, Gv), box-filtered along the grid axes only
+    # (the same separable 1-D passes uniform_filter makes per map)
+    bins = np.unique(label[valid])
+    onehot = vf[None] * (label[None] == bins[:, None, None])
+    for axis in (1, 2):
+        onehot = ndimage.uniform_filter1d(onehot, size, axis=axis, mode="constant")
+    pb = onehot / np.maximum(norm, 1e-6)
+    terms = np.where(pb > 1e-6, pb * np.log(np.maximum(pb, 1e-12)), 0.0).astype(np.float32)
     H = np.zeros(height_m.shape, np.float32)
-    for b in np.unique(label[valid]):
-        pb = ndimage.uniform_filter(vf * (label == b), size, mode="constant") / np.maximum(norm, 1e-6)
-        H -= np.where(pb > 1e-6, pb * np.log(np.maximum(pb, 1e-12)), 0.0).astype(np.float32)
+    for t in terms:          # accumulated in the same order as one map at a time
+        H -= t
     return np.where(valid, H / np.log(n_bins), 0.0).astype(np.float32)
 
 
