@@ -9,7 +9,11 @@ counted) gives, per "on" phase, a ratio against the mean of the "off" phases on 
 median of those paired ratios is the figure, robust to the drift of a shared machine (two separate
 runs of one configuration differed by 3x here). Scenarios: the source as fast as it can (the
 publisher is the bottleneck, so this shows what one more subscriber of a 1.2 MB stream costs it)
-and at a camera's 30 Hz (what a real graph sees). Prints tables and a JSON line.
+and at a camera's 30 Hz (what a real graph sees). Two more runs at full speed attach, instead of the
+monitor, a subscriber to the same taps that does nothing with them, and a Zenoh session that joins
+the graph without subscribing (``null_subscriber``): they split what one more peer and the taps'
+transport cost the graph from what the monitor's decoding and logging cost. Prints tables
+and a JSON line.
 """
 
 from __future__ import annotations
@@ -61,7 +65,9 @@ def window_latency(rows: list[dict], t0: float, t1: float) -> float:
 
 
 def run_phases(work: Path, cycles: int, phase_s: float, size_bytes: int, max_rate_hz: float,
-               rate_hz: float = 0.0, exclude: tuple[str, ...] = ()) -> dict:
+               rate_hz: float = 0.0, exclude: tuple[str, ...] = (), attach: str = "monitor") -> dict:
+    """``attach``: ``monitor`` (the Rerun monitor, save mode), ``null`` (``null_subscriber``) or
+    ``session`` (``null_subscriber`` without subscriptions)."""
     from ..testing import wait_for
     from .launch import monitor_argv
     from .monitor import MonitorParams
@@ -91,8 +97,12 @@ def run_phases(work: Path, cycles: int, phase_s: float, size_bytes: int, max_rat
                 continue
             ready = work / f"ready-{i}"
             report = work / f"report-{i}.json"
-            argv = monitor_argv("laundry", "save", str(work / f"m{i}.rrd"), stages_file, params, ready_file=ready,
-                                report_file=report, connect=endpoint)
+            if attach in ("null", "session"):
+                argv = [sys.executable, "-m", "pipeline.monitor.bench", "--null-subscriber", endpoint,
+                        "--ready-file", str(ready)] + (["--no-subscriptions"] if attach == "session" else [])
+            else:
+                argv = monitor_argv("laundry", "save", str(work / f"m{i}.rrd"), stages_file, params, ready_file=ready,
+                                    report_file=report, connect=endpoint)
             mon = subprocess.Popen(argv, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, cwd=work)
             wait_for(lambda: ready.exists() or mon.poll() is not None, 60, what="monitor ready")
             t0 = time.time()
@@ -162,6 +172,30 @@ def mapping_costs(repeats: int = 30) -> dict[str, float]:
     return out
 
 
+def null_subscriber(endpoint: str, ready_file: str, namespace: str = "laundry", subscribe: bool = True) -> None:
+    """Subscribe to what the monitor subscribes to (the namespace's taps, health and logs) and drop
+    every sample (``subscribe`` False: only a Zenoh session joined to the graph); runs until SIGTERM
+    / SIGINT."""
+    import threading
+
+    import zenoh
+
+    from .. import bus
+
+    stop = threading.Event()
+    for sig in (signal.SIGTERM, signal.SIGINT):
+        signal.signal(sig, lambda *_: stop.set())
+    session = zenoh.open(bus.config(connect=[endpoint], listen=["tcp/127.0.0.1:0"]))
+    keys = [bus.tap_key(f"{namespace}/**"), bus.health_key(namespace, "*"), bus.log_key(namespace, "*")]
+    keys = keys if subscribe else []
+    subs = [session.declare_subscriber(k, lambda sample: None) for k in keys]
+    Path(ready_file).touch()
+    stop.wait()
+    for sub in subs:
+        sub.undeclare()
+    session.close()
+
+
 def _summary(r: dict, max_rate_hz: float) -> dict:
     off = [x for on, x in r["rates"] if not on]
     on_ = [x for on, x in r["rates"] if on]
@@ -192,12 +226,15 @@ def run(args=None) -> dict:
     max_rate_hz = 30.0
     result = {"bench": "monitor", "payload_bytes": size_bytes, "phase_s": phase_s, "cycles": cycles,
               "max_rate_hz_per_key": max_rate_hz, "scenarios": {}}
-    for name, rate in (("max_rate", 0.0), ("camera_30hz", 30.0)):
+    for name, rate, attach in (("max_rate", 0.0, "monitor"), ("camera_30hz", 30.0, "monitor"),
+                               ("max_rate_null_subscriber", 0.0, "null"), ("max_rate_idle_session", 0.0, "session")):
         with tempfile.TemporaryDirectory(prefix="laundry-bench-monitor-") as tmp:
-            r = run_phases(Path(tmp), cycles, phase_s, size_bytes, max_rate_hz, rate_hz=rate)
+            r = run_phases(Path(tmp), cycles, phase_s, size_bytes, max_rate_hz, rate_hz=rate, attach=attach)
         summ = _summary(r, max_rate_hz)
         result["scenarios"][name] = summ
-        print(f"\n== source {'as fast as it can' if not rate else f'at {rate:.0f} Hz'} "
+        what = {"monitor": "the monitor", "null": "a subscriber to the taps that drops them",
+                "session": "a Zenoh session joined to the graph, no subscription"}[attach]
+        print(f"\n== source {'as fast as it can' if not rate else f'at {rate:.0f} Hz'}, on = {what} "
               f"(640x480 32FC1, {cycles} on phases of {phase_s:.0f} s between off phases)")
         print(f"{'phase':<6} {'monitor':<8} {'sink msg/s':>11} {'latency ms':>11}")
         for k, ((on, x), (_, lat)) in enumerate(zip(r["rates"], r["latencies"])):
@@ -223,4 +260,11 @@ if __name__ == "__main__":
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--repeats", type=int, default=3, help="on phases (cycles)")
     ap.add_argument("--duration", type=float, default=5.0, help="seconds per phase")
-    run(ap.parse_args())
+    ap.add_argument("--null-subscriber", metavar="ENDPOINT", help="internal: run null_subscriber")
+    ap.add_argument("--ready-file", help="internal: with --null-subscriber")
+    ap.add_argument("--no-subscriptions", action="store_true", help="internal: with --null-subscriber")
+    a = ap.parse_args()
+    if a.null_subscriber:
+        null_subscriber(a.null_subscriber, a.ready_file, subscribe=not a.no_subscriptions)
+    else:
+        run(a)
