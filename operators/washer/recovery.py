@@ -66,6 +66,27 @@ score 1-2 cm 0.85, >= 2 cm 1.0 (11 candidates). Measured and rejected (same scen
 The earlier rejected hem pose (P_D's farthest point, 0 / 5) was the image border of bath towels.
 - the wrinkle operator's later pad read (the higher of the smoothed map and the 3x3 median of the raw
   cell heights, ``height_raw_m``, tuned on bin scenes): 22 / 27, 20 / 22, 10 / 13 against 25, 19, 11.
+Measured and rejected in washer5 (scenes regenerated: 13 shirts seed 600, 12 hand towels seed 100, the
+same seeds as the tuning sets above; the pinch rule at the top pose, ``sim.grasp.pinch_analysis``; "frames":
+the stored frame plus 3 more noise realisations of the same scene, ``sim.dataset.render_frame``, as the
+stream of a static camera gives them; this rule: shirts 43 / 52 frames, hand towels 46 / 48):
+- several frames fused before the difference map (per-pixel median of 8 frames) and, as the limit, the
+  noise-free depth: shirts 6 / 11 and 6 / 11 against 9 / 11 for the single frame (mean of 8: 2 / 4). With
+  less noise the fold estimate ranks no better and the free-edge test accepts more shirt silhouettes;
+- the fold scores (robust, as above) of each candidate averaged over 3 frames (the nearest candidate of
+  each other frame within 1.5 cm and 20 deg), farthest >= 2 cm else the best, on the 4 triples of frames
+  per scene: shirts 46 / 52, hand towels 46 / 48 against 43 / 52, 44 / 48 with the first frame's own scores
+  ranked the same way: 2 scenes gained, 3 lost a triple each, within the noise of 25 scenes (and a
+  difference map and height map per frame does not fit the 0.5 s CPU budget; a lead, not adopted);
+- the pose origin moved onto the smoothed height map (the snapped P_D point carries the frame's ~1 cm range
+  noise; 1 top pose of 11 was ``off_cloth`` at 16 mm): off-cloth candidates 29 -> 67 of 1250, top 9 / 11 both;
+- the variants' best pose replaced by the candidate itself; the fallback by the robust score instead of the
+  unshifted fold: 41 / 52 shirts; ``min_fold_m`` 1.5 / 1 cm: 40, 36 / 52 (hand towels 46, 48 / 48); no
+  free-hem step: shirts 44 / 52 but hand towels 39 / 48.
+Why shirts stay under 0.9: the free edge seen in the image is mostly not the cloth's edge. Of 561 free-edge
+poses on the shirt scenes, 233 had a mesh boundary within 2 cm (101 pinched), the other 328 are silhouettes
+where the sheet folds back (9 pinched); hand towels: 98 of 135 (75 pinched). The fold failures are the
+scenes without any candidate scoring >= 2 cm, and 4 of the 9 failing frames missed the 1 cm fold by <= 2 mm.
 Figures: operators/washer/README.md.
 """
 
