@@ -82,7 +82,11 @@ stream of a static camera gives them; this rule: shirts 43 / 52 frames, hand tow
   noise; 1 top pose of 11 was ``off_cloth`` at 16 mm): off-cloth candidates 29 -> 67 of 1250, top 9 / 11 both;
 - the variants' best pose replaced by the candidate itself; the fallback by the robust score instead of the
   unshifted fold: 41 / 52 shirts; ``min_fold_m`` 1.5 / 1 cm: 40, 36 / 52 (hand towels 46, 48 / 48); no
-  free-hem step: shirts 44 / 52 but hand towels 39 / 48.
+  free-hem step: shirts 44 / 52 but hand towels 39 / 48;
+- fold candidates near a free-edge pose (within 3 cm; robust score >= 0.5 cm) pinch more often than the
+  others (shirts 195 / 234 against 329 / 625, hand towels 203 / 227 against 21 / 42), but preferring them
+  (first, after the >= 2 cm ones, or by score; within 2 or 3 cm): shirts 33-44 / 52, hand towels 47-48 / 48
+  against 43, 46: the pooled rate comes from the scenes with many such candidates.
 Why shirts stay under 0.9: the free edge seen in the image is mostly not the cloth's edge. Of 561 free-edge
 poses on the shirt scenes, 233 had a mesh boundary within 2 cm (101 pinched), the other 328 are silhouettes
 where the sheet folds back (9 pinched); hand towels: 98 of 135 (75 pinched). The fold failures are the
