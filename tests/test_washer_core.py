@@ -239,3 +239,29 @@ def test_hem_poses_lie_across_the_free_edges_and_the_tip_hem_comes_first():
     rows, cols = np.nonzero(mask)
     pts = np.column_stack([(cols - K[0, 2]) / K[0, 0], (rows - K[1, 2]) / K[1, 1], np.ones(len(rows))]) * 0.75
     assert not recovery_poses(pts, plane, centre, RecoveryParams(), hem=H)[1].startswith("hem")
+
+
+def test_recovery_fold_scores_average_over_earlier_frames_of_the_same_view():
+    from operators.washer.recovery import RecoveryParams, _fold_ranked
+    from operators.wrinkles.core import WrinkleParams
+    from operators.wrinkles.entropy import projected_entropy_map
+
+    pts, plane, centre = _sheet_with_a_fold()
+    flat = pts.copy()
+    flat[:, 2] = np.max(flat[:, 2])                     # the same sheet without the fold (on the front)
+    P = np.array([_pose(0.28, 0.60), _pose(0.08, 0.54)])
+    wp = WrinkleParams(pad_height_window_m=0.0)
+    m_fold, m_flat = (projected_entropy_map(q, plane, wp, None) for q in (pts, flat))
+    _, alone = _fold_ranked(P, pts, plane, centre, None, RecoveryParams())
+    _, same = _fold_ranked(P, pts, plane, centre, None, RecoveryParams(), [m_fold, m_fold])
+    _, mixed = _fold_ranked(P, pts, plane, centre, None, RecoveryParams(), [m_flat, m_flat])
+    np.testing.assert_allclose(np.sort(same), np.sort(alone), atol=1e-9)   # identical frames: the same scores
+    assert alone.max() >= RecoveryParams().min_fold_m and mixed.max() < alone.max() - 0.005
+    # through the core: an earlier frame is used only when its machine pose agrees with this one
+    from operators.washer.core import _same_view
+    T = np.eye(4)
+    T2 = T.copy()
+    T2[:3, 3] = [0.004, 0, 0]
+    T3 = T.copy()
+    T3[:3, 3] = [0.02, 0, 0]
+    assert _same_view(T, T2, 0.005, np.deg2rad(1.0)) and not _same_view(T, T3, 0.005, np.deg2rad(1.0))

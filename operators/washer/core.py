@@ -50,6 +50,8 @@ class RecoveryResult:
     drum_centre: np.ndarray | None = None      # camera frame
     door_open_rad: float | None = None         # estimated door angle
     door_share: float = 0.0                    # share of the door's (2 cm) points matched at that angle
+    height_map: object = None                  # the fold estimate's map of P_D (wrinkles ProjectedMap), for later frames
+    frames_used: int = 1                       # frames the fold scores were averaged over
     timings_s: dict = field(default_factory=dict)
 
     @property
@@ -71,6 +73,15 @@ class WasherRecoveryParams:
     registration_stride_px: int = 2
     min_valid_px: int = 500
     min_door_share: float = 0.05
+    fold_history_m: float = 0.005         # an earlier frame's map is used when its machine pose is this close
+    fold_history_rad: float = float(np.deg2rad(1.0))
+
+
+def _same_view(T_a: np.ndarray, T_b: np.ndarray, tol_m: float, tol_rad: float) -> bool:
+    """Two ``T_camera_washer`` within ``tol_m`` (origin) and ``tol_rad`` (rotation) of each other."""
+    R = T_a[:3, :3].T @ T_b[:3, :3]
+    ang = float(np.arccos(np.clip((np.trace(R) - 1.0) / 2.0, -1.0, 1.0)))
+    return bool(np.linalg.norm(T_a[:3, 3] - T_b[:3, 3]) <= tol_m and ang <= tol_rad)
 
 
 class WasherRecovery:
@@ -82,10 +93,14 @@ class WasherRecovery:
         self.features = ModelFeatures.of(model, self.params.registration)
 
     def process(self, depth_m: np.ndarray, K: np.ndarray, up_hint_camera: np.ndarray | None = IMAGE_UP,
-                T_washer_camera_init: np.ndarray | None = None) -> RecoveryResult:
+                T_washer_camera_init: np.ndarray | None = None, fold_history=()) -> RecoveryResult:
         """One frame: depth (H, W) float32 metres, NaN = no data; K 3x3; ``up_hint_camera`` the world's up in
         the camera frame (default: the image's up), see ``registration``. ``T_washer_camera_init``: the
-        previous frame's pose to track from (ICP only); when that fails the global search runs."""
+        previous frame's pose to track from (ICP only); when that fails the global search runs.
+        ``fold_history``: (``T_camera_washer``, ``height_map``) of earlier results, newest last; those whose
+        machine pose agrees with this frame's within ``fold_history_m`` / ``fold_history_rad`` (the camera
+        did not move) are the earlier frames the recovery's fold scores are averaged over (``recovery``,
+        "Several frames")."""
         p = self.params
         t0 = time.perf_counter()
         depth = np.asarray(depth_m, dtype=np.float32)
@@ -123,8 +138,14 @@ class WasherRecovery:
             t = time.perf_counter()
             hem = (hem_poses(diff.mask, depth, K, diff.plane, res.drum_centre, p.recovery)
                    if p.recovery.selection == "fold" else None)
+            maps: list = []
+            history = [m for T_k, m in fold_history if m is not None and T_k is not None
+                       and _same_view(T_k, T, p.fold_history_m, p.fold_history_rad)]
             res.poses, res.pose_method = recovery_poses(diff.points, diff.plane, res.drum_centre, p.recovery,
-                                                        snap_points=diff.interior_points, hem=hem)
+                                                        snap_points=diff.interior_points, hem=hem,
+                                                        history=history, maps=maps)
+            res.frames_used = 1 + len(history)
+            res.height_map = maps[0] if maps else None
             res.timings_s["poses"] = time.perf_counter() - t
             if not len(res.poses):
                 res.status = "no_grasp"

@@ -78,7 +78,7 @@ def _iou(a: np.ndarray, b: np.ndarray) -> float:
 
 def evaluate(data_dir, offsets: int = 3, max_offset_deg: float = 30.0, max_offset_m: float = 0.10,
              physics: bool = False, seed: int = 0, limit: int = 0, verbose: bool = True,
-             model: str = "scene", cache: str | Path | None = None) -> dict:
+             model: str = "scene", cache: str | Path | None = None, frames: int = 1) -> dict:
     """Run the evaluation over the scenes in ``data_dir``; prints a table and a JSON line, returns the dict."""
     dirs = [Path(d) for d in ([data_dir] if isinstance(data_dir, (str, Path)) else data_dir)]
     files = [(d, f) for d in dirs for f in sorted(d.rglob("scene_*.npz"))]
@@ -132,12 +132,19 @@ def evaluate(data_dir, offsets: int = 3, max_offset_deg: float = 30.0, max_offse
             ang, e = pose_error(r.T_camera_washer @ O, T_true, m.door_center)
             trials.append({"ok": bool(r.ok and ang < 2.0 and e < 0.005), "status": r.status, "rot_deg": ang,
                            "trans_mm": e * 1000, "fitness": r.fitness, "rmse_mm": r.inlier_rmse_m * 1000, "s": dt})
+        history = []
+        if frames > 1 and meta["has_cloth"]:
+            # earlier frames of the same static view: other noise realisations of the stored scene
+            for depth_k in extra_frames(f, meta, z, frames - 1):
+                r_k = core.process(depth_k, z["K"], up)
+                history.append((r_k.T_camera_washer, r_k.height_map))
         t = time.perf_counter()
-        res = core.process(z["depth_m"], z["K"], up)
+        res = core.process(z["depth_m"], z["K"], up, fold_history=history)
         row = {"scene": str(f.relative_to(root.parent)), "path": str(f.resolve()), "has_cloth": bool(meta["has_cloth"]),
                "cloth": (meta.get("cloth") or {}).get("name", "cloth") if meta["has_cloth"] else "none",
                "status": res.status,
-               "trials": trials, "frame_s": time.perf_counter() - t, "pose_method": res.pose_method}
+               "trials": trials, "frame_s": time.perf_counter() - t, "pose_method": res.pose_method,
+               "frames": res.frames_used}
         if res.registration is not None:
             row["rot_deg"], row["trans_mm"] = pose_error(res.registration.T_camera_washer, T_true, core.model.door_center)
             row["trans_mm"] *= 1000
@@ -185,6 +192,25 @@ def evaluate(data_dir, offsets: int = 3, max_offset_deg: float = 30.0, max_offse
         print(json.dumps({k: v for k, v in summary.items() if k != "rows"}))
     summary["rows"] = rows
     return summary
+
+
+def extra_frames(path, meta: dict, arrays, n: int) -> list:
+    """``n`` more noisy depth frames of a stored simulator scene (its static parts and settled cloth mesh
+    rendered again from the same camera, the camera profile's noise seeded by (scene seed, 50, k), k = 1..n):
+    what a static camera streams while the cloth stays put. Needs ``sim``."""
+    from sim.camera import PROFILES
+    from sim.dataset import render_frame
+    from sim.geometry import merge_convex_parts
+    from sim.render import Renderer
+    from sim.scenes import scene_from_meta
+
+    sc = scene_from_meta(dict(meta, has_cloth=True))
+    verts, faces = arrays["mesh_vertices"], arrays["mesh_faces"]
+    ren = Renderer(*merge_convex_parts(sc.parts), verts, faces)
+    prof = PROFILES[meta["camera"]["profile"]]
+    return [render_frame(sc, None, verts, faces, prof, arrays["T_world_camera"],
+                         np.random.default_rng([meta["seed"], 50, k]), renderer=ren,
+                         with_ground_truth=False).arrays["depth_m"] for k in range(1, n + 1)]
 
 
 def summarise(rows: list[dict]) -> dict:
@@ -283,12 +309,16 @@ def main(argv=None) -> int:
     ap.add_argument("--physics", action="store_true", help="check the best grasp with sim.grasp.check_grasp")
     ap.add_argument("--limit", type=int, default=0, help="at most this many scenes (0 = all)")
     ap.add_argument("--cache", default=None, help="JSON-lines file: rows appended per scene, scenes in it skipped")
+    ap.add_argument("--frames", type=int, default=1,
+                    help="frames per cloth scene: the stored one last, after N-1 more noise realisations of it "
+                         "whose fold maps its recovery scores are averaged with (recovery, 'Several frames')")
     ap.add_argument("--model", choices=("scene", "nominal"), default="scene",
                     help="scene: P_O of each scene's machine; nominal: the stored model for all")
     a = ap.parse_args(argv)
     if a.data is None:
         return _synthetic(a.limit or 8, offsets=a.offsets)
-    evaluate(a.data, offsets=a.offsets, physics=a.physics, limit=a.limit, model=a.model, cache=a.cache)
+    evaluate(a.data, offsets=a.offsets, physics=a.physics, limit=a.limit, model=a.model, cache=a.cache,
+             frames=a.frames)
     return 0
 
 

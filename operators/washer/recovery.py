@@ -180,10 +180,13 @@ def hem_poses(mask: np.ndarray, depth_m: np.ndarray, K: np.ndarray, plane: np.nd
 
 
 def _fold_ranked(poses: np.ndarray, pts: np.ndarray, plane: np.ndarray, centre: np.ndarray, projected,
-                 p: RecoveryParams) -> tuple[np.ndarray, np.ndarray]:
+                 p: RecoveryParams, history=()) -> tuple[np.ndarray, np.ndarray]:
     """``poses`` refined and ranked by the ``"fold"`` selection's fold part (module docstring), with their
     robust scores (m, the smallest fold over the variants). ``projected``: the wrinkle step's
-    ``ProjectedMap`` of ``pts`` (computed here when None)."""
+    ``ProjectedMap`` of ``pts`` (computed here when None). ``history``: the ``ProjectedMap`` of earlier
+    frames of the same static view; given, the robust score is the mean of the per-frame robust scores
+    (current frame included) and the poses without a robust score >= ``min_fold_m`` follow by that mean
+    (module docstring, "Several frames"); the refinement stays the current frame's."""
     from operators.wrinkles.core import WrinkleParams
     from operators.wrinkles.entropy import projected_entropy_map
     from operators.wrinkles.poses import fold_heights
@@ -209,6 +212,14 @@ def _fold_ranked(poses: np.ndarray, pts: np.ndarray, plane: np.ndarray, centre: 
     k = np.arange(len(poses))
     refined = V[np.argmax(F, axis=0), k]                     # first maximum: the unchanged pose wins ties
     robust, own = F.min(axis=0), F[0]
+    if len(history):
+        H = V.reshape(-1, 4, 4)
+        per_frame = [robust]
+        for m in history:
+            G = fold_heights(H, m.height_m, m.origin, m.axes, m.lower_uv_m, m.resolution_m, wp)
+            per_frame.append(np.where(np.isfinite(G), G, -1.0).reshape(len(variants), len(poses)).min(axis=0))
+        robust = np.mean(per_frame, axis=0)
+        own = robust
     dist = np.linalg.norm(refined[:, :3, 3] - centre, axis=1)
     folded = robust >= p.min_fold_m
     order = np.lexsort((np.where(folded, -dist, -own), ~folded))
@@ -262,12 +273,14 @@ def _stand_in_poses(points: np.ndarray, plane: np.ndarray, drum_centre: np.ndarr
 def recovery_poses(P_D: np.ndarray, plane: np.ndarray, drum_centre: np.ndarray,
                    params: RecoveryParams = RecoveryParams(),
                    snap_points: np.ndarray | None = None,
-                   hem: np.ndarray | None = None) -> tuple[np.ndarray, str]:
+                   hem: np.ndarray | None = None, history=(), maps: list | None = None) -> tuple[np.ndarray, str]:
     """Grasp poses (N, 4, 4) in the frame of ``P_D`` (camera), ranked by ``params.selection`` (module
     docstring; ``"distance"``: farthest from ``drum_centre`` first), and the name of the method that made
     them (``wrinkles``, ``stand_in``, ``wrinkles+stand_in`` or, with the free hem first, ``hem+...``).
     ``plane``: (4,) reference plane n.x + d = 0 with n toward the camera (the machine front). ``hem``:
-    ``hem_poses`` of the same frame ("fold" only; None = no free edge known)."""
+    ``hem_poses`` of the same frame ("fold" only; None = no free edge known). ``history``: the height maps
+    (``ProjectedMap``) of earlier frames of the same static view ("fold" only, module docstring "Several
+    frames"); ``maps``: a list the current frame's height map is appended to (for the next frames)."""
     if params.selection not in ("fold", "distance"):
         raise ValueError(f"selection {params.selection!r}: expected 'fold' or 'distance'")
     pts = np.asarray(P_D, np.float64).reshape(-1, 3)
@@ -284,6 +297,8 @@ def recovery_poses(P_D: np.ndarray, plane: np.ndarray, drum_centre: np.ndarray,
     if grasps_from_cloud is not None:
         res = grasps_from_cloud(pts, np.asarray(plane, np.float64), drum_centre=centre)
         projected = res.projected
+        if maps is not None and projected is not None:
+            maps.append(projected)
         if len(res.poses):
             poses, how = res.poses.copy(), "wrinkles"
     if fold:
@@ -302,7 +317,7 @@ def recovery_poses(P_D: np.ndarray, plane: np.ndarray, drum_centre: np.ndarray,
         order = np.argsort(-np.linalg.norm(poses[:, :3, 3] - centre, axis=1), kind="stable")
         poses = poses[order]
         if fold:
-            poses = _fold_ranked(poses, pts, np.asarray(plane, np.float64), centre, projected, params)[0]
+            poses = _fold_ranked(poses, pts, np.asarray(plane, np.float64), centre, projected, params, history)[0]
     if fold and hem is not None and len(hem):
         tip_m = float(np.linalg.norm(pts - centre, axis=1).max())
         if np.linalg.norm(hem[0, :3, 3] - centre) >= tip_m - params.hem_reach_m:
