@@ -27,6 +27,9 @@ Per scene:
   to ``sim.grasp.check_grasp``; success = the cloth was pinched and lifted. The paper's plain rule
   (``RecoveryParams.selection = "distance"``, farthest from the drum centre) is checked on the same
   frame too (``recovered_distance``; one check when both pick the same pose), as ``recovery_distance``;
+- ``frames`` > 1 (cloth scenes, needs ``sim``): ``frames - 1`` more noise realisations of the stored scene
+  (``extra_frames``) are processed first and their height maps passed as ``fold_history``, as the node
+  does with a static camera's stream (``recovery``, "Several frames"); the stored frame is the one judged;
 - ``cache``: a JSON-lines file; each scene's row is appended when done and scenes already in it are
   not run again (a crash or a stop loses at most one scene).
 

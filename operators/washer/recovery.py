@@ -66,6 +66,23 @@ score 1-2 cm 0.85, >= 2 cm 1.0 (11 candidates). Measured and rejected (same scen
 The earlier rejected hem pose (P_D's farthest point, 0 / 5) was the image border of bath towels.
 - the wrinkle operator's later pad read (the higher of the smoothed map and the 3x3 median of the raw
   cell heights, ``height_raw_m``, tuned on bin scenes): 22 / 27, 20 / 22, 10 / 13 against 25, 19, 11.
+Several frames (``history``; adopted in washer5, node param ``fold_frames`` 3, ``laundry eval washer
+--frames 3``). The node gets a stream; while the camera and the cloth stay put, each frame's ToF noise is
+new. Each candidate of the current frame (refined on it as above) is scored on the height maps of the
+earlier frames whose registered machine pose agrees within 5 mm / 1 deg (``core``) too: its robust score
+becomes the mean of the per-frame robust scores (the same 9 variants on each map); robust >= ``min_fold_m``
+farthest first as above, the others by that mean (one frame: by the unshifted fold, as before). Why: the
+single-frame score is one noisy draw, and the top pose was often the candidate whose draw was high.
+Measured (offline first, on the 13 shirt + 12 hand towel tuning scenes, 4 triples of frames each, the
+other frames' nearest candidate within 1.5 cm / 20 deg standing in for re-scoring): mean 46 / 52 shirts,
+46 / 48 towels against 43 / 52, 44 / 48 with one frame (the smallest of the 3 instead of the mean:
+43 / 52, 44 / 48). Then ``laundry eval washer --physics --frames 3`` against ``--frames 1`` (main's rule) on
+the same scenes (README): tuning shirts 11 / 13 both, hand towels 12 / 12 both; held out shirts 14 / 18
+against 12 / 18 (8 fresh scenes of seed 920: 6 / 8 both, one won one lost; 10 of seed 900: 8 / 10 against
+6 / 10, but these 10 had been looked at, candidate by candidate, before it was implemented), hand towels
+9 / 10 against 8 / 10; per scene 4 won, 1 lost. CPU: +0.07 s per frame in the poses stage (2 earlier maps,
+tracked frames, load ~10); the first frame of a view has no history.
+
 Measured and rejected in washer5 (scenes regenerated: 13 shirts seed 600, 12 hand towels seed 100, the
 same seeds as the tuning sets above; the pinch rule at the top pose, ``sim.grasp.pinch_analysis``; "frames":
 the stored frame plus 3 more noise realisations of the same scene, ``sim.dataset.render_frame``, as the
@@ -73,11 +90,6 @@ stream of a static camera gives them; this rule: shirts 43 / 52 frames, hand tow
 - several frames fused before the difference map (per-pixel median of 8 frames) and, as the limit, the
   noise-free depth: shirts 6 / 11 and 6 / 11 against 9 / 11 for the single frame (mean of 8: 2 / 4). With
   less noise the fold estimate ranks no better and the free-edge test accepts more shirt silhouettes;
-- the fold scores (robust, as above) of each candidate averaged over 3 frames (the nearest candidate of
-  each other frame within 1.5 cm and 20 deg), farthest >= 2 cm else the best, on the 4 triples of frames
-  per scene: shirts 46 / 52, hand towels 46 / 48 against 43 / 52, 44 / 48 with the first frame's own scores
-  ranked the same way: 2 scenes gained, 3 lost a triple each, within the noise of 25 scenes (and a
-  difference map and height map per frame does not fit the 0.5 s CPU budget; a lead, not adopted);
 - the pose origin moved onto the smoothed height map (the snapped P_D point carries the frame's ~1 cm range
   noise; 1 top pose of 11 was ``off_cloth`` at 16 mm): off-cloth candidates 29 -> 67 of 1250, top 9 / 11 both;
 - the variants' best pose replaced by the candidate itself; the fallback by the robust score instead of the
