@@ -66,9 +66,10 @@ class WasherRecovery(Operator):
               "selection": Param(str, RecoveryParams.selection, "recovery ranking: fold (farthest from the drum "
                                  "centre among poses with an estimated fold, default) or distance (the paper's "
                                  "farthest first); see recovery.py", choices=("fold", "distance")),
-              "fold_frames": Param(int, 3, "recovery fold scores averaged over this many frames of a static view "
+              "fold_frames": Param(int, 1, "recovery fold scores averaged over this many frames of a static view "
                                    "(this one and the previous ones whose machine pose agrees within 5 mm / 1 deg); "
-                                   "1 = this frame only; see recovery.py, 'Several frames'"),
+                                   "1 = this frame only (default: 3 did not help on held-out scenes, recovery.py, "
+                                   "'Several frames')"),
               "track": Param(bool, True, "start ICP from the previous frame's pose; global search when it fails"),
               "up_hint": Param(list, [0.0, -1.0, 0.0], "the world's up in the camera frame (x, y, z), used "
                                "while no world -> camera transform near the frame's stamp came on tf"),

@@ -66,8 +66,8 @@ score 1-2 cm 0.85, >= 2 cm 1.0 (11 candidates). Measured and rejected (same scen
 The earlier rejected hem pose (P_D's farthest point, 0 / 5) was the image border of bath towels.
 - the wrinkle operator's later pad read (the higher of the smoothed map and the 3x3 median of the raw
   cell heights, ``height_raw_m``, tuned on bin scenes): 22 / 27, 20 / 22, 10 / 13 against 25, 19, 11.
-Several frames (``history``; adopted in washer5, node param ``fold_frames`` 3, ``laundry eval washer
---frames 3``). The node gets a stream; while the camera and the cloth stay put, each frame's ToF noise is
+Several frames (``history``; measured in washer5, an option, not the default: node param ``fold_frames``
+(1), ``laundry eval washer --frames N``). The node gets a stream; while the camera and the cloth stay put, each frame's ToF noise is
 new. Each candidate of the current frame (refined on it as above) is scored on the height maps of the
 earlier frames whose registered machine pose agrees within 5 mm / 1 deg (``core``) too: its robust score
 becomes the mean of the per-frame robust scores (the same 9 variants on each map); robust >= ``min_fold_m``
@@ -80,8 +80,10 @@ other frames' nearest candidate within 1.5 cm / 20 deg standing in for re-scorin
 the same scenes (README): tuning shirts 11 / 13 both, hand towels 12 / 12 both; held out shirts 14 / 18
 against 12 / 18 (8 fresh scenes of seed 920: 6 / 8 both, one won one lost; 10 of seed 900: 8 / 10 against
 6 / 10, but these 10 had been looked at, candidate by candidate, before it was implemented), hand towels
-9 / 10 against 8 / 10; per scene 4 won, 1 lost. CPU: +0.07 s per frame in the poses stage (2 earlier maps,
-tracked frames, load ~10); the first frame of a view has no history.
+9 / 10 against 8 / 10. Then on scenes generated after it was implemented (strictly held out: shirts seed
+940, hand towels seed 970): shirts 8 / 10 against 9 / 10, hand towels 6 / 8 against 7 / 8. Over all strictly held-out
+scenes it does not help (README), so the default stays one frame. CPU: +0.07 s per frame in the poses
+stage (2 earlier maps, tracked frames, load ~10); the first frame of a view has no history.
 
 Measured and rejected in washer5 (scenes regenerated: 13 shirts seed 600, 12 hand towels seed 100, the
 same seeds as the tuning sets above; the pinch rule at the top pose, ``sim.grasp.pinch_analysis``; "frames":
