@@ -66,9 +66,9 @@ score 1-2 cm 0.85, >= 2 cm 1.0 (11 candidates). Measured and rejected (same scen
 The earlier rejected hem pose (P_D's farthest point, 0 / 5) was the image border of bath towels.
 - the wrinkle operator's later pad read (the higher of the smoothed map and the 3x3 median of the raw
   cell heights, ``height_raw_m``, tuned on bin scenes): 22 / 27, 20 / 22, 10 / 13 against 25, 19, 11.
-Several frames (``history``; measured in washer5, an option, not the default: node param ``fold_frames``
-(1), ``laundry eval washer --frames N``). The node gets a stream; while the camera and the cloth stay put, each frame's ToF noise is
-new. Each candidate of the current frame (refined on it as above) is scored on the height maps of the
+Several frames (``history``; measured in washer5, an option, not the default: node param
+``fold_frames`` (1), ``laundry eval washer --frames N``). The node gets a stream; while the camera and the
+cloth stay put, each frame's ToF noise is new. Each candidate of the current frame (refined on it as above) is scored on the height maps of the
 earlier frames whose registered machine pose agrees within 5 mm / 1 deg (``core``) too: its robust score
 becomes the mean of the per-frame robust scores (the same 9 variants on each map); robust >= ``min_fold_m``
 farthest first as above, the others by that mean (one frame: by the unshifted fold, as before). Why: the
@@ -81,8 +81,8 @@ the same scenes (README): tuning shirts 11 / 13 both, hand towels 12 / 12 both; 
 against 12 / 18 (8 fresh scenes of seed 920: 6 / 8 both, one won one lost; 10 of seed 900: 8 / 10 against
 6 / 10, but these 10 had been looked at, candidate by candidate, before it was implemented), hand towels
 9 / 10 against 8 / 10. Then on scenes generated after it was implemented (strictly held out: shirts seed
-940, hand towels seed 970): shirts 8 / 10 against 9 / 10, hand towels 6 / 8 against 7 / 8. Over all strictly held-out
-scenes it does not help (README), so the default stays one frame. CPU: +0.07 s per frame in the poses
+940, hand towels seed 970): shirts 8 / 10 against 9 / 10, hand towels 6 / 8 against 7 / 8. Over the
+scenes never looked at (seeds 920, 940, 970) it won 1 and lost 3 (README), so the default stays one frame. CPU: +0.07 s per frame in the poses
 stage (2 earlier maps, tracked frames, load ~10); the first frame of a view has no history.
 
 Measured and rejected in washer5 (scenes regenerated: 13 shirts seed 600, 12 hand towels seed 100, the
@@ -94,8 +94,8 @@ stream of a static camera gives them; this rule: shirts 43 / 52 frames, hand tow
   less noise the fold estimate ranks no better and the free-edge test accepts more shirt silhouettes;
 - the pose origin moved onto the smoothed height map (the snapped P_D point carries the frame's ~1 cm range
   noise; 1 top pose of 11 was ``off_cloth`` at 16 mm): off-cloth candidates 29 -> 67 of 1250, top 9 / 11 both;
-- the variants' best pose replaced by the candidate itself; the fallback by the robust score instead of the
-  unshifted fold: 41 / 52 shirts; ``min_fold_m`` 1.5 / 1 cm: 40, 36 / 52 (hand towels 46, 48 / 48); no
+- the variants' best pose replaced by the candidate itself: 10 / 13 shirts against 11 / 13 (stored frames);
+  the fallback by the robust score instead of the unshifted fold: 41 / 52 shirts; ``min_fold_m`` 1.5 / 1 cm: 40, 36 / 52 (hand towels 46, 48 / 48); no
   free-hem step: shirts 44 / 52 but hand towels 39 / 48;
 - fold candidates near a free-edge pose (within 3 cm; robust score >= 0.5 cm) pinch more often than the
   others (shirts 195 / 234 against 329 / 625, hand towels 203 / 227 against 21 / 42), but preferring them
