@@ -66,6 +66,45 @@ score 1-2 cm 0.85, >= 2 cm 1.0 (11 candidates). Measured and rejected (same scen
 The earlier rejected hem pose (P_D's farthest point, 0 / 5) was the image border of bath towels.
 - the wrinkle operator's later pad read (the higher of the smoothed map and the 3x3 median of the raw
   cell heights, ``height_raw_m``, tuned on bin scenes): 22 / 27, 20 / 22, 10 / 13 against 25, 19, 11.
+Several frames (``history``; measured in washer5, an option, not the default: node param
+``fold_frames`` (1), ``laundry eval washer --frames N``). The node gets a stream; while the camera and the
+cloth stay put, each frame's ToF noise is new. Each candidate of the current frame (refined on it as above) is scored on the height maps of the
+earlier frames whose registered machine pose agrees within 5 mm / 1 deg (``core``) too: its robust score
+becomes the mean of the per-frame robust scores (the same 9 variants on each map); robust >= ``min_fold_m``
+farthest first as above, the others by that mean (one frame: by the unshifted fold, as before). Why: the
+single-frame score is one noisy draw, and the top pose was often the candidate whose draw was high.
+Measured (offline first, on the 13 shirt + 12 hand towel tuning scenes, 4 triples of frames each, the
+other frames' nearest candidate within 1.5 cm / 20 deg standing in for re-scoring): mean 46 / 52 shirts,
+46 / 48 towels against 43 / 52, 44 / 48 with one frame (the smallest of the 3 instead of the mean:
+43 / 52, 44 / 48). Then ``laundry eval washer --physics --frames 3`` against ``--frames 1`` (main's rule) on
+the same scenes (README): tuning shirts 11 / 13 both, hand towels 12 / 12 both; held out shirts 14 / 18
+against 12 / 18 (8 fresh scenes of seed 920: 6 / 8 both, one won one lost; 10 of seed 900: 8 / 10 against
+6 / 10, but these 10 had been looked at, candidate by candidate, before it was implemented), hand towels
+9 / 10 against 8 / 10. Then on scenes generated after it was implemented (strictly held out: shirts seed
+940, hand towels seed 970): shirts 8 / 10 against 9 / 10, hand towels 6 / 8 against 7 / 8. Over the
+scenes never looked at (seeds 920, 940, 970) it won 1 and lost 3 (README), so the default stays one frame. CPU: +0.07 s per frame in the poses
+stage (2 earlier maps, tracked frames, load ~10); the first frame of a view has no history.
+
+Measured and rejected in washer5 (scenes regenerated: 13 shirts seed 600, 12 hand towels seed 100, the
+same seeds as the tuning sets above; the pinch rule at the top pose, ``sim.grasp.pinch_analysis``; "frames":
+the stored frame plus 3 more noise realisations of the same scene, ``sim.dataset.render_frame``, as the
+stream of a static camera gives them; this rule: shirts 43 / 52 frames, hand towels 46 / 48):
+- several frames fused before the difference map (per-pixel median of 8 frames) and, as the limit, the
+  noise-free depth: shirts 6 / 11 and 6 / 11 against 9 / 11 for the single frame (mean of 8: 2 / 4). With
+  less noise the fold estimate ranks no better and the free-edge test accepts more shirt silhouettes;
+- the pose origin moved onto the smoothed height map (the snapped P_D point carries the frame's ~1 cm range
+  noise; 1 top pose of 11 was ``off_cloth`` at 16 mm): off-cloth candidates 29 -> 67 of 1250, top 9 / 11 both;
+- the variants' best pose replaced by the candidate itself: 10 / 13 shirts against 11 / 13 (stored frames);
+  the fallback by the robust score instead of the unshifted fold: 41 / 52 shirts; ``min_fold_m`` 1.5 / 1 cm: 40, 36 / 52 (hand towels 46, 48 / 48); no
+  free-hem step: shirts 44 / 52 but hand towels 39 / 48;
+- fold candidates near a free-edge pose (within 3 cm; robust score >= 0.5 cm) pinch more often than the
+  others (shirts 195 / 234 against 329 / 625, hand towels 203 / 227 against 21 / 42), but preferring them
+  (first, after the >= 2 cm ones, or by score; within 2 or 3 cm): shirts 33-44 / 52, hand towels 47-48 / 48
+  against 43, 46: the pooled rate comes from the scenes with many such candidates.
+Why shirts stay under 0.9: the free edge seen in the image is mostly not the cloth's edge. Of 561 free-edge
+poses on the shirt scenes, 233 had a mesh boundary within 2 cm (101 pinched), the other 328 are silhouettes
+where the sheet folds back (9 pinched); hand towels: 98 of 135 (75 pinched). The fold failures are the
+scenes without any candidate scoring >= 2 cm, and 4 of the 9 failing frames missed the 1 cm fold by <= 2 mm.
 Figures: operators/washer/README.md.
 """
 
@@ -155,10 +194,13 @@ def hem_poses(mask: np.ndarray, depth_m: np.ndarray, K: np.ndarray, plane: np.nd
 
 
 def _fold_ranked(poses: np.ndarray, pts: np.ndarray, plane: np.ndarray, centre: np.ndarray, projected,
-                 p: RecoveryParams) -> tuple[np.ndarray, np.ndarray]:
+                 p: RecoveryParams, history=()) -> tuple[np.ndarray, np.ndarray]:
     """``poses`` refined and ranked by the ``"fold"`` selection's fold part (module docstring), with their
     robust scores (m, the smallest fold over the variants). ``projected``: the wrinkle step's
-    ``ProjectedMap`` of ``pts`` (computed here when None)."""
+    ``ProjectedMap`` of ``pts`` (computed here when None). ``history``: the ``ProjectedMap`` of earlier
+    frames of the same static view; given, the robust score is the mean of the per-frame robust scores
+    (current frame included) and the poses without a robust score >= ``min_fold_m`` follow by that mean
+    (module docstring, "Several frames"); the refinement stays the current frame's."""
     from operators.wrinkles.core import WrinkleParams
     from operators.wrinkles.entropy import projected_entropy_map
     from operators.wrinkles.poses import fold_heights
@@ -184,6 +226,14 @@ def _fold_ranked(poses: np.ndarray, pts: np.ndarray, plane: np.ndarray, centre: 
     k = np.arange(len(poses))
     refined = V[np.argmax(F, axis=0), k]                     # first maximum: the unchanged pose wins ties
     robust, own = F.min(axis=0), F[0]
+    if len(history):
+        H = V.reshape(-1, 4, 4)
+        per_frame = [robust]
+        for m in history:
+            G = fold_heights(H, m.height_m, m.origin, m.axes, m.lower_uv_m, m.resolution_m, wp)
+            per_frame.append(np.where(np.isfinite(G), G, -1.0).reshape(len(variants), len(poses)).min(axis=0))
+        robust = np.mean(per_frame, axis=0)
+        own = robust
     dist = np.linalg.norm(refined[:, :3, 3] - centre, axis=1)
     folded = robust >= p.min_fold_m
     order = np.lexsort((np.where(folded, -dist, -own), ~folded))
@@ -237,12 +287,14 @@ def _stand_in_poses(points: np.ndarray, plane: np.ndarray, drum_centre: np.ndarr
 def recovery_poses(P_D: np.ndarray, plane: np.ndarray, drum_centre: np.ndarray,
                    params: RecoveryParams = RecoveryParams(),
                    snap_points: np.ndarray | None = None,
-                   hem: np.ndarray | None = None) -> tuple[np.ndarray, str]:
+                   hem: np.ndarray | None = None, history=(), maps: list | None = None) -> tuple[np.ndarray, str]:
     """Grasp poses (N, 4, 4) in the frame of ``P_D`` (camera), ranked by ``params.selection`` (module
     docstring; ``"distance"``: farthest from ``drum_centre`` first), and the name of the method that made
     them (``wrinkles``, ``stand_in``, ``wrinkles+stand_in`` or, with the free hem first, ``hem+...``).
     ``plane``: (4,) reference plane n.x + d = 0 with n toward the camera (the machine front). ``hem``:
-    ``hem_poses`` of the same frame ("fold" only; None = no free edge known)."""
+    ``hem_poses`` of the same frame ("fold" only; None = no free edge known). ``history``: the height maps
+    (``ProjectedMap``) of earlier frames of the same static view ("fold" only, module docstring "Several
+    frames"); ``maps``: a list the current frame's height map is appended to (for the next frames)."""
     if params.selection not in ("fold", "distance"):
         raise ValueError(f"selection {params.selection!r}: expected 'fold' or 'distance'")
     pts = np.asarray(P_D, np.float64).reshape(-1, 3)
@@ -259,6 +311,8 @@ def recovery_poses(P_D: np.ndarray, plane: np.ndarray, drum_centre: np.ndarray,
     if grasps_from_cloud is not None:
         res = grasps_from_cloud(pts, np.asarray(plane, np.float64), drum_centre=centre)
         projected = res.projected
+        if maps is not None and projected is not None:
+            maps.append(projected)
         if len(res.poses):
             poses, how = res.poses.copy(), "wrinkles"
     if fold:
@@ -277,7 +331,7 @@ def recovery_poses(P_D: np.ndarray, plane: np.ndarray, drum_centre: np.ndarray,
         order = np.argsort(-np.linalg.norm(poses[:, :3, 3] - centre, axis=1), kind="stable")
         poses = poses[order]
         if fold:
-            poses = _fold_ranked(poses, pts, np.asarray(plane, np.float64), centre, projected, params)[0]
+            poses = _fold_ranked(poses, pts, np.asarray(plane, np.float64), centre, projected, params, history)[0]
     if fold and hem is not None and len(hem):
         tip_m = float(np.linalg.norm(pts - centre, axis=1).max())
         if np.linalg.norm(hem[0, :3, 3] - centre) >= tip_m - params.hem_reach_m:
