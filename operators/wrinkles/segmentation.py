@@ -3,8 +3,8 @@
 The paper only says the bin is identified in the scene and only its interior points are kept.
 Choices made here (no bin size is assumed, bins vary):
 
-* Planes are extracted with Open3D RANSAC (``segment_plane``) from a seeded random subset of the
-  valid pixels, one after another on the remaining points.
+* Planes are extracted by RANSAC (``ransac_plane``: two-stage scoring, least-squares refit) from a
+  seeded random subset of the valid pixels, one after another on the remaining points.
 * The *reference up* direction is the normal of the largest plane facing the camera.
 * Walls are planes perpendicular to it (within ``wall_perpendicular_tolerance_rad``) whose inliers
   span at least ``min_wall_height_m`` in height and ``min_wall_length_m`` along the wall.
@@ -59,6 +59,8 @@ class SegmentationParams:
     ransac_distance_m: float = 0.004
     ransac_iterations: int = 200
     ransac_max_points: int = 2500
+    ransac_preview_points: int = 256           # every hypothesis is scored on this many points first
+    ransac_finalists: int = 20                 # the best hypotheses of the preview, scored on all points
     max_planes: int = 10
     min_plane_fraction: float = 0.02           # of the RANSAC subset
     max_bottom_tilt_rad: float = np.deg2rad(50.0)   # reference-up vs camera -z
@@ -128,26 +130,63 @@ def fit_plane_lsq(points: np.ndarray) -> np.ndarray:
     return _oriented(np.r_[n, -n @ c])
 
 
-def extract_planes(points: np.ndarray, p: SegmentationParams) -> list[tuple[np.ndarray, np.ndarray]]:
-    """Sequential RANSAC planes: list of (plane (4,), inlier points)."""
-    import open3d as o3d
+def ransac_plane(points: np.ndarray, p: SegmentationParams, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
+    """One RANSAC plane (Fischler and Bolles 1981) with a two-stage score: all ``ransac_iterations``
+    three-point hypotheses are scored on a random preview of ``ransac_preview_points`` points, only the
+    ``ransac_finalists`` best of them on every point (the idea of Nister's preemptive RANSAC, 2003, and
+    of Chum and Matas's R-RANSAC pre-test, 2002). The winner is refitted by least squares on its
+    inliers, which are then taken again (as Open3D's ``segment_plane`` does). Returns (plane (4,)
+    oriented towards the camera, inlier mask).
 
-    o3d.utility.random.seed(p.random_seed)
+    Measured on the 16 bench frames against scoring every hypothesis on every point: a fifth of the
+    point-plane distances (200 x 2500 -> 200 x 256 + 20 x 2500), 7.8 against 12.3 ms for the 9-10
+    planes of a frame; the first (largest) plane the same on all 16, the later ones (walls and
+    layers with similar inlier counts) often found in another order. Open3D's ``segment_plane``,
+    used before with the same settings, took ~16 ms (two threads) and gave 28/30 top-1 physics
+    successes on 30 fresh sim scenes, this 28/30 (operators/wrinkles/README.md)."""
+    n = len(points)
+    idx = rng.integers(0, n, size=(p.ransac_iterations, 3))
+    a = points[idx[:, 0]]
+    normal = np.cross(points[idx[:, 1]] - a, points[idx[:, 2]] - a)
+    length = np.sqrt(np.einsum("ij,ij->i", normal, normal))
+    ok = length > 1e-12
+    if not ok.any():
+        return np.r_[0.0, 0.0, 1.0, 0.0], np.zeros(n, bool)
+    normal = normal[ok] / length[ok, None]
+    offset = -np.einsum("ij,ij->i", normal, a[ok])
+    thr = p.ransac_distance_m
+    if n > p.ransac_preview_points:
+        preview = points[rng.choice(n, p.ransac_preview_points, replace=False)]
+        score = np.count_nonzero(np.abs(preview @ normal.T + offset) < thr, axis=0)
+        top = np.argsort(-score, kind="stable")[:p.ransac_finalists]
+        normal, offset = normal[top], offset[top]
+    full = np.count_nonzero(np.abs(points @ normal.T + offset) < thr, axis=0)
+    k = int(np.argmax(full))
+    inliers = np.abs(points @ normal[k] + offset[k]) < thr
+    if inliers.sum() >= 3:
+        plane = fit_plane_lsq(points[inliers])
+        refit = np.abs(points @ plane[:3] + plane[3]) < thr
+        if refit.sum() >= inliers.sum():
+            return plane, refit
+    return _oriented(np.r_[normal[k], offset[k]]), inliers
+
+
+def extract_planes(points: np.ndarray, p: SegmentationParams) -> list[tuple[np.ndarray, np.ndarray]]:
+    """Sequential RANSAC planes (``ransac_plane``; its own random stream, seeded by ``random_seed`` + 1,
+    the subset being drawn from ``random_seed``): list of (plane (4,), inlier points), each found on
+    the points the earlier ones left."""
+    rng = np.random.default_rng(p.random_seed + 1)
     remaining = np.asarray(points, dtype=np.float64)
     min_pts = max(10, int(p.min_plane_fraction * len(points)))
     out = []
     for _ in range(p.max_planes):
         if len(remaining) < min_pts:
             break
-        pcd = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(remaining))
-        model, inl = pcd.segment_plane(p.ransac_distance_m, 3, p.ransac_iterations)
-        inl = np.asarray(inl, dtype=np.int64)
-        if len(inl) < min_pts:
+        model, inl = ransac_plane(remaining, p, rng)
+        if inl.sum() < min_pts:
             break
-        out.append((_oriented(model), remaining[inl]))
-        keep = np.ones(len(remaining), bool)
-        keep[inl] = False
-        remaining = remaining[keep]
+        out.append((model, remaining[inl]))
+        remaining = remaining[~inl]
     return out
 
 
@@ -156,17 +195,44 @@ def _extent(x: np.ndarray) -> float:
     return float(hi - lo)
 
 
-def walls_from_rim(points: np.ndarray, planes: list, up: np.ndarray, p: SegmentationParams) -> list:
+def surface_normal_mode(xyz: np.ndarray, valid: np.ndarray, near: np.ndarray, max_angle_rad: float,
+                        step_px: int = 2) -> np.ndarray | None:
+    """The mean of the organized cloud's per-pixel normals (central differences ``step_px`` apart,
+    oriented like ``near``) that lie within ``max_angle_rad`` of ``near``: the orientation every
+    flat layer facing that way shares. A RANSAC plane can straddle two parallel layers a few
+    ``ransac_distance_m`` apart (floor and bin bottom, 12 mm, tilted 2 deg, has more inliers than
+    either); per-pixel normals do not mix layers. None when fewer than 100 pixels qualify."""
+    s = step_px
+    du = xyz[s:-s, 2 * s:] - xyz[s:-s, :-2 * s]
+    dv = xyz[2 * s:, s:-s] - xyz[:-2 * s, s:-s]
+    ok = valid[s:-s, 2 * s:] & valid[s:-s, :-2 * s] & valid[2 * s:, s:-s] & valid[:-2 * s, s:-s]
+    nrm = np.cross(du[ok], dv[ok]).astype(np.float64)
+    length = np.linalg.norm(nrm, axis=1)
+    nrm = nrm[length > 1e-12] / length[length > 1e-12, None]
+    nrm *= np.sign(nrm @ near)[:, None]
+    close = nrm[nrm @ near >= np.cos(max_angle_rad)]
+    if len(close) < 100:
+        return None
+    m = close.mean(axis=0)
+    return m / np.linalg.norm(m)
+
+
+def walls_from_rim(points: np.ndarray, planes: list, up: np.ndarray, p: SegmentationParams,
+                   up_surface: np.ndarray | None = None) -> list:
     """Walls from the top faces of the rim (module docstring): list of (wall plane (4,), points on its
     inner face) as RANSAC would give them, or [] when no layer parallel to the largest camera-facing
     plane and above it forms a frame. Candidate layers: the 8 fullest local maxima (3-bin window of
     ``ransac_distance_m / 2`` bins, >= 30 points) of the full-resolution heights above that plane. ``points`` (N,3) camera frame (full resolution), ``planes`` the RANSAC planes,
-    ``up`` the largest camera-facing plane's normal."""
+    ``up`` the largest camera-facing plane's normal; ``up_surface`` (``surface_normal_mode``), when
+    given, replaces that plane's normal (a straight-down view of a bin on the floor: RANSAC's
+    largest plane may straddle floor and bottom, tilted ~2 deg, and a rim parallel to it smears out)."""
     cos_tol = np.cos(p.wall_perpendicular_tolerance_rad)
     facing = [(pl, q) for pl, q in planes if pl[:3] @ up >= cos_tol]
     if not facing:
         return []
-    ref = max(facing, key=lambda t: len(t[1]))[0]
+    ref, ref_pts = max(facing, key=lambda t: len(t[1]))
+    if up_surface is not None:      # the layers' shared orientation (``surface_normal_mode``), not a straddling fit
+        ref = np.r_[up_surface, -float(np.median(ref_pts @ up_surface))]
     n = ref[:3]
     band_m = p.wall_merge_distance_m
     # candidate rim heights: peaks of the full-resolution height histogram (the rim is too small a
@@ -272,7 +338,8 @@ def segment_bin(depth_m: np.ndarray, K: np.ndarray, p: SegmentationParams) -> Bi
     walls, wall_pts = [walls[i] for i in keep], [wall_pts[i] for i in keep]
     rim_note = ""
     if len(walls) < p.min_wall_count:
-        rim_walls = walls_from_rim(pts.astype(np.float64), planes, up, p)
+        up_surface = surface_normal_mode(xyz, valid, up, p.wall_perpendicular_tolerance_rad)
+        rim_walls = walls_from_rim(pts.astype(np.float64), planes, up, p, up_surface)
         if not rim_walls:
             return BinSegmentation("no_bin", f"{len(walls)} wall planes found (< {p.min_wall_count}), no rim")
         walls, wall_pts = [w for w, _ in rim_walls], [q for _, q in rim_walls]
