@@ -178,3 +178,23 @@ def test_status_levels_warn_on_trouble_only():
         assert status_level(code) == "INFO", code
     for code in ("no_camera_info", "bad_frame", "no_bin", "over_wall", "poor_fit", "empty_bin", "error"):
         assert status_level(code) == "WARN", code
+
+
+def test_the_rate_gives_way_to_a_busy_machine_and_comes_back():
+    from pipeline.monitor.monitor import BUSY_FREE_FRACTION, BusyGovernor, next_rate_scale
+
+    scale, seen = 1.0, []
+    for free in [0.5] * 3 + [0.05] * 8 + [0.5] * 8:
+        scale = next_rate_scale(scale, free, min_scale=1 / 30)
+        seen.append(scale)
+    assert seen[:3] == [1.0, 1.0, 1.0]
+    assert seen[3] == 0.5 and seen[10] == 1 / 30           # halves each period, floor at 1 Hz of 30
+    assert seen[-1] == 1.0 and seen[11] == 2 / 30            # doubles back once the machine is free
+    assert next_rate_scale(1.0, BUSY_FREE_FRACTION, 0.1) == 1.0
+    # the real /proc/stat of this machine: a scale in range, updated at most every period
+    g = BusyGovernor(30.0)
+    t = time.monotonic()
+    s1 = g.update(t + 1.0)
+    assert 1 / 30 <= s1 <= 1.0
+    assert g.update(t + 1.01) == s1
+    assert BusyGovernor(0.0).min_scale == 1.0

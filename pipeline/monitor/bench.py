@@ -212,6 +212,8 @@ def _summary(r: dict, max_rate_hz: float) -> dict:
         "monitor_logged_relay_images_per_s": round(statistics.median(
             [i.get("logged", 0) / max(rep.get("wall_s", 1), 1e-6) for i, rep in zip(img, reps)]), 1) if reps else 0,
         "monitor_skipped_relay_images_median": statistics.median([i.get("skipped", 0) for i in img]) if img else 0,
+        "monitor_busy_throttled_fraction_median": round(statistics.median(
+            [rep.get("busy_throttled_s", 0) / max(rep.get("wall_s", 1), 1e-6) for rep in reps]), 2) if reps else 0,
         "monitor_cpu_cores_median": round(statistics.median(
             [rep.get("cpu_s", 0) / max(rep.get("wall_s", 1), 1e-6) for rep in reps]), 2) if reps else 0,
     }
@@ -244,7 +246,8 @@ def run(args=None) -> dict:
               f"latency {summ['sink_latency_ms_without']} -> {summ['sink_latency_ms_with']} ms")
         print(f"monitor logged {summ['monitor_logged_relay_images_per_s']} relay images/s (keep latest, "
               f"<= {max_rate_hz:.0f}/s per key), skipped {summ['monitor_skipped_relay_images_median']} per phase, "
-              f"{summ['monitor_cpu_cores_median']:.2f} cores")
+              f"{summ['monitor_cpu_cores_median']:.2f} cores, rate lowered for a busy machine "
+              f"{100 * summ['monitor_busy_throttled_fraction_median']:.0f} % of the time")
     costs = mapping_costs()
     result["mapping_ms_per_message"] = costs
     print(f"\n{'monitor mapping, one message':<48} {'ms (median)':>12}")

@@ -9,7 +9,7 @@ Data path: the Zenoh callback puts each sample (payload reference, encoding, rec
 keep-latest slot for its key (``Slots``: no decoding, no copy, so Zenoh's receive thread is never
 held up and the publishers' congestion control never sees the monitor as slow). One logging thread
 takes the newest sample of each key round-robin, at most ``max_rate_hz`` per key (a viewer shows no
-more), decodes it and hands it to the ``Mapper``. What a newer sample replaced before it was logged
+more; down to ``BUSY_MIN_RATE_HZ`` while the rest of the machine leaves little CPU free), decodes it and hands it to the ``Mapper``. What a newer sample replaced before it was logged
 is counted as skipped per key; the counts are logged as ``Scalars`` under ``<ns>/_monitor/skipped``
 each second and printed on stop. Log lines (``<ns>/_log/<node>``) get a 256-deep slot instead of 1 and no rate
 limit, so a burst of log lines is not lost.
@@ -122,6 +122,67 @@ def _thread_ids() -> list[int]:
         return [int(t) for t in os.listdir("/proc/self/task")]
     except OSError:
         return [0]
+
+
+# --- giving way to a busy machine ---------------------------------------------------------------
+# Niceness alone does not keep the monitor from costing a saturated graph throughput (measured: 0.67-0.88
+# of it at 30 images/s logged, 0.2 cores, while a tap subscriber that drops everything costs nothing
+# measurable): the graph's processes block on the transport often enough that a niced thread still
+# runs, and its decoding and logging of MB images compete for memory bandwidth and caches. So the
+# per-key rate also follows what the rest of the machine leaves free (/proc/stat minus the monitor's own
+# CPU time): below ``BUSY_FREE_FRACTION`` free the rate halves every ``BUSY_PERIOD_S`` down to
+# ``BUSY_MIN_RATE_HZ`` per key, above it it doubles back to ``max_rate_hz``.
+BUSY_FREE_FRACTION = 0.15
+BUSY_PERIOD_S = 0.5
+BUSY_MIN_RATE_HZ = 1.0
+
+
+def next_rate_scale(scale: float, free_fraction: float, min_scale: float) -> float:
+    """Multiplicative decrease / increase of the rate scale (in [min_scale, 1]) from the fraction of
+    the machine's CPU the other processes leave free."""
+    if free_fraction < BUSY_FREE_FRACTION:
+        return max(min_scale, scale / 2.0)
+    return min(1.0, scale * 2.0)
+
+
+class BusyGovernor:
+    """The rate scale of the monitor (module comment above); 1 where /proc/stat is not readable."""
+
+    def __init__(self, max_rate_hz: float):
+        self.min_scale = min(1.0, BUSY_MIN_RATE_HZ / max_rate_hz) if max_rate_hz > 0 else 1.0
+        self.scale = 1.0
+        self.next_t = 0.0
+        self.throttled_s = 0.0
+        self.min_seen = 1.0
+        self.tick_s = 1.0 / os.sysconf("SC_CLK_TCK") if hasattr(os, "sysconf") else 0.01
+        self.prev = self._read()
+
+    def _read(self):
+        try:
+            with open("/proc/stat") as f:
+                v = [int(x) for x in f.readline().split()[1:]]
+        except (OSError, ValueError):
+            return None
+        idle = v[3] + (v[4] if len(v) > 4 else 0)
+        return sum(v[:8]), idle, time.process_time()
+
+    def update(self, now: float) -> float:
+        if now < self.next_t or self.prev is None:
+            return self.scale
+        self.next_t = now + BUSY_PERIOD_S
+        cur = self._read()
+        if cur is None:
+            return self.scale
+        d_total, d_idle, d_own = cur[0] - self.prev[0], cur[1] - self.prev[1], cur[2] - self.prev[2]
+        self.prev = cur
+        if d_total <= 0:
+            return self.scale
+        free = (d_idle + d_own / self.tick_s) / d_total     # the monitor's own use counts as free
+        if self.scale < 1.0:
+            self.throttled_s += BUSY_PERIOD_S
+        self.scale = next_rate_scale(self.scale, min(1.0, free), self.min_scale)
+        self.min_seen = min(self.min_seen, self.scale)
+        return self.scale
 
 
 def yield_cpu(tids: list[int] | None = None) -> str:
@@ -237,6 +298,7 @@ class Monitor:
         self.last_seq: dict[str, tuple[int, int]] = {}   # key -> (epoch, seq) of the last sample received
         self.decode_errors: dict[str, int] = {}
         self.last_logged: dict[str, tuple[float, float]] = {}   # key -> (tokens, time)
+        self.governor = BusyGovernor(self.params.max_rate_hz)
         self.stopping = threading.Event()
         self.thread: threading.Thread | None = None
         self.session: zenoh.Session | None = None
@@ -321,9 +383,9 @@ class Monitor:
     def _allow(self, key: str, now: float) -> float | None:
         """Token bucket per key (``max_rate_hz``, burst 2, so a steady 20 Hz stream with jitter is not
         thinned): None when the key may be logged now, else the time it may."""
-        rate = self.params.max_rate_hz
-        if rate <= 0 or not self._rate_limited(key):
+        if self.params.max_rate_hz <= 0 or not self._rate_limited(key):
             return None
+        rate = self.params.max_rate_hz * self.governor.scale
         tokens, t = self.last_logged.get(key, (2.0, now))
         tokens = min(2.0, tokens + (now - t) * rate)
         if tokens >= 1.0:
@@ -338,6 +400,7 @@ class Monitor:
         while not self.stopping.is_set():
             self.slots.wait(0.05)
             now = time.monotonic()
+            self.governor.update(now)
             soonest = None
             for key in self.slots.pending():
                 due = self._allow(key, now)
@@ -405,6 +468,8 @@ class Monitor:
                 "archetypes": dict(self.mapper.stats.logged), "unsupported": dict(self.mapper.stats.unsupported),
                 "decode_errors": dict(self.decode_errors), "log_errors": self.log_errors,
                 "cpu_s": round(time.process_time() - self.cpu0, 2),
+                "busy_throttled_s": round(self.governor.throttled_s, 1),
+                "busy_min_rate_scale": round(self.governor.min_seen, 3),
                 "wall_s": round(time.monotonic() - self.wall0, 2)}
 
 
