@@ -177,7 +177,14 @@ class GraspExecutive(Operator):
     tallied per cloth type (the types in the bin at the grasp); the success rate per cloth (held / grasps) is logged and published on
     ``stats`` (Status, code ``bin_picking``, detail JSON ``{cloth: {grasps, held, dropped, missed,
     success_rate}}``). Where tf carries ``world -> bin`` (the simulated world publishes it), releases
-    over the bin go above that bin instead of the arm's fixed placement."""
+    over the bin go above that bin instead of the arm's fixed placement.
+
+    Not the same failure twice (ours, beyond the paper): after a grasp that missed, or whose
+    way-points the arm could not reach, the scene is unchanged and the next frame ranks the same pose
+    first again (measured: a bath-towel run stalled after 5 misses and 14 unreachable pre-grasps in a
+    row). So the executive takes the best-ranked pose farther than ``retry_exclusion_m`` from every
+    such failure since the cloth last moved (an outcome held, dropped or low_lift clears them); when
+    every pose is that close, the best one."""
 
     inputs = {"grasps": Input("geometry_msgs/msg/PoseArray", queue=1, policy="latest", doc="ranked best first"),
               "tf": Input("tf2_msgs/msg/TFMessage", queue=4, policy="latest", doc="world -> camera (and bin)"),
@@ -195,7 +202,9 @@ class GraspExecutive(Operator):
               "destination": Param(str, "drum", "where the cloth goes", choices=DESTINATIONS),
               "camera_frame": Param(str, "camera", "frame id of camera-frame grasps"),
               "bin_frame": Param(str, "bin", "frame id of the bin in tf (release above it when present)"),
-              "linear_speed_m_s": Param(float, ExecutiveParams.linear_speed_m_s, "way-point speed limit", unit="m/s")}
+              "linear_speed_m_s": Param(float, ExecutiveParams.linear_speed_m_s, "way-point speed limit", unit="m/s"),
+              "retry_exclusion_m": Param(float, 0.03, "skip poses this close to a failed grasp of the unchanged scene",
+                                         unit="m")}
 
     def setup(self):
         self.arm = load_arm(self.params.arm)
@@ -206,6 +215,8 @@ class GraspExecutive(Operator):
         self.accept_after_ns = 0
         self.executive = None
         self.tally: dict[str, dict[str, int]] = {}
+        self.failed_xyz: list[np.ndarray] = []   # world positions of failed grasps since the cloth moved
+        self.current_xyz = None                  # world position of the grasp being executed
         self.set_status(Phase.IDLE.value, "waiting for grasps")
 
     def on_input(self, name, msg, meta):
@@ -221,11 +232,15 @@ class GraspExecutive(Operator):
             return
         if name == "outcome":
             self._count(msg)
+            if msg.code == "missed" and self.current_xyz is not None:
+                self.failed_xyz.append(self.current_xyz)
+            elif msg.code in ("held", "dropped", "low_lift"):
+                self.failed_xyz = []
             return
         if name == "grasps":
             stamp = msgs.stamp_ns(msg.header)
             if msg.poses and stamp >= self.accept_after_ns and stamp != self.last_grasp_stamp:
-                self.pending = (stamp, msg.header.frame_id, msgs.pose_matrices(msg)[0])
+                self.pending = (stamp, msg.header.frame_id, msgs.pose_matrices(msg))
             return
         q = _ordered(msg, self.arm.joint_names)
         if q is None:
@@ -251,6 +266,8 @@ class GraspExecutive(Operator):
                 # abandoned while holding (a way-point out of reach): let go here rather than hold the
                 # cloth until the next grasp; the world sees the release and the cloth falls
                 self.publish("gripper", msgs.make("std_msgs/msg/Bool", data=False))
+            if cmd.phase == Phase.FAILED and self.current_xyz is not None:
+                self.failed_xyz.append(self.current_xyz)
             self.accept_after_ns = now_ns
             self.pending = None
 
@@ -272,17 +289,20 @@ class GraspExecutive(Operator):
         self.publish("stats", msgs.status("bin_picking", json.dumps(self.tally), msgs.now_ns(), "world"))
 
     def _start(self, T_ee, now_ns):
-        stamp, frame, T = self.pending
+        stamp, frame, Ts = self.pending
         self.pending = None
         if frame == self.params.camera_frame:
             if self.T_world_camera is None:
                 self.set_status("no_tf", f"no world -> {frame} transform yet")
-                self.pending = (stamp, frame, T)
+                self.pending = (stamp, frame, Ts)
                 return
-            T = grasp_in_world(T, self.T_world_camera)
+            Ts = [grasp_in_world(T, self.T_world_camera) for T in Ts]
         elif frame not in ("world", ""):
             self.set_status("bad_frame", f"grasps in {frame!r}")
             return
+        T = next((T for T in Ts if all(np.linalg.norm(T[:3, 3] - f) > self.params.retry_exclusion_m
+                                       for f in self.failed_xyz)), Ts[0])
+        self.current_xyz = T[:3, 3].copy()
         self.last_grasp_stamp = stamp
         self.executive = ExecutiveCore(plan_grasp(T, self.scene, self.params.destination, T_world_ee=T_ee),
                                        ExecutiveParams(linear_speed_m_s=self.params.linear_speed_m_s))
