@@ -323,6 +323,33 @@ def _max_anchor_error(sim: ClothSim, picks) -> float:
     return err
 
 
+def spread_apart(sim: ClothSim, picks, material_distance_m: float, spread_fraction: float, spread_s: float,
+                 taut_error_m: float) -> None:
+    """Move two lifted grippers apart horizontally, about their midpoint, in ``spread_s`` (20 ms
+    steps) until ``spread_fraction`` of the pinched points' distance on the cloth
+    (``material_distance_m``); stop 1 cm back as soon as a pinched vertex leaves its anchor by more
+    than ``taut_error_m`` (taut, as a force-limited spread would)."""
+    a, b = sim.gripper_pose(0)[0], sim.gripper_pose(1)[0]
+    mid = (a + b) / 2
+    d = b - a
+    d[2] = 0
+    n = np.linalg.norm(d)
+    d = d / n if n > 1e-6 else np.array([1.0, 0, 0])
+    half0 = np.linalg.norm(b - a) / 2
+    half1 = max(half0, spread_fraction * material_distance_m / 2)
+    n_steps = max(1, int(round(spread_s / 0.02)))
+    for i in range(1, n_steps + 1):
+        h = half0 + (half1 - half0) * i / n_steps
+        sim.set_gripper(0, mid - d * h)
+        sim.set_gripper(1, mid + d * h)
+        sim.step(0.02)
+        if _max_anchor_error(sim, picks) > taut_error_m:
+            h -= 0.01
+            sim.set_gripper(0, mid - d * h)
+            sim.set_gripper(1, mid + d * h)
+            break
+
+
 def check_grasp(scene, grasps_world: np.ndarray, params: GraspCheckParams = GraspCheckParams(),
                 sim_params: SimParams = SimParams()) -> GraspOutcome:
     """Simulate pinching the settled cloth of ``scene`` (npz path, (arrays, meta) or SceneSample) at
@@ -355,25 +382,7 @@ def check_grasp(scene, grasps_world: np.ndarray, params: GraspCheckParams = Gras
         uv = material_uv(spec)
         size = np.array([spec.size_x_m, spec.size_y_m])
         mat_dist = np.linalg.norm((uv[picks[0][0]] - uv[picks[1][0]]) * size)
-        a, b = sim.gripper_pose(0)[0], sim.gripper_pose(1)[0]
-        mid = (a + b) / 2
-        d = b - a
-        d[2] = 0
-        n = np.linalg.norm(d)
-        d = d / n if n > 1e-6 else np.array([1.0, 0, 0])
-        half0 = np.linalg.norm(b - a) / 2
-        half1 = max(half0, params.spread_fraction * mat_dist / 2)
-        n_steps = max(1, int(round(params.spread_s / 0.02)))
-        for i in range(1, n_steps + 1):
-            h = half0 + (half1 - half0) * i / n_steps
-            sim.set_gripper(0, mid - d * h)
-            sim.set_gripper(1, mid + d * h)
-            sim.step(0.02)
-            if _max_anchor_error(sim, picks) > params.taut_error_m:
-                h -= 0.01  # taut: back off 1 cm and stop, as a force-limited spread would
-                sim.set_gripper(0, mid - d * h)
-                sim.set_gripper(1, mid + d * h)
-                break
+        spread_apart(sim, picks, mat_dist, params.spread_fraction, params.spread_s, params.taut_error_m)
     sim.step(params.hold_s)
     v = sim.vertices()
     ok = sim.ok()

@@ -122,7 +122,7 @@ def judge_spread(scene, poses_world: np.ndarray, params: SpreadJudgeParams = Spr
     import time
 
     from sim.cloth import ClothSpec, material_uv
-    from sim.grasp import GraspCheckParams, _load, _max_anchor_error, side_coverage, static_raycaster
+    from sim.grasp import GraspCheckParams, _load, side_coverage, spread_apart, static_raycaster
     from sim.physics import ClothSim
     from sim.scenes import scene_from_meta
 
@@ -154,24 +154,7 @@ def judge_spread(scene, poses_world: np.ndarray, params: SpreadJudgeParams = Spr
         sim.model.flex_selfcollide[:] = 0
         if sim.model.nplastic:
             sim.data.plastic[:] = 0.0
-    a, b = sim.gripper_pose(0)[0], sim.gripper_pose(1)[0]
-    mid, d = (a + b) / 2, b - a
-    d[2] = 0.0
-    n = np.linalg.norm(d)
-    d = d / n if n > 1e-6 else np.array([1.0, 0.0, 0.0])
-    half0 = np.linalg.norm(b - a) / 2
-    half1 = max(half0, params.spread_fraction * mat_dist / 2)
-    steps = max(1, int(round(params.spread_s / 0.02)))
-    for i in range(1, steps + 1):
-        h = half0 + (half1 - half0) * i / steps
-        sim.set_gripper(0, mid - d * h)
-        sim.set_gripper(1, mid + d * h)
-        sim.step(0.02)
-        if _max_anchor_error(sim, picks) > params.taut_error_m:
-            h -= 0.01
-            sim.set_gripper(0, mid - d * h)
-            sim.set_gripper(1, mid + d * h)
-            break
+    spread_apart(sim, picks, mat_dist, params.spread_fraction, params.spread_s, params.taut_error_m)
     sim.step(params.hold_s)
     if not sim.ok():
         return SpreadOutcome(False, 0.0, "unstable", G, mat_dist, wall_s=time.perf_counter() - t0)

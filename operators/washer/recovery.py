@@ -203,7 +203,7 @@ def _fold_ranked(poses: np.ndarray, pts: np.ndarray, plane: np.ndarray, centre: 
     (module docstring, "Several frames"); the refinement stays the current frame's."""
     from operators.wrinkles.core import WrinkleParams
     from operators.wrinkles.entropy import projected_entropy_map
-    from operators.wrinkles.poses import fold_heights
+    from operators.wrinkles.poses import fold_heights, pose_variants
 
     # The fold estimate as the recovery figures were measured with (README): pads read the height map
     # cell by cell (the wrinkle operator's pad window, tuned on bin scenes, is off).
@@ -211,18 +211,9 @@ def _fold_ranked(poses: np.ndarray, pts: np.ndarray, plane: np.ndarray, centre: 
     pm = projected if projected is not None else projected_entropy_map(pts, plane, wp, None)
     if len(poses) == 0:
         return poses, np.zeros(0)
-    variants = []
-    for yaw in (0.0, -wp.refine_yaw_rad, wp.refine_yaw_rad):
-        c, s = np.cos(yaw), np.sin(yaw)
-        for shift in (0.0, -wp.refine_shift_m, wp.refine_shift_m):
-            V = poses.copy()
-            V[:, :3, 0] = c * poses[:, :3, 0] + s * poses[:, :3, 1]
-            V[:, :3, 1] = -s * poses[:, :3, 0] + c * poses[:, :3, 1]
-            V[:, :3, 3] = poses[:, :3, 3] + shift * V[:, :3, 1]
-            variants.append(V)
-    V = np.stack(variants)                                   # (9, N, 4, 4), the unchanged pose first
+    V = pose_variants(poses, wp)                             # (9, N, 4, 4), the unchanged pose first
     F = fold_heights(V.reshape(-1, 4, 4), pm.height_m, pm.origin, pm.axes, pm.lower_uv_m, pm.resolution_m, wp)
-    F = np.where(np.isfinite(F), F, -1.0).reshape(len(variants), len(poses))
+    F = np.where(np.isfinite(F), F, -1.0).reshape(len(V), len(poses))
     k = np.arange(len(poses))
     refined = V[np.argmax(F, axis=0), k]                     # first maximum: the unchanged pose wins ties
     robust, own = F.min(axis=0), F[0]
@@ -231,7 +222,7 @@ def _fold_ranked(poses: np.ndarray, pts: np.ndarray, plane: np.ndarray, centre: 
         per_frame = [robust]
         for m in history:
             G = fold_heights(H, m.height_m, m.origin, m.axes, m.lower_uv_m, m.resolution_m, wp)
-            per_frame.append(np.where(np.isfinite(G), G, -1.0).reshape(len(variants), len(poses)).min(axis=0))
+            per_frame.append(np.where(np.isfinite(G), G, -1.0).reshape(len(V), len(poses)).min(axis=0))
         robust = np.mean(per_frame, axis=0)
         own = robust
     dist = np.linalg.norm(refined[:, :3, 3] - centre, axis=1)

@@ -220,13 +220,10 @@ def fold_heights(poses: np.ndarray, height_m: np.ndarray, origin: np.ndarray, ax
     return np.where(in_a.all(axis=1) & in_b.all(axis=1), fold, -np.inf)
 
 
-def refine_fold(poses: np.ndarray, fold_of, p: PoseParams) -> tuple[np.ndarray, np.ndarray]:
-    """Each pose's 9 variants (turned by 0, +-``refine_yaw_rad`` about its z axis, shifted by 0,
-    +-``refine_shift_m`` along its y axis) scored by ``fold_of``; returns (the variant with the largest
-    fold per pose, the mean fold over its variants). A variant with a pad off the map counts as -1 m,
-    which ranks that pose after every pose whose variants all stay on the map."""
-    if len(poses) == 0:
-        return poses, np.zeros(0)
+def pose_variants(poses: np.ndarray, p: PoseParams) -> np.ndarray:
+    """(9, N, 4, 4): each pose turned by 0, -``refine_yaw_rad``, +``refine_yaw_rad`` about its z axis,
+    each of those shifted by 0, -``refine_shift_m``, +``refine_shift_m`` along its (turned) y axis;
+    the unchanged poses first."""
     variants = []
     for yaw in (0.0, -p.refine_yaw_rad, p.refine_yaw_rad):
         c, s = np.cos(yaw), np.sin(yaw)
@@ -236,8 +233,18 @@ def refine_fold(poses: np.ndarray, fold_of, p: PoseParams) -> tuple[np.ndarray, 
             V[:, :3, 1] = -s * poses[:, :3, 0] + c * poses[:, :3, 1]
             V[:, :3, 3] = poses[:, :3, 3] + shift * V[:, :3, 1]
             variants.append(V)
-    V = np.stack(variants)                                  # (9, N, 4, 4), the unchanged pose first
-    F = fold_of(V.reshape(-1, 4, 4)).reshape(len(variants), len(poses))
+    return np.stack(variants)
+
+
+def refine_fold(poses: np.ndarray, fold_of, p: PoseParams) -> tuple[np.ndarray, np.ndarray]:
+    """Each pose's 9 variants (turned by 0, +-``refine_yaw_rad`` about its z axis, shifted by 0,
+    +-``refine_shift_m`` along its y axis) scored by ``fold_of``; returns (the variant with the largest
+    fold per pose, the mean fold over its variants). A variant with a pad off the map counts as -1 m,
+    which ranks that pose after every pose whose variants all stay on the map."""
+    if len(poses) == 0:
+        return poses, np.zeros(0)
+    V = pose_variants(poses, p)                             # (9, N, 4, 4), the unchanged pose first
+    F = fold_of(V.reshape(-1, 4, 4)).reshape(len(V), len(poses))
     best = np.argmax(F, axis=0)                              # first maximum: unchanged wins ties
     k = np.arange(len(poses))
     return V[best, k], np.where(np.isfinite(F), F, -1.0).mean(axis=0)

@@ -160,9 +160,9 @@ def ransac_plane(points: np.ndarray, p: SegmentationParams, rng: np.random.Gener
         score = np.count_nonzero(np.abs(preview @ normal.T + offset) < thr, axis=0)
         top = np.argsort(-score, kind="stable")[:p.ransac_finalists]
         normal, offset = normal[top], offset[top]
-    full = np.count_nonzero(np.abs(points @ normal.T + offset) < thr, axis=0)
-    k = int(np.argmax(full))
-    inliers = np.abs(points @ normal[k] + offset[k]) < thr
+    near = np.abs(points @ normal.T + offset) < thr             # (N, finalists)
+    k = int(np.argmax(np.count_nonzero(near, axis=0)))
+    inliers = near[:, k]
     if inliers.sum() >= 3:
         plane = fit_plane_lsq(points[inliers])
         refit = np.abs(points @ plane[:3] + plane[3]) < thr
