@@ -1,6 +1,10 @@
 """``laundry bench washer``: seconds per frame of registration + difference map (goal: <= 0.5 s on 2 cores),
 stage by stage, for the global search and for tracking from the previous frame's pose. Medians.
 
+Columns: ``reg+diff s`` is the goal's scope, registration (features, RANSAC, roll search, ICP) plus the
+difference map (door angle, difference) per frame, wall time; ``wall s`` / ``cpu s`` are the whole
+``WasherRecovery.process`` call, which also includes the recovery poses (``poses``, sec. IV-C).
+
 Frames: ``geometry.synthetic_scene`` (pico flexx 224 x 171, 1 % range noise, a cloth hanging out of the
 door, view offsets up to 15 deg / 5 cm), seeded. The same-run baseline is the global search with the
 registration on every pixel (stride 1) instead of every second one. The load average is printed with the
@@ -25,18 +29,20 @@ def _frames(n: int):
 
 
 def _measure(core: WasherRecovery, frames, track: bool, repeats: int) -> dict:
-    walls, cpus, stages, ok = [], [], {}, 0
+    walls, cpus, reg_diff, stages, ok = [], [], [], {}, 0
     for _ in range(repeats):
         for s in frames:
             init = np.linalg.inv(s.T_camera_washer) if track else None
             c0, t0 = time.process_time(), time.perf_counter()
             r = core.process(s.depth_m, s.K, T_washer_camera_init=init)
             walls.append(time.perf_counter() - t0)
+            reg_diff.append(r.timings_s.get("total", walls[-1]) - r.timings_s.get("poses", 0.0))
             cpus.append(time.process_time() - c0)
             ok += r.status == "ok"
             for k, v in r.timings_s.items():
                 stages.setdefault(k, []).append(v)
-    return {"wall_s": float(np.median(walls)), "cpu_s": float(np.median(cpus)), "frames": len(walls),
+    return {"wall_s": float(np.median(walls)), "cpu_s": float(np.median(cpus)),
+            "registration_difference_wall_s": float(np.median(reg_diff)), "frames": len(walls),
             "ok": ok, "stages_s": {k: float(np.median(v)) for k, v in stages.items()}}
 
 
@@ -54,13 +60,17 @@ def run(args=None) -> dict:
                "baseline_global_stride1": _measure(base, frames, False, 1)}
     load = os.getloadavg()
     print(f"washer bench: {len(frames)} frames x {repeats} repeats, 224x171, load average {load[0]:.1f} on {os.cpu_count()} cores")
-    print(f"{'mode':<26} {'wall s':>8} {'cpu s':>8} {'ok':>6}  stages (median s)")
+    print(f"{'mode':<26} {'reg+diff s':>10} {'wall s':>8} {'cpu s':>8} {'ok':>6}  stages (median s)")
     for name, r in results.items():
         st = " ".join(f"{k.replace('registration.', '')}={v:.3f}" for k, v in r["stages_s"].items() if k != "total")
-        print(f"{name:<26} {r['wall_s']:8.3f} {r['cpu_s']:8.3f} {r['ok']:>3}/{r['frames']:<3} {st}")
+        print(f"{name:<26} {r['registration_difference_wall_s']:10.3f} {r['wall_s']:8.3f} {r['cpu_s']:8.3f} "
+              f"{r['ok']:>3}/{r['frames']:<3} {st}")
     ratio = results["baseline_global_stride1"]["wall_s"] / max(results["global"]["wall_s"], 1e-9)
-    print(f"global vs baseline (stride 1): {ratio:.2f}x faster; goal <= 0.5 s per frame")
-    out = {"bench": "washer", "global_wall_s": results["global"]["wall_s"], "tracked_wall_s": results["tracked"]["wall_s"],
+    print(f"global vs baseline (stride 1): {ratio:.2f}x faster; goal: reg+diff <= 0.5 s per frame")
+    out = {"bench": "washer",
+           "global_registration_difference_wall_s": results["global"]["registration_difference_wall_s"],
+           "tracked_registration_difference_wall_s": results["tracked"]["registration_difference_wall_s"],
+           "global_wall_s": results["global"]["wall_s"], "tracked_wall_s": results["tracked"]["wall_s"],
            "baseline_wall_s": results["baseline_global_stride1"]["wall_s"], "speedup_vs_baseline": ratio,
            "load_average_1m": load[0], "cores": os.cpu_count(), "results": results}
     print(json.dumps(out))

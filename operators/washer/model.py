@@ -81,12 +81,21 @@ class WasherModel:
                    door_points=z["door_points"].astype(np.float64), hinge_point=z["hinge_point"],
                    hinge_axis=z["hinge_axis"])
 
-    def door_points_at(self, door_open_rad: float) -> np.ndarray:
-        """The door's surface points open by ``door_open_rad`` (washer frame)."""
+    def door_points_at(self, door_open_rad: float, points: np.ndarray | None = None) -> np.ndarray:
+        """The door's surface points (or ``points`` of the closed door) open by ``door_open_rad`` (washer frame)."""
         from scipy.spatial.transform import Rotation
 
         R = Rotation.from_rotvec(self.hinge_axis * door_open_rad).as_matrix()
-        return (self.door_points - self.hinge_point) @ R.T + self.hinge_point
+        return ((self.door_points if points is None else points) - self.hinge_point) @ R.T + self.hinge_point
+
+    def door_search_points(self, cell_m: float = 0.02) -> np.ndarray:
+        """The closed door's surface, one point per ``cell_m`` cube (the first in storage order); computed
+        once per model (24 ms: it was a third of the door search's time per frame)."""
+        cache = self.__dict__.setdefault("_door_search_points", {})
+        if cell_m not in cache:
+            keep = np.unique(np.floor(self.door_points / cell_m).astype(np.int64), axis=0, return_index=True)[1]
+            cache[cell_m] = self.door_points[keep]
+        return cache[cell_m]
 
 
 def fit_plane(points: np.ndarray, distance_m: float = 0.005, seed: int = 0) -> np.ndarray:
@@ -136,26 +145,41 @@ def build_model(g: WasherGeometry = WasherGeometry(), model_voxel_m: float = 0.0
 
 def estimate_door_angle(scene_points_washer: np.ndarray, model: WasherModel,
                         range_rad: tuple[float, float] = (np.deg2rad(80), np.deg2rad(145)),
-                        step_rad: float = np.deg2rad(1), distance_m: float = 0.01) -> tuple[float, float]:
+                        step_rad: float = np.deg2rad(1), distance_m: float = 0.01,
+                        coarse_steps: int = 3) -> tuple[float, float]:
     """The door angle whose door surface has the most scene points (washer frame) within ``distance_m``,
     and that share of door points (0 when the door is out of view: the angle is then the middle of
-    ``range_rad``). The door is subsampled to 2 cm for the search."""
+    ``range_rad``). The door is subsampled to 2 cm for the search.
+
+    Coarse to fine (choice, measured on 101 sim washer scenes: the exhaustive 1-deg search's angle on
+    100, on the other an angle of equal share; with the subsample cached per model, 55-63 -> 14-17 ms
+    per frame): every ``coarse_steps`` steps first, then each step within
+    ``coarse_steps - 1`` of the best coarse angle. At ``distance_m`` 1 cm a door point at radius r
+    stays matched over +-(0.01 / r) rad, 1.6 deg at the door's rim, 5.7 deg at 10 cm from the hinge,
+    so a 3-deg grid does not step over the peak."""
     from scipy.spatial import cKDTree
 
     pts = np.asarray(scene_points_washer, np.float64)
     if len(pts) == 0:
         return float(np.mean(range_rad)), 0.0
     tree = cKDTree(pts)
-    keep = np.unique(np.floor(model.door_points / 0.02).astype(np.int64), axis=0, return_index=True)[1]
-    sub = WasherModel.__new__(WasherModel)
-    sub.door_points, sub.hinge_point, sub.hinge_axis = model.door_points[keep], model.hinge_point, model.hinge_axis
-    best = (float(np.mean(range_rad)), 0.0)
-    for a in np.arange(range_rad[0], range_rad[1] + 1e-9, step_rad):
-        d, _ = tree.query(sub.door_points_at(a), distance_upper_bound=distance_m)
-        share = float(np.mean(np.isfinite(d)))
-        if share > best[1]:
-            best = (float(a), share)
-    return best
+    sub = model.door_search_points(0.02)
+    angles = np.arange(range_rad[0], range_rad[1] + 1e-9, step_rad)
+    shares: dict[int, float] = {}
+
+    def share(i: int) -> float:
+        if i not in shares:
+            d, _ = tree.query(model.door_points_at(angles[i], sub), distance_upper_bound=distance_m)
+            shares[i] = float(np.mean(np.isfinite(d)))
+        return shares[i]
+
+    c = max(1, int(coarse_steps))
+    best = max(range(0, len(angles), c), key=lambda i: (share(i), -i))
+    lo, hi = max(0, best - c + 1), min(len(angles) - 1, best + c - 1)
+    best = max(range(lo, hi + 1), key=lambda i: (share(i), -i))
+    if share(best) <= 0.0:
+        return float(np.mean(range_rad)), 0.0
+    return float(angles[best]), share(best)
 
 
 _CACHE: dict = {}
