@@ -42,7 +42,7 @@ nodes:
     operator: robot.nodes:Controller
     params: {arm: baxter_left, dt_s: 0.01, form: pinv}
     inputs: {joint_states: driver/joint_states, target: executive/target, target_velocity: executive/target_velocity,
-             orientation_activation: executive/orientation_activation}
+             orientation_activation: executive/orientation_activation, joint_target: executive/joint_target}
     restart: on-failure
 
   - id: driver

@@ -47,7 +47,7 @@ import numpy as np
 import scipy.linalg.lapack as lapack
 
 from robot.model import ArmModel
-from robot.tasks import EndEffectorPoseTask, Task, default_tasks, smooth_step
+from robot.tasks import EndEffectorPoseTask, JointLimitTask, JointTargetTask, Task, VelocityMinimiserTask, default_tasks, smooth_step
 
 
 @dataclass
@@ -107,6 +107,22 @@ class TaskPriorityController:
         self._inv_vmax = 1.0 / arm.qdot_max_rad_s
         if self.params.form not in ("pinv", "qp"):
             raise ValueError(f"unknown controller form {self.params.form!r}")
+        # Joint mode (ours: the executive's escape from a joint-limit lock, robot.grasp phase return_home):
+        # the hierarchy becomes joint limits > joint target > velocity minimiser, the same limit task.
+        self.joint_target = JointTargetTask(arm)
+        limits = [t for t in self.tasks if isinstance(t, JointLimitTask)]
+        self._joint_stack = limits + [self.joint_target, VelocityMinimiserTask(arm)]
+        self.joint_mode = False
+
+    def set_joint_target(self, q_target: np.ndarray, qdot_target: np.ndarray | None = None) -> None:
+        """Track a joint-space target (and its velocity) in place of the task stack's pose, elbow,
+        manipulability and posture until ``clear_joint_target``."""
+        self.joint_target.set_target(q_target, qdot_target)
+        self.joint_mode = True
+
+    def clear_joint_target(self) -> None:
+        """Back to the task stack (the end-effector target as last set)."""
+        self.joint_mode = False
 
     def task(self, name: str) -> Task:
         for t in self.tasks:
@@ -124,13 +140,17 @@ class TaskPriorityController:
         self.arm.forward(q)
         for t in self.tasks:
             t.update(self.arm, q)
+        stack = self.tasks
+        if self.joint_mode:
+            self.joint_target.update(self.arm, q)
+            stack = self._joint_stack
         p = self.params
         lb, ub = velocity_bounds(self.arm, q, p.dt_s, p.position_limit_gain)
         ok = True
         if p.form == "pinv":
-            raw = self.solve_pinv()
+            raw = self.solve_pinv(stack)
         else:
-            raw, ok = self.solve_qp(lb, ub)
+            raw, ok = self.solve_qp(lb, ub, stack)
         qdot, scale = self._limit(raw, lb, ub)
         return ControllerResult(
             qdot_rad_s=qdot,
@@ -174,15 +194,15 @@ class TaskPriorityController:
         inv = np.where(d > 1e-10, 1.0 / np.maximum(d, 1e-300), 0.0)
         return (V * inv) @ V.T
 
-    def solve_pinv(self) -> np.ndarray:
-        """iCAT hierarchy over ``self.tasks`` (module docstring); returns the unscaled ``rho_N``."""
+    def solve_pinv(self, tasks: list[Task] | None = None) -> np.ndarray:
+        """iCAT hierarchy over ``tasks`` (default ``self.tasks``; module docstring); returns the unscaled ``rho_N``."""
         p = self.params
         Q = self._Q
         Q[:] = self._I
         rho = self._rho
         rho[:] = 0.0
         first = True
-        for t in self.tasks:
+        for t in (self.tasks if tasks is None else tasks):
             a = t.activation
             if not a.any():
                 continue  # A = 0: X^# = 0, neither rho nor Q change
@@ -220,8 +240,8 @@ class TaskPriorityController:
         return qpsolvers.solve_qp(H, c, G, h, solver=solver)
 
     # ---- QP form ------------------------------------------------------------------------
-    def solve_qp(self, lb: np.ndarray, ub: np.ndarray):
-        """Sequential QPs (module docstring); returns (qdot, every level solved)."""
+    def solve_qp(self, lb: np.ndarray, ub: np.ndarray, tasks: list[Task] | None = None):
+        """Sequential QPs over ``tasks`` (default ``self.tasks``; module docstring); returns (qdot, every level solved)."""
         import qpsolvers
 
         p = self.params
@@ -232,7 +252,7 @@ class TaskPriorityController:
         band_vals: list[float] = []
         band_half: list[float] = []
         ok = True
-        for t in self.tasks:
+        for t in (self.tasks if tasks is None else tasks):
             a = t.activation
             active = a > 0.0
             if not active.any() or Z.shape[1] == 0:

@@ -29,7 +29,7 @@ from pathlib import Path
 OUTCOMES = ("held", "dropped", "missed", "low_lift")
 
 
-def summarise(records: list[dict], not_executed: int, wall_s: float, **extra) -> dict:
+def summarise(records: list[dict], not_executed: int, wall_s: float, returned_home: int = 0, **extra) -> dict:
     """Counts and rates of a list of outcome records (``GraspRecord`` JSON)."""
     by_cloth: dict[str, dict] = {}
     for r in records:
@@ -41,6 +41,7 @@ def summarise(records: list[dict], not_executed: int, wall_s: float, **extra) ->
     held = sum(r["outcome"] == "held" for r in records)
     out = {"grasps": n, **{o: sum(r["outcome"] == o for r in records) for o in OUTCOMES},
            "success_rate": round(held / n, 3) if n else None, "not_executed": not_executed,
+           "returned_home": returned_home,
            "by_cloth": by_cloth, "wall_s": round(wall_s, 1)}
     if n:
         lifted = [r["lift_m"] for r in records if r["outcome"] == "held"]
@@ -59,6 +60,7 @@ def table(summary: dict) -> str:
     if summary.get("stalled"):
         rows.append("stalled: no grasp candidates for the cloth left in the bin")
     rows.append(f"not executed (out of reach, before closing): {summary['not_executed']}; "
+                f"returned home (joint space, after a way-point not reached): {summary.get('returned_home', 0)}; "
                 f"wall time {summary['wall_s']:.0f} s")
     if "grasps_to_empty" in summary:
         rows.append(f"bin emptied: {summary['emptied']}; grasps needed: {summary['grasps_to_empty']} "
@@ -74,7 +76,7 @@ def run_experiment(kind: str, graph: Path, sets: list[str], grasps: int | None, 
     from pipeline.testing import RunningGraph
 
     run_dir.mkdir(parents=True, exist_ok=True)
-    records, not_executed = [], 0
+    records, not_executed, returned_home = [], 0, 0
     state = {"code": "", "in_bin": None}
     t0 = time.monotonic()
     last_outcome = t0
@@ -101,6 +103,9 @@ def run_experiment(kind: str, graph: Path, sets: list[str], grasps: int | None, 
                 except queue_mod.Empty:
                     pass
                 for _, m, _ in phase.drain():
+                    if m.code == "return_home":
+                        returned_home += 1
+                        progress(f"return_home: {m.detail} ({time.monotonic() - t0:.0f} s)")
                     if m.code == "failed" and not m.detail.startswith(("lift", "transfer", "release", "retreat")):
                         not_executed += 1
                 for _, m, _ in world.drain():
@@ -124,7 +129,7 @@ def run_experiment(kind: str, graph: Path, sets: list[str], grasps: int | None, 
     extra = {"experiment": kind, "graph": str(graph), "set": sets, "stalled": stalled}
     if kind == "empty-bin":
         extra.update(emptied=state["in_bin"] == 0, grasps_to_empty=len(records), left_in_bin=state["in_bin"])
-    return summarise(records, not_executed, time.monotonic() - t0, **extra)
+    return summarise(records, not_executed, time.monotonic() - t0, returned_home, **extra)
 
 
 def cmd_experiment(args) -> int:

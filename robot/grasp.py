@@ -36,6 +36,7 @@ class Phase(str, enum.Enum):
     TRANSFER = "transfer"
     RELEASE = "release"
     RETREAT = "retreat"
+    RETURN_HOME = "return_home"  # after a way-point not reached: back to the home posture in joint space
     DONE = "done"
     FAILED = "failed"
 
@@ -193,6 +194,11 @@ class ExecutiveParams:
     lift_free_orientation_from_m: float = 0.05
     lift_free_orientation_width_m: float = 0.20
     orientation_return_s: float = 1.0
+    # Joint-space escape (ours, see GraspExecutive): after a motion phase that failed, return to the home
+    # posture along a straight line in joint space, then end failed. Needs ``q_home_rad`` and ``q_rad``.
+    return_home: bool = True
+    joint_speed_rad_s: float = 0.5  # of the joint that moves farthest (the duration's limit)
+    joint_tolerance_rad: float = 0.02  # every joint within this of home ends the return
 
 
 @dataclass
@@ -204,6 +210,9 @@ class ExecutiveCommand:
     phase_changed: bool
     message: str = ""
     orientation_activation: float = 1.0  # of the end-effector task's orientation rows (1 pose, 0 position only)
+    # Joint-space target (phase return_home only; None otherwise): the controller tracks it instead of the pose
+    q_target_rad: np.ndarray | None = None
+    qdot_target_rad_s: np.ndarray | None = None
 
 
 @dataclass
@@ -234,11 +243,29 @@ class GraspExecutive:
     levels turn the wrist as the arm needs; the lift ends on position alone. The transfer starts from
     the pose reached (its interpolation begins there, so the orientation error is zero) and the
     orientation rows fade back in over ``orientation_return_s``.
+
+    Joint-space escape (ours, beyond the paper): the controller is local (velocity level), and after a
+    lift it can be caught at a joint limit / local minimum from which no Cartesian way-point is reached
+    (measured: a 30-grasp bath-towel run stalled after 29 grasps, the arm 0.34 m short of every new
+    pre-grasp, robot/README.md). So, given the arm's home posture ``q_home_rad`` and the joint
+    positions (``step(..., q_rad)``), a motion phase that fails does not end the execution at once:
+    phase ``return_home`` opens the gripper (an execution abandoned while holding lets the cloth fall
+    where it is, as before) and commands a joint-space target moving from the current joint positions
+    to ``q_home_rad`` along a straight line (the joint box is convex, so the line stays inside the
+    limits) with the quintic timing law, its duration from ``joint_speed_rad_s``
+    (``ExecutiveCommand.q_target_rad`` / ``qdot_target_rad_s``; the controller tracks it in place of
+    the pose). Once every joint is within ``joint_tolerance_rad`` of home (or ``settle_timeout_s``
+    after the interpolation) the execution ends ``failed``, with the original failure's message
+    (``"pre_grasp: not reached ...; returned home in 3.1 s"``), and the next grasp starts from home.
     """
 
-    def __init__(self, plan: list[Waypoint], params: ExecutiveParams | None = None):
+    def __init__(self, plan: list[Waypoint], params: ExecutiveParams | None = None,
+                 q_home_rad: np.ndarray | None = None):
         self.plan = plan
         self.params = params or ExecutiveParams()
+        self.q_home_rad = None if q_home_rad is None else np.asarray(q_home_rad, float).copy()
+        self._q_start: np.ndarray | None = None
+        self._failure_message = ""
         self.index = -1
         self.phase = Phase.IDLE
         self.history: list[PhaseRecord] = []
@@ -270,11 +297,15 @@ class GraspExecutive:
         self._gripper_closed = wp.gripper_closed
         self.history.append(PhaseRecord(wp.phase, now_s))
 
-    def step(self, now_s: float, T_world_ee: np.ndarray) -> ExecutiveCommand:
+    def step(self, now_s: float, T_world_ee: np.ndarray, q_rad: np.ndarray | None = None) -> ExecutiveCommand:
+        """One tick: ``T_world_ee`` the end effector's pose; ``q_rad`` the joint positions (needed for the
+        joint-space escape, class docstring; without them a failed phase ends the execution at once)."""
         changed = False
         if self.phase == Phase.IDLE:
             self._begin(0, now_s, T_world_ee)
             changed = True
+        if self.phase == Phase.RETURN_HOME:
+            return self._step_return_home(now_s, T_world_ee, q_rad)
         if self.finished:
             return ExecutiveCommand(self.phase, self._target.copy(), np.zeros(6), self._gripper_closed, changed)
         p = self.params
@@ -305,9 +336,11 @@ class GraspExecutive:
                 if not done and t >= self._duration_s + p.settle_timeout_s:
                     rec = self.history[-1]
                     rec.end_s, rec.position_error_m, rec.orientation_error_rad = now_s, dp, dr
+                    msg = f"{wp.phase.value}: not reached ({dp:.3f} m, {dr:.3f} rad)"
+                    if p.return_home and self.q_home_rad is not None and q_rad is not None:
+                        return self._begin_return_home(now_s, T_world_ee, q_rad, msg)
                     self.phase = Phase.FAILED
                     self.history.append(PhaseRecord(Phase.FAILED, now_s, now_s))
-                    msg = f"{wp.phase.value}: not reached ({dp:.3f} m, {dr:.3f} rad)"
                     return ExecutiveCommand(self.phase, self._target.copy(), np.zeros(6), self._gripper_closed, True, msg,
                                             self.orientation_activation)
         if done:
@@ -325,6 +358,48 @@ class GraspExecutive:
                                     self.orientation_activation)
         return ExecutiveCommand(self.phase, self._target.copy(), velocity, self._gripper_closed, changed, "",
                                 self.orientation_activation)
+
+    def _begin_return_home(self, now_s: float, T_world_ee: np.ndarray, q_rad: np.ndarray, failure: str) -> ExecutiveCommand:
+        p = self.params
+        self.phase = Phase.RETURN_HOME
+        self._q_start = np.asarray(q_rad, float).copy()
+        self._start_s = now_s
+        self._duration_s = max(float(np.max(np.abs(self.q_home_rad - self._q_start))) / p.joint_speed_rad_s,
+                               p.min_segment_s)
+        self._gripper_closed = False
+        self._target = np.array(T_world_ee, float)
+        self._failure_message = failure
+        self.orientation_activation = 1.0
+        self.history.append(PhaseRecord(Phase.RETURN_HOME, now_s))
+        return ExecutiveCommand(Phase.RETURN_HOME, self._target.copy(), np.zeros(6), False, True,
+                                f"{failure}; returning home in joint space ({self._duration_s:.1f} s)", 1.0,
+                                self._q_start.copy(), np.zeros_like(self._q_start))
+
+    def _step_return_home(self, now_s: float, T_world_ee: np.ndarray, q_rad: np.ndarray | None) -> ExecutiveCommand:
+        """Joint-space line ``q_start -> q_home`` with the quintic timing law (class docstring)."""
+        p = self.params
+        t = now_s - self._start_s
+        x = t / self._duration_s
+        s = float(smooth_step(x))
+        dq = self.q_home_rad - self._q_start
+        q_t = self._q_start + s * dq
+        xc = min(max(x, 0.0), 1.0)
+        qdot_t = (30.0 * xc * xc * (1.0 - xc) ** 2 / self._duration_s) * dq  # d/dt of 6x^5 - 15x^4 + 10x^3
+        self._target = np.array(T_world_ee, float)
+        if t >= self._duration_s:
+            err = float(np.max(np.abs(self.q_home_rad - q_rad))) if q_rad is not None else np.inf
+            reached = err <= p.joint_tolerance_rad
+            if reached or t >= self._duration_s + p.settle_timeout_s:
+                rec = self.history[-1]
+                rec.end_s = now_s
+                rec.position_error_m = err   # here: the largest joint error, rad
+                self.phase = Phase.FAILED
+                self.history.append(PhaseRecord(Phase.FAILED, now_s, now_s))
+                how = f"returned home in {t:.1f} s" if reached else f"home not reached ({err:.3f} rad)"
+                return ExecutiveCommand(Phase.FAILED, self._target.copy(), np.zeros(6), False, True,
+                                        f"{self._failure_message}; {how}")
+        return ExecutiveCommand(Phase.RETURN_HOME, self._target.copy(), np.zeros(6), False, False, "", 1.0,
+                                q_t, qdot_t)
 
     def _orientation_activation(self, wp: Waypoint, t: float) -> float:
         """Activation of the orientation rows in phase ``wp`` at ``t`` s into it (class docstring)."""
@@ -353,8 +428,8 @@ def execute_in_sim(arm, T_world_grasp: np.ndarray, scene: Scene, destination: st
                    controller_params=None) -> ExecutionResult:
     """Closed loop without any bus: simulated driver + task-priority controller + executive.
 
-    One tick: read the driver state, step the executive with the current end-effector pose, set the
-    controller's target, command the controller's velocity, step the driver (``rate_hz``).
+    One tick: read the driver state, step the executive with the current end-effector pose (and joint
+    positions), set the controller's target (a joint-space target during ``return_home``), command the controller's velocity, step the driver (``rate_hz``).
     """
     from robot.controller import ControllerParams, TaskPriorityController
     from robot.driver import DriverParams, SimulatedArmDriver
@@ -364,13 +439,17 @@ def execute_in_sim(arm, T_world_grasp: np.ndarray, scene: Scene, destination: st
     driver = SimulatedArmDriver(arm, q0_rad, DriverParams(rate_hz=rate_hz))
     state = driver.read_state()
     plan = plan_grasp(T_world_grasp, scene, destination, plan_params, arm.ee_pose(state.q_rad))
-    executive = GraspExecutive(plan, executive_params)
+    executive = GraspExecutive(plan, executive_params, arm.q_home_rad)
     worst = 0.0
     cmd = None
     while state.stamp_s < max_time_s and not executive.finished:
         T_ee = arm.ee_pose(state.q_rad)
-        cmd = executive.step(state.stamp_s, T_ee)
-        controller.ee.set_target(cmd.T_world_target, cmd.velocity_world)
+        cmd = executive.step(state.stamp_s, T_ee, state.q_rad)
+        if cmd.q_target_rad is not None:
+            controller.set_joint_target(cmd.q_target_rad, cmd.qdot_target_rad_s)
+        else:
+            controller.clear_joint_target()
+            controller.ee.set_target(cmd.T_world_target, cmd.velocity_world)
         controller.ee.set_orientation_activation(cmd.orientation_activation)
         result = controller.update(state.q_rad)
         driver.command_velocity(result.qdot_rad_s, state.stamp_s)

@@ -4,6 +4,7 @@ Graph (what a ``pipeline.yaml`` wires)::
 
     driver/joint_states --> controller/joint_states        controller/command --> driver/command
                         \\-> executive/joint_states         executive/target (+ target_velocity) --> controller
+                                                           executive/joint_target (return_home) --> controller
     <grasp selection>/grasps --> executive/grasps           executive/gripper --> driver/gripper
     /laundry/tf (T_world_camera) --> executive/tf
 
@@ -99,7 +100,12 @@ class Driver(Operator):
 
 class Controller(Operator):
     """Task-priority controller (``robot.controller``, paper 001 eqs. 3-4): on every joint state,
-    one tick towards the newest end-effector target; publishes joint velocities and task errors."""
+    one tick towards the newest end-effector target; publishes joint velocities and task errors.
+
+    Joint mode (the executive's ``return_home``): while the newest ``joint_target`` is stamped later
+    than the newest ``target``, the controller tracks it (joint limits > joint target,
+    ``TaskPriorityController.set_joint_target``); the next ``target`` switches back. Whichever
+    command came last wins, so the executive needs no mode message."""
 
     inputs = {"joint_states": Input("sensor_msgs/msg/JointState", queue=1, policy="latest"),
               "target": Input("geometry_msgs/msg/PoseStamped", queue=1, policy="latest",
@@ -108,7 +114,10 @@ class Controller(Operator):
                                        doc="feed-forward, used when its stamp equals the target's"),
               "orientation_activation": Input("std_msgs/msg/Float64", queue=1, policy="latest",
                                               doc="activation of the target's orientation (1 = pose, 0 = "
-                                                  "position only; 1 until received)")}
+                                                  "position only; 1 until received)"),
+              "joint_target": Input("sensor_msgs/msg/JointState", queue=1, policy="latest",
+                                    doc="joint-space target (position, velocity feed-forward); tracked in place "
+                                        "of the pose while it is newer than the newest target")}
     outputs = {"command": Output("sensor_msgs/msg/JointState", doc="joint velocities", reliable=False),
                "task_errors": Output("std_msgs/msg/Float64MultiArray",
                                      doc="activation-weighted error norm per task, labels in layout", reliable=False)}
@@ -124,6 +133,7 @@ class Controller(Operator):
         self.target = None
         self.target_stamp = None
         self.velocity = (None, np.zeros(6))
+        self.joint_target = None  # (stamp_ns, q, qdot)
         self.set_status("starting", "no target yet")
 
     def on_input(self, name, msg, meta):
@@ -136,6 +146,14 @@ class Controller(Operator):
             return
         if name == "orientation_activation":
             self.core.ee.set_orientation_activation(msg.data)
+            return
+        if name == "joint_target":
+            qt = _ordered(msg, self.arm.joint_names)
+            if qt is None:
+                self.set_status("bad_joint_target", "joint target names do not match the arm")
+                return
+            v = _reorder(msg.name, msg.velocity, self.arm.joint_names) if len(msg.velocity) else None
+            self.joint_target = (msgs.stamp_ns(msg.header), qt, v)
             return
         if name == "target_velocity":
             t, r = msg.twist.linear, msg.twist.angular
@@ -150,6 +168,11 @@ class Controller(Operator):
             self.target = self.core.ee.target
         v = self.velocity[1] if self.velocity[0] is not None and self.velocity[0] == self.target_stamp else None
         self.core.ee.set_target(self.target, v)
+        jt = self.joint_target
+        if jt is not None and (self.target_stamp is None or jt[0] > self.target_stamp):
+            self.core.set_joint_target(jt[1], jt[2])
+        else:
+            self.core.clear_joint_target()
         res = self.core.update(q)
         stamp = msgs.stamp_ns(msg.header) or msgs.now_ns()
         self.publish("command", msgs.joint_state(self.arm.joint_names, q, res.qdot_rad_s, stamp))
@@ -159,8 +182,9 @@ class Controller(Operator):
         self.publish("task_errors", msgs.make("std_msgs/msg/Float64MultiArray",
                                               layout=msgs.make("std_msgs/msg/MultiArrayLayout", dim=[dim], data_offset=0),
                                               data=np.array(list(res.task_errors.values()), dtype=np.float64)))
-        self.set_status("ok" if res.solver_ok else "solver_failed",
-                        f"ee {self.core.ee.position_error_m * 1e3:.1f} mm, {res.solve_time_s * 1e3:.2f} ms")
+        where = (f"joint target {np.max(np.abs(self.core.joint_target.error)):.3f} rad" if self.core.joint_mode
+                 else f"ee {self.core.ee.position_error_m * 1e3:.1f} mm")
+        self.set_status("ok" if res.solver_ok else "solver_failed", f"{where}, {res.solve_time_s * 1e3:.2f} ms")
 
 
 class GraspExecutive(Operator):
@@ -184,7 +208,11 @@ class GraspExecutive(Operator):
     first again (measured: a bath-towel run stalled after 5 misses and 14 unreachable pre-grasps in a
     row). So the executive takes the best-ranked pose farther than ``retry_exclusion_m`` from every
     such failure since the cloth last moved (an outcome held, dropped or low_lift clears them); when
-    every pose is that close, the best one."""
+    every pose is that close, the best one.
+
+    Joint-space escape (ours): a way-point not reached sends the arm home in joint space first (phase
+    ``return_home`` on ``phase``, its targets on ``joint_target``, ``robot.grasp.GraspExecutive``), then
+    the execution ends ``failed`` and the next grasp starts from home (``return_home: false`` turns it off)."""
 
     inputs = {"grasps": Input("geometry_msgs/msg/PoseArray", queue=1, policy="latest", doc="ranked best first"),
               "tf": Input("tf2_msgs/msg/TFMessage", queue=4, policy="latest", doc="world -> camera (and bin)"),
@@ -195,6 +223,8 @@ class GraspExecutive(Operator):
                "target_velocity": Output("geometry_msgs/msg/TwistStamped", reliable=False),
                "orientation_activation": Output("std_msgs/msg/Float64", reliable=False,
                                                 doc="1 = pose target, 0 = position only (the lift)"),
+               "joint_target": Output("sensor_msgs/msg/JointState", reliable=False,
+                                      doc="phase return_home: joint positions and velocities to track"),
                "gripper": Output("std_msgs/msg/Bool"),
                "phase": Output("laundry_msgs/msg/Status", doc="code = phase name; detail = progress"),
                "stats": Output("laundry_msgs/msg/Status", doc="success rate per cloth (detail JSON)")}
@@ -204,7 +234,9 @@ class GraspExecutive(Operator):
               "bin_frame": Param(str, "bin", "frame id of the bin in tf (release above it when present)"),
               "linear_speed_m_s": Param(float, ExecutiveParams.linear_speed_m_s, "way-point speed limit", unit="m/s"),
               "retry_exclusion_m": Param(float, 0.03, "skip poses this close to a failed grasp of the unchanged scene",
-                                         unit="m")}
+                                         unit="m"),
+              "return_home": Param(bool, True, "after a way-point not reached, back to the home posture in joint "
+                                               "space before the next grasp")}
 
     def setup(self):
         self.arm = load_arm(self.params.arm)
@@ -251,10 +283,14 @@ class GraspExecutive(Operator):
             self._start(T_ee, now_ns)
         if self.executive is None or self.executive.finished:
             return
-        cmd = self.executive.step(now_ns * 1e-9, T_ee)
-        self.publish("target", msgs.make("geometry_msgs/msg/PoseStamped", header=msgs.header(now_ns, "world"),
-                                         pose=msgs.pose(cmd.T_world_target)))
-        self.publish("target_velocity", _twist(cmd.velocity_world, now_ns, "world"))
+        cmd = self.executive.step(now_ns * 1e-9, T_ee, q)
+        if cmd.q_target_rad is not None:   # return_home: the controller tracks this instead of the pose
+            self.publish("joint_target", msgs.joint_state(self.arm.joint_names, cmd.q_target_rad,
+                                                          cmd.qdot_target_rad_s, now_ns))
+        else:
+            self.publish("target", msgs.make("geometry_msgs/msg/PoseStamped", header=msgs.header(now_ns, "world"),
+                                             pose=msgs.pose(cmd.T_world_target)))
+            self.publish("target_velocity", _twist(cmd.velocity_world, now_ns, "world"))
         self.publish("orientation_activation", msgs.make("std_msgs/msg/Float64", data=float(cmd.orientation_activation)))
         self.publish("gripper", msgs.make("std_msgs/msg/Bool", data=cmd.gripper_closed))
         if cmd.phase_changed:
@@ -305,7 +341,9 @@ class GraspExecutive(Operator):
         self.current_xyz = T[:3, 3].copy()
         self.last_grasp_stamp = stamp
         self.executive = ExecutiveCore(plan_grasp(T, self.scene, self.params.destination, T_world_ee=T_ee),
-                                       ExecutiveParams(linear_speed_m_s=self.params.linear_speed_m_s))
+                                       ExecutiveParams(linear_speed_m_s=self.params.linear_speed_m_s,
+                                                       return_home=self.params.return_home),
+                                       self.arm.q_home_rad)
 
 
 class TargetCircle(Operator):

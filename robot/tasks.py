@@ -319,6 +319,38 @@ class PostureTask(Task):
         np.clip(self.reference, -self.params.max_rad_s, self.params.max_rad_s, out=self.reference)
 
 
+@dataclass
+class JointTargetParams:
+    gain_1_s: float = 2.0
+
+
+class JointTargetTask(Task):
+    """Joint-space target ``q -> q_t`` (n rows, ``J = I``, reference ``qdot_t + gain (q_t - q)``;
+    ``qdot_t`` the target's own velocity, feed-forward). Ours, not in paper 001: the task under the
+    joint limits while the controller is in joint mode (``TaskPriorityController.set_joint_target``),
+    the executive's escape from a joint-limit lock (``robot.grasp.GraspExecutive``, phase
+    ``return_home``). Velocity limits are the controller's uniform scaling."""
+
+    name = "joint_target"
+
+    def __init__(self, arm: ArmModel, params: JointTargetParams | None = None):
+        n = arm.model.nv
+        super().__init__(n, n)
+        self.params = params or JointTargetParams()
+        self.jacobian[:] = np.eye(n)
+        self.target = arm.q_home_rad.copy()
+        self.target_velocity = np.zeros(n)
+
+    def set_target(self, q_target: np.ndarray, qdot_target: np.ndarray | None = None) -> None:
+        self.target[:] = q_target
+        self.target_velocity[:] = 0.0 if qdot_target is None else qdot_target
+
+    def update(self, arm: ArmModel, q: np.ndarray) -> None:
+        np.subtract(self.target, q, out=self.error)
+        np.multiply(self.error, self.params.gain_1_s, out=self.reference)
+        self.reference += self.target_velocity
+
+
 class VelocityMinimiserTask(Task):
     """Velocity minimiser (lowest priority): ``qdot -> 0`` in whatever freedom is left. ``J = I``."""
 

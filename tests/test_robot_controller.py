@@ -311,3 +311,37 @@ def test_orientation_fade_has_no_jump(baxter):
     abrupt = _fade_run(baxter, lambda k: 0.0 if k >= 100 else 1.0)
     assert smooth < 0.05, f"largest per-tick velocity change {smooth:.4f} rad/s"
     assert abrupt > 10 * smooth
+
+
+@pytest.mark.parametrize("form", ["pinv", "qp"])
+def test_joint_mode_tracks_a_joint_target_from_the_limits(baxter, form):
+    """Joint mode (the executive's return_home): from joints at their limits, with an end-effector
+    target elsewhere, a fixed joint target (home) is reached within limits; clearing it returns to the
+    end-effector target."""
+    c = TaskPriorityController(baxter, ControllerParams(form=form, dt_s=0.01))
+    q = np.clip(baxter.q_home_rad + np.array([1.5, -1.5, 2.5, 1.2, -2.5, 1.5, -2.5]), baxter.q_min_rad, baxter.q_max_rad)
+    c.ee.set_target(reachable_target(baxter, np.random.default_rng(3)))
+    c.set_joint_target(baxter.q_home_rad)
+    assert c.joint_mode
+    for _ in range(800):
+        r = c.update(q)
+        q = q + r.qdot_rad_s * 0.01
+        assert np.all(q >= baxter.q_min_rad - 1e-9) and np.all(q <= baxter.q_max_rad + 1e-9)
+        assert np.all(np.abs(r.qdot_rad_s) <= baxter.qdot_max_rad_s + 1e-12)
+    assert np.max(np.abs(q - baxter.q_home_rad)) < 1e-3
+    c.clear_joint_target()
+    T = baxter.ee_pose(np.clip(baxter.q_home_rad + 0.2, baxter.q_min_rad, baxter.q_max_rad))
+    q = run_to(baxter, c, T, 600, q0=q)
+    assert c.ee.position_error_m < 1e-3
+
+
+def test_joint_mode_feed_forward_follows_a_moving_target(baxter):
+    c = TaskPriorityController(baxter, ControllerParams(dt_s=0.01))
+    q0, q1 = baxter.q_home_rad.copy(), baxter.q_home_rad + np.array([0.3, 0.2, -0.3, -0.4, 0.3, 0.2, -0.3])
+    q, worst = q0.copy(), 0.0
+    for k in range(201):   # a 2 s line at constant speed
+        s = k / 200
+        c.set_joint_target(q0 + s * (q1 - q0), (q1 - q0) / 2.0)
+        q = q + c.update(q).qdot_rad_s * 0.01
+        worst = max(worst, float(np.max(np.abs(q - (q0 + min(s + 0.005, 1.0) * (q1 - q0))))))
+    assert worst < 1e-2

@@ -111,3 +111,68 @@ def test_lift_frees_the_orientation_once_off_the_bin():
     assert transfer[0] == 0.0 and transfer[-1] == 1.0
     steps = np.abs(np.diff([a for _, _, a in rows]))
     assert steps.max() < 0.05
+
+
+def _run_stuck_cartesian(ex, q0, q_follows=True, t_max=60.0, dt=0.01):
+    """An arm whose end effector never gets anywhere (identity pose) but whose joints follow a
+    joint-space target exactly when one is commanded (the controller's joint mode, ideally)."""
+    q, t, cmds = np.array(q0, float), 0.0, []
+    while not ex.finished and t < t_max:
+        cmd = ex.step(t, np.eye(4), q)
+        cmds.append((t, cmd, q.copy()))
+        if cmd.q_target_rad is not None and q_follows:
+            q = cmd.q_target_rad.copy()
+        t += dt
+    return cmds
+
+
+def test_return_home_after_a_waypoint_not_reached():
+    """A pre-grasp not reached: phase return_home (gripper open) moves a joint-space target from the
+    joints where the arm is stuck to home, continuously and with its velocity; then failed, with the
+    original failure's message (the experiment counts it as not executed)."""
+    scene = SCENES["baxter_left"]
+    arm = load_arm("baxter_left")
+    q0 = arm.q_max_rad - 0.01   # caught at the upper limits
+    ex = GraspExecutive(plan_grasp(top_grasp(scene), scene, "bin"), ExecutiveParams(settle_timeout_s=1.0),
+                        arm.q_home_rad)
+    cmds = _run_stuck_cartesian(ex, q0)
+    assert ex.phase == Phase.FAILED
+    assert [h.phase for h in ex.history] == [Phase.PRE_GRASP, Phase.RETURN_HOME, Phase.FAILED]
+    home = [(t, c) for t, c, _ in cmds if c.phase == Phase.RETURN_HOME]
+    first = home[0][1]
+    assert first.phase_changed and first.message.startswith("pre_grasp: not reached")
+    assert np.allclose(first.q_target_rad, q0)                     # starts where the arm is: no jump
+    assert all(not c.gripper_closed for _, c in home)
+    assert np.allclose(home[-1][1].q_target_rad, arm.q_home_rad, atol=1e-6)
+    steps = [np.max(np.abs(b.q_target_rad - a.q_target_rad)) for (_, a), (_, b) in zip(home, home[1:])]
+    assert max(steps) <= ex.params.joint_speed_rad_s * 1.875 * 0.01 + 1e-9   # quintic peak speed 15/8 x mean
+    for (ta, a), (tb, b) in zip(home[10:-10:25], home[11:-9:25]):   # feed-forward = d/dt of the target
+        assert np.allclose((b.q_target_rad - a.q_target_rad) / (tb - ta), 0.5 * (a.qdot_target_rad_s + b.qdot_target_rad_s),
+                           atol=1e-3)
+    last = cmds[-1][1]
+    assert last.phase == Phase.FAILED and last.q_target_rad is None and not last.gripper_closed
+    assert last.message.startswith("pre_grasp: not reached") and "returned home" in last.message
+
+
+def test_return_home_gives_up_when_home_is_not_reached():
+    scene = SCENES["baxter_left"]
+    arm = load_arm("baxter_left")
+    ex = GraspExecutive(plan_grasp(top_grasp(scene), scene, "bin"), ExecutiveParams(settle_timeout_s=1.0),
+                        arm.q_home_rad)
+    cmds = _run_stuck_cartesian(ex, arm.q_max_rad - 0.01, q_follows=False)   # the joints do not move either
+    assert [h.phase for h in ex.history] == [Phase.PRE_GRASP, Phase.RETURN_HOME, Phase.FAILED]
+    assert "home not reached" in cmds[-1][1].message
+
+
+@pytest.mark.parametrize("q_given,enabled", [(False, True), (True, False)])
+def test_no_return_home_without_joints_or_when_off(q_given, enabled):
+    scene = SCENES["baxter_left"]
+    arm = load_arm("baxter_left")
+    ex = GraspExecutive(plan_grasp(top_grasp(scene), scene, "bin"),
+                        ExecutiveParams(settle_timeout_s=1.0, return_home=enabled), arm.q_home_rad)
+    t = 0.0
+    while not ex.finished and t < 30.0:
+        cmd = ex.step(t, np.eye(4), arm.q_home_rad if q_given else None)
+        assert cmd.q_target_rad is None
+        t += 0.05
+    assert [h.phase for h in ex.history] == [Phase.PRE_GRASP, Phase.FAILED]
