@@ -176,3 +176,49 @@ def test_no_return_home_without_joints_or_when_off(q_given, enabled):
         assert cmd.q_target_rad is None
         t += 0.05
     assert [h.phase for h in ex.history] == [Phase.PRE_GRASP, Phase.FAILED]
+
+
+# Where a chained run of random bin-picking cycles (execute_in_sim from the previous cycle's joints, the
+# graph's bin) got caught: both wrist rolls wound up towards -pi over the earlier free-orientation lifts.
+# From there the next pre-grasp asks the wrist to turn on, into its limits (joint-limit task active on w0
+# and w2), and the local controller stops 0.32 m / 0.10 rad short, the signature of the bath-towel stall
+# (0.34 m / 0.11 rad, robot/README.md).
+STUCK_Q = np.array([-0.6159, 0.5791, -0.6216, 0.3985, -2.4264, -0.94, -2.1179])
+STUCK_GRASP = np.array([[-0.90829, -0.39754, -0.13028, 0.3515], [-0.41581, 0.8921, 0.17681, 0.30172],
+                        [0.04593, 0.21476, -0.97559, -0.42547], [0.0, 0.0, 0.0, 1.0]])
+
+
+def _stuck_case():
+    import dataclasses
+
+    from robot.reach import bin_in_robot_world, graph_placement
+
+    T, _ = bin_in_robot_world(1, *graph_placement())
+    scene = dataclasses.replace(SCENES["baxter_left"], bin_center_m=tuple(T[:3, 3] + [0.0, 0.0, 0.10]),
+                                bin_floor_z_m=float(T[2, 3]))
+    G = STUCK_GRASP.copy()
+    u, _, vt = np.linalg.svd(G[:3, :3])   # the stored rotation is rounded: back onto SO(3)
+    G[:3, :3] = u @ vt
+    return scene, G
+
+
+def test_stall_reproduced_and_escaped_by_the_return_home():
+    """Before: from the wound-up wrist the pre-grasp is not reached, and again from where the arm
+    stopped (the stall: every later pre-grasp the same). After: the failed attempt returns home in
+    joint space, and from home the same grasp completes."""
+    arm = load_arm("baxter_left")
+    scene, G = _stuck_case()
+    off = ExecutiveParams(return_home=False)
+    r1 = execute_in_sim(arm, G, scene, "bin", q0_rad=STUCK_Q, max_time_s=60.0, executive_params=off)
+    assert not r1.success and r1.message.startswith("pre_grasp: not reached")
+    assert float(r1.message.split("(")[1].split(" m")[0]) > 0.2
+    r2 = execute_in_sim(arm, G, scene, "bin", q0_rad=r1.q_rad, max_time_s=60.0, executive_params=off)
+    assert not r2.success and r2.message.startswith("pre_grasp: not reached")
+
+    r3 = execute_in_sim(arm, G, scene, "bin", q0_rad=STUCK_Q, max_time_s=60.0)
+    assert [h.phase for h in r3.history] == [Phase.PRE_GRASP, Phase.RETURN_HOME, Phase.FAILED]
+    assert "returned home" in r3.message and np.max(np.abs(r3.q_rad - arm.q_home_rad)) <= 0.02
+    assert r3.max_abs_qdot_ratio <= 1.0 + 1e-12
+    assert np.all((r3.q_rad >= arm.q_min_rad) & (r3.q_rad <= arm.q_max_rad))
+    r4 = execute_in_sim(arm, G, scene, "bin", q0_rad=r3.q_rad, max_time_s=60.0)
+    assert r4.success, r4.message
