@@ -294,6 +294,8 @@ class GraspExecutive(Operator):
         self.publish("orientation_activation", msgs.make("std_msgs/msg/Float64", data=float(cmd.orientation_activation)))
         self.publish("gripper", msgs.make("std_msgs/msg/Bool", data=cmd.gripper_closed))
         if cmd.phase_changed:
+            if "not reached" in cmd.message or "short" in cmd.message:
+                cmd.message += self._near_limits(q)
             self.publish("phase", msgs.status(cmd.phase.value, cmd.message, now_ns, "world"))
             self.log.info("phase %s %s", cmd.phase.value, cmd.message)
             self.set_status(cmd.phase.value, cmd.message)
@@ -306,6 +308,13 @@ class GraspExecutive(Operator):
                 self.failed_xyz.append(self.current_xyz)
             self.accept_after_ns = now_ns
             self.pending = None
+
+    def _near_limits(self, q, band_rad: float = 0.25) -> str:
+        """Joints within ``band_rad`` of a limit (the joint-limit task's margin + transition, 0.05 + 0.2),
+        as a suffix for the phase message: tells a joint-limit lock from a pose out of reach."""
+        near = [f"{n} {v:+.2f}" for n, v, lo, hi in zip(self.arm.joint_names, q, self.arm.q_min_rad, self.arm.q_max_rad)
+                if v - lo < band_rad or hi - v < band_rad]
+        return f" [near a joint limit: {', '.join(near)}]" if near else ""
 
     def _count(self, msg):
         try:

@@ -10,6 +10,12 @@ wrinkle operator's: approach straight down (-z of the bin bottom), sliding axis 
 The bin is the simulated world's (``sim.scenes.make_scene("bin", seed)``) moved into the robot's world by
 ``sim_origin_m`` and ``sim_yaw_rad`` (as ``sim.world:SimWorld`` does); ``--origin`` / ``--yaw`` default to
 ``pipeline.yaml``'s.
+
+``--chain N``: N cycles chained instead (each starts from the joints where the previous one ended, as
+in the graph), random grasps over the same inset footprint (heights 3-20 cm, any yaw, approach tilted
+up to 25 deg from vertical; ``--chain-seed``): does the arm get caught (a run of way-points not
+reached)? ``--no-return-home`` turns the executive's joint-space escape off (the arm then stays where a
+failed execution left it).
 """
 
 from __future__ import annotations
@@ -80,6 +86,46 @@ def reach_grid(arm, T_world_bin: np.ndarray, inner_size_m, scene: Scene, fractio
     return out
 
 
+def chain_cycles(arm, T_world_bin: np.ndarray, inner_size_m, scene: Scene, n: int, seed: int = 0,
+                 inset_m: float = 0.05, return_home: bool = True, progress=None) -> list[dict]:
+    """``n`` chained cycles from random grasps (module docstring); one dict per cycle."""
+    import pinocchio as pin
+
+    scene = dataclasses.replace(scene, bin_center_m=tuple(T_world_bin[:3, 3] + [0.0, 0.0, 0.10]),
+                                bin_floor_z_m=float(T_world_bin[2, 3]))
+    half = np.asarray(inner_size_m, float)[:2] / 2 - inset_m
+    rng = np.random.default_rng(seed)
+    q = arm.q_home_rad.copy()
+    rows = []
+    for k in range(n):
+        off = (rng.uniform(-1, 1) * half[0], rng.uniform(-1, 1) * half[1], rng.uniform(0.03, 0.20))
+        G = top_grasp(T_world_bin, off, rng.uniform(-np.pi, np.pi))
+        ax = rng.normal(size=2)
+        ax = np.array([*ax / np.linalg.norm(ax), 0.0])
+        G[:3, :3] = pin.exp3(ax * np.deg2rad(rng.uniform(0, 25))) @ G[:3, :3]
+        r = execute_in_sim(arm, G, scene, "bin", q0_rad=q, rate_hz=100.0, max_time_s=90.0,
+                           executive_params=ExecutiveParams(return_home=return_home))
+        lift = [p for p in r.history if p.phase == Phase.LIFT and p.position_error_m is not None]
+        row = {"k": k, "ok": r.success, "message": r.message, "phases": [p.phase.value for p in r.history],
+               "lift_m": round(float(scene.lift_height_m - lift[0].position_error_m), 3) if lift else None}
+        rows.append(row)
+        if progress:
+            progress(row)
+        q = r.q_rad.copy()
+    return rows
+
+
+def chain_summary(rows: list[dict]) -> dict:
+    streak = longest = 0
+    for r in rows:
+        streak = 0 if r["ok"] else streak + 1
+        longest = max(longest, streak)
+    return {"cycles": len(rows), "complete": sum(r["ok"] for r in rows), "longest_failure_run": longest,
+            "return_home": sum("return_home" in r["phases"] for r in rows),
+            "lifts_below_0.8m": [r["lift_m"] for r in rows if r["lift_m"] is not None and r["lift_m"] < 0.8],
+            "min_lift_m": min((r["lift_m"] for r in rows if r["lift_m"] is not None), default=None)}
+
+
 def graph_placement(graph: Path | None = None) -> tuple[list[float], float]:
     """(sim_origin_m, sim_yaw_rad) of the world node in ``graph`` (default: the repository's pipeline.yaml)."""
     import yaml
@@ -104,6 +150,9 @@ def main(argv=None) -> int:
                     help="release over the bin (bin picking) or outside it (emptying a bin)")
     ap.add_argument("--keep-orientation", action="store_true",
                     help="lift with the grasp's orientation held (the lift before the orientation was freed)")
+    ap.add_argument("--chain", type=int, default=0, metavar="N", help="N chained random cycles instead of the grid")
+    ap.add_argument("--chain-seed", type=int, default=0, help="seed of the chained cycles' grasps")
+    ap.add_argument("--no-return-home", action="store_true", help="chained cycles without the joint-space escape")
     a = ap.parse_args(argv)
     origin, yaw = graph_placement()
     origin = [float(v) for v in a.origin.split(",")] if a.origin else origin
@@ -111,6 +160,12 @@ def main(argv=None) -> int:
     arm = load_arm("baxter_left")
     T, size = bin_in_robot_world(a.seed, origin, yaw)
     t0 = time.time()
+    if a.chain:
+        rows = chain_cycles(arm, T, size, SCENES["baxter_left"], a.chain, a.chain_seed, a.inset, not a.no_return_home,
+                            progress=lambda r: print(json.dumps(r), flush=True))
+        print(json.dumps({"chain_seed": a.chain_seed, "return_home": not a.no_return_home, **chain_summary(rows),
+                          "wall_s": round(time.time() - t0, 1)}))
+        return 0
     pts = reach_grid(arm, T, size, SCENES["baxter_left"], [float(v) for v in a.fractions.split(",")],
                      [float(v) for v in a.heights.split(",")], [np.deg2rad(float(v)) for v in a.yaws_deg.split(",")],
                      a.inset, ExecutiveParams(lift_free_orientation_from_m=float("inf")) if a.keep_orientation else None,

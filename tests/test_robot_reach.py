@@ -37,3 +37,13 @@ def test_lift_1m_reachable_at_centre_and_hard_corners():
     for p in pts:
         assert p.success, p
         assert p.lift_m >= 0.95, p
+
+
+def test_chained_cycles_and_summary():
+    from robot.reach import chain_cycles, chain_summary
+
+    T, size = bin_in_robot_world(1, *graph_placement())
+    rows = chain_cycles(load_arm("baxter_left"), T, size, SCENES["baxter_left"], 2, seed=0)
+    assert [r["k"] for r in rows] == [0, 1] and all(r["ok"] for r in rows)   # the first two of seed 0 complete
+    s = chain_summary(rows + [{"ok": False, "phases": ["pre_grasp", "return_home", "failed"], "lift_m": None}] * 2)
+    assert s["cycles"] == 4 and s["complete"] == 2 and s["longest_failure_run"] == 2 and s["return_home"] == 2
