@@ -220,7 +220,7 @@ class PhaseRecord:
     phase: Phase
     start_s: float
     end_s: float | None = None
-    position_error_m: float | None = None  # at the end of the phase
+    position_error_m: float | None = None  # at the end of the phase (return_home: the largest joint error, rad)
     orientation_error_rad: float | None = None
 
 

@@ -163,7 +163,7 @@ def main(argv=None) -> int:
     if a.chain:
         rows = chain_cycles(arm, T, size, SCENES["baxter_left"], a.chain, a.chain_seed, a.inset, not a.no_return_home,
                             progress=lambda r: print(json.dumps(r), flush=True))
-        print(json.dumps({"chain_seed": a.chain_seed, "return_home": not a.no_return_home, **chain_summary(rows),
+        print(json.dumps({"chain_seed": a.chain_seed, "escape": not a.no_return_home, **chain_summary(rows),
                           "wall_s": round(time.time() - t0, 1)}))
         return 0
     pts = reach_grid(arm, T, size, SCENES["baxter_left"], [float(v) for v in a.fractions.split(",")],
