@@ -265,3 +265,21 @@ def test_recovery_fold_scores_average_over_earlier_frames_of_the_same_view():
     T3 = T.copy()
     T3[:3, 3] = [0.02, 0, 0]
     assert _same_view(T, T2, 0.005, np.deg2rad(1.0)) and not _same_view(T, T3, 0.005, np.deg2rad(1.0))
+
+
+def test_pinch_replay_finds_the_fold_between_the_pads_and_not_on_flat_or_unseen_cloth():
+    from operators.washer.recovery import RecoveryParams, pinch_replay
+
+    pts, plane, centre = _sheet_with_a_fold()
+    P = np.array([_pose(0.08, 0.60), _pose(0.25, 0.60), _pose(0.10, 0.60)])
+    ridge, flat, pad_on_crest = pinch_replay(P, pts)
+    assert ridge >= 0.02                         # the ridge rises between the pads, far above the tips
+    assert 0.0 < flat < 0.01                     # flat sheet: only the pads' 4 mm into the cloth
+    assert pad_on_crest < ridge - 0.01           # a pad lands high on the ridge's flank, the tips stop early
+    seen = pts[pts[:, 1] < 0.27]                 # nothing seen under the far pad of a pose at y = 0.26
+    assert pinch_replay(_pose(0.26, 0.60)[None], seen)[0] == -1.0
+    assert pinch_replay(_pose(0.26, 0.60)[None], pts)[0] >= 0.0
+    assert len(pinch_replay(np.zeros((0, 4, 4)), pts)) == 0
+    # in the selection: the pose the replay finds a fold at comes first (hem aside)
+    Q, _ = recovery_poses(pts, plane, centre, RecoveryParams(), surface_points=pts)
+    assert len(Q) and abs(Q[0, 1, 3] - 0.08) < 0.015

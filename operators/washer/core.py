@@ -143,7 +143,8 @@ class WasherRecovery:
                        and _same_view(T_k, T, p.fold_history_m, p.fold_history_rad)]
             res.poses, res.pose_method = recovery_poses(diff.points, diff.plane, res.drum_centre, p.recovery,
                                                         snap_points=diff.interior_points, hem=hem,
-                                                        history=history, maps=maps)
+                                                        history=history, maps=maps,
+                                                        surface_points=depth_to_points(depth, K))
             res.frames_used = 1 + len(history)
             res.height_map = maps[0] if maps else None
             res.timings_s["poses"] = time.perf_counter() - t

@@ -44,6 +44,26 @@ the drum) with a pose the gripper can close on, in two steps.
    z x 0, +-5 mm along y, as ``refine_fold``); the pose becomes its best variant. Robust score = the
    smallest fold over the 9 variants. Poses with a robust score >= ``min_fold_m`` (2 cm) come first,
    farthest from the drum centre first; then the others by the fold at the candidate itself (unshifted).
+3. The pinch replayed on the seen surface decides (session 6; when the core passes ``surface_points``, every
+   valid pixel of the frame): ``pinch_replay`` re-runs the physics rule's approach and close (``sim.grasp``
+   rules 2-3, the same gripper) on the depth points themselves, cloth and machine alike: the tips stop 4 mm
+   beyond the nearest point under either pad (at most 2 cm beyond the origin), the fold is the height of the
+   nearest point between the pads above them. A pad whose footprint (widened by ``pinch_margin_m``, 4 mm, for
+   the pose's error) holds no seen point in one of its 5 mm strips along x scores -1: the camera saw nothing
+   there, and cloth it did not see (below an overhang, at grazing incidence: no ToF return) is what stopped
+   the fingers early in the failures. The fold candidates are re-sorted by that estimate, step 2's order
+   breaking ties (many reach the 3 cm pad length); the free hem of step 1 stays first.
+   Why: the height map is the wrong model even on noise-free depth. Over the 25 tuning scenes' candidates
+   (2073 fold poses) the map's robust score predicts the mesh's pinch with an AUC of 0.78 on the stored
+   frames and 0.75 on the noise-free ones; the replay on the same points: 0.85 noisy, 0.91 noise-free
+   (without the coverage rule; with it the AUC is lower, the top pick better). The map fills unseen cells
+   by smoothing, so a pad over a hole reads the sheet's height. Top-1 (offline, the 42 washer5 scenes x 4
+   noise realisations, 166 frames; this was chosen on them): previous rule 137 / 166 (0.83); this one
+   149 / 166 (0.90): shirts tuning 48 / 52, held out 32 / 40 (previously 43, 24); hand towels 44 / 48 and
+   25 / 26 (46, 24). Also measured there, not taken: margin 0 or 8 mm 132, 138 / 166; the best replay over
+   all candidates with the hem not first 140; the sum of replay and map score 150; the smallest replay over
+   the 9 variants (stored frames only: 28 / 42 against 39 / 42; a shifted pad leaves the seen surface); the replay on the per-pixel median of 4
+   or 8 frames (a static camera's stream) 146 and 150 / 166 (not needed: a single frame does as well).
 
 Measured on the 62 cloth scenes of the previous shift's table (``sim.grasp.pinch_analysis`` at the top
 pose; these scenes chose the rule, so they are not held out; the new shirt scenes are):
@@ -127,6 +147,11 @@ class RecoveryParams:
     hem_border_px: int = 4       # free edges: ignore the region's boundary this close to the image border
     hem_background_m: float = 0.01   # free edges: every outside pixel within 3 px this far behind the cloth
     hem_cell_m: float = 0.02     # free edges: one pose per cell of this size
+    pinch_margin_m: float = 0.004    # "fold": pad footprints widened by this for the pinch replay (pose error)
+    pinch_cell_m: float = 0.005      # "fold": each pad needs a seen point in every strip this wide along x
+    pinch_radius_m: float = 0.06     # "fold": the replay reads the seen points within this of the pose
+    max_insertion_m: float = 0.02    # the fingertips go at most this far beyond the pose origin
+    pad_length_m: float = 0.03       # fabric this far above the tips can be between the pads
 
 
 def hem_poses(mask: np.ndarray, depth_m: np.ndarray, K: np.ndarray, plane: np.ndarray, drum_centre: np.ndarray,
@@ -231,6 +256,47 @@ def _fold_ranked(poses: np.ndarray, pts: np.ndarray, plane: np.ndarray, centre: 
     return refined[order], robust[order]
 
 
+def pinch_replay(poses: np.ndarray, surface_points: np.ndarray, p: RecoveryParams = RecoveryParams()) -> np.ndarray:
+    """The fold (m) between the pads at each pose (N, 4, 4) as the physics pinch rule (``sim.grasp``, rules
+    2-3) would find it on the surface the camera saw, ``surface_points`` (every valid depth pixel, cloth and
+    machine alike, same frame as the poses): the pads (``operators.wrinkles`` gripper: 2 cm wide, 8 mm thick,
+    4 cm apart) come along z; the tips stop ``finger_compression_m`` beyond the nearest seen point under
+    either pad, at most ``max_insertion_m`` beyond the pose origin; the fold is how far the nearest point
+    between the pads lies above the tips (within ``pad_length_m``), 0 when none does. -1 where a pad's
+    footprint (widened by ``pinch_margin_m``) has no seen point in one of its ``pinch_cell_m`` strips along
+    x: the camera saw nothing there, and cloth it did not see can stop the pad (module docstring)."""
+    from scipy.spatial import cKDTree
+    from operators.wrinkles.poses import PoseParams
+
+    g = PoseParams()
+    poses = np.asarray(poses, np.float64).reshape(-1, 4, 4)
+    pts = np.asarray(surface_points, np.float64).reshape(-1, 3)
+    out = np.full(len(poses), -1.0)
+    if not len(poses) or len(pts) < 3:
+        return out
+    half_w, half_gap, m = g.finger_width_m / 2, g.gripper_opening_m / 2, p.pinch_margin_m
+    strips = max(1, int(round(g.finger_width_m / p.pinch_cell_m)))
+    tree = cKDTree(pts)
+    for i, (T, idx) in enumerate(zip(poses, tree.query_ball_point(poses[:, :3, 3], p.pinch_radius_m))):
+        o = (pts[idx] - T[:3, 3]) @ T[:3, :3]
+        ox, oy, oz = o[:, 0], o[:, 1], o[:, 2]
+        across = np.abs(ox) <= half_w + m
+        strip = np.clip(((ox + half_w) / p.pinch_cell_m).astype(int), 0, strips - 1)
+        tip, seen = p.max_insertion_m, True
+        for side in (-1.0, 1.0):
+            pad = across & (side * oy >= half_gap - m) & (side * oy <= half_gap + g.finger_thickness_m + m)
+            if len(np.unique(strip[pad])) < strips:
+                seen = False
+                break
+            tip = min(tip, float(oz[pad].min()) + g.finger_compression_m)
+        if not seen:
+            continue
+        between = oz[across & (np.abs(oy) < half_gap)]
+        between = between[(between <= tip) & (between >= tip - p.pad_length_m)]
+        out[i] = tip - float(between.min()) if len(between) else 0.0
+    return out
+
+
 def _stand_in_poses(points: np.ndarray, plane: np.ndarray, drum_centre: np.ndarray, p: RecoveryParams,
                     max_poses: int | None = None) -> np.ndarray:
     from scipy.spatial import cKDTree
@@ -278,7 +344,8 @@ def _stand_in_poses(points: np.ndarray, plane: np.ndarray, drum_centre: np.ndarr
 def recovery_poses(P_D: np.ndarray, plane: np.ndarray, drum_centre: np.ndarray,
                    params: RecoveryParams = RecoveryParams(),
                    snap_points: np.ndarray | None = None,
-                   hem: np.ndarray | None = None, history=(), maps: list | None = None) -> tuple[np.ndarray, str]:
+                   hem: np.ndarray | None = None, history=(), maps: list | None = None,
+                   surface_points: np.ndarray | None = None) -> tuple[np.ndarray, str]:
     """Grasp poses (N, 4, 4) in the frame of ``P_D`` (camera), ranked by ``params.selection`` (module
     docstring; ``"distance"``: farthest from ``drum_centre`` first), and the name of the method that made
     them (``wrinkles``, ``stand_in``, ``wrinkles+stand_in`` or, with the free hem first, ``hem+...``).
@@ -323,6 +390,8 @@ def recovery_poses(P_D: np.ndarray, plane: np.ndarray, drum_centre: np.ndarray,
         poses = poses[order]
         if fold:
             poses = _fold_ranked(poses, pts, np.asarray(plane, np.float64), centre, projected, params, history)[0]
+            if surface_points is not None:     # the pinch replayed on the seen surface decides, ties keep that order
+                poses = poses[np.argsort(-pinch_replay(poses, surface_points, params), kind="stable")]
     if fold and hem is not None and len(hem):
         tip_m = float(np.linalg.norm(pts - centre, axis=1).max())
         if np.linalg.norm(hem[0, :3, 3] - centre) >= tip_m - params.hem_reach_m:
