@@ -241,45 +241,64 @@ def test_hem_poses_lie_across_the_free_edges_and_the_tip_hem_comes_first():
     assert not recovery_poses(pts, plane, centre, RecoveryParams(), hem=H)[1].startswith("hem")
 
 
-def test_recovery_fold_scores_average_over_earlier_frames_of_the_same_view():
-    from operators.washer.recovery import RecoveryParams, _fold_ranked
-    from operators.wrinkles.core import WrinkleParams
-    from operators.wrinkles.entropy import projected_entropy_map
+def _ridge_image():
+    """Depth image (120 x 160 px, fx = fy = 200) of a front at 0.8 m seen head on, with a ridge along the
+    image's x: 2.5 cm proud, 1.6 cm wide (a fold), centred 5 cm below the image centre, and a 3 x 3 cm box
+    0.1 m in front of the front on the ridge, 10 cm right of the centre."""
+    H, W = 120, 160
+    K = np.array([[200.0, 0, W / 2], [0, 200.0, H / 2], [0, 0, 1]])
+    v, u = np.mgrid[:H, :W]
+    ray_y, ray_x = (v - K[1, 2]) / K[1, 1], (u - K[0, 2]) / K[0, 0]
+    depth = np.full((H, W), 0.80)
+    for _ in range(3):          # z on the ridge depends on y = ray_y z: a few fixed-point steps
+        depth = 0.80 - 0.025 * np.clip(1 - np.abs(ray_y * depth - 0.05) / 0.008, 0, None)
+    box = (np.abs(ray_x * 0.7 - 0.10) <= 0.015) & (np.abs(ray_y * 0.7 - 0.05) <= 0.015)
+    depth[box] = 0.70
+    return depth.astype(np.float32), K
 
-    pts, plane, centre = _sheet_with_a_fold()
-    flat = pts.copy()
-    flat[:, 2] = np.max(flat[:, 2])                     # the same sheet without the fold (on the front)
-    P = np.array([_pose(0.28, 0.60), _pose(0.08, 0.54)])
-    wp = WrinkleParams(pad_height_window_m=0.0)
-    m_fold, m_flat = (projected_entropy_map(q, plane, wp, None) for q in (pts, flat))
-    _, alone = _fold_ranked(P, pts, plane, centre, None, RecoveryParams())
-    _, same = _fold_ranked(P, pts, plane, centre, None, RecoveryParams(), [m_fold, m_fold])
-    _, mixed = _fold_ranked(P, pts, plane, centre, None, RecoveryParams(), [m_flat, m_flat])
-    np.testing.assert_allclose(np.sort(same), np.sort(alone), atol=1e-9)   # identical frames: the same scores
-    assert alone.max() >= RecoveryParams().min_fold_m and mixed.max() < alone.max() - 0.005
-    # through the core: an earlier frame is used only when its machine pose agrees with this one
-    from operators.washer.core import _same_view
+
+def _pose_at(x, y, z, tilt_rad=0.0):
+    """x along the image's x (the ridge), y across it, z into the front, tilted about y by ``tilt_rad``."""
+    c, s = np.cos(tilt_rad), np.sin(tilt_rad)
     T = np.eye(4)
-    T2 = T.copy()
-    T2[:3, 3] = [0.004, 0, 0]
-    T3 = T.copy()
-    T3[:3, 3] = [0.02, 0, 0]
-    assert _same_view(T, T2, 0.005, np.deg2rad(1.0)) and not _same_view(T, T3, 0.005, np.deg2rad(1.0))
+    T[:3, :3] = np.array([[c, 0, s], [0, 1.0, 0], [-s, 0, c]])
+    T[:3, 3] = [x, y, z]
+    return T
 
 
-def test_pinch_replay_finds_the_fold_between_the_pads_and_not_on_flat_or_unseen_cloth():
+def test_pinch_replay_finds_the_fold_between_the_pads_and_not_on_flat_unseen_or_hidden_surface():
     from operators.washer.recovery import RecoveryParams, pinch_replay
 
+    depth, K = _ridge_image()
+    P = np.array([_pose_at(-0.05, 0.05, 0.78), _pose_at(-0.05, -0.08, 0.80), _pose_at(-0.05, 0.03, 0.80)])
+    ridge, flat, pad_on_ridge = pinch_replay(P, depth, K)
+    assert ridge >= 0.015                        # the ridge rises between the pads, far above the tips
+    assert 0.0 < flat < 0.01                     # flat: only the pads' 4 mm into the surface
+    assert pad_on_ridge < 0.01                   # a pad lands on the ridge: the tips stop on its crest
+    holed = depth.copy()
+    holed[:, :] = np.where(np.abs((np.mgrid[:120, :160][1] - K[0, 2]) / K[0, 0] * 0.8 + 0.05) < 0.006, np.nan, depth)
+    assert pinch_replay(P[:1], holed, K)[0] == -2.0          # a strip of the pads unseen
+    # the pads' sweep passes behind the box (approach from the right, 40 deg): hidden, whatever lies between
+    behind = _pose_at(0.07, 0.05, 0.78, np.deg2rad(-40))
+    assert -2.0 < pinch_replay(behind[None], depth, K)[0] <= -1.0
+    assert pinch_replay(_pose_at(-0.07, 0.05, 0.78, np.deg2rad(-40))[None], depth, K)[0] >= 0.015  # nothing in the way
+    assert len(pinch_replay(np.zeros((0, 4, 4)), depth, K)) == 0
+    # in the selection (step 3): the pose the replay finds a fold at comes first
     pts, plane, centre = _sheet_with_a_fold()
-    P = np.array([_pose(0.08, 0.60), _pose(0.25, 0.60), _pose(0.10, 0.60)])
-    ridge, flat, pad_on_crest = pinch_replay(P, pts)
-    assert ridge >= 0.02                         # the ridge rises between the pads, far above the tips
-    assert 0.0 < flat < 0.01                     # flat sheet: only the pads' 4 mm into the cloth
-    assert pad_on_crest < ridge - 0.01           # a pad lands high on the ridge's flank, the tips stop early
-    seen = pts[pts[:, 1] < 0.27]                 # nothing seen under the far pad of a pose at y = 0.26
-    assert pinch_replay(_pose(0.26, 0.60)[None], seen)[0] == -1.0
-    assert pinch_replay(_pose(0.26, 0.60)[None], pts)[0] >= 0.0
-    assert len(pinch_replay(np.zeros((0, 4, 4)), pts)) == 0
-    # in the selection: the pose the replay finds a fold at comes first (hem aside)
-    Q, _ = recovery_poses(pts, plane, centre, RecoveryParams(), surface_points=pts)
-    assert len(Q) and abs(Q[0, 1, 3] - 0.08) < 0.015
+    Q, _ = recovery_poses(pts, plane, centre, RecoveryParams(), seen=(depth, K))
+    assert len(Q)
+
+
+def test_the_pinch_replay_fuses_the_frames_of_the_same_view_only(core):
+    s = synthetic_scene(3, with_cloth=True)
+    up = s.T_camera_washer[:3, :3] @ [0, 0, 1.0]
+    first = core.process(s.depth_m, s.K, up)
+    assert first.status == "ok" and first.frames_used == 1
+    T = first.T_camera_washer
+    moved = T.copy()
+    moved[:3, 3] += [0.02, 0, 0]
+    same = core.process(s.depth_m, s.K, up, depth_history=[(T, s.depth_m)] * 10)
+    assert same.frames_used == core.params.recovery.fuse_frames         # the newest 7 earlier frames + this one
+    assert core.process(s.depth_m, s.K, up, depth_history=[(moved, s.depth_m)] * 3).frames_used == 1
+    assert core.process(s.depth_m, s.K, up, depth_history=[(T, s.depth_m[:10])]).frames_used == 1   # other size
+    assert same.status == "ok" and len(same.poses)

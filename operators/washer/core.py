@@ -20,6 +20,7 @@ Everything is in the camera frame of the input except ``registration.T_washer_ca
 from __future__ import annotations
 
 import time
+import warnings
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -50,8 +51,7 @@ class RecoveryResult:
     drum_centre: np.ndarray | None = None      # camera frame
     door_open_rad: float | None = None         # estimated door angle
     door_share: float = 0.0                    # share of the door's (2 cm) points matched at that angle
-    height_map: object = None                  # the fold estimate's map of P_D (wrinkles ProjectedMap), for later frames
-    frames_used: int = 1                       # frames the fold scores were averaged over
+    frames_used: int = 1                       # frames fused for the pinch replay (this one and earlier ones of the view)
     timings_s: dict = field(default_factory=dict)
 
     @property
@@ -73,8 +73,8 @@ class WasherRecoveryParams:
     registration_stride_px: int = 2
     min_valid_px: int = 500
     min_door_share: float = 0.05
-    fold_history_m: float = 0.005         # an earlier frame's map is used when its machine pose is this close
-    fold_history_rad: float = float(np.deg2rad(1.0))
+    same_view_m: float = 0.005            # an earlier frame is fused when its machine pose is this close
+    same_view_rad: float = float(np.deg2rad(1.0))
 
 
 def _same_view(T_a: np.ndarray, T_b: np.ndarray, tol_m: float, tol_rad: float) -> bool:
@@ -93,14 +93,14 @@ class WasherRecovery:
         self.features = ModelFeatures.of(model, self.params.registration)
 
     def process(self, depth_m: np.ndarray, K: np.ndarray, up_hint_camera: np.ndarray | None = IMAGE_UP,
-                T_washer_camera_init: np.ndarray | None = None, fold_history=()) -> RecoveryResult:
+                T_washer_camera_init: np.ndarray | None = None, depth_history=()) -> RecoveryResult:
         """One frame: depth (H, W) float32 metres, NaN = no data; K 3x3; ``up_hint_camera`` the world's up in
         the camera frame (default: the image's up), see ``registration``. ``T_washer_camera_init``: the
         previous frame's pose to track from (ICP only); when that fails the global search runs.
-        ``fold_history``: (``T_camera_washer``, ``height_map``) of earlier results, newest last; those whose
-        machine pose agrees with this frame's within ``fold_history_m`` / ``fold_history_rad`` (the camera
-        did not move) are the earlier frames the recovery's fold scores are averaged over (``recovery``,
-        "Several frames")."""
+        ``depth_history``: (``T_camera_washer``, ``depth_m``) of earlier frames, newest last; the newest
+        ``recovery.fuse_frames - 1`` whose machine pose agrees with this frame's within ``same_view_m`` /
+        ``same_view_rad`` (the camera did not move) are fused with this one (per-pixel median) for the pinch
+        replay (``recovery``, step 3); registration and the difference map use this frame alone."""
         p = self.params
         t0 = time.perf_counter()
         depth = np.asarray(depth_m, dtype=np.float32)
@@ -138,15 +138,19 @@ class WasherRecovery:
             t = time.perf_counter()
             hem = (hem_poses(diff.mask, depth, K, diff.plane, res.drum_centre, p.recovery)
                    if p.recovery.selection == "fold" else None)
-            maps: list = []
-            history = [m for T_k, m in fold_history if m is not None and T_k is not None
-                       and _same_view(T_k, T, p.fold_history_m, p.fold_history_rad)]
+            earlier = [d for T_k, d in depth_history if T_k is not None and d is not None
+                       and np.shape(d) == depth.shape and _same_view(T_k, T, p.same_view_m, p.same_view_rad)]
+            keep = p.recovery.fuse_frames - 1
+            earlier = earlier[-keep:] if keep > 0 else []
+            seen = depth
+            if earlier:
+                with np.errstate(all="ignore"), warnings.catch_warnings():
+                    warnings.simplefilter("ignore", RuntimeWarning)     # all-NaN pixels stay NaN
+                    seen = np.nanmedian(np.stack([*earlier, depth]), axis=0).astype(np.float32)
             res.poses, res.pose_method = recovery_poses(diff.points, diff.plane, res.drum_centre, p.recovery,
                                                         snap_points=diff.interior_points, hem=hem,
-                                                        history=history, maps=maps,
-                                                        surface_points=depth_to_points(depth, K))
-            res.frames_used = 1 + len(history)
-            res.height_map = maps[0] if maps else None
+                                                        seen=(seen, K))
+            res.frames_used = 1 + len(earlier)
             res.timings_s["poses"] = time.perf_counter() - t
             if not len(res.poses):
                 res.status = "no_grasp"

@@ -27,9 +27,11 @@ Per scene:
   to ``sim.grasp.check_grasp``; success = the cloth was pinched and lifted. The paper's plain rule
   (``RecoveryParams.selection = "distance"``, farthest from the drum centre) is checked on the same
   frame too (``recovered_distance``; one check when both pick the same pose), as ``recovery_distance``;
-- ``frames`` > 1 (cloth scenes, needs ``sim``): ``frames - 1`` more noise realisations of the stored scene
-  (``extra_frames``) are processed first and their height maps passed as ``fold_history``, as the node
-  does with a static camera's stream (``recovery``, "Several frames"); the stored frame is the one judged;
+- ``frames`` (default ``RecoveryParams.fuse_frames``, 8; cloth scenes with ``physics``): ``frames - 1`` more
+  noise realisations of the stored scene (``extra_frames``: what a static camera streams) are processed
+  first (the first globally, the others tracked, as the node does) and passed as ``depth_history``, so the
+  recovery's pinch replay sees the fused view (``recovery``, step 3); the stored frame is the one judged
+  and its registration and segmentation are its own;
 - ``cache``: a JSON-lines file; each scene's row is appended when done and scenes already in it are
   not run again (a crash or a stop loses at most one scene).
 
@@ -50,7 +52,7 @@ import numpy as np
 from .core import WasherRecovery
 from .geometry import WasherGeometry, depth_to_points, random_offset, transform_points
 from .model import build_model, default_model
-from .recovery import recovery_poses
+from .recovery import RecoveryParams, recovery_poses
 from .registration import ModelFeatures, register, rotation_angle_rad
 
 GOALS = {"registration_success": 0.99, "iou_mean": 0.9, "no_cloth_recognised": 0.99, "recovery_success": 0.9}
@@ -81,7 +83,7 @@ def _iou(a: np.ndarray, b: np.ndarray) -> float:
 
 def evaluate(data_dir, offsets: int = 3, max_offset_deg: float = 30.0, max_offset_m: float = 0.10,
              physics: bool = False, seed: int = 0, limit: int = 0, verbose: bool = True,
-             model: str = "scene", cache: str | Path | None = None, frames: int = 1) -> dict:
+             model: str = "scene", cache: str | Path | None = None, frames: int = RecoveryParams.fuse_frames) -> dict:
     """Run the evaluation over the scenes in ``data_dir``; prints a table and a JSON line, returns the dict."""
     dirs = [Path(d) for d in ([data_dir] if isinstance(data_dir, (str, Path)) else data_dir)]
     files = [(d, f) for d in dirs for f in sorted(d.rglob("scene_*.npz"))]
@@ -136,13 +138,15 @@ def evaluate(data_dir, offsets: int = 3, max_offset_deg: float = 30.0, max_offse
             trials.append({"ok": bool(r.ok and ang < 2.0 and e < 0.005), "status": r.status, "rot_deg": ang,
                            "trans_mm": e * 1000, "fitness": r.fitness, "rmse_mm": r.inlier_rmse_m * 1000, "s": dt})
         history = []
-        if frames > 1 and meta["has_cloth"]:
+        if frames > 1 and meta["has_cloth"] and check_grasp is not None:
             # earlier frames of the same static view: other noise realisations of the stored scene
+            init = None
             for depth_k in extra_frames(f, meta, z, frames - 1):
-                r_k = core.process(depth_k, z["K"], up)
-                history.append((r_k.T_camera_washer, r_k.height_map))
+                r_k = core.process(depth_k, z["K"], up, init)
+                init = r_k.registration.T_washer_camera if r_k.T_camera_washer is not None else None
+                history.append((r_k.T_camera_washer, depth_k))
         t = time.perf_counter()
-        res = core.process(z["depth_m"], z["K"], up, fold_history=history)
+        res = core.process(z["depth_m"], z["K"], up, depth_history=history)
         row = {"scene": str(f.relative_to(root.parent)), "path": str(f.resolve()), "has_cloth": bool(meta["has_cloth"]),
                "cloth": (meta.get("cloth") or {}).get("name", "cloth") if meta["has_cloth"] else "none",
                "status": res.status,
@@ -312,9 +316,10 @@ def main(argv=None) -> int:
     ap.add_argument("--physics", action="store_true", help="check the best grasp with sim.grasp.check_grasp")
     ap.add_argument("--limit", type=int, default=0, help="at most this many scenes (0 = all)")
     ap.add_argument("--cache", default=None, help="JSON-lines file: rows appended per scene, scenes in it skipped")
-    ap.add_argument("--frames", type=int, default=1,
-                    help="frames per cloth scene: the stored one last, after N-1 more noise realisations of it "
-                         "whose fold maps its recovery scores are averaged with (recovery, 'Several frames')")
+    ap.add_argument("--frames", type=int, default=RecoveryParams.fuse_frames,
+                    help="frames per cloth scene with --physics: the stored one last, after N-1 more noise "
+                         "realisations of it, fused for the recovery's pinch replay as the node does "
+                         "(recovery, step 3; 1 = the stored frame alone)")
     ap.add_argument("--model", choices=("scene", "nominal"), default="scene",
                     help="scene: P_O of each scene's machine; nominal: the stored model for all")
     a = ap.parse_args(argv)

@@ -66,10 +66,9 @@ class WasherRecovery(Operator):
               "selection": Param(str, RecoveryParams.selection, "recovery ranking: fold (farthest from the drum "
                                  "centre among poses with an estimated fold, default) or distance (the paper's "
                                  "farthest first); see recovery.py", choices=("fold", "distance")),
-              "fold_frames": Param(int, 1, "recovery fold scores averaged over this many frames of a static view "
-                                   "(this one and the previous ones whose machine pose agrees within 5 mm / 1 deg); "
-                                   "1 = this frame only (default: 3 did not help on held-out scenes, recovery.py, "
-                                   "'Several frames')"),
+              "fuse_frames": Param(int, RecoveryParams.fuse_frames, "frames of a static view (this one and the "
+                                   "previous ones whose machine pose agrees within 5 mm / 1 deg) fused, per-pixel "
+                                   "median, for the recovery's pinch replay (recovery.py, step 3); 1 = this frame only"),
               "track": Param(bool, True, "start ICP from the previous frame's pose; global search when it fails"),
               "up_hint": Param(list, [0.0, -1.0, 0.0], "the world's up in the camera frame (x, y, z), used "
                                "while no world -> camera transform near the frame's stamp came on tf"),
@@ -85,12 +84,13 @@ class WasherRecovery(Operator):
         p = WasherRecoveryParams()
         p.difference.min_difference_m = self.params.min_difference_m
         p.recovery.selection = self.params.selection
+        p.recovery.fuse_frames = self.params.fuse_frames
         self.core = WasherRecoveryCore(model, p)
         self.K = None
         self.last_T_washer_camera = None
         self.up_hint = np.asarray(self.params.up_hint, dtype=np.float64)
         self.tf_up = TfUpHint(int(self.params.max_tf_offset_s * 1e9))
-        self.fold_history: list = []       # (T_camera_washer, height map) of the previous frames
+        self.depth_history: list = []      # (T_camera_washer, depth) of the previous frames
 
     def on_input(self, name, msg, meta):
         if name == "camera_info":
@@ -113,15 +113,15 @@ class WasherRecovery(Operator):
             up = self.tf_up.at(stamp)
             up_source = "up from tf" if up is not None else "up from param (no world -> camera on tf near the frame)"
             res = self.core.process(depth, self.K, self.up_hint if up is None else up, init,
-                                    fold_history=self.fold_history)
+                                    depth_history=self.depth_history)
         except Exception as exc:  # bad frame: report, keep running
             self.log.exception("frame failed")
             self._status("error", f"{type(exc).__name__}: {exc}", stamp, frame)
             return
         reg = res.registration
         self.last_T_washer_camera = reg.T_washer_camera.copy() if reg is not None and reg.ok else None
-        keep = max(self.params.fold_frames - 1, 0)
-        self.fold_history = (self.fold_history + [(res.T_camera_washer, res.height_map)])[-keep:] if keep else []
+        keep = max(self.params.fuse_frames - 1, 0)
+        self.depth_history = (self.depth_history + [(res.T_camera_washer, depth)])[-keep:] if keep else []
         if res.T_camera_washer is not None:
             self.publish("transform", msgs.transform_stamped(frame, "washer", res.T_camera_washer, stamp))
         pts = res.difference.points if res.difference is not None else np.zeros((0, 3))

@@ -44,26 +44,38 @@ the drum) with a pose the gripper can close on, in two steps.
    z x 0, +-5 mm along y, as ``refine_fold``); the pose becomes its best variant. Robust score = the
    smallest fold over the 9 variants. Poses with a robust score >= ``min_fold_m`` (2 cm) come first,
    farthest from the drum centre first; then the others by the fold at the candidate itself (unshifted).
-3. The pinch replayed on the seen surface decides (session 6; when the core passes ``surface_points``, every
-   valid pixel of the frame): ``pinch_replay`` re-runs the physics rule's approach and close (``sim.grasp``
-   rules 2-3, the same gripper) on the depth points themselves, cloth and machine alike: the tips stop 4 mm
-   beyond the nearest point under either pad (at most 2 cm beyond the origin), the fold is the height of the
-   nearest point between the pads above them. A pad whose footprint (widened by ``pinch_margin_m``, 4 mm, for
-   the pose's error) holds no seen point in one of its 5 mm strips along x scores -1: the camera saw nothing
-   there, and cloth it did not see (below an overhang, at grazing incidence: no ToF return) is what stopped
-   the fingers early in the failures. The fold candidates are re-sorted by that estimate, step 2's order
-   breaking ties (many reach the 3 cm pad length); the free hem of step 1 stays first.
-   Why: the height map is the wrong model even on noise-free depth. Over the 25 tuning scenes' candidates
-   (2073 fold poses) the map's robust score predicts the mesh's pinch with an AUC of 0.78 on the stored
-   frames and 0.75 on the noise-free ones; the replay on the same points: 0.85 noisy, 0.91 noise-free
-   (without the coverage rule; with it the AUC is lower, the top pick better). The map fills unseen cells
-   by smoothing, so a pad over a hole reads the sheet's height. Top-1 (offline, the 42 washer5 scenes x 4
-   noise realisations, 166 frames; this was chosen on them): previous rule 137 / 166 (0.83); this one
-   149 / 166 (0.90): shirts tuning 48 / 52, held out 32 / 40 (previously 43, 24); hand towels 44 / 48 and
-   25 / 26 (46, 24). Also measured there, not taken: margin 0 or 8 mm 132, 138 / 166; the best replay over
-   all candidates with the hem not first 140; the sum of replay and map score 150; the smallest replay over
-   the 9 variants (stored frames only: 28 / 42 against 39 / 42; a shifted pad leaves the seen surface); the replay on the per-pixel median of 4
-   or 8 frames (a static camera's stream) 146 and 150 / 166 (not needed: a single frame does as well).
+3. The pinch replayed on what the camera saw decides (session 6): ``pinch_replay`` re-runs the physics
+   rule's approach and close (``sim.grasp`` rules 2-3, the same gripper) on the depth image itself, cloth
+   and machine alike (the core passes the frames of a static view fused, ``fuse_frames``):
+   - approach: the pads come along z from 0.3 m; the tips stop 4 mm beyond the nearest seen point under
+     either pad (footprints widened by ``pinch_margin_m``, 4 mm, for the pose's error), at most 2 cm
+     beyond the origin;
+   - close: the score is the height above the tips of the 4th highest seen point between the pads
+     (``pinch_min_points``: one point is often a flying pixel), 0 when fewer than 4 are within 3 cm;
+   - unseen pads: a pad whose footprint has no seen point in one of its 5 mm strips along x scores -2;
+   - hidden sweep: a pad sweep (5 x 3 samples per pad every 5 mm, up to 6 mm short of the stop) with a
+     sample more than 2 cm behind the seen surface at its pixel scores -1 - the hidden share. Cloth the
+     camera did not see (under an overhang, a curtain hanging in front lower down) stops the pads there;
+     in the failures the mesh stopped them 5-26 cm before the pose;
+   - fused frames (``fuse_frames``, 8): the per-pixel median of this frame and the previous 7 whose
+     registered machine pose agrees within 5 mm / 1 deg (``core``): ToF range noise is new in every frame
+     (1 % of range here, the datasheet's temporal noise; systematic errors such as multipath are not
+     simulated, and would not average out). The first frames of a view use what there is.
+   The fold candidates are re-sorted by that score, step 2's order breaking ties (many reach the 3 cm pad
+   length); the free hem of step 1 stays first (the replay cannot judge an edge pinch: it measures folds).
+   Why: the height map is the wrong model even on noise-free depth. Over the 25 tuning scenes' 2073 fold
+   candidates, the map's robust score predicts the mesh's pinch with an AUC of 0.78 on the stored frames and
+   0.75 on the noise-free ones; a plain replay on the same points 0.85 and 0.91. The map fills unseen cells by
+   smoothing, so a pad over a hole reads the sheet's height; it never asks what lies in front.
+   Chosen offline (candidate dumps with every candidate's pinch verdict, 78 scenes x 4 noise realisations,
+   310 frames: the 42 washer5 scenes and 36 new ones of session 6, washer6; the pick's verdict counted):
+   previous rule 238 / 310 (0.77); replay on one frame 265 (0.86); + hidden sweep check 272 (0.88); on the
+   median of 8 frames 273; both 283 (0.91); noise-free depth with both 287 (0.93). Also measured there,
+   not taken: margin 0 or 8 mm (single frame, first version) 132, 138 against 149 / 166 (washer5 only); the
+   highest point instead of the 4th 107 against 114 / 144 (washer6); hidden tolerance 1 or 3 cm 282, 279;
+   a hidden share up to 2 % allowed 274; the smallest replay over step 2's 9 variants (28 / 42 against 39 /
+   42 on the stored frames: a shifted pad leaves the seen surface); without the tip hem first, hand towels
+   26-27 against 29-32 / 32. The figures on scenes generated after the choice: README.
 
 Measured on the 62 cloth scenes of the previous shift's table (``sim.grasp.pinch_analysis`` at the top
 pose; these scenes chose the rule, so they are not held out; the new shirt scenes are):
@@ -86,24 +98,10 @@ score 1-2 cm 0.85, >= 2 cm 1.0 (11 candidates). Measured and rejected (same scen
 The earlier rejected hem pose (P_D's farthest point, 0 / 5) was the image border of bath towels.
 - the wrinkle operator's later pad read (the higher of the smoothed map and the 3x3 median of the raw
   cell heights, ``height_raw_m``, tuned on bin scenes): 22 / 27, 20 / 22, 10 / 13 against 25, 19, 11.
-Several frames (``history``; measured in washer5, an option, not the default: node param
-``fold_frames`` (1), ``laundry eval washer --frames N``). The node gets a stream; while the camera and the
-cloth stay put, each frame's ToF noise is new. Each candidate of the current frame (refined on it as above) is scored on the height maps of the
-earlier frames whose registered machine pose agrees within 5 mm / 1 deg (``core``) too: its robust score
-becomes the mean of the per-frame robust scores (the same 9 variants on each map); robust >= ``min_fold_m``
-farthest first as above, the others by that mean (one frame: by the unshifted fold, as before). Why: the
-single-frame score is one noisy draw, and the top pose was often the candidate whose draw was high.
-Measured (offline first, on the 13 shirt + 12 hand towel tuning scenes, 4 triples of frames each, the
-other frames' nearest candidate within 1.5 cm / 20 deg standing in for re-scoring): mean 46 / 52 shirts,
-46 / 48 towels against 43 / 52, 44 / 48 with one frame (the smallest of the 3 instead of the mean:
-43 / 52, 44 / 48). Then ``laundry eval washer --physics --frames 3`` against ``--frames 1`` (main's rule) on
-the same scenes (README): tuning shirts 11 / 13 both, hand towels 12 / 12 both; held out shirts 14 / 18
-against 12 / 18 (8 fresh scenes of seed 920: 6 / 8 both, one won one lost; 10 of seed 900: 8 / 10 against
-6 / 10, but these 10 had been looked at, candidate by candidate, before it was implemented), hand towels
-9 / 10 against 8 / 10. Then on scenes generated after it was implemented (strictly held out: shirts seed
-940, hand towels seed 970): shirts 8 / 10 against 9 / 10, hand towels 6 / 8 against 7 / 8. Over the
-scenes never looked at (seeds 920, 940, 970) it won 1 and lost 3 (README), so the default stays one frame. CPU: +0.07 s per frame in the poses
-stage (2 earlier maps, tracked frames, load ~10); the first frame of a view has no history.
+Several frames, scored on height maps (washer5, removed in session 6): each candidate's robust score
+averaged over the maps of up to 3 frames of the static view. On the scenes never looked at it won 1 scene
+and lost 3, so it stayed an option (``fold_frames``, off); session 6 fuses the frames' depth for the
+replay instead (step 3).
 
 Measured and rejected in washer5 (scenes regenerated: 13 shirts seed 600, 12 hand towels seed 100, the
 same seeds as the tuning sets above; the pinch rule at the top pose, ``sim.grasp.pinch_analysis``; "frames":
@@ -147,9 +145,14 @@ class RecoveryParams:
     hem_border_px: int = 4       # free edges: ignore the region's boundary this close to the image border
     hem_background_m: float = 0.01   # free edges: every outside pixel within 3 px this far behind the cloth
     hem_cell_m: float = 0.02     # free edges: one pose per cell of this size
-    pinch_margin_m: float = 0.004    # "fold": pad footprints widened by this for the pinch replay (pose error)
-    pinch_cell_m: float = 0.005      # "fold": each pad needs a seen point in every strip this wide along x
-    pinch_radius_m: float = 0.06     # "fold": the replay reads the seen points within this of the pose
+    pinch_margin_m: float = 0.004    # "fold" replay: pad footprints widened by this (pose error)
+    pinch_cell_m: float = 0.005      # "fold" replay: each pad needs a seen point in every strip this wide along x
+    pinch_min_points: int = 4        # "fold" replay: the fold is the height of this many seen points between the pads
+    approach_standoff_m: float = 0.3     # "fold" replay: the pads come from this far along -z (sim.grasp's)
+    sweep_step_m: float = 0.005          # "fold" replay: the free-space check's samples along the sweep
+    sweep_clearance_m: float = 0.006     # "fold" replay: ... up to this short of the stop
+    hidden_tolerance_m: float = 0.02     # "fold" replay: a sample this far behind the seen surface is hidden
+    fuse_frames: int = 8             # "fold" replay: per-pixel median over this many frames of a static view
     max_insertion_m: float = 0.02    # the fingertips go at most this far beyond the pose origin
     pad_length_m: float = 0.03       # fabric this far above the tips can be between the pads
 
@@ -219,13 +222,10 @@ def hem_poses(mask: np.ndarray, depth_m: np.ndarray, K: np.ndarray, plane: np.nd
 
 
 def _fold_ranked(poses: np.ndarray, pts: np.ndarray, plane: np.ndarray, centre: np.ndarray, projected,
-                 p: RecoveryParams, history=()) -> tuple[np.ndarray, np.ndarray]:
-    """``poses`` refined and ranked by the ``"fold"`` selection's fold part (module docstring), with their
-    robust scores (m, the smallest fold over the variants). ``projected``: the wrinkle step's
-    ``ProjectedMap`` of ``pts`` (computed here when None). ``history``: the ``ProjectedMap`` of earlier
-    frames of the same static view; given, the robust score is the mean of the per-frame robust scores
-    (current frame included) and the poses without a robust score >= ``min_fold_m`` follow by that mean
-    (module docstring, "Several frames"); the refinement stays the current frame's."""
+                 p: RecoveryParams) -> tuple[np.ndarray, np.ndarray]:
+    """``poses`` refined and ranked by the ``"fold"`` selection's fold part (module docstring, step 2), with
+    their robust scores (m, the smallest fold over the variants). ``projected``: the wrinkle step's
+    ``ProjectedMap`` of ``pts`` (computed here when None)."""
     from operators.wrinkles.core import WrinkleParams
     from operators.wrinkles.entropy import projected_entropy_map
     from operators.wrinkles.poses import fold_heights, pose_variants
@@ -242,43 +242,58 @@ def _fold_ranked(poses: np.ndarray, pts: np.ndarray, plane: np.ndarray, centre: 
     k = np.arange(len(poses))
     refined = V[np.argmax(F, axis=0), k]                     # first maximum: the unchanged pose wins ties
     robust, own = F.min(axis=0), F[0]
-    if len(history):
-        H = V.reshape(-1, 4, 4)
-        per_frame = [robust]
-        for m in history:
-            G = fold_heights(H, m.height_m, m.origin, m.axes, m.lower_uv_m, m.resolution_m, wp)
-            per_frame.append(np.where(np.isfinite(G), G, -1.0).reshape(len(V), len(poses)).min(axis=0))
-        robust = np.mean(per_frame, axis=0)
-        own = robust
     dist = np.linalg.norm(refined[:, :3, 3] - centre, axis=1)
     folded = robust >= p.min_fold_m
     order = np.lexsort((np.where(folded, -dist, -own), ~folded))
     return refined[order], robust[order]
 
 
-def pinch_replay(poses: np.ndarray, surface_points: np.ndarray, p: RecoveryParams = RecoveryParams()) -> np.ndarray:
-    """The fold (m) between the pads at each pose (N, 4, 4) as the physics pinch rule (``sim.grasp``, rules
-    2-3) would find it on the surface the camera saw, ``surface_points`` (every valid depth pixel, cloth and
-    machine alike, same frame as the poses): the pads (``operators.wrinkles`` gripper: 2 cm wide, 8 mm thick,
-    4 cm apart) come along z; the tips stop ``finger_compression_m`` beyond the nearest seen point under
-    either pad, at most ``max_insertion_m`` beyond the pose origin; the fold is how far the nearest point
-    between the pads lies above the tips (within ``pad_length_m``), 0 when none does. -1 where a pad's
-    footprint (widened by ``pinch_margin_m``) has no seen point in one of its ``pinch_cell_m`` strips along
-    x: the camera saw nothing there, and cloth it did not see can stop the pad (module docstring)."""
+def pinch_replay(poses: np.ndarray, depth_m: np.ndarray, K: np.ndarray,
+                 p: RecoveryParams = RecoveryParams()) -> np.ndarray:
+    """Score (m) of each pose (N, 4, 4, camera frame) for the pinch the physics rule (``sim.grasp``, rules 2-3)
+    would find, replayed on what the camera saw in ``depth_m`` (H, W; NaN = no data) with intrinsics ``K``
+    (module docstring, step 3). The pads (``operators.wrinkles`` gripper: 2 cm wide, 8 mm thick, 4 cm apart)
+    come along z from ``approach_standoff_m``; the tips stop ``finger_compression_m`` beyond the nearest
+    seen point under either pad (footprints widened by ``pinch_margin_m``), at most ``max_insertion_m``
+    beyond the pose origin; the score is the height above the tips of the ``pinch_min_points``-th highest
+    seen point between the pads (within ``pad_length_m``; 0 when fewer are). Below every such score:
+    -1 - share when part of the pads' sweep before the stop is hidden from the camera (behind a seen
+    surface by more than ``hidden_tolerance_m``: cloth it did not see can be there), -2 when a pad's
+    footprint has no seen point in one of its ``pinch_cell_m`` strips along x."""
     from scipy.spatial import cKDTree
     from operators.wrinkles.poses import PoseParams
 
     g = PoseParams()
     poses = np.asarray(poses, np.float64).reshape(-1, 4, 4)
-    pts = np.asarray(surface_points, np.float64).reshape(-1, 3)
-    out = np.full(len(poses), -1.0)
+    depth = np.asarray(depth_m, np.float64)
+    K = np.asarray(K, np.float64)
+    out = np.full(len(poses), -2.0)
+    H, W = depth.shape
+    v, u = np.nonzero(np.isfinite(depth) & (depth > 0))
+    z = depth[v, u]
+    pts = np.column_stack([(u - K[0, 2]) / K[0, 0] * z, (v - K[1, 2]) / K[1, 1] * z, z])
     if not len(poses) or len(pts) < 3:
         return out
     half_w, half_gap, m = g.finger_width_m / 2, g.gripper_opening_m / 2, p.pinch_margin_m
     strips = max(1, int(round(g.finger_width_m / p.pinch_cell_m)))
-    tree = cKDTree(pts)
-    for i, (T, idx) in enumerate(zip(poses, tree.query_ball_point(poses[:, :3, 3], p.pinch_radius_m))):
+    # the pads' footprint samples (5 along x, 3 across each pad) swept along z
+    fx = np.linspace(-half_w, half_w, 5)
+    fy = half_gap + np.linspace(0.0, g.finger_thickness_m, 3)
+    fy = np.concatenate([-fy, fy])
+    sweep_z = np.arange(-p.approach_standoff_m, p.max_insertion_m + 1e-9, p.sweep_step_m)
+    # the seen points in each pose's column: a 2-D tree across the approach, one per approach direction
+    reach = np.hypot(half_gap + g.finger_thickness_m + m, half_w + m)
+    column = [None] * len(poses)
+    _, group = np.unique(np.round(poses[:, :3, 2], 6), axis=0, return_inverse=True)
+    for k in np.unique(group):
+        members = np.flatnonzero(group.reshape(-1) == k)
+        E = poses[members[0], :3, :2]                # across the approach (all members share z)
+        tree = cKDTree(pts @ E)
+        for i, idx in zip(members, tree.query_ball_point(poses[members, :3, 3] @ E, reach)):
+            column[i] = idx
+    for i, (T, idx) in enumerate(zip(poses, column)):
         o = (pts[idx] - T[:3, 3]) @ T[:3, :3]
+        o = o[o[:, 2] >= -p.approach_standoff_m]
         ox, oy, oz = o[:, 0], o[:, 1], o[:, 2]
         across = np.abs(ox) <= half_w + m
         strip = np.clip(((ox + half_w) / p.pinch_cell_m).astype(int), 0, strips - 1)
@@ -291,9 +306,21 @@ def pinch_replay(poses: np.ndarray, surface_points: np.ndarray, p: RecoveryParam
             tip = min(tip, float(oz[pad].min()) + g.finger_compression_m)
         if not seen:
             continue
+        # free space: the sweep before the stop must lie in front of what the camera saw
+        a, b, c = np.meshgrid(fx, fy, sweep_z[sweep_z <= tip - p.sweep_clearance_m], indexing="ij")
+        X = T[:3, 3] + a.reshape(-1, 1) * T[:3, 0] + b.reshape(-1, 1) * T[:3, 1] + c.reshape(-1, 1) * T[:3, 2]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            pu = np.round(K[0, 0] * X[:, 0] / X[:, 2] + K[0, 2])
+            pv = np.round(K[1, 1] * X[:, 1] / X[:, 2] + K[1, 2])
+        inside = (X[:, 2] > 0) & (pu >= 0) & (pu < W) & (pv >= 0) & (pv < H)
+        d = depth[pv[inside].astype(int), pu[inside].astype(int)]
+        hidden = np.count_nonzero(d < X[inside, 2] - p.hidden_tolerance_m)
+        if hidden:
+            out[i] = -1.0 - hidden / len(X)
+            continue
         between = oz[across & (np.abs(oy) < half_gap)]
-        between = between[(between <= tip) & (between >= tip - p.pad_length_m)]
-        out[i] = tip - float(between.min()) if len(between) else 0.0
+        between = np.sort(tip - between[(between <= tip) & (between >= tip - p.pad_length_m)])[::-1]
+        out[i] = float(between[p.pinch_min_points - 1]) if len(between) >= p.pinch_min_points else 0.0
     return out
 
 
@@ -344,15 +371,14 @@ def _stand_in_poses(points: np.ndarray, plane: np.ndarray, drum_centre: np.ndarr
 def recovery_poses(P_D: np.ndarray, plane: np.ndarray, drum_centre: np.ndarray,
                    params: RecoveryParams = RecoveryParams(),
                    snap_points: np.ndarray | None = None,
-                   hem: np.ndarray | None = None, history=(), maps: list | None = None,
-                   surface_points: np.ndarray | None = None) -> tuple[np.ndarray, str]:
+                   hem: np.ndarray | None = None, seen=None) -> tuple[np.ndarray, str]:
     """Grasp poses (N, 4, 4) in the frame of ``P_D`` (camera), ranked by ``params.selection`` (module
     docstring; ``"distance"``: farthest from ``drum_centre`` first), and the name of the method that made
     them (``wrinkles``, ``stand_in``, ``wrinkles+stand_in`` or, with the free hem first, ``hem+...``).
     ``plane``: (4,) reference plane n.x + d = 0 with n toward the camera (the machine front). ``hem``:
-    ``hem_poses`` of the same frame ("fold" only; None = no free edge known). ``history``: the height maps
-    (``ProjectedMap``) of earlier frames of the same static view ("fold" only, module docstring "Several
-    frames"); ``maps``: a list the current frame's height map is appended to (for the next frames)."""
+    ``hem_poses`` of the same frame ("fold" only; None = no free edge known). ``seen``: ``(depth_m, K)`` of
+    what the camera saw (the core passes the frames of the static view fused), for ``pinch_replay`` ("fold"
+    only, step 3; None = steps 1-2 alone)."""
     if params.selection not in ("fold", "distance"):
         raise ValueError(f"selection {params.selection!r}: expected 'fold' or 'distance'")
     pts = np.asarray(P_D, np.float64).reshape(-1, 3)
@@ -369,8 +395,6 @@ def recovery_poses(P_D: np.ndarray, plane: np.ndarray, drum_centre: np.ndarray,
     if grasps_from_cloud is not None:
         res = grasps_from_cloud(pts, np.asarray(plane, np.float64), drum_centre=centre)
         projected = res.projected
-        if maps is not None and projected is not None:
-            maps.append(projected)
         if len(res.poses):
             poses, how = res.poses.copy(), "wrinkles"
     if fold:
@@ -389,9 +413,9 @@ def recovery_poses(P_D: np.ndarray, plane: np.ndarray, drum_centre: np.ndarray,
         order = np.argsort(-np.linalg.norm(poses[:, :3, 3] - centre, axis=1), kind="stable")
         poses = poses[order]
         if fold:
-            poses = _fold_ranked(poses, pts, np.asarray(plane, np.float64), centre, projected, params, history)[0]
-            if surface_points is not None:     # the pinch replayed on the seen surface decides, ties keep that order
-                poses = poses[np.argsort(-pinch_replay(poses, surface_points, params), kind="stable")]
+            poses = _fold_ranked(poses, pts, np.asarray(plane, np.float64), centre, projected, params)[0]
+            if seen is not None:     # step 3: the pinch replayed on what the camera saw decides, ties keep that order
+                poses = poses[np.argsort(-pinch_replay(poses, *seen, params), kind="stable")]
     if fold and hem is not None and len(hem):
         tip_m = float(np.linalg.norm(pts - centre, axis=1).max())
         if np.linalg.norm(hem[0, :3, 3] - centre) >= tip_m - params.hem_reach_m:
