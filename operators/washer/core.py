@@ -144,7 +144,7 @@ class WasherRecovery:
             earlier = earlier[-keep:] if keep > 0 else []
             seen = depth
             if earlier:
-                with np.errstate(all="ignore"), warnings.catch_warnings():
+                with warnings.catch_warnings():
                     warnings.simplefilter("ignore", RuntimeWarning)     # all-NaN pixels stay NaN
                     seen = np.nanmedian(np.stack([*earlier, depth]), axis=0).astype(np.float32)
             res.poses, res.pose_method = recovery_poses(diff.points, diff.plane, res.drum_centre, p.recovery,

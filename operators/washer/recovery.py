@@ -263,15 +263,15 @@ def pinch_replay(poses: np.ndarray, depth_m: np.ndarray, K: np.ndarray,
     from scipy.spatial import cKDTree
     from operators.wrinkles.poses import PoseParams
 
+    from .geometry import depth_to_points
+
     g = PoseParams()
     poses = np.asarray(poses, np.float64).reshape(-1, 4, 4)
     depth = np.asarray(depth_m, np.float64)
     K = np.asarray(K, np.float64)
     out = np.full(len(poses), -2.0)
     H, W = depth.shape
-    v, u = np.nonzero(np.isfinite(depth) & (depth > 0))
-    z = depth[v, u]
-    pts = np.column_stack([(u - K[0, 2]) / K[0, 0] * z, (v - K[1, 2]) / K[1, 1] * z, z])
+    pts = depth_to_points(depth, K)
     if not len(poses) or len(pts) < 3:
         return out
     half_w, half_gap, m = g.finger_width_m / 2, g.gripper_opening_m / 2, p.pinch_margin_m
