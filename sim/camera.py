@@ -21,7 +21,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .geometry import look_at, rot_axis
+from geometry.camera import look_at
+
+from .geometry import rot_axis
 from .scenes import Scene
 
 

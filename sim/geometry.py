@@ -79,15 +79,3 @@ def merge_convex_parts(parts: list[np.ndarray]) -> tuple[np.ndarray, np.ndarray]
         faces.append(f + off)
         off += len(p)
     return np.concatenate(verts).astype(np.float64), np.concatenate(faces).astype(np.int64)
-
-
-def look_at(eye: np.ndarray, target: np.ndarray, up_hint: np.ndarray) -> np.ndarray:
-    """``T_world_camera`` of an optical-frame camera (x right, y down, z forward) at ``eye`` looking at
-    ``target``; the image's up direction is as close to ``up_hint`` as possible."""
-    z = np.asarray(target, float) - np.asarray(eye, float)
-    z /= np.linalg.norm(z)
-    y = -np.asarray(up_hint, float)
-    y = y - np.dot(y, z) * z
-    y /= np.linalg.norm(y)
-    x = np.cross(y, z)
-    return pose(np.stack([x, y, z], axis=1), np.asarray(eye, float))

@@ -5,8 +5,8 @@ import pytest
 
 from operators.washer.core import WasherRecovery
 from operators.washer.difference import DifferenceParams, difference_map
-from operators.washer.geometry import (PICOFLEXX_K, WasherGeometry, depth_to_points, random_offset, static_mesh, synthetic_scene,
-                                       transform_points)
+from geometry.camera import back_project, transform_points
+from operators.washer.geometry import PICOFLEXX_K, WasherGeometry, random_offset, static_mesh, synthetic_scene
 from operators.washer.model import MODEL_PATH, WasherModel, build_model, default_model, estimate_door_angle
 from operators.washer.recovery import recovery_poses
 from operators.washer.registration import rotation_angle_rad
@@ -101,7 +101,7 @@ def test_door_angle_is_estimated_from_the_registered_scene():
     m = default_model()
     for seed in (6, 7):
         s = synthetic_scene(seed, with_cloth=True)
-        pts = transform_points(np.linalg.inv(s.T_camera_washer), depth_to_points(s.depth_m, s.K, 2))
+        pts = transform_points(np.linalg.inv(s.T_camera_washer), back_project(s.depth_m, s.K, stride=2))
         a, share = estimate_door_angle(pts, m)
         assert abs(np.rad2deg(a - s.geometry.door_open_rad)) < 3.0 and share > 0.1
 
@@ -145,11 +145,11 @@ def test_plane_start_registers_when_ransac_finds_nothing():
     feats = ModelFeatures.of(default_model(), p)
     s = synthetic_scene(3, with_cloth=True)
     up = s.T_camera_washer[:3, :3] @ np.array([0.0, 0.0, 1.0])
-    r = register(depth_to_points(s.depth_m, s.K, 2), feats, up)
+    r = register(back_project(s.depth_m, s.K, stride=2), feats, up)
     assert r.ok and "plane start" in r.detail, r.detail
     rot, e = pose_errors(r.T_camera_washer, s.T_camera_washer, default_model().door_center)
     assert rot < 2.0 and e < 0.005
-    off = register(depth_to_points(s.depth_m, s.K, 2), ModelFeatures.of(default_model(),
+    off = register(back_project(s.depth_m, s.K, stride=2), ModelFeatures.of(default_model(),
                    RegistrationParams(ransac_max_iterations=1, ransac_attempts=1, plane_start=False)), up)
     assert not off.ok                                       # without it this frame fails
 

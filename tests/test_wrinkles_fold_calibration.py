@@ -5,13 +5,13 @@ import numpy as np
 
 from operators.wrinkles.core import WrinkleParams
 from operators.wrinkles.evaluate import calibration_summary, fold_calibration
-from operators.wrinkles.segmentation import back_project
+from geometry.camera import back_project
 from operators.wrinkles.synthetic import SceneParams, render_scene
 
 
 def _surface_mesh(scene):
     """The cloth pixels' surface as a triangle mesh in the world frame (2 triangles per pixel quad)."""
-    xyz, valid = back_project(scene["depth_m"], scene["K"])
+    xyz, valid = back_project(scene["depth_m"], scene["K"], organized=True, dtype=np.float32)
     T = scene["T_world_camera"]
     pts = xyz.reshape(-1, 3) @ T[:3, :3].T + T[:3, 3]
     H, W = valid.shape

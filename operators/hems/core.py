@@ -33,6 +33,9 @@ import numpy as np
 from scipy import ndimage
 from scipy.spatial import cKDTree
 
+from geometry.camera import back_project
+from geometry.planes import PlaneRansacParams, ransac_plane
+
 # 8-neighbourhood directions (du, dv), unit steps
 _DIRS = np.array([[1, 0], [1, 1], [0, 1], [-1, 1], [-1, 0], [-1, -1], [0, -1], [1, -1]])
 
@@ -147,16 +150,6 @@ class HemGraspResult:
 
 # ----------------------------------------------------------------------------- geometry helpers
 
-def backproject(depth_m: np.ndarray, K: np.ndarray) -> np.ndarray:
-    """(H,W) depth -> (H,W,3) camera-frame points (NaN where no data)."""
-    H, W = depth_m.shape
-    u, v = np.meshgrid(np.arange(W, dtype=np.float32), np.arange(H, dtype=np.float32))
-    z = depth_m.astype(np.float32)
-    x = (u - K[0, 2]) / K[0, 0] * z
-    y = (v - K[1, 2]) / K[1, 1] * z
-    return np.stack([x, y, z], axis=-1)
-
-
 def _shift(img: np.ndarray, du: int, dv: int, fill) -> np.ndarray:
     """out[v, u] = img[v + dv, u + du], ``fill`` outside the image."""
     H, W = img.shape
@@ -222,32 +215,19 @@ def prepare_depth(depth_m: np.ndarray, params: HemParams) -> np.ndarray:
 
 def fit_support_plane(points: np.ndarray, inlier_m: float, iterations: int = 150, sample: int = 3000,
                       seed: int = 0):
-    """RANSAC plane (n, d) with n . p + d = 0 and d > 0, so n . p + d is the height above the
-    plane on the camera's side; refined by least squares on the inliers; None when the best plane holds
-    fewer than 20 % of the points.  ``points`` (M,3) finite camera-frame points."""
+    """The support plane (n, d) with n . p + d = 0 and d > 0, so n . p + d is the height above the
+    plane on the camera's side: ``geometry.planes.ransac_plane`` (every hypothesis scored on all points,
+    always refitted) on a seeded random ``sample`` of ``points`` (M,3) (finite camera-frame points); None when there are
+    fewer than 50 points or the best plane holds fewer than 20 % of the sample."""
     if len(points) < 50:
         return None
     rng = np.random.default_rng(seed)
     pts = points[rng.choice(len(points), min(sample, len(points)), replace=False)].astype(np.float64)
-    tri = pts[rng.integers(0, len(pts), size=(iterations, 3))]
-    n = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
-    norm = np.linalg.norm(n, axis=1)
-    ok = norm > 1e-9
-    if not ok.any():
+    fit = ransac_plane(pts, PlaneRansacParams(distance_m=inlier_m, iterations=iterations, preview_points=None,
+                                              min_inlier_fraction=0.2, refit_always=True), rng)
+    if fit.status != "ok":
         return None
-    n = n[ok] / norm[ok, None]
-    d = -np.einsum("ij,ij->i", n, tri[ok, 0])
-    inl = np.abs(pts @ n.T + d) < inlier_m                    # (sample, planes)
-    best = int(np.argmax(inl.sum(axis=0)))
-    if inl[:, best].mean() < 0.2:
-        return None
-    q = pts[inl[:, best]]
-    c = q.mean(axis=0)
-    nn = np.linalg.eigh((q - c).T @ (q - c))[1][:, 0]
-    dd = -nn @ c
-    if dd < 0:
-        nn, dd = -nn, -dd
-    return nn, dd
+    return fit.plane[:3], float(fit.plane[3])
 
 
 def hem_pixels(depth_m: np.ndarray, params: HemParams, above: np.ndarray | None = None):
@@ -301,7 +281,7 @@ def extract_hem_elements(depth_m: np.ndarray, K: np.ndarray, params: HemParams |
         return empty
     plane, (v0, v1, u0, u1) = None, (0, H, 0, W)
     if p.support_plane:
-        P = backproject(depth_m, K)
+        P = back_project(np.asarray(depth_m, np.float32), K, organized=True)[0]
         fin = np.isfinite(P[..., 2])
         plane = fit_support_plane(P[fin], p.support_inlier_m)
         if plane is not None:
@@ -341,7 +321,7 @@ def _extract_in_window(depth_m: np.ndarray, K: np.ndarray, p: HemParams, plane) 
     H, W = depth_m.shape
     empty = HemElements(np.zeros((0, 4, 4)), np.zeros((0, 2), int), np.zeros(0, int), np.zeros((H, W), bool))
     depth_m = prepare_depth(depth_m, p)
-    P = backproject(depth_m, K)
+    P = back_project(depth_m, K, organized=True)[0]
     above = None
     if plane is not None:
         with np.errstate(invalid="ignore"):

@@ -41,7 +41,9 @@ from pathlib import Path
 import numpy as np
 from scipy.spatial import cKDTree
 
-from .core import (HemParams, backproject, coarse_descriptor, describe_shape, match_sample, posture_vectors,
+from geometry.camera import back_project
+
+from .core import (HemParams, coarse_descriptor, describe_shape, match_sample, posture_vectors,
                    relative_grasp_transforms, select_candidates, shape_similarity, unit_rows,
                    vote_grasp_likelihood)
 from .database import (LabelParams, cloth_size_m, element_corner_distance_m, load_scene,
@@ -156,7 +158,7 @@ def fpfh_descriptor(scene: dict, voxel_m: float = 0.006) -> np.ndarray:
     """Mean FPFH histogram (Open3D) of the cloth points: the SPRH-like global baseline (c)."""
     import open3d as o3d
 
-    P = backproject(scene["depth_m"], scene["K"])
+    P = back_project(np.asarray(scene["depth_m"], np.float32), scene["K"], organized=True)[0]
     mask = np.asarray(scene.get("cloth_mask", np.isfinite(scene["depth_m"])), bool) & np.isfinite(P[..., 2])
     pcd = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(P[mask].astype(np.float64)))
     pcd = pcd.voxel_down_sample(voxel_m)
@@ -172,7 +174,7 @@ def spin_descriptor(scene: dict, frames: np.ndarray, bins: int = 8, radius_m: fl
                     height_m: float = 0.1, max_points: int = 3000, seed: int = 0) -> np.ndarray:
     """Mean spin image (alpha = distance from the element's normal axis, beta = height along
     it) of the cloth points around every hem element: the spin-image global baseline (d)."""
-    P = backproject(scene["depth_m"], scene["K"])
+    P = back_project(np.asarray(scene["depth_m"], np.float32), scene["K"], organized=True)[0]
     mask = np.asarray(scene.get("cloth_mask", np.isfinite(scene["depth_m"])), bool) & np.isfinite(P[..., 2])
     pts = P[mask].astype(np.float64)
     if len(pts) > max_points:

@@ -25,8 +25,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from geometry.camera import back_project, transform_points
+
 from .difference import DifferenceParams, DifferenceResult, difference_map
-from .geometry import depth_to_points, transform_points
 from .model import WasherModel, estimate_door_angle
 from .recovery import RecoveryParams, hem_poses, recovery_poses
 from .registration import IMAGE_UP, ModelFeatures, RegistrationParams, RegistrationResult, register
@@ -107,7 +108,7 @@ class WasherRecovery:
         valid = int(np.count_nonzero(np.isfinite(depth) & (depth > 0)))
         if depth.ndim != 2 or valid < p.min_valid_px:
             return RecoveryResult("no_valid_depth", f"{valid} valid pixels (< {p.min_valid_px})")
-        pts = depth_to_points(depth, K, p.registration_stride_px)
+        pts = back_project(depth, K, stride=p.registration_stride_px)
         reg = None
         if T_washer_camera_init is not None:
             reg = register(pts, self.features, up_hint_camera, T_washer_camera_init)

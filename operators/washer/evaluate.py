@@ -49,8 +49,10 @@ from dataclasses import replace
 
 import numpy as np
 
+from geometry.camera import back_project, transform_points
+
 from .core import WasherRecovery
-from .geometry import WasherGeometry, depth_to_points, random_offset, transform_points
+from .geometry import WasherGeometry, random_offset
 from .model import build_model, default_model
 from .recovery import RecoveryParams, recovery_poses
 from .registration import ModelFeatures, register, rotation_angle_rad
@@ -121,7 +123,7 @@ def evaluate(data_dir, offsets: int = 3, max_offset_deg: float = 30.0, max_offse
         T_true = scene_truth(meta, T_wc)
         up = T_wc[:3, :3].T @ np.array([0.0, 0.0, 1.0])
         m = core.model
-        pts = depth_to_points(z["depth_m"], z["K"], core.params.registration_stride_px)
+        pts = back_project(z["depth_m"], z["K"], stride=core.params.registration_stride_px)
         trials = []
         for _ in range(offsets):
             O = random_offset(rng, np.deg2rad(max_offset_deg), max_offset_m)

@@ -18,6 +18,8 @@ import open3d as o3d
 from sim import washer as sim_washer
 from sim.geometry import merge_convex_parts
 
+from geometry.camera import look_at, pinhole
+
 
 @dataclass(unsafe_hash=True)   # models are cached per geometry: hash by value (treat it as frozen)
 class WasherGeometry(sim_washer.WasherParams):
@@ -68,30 +70,6 @@ def washer_mesh(g: WasherGeometry = WasherGeometry()) -> tuple[np.ndarray, np.nd
     return sim_washer.washer_mesh(g.sim_params())
 
 
-def transform_points(T: np.ndarray, pts: np.ndarray) -> np.ndarray:
-    pts = np.asarray(pts, dtype=np.float64)
-    return pts @ T[:3, :3].T + T[:3, 3]
-
-
-def look_at(eye: np.ndarray, target: np.ndarray, up: np.ndarray = np.array([0.0, 0.0, 1.0])) -> np.ndarray:
-    """Pose (4x4, maps camera-frame points to the parent frame) of an optical-frame camera (x right, y down,
-    z forward) at ``eye`` looking at ``target`` with the image's up direction as close to ``up`` as possible."""
-    z = np.asarray(target, float) - np.asarray(eye, float)
-    z /= np.linalg.norm(z)
-    y = -np.asarray(up, float)
-    y = y - np.dot(y, z) * z
-    y /= np.linalg.norm(y)
-    T = np.eye(4)
-    T[:3, :3] = np.stack([np.cross(y, z), y, z], axis=1)
-    T[:3, 3] = eye
-    return T
-
-
-def pinhole(width: int, height: int, f_px: float) -> np.ndarray:
-    """K of a pinhole camera with square pixels and the principal point at the image centre."""
-    return np.array([[f_px, 0, (width - 1) / 2], [0, f_px, (height - 1) / 2], [0, 0, 1.0]])
-
-
 #: The camera of paper 001 (pmd pico flexx, eye-in-hand): 224 x 171 px, f = 200 px (as in the simulator).
 PICOFLEXX_K = pinhole(224, 171, 200.0)
 PICOFLEXX_SIZE = (224, 171)
@@ -120,16 +98,6 @@ def render_depth(meshes: list[tuple[np.ndarray, np.ndarray]], T_frame_camera: np
     t = ans["t_hit"].numpy()
     depth = np.where(np.isfinite(t), t, np.nan).astype(np.float32)  # |d_cam.z| = 1, so t is the depth
     return depth, ans["geometry_ids"].numpy().astype(np.uint32)
-
-
-def depth_to_points(depth_m: np.ndarray, K: np.ndarray, stride: int = 1) -> np.ndarray:
-    """Camera-frame points (N, 3) float64 of the valid pixels of a depth image (every ``stride``-th pixel)."""
-    d = np.asarray(depth_m, dtype=np.float64)[::stride, ::stride]
-    h, w = d.shape
-    u, v = np.meshgrid(np.arange(w) * stride, np.arange(h) * stride)
-    ok = np.isfinite(d) & (d > 0)
-    z = d[ok]
-    return np.column_stack([(u[ok] - K[0, 2]) * z / K[0, 0], (v[ok] - K[1, 2]) * z / K[1, 1], z])
 
 
 def hanging_cloth_mesh(g: WasherGeometry, rng: np.random.Generator, width_m: float = 0.26,

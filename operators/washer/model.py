@@ -20,7 +20,7 @@ ray cast with Open3D's ``RaycastingScene``. Choices (the paper gives none):
   3 of 20 synthetic frames right without the floor; see the README figures with it);
 - the door axis (through the door centre along the front-face normal) is stored: registration tests
   rotations about it (see ``registration``);
-- the reference plane is fitted (least squares over the RANSAC inliers of Open3D ``segment_plane``) to
+- the reference plane is fitted (``geometry.planes.ransac_plane``: least squares over the RANSAC inliers) to
   P_O, oriented toward the camera, and stored with it. Transforming it with the registration result is
   the same as fitting it to the aligned model P_Ô each frame, and cheaper.
 
@@ -36,8 +36,10 @@ from pathlib import Path
 import numpy as np
 import open3d as o3d
 
-from .geometry import (WasherGeometry, depth_to_points, door_mesh, nominal_camera_pose, pinhole, render_depth,
-                       static_mesh, transform_points)
+from geometry.camera import back_project, pinhole, transform_points
+from geometry.planes import PlaneRansacParams, ransac_plane
+
+from .geometry import WasherGeometry, door_mesh, nominal_camera_pose, render_depth, static_mesh
 
 MODEL_PATH = Path(__file__).parent / "model" / "washer_model.npz"
 
@@ -98,18 +100,6 @@ class WasherModel:
         return cache[cell_m]
 
 
-def fit_plane(points: np.ndarray, distance_m: float = 0.005, seed: int = 0) -> np.ndarray:
-    """Dominant plane (4,) of ``points``: RANSAC inliers of Open3D ``segment_plane`` (seeded), then least
-    squares (the smallest principal axis of the inliers). Orientation is left to the caller."""
-    o3d.utility.random.seed(seed)
-    pc = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(np.asarray(points, np.float64)))
-    _, inl = pc.segment_plane(distance_m, 3, 500)
-    q = np.asarray(points)[inl]
-    c = q.mean(axis=0)
-    n = np.linalg.svd(q - c, full_matrices=False)[2][2]
-    return np.r_[n, -n @ c]
-
-
 def floor_mesh(g: WasherGeometry, floor_extent_m: float) -> tuple[np.ndarray, np.ndarray]:
     """The floor (z = 0) from the back of the cabinet to ``floor_extent_m`` in front of and beside it."""
     e, w2 = floor_extent_m, g.width_m / 2
@@ -125,10 +115,11 @@ def build_model(g: WasherGeometry = WasherGeometry(), model_voxel_m: float = 0.0
     w, h = model_image_size
     K = pinhole(w, h, f_px)
     depth, _ = render_depth([static_mesh(g), floor_mesh(g, floor_extent_m)], T_wc, K, w, h)
-    pts = transform_points(T_wc, depth_to_points(depth, K))
+    pts = transform_points(T_wc, back_project(depth, K))
     pc = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(pts)).voxel_down_sample(model_voxel_m)
     pts = np.asarray(pc.points)
-    plane = fit_plane(pts[pts[:, 2] > 0.05])  # the front face: the largest plane above the floor
+    # the front face: the largest plane above the floor
+    plane = ransac_plane(pts[pts[:, 2] > 0.05], PlaneRansacParams(distance_m=0.005, iterations=500), np.random.default_rng(0)).plane
     if plane[:3] @ T_wc[:3, 3] + plane[3] < 0:  # toward the camera
         plane = -plane
     dv, df = door_mesh(g, 0.0)

@@ -174,6 +174,8 @@ def hem_poses(mask: np.ndarray, depth_m: np.ndarray, K: np.ndarray, plane: np.nd
     from scipy import ndimage
     from scipy.spatial import cKDTree
 
+    from geometry.camera import pixel_rays
+
     depth = np.asarray(depth_m, np.float64)
     K = np.asarray(K, np.float64)
     H, W = depth.shape
@@ -200,9 +202,10 @@ def hem_poses(mask: np.ndarray, depth_m: np.ndarray, K: np.ndarray, plane: np.nd
     rows, cols, zc = rows[keep], cols[keep], zc[keep]
     if not len(rows):
         return np.zeros((0, 4, 4))
+    rays = pixel_rays(K, W, H)
     v, u = np.nonzero(M)
-    pts = np.column_stack([(u - K[0, 2]) / K[0, 0], (v - K[1, 2]) / K[1, 1], np.ones(len(u))]) * depth[v, u, None]
-    O = np.column_stack([(cols - K[0, 2]) / K[0, 0], (rows - K[1, 2]) / K[1, 1], np.ones(len(cols))]) * zc[:, None]
+    pts = rays[v, u] * depth[v, u, None]
+    O = rays[rows, cols] * zc[:, None]
     nbs = cKDTree(pts).query_ball_point(O, 0.03)
     count = np.array([len(i) for i in nbs])
     mean = np.array([pts[i].mean(axis=0) if len(i) else np.zeros(3) for i in nbs])
@@ -263,7 +266,7 @@ def pinch_replay(poses: np.ndarray, depth_m: np.ndarray, K: np.ndarray,
     from scipy.spatial import cKDTree
     from operators.wrinkles.poses import PoseParams
 
-    from .geometry import depth_to_points
+    from geometry.camera import back_project, project
 
     g = PoseParams()
     poses = np.asarray(poses, np.float64).reshape(-1, 4, 4)
@@ -271,7 +274,7 @@ def pinch_replay(poses: np.ndarray, depth_m: np.ndarray, K: np.ndarray,
     K = np.asarray(K, np.float64)
     out = np.full(len(poses), -2.0)
     H, W = depth.shape
-    pts = depth_to_points(depth, K)
+    pts = back_project(depth, K)
     if not len(poses) or len(pts) < 3:
         return out
     half_w, half_gap, m = g.finger_width_m / 2, g.gripper_opening_m / 2, p.pinch_margin_m
@@ -309,9 +312,7 @@ def pinch_replay(poses: np.ndarray, depth_m: np.ndarray, K: np.ndarray,
         # free space: the sweep before the stop must lie in front of what the camera saw
         a, b, c = np.meshgrid(fx, fy, sweep_z[sweep_z <= tip - p.sweep_clearance_m], indexing="ij")
         X = T[:3, 3] + a.reshape(-1, 1) * T[:3, 0] + b.reshape(-1, 1) * T[:3, 1] + c.reshape(-1, 1) * T[:3, 2]
-        with np.errstate(divide="ignore", invalid="ignore"):
-            pu = np.round(K[0, 0] * X[:, 0] / X[:, 2] + K[0, 2])
-            pv = np.round(K[1, 1] * X[:, 1] / X[:, 2] + K[1, 2])
+        pu, pv = np.round(project(X, K)).T
         inside = (X[:, 2] > 0) & (pu >= 0) & (pu < W) & (pv >= 0) & (pv < H)
         d = depth[pv[inside].astype(int), pu[inside].astype(int)]
         hidden = np.count_nonzero(d < X[inside, 2] - p.hidden_tolerance_m)

@@ -17,7 +17,9 @@ import time
 import numpy as np
 
 from .core import WrinkleParams, detect_grasps
-from .segmentation import back_project, extract_planes
+from geometry.camera import back_project
+
+from .segmentation import extract_planes
 from .synthetic import SceneParams, render_scene
 
 TARGETS_MS = {"224x171": 50.0, "640x480": 200.0}
@@ -86,7 +88,7 @@ def _open3d_planes(points: np.ndarray, p) -> list:
 def _planes_baseline(scene: dict, p, repeats: int) -> dict:
     """Median wall ms of ours vs Open3D's sequential RANSAC on the segmentation's subset, same run
     (alternating, after one warm-up each)."""
-    xyz, valid = back_project(scene["depth_m"], scene["K"])
+    xyz, valid = back_project(scene["depth_m"], scene["K"], organized=True, dtype=np.float32)
     pts = xyz[valid]
     rng = np.random.default_rng(p.random_seed)
     sub = pts[rng.choice(len(pts), min(len(pts), p.ransac_max_points), replace=False)].astype(np.float64)

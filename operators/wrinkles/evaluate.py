@@ -49,7 +49,7 @@ from scipy import ndimage
 from scipy.spatial import cKDTree
 
 from .core import WrinkleParams, detect_grasps
-from .segmentation import back_project
+from geometry.camera import back_project
 
 METHODS = ("wrinkles", "wrinkles_height", "highest", "centroid", "farthest_from_border")
 
@@ -78,7 +78,7 @@ def baseline_grasps(result, depth_m: np.ndarray, K: np.ndarray, cloth_height_m: 
     if result.bottom_plane is None or result.entropy_image is None:
         return {}
     n, d = result.bottom_plane[:3], result.bottom_plane[3]
-    xyz, valid = back_project(depth_m, K)
+    xyz, valid = back_project(depth_m, K, organized=True, dtype=np.float32)
     interior = np.isfinite(result.entropy_image)
     h = xyz @ n + d
     cloth = interior & valid & (h > cloth_height_m)
@@ -108,7 +108,7 @@ def baseline_grasps(result, depth_m: np.ndarray, K: np.ndarray, cloth_height_m: 
 def check_grasp(T_cam_grasp: np.ndarray, scene: dict, p: GraspCheckParams) -> dict:
     """The geometric check of one camera-frame grasp against the scene's ground truth."""
     K, T_wc = scene["K"], scene["T_world_camera"]
-    xyz, valid = back_project(scene["depth_m"], K)
+    xyz, valid = back_project(scene["depth_m"], K, organized=True, dtype=np.float32)
     o = T_cam_grasp[:3, 3]
     out = {"on_cloth": False, "on_ridge": False, "axis_ok": False, "tall_ok": False, "axis_error_deg": np.nan,
            "prominence_m": np.nan}

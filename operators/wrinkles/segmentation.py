@@ -3,7 +3,7 @@
 The paper only says the bin is identified in the scene and only its interior points are kept.
 Choices made here (no bin size is assumed, bins vary):
 
-* Planes are extracted by RANSAC (``ransac_plane``: two-stage scoring, least-squares refit) from a
+* Planes are extracted by RANSAC (``geometry.planes.ransac_plane``: two-stage scoring, least-squares refit) from a
   seeded random subset of the valid pixels, one after another on the remaining points.
 * The *reference up* direction is the normal of the largest plane facing the camera.
 * Walls are planes perpendicular to it (within ``wall_perpendicular_tolerance_rad``) whose inliers
@@ -51,6 +51,9 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy import ndimage
 
+from geometry.camera import back_project
+from geometry.planes import PlaneRansacParams, fit_plane_lsq, ransac_plane
+
 
 @dataclass
 class SegmentationParams:
@@ -92,18 +95,6 @@ class BinSegmentation:
     over_wall_points: int = 0
 
 
-def back_project(depth_m: np.ndarray, K: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """(H,W,3) camera-frame points and the (H,W) validity mask (finite, > 0)."""
-    h, w = depth_m.shape
-    z = np.asarray(depth_m, dtype=np.float32)
-    valid = np.isfinite(z) & (z > 0)
-    u = np.arange(w, dtype=np.float32)
-    v = np.arange(h, dtype=np.float32)
-    x = (u[None, :] - np.float32(K[0, 2])) * (z / np.float32(K[0, 0]))
-    y = (v[:, None] - np.float32(K[1, 2])) * (z / np.float32(K[1, 1]))
-    return np.stack([x, y, z], axis=-1), valid
-
-
 def depth_noise_m(depth_m: np.ndarray) -> float:
     """Robust depth-noise sigma of an organized depth image: 1.4826 MAD of the horizontal second
     difference d[u] - (d[u-1] + d[u+1]) / 2, divided by sqrt(1.5) (its variance is 1.5 sigma^2 for white
@@ -116,73 +107,26 @@ def depth_noise_m(depth_m: np.ndarray) -> float:
     return float(1.4826 * np.median(np.abs(e)) / np.sqrt(1.5))
 
 
-def _oriented(model) -> np.ndarray:
-    p = np.asarray(model, dtype=np.float64).ravel()
-    p = p / np.linalg.norm(p[:3])
-    return -p if p[3] < 0 else p
-
-
-def fit_plane_lsq(points: np.ndarray) -> np.ndarray:
-    """Least-squares plane (total least squares via SVD), oriented towards the camera origin."""
-    c = points.mean(axis=0)
-    _, _, vt = np.linalg.svd(points - c, full_matrices=False)
-    n = vt[2]
-    return _oriented(np.r_[n, -n @ c])
-
-
-def ransac_plane(points: np.ndarray, p: SegmentationParams, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
-    """One RANSAC plane (Fischler and Bolles 1981) with a two-stage score: all ``ransac_iterations``
-    three-point hypotheses are scored on a random preview of ``ransac_preview_points`` points, only the
-    ``ransac_finalists`` best of them on every point (the idea of Nister's preemptive RANSAC, 2003, and
-    of Chum and Matas's R-RANSAC pre-test, 2002). The winner is refitted by least squares on its
-    inliers, which are then taken again (as Open3D's ``segment_plane`` does). Returns (plane (4,)
-    oriented towards the camera, inlier mask).
-
-    Measured on the 16 bench frames against scoring every hypothesis on every point: a fifth of the
-    point-plane distances (200 x 2500 -> 200 x 256 + 20 x 2500), 7.8 against 12.3 ms for the 9-10
-    planes of a frame; the first (largest) plane the same on all 16, the later ones (walls and
-    layers with similar inlier counts) often found in another order. Open3D's ``segment_plane``,
-    used before with the same settings, took ~16 ms (two threads) and gave 28/30 top-1 physics
-    successes on 30 fresh sim scenes, this 28/30 (operators/wrinkles/README.md)."""
-    n = len(points)
-    idx = rng.integers(0, n, size=(p.ransac_iterations, 3))
-    a = points[idx[:, 0]]
-    normal = np.cross(points[idx[:, 1]] - a, points[idx[:, 2]] - a)
-    length = np.sqrt(np.einsum("ij,ij->i", normal, normal))
-    ok = length > 1e-12
-    if not ok.any():
-        return np.r_[0.0, 0.0, 1.0, 0.0], np.zeros(n, bool)
-    normal = normal[ok] / length[ok, None]
-    offset = -np.einsum("ij,ij->i", normal, a[ok])
-    thr = p.ransac_distance_m
-    if n > p.ransac_preview_points:
-        preview = points[rng.choice(n, p.ransac_preview_points, replace=False)]
-        score = np.count_nonzero(np.abs(preview @ normal.T + offset) < thr, axis=0)
-        top = np.argsort(-score, kind="stable")[:p.ransac_finalists]
-        normal, offset = normal[top], offset[top]
-    near = np.abs(points @ normal.T + offset) < thr             # (N, finalists)
-    k = int(np.argmax(np.count_nonzero(near, axis=0)))
-    inliers = near[:, k]
-    if inliers.sum() >= 3:
-        plane = fit_plane_lsq(points[inliers])
-        refit = np.abs(points @ plane[:3] + plane[3]) < thr
-        if refit.sum() >= inliers.sum():
-            return plane, refit
-    return _oriented(np.r_[normal[k], offset[k]]), inliers
+def plane_ransac_params(p: SegmentationParams) -> PlaneRansacParams:
+    """The RANSAC settings of ``p`` (``ransac_*`` fields) for ``geometry.planes.ransac_plane``."""
+    return PlaneRansacParams(distance_m=p.ransac_distance_m, iterations=p.ransac_iterations,
+                             preview_points=p.ransac_preview_points, finalists=p.ransac_finalists)
 
 
 def extract_planes(points: np.ndarray, p: SegmentationParams) -> list[tuple[np.ndarray, np.ndarray]]:
-    """Sequential RANSAC planes (``ransac_plane``; its own random stream, seeded by ``random_seed`` + 1,
+    """Sequential RANSAC planes (``geometry.planes.ransac_plane``; its own random stream, seeded by ``random_seed`` + 1,
     the subset being drawn from ``random_seed``): list of (plane (4,), inlier points), each found on
     the points the earlier ones left."""
     rng = np.random.default_rng(p.random_seed + 1)
     remaining = np.asarray(points, dtype=np.float64)
     min_pts = max(10, int(p.min_plane_fraction * len(points)))
     out = []
+    rp = plane_ransac_params(p)
     for _ in range(p.max_planes):
         if len(remaining) < min_pts:
             break
-        model, inl = ransac_plane(remaining, p, rng)
+        fit = ransac_plane(remaining, rp, rng)
+        model, inl = fit.plane, fit.inliers
         if inl.sum() < min_pts:
             break
         out.append((model, remaining[inl]))
@@ -308,7 +252,7 @@ def walls_from_rim(points: np.ndarray, planes: list, up: np.ndarray, p: Segmenta
 
 def segment_bin(depth_m: np.ndarray, K: np.ndarray, p: SegmentationParams) -> BinSegmentation:
     """Find bottom plane and walls of the bin in a depth image; keep the interior points."""
-    xyz, valid = back_project(depth_m, K)
+    xyz, valid = back_project(depth_m, K, organized=True, dtype=np.float32)
     n_valid = int(valid.sum())
     if n_valid < p.min_valid_points:
         return BinSegmentation("no_valid_depth", f"{n_valid} valid depth pixels (< {p.min_valid_points})")

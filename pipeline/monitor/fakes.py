@@ -12,6 +12,8 @@ import time
 
 import numpy as np
 
+from geometry.camera import back_project
+
 from .. import msgs
 from ..node import Input, Operator, Output, Param
 
@@ -44,12 +46,8 @@ def scene_depth(width: int, height: int, t_s: float, height_m: float = 0.8) -> n
 
 
 def backproject(depth: np.ndarray, K: np.ndarray, stride: int = 4) -> np.ndarray:
-    d = depth[::stride, ::stride]
-    v, u = np.mgrid[0:depth.shape[0]:stride, 0:depth.shape[1]:stride]
-    x = (u - K[0, 2]) / K[0, 0] * d
-    y = (v - K[1, 2]) / K[1, 1] * d
-    pts = np.stack([x, y, d], axis=-1).reshape(-1, 3)
-    return pts[np.isfinite(pts).all(axis=1)].astype(np.float32)
+    """float32 camera-frame points of every ``stride``-th valid pixel (``geometry.camera.back_project``)."""
+    return back_project(depth, K, stride=stride).astype(np.float32)
 
 
 def grasp_poses(points: np.ndarray, n: int) -> np.ndarray:
