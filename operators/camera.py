@@ -7,7 +7,7 @@ Sources (param ``source``):
   from seed ``seed``; every ``frames_per_scene`` frames the next seed is simulated (in a background
   thread, frames of the current scene keep flowing). Each frame is re-rendered with fresh sensor noise.
   Simulating a full-size scene takes 10-60 s; with ``cache_dir`` set, scenes (and rejected seeds) are
-  kept there and the next start takes about a second.
+  kept there (``sim.cache``, shared with ``sim.world``) and the next start takes about a second.
 * ``files``: a folder (``path``) of depth frames, sorted by name: 16-bit PNG in millimetres (0 = no
   data), ``.npy`` (float metres, NaN = no data, or uint16 millimetres), organized ``.pcd`` (depth = z
   of the points, intrinsics fitted to the points), or the sim's ``scene_XXXXX.npz`` (``depth_m``, ``K``
@@ -128,10 +128,8 @@ class _SimSource:
     def __init__(self, p, log):
         from sim.camera import DEFAULT_PROFILE, PROFILES
         from sim.crumple import CrumpleParams
-        from sim.dataset import make_sample
 
         self.p, self.log = p, log
-        self.make_sample = make_sample
         self.profile = PROFILES[p.profile or DEFAULT_PROFILE[p.scene]]
         self.params = CrumpleParams()
         self.grid = tuple(p.grid) if p.grid else None
@@ -143,29 +141,10 @@ class _SimSource:
         self.renderer, self.renderer_for = None, None
 
     def _simulate(self, seed):
-        from sim.dataset import sample_from_file, save_sample_as
+        from sim.cache import cached_sample
 
-        grid = "x".join(map(str, self.grid)) if self.grid else "default"
-        cache = Path(self.p.cache_dir) if self.p.cache_dir else None
-        for attempt in range(20):
-            s = seed * 1000 + attempt
-            stem = cache / f"{self.p.scene}_{self.p.cloth}_{self.profile.name}_{grid}_{s}" if cache else None
-            if stem is not None and stem.with_name(stem.name + ".npz").exists():
-                self.log.info("sim scene seed %d from cache %s", s, stem)
-                return sample_from_file(stem.with_name(stem.name + ".npz"))
-            if stem is not None and stem.with_name(stem.name + ".rejected").exists():
-                continue
-            sample, stats = self.make_sample(self.p.scene, self.p.cloth, s, self.profile.name, self.grid, self.params)
-            if sample is not None:
-                self.log.info("sim scene seed %d ready (%s s)", s, stats.get("wall_s"))
-                if stem is not None:
-                    save_sample_as(sample, stem)
-                return sample
-            self.log.info("sim scene seed %d rejected: %s", s, stats["reason"])
-            if stem is not None:
-                stem.parent.mkdir(parents=True, exist_ok=True)
-                stem.with_name(stem.name + ".rejected").write_text(stats["reason"])
-        raise RuntimeError(f"no usable {self.p.scene} scene in 20 attempts from seed {seed}")
+        return cached_sample(self.p.scene, self.p.cloth, seed, self.profile.name, self.grid, self.p.cache_dir or None,
+                             self.log, self.params)
 
     def _prefetch(self):
         self.next_sample = self._simulate(self.seed + 1)

@@ -58,6 +58,7 @@ from pathlib import Path
 import mujoco
 import numpy as np
 
+from .cache import cached_sample
 from .cloth import ClothSpec, cloth_spec, flexcomp_xml, material_uv
 from .geometry import merge_convex_parts, quat_wxyz, rot_z
 from .physics import PINCH_SLOTS, SimParams, pin_xml, scene_mjcf, simulation_ok
@@ -462,34 +463,6 @@ class GraspCycle:
 
 # --- building the initial world --------------------------------------------------------------------
 
-def initial_sample(scene_kind: str, cloth: str, seed: int, profile: str, grid, cache_dir: str | None, log=None):
-    """A settled single-cloth scene (``sim.dataset.make_sample``) of scene seed ``seed`` (rejected
-    crumples retry with ``seed + 1000 k``: the first bin is kept where it can be), kept in ``cache_dir``
-    under the names ``operators.camera``'s cache uses, so either node reuses the other's scenes."""
-    from .dataset import make_sample, sample_from_file, save_sample_as
-
-    g = "x".join(map(str, grid)) if grid else "default"
-    cache = Path(cache_dir) if cache_dir else None
-    for attempt in range(20):
-        s = seed + 1000 * attempt
-        stem = cache / f"{scene_kind}_{cloth}_{profile}_{g}_{s}" if cache else None
-        if stem is not None and stem.with_name(stem.name + ".npz").exists():
-            return sample_from_file(stem.with_name(stem.name + ".npz"))
-        if stem is not None and stem.with_name(stem.name + ".rejected").exists():
-            continue
-        sample, stats = make_sample(scene_kind, cloth, s, profile, tuple(grid) if grid else None)
-        if sample is not None:
-            if stem is not None:
-                save_sample_as(sample, stem)
-            return sample
-        if log:
-            log.info("sim scene seed %d rejected: %s", s, stats["reason"])
-        if stem is not None:
-            stem.parent.mkdir(parents=True, exist_ok=True)
-            stem.with_name(stem.name + ".rejected").write_text(stats["reason"])
-    raise RuntimeError(f"no usable {scene_kind} scene in 20 attempts from seed {seed}")
-
-
 def build_world(cloths: list[str], seed: int, profile: str = "picoflexx", grid=None, cache_dir: str | None = None,
                 params: WorldParams = WorldParams(), log=None, drop_seed: int | None = None):
     """(World, T_world_camera (sim world), K, profile) of a bin with ``cloths``: the first from the
@@ -497,7 +470,7 @@ def build_world(cloths: list[str], seed: int, profile: str = "picoflexx", grid=N
     (default ``seed``; the state after all drops is cached as ``world_<...>.npz`` beside the samples)."""
     from .camera import PROFILES
 
-    sample = initial_sample("bin", cloths[0], seed, profile, grid, cache_dir, log)
+    sample = cached_sample("bin", cloths[0], seed, profile, grid, cache_dir, log)
     specs = [cloth_spec(c, tuple(grid) if grid else None) for c in cloths]
     world = World(sample.scene, specs, params)
     world.place_from_sample(0, sample.arrays["mesh_vertices"], sample.arrays.get("plastic"))
