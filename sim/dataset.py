@@ -18,13 +18,15 @@ from pathlib import Path
 
 import numpy as np
 
+from geometry.camera import pixel_rays
+
 from . import noise as noise_mod
 from .camera import DEFAULT_PROFILE, PROFILES, CameraProfile, sample_camera_pose
 from .cloth import ClothSpec, cloth_spec, material_uv
 from .crumple import CrumpleParams, crumple
 from .geometry import merge_convex_parts
 from .groundtruth import GroundTruthParams, ground_truth
-from .render import Renderer, pixel_rays_camera
+from .render import Renderer
 from .scenes import Scene, make_scene, scene_from_meta
 
 FORMAT = "laundry-sim-scene/1"
@@ -63,7 +65,7 @@ def render_frame(scene: Scene, spec: ClothSpec | None, vertices: np.ndarray | No
     t0 = time.perf_counter()
     r = renderer.render(K, T_world_camera, profile.width, profile.height)
     t1 = time.perf_counter()
-    rays_cam = pixel_rays_camera(K, profile.width, profile.height)
+    rays_cam = pixel_rays(K, profile.width, profile.height, np.float32)
     ray_norm = np.linalg.norm(rays_cam, axis=-1)
     d_world = rays_cam @ T_world_camera[:3, :3].T.astype(np.float32)
     cosang = np.abs(np.einsum("hwc,hwc->hw", r.normal_world, d_world)) / ray_norm

@@ -24,6 +24,8 @@ from dataclasses import dataclass
 import numpy as np
 from scipy import ndimage
 
+from geometry.camera import project
+
 from .cloth import ClothSpec, border_distance_m, corner_vertex_ids, material_uv
 from .render import CLOTH_ID, Renderer, RenderResult
 
@@ -110,7 +112,7 @@ def ground_truth(render: RenderResult, renderer: Renderer, spec: ClothSpec, clot
     P = cloth_vertices[cid]
     T_cw = np.linalg.inv(T_world_camera)
     pc = P @ T_cw[:3, :3].T + T_cw[:3, 3]
-    px = np.stack([K[0, 0] * pc[:, 0] / pc[:, 2] + K[0, 2], K[1, 1] * pc[:, 1] / pc[:, 2] + K[1, 2]], axis=1)
+    px = project(pc, K)
     inside = (pc[:, 2] > 0) & (px[:, 0] >= -0.5) & (px[:, 0] <= W - 0.5) & (px[:, 1] >= -0.5) & (px[:, 1] <= H - 0.5)
     seen = renderer.visible_from(T_world_camera[:3, 3], P, tol_m=params.corner_tol_m)
     ridge = ridge_valley_map(render.depth_m, cloth, K[0, 0], params.ridge_sigma_m, params.ridge_min_curvature_per_m)

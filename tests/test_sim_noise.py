@@ -2,9 +2,10 @@
 
 import numpy as np
 
+from geometry.camera import pixel_rays
 from sim import noise
 from sim.geometry import box_vertices, merge_convex_parts
-from sim.render import Renderer, pixel_rays_camera
+from sim.render import Renderer
 from sim.camera import PROFILES
 
 
@@ -45,7 +46,7 @@ def test_tof_range_noise_one_percent_and_flying_pixels_only_at_edges():
     rng = np.random.default_rng(2)
     H, W = 171, 224
     K = PROFILES["picoflexx"].K
-    ray_norm = np.linalg.norm(pixel_rays_camera(K, W, H), axis=-1)
+    ray_norm = np.linalg.norm(pixel_rays(K, W, H, np.float32), axis=-1)
     clean = np.full((H, W), 0.6, np.float32)
     clean[:, W // 2:] = 0.9                      # a 30 cm depth step down the middle
     out = noise.tof(clean, ray_norm, np.zeros_like(clean), rng, p)

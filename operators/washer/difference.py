@@ -36,6 +36,8 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy import ndimage
 
+from geometry.camera import pixel_rays, project
+
 STATUSES = ("ok", "no_misplaced_cloth", "no_overlap")
 
 
@@ -77,8 +79,7 @@ def model_depth(points_camera: np.ndarray, K: np.ndarray, shape: tuple[int, int]
     ``fill_px`` minimum filter."""
     h, w = shape
     p = points_camera[points_camera[:, 2] > 1e-3]
-    u = np.rint(K[0, 0] * p[:, 0] / p[:, 2] + K[0, 2]).astype(np.int64)
-    v = np.rint(K[1, 1] * p[:, 1] / p[:, 2] + K[1, 2]).astype(np.int64)
+    u, v = np.rint(project(p, K)).astype(np.int64).T
     ok = (u >= 0) & (u < w) & (v >= 0) & (v < h)
     zbuf = np.full(h * w, np.inf)
     np.minimum.at(zbuf, v[ok] * w + u[ok], p[ok, 2])
@@ -98,8 +99,7 @@ def difference_map(depth_m: np.ndarray, K: np.ndarray, T_camera_washer: np.ndarr
     plane = plane / np.linalg.norm(plane[:3])
     P = np.asarray(model_points, np.float64) @ T_camera_washer[:3, :3].T + T_camera_washer[:3, 3]
     z_model = model_depth(P, K, (h, w), p.fill_px)
-    u, v = np.meshgrid(np.arange(w, dtype=np.float64), np.arange(h, dtype=np.float64))
-    ray = np.stack([(u - K[0, 2]) / K[0, 0], (v - K[1, 2]) / K[1, 1], np.ones_like(u)], axis=-1)
+    ray = pixel_rays(K, w, h)
     n_dot_ray = ray @ plane[:3]
     # point-to-plane distances of the scene point and the model point on the same pixel (same ray)
     d_scene = depth * n_dot_ray + plane[3]

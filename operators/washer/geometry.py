@@ -14,11 +14,11 @@ from __future__ import annotations
 from dataclasses import asdict, dataclass
 
 import numpy as np
-import open3d as o3d
 from sim import washer as sim_washer
 from sim.geometry import merge_convex_parts
 
 from geometry.camera import look_at, pinhole
+from geometry.raycast import RayCaster
 
 
 @dataclass(unsafe_hash=True)   # models are cached per geometry: hash by value (treat it as frozen)
@@ -86,18 +86,8 @@ def render_depth(meshes: list[tuple[np.ndarray, np.ndarray]], T_frame_camera: np
                  width: int, height: int) -> tuple[np.ndarray, np.ndarray]:
     """Ray-cast depth (z in the camera frame, float32 metres, NaN = no hit) and the index of the mesh hit
     per pixel (uint32, ``2**32 - 1`` = none). Meshes (vertices, faces) are in the frame of ``T_frame_camera``."""
-    scene = o3d.t.geometry.RaycastingScene()
-    for v, f in meshes:
-        scene.add_triangles(o3d.core.Tensor(np.asarray(v, np.float32)), o3d.core.Tensor(np.asarray(f, np.uint32)))
-    u, w = np.meshgrid(np.arange(width, dtype=np.float64), np.arange(height, dtype=np.float64))
-    d_cam = np.stack([(u - K[0, 2]) / K[0, 0], (w - K[1, 2]) / K[1, 1], np.ones_like(u)], axis=-1)
-    R, o = T_frame_camera[:3, :3], T_frame_camera[:3, 3]
-    d = d_cam @ R.T
-    rays = np.concatenate([np.broadcast_to(o, d.shape), d], axis=-1).astype(np.float32)
-    ans = scene.cast_rays(o3d.core.Tensor(rays))
-    t = ans["t_hit"].numpy()
-    depth = np.where(np.isfinite(t), t, np.nan).astype(np.float32)  # |d_cam.z| = 1, so t is the depth
-    return depth, ans["geometry_ids"].numpy().astype(np.uint32)
+    hit = RayCaster(meshes).render(K, T_frame_camera, width, height)
+    return hit.depth_m, hit.geometry_id.astype(np.uint32)
 
 
 def hanging_cloth_mesh(g: WasherGeometry, rng: np.random.Generator, width_m: float = 0.26,

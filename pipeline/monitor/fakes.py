@@ -12,7 +12,7 @@ import time
 
 import numpy as np
 
-from geometry.camera import back_project
+from geometry.camera import back_project, pinhole
 
 from .. import msgs
 from ..node import Input, Operator, Output, Param
@@ -31,8 +31,7 @@ def camera_pose(height_m: float = 0.8) -> np.ndarray:
 
 
 def intrinsics(width: int, height: int) -> np.ndarray:
-    f = 0.9 * width
-    return np.array([[f, 0, (width - 1) / 2], [0, f, (height - 1) / 2], [0, 0, 1.0]])
+    return pinhole(width, height, 0.9 * width)
 
 
 def scene_depth(width: int, height: int, t_s: float, height_m: float = 0.8) -> np.ndarray:
