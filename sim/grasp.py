@@ -1,10 +1,10 @@
 """Physics grasp check: pinch the settled cloth at one or two gripper poses, lift, (spread), judge.
 
-Gripper model. A parallel gripper with two flat finger pads. A pose ``T`` (4x4, world) has its
-fingertip centre at ``p = T[:3, 3]``, x = sliding axis (along the hem / wrinkle), z = approach
-direction, y = the direction the jaws close along. Each pad is ``finger_width_m`` (2 cm) along x,
+Gripper model: ``geometry.gripper.ParallelGripper`` (``GraspCheckParams.gripper``). A pose ``T`` (4x4,
+world) has its fingertip centre at ``p = T[:3, 3]``, x = sliding axis (along the hem / wrinkle), z =
+approach direction, y = the direction the jaws close along. Each pad is ``pad_width_m`` (2 cm) along x,
 ``finger_thickness_m`` (8 mm) along y and ``pad_length_m`` (3 cm) along z back from the tip; open,
-the inner pad faces are ``jaw_opening_m`` (4 cm) apart, centred on ``p``.
+the inner pad faces are ``opening_m`` (4 cm) apart, centred on ``p``.
 
 Pinch rule (``pinch_analysis``; all distances along the approach z measured from ``p``):
 
@@ -63,7 +63,9 @@ from pathlib import Path
 
 import mujoco
 import numpy as np
-import open3d as o3d
+
+from geometry.gripper import ParallelGripper
+from geometry.raycast import RayCaster
 
 from .cloth import ClothSpec, material_uv
 from .geometry import merge_convex_parts
@@ -73,18 +75,13 @@ from .scenes import scene_from_meta
 
 @dataclass
 class GraspCheckParams:
-    jaw_opening_m: float = 0.04
-    finger_width_m: float = 0.02
-    finger_thickness_m: float = 0.008
-    pad_length_m: float = 0.03
-    max_insertion_m: float = 0.02
+    gripper: ParallelGripper = field(default_factory=ParallelGripper)
     cloth_compression_m: float = 0.004
     static_clearance_m: float = 0.001
     min_fold_height_m: float = 0.01
     edge_catch_m: float = 0.0015
     min_edge_angle_rad: float = float(np.deg2rad(45.0))
     sample_spacing_m: float = 0.003
-    approach_standoff_m: float = 0.3
     on_cloth_tol_m: float = 0.015
     lift_s: float = 1.2
     spread_s: float = 1.0
@@ -131,22 +128,9 @@ def _load(scene) -> tuple[dict, dict]:
     return scene.arrays, scene.meta  # SceneSample
 
 
-def _raycaster(verts: np.ndarray, faces: np.ndarray) -> o3d.t.geometry.RaycastingScene:
-    rs = o3d.t.geometry.RaycastingScene()
-    if len(faces):
-        rs.add_triangles(o3d.core.Tensor(np.asarray(verts, np.float32)),
-                         o3d.core.Tensor(np.asarray(faces, np.uint32)))
-    return rs
-
-
-def static_raycaster(scene) -> o3d.t.geometry.RaycastingScene:
-    """Ray-casting scene of a ``sim.scenes.Scene``'s static parts (floor, bin, table, washer)."""
-    return _raycaster(*merge_convex_parts(scene.parts))
-
-
-def _first_hit(rs, origins: np.ndarray, direction: np.ndarray) -> np.ndarray:
-    rays = np.concatenate([origins, np.broadcast_to(direction, origins.shape)], axis=1).astype(np.float32)
-    return rs.cast_rays(o3d.core.Tensor(rays))["t_hit"].numpy().astype(np.float64)
+def static_raycaster(scene) -> RayCaster:
+    """Ray caster of a ``sim.scenes.Scene``'s static parts (floor, bin, table, washer)."""
+    return RayCaster([merge_convex_parts(scene.parts)])
 
 
 def _surface_samples(verts: np.ndarray, faces: np.ndarray, centre: np.ndarray, radius_m: float,
@@ -176,44 +160,39 @@ def _boundary_edges(faces: np.ndarray) -> np.ndarray:
 def pinch_analysis(T: np.ndarray, verts: np.ndarray, faces: np.ndarray, p: GraspCheckParams,
                    static=None) -> PinchAnalysis:
     """The pinch rule of the module docstring at pose ``T`` on the cloth mesh ``verts``, ``faces``;
-    ``static``: the static world as a ``RaycastingScene``, a ``(vertices, faces)`` mesh or a
+    ``static``: the static world as a ``geometry.raycast.RayCaster``, a ``(vertices, faces)`` mesh or a
     ``sim.scenes.Scene`` (None: nothing static, only the cloth stops the fingers)."""
     T = np.asarray(T, float)
     verts, faces = np.asarray(verts, float), np.asarray(faces, np.int64)
     pos, X, Y, Z = T[:3, 3], T[:3, 0], T[:3, 1], T[:3, 2]
-    cloth_rs = _raycaster(verts, faces)
-    dist = float(cloth_rs.compute_distance(o3d.core.Tensor(pos[None].astype(np.float32))).numpy()[0])
+    cloth_rs = RayCaster([(verts, faces)])
+    dist = float(cloth_rs.distance(pos[None])[0])
     if dist > p.on_cloth_tol_m:
         return PinchAnalysis(np.zeros(0, int), "off_cloth", distance_to_cloth_m=dist)
-    if static is not None and not isinstance(static, o3d.t.geometry.RaycastingScene):
-        static = static_raycaster(static) if hasattr(static, "parts") else _raycaster(*static)
+    if static is not None and not isinstance(static, RayCaster):
+        static = static_raycaster(static) if hasattr(static, "parts") else RayCaster([static])
     # 2. approach: rays along z over both pads' footprints, from the standoff
-    half_gap = p.jaw_opening_m / 2
-    gx = np.linspace(-p.finger_width_m / 2, p.finger_width_m / 2, 5)
-    gy = np.linspace(-p.finger_thickness_m / 2, p.finger_thickness_m / 2, 3)
-    foot = []
-    for side in (-1.0, 1.0):
-        cy = side * (half_gap + p.finger_thickness_m / 2)
-        a, b = np.meshgrid(gx, cy + gy, indexing="ij")
-        foot.append(pos + np.outer(a.ravel(), X) + np.outer(b.ravel(), Y))
-    origins = np.concatenate(foot) - p.approach_standoff_m * Z
-    stops = {"insertion": p.max_insertion_m}
-    t_cloth = _first_hit(cloth_rs, origins, Z)
+    g = p.gripper
+    half_gap = g.half_gap_m
+    foot = g.pad_footprint(5, 3)
+    origins = pos + np.outer(foot[:, 0], X) + np.outer(foot[:, 1], Y) - g.approach_standoff_m * Z
+    stops = {"insertion": g.max_insertion_m}
+    t_cloth = cloth_rs.first_hit(origins, Z)
     if np.isfinite(t_cloth).any():
-        stops["cloth"] = float(t_cloth[np.isfinite(t_cloth)].min()) - p.approach_standoff_m + p.cloth_compression_m
+        stops["cloth"] = float(t_cloth[np.isfinite(t_cloth)].min()) - g.approach_standoff_m + p.cloth_compression_m
     if static is not None:
-        t_static = _first_hit(static, origins, Z)
+        t_static = static.first_hit(origins, Z)
         if np.isfinite(t_static).any():
-            stops["static"] = float(t_static[np.isfinite(t_static)].min()) - p.approach_standoff_m - p.static_clearance_m
+            stops["static"] = float(t_static[np.isfinite(t_static)].min()) - g.approach_standoff_m - p.static_clearance_m
     stopped_by = min(stops, key=stops.get)
     tip = stops[stopped_by]
     # 3. close: the fabric between the pads, above the tips
-    reach = np.hypot(half_gap + p.finger_thickness_m, p.finger_width_m)
+    reach = np.hypot(half_gap + g.finger_thickness_m, g.pad_width_m)
     pts, tri_of = _surface_samples(verts, faces, pos, reach, p.sample_spacing_m)
     o = pts - pos
     ox, oy, oz = o @ X, o @ Y, o @ Z
-    column = (np.abs(ox) <= p.finger_width_m / 2) & (np.abs(oy) <= half_gap)
-    gap = column & (oz <= tip) & (oz >= tip - p.pad_length_m)
+    column = g.in_gap(ox, oy)
+    gap = g.between_pads(ox, oy, oz, tip)
     height = tip - oz
     fold_height = float(height[gap].max()) if gap.any() else 0.0
     squeezed = gap & (height >= p.edge_catch_m)
@@ -233,8 +212,7 @@ def pinch_analysis(T: np.ndarray, verts: np.ndarray, faces: np.ndarray, p: Grasp
             q = a[near, None, :] + s[None, :, None] * d[near, None, :] - pos       # (E, n+1, 3)
             qx, qy, qz = q @ X, q @ Y, q @ Z
             crossing = np.abs((d[near] / np.maximum(length[near, None], 1e-12)) @ Y) <= np.cos(p.min_edge_angle_rad)
-            inside = ((np.abs(qx) <= p.finger_width_m / 2) & (np.abs(qy) <= half_gap)
-                      & (qz <= tip - p.edge_catch_m) & (qz >= tip - p.pad_length_m))
+            inside = g.between_pads(qx, qy, qz, tip, clearance_m=p.edge_catch_m)
             caught = near[inside.any(axis=1) & crossing]
             if len(caught):
                 edge_caught = True

@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 from operators.hems import core
-from operators.hems.synthetic import TowelSceneParams, camera_looking_down, make_towel_scene
+from evaluation.hems.scenes import TowelSceneParams, camera_looking_down, make_towel_scene
 
 K = np.array([[300.0, 0, 159.5], [0, 300.0, 119.5], [0, 0, 1]])
 

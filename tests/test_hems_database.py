@@ -6,7 +6,7 @@ import pytest
 from operators.hems import core
 from operators.hems.database import LabelParams, label_scene, load_database, save_database, train
 from operators.hems.evaluate import evaluate, format_table, proxy_spreads
-from operators.hems.synthetic import make_towel_scene, save_scenes
+from evaluation.hems.scenes import make_towel_scene, save_scenes
 
 PARAMS = core.HemParams(n_clusters=50, coarse_clusters=10, match_shortlist=4, max_pairs_for_clustering=5000)
 FAST = core.HemParams(n_clusters=20, coarse_clusters=5, match_shortlist=4, max_pairs_for_clustering=2000,

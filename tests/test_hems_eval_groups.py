@@ -7,7 +7,7 @@ import numpy as np
 
 from operators.hems import core
 from operators.hems.evaluate import evaluate, leave_one_scene_out, scene_group
-from operators.hems.synthetic import save_scenes
+from evaluation.hems.scenes import save_scenes
 
 FAST = core.HemParams(n_clusters=20, coarse_clusters=5, match_shortlist=4, max_pairs_for_clustering=2000,
                       element_spacing_m=0.02)

@@ -4,7 +4,7 @@ import numpy as np
 
 from operators.hems import core
 from operators.hems.database import save_database, train
-from operators.hems.synthetic import make_towel_scene, save_scenes
+from evaluation.hems.scenes import make_towel_scene, save_scenes
 from pipeline import bus, msgs
 from pipeline.testing import RunningGraph, wait_for
 

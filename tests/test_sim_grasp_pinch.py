@@ -6,6 +6,7 @@ from dataclasses import asdict
 import numpy as np
 import pytest
 
+from geometry.raycast import RayCaster
 from sim.cloth import cloth_spec, corner_vertex_ids
 from sim.grasp import GraspCheckParams, check_grasp, pinch_analysis, pinch_vertices, static_raycaster
 from sim.physics import ClothSim
@@ -113,8 +114,7 @@ def test_fingers_blocked_by_static_geometry_and_api(towels):
     import open3d as o3d
     box = o3d.t.geometry.TriangleMesh.create_box(0.05, 0.02, 0.1)
     box.translate(o3d.core.Tensor(np.r_[top[0] - 0.025, top[1] + 0.021, top[2] - 0.07].astype(np.float32)))
-    rs = o3d.t.geometry.RaycastingScene()
-    rs.add_triangles(box)
+    rs = RayCaster([(box.vertex.positions.numpy(), box.triangle.indices.numpy())])
     a = pinch_analysis(_down(top), arrays["mesh_vertices"], arrays["mesh_faces"], GraspCheckParams(), rs)
     assert a.reason == "fingers_blocked" and a.stopped_by == "static", a
     # the plain API: (ids, reason); without static geometry the cloth alone stops the fingers

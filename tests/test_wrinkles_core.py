@@ -8,7 +8,7 @@ from operators.wrinkles.entropy import EntropyParams, projected_entropy_map
 from operators.wrinkles.graph import GraphParams, SupervoxelGraph, build_paths, von_mises
 from operators.wrinkles.poses import PoseParams, fit_spline, frames_on_spline, rank_by_distance, rank_by_height
 from operators.wrinkles.segmentation import SegmentationParams, segment_bin
-from operators.wrinkles.synthetic import Ridge, SceneParams, render_scene
+from evaluation.wrinkles.scenes import Ridge, SceneParams, render_scene
 
 # reference plane z = 1 m in front of a camera looking down: n = (0, 0, -1), d = 1
 PLANE = np.array([0.0, 0.0, -1.0, 1.0])

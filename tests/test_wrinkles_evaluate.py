@@ -4,7 +4,7 @@ import numpy as np
 
 from operators.wrinkles import bench
 from operators.wrinkles.evaluate import METHODS, check_grasp, evaluate, GraspCheckParams
-from operators.wrinkles.synthetic import SceneParams, render_scene, write_dataset
+from evaluation.wrinkles.scenes import SceneParams, render_scene, write_dataset
 
 
 def test_evaluate_reports_every_method_and_calls_physics_hook(tmp_path):

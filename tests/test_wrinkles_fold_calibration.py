@@ -6,7 +6,7 @@ import numpy as np
 from operators.wrinkles.core import WrinkleParams
 from operators.wrinkles.evaluate import calibration_summary, fold_calibration
 from geometry.camera import back_project
-from operators.wrinkles.synthetic import SceneParams, render_scene
+from evaluation.wrinkles.scenes import SceneParams, render_scene
 
 
 def _surface_mesh(scene):

@@ -14,7 +14,7 @@ GRAPH = """\
 name: wrinkles_test
 nodes:
   - id: camera
-    operator: operators.wrinkles.node:SyntheticBinCamera
+    operator: evaluation.wrinkles.scenes:SyntheticBinCamera
     params: {rate_hz: 4, seed: -1}
   - id: wrinkles
     operator: operators.wrinkles.node:WrinkleGrasps
@@ -54,7 +54,7 @@ def test_graph_publishes_ranked_grasps(tmp_path):
 
 def test_project_camera_files_source_drives_wrinkles(tmp_path):
     """The project's camera operator (files source, sim-format npz) feeding WrinkleGrasps."""
-    from operators.wrinkles.synthetic import SceneParams, render_scene
+    from evaluation.wrinkles.scenes import SceneParams, render_scene
 
     frames = tmp_path / "frames"
     frames.mkdir()

@@ -7,7 +7,7 @@ import pytest
 from pipeline import msgs
 from pipeline.node import Meta
 from operators.wrinkles.node import WrinkleGrasps
-from operators.wrinkles.synthetic import SceneParams, render_scene
+from evaluation.wrinkles.scenes import SceneParams, render_scene
 
 
 class Recorder:

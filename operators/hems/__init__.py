@@ -15,7 +15,7 @@ Modules
 ``judge``     physics judge of "the towel spreads" on ``sim.grasp`` (vertical approach, jaw search,
               one held vertex per gripper, shake-out): ``judge_spread(scene, poses) -> SpreadOutcome``;
               ``evaluate --sim-check`` uses it.
-``synthetic`` seeded folded-towel scenes in the sim's file layout, for tests.
+Seeded folded-towel scenes in the sim's file layout, for tests: ``evaluation.hems.scenes``.
 ``node``      the shell ``HemGrasps`` (inputs ``depth``, ``camera_info``; outputs ``grasps``,
               ``likelihood``, ``elements``, ``match``; param ``database``).
 

@@ -3,7 +3,7 @@
 Scenes are per-image ``.npz`` files of the simulator's layout (``depth_m``, ``K``, ``uv``,
 ``corner_px``, ``corner_visible``, ``corner_ids``; cloth size from ``size_m`` or the sim's JSON
 sidecar ``cloth.size_x_m/size_y_m``); see
-``operators.hems.synthetic`` for a generator of the same layout.
+``evaluation.hems.scenes`` for a generator of the same layout.
 
 Labelling (replaces the paper's operator, sec. VI-A): a hem element is *at* corner c when the
 material at its pixel is within ``corner_radius_m`` (on the flat cloth, from ``uv`` x cloth size)

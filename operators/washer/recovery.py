@@ -128,9 +128,11 @@ Figures: operators/washer/README.md.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
+
+from geometry.gripper import ParallelGripper
 
 
 @dataclass
@@ -148,13 +150,11 @@ class RecoveryParams:
     pinch_margin_m: float = 0.004    # "fold" replay: pad footprints widened by this (pose error)
     pinch_cell_m: float = 0.005      # "fold" replay: each pad needs a seen point in every strip this wide along x
     pinch_min_points: int = 4        # "fold" replay: the fold is the height of this many seen points between the pads
-    approach_standoff_m: float = 0.3     # "fold" replay: the pads come from this far along -z (sim.grasp's)
     sweep_step_m: float = 0.005          # "fold" replay: the free-space check's samples along the sweep
     sweep_clearance_m: float = 0.006     # "fold" replay: ... up to this short of the stop
     hidden_tolerance_m: float = 0.02     # "fold" replay: a sample this far behind the seen surface is hidden
     fuse_frames: int = 8             # "fold" replay: per-pixel median over this many frames of a static view
-    max_insertion_m: float = 0.02    # the fingertips go at most this far beyond the pose origin
-    pad_length_m: float = 0.03       # fabric this far above the tips can be between the pads
+    gripper: ParallelGripper = field(default_factory=ParallelGripper)   # the one sim.grasp checks with
 
 
 def hem_poses(mask: np.ndarray, depth_m: np.ndarray, K: np.ndarray, plane: np.ndarray, drum_centre: np.ndarray,
@@ -255,11 +255,12 @@ def pinch_replay(poses: np.ndarray, depth_m: np.ndarray, K: np.ndarray,
                  p: RecoveryParams = RecoveryParams()) -> np.ndarray:
     """Score (m) of each pose (N, 4, 4, camera frame) for the pinch the physics rule (``sim.grasp``, rules 2-3)
     would find, replayed on what the camera saw in ``depth_m`` (H, W; NaN = no data) with intrinsics ``K``
-    (module docstring, step 3). The pads (``operators.wrinkles`` gripper: 2 cm wide, 8 mm thick, 4 cm apart)
-    come along z from ``approach_standoff_m``; the tips stop ``finger_compression_m`` beyond the nearest
-    seen point under either pad (footprints widened by ``pinch_margin_m``), at most ``max_insertion_m``
-    beyond the pose origin; the score is the height above the tips of the ``pinch_min_points``-th highest
-    seen point between the pads (within ``pad_length_m``; 0 when fewer are). Below every such score:
+    (module docstring, step 3). The pads (``p.gripper``: 2 cm wide, 8 mm thick, 4 cm apart) come along z
+    from its ``approach_standoff_m``; the tips stop ``finger_compression_m`` (``operators.wrinkles``) beyond
+    the nearest seen point under either pad (footprints widened by ``pinch_margin_m``), at most
+    ``max_insertion_m`` beyond the pose origin; the score is the height above the tips of the
+    ``pinch_min_points``-th highest seen point between the pads (``ParallelGripper.between_pads``; 0 when
+    fewer are). Below every such score:
     -1 - share when part of the pads' sweep before the stop is hidden from the camera (behind a seen
     surface by more than ``hidden_tolerance_m``: cloth it did not see can be there), -2 when a pad's
     footprint has no seen point in one of its ``pinch_cell_m`` strips along x."""
@@ -268,7 +269,7 @@ def pinch_replay(poses: np.ndarray, depth_m: np.ndarray, K: np.ndarray,
 
     from geometry.camera import back_project, project
 
-    g = PoseParams()
+    g, compression_m = p.gripper, PoseParams().finger_compression_m
     poses = np.asarray(poses, np.float64).reshape(-1, 4, 4)
     depth = np.asarray(depth_m, np.float64)
     K = np.asarray(K, np.float64)
@@ -277,13 +278,11 @@ def pinch_replay(poses: np.ndarray, depth_m: np.ndarray, K: np.ndarray,
     pts = back_project(depth, K)
     if not len(poses) or len(pts) < 3:
         return out
-    half_w, half_gap, m = g.finger_width_m / 2, g.gripper_opening_m / 2, p.pinch_margin_m
-    strips = max(1, int(round(g.finger_width_m / p.pinch_cell_m)))
+    half_w, half_gap, m = g.pad_width_m / 2, g.half_gap_m, p.pinch_margin_m
+    strips = max(1, int(round(g.pad_width_m / p.pinch_cell_m)))
     # the pads' footprint samples (5 along x, 3 across each pad) swept along z
-    fx = np.linspace(-half_w, half_w, 5)
-    fy = half_gap + np.linspace(0.0, g.finger_thickness_m, 3)
-    fy = np.concatenate([-fy, fy])
-    sweep_z = np.arange(-p.approach_standoff_m, p.max_insertion_m + 1e-9, p.sweep_step_m)
+    foot = g.pad_footprint(5, 3)
+    sweep_z = np.arange(-g.approach_standoff_m, g.max_insertion_m + 1e-9, p.sweep_step_m)
     # the seen points in each pose's column: a 2-D tree across the approach, one per approach direction
     reach = np.hypot(half_gap + g.finger_thickness_m + m, half_w + m)
     column = [None] * len(poses)
@@ -296,21 +295,21 @@ def pinch_replay(poses: np.ndarray, depth_m: np.ndarray, K: np.ndarray,
             column[i] = idx
     for i, (T, idx) in enumerate(zip(poses, column)):
         o = (pts[idx] - T[:3, 3]) @ T[:3, :3]
-        o = o[o[:, 2] >= -p.approach_standoff_m]
+        o = o[o[:, 2] >= -g.approach_standoff_m]
         ox, oy, oz = o[:, 0], o[:, 1], o[:, 2]
-        across = np.abs(ox) <= half_w + m
         strip = np.clip(((ox + half_w) / p.pinch_cell_m).astype(int), 0, strips - 1)
-        tip, seen = p.max_insertion_m, True
+        tip, seen = g.max_insertion_m, True
         for side in (-1.0, 1.0):
-            pad = across & (side * oy >= half_gap - m) & (side * oy <= half_gap + g.finger_thickness_m + m)
+            pad = g.under_pad(ox, oy, side, m)
             if len(np.unique(strip[pad])) < strips:
                 seen = False
                 break
-            tip = min(tip, float(oz[pad].min()) + g.finger_compression_m)
+            tip = min(tip, float(oz[pad].min()) + compression_m)
         if not seen:
             continue
         # free space: the sweep before the stop must lie in front of what the camera saw
-        a, b, c = np.meshgrid(fx, fy, sweep_z[sweep_z <= tip - p.sweep_clearance_m], indexing="ij")
+        sweep = sweep_z[sweep_z <= tip - p.sweep_clearance_m]
+        a, b, c = np.repeat(foot[:, 0], len(sweep)), np.repeat(foot[:, 1], len(sweep)), np.tile(sweep, len(foot))
         X = T[:3, 3] + a.reshape(-1, 1) * T[:3, 0] + b.reshape(-1, 1) * T[:3, 1] + c.reshape(-1, 1) * T[:3, 2]
         pu, pv = np.round(project(X, K)).T
         inside = (X[:, 2] > 0) & (pu >= 0) & (pu < W) & (pv >= 0) & (pv < H)
@@ -319,8 +318,7 @@ def pinch_replay(poses: np.ndarray, depth_m: np.ndarray, K: np.ndarray,
         if hidden:
             out[i] = -1.0 - hidden / len(X)
             continue
-        between = oz[across & (np.abs(oy) < half_gap)]
-        between = np.sort(tip - between[(between <= tip) & (between >= tip - p.pad_length_m)])[::-1]
+        between = np.sort(tip - oz[g.between_pads(ox, oy, oz, tip, m)])[::-1]
         out[i] = float(between[p.pinch_min_points - 1]) if len(between) >= p.pinch_min_points else 0.0
     return out
 

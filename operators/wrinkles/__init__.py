@@ -3,7 +3,7 @@
 Core (pure numpy/scipy/Open3D, no Zenoh): ``detect_grasps(depth_m, K, params)`` for bin picking from an
 organized depth image, ``grasps_from_cloud(points, plane, params, drum_centre=...)`` for an already
 segmented cloud (washer recovery). Shell: ``operators.wrinkles.node:WrinkleGrasps``.
-Evaluation: ``evaluate.evaluate(data_dir)``; timing: ``bench.run()``; test scenes: ``synthetic``.
+Evaluation: ``evaluate.evaluate(data_dir)``; timing: ``bench.run()``; test scenes: ``evaluation.wrinkles.scenes``.
 """
 
 from .core import STATUSES, WrinkleParams, WrinkleResult, detect_grasps, grasps_from_cloud

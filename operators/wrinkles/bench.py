@@ -16,11 +16,11 @@ import time
 
 import numpy as np
 
-from .core import WrinkleParams, detect_grasps
+from evaluation.wrinkles.scenes import SceneParams, render_scene
 from geometry.camera import back_project
 
+from .core import WrinkleParams, detect_grasps
 from .segmentation import extract_planes
-from .synthetic import SceneParams, render_scene
 
 TARGETS_MS = {"224x171": 50.0, "640x480": 200.0}
 

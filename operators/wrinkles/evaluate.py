@@ -48,8 +48,9 @@ import numpy as np
 from scipy import ndimage
 from scipy.spatial import cKDTree
 
-from .core import WrinkleParams, detect_grasps
 from geometry.camera import back_project
+
+from .core import WrinkleParams, detect_grasps
 
 METHODS = ("wrinkles", "wrinkles_height", "highest", "centroid", "farthest_from_border")
 
@@ -359,7 +360,7 @@ def main(argv=None) -> int:
     import json
     import tempfile
 
-    from .synthetic import write_dataset
+    from evaluation.wrinkles.scenes import write_dataset
 
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("data", nargs="*", help="folders of npz scenes, or a parent folder of such folders "

@@ -5,8 +5,7 @@ outputs ``grasps`` (PoseArray, ranked best first, in the depth image's frame), `
 points), ``entropy`` (32FC1 entropy map, NaN outside the bin), ``splines`` (MarkerArray line strips).
 Every field of ``core.WrinkleParams`` is a Param of the same name (units from the name's suffix).
 
-``SyntheticBinCamera``: a source publishing one rendered synthetic bin scene (``synthetic.py``) as
-``depth`` + ``camera_info`` at ``rate_hz``, for demos and shell tests until the simulator's camera lands.
+A source publishing one rendered synthetic bin scene: ``evaluation.wrinkles.scenes:SyntheticBinCamera``.
 """
 
 from __future__ import annotations
@@ -29,18 +28,29 @@ _STAGE = {f.name: cls.__name__ for cls in (SegmentationParams, EntropyParams, Gr
           for f in dataclasses.fields(cls)}
 
 
+def _core_fields():
+    """(param name, default, stage, nested field or None) per core parameter; a dataclass-valued field (the
+    gripper) gives one parameter per field of it, named ``<field>_<its field>`` (``gripper_opening_m``)."""
+    for f in dataclasses.fields(WrinkleParams):
+        where = _STAGE.get(f.name, "WrinkleParams")
+        if f.default is dataclasses.MISSING and dataclasses.is_dataclass(f.default_factory()):
+            inner = f.default_factory()
+            for g in dataclasses.fields(inner):
+                yield f"{f.name}_{g.name}", getattr(inner, g.name), f"{where}.{f.name}", (f.name, type(inner), g.name)
+        else:
+            yield f.name, f.default, where, None
+
+
 def _params_from_core() -> dict[str, Param]:
     """One Param per core parameter: same name, default, type and unit; doc points at its stage."""
     out = {}
-    for f in dataclasses.fields(WrinkleParams):
-        default = f.default
-        unit = next((u for suffix, u in _UNITS if f.name.endswith(suffix)), "")
-        where = _STAGE.get(f.name, "WrinkleParams")
+    for name, default, where, _ in _core_fields():
+        unit = next((u for suffix, u in _UNITS if name.endswith(suffix)), "")
         if isinstance(default, tuple):
-            out[f.name] = Param(list, [float(x) for x in default], f"see operators.wrinkles {where}", unit=unit)
+            out[name] = Param(list, [float(x) for x in default], f"see operators.wrinkles {where}", unit=unit)
         else:
             t = int if isinstance(default, int) and not isinstance(default, bool) else type(default)
-            out[f.name] = Param(t, t(default), f"see operators.wrinkles {where}", unit=unit)
+            out[name] = Param(t, t(default), f"see operators.wrinkles {where}", unit=unit)
     return out
 
 
@@ -58,10 +68,16 @@ class WrinkleGrasps(Operator):
     def setup(self):
         import open3d  # noqa: F401  (seconds to import: pay it at start, not on the first frame)
 
-        values = {}
-        for f in dataclasses.fields(WrinkleParams):
-            v = getattr(self.params, f.name)
-            values[f.name] = tuple(v) if isinstance(f.default, tuple) else v
+        values, nested = {}, {}
+        for name, default, _, inner in _core_fields():
+            v = getattr(self.params, name)
+            v = tuple(v) if isinstance(default, tuple) else v
+            if inner is None:
+                values[name] = v
+            else:
+                nested.setdefault(inner[:2], {})[inner[2]] = v
+        for (field_name, cls), kw in nested.items():
+            values[field_name] = cls(**kw)
         self.core_params = WrinkleParams(**values)
         self.K = None
 
@@ -86,34 +102,3 @@ class WrinkleGrasps(Operator):
         self.publish("entropy", msgs.depth_image(ent, stamp, frame))
         self.publish("splines", msgs.line_strips(r.splines, stamp, frame))
         self.set_status(r.status, f"{r.detail}; {1e3 * r.timings_s.get('total', 0.0):.0f} ms")
-
-
-class SyntheticBinCamera(Operator):
-    """Publishes one synthetic bin scene (``synthetic.render_scene``) as depth + camera_info."""
-
-    outputs = {"depth": Output("sensor_msgs/msg/Image", "32FC1 depth, metres"),
-               "camera_info": Output("sensor_msgs/msg/CameraInfo", "intrinsics")}
-    params = {"rate_hz": Param(float, 5.0, "publish rate", unit="Hz"),
-              "width_px": Param(int, 224, "image width", unit="px"),
-              "height_px": Param(int, 171, "image height", unit="px"),
-              "seed": Param(int, 0, "scene seed (synthetic.random_scene_params); -1 = the default scene"),
-              "count": Param(int, 0, "stop after this many frames (0 = never)")}
-
-    def setup(self):
-        from .synthetic import SceneParams, random_scene_params, render_scene
-
-        p = self.params
-        sp = (SceneParams(width_px=p.width_px, height_px=p.height_px) if p.seed < 0
-              else random_scene_params(p.seed, p.width_px, p.height_px))
-        self.scene = render_scene(sp)
-        self.n = 0
-        self.add_timer(1.0 / p.rate_hz, self.tick)
-
-    def tick(self):
-        stamp = msgs.now_ns()
-        d = self.scene["depth_m"]
-        self.publish("camera_info", msgs.camera_info(self.scene["K"], d.shape[1], d.shape[0], stamp, "camera"))
-        self.publish("depth", msgs.depth_image(d, stamp, "camera"))
-        self.n += 1
-        if self.params.count and self.n >= self.params.count:
-            self.request_stop()

@@ -19,8 +19,9 @@ most wrong top-ranked axes are) leaves half the scenes without any frame (synthe
 Selection. The paper's bin-picking rule ranks by height above the bottom plane, highest first (sec. VI:
 "the one with the greatest depth from the bin bottom plane"; ``selection = "height"``). Choice, beyond
 the paper (default ``selection = "fold"``): rank by the fold the gripper's fingers can close on,
-estimated on the projected height map (``fold_heights``): the open fingers (pads ``finger_width_m``
-along x, ``finger_thickness_m`` along y, inner faces ``gripper_opening_m`` apart) come down along -n and
+estimated on the projected height map (``fold_heights``): the open fingers (``gripper``, a
+``geometry.gripper.ParallelGripper``: pads ``pad_width_m`` along x, ``finger_thickness_m`` along y, inner
+faces ``opening_m`` apart) come down along -n and
 stop ``finger_compression_m`` into the cloth under the higher pad (or on the bottom); the fold height is
 how far the cloth between the pads rises above the fingertips. A pad over a cell outside the projected
 map (a wall, outside the bin) would land on the rim: no fold (-inf). Each frame is refined and scored
@@ -67,10 +68,12 @@ Washer recovery ranks by distance from the drum centre, farthest first.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 from scipy.interpolate import splev, splprep
+
+from geometry.gripper import ParallelGripper
 
 
 @dataclass
@@ -81,9 +84,7 @@ class PoseParams:
     max_turn_rad: float = np.deg2rad(30.0)   # a frame needs the projected spline this straight
     min_tangent_norm: float = 1e-6
     selection: str = "fold"                # "fold" (gripper-aware, default) or "height" (the paper's sec. VI)
-    gripper_opening_m: float = 0.04        # inner pad faces apart, open
-    finger_width_m: float = 0.02           # pad extent along the sliding axis
-    finger_thickness_m: float = 0.008      # pad extent along the closing axis
+    gripper: ParallelGripper = field(default_factory=ParallelGripper)   # pads, opening (geometry.gripper)
     finger_compression_m: float = 0.004    # the fingers stop this far into the cloth under a pad
     refine_yaw_rad: float = np.deg2rad(10.0)   # refine_fold: turns tried about the approach axis
     refine_shift_m: float = 0.005          # refine_fold: shifts tried across the sliding axis
@@ -181,9 +182,10 @@ def fold_heights(poses: np.ndarray, height_m: np.ndarray, origin: np.ndarray, ax
     if len(poses) == 0:
         return np.zeros(0)
     step = resolution_m / 2
-    s = np.arange(-p.finger_width_m / 2, p.finger_width_m / 2 + 1e-9, step)
-    t_gap = np.arange(-p.gripper_opening_m / 2, p.gripper_opening_m / 2 + 1e-9, step)
-    t_pad = p.gripper_opening_m / 2 + np.arange(0.0, p.finger_thickness_m + 1e-9, step)
+    g = p.gripper
+    s = np.arange(-g.pad_width_m / 2, g.pad_width_m / 2 + 1e-9, step)
+    t_gap = np.arange(-g.opening_m / 2, g.opening_m / 2 + 1e-9, step)
+    t_pad = g.opening_m / 2 + np.arange(0.0, g.finger_thickness_m + 1e-9, step)
     rel = poses[:, :3, 3] - origin
     uv = np.stack([rel @ axes[0], rel @ axes[1]], axis=1)
     x = np.stack([poses[:, :3, 0] @ axes[0], poses[:, :3, 0] @ axes[1]], axis=1)

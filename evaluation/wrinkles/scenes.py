@@ -2,7 +2,8 @@
 
 A box-shaped bin (floor, bottom slab, four walls) seen from above by a pinhole camera, with a
 cloth modelled as a height field of a few elongated Gaussian ridges over a thin base layer.
-Rendered with Open3D's ``RaycastingScene``; per-pixel triangle ids give exact labels.
+Rendered with ``geometry.raycast.RayCaster``; per-pixel triangle ids give exact labels.
+``SyntheticBinCamera`` publishes one scene as ``depth`` + ``camera_info`` (demos, shell tests).
 
 The returned dict uses the same keys as the simulator's npz scenes (``depth_m``, ``K``,
 ``T_world_camera``, ``cloth_mask``, ``ridge_map``, ``bin_T_world``, ``bin_size_m``) plus
@@ -15,6 +16,10 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import numpy as np
+
+from geometry.camera import pinhole_from_fov
+from pipeline import msgs
+from pipeline.node import Operator, Output, Param
 
 
 @dataclass
@@ -55,12 +60,6 @@ class SceneParams:
     seed: int = 0
 
 
-def intrinsics(width_px: int, height_px: int, horizontal_fov_rad: float) -> np.ndarray:
-    """Pinhole K with square pixels and the principal point at the image centre."""
-    fx = 0.5 * width_px / np.tan(0.5 * horizontal_fov_rad)
-    return np.array([[fx, 0.0, (width_px - 1) / 2.0], [0.0, fx, (height_px - 1) / 2.0], [0.0, 0.0, 1.0]])
-
-
 def _ridge_heights(p: SceneParams, x: np.ndarray, y: np.ndarray) -> np.ndarray:
     """(R, ...) height of every ridge at (x, y) in bin coordinates."""
     out = []
@@ -82,6 +81,8 @@ def _box(o3d, lo, hi):
 def render_scene(p: SceneParams | None = None) -> dict:
     """Render one scene; returns the npz-style dict described in the module docstring."""
     import open3d as o3d
+
+    from geometry.raycast import RayCaster
 
     p = p or SceneParams()
     rng = np.random.default_rng(p.seed)
@@ -119,23 +120,23 @@ def render_scene(p: SceneParams | None = None) -> dict:
         vert_ridge[on] = k[on]
     tri_ridge = np.concatenate([vert_ridge[a], vert_ridge[a]])
 
-    scene = o3d.t.geometry.RaycastingScene()
-    for m in static:
-        scene.add_triangles(o3d.t.geometry.TriangleMesh.from_legacy(m))
+    def mesh(m):
+        return np.asarray(m.vertices), np.asarray(m.triangles)
+
+    caster = RayCaster([mesh(m) for m in static])
     cloth_id = -2
     if cx > 0 and cy > 0:
-        cloth_mesh = o3d.geometry.TriangleMesh(o3d.utility.Vector3dVector(verts), o3d.utility.Vector3iVector(tris))
-        cloth_id = scene.add_triangles(o3d.t.geometry.TriangleMesh.from_legacy(cloth_mesh))
+        cloth_id = caster.add(verts, tris)
     drape_ids = []
     if p.drape_width_m > 0:
         w2, top, th = p.drape_width_m / 2, tb + Hw, 0.008
         for lo, hi in (((L / 2 - th, -w2, top), (L / 2 + t + th, w2, top + th)),   # over the rim
                        ((L / 2 - th, -w2, tb), (L / 2, w2, top)),                  # inside the wall
                        ((L / 2 + t, -w2, 0.0), (L / 2 + t + th, w2, top))):        # outside the wall
-            drape_ids.append(scene.add_triangles(o3d.t.geometry.TriangleMesh.from_legacy(_box(o3d, lo, hi))))
+            drape_ids.append(caster.add(*mesh(_box(o3d, lo, hi))))
 
     # camera: optical z down, x along world x, y along world -y; then tilt about camera x
-    K = intrinsics(p.width_px, p.height_px, p.horizontal_fov_rad)
+    K = pinhole_from_fov(p.width_px, p.height_px, p.horizontal_fov_rad)
     R_down = np.array([[1.0, 0, 0], [0, -1.0, 0], [0, 0, -1.0]])
     ct, st = np.cos(p.camera_tilt_rad), np.sin(p.camera_tilt_rad)
     R_tilt = np.array([[1.0, 0, 0], [0, ct, -st], [0, st, ct]])
@@ -145,14 +146,14 @@ def render_scene(p: SceneParams | None = None) -> dict:
     rays = o3d.t.geometry.RaycastingScene.create_rays_pinhole(
         o3d.core.Tensor(K, o3d.core.float64), o3d.core.Tensor(np.linalg.inv(T_wc), o3d.core.float64),
         p.width_px, p.height_px)
-    hit = scene.cast_rays(rays)
+    hit = caster.cast_rays(rays)
     rays_np = rays.numpy().reshape(-1, 6)
-    t_hit = hit["t_hit"].numpy().ravel().astype(np.float64)
+    t_hit = hit["t_hit"].ravel().astype(np.float64)
     pts_w = rays_np[:, :3] + rays_np[:, 3:] * t_hit[:, None]
     pts_c = (pts_w - T_wc[:3, 3]) @ T_wc[:3, :3]
     depth = pts_c[:, 2].reshape(p.height_px, p.width_px)
-    geom = hit["geometry_ids"].numpy().reshape(p.height_px, p.width_px)
-    prim = hit["primitive_ids"].numpy().reshape(p.height_px, p.width_px)
+    geom = hit["geometry_ids"].reshape(p.height_px, p.width_px)
+    prim = hit["primitive_ids"].reshape(p.height_px, p.width_px)
     ridge_id = np.full(depth.shape, -1, np.int32)
     on_sheet = geom == cloth_id
     ridge_id[on_sheet] = tri_ridge[prim[on_sheet]]
@@ -206,3 +207,34 @@ def write_dataset(out_dir, count: int, seed: int = 0, width_px: int = 224, heigh
         np.savez_compressed(path, **s)
         paths.append(path)
     return paths
+
+
+# --- a source node publishing one scene (demos, shell tests) ---------------------------------------
+
+class SyntheticBinCamera(Operator):
+    """Publishes one synthetic bin scene (``render_scene``) as depth + camera_info at ``rate_hz``."""
+
+    outputs = {"depth": Output("sensor_msgs/msg/Image", "32FC1 depth, metres"),
+               "camera_info": Output("sensor_msgs/msg/CameraInfo", "intrinsics")}
+    params = {"rate_hz": Param(float, 5.0, "publish rate", unit="Hz"),
+              "width_px": Param(int, 224, "image width", unit="px"),
+              "height_px": Param(int, 171, "image height", unit="px"),
+              "seed": Param(int, 0, "scene seed (random_scene_params); -1 = the default scene"),
+              "count": Param(int, 0, "stop after this many frames (0 = never)")}
+
+    def setup(self):
+        p = self.params
+        sp = (SceneParams(width_px=p.width_px, height_px=p.height_px) if p.seed < 0
+              else random_scene_params(p.seed, p.width_px, p.height_px))
+        self.scene = render_scene(sp)
+        self.n = 0
+        self.add_timer(1.0 / p.rate_hz, self.tick)
+
+    def tick(self):
+        stamp = msgs.now_ns()
+        d = self.scene["depth_m"]
+        self.publish("camera_info", msgs.camera_info(self.scene["K"], d.shape[1], d.shape[0], stamp, "camera"))
+        self.publish("depth", msgs.depth_image(d, stamp, "camera"))
+        self.n += 1
+        if self.params.count and self.n >= self.params.count:
+            self.request_stop()

@@ -2,7 +2,7 @@
 
 A rectangular towel (material coordinates ``uv`` in [0, 1]^2) is a triangle grid that is folded
 a few times along random lines, given smooth wrinkles, dropped on a table at a random pose and
-raycast from a camera looking down (Open3D ``RaycastingScene``).  The output is a dict with the
+raycast from a camera looking down (``geometry.raycast``).  The output is a dict with the
 same keys as the sim engineer's per-scene npz files:
 
 ``depth_m`` (H,W float32 metres, NaN = no data), ``K`` (3,3), ``T_world_camera`` (4,4),
@@ -160,26 +160,17 @@ def camera_looking_down(params: TowelSceneParams):
 
 
 def render_scene(xyz, uv, tris, params: TowelSceneParams, rng) -> dict:
-    import open3d as o3d
+    from geometry.camera import project
+    from geometry.raycast import RayCaster
 
     K, T_wc = camera_looking_down(params)
     W, H = params.width_px, params.height_px
-    scene = o3d.t.geometry.RaycastingScene()
-    towel_id = scene.add_triangles(o3d.core.Tensor(xyz.astype(np.float32)),
-                                   o3d.core.Tensor(tris.astype(np.uint32)))
+    caster = RayCaster()
+    towel_id = caster.add(xyz, tris)
     table = np.array([[-2, -2, 0], [2, -2, 0], [2, 2, 0], [-2, 2, 0]], np.float32)
-    scene.add_triangles(o3d.core.Tensor(table), o3d.core.Tensor(np.array([[0, 1, 2], [0, 2, 3]], np.uint32)))
-    u, v = np.meshgrid(np.arange(W), np.arange(H))
-    dirs_cam = np.stack([(u - K[0, 2]) / K[0, 0], (v - K[1, 2]) / K[1, 1], np.ones_like(u, float)], -1)
-    dirs_world = dirs_cam @ T_wc[:3, :3].T        # camera-frame z component stays 1 -> t_hit = depth
-    origins = np.broadcast_to(T_wc[:3, 3], dirs_world.shape)
-    rays = np.concatenate([origins, dirs_world], -1).astype(np.float32)
-    ans = scene.cast_rays(o3d.core.Tensor(rays))
-    t_hit = ans["t_hit"].numpy()
-    gid = ans["geometry_ids"].numpy()
-    prim = ans["primitive_ids"].numpy()
-    bary = ans["primitive_uvs"].numpy()
-    depth = np.where(np.isfinite(t_hit), t_hit, np.nan).astype(np.float32)
+    caster.add(table, np.array([[0, 1, 2], [0, 2, 3]], np.uint32))
+    hit = caster.render(K, T_wc, W, H)
+    depth, gid, prim, bary = hit.depth_m, hit.geometry_id, hit.triangle_id, hit.barycentric
     if params.depth_noise_m > 0:
         depth += rng.normal(0, params.depth_noise_m, depth.shape).astype(np.float32)
     cloth = gid == towel_id
@@ -196,7 +187,7 @@ def render_scene(xyz, uv, tris, params: TowelSceneParams, rng) -> dict:
     corner_world = xyz[ci]
     T_cw = np.linalg.inv(T_wc)
     pc = corner_world @ T_cw[:3, :3].T + T_cw[:3, 3]
-    px = (pc[:, :2] / pc[:, 2:3]) * [K[0, 0], K[1, 1]] + [K[0, 2], K[1, 2]]
+    px = project(pc, K)
     visible = np.zeros(4, bool)
     corner_uv = uv[ci]
     for c in range(4):
