@@ -26,8 +26,12 @@ nodes:
 def test_every_core_param_is_a_node_param():
     import dataclasses
 
-    names = {f.name for f in dataclasses.fields(WrinkleParams)}
+    from geometry.gripper import ParallelGripper
+
+    names = {f.name for f in dataclasses.fields(WrinkleParams) if f.name != "gripper"}
+    names |= {f"gripper_{f.name}" for f in dataclasses.fields(ParallelGripper)}   # the gripper's fields, flattened
     assert names == set(WrinkleGrasps.params)
+    assert WrinkleGrasps.params["gripper_opening_m"].unit == "m"
     assert WrinkleGrasps.params["seed_resolution_m"].unit == "m"
     assert WrinkleGrasps.params["max_turn_rad"].unit == "rad"
 

@@ -48,7 +48,7 @@ import numpy as np
 from scipy import ndimage
 from scipy.spatial import cKDTree
 
-from geometry.camera import back_project
+from geometry.camera import back_project, project
 
 from .core import WrinkleParams, detect_grasps
 
@@ -115,7 +115,7 @@ def check_grasp(T_cam_grasp: np.ndarray, scene: dict, p: GraspCheckParams) -> di
            "prominence_m": np.nan}
     if o[2] <= 0:
         return out
-    u, v = K[0, 0] * o[0] / o[2] + K[0, 2], K[1, 1] * o[1] / o[2] + K[1, 2]
+    u, v = project(o, K)
     H, W = scene["depth_m"].shape
     iu, iv = int(round(u)), int(round(v))
     if 0 <= iv < H and 0 <= iu < W:

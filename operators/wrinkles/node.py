@@ -3,7 +3,8 @@
 ``WrinkleGrasps``: inputs ``depth`` (Image 32FC1 metres or 16UC1 millimetres) and ``camera_info``;
 outputs ``grasps`` (PoseArray, ranked best first, in the depth image's frame), ``cloud`` (the segmented
 points), ``entropy`` (32FC1 entropy map, NaN outside the bin), ``splines`` (MarkerArray line strips).
-Every field of ``core.WrinkleParams`` is a Param of the same name (units from the name's suffix).
+Every field of ``core.WrinkleParams`` is a Param of the same name (units from the name's suffix; the
+gripper's fields as ``gripper_<field>``, e.g. ``gripper_opening_m``).
 
 A source publishing one rendered synthetic bin scene: ``evaluation.wrinkles.scenes:SyntheticBinCamera``.
 """

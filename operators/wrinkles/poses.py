@@ -73,6 +73,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy.interpolate import splev, splprep
 
+from geometry.camera import project
 from geometry.gripper import ParallelGripper
 
 
@@ -203,7 +204,7 @@ def fold_heights(poses: np.ndarray, height_m: np.ndarray, origin: np.ndarray, ax
             K, (H, W) = view
             X = origin + q[..., :1] * axes[0] + q[..., 1:] * axes[1] + h[..., None] * axes[2]
             z = np.maximum(X[..., 2], 1e-6)
-            px, py = K[0, 0] * X[..., 0] / z + K[0, 2], K[1, 1] * X[..., 1] / z + K[1, 2]
+            px, py = np.moveaxis(project(np.concatenate([X[..., :2], z[..., None]], axis=-1), K), -1, 0)
             m = p.pad_view_margin_px
             inside &= (X[..., 2] > 0) & (px >= m) & (px <= W - 1 - m) & (py >= m) & (py <= H - 1 - m)
         return h, inside
