@@ -2,22 +2,30 @@
 
 Modules
 -------
-``core``      pure numpy/scipy/scikit-learn: :func:`core.extract_hem_elements` (sec. III-A),
-              :func:`core.posture_vectors` (eq. 2, sec. V-A), :func:`core.cluster_postures`
-              (sec. V-B), :func:`core.shape_similarity` / :func:`core.match_sample` (eqs. 7, 9, 10),
-              :func:`core.vote_grasp_likelihood` (sec. IV-C, eq. 8), :class:`core.HemGraspDetector`
-              -> :class:`core.HemGraspResult`.
-``database``  automatic labels from the sim's ground truth, ``train(data_dir, params) -> Database``,
-              ``save_database`` / ``load_database`` (one ``.npz``, format in the module docstring);
-              CLI ``python -m operators.hems.database DATA_DIR OUT.npz --k 200``.
-``evaluate``  leave-one-out table of paper 000's Table I (``evaluate(data_dir, k_values, ...)``);
-              CLI ``python -m operators.hems.evaluate DATA_DIR``.
-``judge``     physics judge of "the towel spreads" on ``sim.grasp`` (vertical approach, jaw search,
-              one held vertex per gripper, shake-out): ``judge_spread(scene, poses) -> SpreadOutcome``;
-              ``evaluate --sim-check`` uses it.
+``core``         :class:`core.HemGraspDetector` -> :class:`core.HemGraspResult`: the stages below
+                 composed into one call that never raises; re-exports the stages' public names.
+``params``       :class:`params.HemParams`, the parameters of every stage (units in the names).
+``elements``     :func:`elements.extract_hem_elements` (sec. III-A, Fig. 4): depth preparation,
+                 support plane, hem pixels, one 4x4 frame per hem element.
+``description``  :func:`description.posture_vectors` (eq. 2, sec. V-A),
+                 :func:`description.cluster_postures` (sec. V-B), :func:`description.describe_shape`.
+``matching``     :func:`matching.shape_similarity` / :func:`matching.match_sample` (eqs. 7, 9, 10)
+                 with the coarse shortlist.
+``voting``       :func:`voting.vote_grasp_likelihood` (sec. IV-C, eq. 8), likelihood image, candidates.
+``frames``       rigid-frame maths (inversion, geodesic angle, quaternions, roll-pitch-yaw).
+``database``     :class:`database.Database` (the learning data in memory), automatic labels from
+                 the sim's ground truth, ``train(data_dir, params) -> Database``, ``save_database`` /
+                 ``load_database`` (one ``.npz``, format in the module docstring);
+                 CLI ``python -m operators.hems.database DATA_DIR OUT.npz --k 200``.
+``evaluate``     leave-one-out table of paper 000's Table I (``evaluate(data_dir, k_values, ...)``);
+                 CLI ``python -m operators.hems.evaluate DATA_DIR``.
+``judge``        physics judge of "the towel spreads" on ``sim.grasp`` (vertical approach, jaw
+                 search, one held vertex per gripper, shake-out):
+                 ``judge_spread(scene, poses) -> SpreadOutcome``; ``evaluate --sim-check`` uses it.
+``node``         the shell ``HemGrasps`` (inputs ``depth``, ``camera_info``; outputs ``grasps``,
+                 ``likelihood``, ``elements``, ``match``; param ``database``).
+
 Seeded folded-towel scenes in the sim's file layout, for tests: ``evaluation.hems.scenes``.
-``node``      the shell ``HemGrasps`` (inputs ``depth``, ``camera_info``; outputs ``grasps``,
-              ``likelihood``, ``elements``, ``match``; param ``database``).
 
 Usage::
 

@@ -28,16 +28,54 @@ from __future__ import annotations
 
 import json
 import time
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 import numpy as np
 
-from .core import (Database, HemElements, HemParams, coarse_descriptor, describe_shape, extract_hem_elements,
-                   unit_rows)
+from .description import describe_shape
+from .elements import HemElements, extract_hem_elements
+from .matching import coarse_descriptor, unit_rows
+from .params import HemParams
 
 FORMAT = "laundry.hems.database/1"
 DEFAULT_SIZE_M = (0.40, 0.30)
+
+
+@dataclass
+class Database:
+    """Learning data in memory (training: :func:`train`, file format: the module docstring).
+
+    ``descriptors`` (S,k,6) unit-normalised clustered posture vectors; ``elements`` (E,4,4) all
+    samples' hem elements concatenated, ``element_offsets`` (S+1,) CSR offsets into it;
+    ``grasp_index`` (S,2) indices (local to the sample) of the two grasp elements.
+    """
+
+    sample_ids: np.ndarray
+    descriptors: np.ndarray
+    elements: np.ndarray
+    element_offsets: np.ndarray
+    grasp_index: np.ndarray
+    params: HemParams = field(default_factory=HemParams)
+    grasp_corner_ids: np.ndarray | None = None
+    coarse_descriptors: np.ndarray | None = None
+
+    def __len__(self):
+        return len(self.sample_ids)
+
+    def sample_elements(self, n: int) -> np.ndarray:
+        return self.elements[self.element_offsets[n]:self.element_offsets[n + 1]]
+
+    def subset(self, keep) -> "Database":
+        keep = np.asarray(keep, int)
+        counts = np.diff(self.element_offsets)[keep]
+        offs = np.concatenate([[0], np.cumsum(counts)])
+        elems = [self.sample_elements(n) for n in keep]
+        return Database(self.sample_ids[keep], self.descriptors[keep],
+                        np.concatenate(elems) if elems else np.zeros((0, 4, 4)),
+                        offs, self.grasp_index[keep], self.params,
+                        None if self.grasp_corner_ids is None else self.grasp_corner_ids[keep],
+                        None if self.coarse_descriptors is None else self.coarse_descriptors[keep])
 
 
 @dataclass

@@ -1,0 +1,250 @@
+"""Extraction of hem elements from one range image (paper 000, sec. III-A, Fig. 4).
+
+Hem pixels are pixels far in depth from several of their neighbours; each hem pixel kept after
+thinning gets one 4x4 frame from a PCA ellipsoid of the upper-side points in a small sphere around
+it.  Everything is in the camera optical frame
+(x right, y down, z forward).
+
+Hem element frame convention (the paper's Fig. 4 axes, named to match the project's grasp pose
+convention): x = along the hem line (gripper sliding axis), y = in the ellipsoid's major plane,
+perpendicular to the hem, pointing out of the cloth across the boundary (towards the lower side),
+z = x cross y = ellipsoid minor axis, pointing away from the camera (approach direction).
+
+The support plane comes from ``geometry.planes.ransac_plane`` and the 3D points from
+``geometry.camera.back_project``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy import ndimage
+from scipy.spatial import cKDTree
+
+from geometry.camera import back_project
+from geometry.planes import PlaneRansacParams, ransac_plane
+
+from .params import HemParams
+
+# 8-neighbourhood directions (du, dv), unit steps
+_DIRS = np.array([[1, 0], [1, 1], [0, 1], [-1, 1], [-1, 0], [-1, -1], [0, -1], [1, -1]])
+
+
+@dataclass
+class HemElements:
+    """Hem elements of one range image."""
+
+    frames: np.ndarray          # (N,4,4) T_camera_element
+    pixels: np.ndarray          # (N,2) int (u, v)
+    sphere_points: np.ndarray   # (N,) int points used in each ellipsoid fit
+    hem_pixel_mask: np.ndarray  # (H,W) bool, all hem pixels before thinning
+
+    def __len__(self):
+        return len(self.frames)
+
+
+def _shift(img: np.ndarray, du: int, dv: int, fill) -> np.ndarray:
+    """out[v, u] = img[v + dv, u + du], ``fill`` outside the image."""
+    H, W = img.shape
+    out = np.full_like(img, fill)
+    vs = slice(max(0, -dv), min(H, H - dv))
+    us = slice(max(0, -du), min(W, W - du))
+    vs2 = slice(max(0, dv), min(H, H + dv))
+    us2 = slice(max(0, du), min(W, W + du))
+    out[vs, us] = img[vs2, us2]
+    return out
+
+
+def prepare_depth(depth_m: np.ndarray, params: HemParams) -> np.ndarray:
+    """Dropout filling and median filtering before hem extraction (see ``HemParams``)."""
+    d = np.asarray(depth_m, dtype=np.float32)
+    missing = ~np.isfinite(d)
+    if params.fill_dropouts_px > 1 and missing.any():
+        far = ndimage.grey_dilation(np.where(missing, -np.inf, d), size=params.fill_dropouts_px)
+        d = np.where(missing & np.isfinite(far), far, d).astype(np.float32)
+        missing = ~np.isfinite(d)
+    if params.median_filter_px > 1:
+        m = ndimage.median_filter(np.where(missing, np.inf, d), size=params.median_filter_px)
+        d = np.where(missing | ~np.isfinite(m), np.nan, m).astype(np.float32)
+    else:
+        d = np.where(missing, np.nan, d).astype(np.float32)
+    return d
+
+
+def fit_support_plane(points: np.ndarray, inlier_m: float, iterations: int = 150, sample: int = 3000,
+                      seed: int = 0):
+    """The support plane (n, d) with n . p + d = 0 and d > 0, so n . p + d is the height above the
+    plane on the camera's side: ``geometry.planes.ransac_plane`` (every hypothesis scored on all points,
+    always refitted) on a seeded random ``sample`` of ``points`` (M,3) (finite camera-frame points); None when there are
+    fewer than 50 points or the best plane holds fewer than 20 % of the sample."""
+    if len(points) < 50:
+        return None
+    rng = np.random.default_rng(seed)
+    pts = points[rng.choice(len(points), min(sample, len(points)), replace=False)].astype(np.float64)
+    fit = ransac_plane(pts, PlaneRansacParams(distance_m=inlier_m, iterations=iterations, preview_points=None,
+                                              min_inlier_fraction=0.2, refit_always=True), rng)
+    if fit.status != "ok":
+        return None
+    return fit.plane[:3], float(fit.plane[3])
+
+
+def hem_pixels(depth_m: np.ndarray, params: HemParams, above: np.ndarray | None = None):
+    """Hem pixels: valid pixels with at least ``min_far_neighbours`` of their 8 neighbours (at
+    ``neighbour_offset_px``) deeper by more than ``jump_threshold_m``, without data, or (with
+    ``above`` (H,W) bool given) not above the support plane; hem pixels must be ``above``.
+
+    Returns (mask (H,W) bool, far_count (H,W) int, outward (H,W,2) float unit image direction
+    towards the far neighbours)."""
+    d = depth_m.astype(np.float32)
+    valid = np.isfinite(d)
+    if above is not None:
+        valid &= above
+        below = (~above).astype(np.float32)
+    s = params.neighbour_offset_px
+    count = np.zeros(d.shape, np.int16)
+    out = np.zeros(d.shape + (2,), np.float32)
+    with np.errstate(invalid="ignore"):
+        for du, dv in _DIRS:
+            nb = _shift(d, du * s, dv * s, np.inf)   # outside the image: not far
+            far = np.isnan(nb) | ((nb - d) > params.jump_threshold_m)
+            far &= ~np.isinf(nb)
+            if above is not None:
+                far |= _shift(below, du * s, dv * s, 0.0) > 0.5
+            count += far
+            n = np.hypot(du, dv)
+            out[far] += np.array([du / n, dv / n], np.float32)
+    mask = valid & (count >= params.min_far_neighbours)
+    norm = np.linalg.norm(out, axis=-1, keepdims=True)
+    out = np.where(norm > 1e-6, out / np.maximum(norm, 1e-6), 0.0)
+    mask &= norm[..., 0] > 1e-6
+    return mask, count, out
+
+
+def extract_hem_elements(depth_m: np.ndarray, K: np.ndarray, params: HemParams | None = None) -> HemElements:
+    """Hem elements of a range image as 4x4 frames (sec. III-A, Fig. 4).
+
+    The depth is first cleaned by :func:`prepare_depth` (dropout filling, median filter).
+    For every hem pixel kept after thinning (``element_spacing_m`` apart), the 3D points in
+    a sphere of ``sphere_diameter_m`` around it that lie on the upper side of the boundary (depth
+    no more than ``jump_threshold_m / 2`` behind the centre) are fitted with an ellipsoid (PCA of
+    their covariance).  The two major axes span the plane; in that plane y is the direction
+    across the hem towards the far neighbours (the outward image direction back-projected at the
+    centre depth and projected onto the plane), x = y x z lies along the hem, and z (minor axis)
+    points away from the camera.  The frame origin is the hem pixel's 3D point.
+    """
+    p = params or HemParams()
+    H, W = depth_m.shape
+    empty = HemElements(np.zeros((0, 4, 4)), np.zeros((0, 2), int), np.zeros(0, int), np.zeros((H, W), bool))
+    if depth_m.ndim != 2 or not np.isfinite(depth_m).any():
+        return empty
+    plane, (v0, v1, u0, u1) = None, (0, H, 0, W)
+    if p.support_plane:
+        P = back_project(np.asarray(depth_m, np.float32), K, organized=True)[0]
+        fin = np.isfinite(P[..., 2])
+        plane = fit_support_plane(P[fin], p.support_inlier_m)
+        if plane is not None:
+            v0, v1, u0, u1 = _cloth_window(P, plane, p)
+    Kw = np.array(K, dtype=np.float64)
+    Kw[0, 2] -= u0
+    Kw[1, 2] -= v0
+    el = _extract_in_window(np.asarray(depth_m, np.float32)[v0:v1, u0:u1], Kw, p, plane)
+    full_mask = np.zeros((H, W), bool)
+    full_mask[v0:v1, u0:u1] = el.hem_pixel_mask
+    el.hem_pixel_mask = full_mask
+    if len(el.pixels):
+        el.pixels = el.pixels + np.array([u0, v0])
+    return el
+
+
+def _cloth_window(P: np.ndarray, plane, p: HemParams):
+    """Bounding box (v0, v1, u0, u1) of the pixels more than ``support_margin_m`` above the support
+    plane (raw depth on every 4th pixel, 3x3 opening there against noise specks), grown by the filters' reach and the
+    ellipsoid sphere (24 px); the whole image when nothing is above the plane.  Choice: the
+    filters, jump test and fits then run on the towel's window only (640x480 xtion image,
+    towel ~300x250 px: extraction 0.27 -> ~0.1 s CPU, measured in the README)."""
+    H, W = P.shape[:2]
+    s = 4                                     # on every 4th pixel: the opening is 16x cheaper
+    with np.errstate(invalid="ignore"):
+        above = (P[::s, ::s] @ plane[0] + plane[1]) > p.support_margin_m
+    above = ndimage.binary_opening(above, np.ones((3, 3), bool))
+    rows, cols = np.nonzero(above.any(axis=1))[0] * s, np.nonzero(above.any(axis=0))[0] * s
+    if len(rows) == 0:
+        return 0, H, 0, W
+    m = 24 + s
+    return max(rows[0] - m, 0), min(rows[-1] + m + 1, H), max(cols[0] - m, 0), min(cols[-1] + m + 1, W)
+
+
+def _extract_in_window(depth_m: np.ndarray, K: np.ndarray, p: HemParams, plane) -> HemElements:
+    """:func:`extract_hem_elements` on one window with the support ``plane`` (or None) known."""
+    H, W = depth_m.shape
+    empty = HemElements(np.zeros((0, 4, 4)), np.zeros((0, 2), int), np.zeros(0, int), np.zeros((H, W), bool))
+    depth_m = prepare_depth(depth_m, p)
+    P = back_project(depth_m, K, organized=True)[0]
+    above = None
+    if plane is not None:
+        with np.errstate(invalid="ignore"):
+            above = (P @ plane[0] + plane[1]) > p.support_margin_m   # height above the plane
+            # drop specks of sensor noise above the support, fill pinholes in the cloth
+            above = ndimage.binary_closing(ndimage.binary_opening(above, np.ones((3, 3), bool)),
+                                           np.ones((3, 3), bool))
+    mask, count, outward = hem_pixels(depth_m, p, above)
+    empty.hem_pixel_mask = mask
+    vs, us = np.nonzero(mask)
+    if len(vs) == 0:
+        return empty
+    pts = P[vs, us].astype(np.float64)
+    # thinning: greedy, best first (most far neighbours, then raster order), drop every hem
+    # pixel closer than element_spacing_m to an accepted one
+    order = np.lexsort((np.arange(len(vs)), -count[vs, us]))
+    neighbours = cKDTree(pts).query_ball_point(pts[order], p.element_spacing_m)
+    rank = np.empty(len(order), int)
+    rank[order] = np.arange(len(order))
+    taken = np.zeros(len(order), bool)
+    suppressed = np.zeros(len(order), bool)
+    for r, nb in enumerate(neighbours):
+        if suppressed[r]:
+            continue
+        taken[r] = True
+        suppressed[rank[nb]] = True
+    sel = order[taken]
+    if len(sel) > p.max_elements:
+        sel = sel[np.linspace(0, len(sel) - 1, p.max_elements).astype(int)]
+    radius = p.sphere_diameter_m / 2
+    frames, pix, npts = [], [], []
+    fx = K[0, 0]
+    for i in sel:
+        v, u = vs[i], us[i]
+        c = pts[i]
+        r_px = int(np.ceil(radius * fx / c[2])) + 1
+        wv, wu = slice(max(v - r_px, 0), v + r_px + 1), slice(max(u - r_px, 0), u + r_px + 1)
+        win = P[wv, wu].reshape(-1, 3)
+        with np.errstate(invalid="ignore"):
+            ok = (np.sum((win - c) ** 2, axis=1) <= radius * radius) & (win[:, 2] <= c[2] + p.jump_threshold_m / 2)
+        if above is not None:
+            ok &= above[wv, wu].reshape(-1)
+        q = win[ok].astype(np.float64)
+        if len(q) < p.min_sphere_points:
+            continue
+        q = q - q.mean(axis=0)
+        _, vecs = np.linalg.eigh(q.T @ q)
+        z = vecs[:, 0]
+        if z @ c < 0:
+            z = -z
+        du, dv = outward[v, u]
+        zc = c[2]
+        g = np.array([du / K[0, 0] * zc, dv / K[1, 1] * zc, 0.0])
+        y = g - (g @ z) * z
+        ny = np.linalg.norm(y)
+        if ny < 1e-9:
+            continue
+        y /= ny
+        x = np.cross(y, z)
+        T = np.eye(4)
+        T[:3, 0], T[:3, 1], T[:3, 2], T[:3, 3] = x, y, z, c
+        frames.append(T)
+        pix.append((u, v))
+        npts.append(len(q))
+    if not frames:
+        return empty
+    return HemElements(np.array(frames), np.array(pix, int), np.array(npts, int), mask)

@@ -1,0 +1,80 @@
+"""Similarity of shape descriptions and the most similar learning sample (paper 000, eqs. 7, 9, 10).
+
+Descriptions are unit-normalised posture vectors (:func:`unit_rows`); the similarity of an image to
+a learning sample is the mean over its vectors of the best cosine against the sample's vectors
+(:func:`shape_similarity`).  :func:`match_sample` finds the best sample, with a coarse shortlist
+pass (:func:`coarse_descriptor`) before the exact one.
+"""
+
+from __future__ import annotations
+
+from concurrent.futures import ThreadPoolExecutor
+
+import numpy as np
+
+from .description import cluster_postures
+
+
+def unit_rows(x: np.ndarray) -> np.ndarray:
+    n = np.linalg.norm(x, axis=-1, keepdims=True)
+    return (x / np.maximum(n, 1e-12)).astype(np.float32)
+
+
+def shape_similarity(query: np.ndarray, samples, workers: int = 2) -> np.ndarray:
+    """Similarity of one image to every learning sample, eqs. 7, 9, 10:
+
+        S_n = (1/A) sum_a max_b  x_a . nx_b / (|x_a| |nx_b|)
+
+    ``query`` (A,6); ``samples`` (S,B,6) (the clustered database) or a list of (B_n,6) arrays.
+    Dividing by A (not in the paper) keeps S in [-1, 1] and leaves the argmax unchanged.
+    Vectors must be pre-normalised with :func:`unit_rows`.  One (B,6)x(6,A) product per sample,
+    BLAS limited to one thread, ``workers`` Python threads over the samples.
+    """
+    if len(query) == 0 or len(samples) == 0:
+        return np.zeros(len(samples), np.float32)
+    qt = np.ascontiguousarray(np.asarray(query, dtype=np.float32).T)
+
+    def run(n):
+        b = samples[n]
+        return float((b @ qt).max(axis=0).mean()) if len(b) else -1.0
+    try:
+        from threadpoolctl import threadpool_limits
+        ctx = threadpool_limits(1, user_api="blas")
+    except ImportError:  # pragma: no cover
+        import contextlib
+        ctx = contextlib.nullcontext()
+    with ctx:
+        if workers > 1 and len(samples) >= 64:
+            with ThreadPoolExecutor(workers) as ex:
+                out = list(ex.map(run, range(len(samples))))
+        else:
+            out = [run(n) for n in range(len(samples))]
+    return np.array(out, np.float32)
+
+
+def coarse_descriptor(descriptor: np.ndarray, k: int, seed: int = 0) -> np.ndarray:
+    """The k-means centres of a sample's descriptor clustered again to ``k`` (for the shortlist)."""
+    return unit_rows(cluster_postures(descriptor, k, seed))
+
+
+def match_sample(query: np.ndarray, descriptors: np.ndarray, coarse: np.ndarray | None,
+                 shortlist: int, exclude: int | None = None):
+    """Most similar learning sample by eq. 9: ``(index, similarity)``; (-1, nan) if none.
+
+    Choice (measured in evaluate.py as ``shortlist_recall``): with ``coarse`` descriptors and
+    ``shortlist > 0``, eq. 9 is first evaluated against every sample's coarse descriptor
+    (~50 vectors), then exactly against the ``shortlist`` best; this is ~10x cheaper at
+    k = 1000 and returns the exact argmax whenever it is in the shortlist."""
+    S = len(descriptors)
+    valid = np.ones(S, bool)
+    if exclude is not None and 0 <= exclude < S:
+        valid[exclude] = False
+    cand = np.nonzero(valid)[0]
+    if len(cand) == 0:
+        return -1, float("nan")
+    if coarse is not None and 0 < shortlist < len(cand):
+        cs = shape_similarity(query, coarse[cand])
+        cand = cand[np.argsort(-cs, kind="stable")[:shortlist]]
+    sims = shape_similarity(query, descriptors[cand])
+    i = int(np.argmax(sims))
+    return int(cand[i]), float(sims[i])
