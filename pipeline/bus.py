@@ -79,7 +79,7 @@ def parse_attachment(att: zenoh.ZBytes | None) -> tuple[int, int, int] | None:
 # Not under a verbatim "@" chunk as DESIGN.md first suggested: Zenoh 1.10's access control denies
 # every key with a verbatim chunk (exact, * and ** rules alike; measured), and "<ns>/**" does not
 # match verbatim chunks, so recorders and monitors would have to name them separately.
-FRAMEWORK_CHUNKS = ("_health", "_log", "_live")
+FRAMEWORK_CHUNKS = ("_health", "_log", "_live", "_ack")   # _ack: replay barrier (pipeline.runtime)
 
 
 # Viewer taps: every publisher of the graph (node runtime, replayer) also offers a decimated copy of
@@ -149,3 +149,7 @@ def log_key(namespace: str, node_id: str) -> str:
 
 def live_key(namespace: str, node_id: str) -> str:
     return f"{namespace}/_live/{node_id}"
+
+
+def ack_key(namespace: str, node_id: str) -> str:
+    return f"{namespace}/_ack/{node_id}"

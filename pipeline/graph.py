@@ -433,3 +433,8 @@ def _resolve(g: Graph, loc: _Located, problems: list[str], source: str) -> None:
                                 f"{src!r} (node {producer[0]!r}) publishes {producer[1]}")
                 continue
             rn.inputs[local] = (Port(key, want.type), want)
+        for local in rn.inputs:
+            lacking = [p for p in rn.spec.inputs[local].pair_with if p not in rn.inputs]
+            if lacking:
+                problems.append(f"{source}:{loc.line('nodes', i, 'inputs')}: node {n.id!r}: input {local!r} is "
+                                f"handled together with {', '.join(map(repr, lacking))}, which is not connected")

@@ -30,18 +30,37 @@ POLICIES = ("latest", "block")
 class Input:
     """An input port. ``policy``: ``latest`` keeps the newest ``queue`` messages and counts what it
     drops (sensor streams: a slow node sees fresh data); ``block`` holds the publisher back when the
-    queue is full, so nothing is lost (commands, recordings)."""
+    queue is full, so nothing is lost (commands, recordings).
+
+    ``pair_with`` names inputs that belong with this one (depth with its camera_info): each message
+    of this input is handed to ``on_input`` with theirs in ``meta.paired``, by ``pair_by``
+    ``latest`` (their newest) or ``stamp`` (the one of the same ``header.stamp``, within
+    ``pair_slop_s``), and waits for them when they have not arrived yet (``pipeline.pairing``).
+
+    ``optional``: the node does its work without this input too (a source that also listens, such
+    as a simulated world following the arm). A node whose inputs are all optional is a source:
+    ``laundry replay --graph`` lets a recording of its outputs stand in for it."""
 
     type: str
     queue: int = 1
     policy: str = "latest"
     doc: str = ""
+    pair_with: tuple[str, ...] = ()
+    pair_by: str = "latest"
+    pair_slop_s: float = 0.0
+    optional: bool = False
 
     def __post_init__(self):
+        from .pairing import PAIR_BY
+
         if self.policy not in POLICIES:
             raise ValueError(f"Input policy must be one of {POLICIES}, not {self.policy!r}")
         if self.queue < 1:
             raise ValueError("Input queue must be at least 1")
+        if isinstance(self.pair_with, str):
+            object.__setattr__(self, "pair_with", (self.pair_with,))
+        if self.pair_by not in PAIR_BY:
+            raise ValueError(f"Input pair_by must be one of {PAIR_BY}, not {self.pair_by!r}")
 
 
 @dataclass(frozen=True)
@@ -93,6 +112,7 @@ class Meta:
     stamp_ns: int | None     # header.stamp of the message, when it has one
     recv_ns: int             # wall-clock receive time
     publisher: int | None = None  # publisher epoch id (changes when the publisher restarts)
+    paired: dict[str, Any] | None = None  # the partner messages of a paired input (Input.pair_with)
 
 
 class Operator:
@@ -101,6 +121,12 @@ class Operator:
     inputs: dict[str, Input] = {}
     outputs: dict[str, Output] = {}
     params: dict[str, Param] = {}
+
+    def __init_subclass__(cls, **kw):
+        super().__init_subclass__(**kw)
+        from .pairing import check_declaration
+
+        check_declaration(cls.inputs, cls.__name__)
 
     # Filled in by the runtime before setup():
     node_id: str

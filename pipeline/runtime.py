@@ -133,6 +133,8 @@ class Runtime:
         self.consumers_ready = threading.Event()
         self.session: zenoh.Session | None = None
         self.log = logging.getLogger(self.node_id)
+        self.pairer = None      # pipeline.pairing.Pairer when the operator pairs inputs
+        self.ack_pub = None     # <ns>/_ack/<node> under a replay barrier (spec "ack")
 
     # --- operator-facing -------------------------------------------------------------------
     def publish(self, output: str, msg: Any) -> None:
@@ -282,6 +284,7 @@ class Runtime:
             return EXIT_SETUP_ERROR
         if self.status[0] == "starting":
             self.status = ("ok", "")
+        self._setup_pairing_and_acks(op_cls)
 
         subs = []
         for name, i in self.spec["inputs"].items():
@@ -307,6 +310,35 @@ class Runtime:
             tap.undeclare()
         token.undeclare()
         return code
+
+    # --- paired inputs, replay acks -----------------------------------------------------------
+    def _setup_pairing_and_acks(self, op_cls) -> None:
+        from .pairing import Pairer
+
+        wired = {n: i for n, i in op_cls.inputs.items() if n in self.spec["inputs"]}
+        pairer = Pairer(wired, self._pair_dropped)
+        self.pairer = pairer if pairer.active else None
+        if self.spec.get("ack"):
+            self.ack_pub = self.session.declare_publisher(bus.ack_key(self.namespace, self.node_id),
+                                                          encoding=bus.encoding("laundry_msgs/msg/Handled"),
+                                                          congestion_control=zenoh.CongestionControl.BLOCK)
+            self._ack_outs = list(self.spec["outputs"])
+
+    def _pair_dropped(self, name: str, n: int, reason: str) -> None:
+        q = self.queues[name]
+        q.counters.dropped += n
+        if reason == "unpaired" and not getattr(q, "warned_unpaired", False):
+            q.warned_unpaired = True
+            self.log.warning("input %r: no %s message with its stamp came; dropped (counting further ones)",
+                             name, "/".join(self.op.inputs[name].pair_with))
+
+    def _ack(self, q: _InputQueue, att) -> None:
+        """Under a replay barrier: say that this input message has been handled (``Handled``)."""
+        seq, _send_ns, epoch = att if att is not None else (0, 0, 0)
+        m = msgs.make("laundry_msgs/msg/Handled", node=self.node_id, key=q.key, epoch=epoch, seq=seq,
+                      out_epoch=self.epoch, out_keys=[self.spec["outputs"][o]["key"] for o in self._ack_outs],
+                      out_seqs=np.array([self.seq[o] for o in self._ack_outs], dtype=np.uint64))
+        self.ack_pub.put(msgs.encode(m))
 
     def _wait_for_consumers(self) -> None:
         """Before the operator runs, wait (up to ``wait_consumers_s``) until every graph node that
@@ -384,6 +416,8 @@ class Runtime:
                     work[1]()
                 else:
                     self._deliver(work[1], *work[2])
+                    if self.ack_pub is not None:
+                        self._ack(work[1], work[2][1])
             except Exception:
                 self.log.error("handler raised:\n%s", traceback.format_exc())
                 self.failed = True
@@ -423,7 +457,12 @@ class Runtime:
         st = msgs.stamp_ns(msg)
         if st:
             c.latencies_ms.append((recv_ns - st) / 1e6)
-        self.op.on_input(q.name, msg, Meta(q.key, seq, st, recv_ns, epoch))
+        meta = Meta(q.key, seq, st, recv_ns, epoch)
+        if self.pairer is None:
+            self.op.on_input(q.name, msg, meta)
+        else:   # paired inputs (pipeline.pairing): what is due now, partners in meta.paired
+            for name, m, mt in self.pairer.offer(q.name, msg, meta):
+                self.op.on_input(name, m, mt)
 
 
 _SIGNALLED = threading.Event()

@@ -14,7 +14,7 @@ Graph section::
 Access control is Zenoh's own (``access_control`` config), derived from the graph:
 
 - in every node's session: egress ``put`` allowed on the node's output keys and its own framework
-  keys (``_health``, ``_log``), egress ``declare_subscriber`` on its input keys, its liveliness
+  keys (``_health``, ``_log``, ``_ack``), egress ``declare_subscriber`` on its input keys, its liveliness
   token; everything else it would send is denied by Zenoh before it leaves the process;
 - in every host hub (router) with TLS: what arrives from another host (identified by its
   certificate's common name = host name) may only be the outputs of that host's nodes.
@@ -32,7 +32,7 @@ from typing import Any
 
 from . import bus
 
-SELF_KEYS = ("_health", "_log")
+SELF_KEYS = ("_health", "_log", "_ack")
 
 
 def check_section(value: Any, hosts: dict, node_ids: set[str], err) -> dict:

@@ -542,9 +542,10 @@ class SimWorld(Operator):
     """The simulated world (see module docstring): depth camera over a bin of cloth whose gripper
     follows the arm; publishes frames, the world's state and each grasp's measured outcome."""
 
-    inputs = {"joint_states": Input("sensor_msgs/msg/JointState", queue=8, policy="latest",
+    inputs = {"joint_states": Input("sensor_msgs/msg/JointState", queue=8, policy="latest", optional=True,
                                     doc="the arm's joint states (driver)"),
-              "gripper": Input("std_msgs/msg/Bool", queue=4, policy="latest", doc="gripper state, true = closed")}
+              "gripper": Input("std_msgs/msg/Bool", queue=4, policy="latest", optional=True,
+                               doc="gripper state, true = closed")}
     outputs = {"depth": Output("sensor_msgs/msg/Image", "depth, 32FC1 metres, NaN = no data"),
                "camera_info": Output("sensor_msgs/msg/CameraInfo", "intrinsics of the depth image"),
                "tf": Output("tf2_msgs/msg/TFMessage", "world -> camera, world -> bin", key="tf"),

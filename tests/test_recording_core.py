@@ -287,5 +287,45 @@ nodes:
     assert replayed == ["laundry/ext/y", "laundry/src/value"]
     assert regenerated == ["laundry/scale/y"]
     assert plan_graph_replay(g, rec, ReplayParams(), {"scale"})[0] == {"src", "scale", "ext"}
-    # Not held: runs live even when asked for (the CLI refuses such a --replace).
-    assert plan_graph_replay(g, {"laundry/src/value"}, ReplayParams(), {"scale"})[0] == {"src"}
+    # --replace stands in even for what the recording lacks: those keys stay silent.
+    assert plan_graph_replay(g, {"laundry/src/value"}, ReplayParams(), {"scale"})[0] == {"src", "scale"}
+
+
+SIM_LOOP = """\
+name: loop
+nodes:
+  - id: camera
+    operator: sim.world:SimWorld
+    inputs: {joint_states: arm/joint_states}
+  - id: wrinkles
+    operator: operators.wrinkles.node:WrinkleGrasps
+    inputs: {depth: camera/depth, camera_info: camera/camera_info}
+  - id: arm
+    operator: robot.nodes:Driver
+    inputs: {command: /laundry/cmd}
+"""
+
+
+def test_plan_replay_stands_in_for_a_source_that_listens_and_never_published_is_not_missing():
+    """The simulated world's inputs (the arm) are optional: it is a source; an output its recorded
+    health says it never published is not missing; one it published but the selection lacks is."""
+    from pipeline.graph import loads
+    from pipeline.recording.cli import plan_replay
+    from pipeline.recording.replay import ReplayParams
+
+    g = loads(SIM_LOOP)
+    cam = ["laundry/camera/depth", "laundry/camera/camera_info", "laundry/tf", "laundry/camera/world_state"]
+    whole = set(cam) | {"laundry/wrinkles/grasps", "laundry/arm/joint_states", "laundry/_health/camera"}
+    counts = {k: 10 for k in cam} | {"laundry/camera/grasp_outcome": 0}
+    plan = plan_replay(g, whole, ReplayParams(), published=counts)
+    assert plan.skip == {"camera", "arm"} and not plan.lacking        # arm: its input nothing feeds
+    assert plan.replayed == sorted(cam + ["laundry/arm/joint_states"])
+    assert plan.regenerated == ["laundry/wrinkles/grasps"]
+    # A recording without the node's health (sim record, a sensor, another tool): it holds what was sent.
+    assert plan_replay(g, set(cam[:3]), ReplayParams()).skip == {"camera"}
+    # Published (health says 10) but not selected: the recording cannot stand in for the camera.
+    plan = plan_replay(g, whole - {"laundry/camera/world_state"}, ReplayParams(), published=counts)
+    assert plan.lacking == {"camera": ["laundry/camera/world_state"]} and "camera" not in plan.skip
+    plan = plan_replay(g, whole - {"laundry/camera/world_state"}, ReplayParams(), {"camera"}, published=counts)
+    assert "camera" in plan.skip and plan.silent["camera"] == ["laundry/camera/world_state",
+                                                               "laundry/camera/grasp_outcome"]

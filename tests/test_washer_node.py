@@ -36,9 +36,8 @@ def test_graph_publishes_pose_difference_and_ranked_grasps(tmp_path):
             t = tf.next(timeout=30)[1]
             d = dif.next(timeout=30)[1]
         assert run.stop() == 0
-    # A depth frame may arrive before the first camera_info (their order is not fixed): that frame
-    # says so; every other frame is ok.
-    assert st[-1].code == "ok" and all(s.code in ("ok", "no_camera_info") for s in st), \
+    # A depth frame that arrives before the first camera_info waits for it (paired inputs): every frame is ok.
+    assert all(s.code == "ok" for s in st), \
         [(s.code, s.detail) for s in st]
     P = msgs.pose_matrices(grasps[-1])
     assert len(P) > 0 and grasps[-1].header.frame_id == "camera"

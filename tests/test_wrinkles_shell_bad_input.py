@@ -6,6 +6,7 @@ import pytest
 
 from pipeline import msgs
 from pipeline.node import Meta
+from pipeline.pairing import Pairer
 from operators.wrinkles.node import WrinkleGrasps
 from operators.wrinkles.synthetic import SceneParams, render_scene
 
@@ -33,14 +34,21 @@ def scenes():
             "cloth_over_wall": render_scene(SceneParams(drape_width_m=0.15))}
 
 
+def _feed(node, pairer, name, msg, meta):
+    """What the runtime does with a decoded message: pairing, then the handler."""
+    for n, m, mt in pairer.offer(name, msg, meta):
+        node.on_input(n, m, mt)
+
+
 def _run(depth_msg, K, frames=3):
     rec = Recorder()
     node = WrinkleGrasps("wrinkles", {}, rec)
     node.setup()
+    pairer = Pairer(WrinkleGrasps.inputs)
     h, w = 171, 224
-    node.on_input("camera_info", msgs.camera_info(K, w, h, 1, "camera"), Meta("c", 0, 1, 1))
+    _feed(node, pairer, "camera_info", msgs.camera_info(K, w, h, 1, "camera"), Meta("c", 0, 1, 1))
     for i in range(frames):
-        node.on_input("depth", depth_msg, Meta("d", i, 1 + i, 1 + i))
+        _feed(node, pairer, "depth", depth_msg, Meta("d", i, 1 + i, 1 + i))
     grasps = [m for o, m in rec.published if o == "grasps"]
     return rec, grasps
 
@@ -71,9 +79,15 @@ def test_bad_input_gives_status_and_pose_array(scenes, case, status):
         assert max(n) == 0
 
 
-def test_depth_before_camera_info_waits():
+def test_depth_before_camera_info_waits_for_it(scenes):
+    """A depth frame that arrives before any camera_info is held, and answered once it comes."""
     rec = Recorder()
     node = WrinkleGrasps("wrinkles", {}, rec)
     node.setup()
-    node.on_input("depth", msgs.depth_image(np.full((4, 4), 0.8, np.float32), 1, "camera"), Meta("d", 0, 1, 1))
-    assert rec.statuses == [("no_camera_info", "waiting for camera_info")] and not rec.published
+    pairer = Pairer(WrinkleGrasps.inputs)
+    sc = scenes["cloth_over_wall"]
+    _feed(node, pairer, "depth", msgs.depth_image(sc["depth_m"], 7, "camera"), Meta("d", 1, 7, 7))
+    assert not rec.published and not rec.statuses
+    _feed(node, pairer, "camera_info", msgs.camera_info(sc["K"], 224, 171, 7, "camera"), Meta("c", 1, 7, 7))
+    grasps = [m for o, m in rec.published if o == "grasps"]
+    assert len(grasps) == 1 and msgs.stamp_ns(grasps[0]) == 7 and len(grasps[0].poses) > 0

@@ -13,8 +13,10 @@ from .core import HemGraspDetector
 class HemGrasps(Operator):
     """Towel grasp points from hem elements and relational shape matching (paper 000, sec. III-V)."""
 
-    inputs = {"depth": Input("sensor_msgs/msg/Image", queue=1, policy="latest"),
-              "camera_info": Input("sensor_msgs/msg/CameraInfo", queue=1, policy="latest")}
+    inputs = {"depth": Input("sensor_msgs/msg/Image", queue=1, policy="latest",
+                             pair_with=("camera_info",), pair_by="latest"),
+              "camera_info": Input("sensor_msgs/msg/CameraInfo", queue=1, policy="latest",
+                                   doc="intrinsics (handed over with each depth image)")}
     outputs = {"grasps": Output("geometry_msgs/msg/PoseArray", "top five grasp poses, best first"),
                "likelihood": Output("sensor_msgs/msg/Image", "32FC1 grasp likelihood in [0, 1]"),
                "elements": Output("geometry_msgs/msg/PoseArray", "hem-element frames"),
@@ -31,23 +33,16 @@ class HemGrasps(Operator):
             except (OSError, ValueError, KeyError) as exc:
                 self.log.error("cannot load hems database %s: %s", self.params.database, exc)
         self.detector = HemGraspDetector(db)
-        self.K = None
-        self.set_status("waiting", "no camera_info yet")
 
     def on_input(self, name, msg, meta):
-        if name == "camera_info":
-            self.K = msgs.intrinsics(msg)
-            return
-        if self.K is None:
-            self.set_status("no_camera_info", "depth arrived before camera_info")
-            return
+        # name == "depth": its camera_info comes with it (a depth that arrives first waits for it).
         frame = msg.header.frame_id or "camera"
         try:
             depth = msgs.depth_array(msg)
         except ValueError as exc:
             self.set_status("bad_input", str(exc))
             return
-        res = self.detector.detect(depth, self.K)
+        res = self.detector.detect(depth, msgs.intrinsics(meta.paired["camera_info"]))
         stamp = meta.stamp_ns if meta.stamp_ns is not None else msgs.now_ns()
         self.publish("grasps", msgs.pose_array(res.grasp_poses.reshape(-1, 4, 4), stamp_ns=stamp, frame_id=frame))
         self.publish("likelihood", msgs.depth_image(res.likelihood if res.likelihood.ndim == 2

@@ -47,8 +47,10 @@ class WasherRecovery(Operator):
     computes the difference map and the recovery grasp poses. ``status`` carries the core's status
     (``ok``, ``no_misplaced_cloth``, ``poor_fit``, ``no_valid_depth``, ... see ``core``) every frame."""
 
-    inputs = {"depth": Input("sensor_msgs/msg/Image", queue=1, policy="latest"),
-              "camera_info": Input("sensor_msgs/msg/CameraInfo", queue=1, policy="latest"),
+    inputs = {"depth": Input("sensor_msgs/msg/Image", queue=1, policy="latest",
+                             pair_with=("camera_info",), pair_by="latest"),
+              "camera_info": Input("sensor_msgs/msg/CameraInfo", queue=1, policy="latest",
+                                   doc="intrinsics (handed over with each depth image)"),
               "tf": Input("tf2_msgs/msg/TFMessage", queue=1, policy="latest",
                           doc="world -> camera (optional): the world's up for registration")}
     outputs = {"transform": Output("geometry_msgs/msg/TransformStamped",
@@ -86,16 +88,13 @@ class WasherRecovery(Operator):
         p.recovery.selection = self.params.selection
         p.recovery.fuse_frames = self.params.fuse_frames
         self.core = WasherRecoveryCore(model, p)
-        self.K = None
         self.last_T_washer_camera = None
         self.up_hint = np.asarray(self.params.up_hint, dtype=np.float64)
         self.tf_up = TfUpHint(int(self.params.max_tf_offset_s * 1e9))
         self.depth_history: list = []      # (T_camera_washer, depth) of the previous frames
 
     def on_input(self, name, msg, meta):
-        if name == "camera_info":
-            self.K = msgs.intrinsics(msg)
-            return
+        # "depth" comes with its camera_info (a depth that arrives first waits for it); "tf" on its own.
         if name == "tf":
             key = ("world", self.params.camera_frame)
             for ts in msg.transforms:
@@ -104,15 +103,12 @@ class WasherRecovery(Operator):
             return
         stamp = meta.stamp_ns if meta.stamp_ns is not None else time.time_ns()
         frame = msg.header.frame_id or "camera"
-        if self.K is None:
-            self._status("no_camera_info", "no camera_info received yet", stamp, frame)
-            return
         try:
             depth = msgs.depth_array(msg)
             init = self.last_T_washer_camera if self.params.track else None
             up = self.tf_up.at(stamp)
             up_source = "up from tf" if up is not None else "up from param (no world -> camera on tf near the frame)"
-            res = self.core.process(depth, self.K, self.up_hint if up is None else up, init,
+            res = self.core.process(depth, msgs.intrinsics(meta.paired["camera_info"]), self.up_hint if up is None else up, init,
                                     depth_history=self.depth_history)
         except Exception as exc:  # bad frame: report, keep running
             self.log.exception("frame failed")

@@ -47,8 +47,10 @@ def _params_from_core() -> dict[str, Param]:
 class WrinkleGrasps(Operator):
     """Wrinkle-based grasp poses (paper 001, sec. III) from a depth image of a laundry bin."""
 
-    inputs = {"depth": Input("sensor_msgs/msg/Image", queue=1, policy="latest", doc="depth image"),
-              "camera_info": Input("sensor_msgs/msg/CameraInfo", queue=1, policy="latest", doc="intrinsics")}
+    inputs = {"depth": Input("sensor_msgs/msg/Image", queue=1, policy="latest", doc="depth image",
+                             pair_with=("camera_info",), pair_by="latest"),
+              "camera_info": Input("sensor_msgs/msg/CameraInfo", queue=1, policy="latest",
+                                   doc="intrinsics (handed over with each depth image)")}
     outputs = {"grasps": Output("geometry_msgs/msg/PoseArray", "grasp poses, best first (x sliding, z approach)"),
                "cloud": Output("sensor_msgs/msg/PointCloud2", "segmented bin-interior points"),
                "entropy": Output("sensor_msgs/msg/Image", "entropy (wrinkledness) map, 32FC1, NaN outside"),
@@ -63,23 +65,17 @@ class WrinkleGrasps(Operator):
             v = getattr(self.params, f.name)
             values[f.name] = tuple(v) if isinstance(f.default, tuple) else v
         self.core_params = WrinkleParams(**values)
-        self.K = None
 
     def on_input(self, name, msg, meta):
-        if name == "camera_info":
-            self.K = msgs.intrinsics(msg)
-            return
+        # name == "depth": its camera_info comes with it (a depth that arrives first waits for it).
         stamp = meta.stamp_ns if meta.stamp_ns is not None else msgs.now_ns()
         frame = msg.header.frame_id or "camera"
-        if self.K is None:
-            self.set_status("no_camera_info", "waiting for camera_info")
-            return
         try:
             depth = msgs.depth_array(msg)
         except ValueError as exc:
             self.set_status("no_valid_depth", str(exc))
             return
-        r = detect_grasps(depth, self.K, self.core_params)
+        r = detect_grasps(depth, msgs.intrinsics(meta.paired["camera_info"]), self.core_params)
         self.publish("grasps", msgs.pose_array(r.poses, stamp, frame))
         self.publish("cloud", msgs.point_cloud(r.cloud_xyz, stamp, frame))
         ent = r.entropy_image if r.entropy_image is not None else np.full(depth.shape, np.nan, np.float32)

@@ -6,6 +6,7 @@ import json
 import sys
 import threading
 import time
+from dataclasses import dataclass
 from pathlib import Path
 
 from .. import bus
@@ -141,37 +142,116 @@ def _replay_bus(args) -> int:
     return 0
 
 
-def plan_graph_replay(g, recorded: set[str], p, replace: set[str] = frozenset()
-                      ) -> tuple[set[str], list[str], list[str]]:
-    """(nodes the recording stands in for, keys to replay, keys the live nodes produce again).
+@dataclass
+class ReplayPlan:
+    """What ``laundry replay --graph`` does with a recording (``plan_replay``)."""
 
-    The recording can stand in for a node when it holds every one of its outputs (after
-    remapping). It does so for the sources among them (nodes without inputs: cameras, the
-    simulated world), for nodes with an input that nothing would feed (neither recorded nor
-    produced by the graph), and for the nodes named in ``replace``; every other node runs live, fed
-    by the replayed keys and by the live nodes, so that its outputs can be compared with the
-    recorded ones. (Replacing every node whose outputs are held would leave nothing to run when a
-    whole run was recorded, e.g. `laundry demo`.) The replayed keys are the recorded ones that no
-    live node produces, minus the framework's own keys (``<ns>/_health/...``, ``<ns>/_log/...``).
+    skip: set[str]                  # nodes the recording stands in for
+    replayed: list[str]             # recorded keys to publish
+    regenerated: list[str]          # keys live nodes produce that the recording holds (compared)
+    lacking: dict[str, list[str]]   # source nodes the recording cannot stand in for -> the keys it lacks
+    silent: dict[str, list[str]]    # stood-in nodes -> outputs the recording lacks (they stay silent)
+
+
+def is_source(rn) -> bool:
+    """A node that does its work without any input (none, or only ``Input(optional=True)`` ones)."""
+    return all(i.optional for _, i in rn.inputs.values())
+
+
+def plan_replay(g, recorded: set[str], p, replace: set[str] = frozenset(),
+                published: dict[str, int] | None = None) -> ReplayPlan:
+    """Which nodes a recording stands in for, and what is replayed.
+
+    The recording *holds* a node when it holds at least one of its outputs (after remapping) and
+    lacks none that the recorded run published: ``published`` (key -> messages out, from each
+    node's last recorded health, ``published_counts``) tells an output that was never published
+    (no grasp made yet: no ``grasp_outcome``), which is not missing, from one left out of the
+    recording or the selection (``--topics`` / ``--exclude``), which is. A recording without the
+    node's health (``laundry sim record``, a sensor, another tool) holds what its publisher sent.
+    The recording stands in for the nodes it holds that are sources (``is_source``: cameras, the
+    simulated world that follows the arm) or have an input nothing would feed (neither recorded
+    nor produced by the graph), and for the nodes named in ``replace`` (held or not: what it lacks
+    of them stays silent). Every other node runs live, fed by the replayed keys and the live
+    nodes, so that its outputs can be compared with the recorded ones. (Replacing every node whose
+    outputs are held would leave nothing to run when a whole run was recorded, e.g.
+    ``laundry demo``.) A node it would stand in for but lacks outputs of is in ``lacking``. The
+    replayed keys are the recorded ones no live node produces, minus the framework's own
+    (``<ns>/_health/...``, ...).
     """
     from .replay import remap_key
 
+    published = published or {}
     held = {remap_key(k, p.remap) for k in recorded}
     produced = {port.key for rn in g.resolved.values() for port, _ in rn.outputs.values()}
-    skip = set()
+    skip, lacking, silent = set(), {}, {}
     for rn in g.resolved.values():
         outs = [port.key for port, _ in rn.outputs.values()]
-        if not outs or not all(k in held for k in outs):
+        missing = [k for k in outs if k not in held and published.get(k, 0) > 0]
+        if rn.id in replace:
+            skip.add(rn.id)
+            if [k for k in outs if k not in held]:
+                silent[rn.id] = [k for k in outs if k not in held]
+            continue
+        if not any(k in held for k in outs):
             continue
         ins = [port.key for port, _ in rn.inputs.values()]
         unfed = any(k not in held and k not in produced for k in ins)
-        if rn.id in replace or not ins or unfed:
-            skip.add(rn.id)
+        if is_source(rn) or unfed:
+            if missing:
+                lacking[rn.id] = missing
+            else:
+                skip.add(rn.id)
     live_out = {port.key for rn in g.resolved.values() if rn.id not in skip for port, _ in rn.outputs.values()}
     own = tuple(f"{g.namespace}/{c}/" for c in bus.FRAMEWORK_CHUNKS)
     replayed = sorted(k for k in recorded if remap_key(k, p.remap) not in live_out and not k.startswith(own))
     regenerated = sorted(k for k in live_out if k in held)
-    return skip, replayed, regenerated
+    return ReplayPlan(skip, replayed, regenerated, lacking, silent)
+
+
+def plan_graph_replay(g, recorded: set[str], p, replace: set[str] = frozenset()
+                      ) -> tuple[set[str], list[str], list[str]]:
+    """(nodes the recording stands in for, keys to replay, keys the live nodes produce again):
+    ``plan_replay`` without health evidence."""
+    plan = plan_replay(g, recorded, p, replace)
+    return plan.skip, plan.replayed, plan.regenerated
+
+
+def published_counts(path, namespace: str) -> dict[str, int]:
+    """Messages each output key was published, as the recorded run's nodes last reported in their
+    health (``<ns>/_health/<node>``); empty for a recording without health."""
+    from mcap.reader import SeekingReader
+
+    from .. import msgs
+    from .fileinfo import read_info
+
+    topics = [t for t in read_info(path).channels if t.startswith(f"{namespace}/_health/")]
+    if not topics:
+        return {}
+    last: dict[str, bytes] = {}
+    with open(path, "rb") as f:
+        for _sch, ch, m in SeekingReader(f).iter_messages(topics=topics, log_time_order=True):
+            last[ch.topic] = m.data
+    out: dict[str, int] = {}
+    for data in last.values():
+        try:
+            h = msgs.decode(data, "laundry_msgs/msg/Health")
+        except msgs.DecodeError:
+            continue
+        out.update({k.key: int(k.count) for k in h.keys if k.direction == "out"})
+    return out
+
+
+def _cannot_stand_in(args, g, plan: ReplayPlan) -> str:
+    """The error for source nodes the recording holds in part: node, lacking keys, what to pass."""
+    lines = []
+    for node, keys in sorted(plan.lacking.items()):
+        lines.append(f"error: the recording cannot stand in for node {node!r} of {args.graph}: it lacks "
+                     f"{', '.join(keys)} (published in the recorded run, but not in the recording or the selection)")
+    nodes = sorted(plan.lacking)
+    lines.append("  pass " + " ".join(f"--replace {n}" for n in nodes) + " to let it stand in anyway (those keys "
+                 "then stay silent), or a graph whose " + ("nodes publish" if len(nodes) > 1 else "node publishes")
+                 + " only what the recording holds")
+    return "\n".join(lines)
 
 
 def _replay_graph(args) -> int:
@@ -198,16 +278,27 @@ def _replay_graph(args) -> int:
     if unknown:
         print(f"error: --replace names no node of {args.graph}: {', '.join(sorted(unknown))}", file=sys.stderr)
         return EXIT_BAD_FILE
-    skip, replayed, _ = plan_graph_replay(g, set(recorded), p, replace)
-    if replace - skip:
-        print(f"error: the recording does not hold every output of {', '.join(sorted(replace - skip))}, "
-              "so it cannot stand in for it", file=sys.stderr)
+    plan = plan_replay(g, set(recorded), p, replace, published_counts(args.file, g.namespace))
+    skip, replayed = plan.skip, plan.replayed
+    if plan.lacking:
+        print(_cannot_stand_in(args, g, plan), file=sys.stderr)
         return EXIT_BAD_FILE
+    for node, keys in sorted(plan.silent.items()):
+        print(f"replay: node {node!r} is stood in for, but the recording lacks {', '.join(keys)}: "
+              "they stay silent", flush=True)
     everything = {t for t, c in info.channels.items() if c.count}
     live_out = {port.key for rn in g.resolved.values() if rn.id not in skip for port, _ in rn.outputs.values()}
     regenerated = sorted(live_out & everything)    # compared with --compare
     if not replayed:
-        print("error: the recording holds no key the graph could be driven by", file=sys.stderr)
+        from .replay import remap_key
+
+        held = {remap_key(k, p.remap) for k in recorded}
+        could = sorted(rn.id for rn in g.resolved.values() if rn.outputs and rn.id not in skip
+                       and any(port.key in held for port, _ in rn.outputs.values()))
+        print(f"error: the recording holds no key the graph could be driven by: every key it holds is produced by "
+              f"a node of {args.graph} that runs live (it stands in for source nodes, whose inputs are all optional, "
+              f"and for nodes with an input nothing feeds); pass --replace NODE for the node it should stand in for"
+              + (f" (it holds outputs of {', '.join(could)})" if could else ""), file=sys.stderr)
         return EXIT_BAD_FILE
     live = [rn.id for rn in g.resolved.values() if rn.id not in skip]
     if not live:
@@ -231,6 +322,15 @@ def _replay_graph(args) -> int:
         rargv += ["--end", str(args.end)]
     if args.loop:
         rargv += ["--loop"]
+    barrier = args.rate == 0
+    if barrier:   # each message waits until the live nodes have handled it (replay.Barrier)
+        consumers: dict[str, list[str]] = {}
+        for rn in g.resolved.values():
+            if rn.id not in skip:
+                for port, _ in rn.inputs.values():
+                    consumers.setdefault(port.key, []).append(rn.id)
+        (run_dir / "consumers.json").write_text(json.dumps(consumers, indent=1))
+        rargv += ["--consumers", str(run_dir / "consumers.json")]
     replayer = ExtraProc("replayer", rargv, ready_file=run_dir / "replayer.ready", ready_timeout_s=30.0)
     rec_opts = record_options(g)
     rec_opts.pop("split_size_mb", None)
@@ -238,6 +338,9 @@ def _replay_graph(args) -> int:
     recorder = ExtraProc("recorder", recorder_argv(g, new_rec, run_dir, run_dir / "recorder.ready", rec_opts),
                          ready_file=run_dir / "recorder.ready", ready_timeout_s=30.0, stop_timeout_s=60.0)
     launcher = Launcher(g, run_dir=run_dir, skip_nodes=skip, extras=[replayer, recorder])
+    if barrier:
+        for np_ in launcher.procs.values():
+            np_.spec["ack"] = True     # the runtime publishes laundry_msgs/Handled on <ns>/_ack/<node>
     threading.Thread(target=_stop_when_replayed, args=(launcher, replayer, regenerated, args.settle),
                      daemon=True).start()
     code = launcher.run(duration_s=args.duration)

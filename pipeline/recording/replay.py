@@ -4,7 +4,11 @@
   control (a slow consumer slows the replay down instead of losing messages) and fresh attachments
   (sequence numbers from 1, a new publisher epoch, send time now).
 - Timing: message i goes out at ``t0 + (log_time_i - log_time_0) / rate`` on the monotonic clock;
-  ``rate 0`` sends as fast as the consumers take them.
+  ``rate 0`` sends as fast as the consumers take them. Under ``laundry replay --graph --rate 0``
+  that is a barrier (``Barrier``): the next message leaves only once every live consumer of this
+  one has handled it, and every live node it fed has handled what they published, so nothing is
+  dropped whatever the input policies (a ``latest`` queue of 1 included) and a replay is the same
+  regression run on any machine.
 - Before the first message the replayer waits for every key to have a matching subscriber
   (``--rate 0``: for as long as it takes; otherwise up to ``wait_s``) and, under
   ``laundry replay --graph``, for every live node to have declared its subscribers (its liveliness
@@ -148,8 +152,10 @@ class Player:
         self.pubs[key].put(data, attachment=att)
         self.taps[key].offer(data, att, now_ns)
 
-    def play(self, source, rate: float, loop: bool, stop: threading.Event) -> PlayResult:
-        """``source()`` gives a fresh iterator of (key, data, log_time) for each pass."""
+    def play(self, source, rate: float, loop: bool, stop: threading.Event, barrier: "Barrier | None" = None
+             ) -> PlayResult:
+        """``source()`` gives a fresh iterator of (key, data, log_time) for each pass; with a
+        ``barrier`` each message waits until the graph has handled it (``Barrier.wait``)."""
         r = PlayResult()
         t_start = time.monotonic()
         while not stop.is_set():
@@ -170,6 +176,8 @@ class Player:
                         r.max_late_ms = max(r.max_late_ms, -delay * 1e3)
                 self.send(key, data)
                 r.messages += 1
+                if barrier is not None:
+                    barrier.wait(self.keymap[key], self.epoch, self.seq[key], stop)
             if first is not None:
                 r.span_s += (last - first) / 1e9
             r.loops += 1
@@ -182,6 +190,88 @@ class Player:
         for p in self.pubs.values():
             try:
                 p.undeclare()
+            except Exception:
+                pass
+
+
+class Barrier:
+    """Waits until a replayed message has been handled by the graph.
+
+    Nodes run with ``ack`` in their spec publish ``laundry_msgs/msg/Handled`` on
+    ``<ns>/_ack/<node>`` after each input message (``pipeline.runtime``): the input key, the
+    publisher's epoch and sequence number of the message, and the node's own output sequence
+    numbers once the handler returned. ``wait(key, epoch, seq)`` returns once every live consumer
+    of ``key`` (``consumers``: key -> node ids) has handled that message or a later one, and, for
+    each output they had published by then, every live consumer of it has handled that far, and so
+    on down the graph (each node once per wait, so cycles such as controller <-> driver end). A
+    node whose liveliness token is gone (it crashed, or stopped) is not waited for; ``timeout_s``
+    bounds a wait for a node that hangs."""
+
+    def __init__(self, session, namespace: str, consumers: dict[str, list[str]], timeout_s: float = 120.0):
+        self.consumers = {k: list(v) for k, v in consumers.items()}
+        self.timeout_s = timeout_s
+        self.cv = threading.Condition()
+        self.acks: dict[tuple[str, str, int], tuple[int, int, list[tuple[str, int]]]] = {}
+        self.live: set[str] = set()
+        self.timeouts = 0
+        self.subs = [session.declare_subscriber(f"{namespace}/{bus.FRAMEWORK_CHUNKS[3]}/*", self._on_ack),
+                     session.liveliness().declare_subscriber(f"{namespace}/{bus.FRAMEWORK_CHUNKS[2]}/*",
+                                                             self._on_token, history=True)]
+
+    def _on_ack(self, sample) -> None:
+        try:
+            m = msgs.decode(sample.payload.to_bytes(), "laundry_msgs/msg/Handled")
+        except msgs.DecodeError:
+            return
+        k = (m.node, m.key, int(m.epoch))
+        with self.cv:
+            old = self.acks.get(k)
+            if old is None or int(m.seq) >= old[0]:
+                self.acks[k] = (int(m.seq), int(m.out_epoch), list(zip(m.out_keys, (int(x) for x in m.out_seqs))))
+            self.cv.notify_all()
+
+    def _on_token(self, sample) -> None:
+        import zenoh
+
+        node = str(sample.key_expr).rsplit("/", 1)[-1]
+        with self.cv:
+            if sample.kind == zenoh.SampleKind.PUT:
+                self.live.add(node)
+            else:
+                self.live.discard(node)
+            self.cv.notify_all()
+
+    def wait(self, key: str, epoch: int, seq: int, stop: threading.Event) -> bool:
+        """True once the message and what it caused have been handled; False on ``timeout_s``."""
+        pending = [(c, key, epoch, seq) for c in self.consumers.get(key, ())]
+        visited: set[str] = set()
+        t_end = time.monotonic() + self.timeout_s
+        with self.cv:
+            while pending and not stop.is_set():
+                node, k, e, s = pending[0]
+                ack = self.acks.get((node, k, e))
+                if node not in self.live:
+                    pending.pop(0)
+                elif ack is not None and ack[0] >= s:
+                    pending.pop(0)
+                    if node not in visited:
+                        visited.add(node)
+                        for out_key, out_seq in ack[2]:
+                            if out_seq:
+                                pending += [(d, out_key, ack[1], out_seq) for d in self.consumers.get(out_key, ())
+                                            if d != node]
+                else:
+                    left = t_end - time.monotonic()
+                    if left <= 0:
+                        self.timeouts += 1
+                        return False
+                    self.cv.wait(min(left, 0.5))
+        return True
+
+    def close(self) -> None:
+        for s in self.subs:
+            try:
+                s.undeclare()
             except Exception:
                 pass
 
@@ -229,8 +319,11 @@ class NodeWatch:
 
 def replay(path: str | Path, p: ReplayParams, endpoint: str, namespace: str = "laundry",
            wait_s: float | None = None, wait_nodes: list[str] = (), ready_file: Path | None = None,
-           stop: threading.Event | None = None, echo=print) -> PlayResult:
-    """Publish a recording on a graph's bus; returns what was sent and how long it took."""
+           stop: threading.Event | None = None, echo=print, consumers: dict[str, list[str]] | None = None,
+           barrier_timeout_s: float = 120.0) -> PlayResult:
+    """Publish a recording on a graph's bus; returns what was sent and how long it took. With
+    ``consumers`` (key -> the live nodes that take it, whose runtimes acknowledge) and rate 0,
+    each message waits for the graph to handle it (``Barrier``)."""
     import zenoh
 
     stop = stop or threading.Event()
@@ -239,6 +332,8 @@ def replay(path: str | Path, p: ReplayParams, endpoint: str, namespace: str = "l
         raise BadRecording(f"{path}: nothing to replay (no channel matches the selection)")
     session = zenoh.open(bus.config(connect=[endpoint] if endpoint else [], listen=["tcp/127.0.0.1:0"]))
     try:
+        barrier = Barrier(session, namespace, consumers, barrier_timeout_s) if consumers is not None and p.rate == 0 \
+            else None
         watch = NodeWatch(session, namespace, list(wait_nodes)) if wait_nodes else None
         player = Player(session, channels, p.remap)
         if ready_file is not None:
@@ -253,11 +348,16 @@ def replay(path: str | Path, p: ReplayParams, endpoint: str, namespace: str = "l
         if left:
             echo(f"warning: no subscriber yet on {', '.join(sorted(left))}; replaying anyway")
         stop.wait(SETTLE_S)
-        echo(f"replaying {len(channels)} keys from {path} at rate {p.rate:g}" + (" (loop)" if p.loop else ""))
+        echo(f"replaying {len(channels)} keys from {path} at rate {p.rate:g}" + (" (loop)" if p.loop else "")
+             + (", each message handled by the live nodes before the next" if barrier is not None else ""))
         topics = list(channels)
-        res = player.play(lambda: iter_messages(path, topics, start_ns, p), p.rate, p.loop, stop)
+        res = player.play(lambda: iter_messages(path, topics, start_ns, p), p.rate, p.loop, stop, barrier)
         echo(f"replayed {res.messages} messages covering {res.span_s:.3f} s of recording in {res.wall_s:.3f} s"
-             + (f" (worst lateness {res.max_late_ms:.1f} ms)" if p.rate > 0 else ""))
+             + (f" (worst lateness {res.max_late_ms:.1f} ms)" if p.rate > 0 else "")
+             + (f"; {barrier.timeouts} not handled within {barrier.timeout_s:g} s" if barrier and barrier.timeouts
+                else "; every one handled" if barrier else ""))
+        if barrier is not None:
+            barrier.close()
         time.sleep(0.2)   # let the last messages leave before the session closes
         player.close()
         return res
@@ -282,6 +382,9 @@ def _parse(argv):
     a.add_argument("--wait", type=float, default=None)
     a.add_argument("--wait-nodes", default="")
     a.add_argument("--ready-file", type=Path, default=None)
+    a.add_argument("--consumers", type=Path, default=None,
+                   help="JSON {key: [live node ids]}: at rate 0, wait for them to handle each message")
+    a.add_argument("--barrier-timeout", type=float, default=120.0)
     return a.parse_args(argv)
 
 
@@ -293,8 +396,12 @@ def main(argv=None) -> int:
     p = ReplayParams(a.rate, a.loop, a.start, a.end, a.topics, a.exclude, [parse_remap(r) for r in a.remap],
                      set(a.only) if a.only is not None else None)
     try:
+        import json
+
+        consumers = json.loads(a.consumers.read_text()) if a.consumers else None
         replay(a.file, p, a.connect, a.namespace, a.wait, [n for n in a.wait_nodes.split(",") if n],
-               a.ready_file, stop, echo=lambda s: print(s, flush=True))
+               a.ready_file, stop, echo=lambda s: print(s, flush=True), consumers=consumers,
+               barrier_timeout_s=a.barrier_timeout)
         code = 0
     except BadRecording as exc:
         print(f"error: {exc}", flush=True)
