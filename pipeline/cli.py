@@ -114,8 +114,8 @@ def cmd_demo(args) -> int:
     if rrd_path is not None:
         print(f"  Rerun recording   {rrd_path}    view: rerun {rrd_path}")
     print(f"  run directory     {run_dir}    per-node logs in {run_dir / 'logs'}")
-    print(f"  replay it         laundry replay {rec_path} --graph {args.graph} --compare"
-          "   (perception compares equal; the robot loop runs on timers, so it differs)")
+    print(f"  replay it         laundry replay {rec_path} --graph {args.graph} --rate 0 --compare"
+          "   (every frame reaches perception, which compares equal; the robot loop runs on timers: shown, not counted)")
     return code
 
 

@@ -296,9 +296,10 @@ class Runtime:
         # Inputs queue from now on; they and the timers are served once our consumers are live.
         # Waiting after our own token lets two nodes that feed each other (controller <-> driver) start.
         threading.Thread(target=self._wait_for_consumers, name="wait-consumers", daemon=True).start()
-        self.log.info("running (pid %d, inputs: %s, outputs: %s)", os.getpid(),
+        self.log.info("running (pid %d, inputs: %s, outputs: %s%s)", os.getpid(),
                       ", ".join(f"{n}<-{i['key']}" for n, i in self.spec["inputs"].items()) or "none",
-                      ", ".join(o["key"] for o in self.spec["outputs"].values()) or "none")
+                      ", ".join(o["key"] for o in self.spec["outputs"].values()) or "none",
+                      f", timers: {', '.join(f'{t[2]:g} s' for t in self.timers)}" if self.timers else "")
         code = self._loop()
         try:
             self.op.stop()

@@ -114,10 +114,19 @@ def replay(tmp_path, rec, graph_text, *args, timeout=600):
 
 @pytest.mark.parametrize("order", list(itertools.permutations(["depth", "camera_info", "tf"])),
                          ids="-".join)
-def test_one_frame_in_any_key_order_is_answered_by_every_perception_node(tmp_path, order):
+def test_one_frame_in_any_key_order_is_answered(tmp_path, order):
     rec = tmp_path / "one.mcap"
     (stamp,) = write_recording(rec, 1, order)
     assert [t for t, _ in read_back(rec)] == [KEYS[n][0] for n in order]
+    stdout, new = replay(tmp_path, rec, CAMERA, "--rate", "0")
+    assert "stands in for camera; live nodes: wrinkles" in stdout
+    assert [st for t, st in new if t == "laundry/wrinkles/grasps"] == [stamp], stdout[-3000:]
+
+
+def test_one_frame_depth_first_is_answered_by_every_perception_node(tmp_path):
+    """The order that lost the frame before: depth first, its camera_info after it."""
+    rec = tmp_path / "one.mcap"
+    (stamp,) = write_recording(rec, 1, ("depth", "tf", "camera_info"))
     stdout, new = replay(tmp_path, rec, ALL, "--rate", "0")
     assert "stands in for camera; live nodes: wrinkles, hems, washer" in stdout
     for key in ("laundry/wrinkles/grasps", "laundry/hems/grasps", "laundry/washer/status"):

@@ -352,8 +352,31 @@ def _replay_graph(args) -> int:
         return code
     tol = Tolerance(args.atol, args.rtol)
     rows = compare(args.file, new_rec, keys, tol)
+    timed = timed_keys(g, skip, run_dir / "logs")
+    for r in rows:
+        r.timed = r.key in timed
     print(format_comparison(rows, tol))
-    return code or (1 if any(r.status == "differs" for r in rows) else 0)
+    return code or (1 if any(r.status == "differs" and r.counts for r in rows) else 0)
+
+
+def timed_keys(g, skip: set[str], logs: Path) -> set[str]:
+    """Output keys of the live nodes that run timers (their ``running (...)`` line in the run's logs
+    names them) and of every live node they feed, directly or not: these follow wall-clock time."""
+    live = {rn.id: rn for rn in g.resolved.values() if rn.id not in skip}
+    timed = set()
+    for n in live:
+        f = logs / f"{n}.log"
+        if f.exists() and any("running (pid" in line and ", timers: " in line for line in f.read_text().splitlines()):
+            timed.add(n)
+    by_key = {port.key: n for n, rn in live.items() for port, _ in rn.outputs.values()}
+    grew = True
+    while grew:
+        grew = False
+        for n, rn in live.items():
+            if n not in timed and any(by_key.get(port.key) in timed for port, _ in rn.inputs.values()):
+                timed.add(n)
+                grew = True
+    return {port.key for n in timed for port, _ in live[n].outputs.values()}
 
 
 def _stop_when_replayed(launcher, replayer, watch_keys: list[str], settle_s: float) -> None:
@@ -427,12 +450,13 @@ def register(sub) -> None:
     p = sub.add_parser("replay", help="publish a recording on its keys with its original timing, optionally "
                        "driving a graph and comparing its outputs",
                        description="Without --graph: publish on a running graph's bus (--run/--connect). With "
-                       "--graph: launch the graph, let the recording stand in for its source nodes (and --replace "
-                       "ones) whose outputs it holds, run every other node live on the recorded data, record the "
+                       "--graph: launch the graph, let the recording stand in for its source nodes whose outputs it "
+                       "holds (and --replace ones), run every other node live on the recorded data, record the "
                        "new run, and with --compare check the new outputs against the recording.")
     p.add_argument("file", help="MCAP recording (indexed; see `laundry recover`)")
     p.add_argument("--rate", type=float, default=1.0, metavar="R",
-                   help="speed factor (default 1; 0 = as fast as the consumers take them, nothing dropped)")
+                   help="speed factor (default 1; 0 = as fast as the consumers take them: with --graph each "
+                        "message is handled by every live node before the next, nothing dropped)")
     p.add_argument("--loop", action="store_true", help="start again at the end (until Ctrl-C)")
     p.add_argument("--start", type=float, default=None, metavar="S", help="skip the first S seconds")
     p.add_argument("--end", type=float, default=None, metavar="S", help="stop S seconds after the recording's start")
@@ -447,8 +471,9 @@ def register(sub) -> None:
                    help="seconds to wait for subscribers before starting (default: 2, or until all matched at rate 0)")
     p.add_argument("--graph", default=None, metavar="GRAPH", help="launch this graph, driven by the recording")
     p.add_argument("--replace", action="append", default=[], metavar="NODE",
-                   help="with --graph: let the recording stand in for NODE too (by default it stands in for the "
-                        "source nodes whose outputs it holds; every other node runs live); repeatable")
+                   help="with --graph: let the recording stand in for NODE too, even for outputs it lacks (they "
+                        "stay silent); by default it stands in for the source nodes whose outputs it holds and every "
+                        "other node runs live; repeatable")
     p.add_argument("--compare", action="store_true", help="with --graph: compare new outputs with the recorded ones")
     p.add_argument("--atol", type=float, default=1e-6, help="absolute float tolerance of --compare (default 1e-6)")
     p.add_argument("--rtol", type=float, default=1e-6, help="relative float tolerance of --compare (default 1e-6)")

@@ -9,8 +9,9 @@ the first 3 of a 50 Hz counter before the framework waited for consumers; its la
 shutdown; drops of a keep-latest input), while the replayer waits for every subscriber and paces
 itself; the new run then has outputs the recording lacks. They are reported as ``extra`` and do
 not make a key differ; a recorded message without a counterpart does. Nodes driven by their own
-timers (a controller at 100 Hz) do not repeat their outputs from the same inputs; their keys
-differ, and the report says so.
+timers (a controller at 100 Hz) do not repeat their outputs from the same inputs: under
+``laundry replay --graph`` the keys of live nodes with timers, and of the nodes they feed, are
+marked ``timed``, shown, and do not decide the outcome.
 
 A pair is *equal* when the CDR bytes are identical; otherwise both are decoded and compared field
 by field: floating-point fields (and the pixels of ``32FC1`` images) may differ by
@@ -52,12 +53,18 @@ class KeyComparison:
     missing: int = 0        # recorded messages without a counterpart in the new run
     extra: int = 0          # new messages without a counterpart in the recording
     pairing: str = ""
+    timed: bool = False     # produced by a node on timers, or fed by one: not determined by the recording
 
     @property
     def status(self) -> str:
         if self.n_different or self.missing:
             return "differs"
         return "close" if self.close else "equal"
+
+    @property
+    def counts(self) -> bool:
+        """Whether this key's status decides the comparison (keys of timed nodes are shown only)."""
+        return not self.timed
 
 
 def _read(path: Path, keys: set[str]) -> dict[str, tuple[str, list[bytes]]]:
@@ -181,15 +188,21 @@ def format_comparison(rows: list[KeyComparison], tol: Tolerance) -> str:
              f"{'extra':>6}  status"]
     for r in rows:
         lines.append(f"{r.key:<44} {r.recorded:>8} {r.new:>6} {r.equal:>6} {r.close:>6} {r.n_different:>6} "
-                     f"{r.missing:>7} {r.extra:>6}  {r.status}")
+                     f"{r.missing:>7} {r.extra:>6}  {r.status}" + ("" if r.counts else " (timed, not counted)"))
         for d in r.differences:
             lines.append(f"    {d}")
         if r.extra:
             lines.append(f"    the new run has {r.extra} outputs the recording lacks (paired by {r.pairing})")
-    ok = all(r.status != "differs" for r in rows)
+    ok = all(r.status != "differs" for r in rows if r.counts)
+    timed = sorted({r.key for r in rows if not r.counts})
+    if timed:
+        lines.append(f"timed, not counted: {len(timed)} keys come from nodes that run on timers or are fed by one; "
+                     "they follow wall-clock time, not only the recording")
     if any(r.extra for r in rows):
         lines.append("extra outputs: the recorded run's node missed some inputs (start-up, shutdown, keep-latest "
                      "drops) that the replay delivered; they do not count as differences")
-    lines.append(f"{'all outputs equal the recording' if ok else 'outputs differ from the recording'} "
+    verdict = ("all outputs equal the recording" + (" (timed keys aside)" if timed else "")) if ok \
+        else "outputs differ from the recording"
+    lines.append(f"{verdict} "
                  f"(floats within atol {tol.atol:g} + rtol {tol.rtol:g} x |recorded|)")
     return "\n".join(lines)
