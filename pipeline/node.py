@@ -14,6 +14,8 @@ An operator is a class::
 The framework (``pipeline.runtime``) runs each operator in its own process, decodes inputs from
 Zenoh, calls ``on_input`` from one worker thread (handlers never run concurrently), and encodes
 what ``publish`` is given. ``setup`` runs once before inputs arrive, ``stop`` once at shutdown.
+Inputs that belong together (depth with its camera_info) are declared with ``Input.pair_with``:
+the runtime hands them over together (``pipeline.pairing``).
 """
 
 from __future__ import annotations

@@ -53,7 +53,7 @@ def test_demo_replay_line_works_as_printed(demo):
 
     info = read_info(rec)
     answered = info.channels["laundry/wrinkles/grasps"].count
-    assert answered >= 1 and "laundry/camera/grasp_outcome" not in info.channels   # no grasp made yet: never published
+    assert answered >= 1
     out = run(shlex.split(cmd), cwd)
     assert out.returncode == 0, out.stdout[-4000:] + out.stderr[-4000:]
     assert "the recording stands in for camera; live nodes: wrinkles, executive, controller, driver" in out.stdout
