@@ -14,7 +14,7 @@ GRAPH = """\
 name: wrinkles_test
 nodes:
   - id: camera
-    operator: operators.wrinkles.node:SyntheticBinCamera
+    operator: evaluation.wrinkles.scenes:SyntheticBinCamera
     params: {rate_hz: 4, seed: -1}
   - id: wrinkles
     operator: operators.wrinkles.node:WrinkleGrasps
@@ -26,8 +26,12 @@ nodes:
 def test_every_core_param_is_a_node_param():
     import dataclasses
 
-    names = {f.name for f in dataclasses.fields(WrinkleParams)}
+    from geometry.gripper import ParallelGripper
+
+    names = {f.name for f in dataclasses.fields(WrinkleParams) if f.name != "gripper"}
+    names |= {f"gripper_{f.name}" for f in dataclasses.fields(ParallelGripper)}   # the gripper's fields, flattened
     assert names == set(WrinkleGrasps.params)
+    assert WrinkleGrasps.params["gripper_opening_m"].unit == "m"
     assert WrinkleGrasps.params["seed_resolution_m"].unit == "m"
     assert WrinkleGrasps.params["max_turn_rad"].unit == "rad"
 
@@ -54,7 +58,7 @@ def test_graph_publishes_ranked_grasps(tmp_path):
 
 def test_project_camera_files_source_drives_wrinkles(tmp_path):
     """The project's camera operator (files source, sim-format npz) feeding WrinkleGrasps."""
-    from operators.wrinkles.synthetic import SceneParams, render_scene
+    from evaluation.wrinkles.scenes import SceneParams, render_scene
 
     frames = tmp_path / "frames"
     frames.mkdir()

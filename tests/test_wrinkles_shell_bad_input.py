@@ -8,7 +8,7 @@ from pipeline import msgs
 from pipeline.node import Meta
 from pipeline.pairing import Pairer
 from operators.wrinkles.node import WrinkleGrasps
-from operators.wrinkles.synthetic import SceneParams, render_scene
+from evaluation.wrinkles.scenes import SceneParams, render_scene
 
 
 class Recorder:
