@@ -158,7 +158,7 @@ def test_grasps_are_placed_in_world_through_tf(tmp_path):
 
 
 def test_monitor_subscribes_taps_not_streams():
-    from pipeline.monitor.monitor import Monitor, MonitorParams
+    from pipeline.monitor.datapath import Monitor, MonitorParams
 
     rec = rr.RecordingStream("laundry-test")
     types = {"laundry/src/image": fakes.IMG, "laundry/relay/image": fakes.IMG, "laundry/tf": "tf2_msgs/msg/TFMessage"}
@@ -181,7 +181,7 @@ def test_status_levels_warn_on_trouble_only():
 
 
 def test_the_rate_gives_way_to_a_busy_machine_and_comes_back():
-    from pipeline.monitor.monitor import BUSY_FREE_FRACTION, BusyGovernor, next_rate_scale
+    from pipeline.monitor.governor import BUSY_FREE_FRACTION, BusyGovernor, next_rate_scale
 
     scale, seen = 1.0, []
     for free in [0.5] * 3 + [0.05] * 8 + [0.5] * 8:

@@ -19,7 +19,10 @@ Modules:
   mirroring the Zenoh keys, timelines ``stamp`` (``header.stamp``) and ``log_time``.
 - ``blueprint``: the viewer layout derived from the graph, one column per stage in topological order.
 - ``slots``: keep-latest slots per key (DROP semantics) with skip counts.
-- ``monitor``: the monitor process (Zenoh -> slots -> one logging thread -> Rerun sink).
+- ``monitor``: the monitor process (``python -m pipeline.monitor.monitor``), wiring the three below.
+- ``datapath``: ``Monitor``, Zenoh -> slots -> one logging thread -> ``Mapper``; ``MonitorParams``.
+- ``sinks``: the Rerun sink per mode (spawn, connect, serve, save) and the viewer / server child.
+- ``governor``: giving way to a busy machine (per-key rate governor, thread priorities).
 - ``launch``: ``laundry run --rerun MODE`` hook and ``default_mode``; ``cli``: ``laundry monitor``
   and ``laundry view``; ``view``: MCAP -> Rerun through the same mapping; ``bench``.
 - ``robot``: joint states -> link frames over Pinocchio (the ``RobotLinks`` hook).

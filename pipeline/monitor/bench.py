@@ -70,7 +70,7 @@ def run_phases(work: Path, cycles: int, phase_s: float, size_bytes: int, max_rat
     ``session`` (``null_subscriber`` without subscriptions)."""
     from ..testing import wait_for
     from .launch import monitor_argv
-    from .monitor import MonitorParams
+    from .datapath import MonitorParams
 
     sink = work / "sink.jsonl"
     gpath = work / "graph.yaml"

@@ -14,7 +14,7 @@ MODE_HELP = ("spawn | connect URL | serve [PORT] | save PATH (default: spawn whe
 def _mode(values, fallback: tuple[str, str | None]) -> tuple[str, str | None]:
     if not values:
         return fallback
-    from .monitor import MODES
+    from .sinks import MODES
 
     mode, arg = values[0], (values[1] if len(values) > 1 else None)
     if mode not in MODES + ("off",):
@@ -27,7 +27,8 @@ def _mode(values, fallback: tuple[str, str | None]) -> tuple[str, str | None]:
 def cmd_monitor(args) -> int:
     from . import blueprint as bp
     from .launch import default_mode, monitor_argv
-    from .monitor import MonitorParams, main as monitor_main
+    from .datapath import MonitorParams
+    from .monitor import main as monitor_main
 
     stages, params, namespace = [], MonitorParams(), args.namespace
     if args.connect:

@@ -9,7 +9,8 @@ from pathlib import Path
 
 from ..launcher import ExtraProc
 from .blueprint import stages_of_graph
-from .monitor import MODES, MonitorParams
+from .datapath import MonitorParams
+from .sinks import MODES
 
 
 def default_mode(run_dir: Path | None = None, record_path: Path | None = None) -> tuple[str, str | None]:

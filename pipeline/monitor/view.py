@@ -132,7 +132,7 @@ def convert(path: str | Path, rec: rr.RecordingStream, params: MapperParams | No
 def view(path: str | Path, mode: str = "spawn", arg: str | None = None, params: MapperParams | None = None,
          namespace: str | None = None, robot=None) -> ViewResult:
     """Open a recording in Rerun: ``save`` to an .rrd (headless), ``spawn`` a viewer, ``connect``."""
-    from .monitor import open_sink
+    from .sinks import open_sink
 
     rec = rr.RecordingStream("laundry", recording_id=f"view-{Path(path).stem}")
     child = open_sink(rec, mode, arg, None)
