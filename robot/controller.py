@@ -107,7 +107,7 @@ class TaskPriorityController:
         self._inv_vmax = 1.0 / arm.qdot_max_rad_s
         if self.params.form not in ("pinv", "qp"):
             raise ValueError(f"unknown controller form {self.params.form!r}")
-        # Joint mode (ours: the executive's escape from a joint-limit lock, robot.grasp phase return_home):
+        # Joint mode (ours: the executive's escape from a joint-limit lock, robot.executive phase return_home):
         # the hierarchy becomes joint limits > joint target > velocity minimiser, the same limit task.
         self.joint_target = JointTargetTask(arm)
         limits = [t for t in self.tasks if isinstance(t, JointLimitTask)]

@@ -25,8 +25,10 @@ from pipeline import msgs
 from pipeline.node import Input, Operator, Output, Param
 from robot.controller import ControllerParams, TaskPriorityController
 from robot.driver import DriverParams, SimulatedArmDriver
-from robot.grasp import DESTINATIONS, SCENES, ExecutiveParams, Phase, grasp_in_world, plan_grasp
-from robot.grasp import GraspExecutive as ExecutiveCore
+from robot.executive import ExecutiveParams
+from robot.executive import GraspExecutive as ExecutiveCore
+from robot.placements import SCENES
+from robot.planner import DESTINATIONS, Phase, grasp_in_world, plan_grasp
 from robot.model import ARM_NAMES, load_arm
 
 ARM = Param(str, "baxter_left", "arm model", choices=ARM_NAMES)
@@ -188,7 +190,7 @@ class Controller(Operator):
 
 
 class GraspExecutive(Operator):
-    """Grasp execution (``robot.grasp``, paper 001 Fig. 5 / 8): takes the best grasp of the newest
+    """Grasp execution (``robot.planner``, ``robot.executive``, paper 001 Fig. 5 / 8): takes the best grasp of the newest
     PoseArray, maps it to world through ``T_world_camera`` (from tf) when it is in ``camera``, and
     drives the controller's target and the gripper through pre-grasp, approach, close, lift,
     transfer, release, retreat; reports every phase. Then waits for a grasp whose stamp (camera
@@ -211,7 +213,7 @@ class GraspExecutive(Operator):
     every pose is that close, the best one.
 
     Joint-space escape (ours): a way-point not reached sends the arm home in joint space first (phase
-    ``return_home`` on ``phase``, its targets on ``joint_target``, ``robot.grasp.GraspExecutive``), then
+    ``return_home`` on ``phase``, its targets on ``joint_target``, ``robot.executive.GraspExecutive``), then
     the execution ends ``failed`` and the next grasp starts from home (``return_home: false`` turns it off)."""
 
     inputs = {"grasps": Input("geometry_msgs/msg/PoseArray", queue=1, policy="latest", doc="ranked best first"),

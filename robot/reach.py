@@ -3,7 +3,7 @@
 Paper 001, sec. VI-A: grasp in the bin, lift 1 m, release over the bin. For a grid of grasp points over
 the bin's inner footprint (inset ``inset_m`` from the walls, where the fingers fit; heights above the
 bottom from the bottom layer of a pile to its top) and gripper yaws, the whole cycle is run closed
-loop without a bus (``robot.grasp.execute_in_sim``: simulated driver, task-priority controller,
+loop without a bus (``robot.closed_loop.execute_in_sim``: simulated driver, task-priority controller,
 executive, exactly the code the graph runs) and the lift reached is measured. The grasp frames are the
 wrinkle operator's: approach straight down (-z of the bin bottom), sliding axis yawed.
 
@@ -30,7 +30,10 @@ from pathlib import Path
 
 import numpy as np
 
-from robot.grasp import SCENES, ExecutiveParams, Phase, Scene, execute_in_sim
+from robot.closed_loop import execute_in_sim
+from robot.executive import ExecutiveParams
+from robot.placements import SCENES, Scene
+from robot.planner import Phase
 
 
 @dataclass

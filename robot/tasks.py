@@ -328,7 +328,7 @@ class JointTargetTask(Task):
     """Joint-space target ``q -> q_t`` (n rows, ``J = I``, reference ``qdot_t + gain (q_t - q)``;
     ``qdot_t`` the target's own velocity, feed-forward). Ours, not in paper 001: the task under the
     joint limits while the controller is in joint mode (``TaskPriorityController.set_joint_target``),
-    the executive's escape from a joint-limit lock (``robot.grasp.GraspExecutive``, phase
+    the executive's escape from a joint-limit lock (``robot.executive.GraspExecutive``, phase
     ``return_home``). Velocity limits are the controller's uniform scaling."""
 
     name = "joint_target"

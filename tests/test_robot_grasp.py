@@ -1,8 +1,10 @@
 import numpy as np
 import pytest
 
-from robot.grasp import (SCENES, ExecutiveParams, GraspExecutive, Phase, grasp_in_world, interpolate_pose,
-                         execute_in_sim, plan_grasp, pose_error)
+from robot.closed_loop import execute_in_sim
+from robot.executive import ExecutiveParams, GraspExecutive
+from robot.placements import SCENES
+from robot.planner import Phase, grasp_in_world, interpolate_pose, plan_grasp, pose_error
 from robot.model import load_arm
 
 EXPECTED = [Phase.PRE_GRASP, Phase.APPROACH, Phase.CLOSE, Phase.LIFT, Phase.TRANSFER, Phase.RELEASE, Phase.RETREAT,

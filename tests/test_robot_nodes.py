@@ -9,7 +9,7 @@ import robot
 
 from pipeline import bus, msgs
 from pipeline.testing import RunningGraph, wait_for
-from robot.grasp import SCENES
+from robot.placements import SCENES
 from robot.model import load_arm
 
 GRAPH = Path(robot.__file__).parent / "graph.yaml"  # the shipped robot graph

@@ -5,7 +5,7 @@ runs the full grid (robot/README.md)."""
 import numpy as np
 import pytest
 
-from robot.grasp import SCENES
+from robot.placements import SCENES
 from robot.model import load_arm
 from robot.reach import bin_in_robot_world, graph_placement, reach_grid, top_grasp
 

@@ -1,181 +1,20 @@
-"""Grasp execution: way-points of paper 001's Fig. 5 / Fig. 8 and a state machine that drives the
-controller through them.
+"""The grasp executive: a state machine that drives the controller through a plan's way-points.
 
-Sequence (paper 001, sec. V and VI-A): pre-grasp above the grasp pose, approach along the approach
-axis, close the gripper, lift (1 m in the bin-picking experiment), move over the drum (or back over
-the bin), release, retreat. Between way-points the end-effector target moves along a straight line
-with a slerp of orientation (the paper: "the end-effector trajectory is generated in the operational
-space by interpolating the current pose and the grasp pose"); the timing law is a quintic smooth
-step (our choice: zero velocity and acceleration at both ends) whose duration comes from a linear
-and an angular speed limit.
-
-Grasp poses follow the project convention: x = gripper sliding axis, z = approach direction; the
-arm's end-effector frame uses the same convention, so a grasp pose is an end-effector target as is.
+Between way-points the end-effector target follows ``robot.planner.interpolate_pose`` with a quintic
+smooth step as timing law (our choice: zero velocity and acceleration at both ends) whose duration
+comes from a linear and an angular speed limit. ``GraspExecutive.step`` once per control tick; the
+class docstring gives the phases' rules, the free-orientation lift and the joint-space escape.
 """
 
 from __future__ import annotations
 
-import enum
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 import pinocchio as pin
 
+from robot.planner import Phase, Waypoint, interpolate_pose, pose_error
 from robot.tasks import smooth_step
-
-
-DESTINATIONS = ("drum", "bin", "outside")
-
-
-class Phase(str, enum.Enum):
-    IDLE = "idle"
-    PRE_GRASP = "pre_grasp"
-    APPROACH = "approach"
-    CLOSE = "close"
-    LIFT = "lift"
-    TRANSFER = "transfer"
-    RELEASE = "release"
-    RETREAT = "retreat"
-    RETURN_HOME = "return_home"  # after a way-point not reached: back to the home posture in joint space
-    DONE = "done"
-    FAILED = "failed"
-
-
-@dataclass(frozen=True)
-class Scene:
-    """Where the bin and the washer drum are in ``world`` (robot base, z up), metres.
-
-    ``drum_axis`` points from the door into the drum (horizontal for a front loader).
-    ``lift_height_m``: how far the grasped cloth is lifted (paper 001, sec. VI-A: 1 m on Baxter).
-    """
-
-    bin_center_m: tuple[float, float, float]
-    bin_floor_z_m: float
-    drum_door_center_m: tuple[float, float, float]
-    drum_axis: tuple[float, float, float]
-    lift_height_m: float = 1.0
-    outside_center_m: tuple[float, float, float] | None = None  # a destination outside the bin (on the floor)
-
-
-OUTSIDE_LEFT = (0.15, 0.90, -0.30)
-OUTSIDE_RIGHT = (0.15, -0.90, -0.30)
-
-# Placements checked reachable by tests/test_robot_grasp.py (grasp in the bin, 1 m lift, release).
-SCENES = {
-    # Baxter's base is its torso (~0.93 m above the floor; left shoulder at (0.11, 0.31, 0.40)): the bin
-    # stands on the floor in front, the washer door faces the robot, front-left. A 1 m lift with the
-    # gripper pointing down needs the bin this low and close.
-    # The "outside" destination (emptying a bin): beside the robot, clear of every bin the simulated
-    # world draws (robot x 0.40-0.55, y 0.16-0.36 for the left arm, inner half-sizes up to 0.30 m).
-    "baxter_left": Scene((0.50, 0.30, -0.50), -0.60, (0.75, 0.70, -0.10), (1.0, 0.0, 0.0), 1.0, OUTSIDE_LEFT),
-    "baxter_right": Scene((0.50, -0.30, -0.50), -0.60, (0.75, -0.70, -0.10), (1.0, 0.0, 0.0), 1.0, OUTSIDE_RIGHT),
-    # Panda's base is on a bench; shoulder at (0, 0, 0.33). Its 0.85 m reach does not allow a 1 m
-    # vertical lift with the gripper down over a bin: it lifts 0.6 m.
-    "panda": Scene((0.50, 0.0, -0.25), -0.35, (0.30, 0.40, 0.10), (0.0, 1.0, 0.0), 0.6),
-}
-
-
-@dataclass
-class PlanParams:
-    pre_grasp_distance_m: float = 0.15  # back off along -approach
-    lift_height_m: float | None = None  # None: the scene's (paper 001, sec. VI-A: "lift the item 1 meter")
-    release_height_m: float = 0.35  # above the bin centre when placing back in the bin
-    drum_insert_m: float = 0.10  # past the door plane along the drum axis
-    retreat_distance_m: float = 0.20
-
-
-@dataclass
-class Waypoint:
-    phase: Phase
-    T_world_ee: np.ndarray  # 4x4 target at the end of the phase
-    gripper_closed: bool  # gripper command during the phase
-
-
-def grasp_in_world(T_camera_grasp: np.ndarray, T_world_camera: np.ndarray) -> np.ndarray:
-    """``T_world_grasp = T_world_camera T_camera_grasp`` (poses as 4x4)."""
-    return np.asarray(T_world_camera, float) @ np.asarray(T_camera_grasp, float)
-
-
-def _frame_with_z(z_axis: np.ndarray, x_hint: np.ndarray) -> np.ndarray:
-    """Rotation whose z is ``z_axis`` and whose x is ``x_hint`` made orthogonal to it."""
-    z = z_axis / np.linalg.norm(z_axis)
-    x = x_hint - (x_hint @ z) * z
-    if np.linalg.norm(x) < 1e-6:
-        x = np.cross(z, [0.0, 0.0, 1.0]) if abs(z[2]) < 0.9 else np.cross(z, [1.0, 0.0, 0.0])
-    x /= np.linalg.norm(x)
-    return np.column_stack((x, np.cross(z, x), z))
-
-
-def nearest_symmetric_grasp(T_world_grasp: np.ndarray, T_world_ee: np.ndarray) -> np.ndarray:
-    """The grasp pose or its half-turn about its approach axis, whichever is closer in orientation
-    to ``T_world_ee``: a parallel gripper closes the same either way, and the wrist turns less."""
-    G = np.asarray(T_world_grasp, float)
-    flipped = G.copy()
-    flipped[:3, :2] *= -1.0
-    return flipped if pose_error(flipped, T_world_ee)[1] < pose_error(G, T_world_ee)[1] else G.copy()
-
-
-def plan_grasp(T_world_grasp: np.ndarray, scene: Scene, destination: str = "drum",
-               params: PlanParams | None = None, T_world_ee: np.ndarray | None = None) -> list[Waypoint]:
-    """Way-points for one grasp (Fig. 5a / 5b and Fig. 8 of paper 001).
-
-    With the current end-effector pose ``T_world_ee`` given, the grasp is first replaced by its
-    symmetric twin if that is closer (``nearest_symmetric_grasp``).
-
-    ``destination`` ``"drum"``: lift, then into the drum door along ``scene.drum_axis`` and release
-    (bin to washer; also the washer recovery of sec. IV, where the cloth is moved to the drum centre).
-    ``"bin"``: lift and release over the bin (the bin-picking experiment of sec. VI-A).
-    ``"outside"``: lift, move over ``scene.outside_center_m`` (a place on the floor beside the bin) and
-    release there (emptying a bin, sec. VI-A's second experiment).
-    """
-    if destination not in DESTINATIONS:
-        raise ValueError(f"destination must be one of {DESTINATIONS}, not {destination!r}")
-    if destination == "outside" and scene.outside_center_m is None:
-        raise ValueError("this scene has no 'outside' destination")
-    p = params or PlanParams()
-    G = np.asarray(T_world_grasp, float)
-    if T_world_ee is not None:
-        G = nearest_symmetric_grasp(G, T_world_ee)
-    approach = G[:3, 2]
-    pre = G.copy()
-    pre[:3, 3] -= p.pre_grasp_distance_m * approach
-    lift = G.copy()
-    lift[:3, 3] += np.array([0.0, 0.0, scene.lift_height_m if p.lift_height_m is None else p.lift_height_m])
-    place = np.eye(4)
-    if destination == "drum":
-        axis = np.asarray(scene.drum_axis, float)
-        place[:3, :3] = _frame_with_z(axis, G[:3, 0])
-        place[:3, 3] = np.asarray(scene.drum_door_center_m) + p.drum_insert_m * axis / np.linalg.norm(axis)
-    else:
-        place[:3, :3] = _frame_with_z(np.array([0.0, 0.0, -1.0]), G[:3, 0])
-        centre = scene.bin_center_m if destination == "bin" else scene.outside_center_m
-        place[:3, 3] = np.asarray(centre) + np.array([0.0, 0.0, p.release_height_m if destination == "bin" else 0.0])
-    retreat = place.copy()
-    retreat[:3, 3] -= p.retreat_distance_m * place[:3, 2]
-    return [
-        Waypoint(Phase.PRE_GRASP, pre, False),
-        Waypoint(Phase.APPROACH, G, False),
-        Waypoint(Phase.CLOSE, G, True),
-        Waypoint(Phase.LIFT, lift, True),
-        Waypoint(Phase.TRANSFER, place, True),
-        Waypoint(Phase.RELEASE, place, False),
-        Waypoint(Phase.RETREAT, retreat, False),
-    ]
-
-
-def interpolate_pose(T0: np.ndarray, T1: np.ndarray, s: float) -> np.ndarray:
-    """Straight line in position, slerp in orientation, ``s`` in [0, 1]."""
-    T = np.eye(4)
-    T[:3, 3] = (1.0 - s) * T0[:3, 3] + s * T1[:3, 3]
-    T[:3, :3] = T0[:3, :3] @ pin.exp3(s * pin.log3(T0[:3, :3].T @ T1[:3, :3]))
-    return T
-
-
-def pose_error(T_a: np.ndarray, T_b: np.ndarray) -> tuple[float, float]:
-    """(position error m, orientation error rad) between two 4x4 poses."""
-    dp = float(np.linalg.norm(T_a[:3, 3] - T_b[:3, 3]))
-    dr = float(np.linalg.norm(pin.log3(T_a[:3, :3].T @ T_b[:3, :3])))
-    return dp, dr
 
 
 @dataclass
@@ -411,52 +250,3 @@ class GraspExecutive:
             return float(smooth_step(t / p.orientation_return_s))
         return 1.0
 
-
-@dataclass
-class ExecutionResult:
-    success: bool
-    history: list[PhaseRecord]
-    duration_s: float
-    q_rad: np.ndarray  # final configuration
-    max_abs_qdot_ratio: float  # max over the run of |qdot| / qdot_max (<= 1)
-    message: str = ""
-
-
-def execute_in_sim(arm, T_world_grasp: np.ndarray, scene: Scene, destination: str = "drum",
-                   q0_rad: np.ndarray | None = None, rate_hz: float = 100.0, max_time_s: float = 60.0,
-                   plan_params: PlanParams | None = None, executive_params: ExecutiveParams | None = None,
-                   controller_params=None) -> ExecutionResult:
-    """Closed loop without any bus: simulated driver + task-priority controller + executive.
-
-    One tick: read the driver state, step the executive with the current end-effector pose (and joint
-    positions), set the controller's target (a joint-space target during ``return_home``), command the controller's velocity, step the driver (``rate_hz``).
-    """
-    from robot.controller import ControllerParams, TaskPriorityController
-    from robot.driver import DriverParams, SimulatedArmDriver
-
-    cparams = controller_params or ControllerParams(dt_s=1.0 / rate_hz)
-    controller = TaskPriorityController(arm, cparams)
-    driver = SimulatedArmDriver(arm, q0_rad, DriverParams(rate_hz=rate_hz))
-    state = driver.read_state()
-    plan = plan_grasp(T_world_grasp, scene, destination, plan_params, arm.ee_pose(state.q_rad))
-    executive = GraspExecutive(plan, executive_params, arm.q_home_rad)
-    worst = 0.0
-    cmd = None
-    while state.stamp_s < max_time_s and not executive.finished:
-        T_ee = arm.ee_pose(state.q_rad)
-        cmd = executive.step(state.stamp_s, T_ee, state.q_rad)
-        if cmd.q_target_rad is not None:
-            controller.set_joint_target(cmd.q_target_rad, cmd.qdot_target_rad_s)
-        else:
-            controller.clear_joint_target()
-            controller.ee.set_target(cmd.T_world_target, cmd.velocity_world)
-        controller.ee.set_orientation_activation(cmd.orientation_activation)
-        result = controller.update(state.q_rad)
-        driver.command_velocity(result.qdot_rad_s, state.stamp_s)
-        driver.command_gripper(cmd.gripper_closed)
-        state = driver.step()
-        worst = max(worst, float(np.max(np.abs(state.qdot_rad_s) / arm.qdot_max_rad_s)))
-    message = cmd.message if cmd is not None else ""
-    if not executive.finished:
-        message = f"timed out in {executive.phase.value}"
-    return ExecutionResult(executive.phase == Phase.DONE, executive.history, state.stamp_s, state.q_rad, worst, message)

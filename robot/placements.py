@@ -1,0 +1,43 @@
+"""Where the bin, the washer drum and the release place outside the bin are, per arm (``SCENES``).
+
+A ``Scene`` is in ``world`` (robot base, z up), metres; the placements are checked reachable by
+tests/test_robot_grasp.py (grasp in the bin, 1 m lift, release). The grasp planner
+(``robot.planner.plan_grasp``) takes one.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+
+@dataclass(frozen=True)
+class Scene:
+    """Where the bin and the washer drum are in ``world`` (robot base, z up), metres.
+
+    ``drum_axis`` points from the door into the drum (horizontal for a front loader).
+    ``lift_height_m``: how far the grasped cloth is lifted (paper 001, sec. VI-A: 1 m on Baxter).
+    """
+
+    bin_center_m: tuple[float, float, float]
+    bin_floor_z_m: float
+    drum_door_center_m: tuple[float, float, float]
+    drum_axis: tuple[float, float, float]
+    lift_height_m: float = 1.0
+    outside_center_m: tuple[float, float, float] | None = None  # a destination outside the bin (on the floor)
+
+
+OUTSIDE_LEFT = (0.15, 0.90, -0.30)
+OUTSIDE_RIGHT = (0.15, -0.90, -0.30)
+
+SCENES = {
+    # Baxter's base is its torso (~0.93 m above the floor; left shoulder at (0.11, 0.31, 0.40)): the bin
+    # stands on the floor in front, the washer door faces the robot, front-left. A 1 m lift with the
+    # gripper pointing down needs the bin this low and close.
+    # The "outside" destination (emptying a bin): beside the robot, clear of every bin the simulated
+    # world draws (robot x 0.40-0.55, y 0.16-0.36 for the left arm, inner half-sizes up to 0.30 m).
+    "baxter_left": Scene((0.50, 0.30, -0.50), -0.60, (0.75, 0.70, -0.10), (1.0, 0.0, 0.0), 1.0, OUTSIDE_LEFT),
+    "baxter_right": Scene((0.50, -0.30, -0.50), -0.60, (0.75, -0.70, -0.10), (1.0, 0.0, 0.0), 1.0, OUTSIDE_RIGHT),
+    # Panda's base is on a bench; shoulder at (0, 0, 0.33). Its 0.85 m reach does not allow a 1 m
+    # vertical lift with the gripper down over a bin: it lifts 0.6 m.
+    "panda": Scene((0.50, 0.0, -0.25), -0.35, (0.30, 0.40, 0.10), (0.0, 1.0, 0.0), 0.6),
+}
