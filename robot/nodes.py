@@ -15,7 +15,6 @@ controller that computes from stale states. Times on the bus are wall-clock nano
 
 from __future__ import annotations
 
-import dataclasses
 import json
 import time
 
@@ -27,7 +26,8 @@ from robot.controller import ControllerParams, TaskPriorityController
 from robot.driver import DriverParams, SimulatedArmDriver
 from robot.executive import ExecutiveParams
 from robot.executive import GraspExecutive as ExecutiveCore
-from robot.placements import SCENES
+from robot.outcomes import OutcomeTally, RetryExclusion
+from robot.placements import SCENES, scene_with_bin
 from robot.planner import DESTINATIONS, Phase, grasp_in_world, plan_grasp
 from robot.model import ARM_NAMES, load_arm
 
@@ -199,18 +199,15 @@ class GraspExecutive(Operator):
 
     Closing the loop (paper 001, sec. VI-A): with ``outcome`` wired to the simulated world's
     ``grasp_outcome`` (``sim.world:SimWorld``), every measured outcome (held / dropped / missed /
-    low_lift) is
-    tallied per cloth type (the types in the bin at the grasp); the success rate per cloth (held / grasps) is logged and published on
-    ``stats`` (Status, code ``bin_picking``, detail JSON ``{cloth: {grasps, held, dropped, missed,
-    success_rate}}``). Where tf carries ``world -> bin`` (the simulated world publishes it), releases
-    over the bin go above that bin instead of the arm's fixed placement.
+    low_lift) is tallied per cloth type (``robot.outcomes.OutcomeTally``); the success rate per cloth
+    (held / grasps) is logged and published on ``stats`` (Status, code ``bin_picking``, detail JSON
+    ``{cloth: {grasps, held, dropped, missed, low_lift, success_rate}}``). Where tf carries ``world ->
+    bin`` (the simulated world publishes it), releases over the bin go above that bin instead of the
+    arm's fixed placement (``robot.placements.scene_with_bin``).
 
-    Not the same failure twice (ours, beyond the paper): after a grasp that missed, or whose
-    way-points the arm could not reach, the scene is unchanged and the next frame ranks the same pose
-    first again (measured: a bath-towel run stalled after 5 misses and 14 unreachable pre-grasps in a
-    row). So the executive takes the best-ranked pose farther than ``retry_exclusion_m`` from every
-    such failure since the cloth last moved (an outcome held, dropped or low_lift clears them); when
-    every pose is that close, the best one.
+    Not the same failure twice (ours, beyond the paper, ``robot.outcomes.RetryExclusion``): after a
+    grasp that missed or could not be executed, the best-ranked pose farther than
+    ``retry_exclusion_m`` from every such failure since the cloth last moved.
 
     Joint-space escape (ours): a way-point not reached sends the arm home in joint space first (phase
     ``return_home`` on ``phase``, its targets on ``joint_target``, ``robot.executive.GraspExecutive``), then
@@ -248,8 +245,8 @@ class GraspExecutive(Operator):
         self.last_grasp_stamp = None
         self.accept_after_ns = 0
         self.executive = None
-        self.tally: dict[str, dict[str, int]] = {}
-        self.failed_xyz: list[np.ndarray] = []   # world positions of failed grasps since the cloth moved
+        self.tally = OutcomeTally()
+        self.retry = RetryExclusion(self.params.retry_exclusion_m)
         self.current_xyz = None                  # world position of the grasp being executed
         self.set_status(Phase.IDLE.value, "waiting for grasps")
 
@@ -261,15 +258,11 @@ class GraspExecutive(Operator):
                 self.T_world_camera = T
             B = tfs.get(("world", self.params.bin_frame))
             if B is not None:
-                self.scene = dataclasses.replace(SCENES[self.params.arm], bin_center_m=tuple(B[:3, 3] + [0.0, 0.0, 0.10]),
-                                                 bin_floor_z_m=float(B[2, 3]))
+                self.scene = scene_with_bin(SCENES[self.params.arm], B)
             return
         if name == "outcome":
             self._count(msg)
-            if msg.code == "missed" and self.current_xyz is not None:
-                self.failed_xyz.append(self.current_xyz)
-            elif msg.code in ("held", "dropped", "low_lift"):
-                self.failed_xyz = []
+            self.retry.outcome(msg.code, self.current_xyz)
             return
         if name == "grasps":
             stamp = msgs.stamp_ns(msg.header)
@@ -307,7 +300,7 @@ class GraspExecutive(Operator):
                 # cloth until the next grasp; the world sees the release and the cloth falls
                 self.publish("gripper", msgs.make("std_msgs/msg/Bool", data=False))
             if cmd.phase == Phase.FAILED and self.current_xyz is not None:
-                self.failed_xyz.append(self.current_xyz)
+                self.retry.not_executed(self.current_xyz)
             self.accept_after_ns = now_ns
             self.pending = None
 
@@ -323,17 +316,9 @@ class GraspExecutive(Operator):
             detail = json.loads(msg.detail)
         except ValueError:
             detail = {}
-        names = detail.get("bin_cloth_names") or detail.get("cloth_names") or ["unknown"]
-        t = self.tally.setdefault("+".join(sorted(set(names))),
-                                  {"grasps": 0, "held": 0, "dropped": 0, "missed": 0, "low_lift": 0})
-        t["grasps"] += 1
-        if msg.code in t:
-            t[msg.code] += 1
-        for v in self.tally.values():
-            v["success_rate"] = round(v["held"] / v["grasps"], 3)
-        line = "; ".join(f"{k}: {v['held']}/{v['grasps']} held ({100 * v['success_rate']:.0f}%)" for k, v in self.tally.items())
-        self.log.info("grasp %s: %s; success rate %s", detail.get("attempt", "?"), msg.code, line)
-        self.publish("stats", msgs.status("bin_picking", json.dumps(self.tally), msgs.now_ns(), "world"))
+        self.tally.add(msg.code, detail)
+        self.log.info("grasp %s: %s; success rate %s", detail.get("attempt", "?"), msg.code, self.tally.line())
+        self.publish("stats", msgs.status("bin_picking", json.dumps(self.tally.table), msgs.now_ns(), "world"))
 
     def _start(self, T_ee, now_ns):
         stamp, frame, Ts = self.pending
@@ -347,8 +332,7 @@ class GraspExecutive(Operator):
         elif frame not in ("world", ""):
             self.set_status("bad_frame", f"grasps in {frame!r}")
             return
-        T = next((T for T in Ts if all(np.linalg.norm(T[:3, 3] - f) > self.params.retry_exclusion_m
-                                       for f in self.failed_xyz)), Ts[0])
+        T = self.retry.choose(Ts)
         self.current_xyz = T[:3, 3].copy()
         self.last_grasp_stamp = stamp
         self.executive = ExecutiveCore(plan_grasp(T, self.scene, self.params.destination, T_world_ee=T_ee),

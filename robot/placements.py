@@ -7,7 +7,9 @@ tests/test_robot_grasp.py (grasp in the bin, 1 m lift, release). The grasp plann
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
+
+import numpy as np
 
 
 @dataclass(frozen=True)
@@ -41,3 +43,10 @@ SCENES = {
     # vertical lift with the gripper down over a bin: it lifts 0.6 m.
     "panda": Scene((0.50, 0.0, -0.25), -0.35, (0.30, 0.40, 0.10), (0.0, 1.0, 0.0), 0.6),
 }
+
+
+def scene_with_bin(scene: Scene, T_world_bin: np.ndarray) -> Scene:
+    """``scene`` with the bin where ``T_world_bin`` (the bin frame, its origin on the bin floor, from tf)
+    puts it: floor at the frame's height, centre (releases over the bin) 0.10 m above its origin."""
+    B = np.asarray(T_world_bin, float)
+    return replace(scene, bin_center_m=tuple(B[:3, 3] + [0.0, 0.0, 0.10]), bin_floor_z_m=float(B[2, 3]))
