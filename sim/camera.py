@@ -13,6 +13,12 @@ Poses (choices): picoflexx over a bin 0.45-0.65 m above the rim, 5 cm lateral ji
 bin's bottom centre (+-5 cm) -> tilt under ~10 deg, image rotated -180..180 deg about the optical axis
 (the wrist turns). Xtion 1.0-1.2 m above the table top, up to 10 cm lateral offset. Washer:
 picoflexx 0.55-0.75 m in front of the door, 0.05-0.25 m above the door centre, looking 12 cm below it.
+
+Wide bin scenes (``sim.scenes`` ``randomize="wide"``): 0.40-1.20 m above the rim (``WIDE_HEIGHT_M``),
+the optical axis tilted 0-15 deg from straight down (``WIDE_TILT_RAD``) towards any azimuth, aimed at
+the bin's bottom centre +-10 % of its size, image rotated -180..180 deg about the optical axis.
+``camera_pose_values`` gives height above the rim, tilt and yaw of any pose over a bin (stored in
+each scene's JSON, ``camera.pose``).
 """
 
 from __future__ import annotations
@@ -48,6 +54,36 @@ PROFILES = {
 }
 
 DEFAULT_PROFILE = {"bin": "picoflexx", "washer": "picoflexx", "table": "xtion"}
+WIDE_HEIGHT_M = (0.40, 1.20)                  # camera above the bin rim
+WIDE_TILT_RAD = (0.0, np.deg2rad(15.0))       # optical axis from straight down
+
+
+def camera_pose_values(scene: Scene, T_world_camera: np.ndarray) -> dict:
+    """``height_above_rim_m`` (bin scenes; else above the scene's support), ``tilt_deg`` (optical
+    axis from straight down), ``yaw_deg`` (azimuth of the image x axis in the world, -180..180)."""
+    T = np.asarray(T_world_camera, float)
+    ref = scene.drop_center_world[2] if scene.kind == "bin" else scene.support_z_m
+    z = T[:3, 2]
+    x = T[:3, 0]
+    return {"height_above_rim_m": float(T[2, 3] - ref),
+            "tilt_deg": float(np.degrees(np.arccos(np.clip(-z[2], -1.0, 1.0)))),
+            "yaw_deg": float(np.degrees(np.arctan2(x[1], x[0])))}
+
+
+def _wide_bin_pose(scene: Scene, rng: np.random.Generator) -> np.ndarray:
+    T = scene.T_world_object
+    size = np.asarray(scene.params["inner_size_m"], float)
+    height = rng.uniform(*WIDE_HEIGHT_M)
+    tilt = rng.uniform(*WIDE_TILT_RAD)
+    azimuth = rng.uniform(-np.pi, np.pi)
+    spin = rng.uniform(-np.pi, np.pi)
+    jitter = T[:3, :2] @ (rng.uniform(-0.1, 0.1, 2) * size[:2])
+    target = scene.camera_target_world + jitter
+    drop = scene.drop_center_world[2] + height - target[2]        # eye above the target
+    eye = target + np.r_[drop * np.tan(tilt) * np.array([np.cos(azimuth), np.sin(azimuth)]), drop]
+    T_wc = look_at(eye, target, T[:3, 0])
+    T_wc[:3, :3] = T_wc[:3, :3] @ rot_axis(np.array([0, 0, 1.0]), spin)
+    return T_wc
 
 
 def sample_camera_pose(scene: Scene, profile: CameraProfile, rng: np.random.Generator) -> np.ndarray:
@@ -59,6 +95,8 @@ def sample_camera_pose(scene: Scene, profile: CameraProfile, rng: np.random.Gene
         eye = door + x_out * rng.uniform(0.55, 0.75) + np.array([0, 0, rng.uniform(0.05, 0.25)])
         eye = eye + T[:3, 1] * rng.uniform(-0.08, 0.08)
         return look_at(eye, scene.camera_target_world, np.array([0, 0, 1.0]))
+    if scene.kind == "bin" and scene.params.get("randomize") == "wide":
+        return _wide_bin_pose(scene, rng)
     if scene.kind == "bin":
         rim = scene.drop_center_world
         height = rng.uniform(0.45, 0.65) if profile.name == "picoflexx" else rng.uniform(1.0, 1.2)

@@ -10,16 +10,19 @@ import json
 
 from .camera import PROFILES
 from .cloth import CLOTHS
-from .scenes import BIN_INNER_RANGE_M, SCENE_KINDS, bin_inner_range
+from .scenes import BIN_INNER_RANGE_M, RANDOMIZE, SCENE_KINDS, bin_inner_range
 
 
 def _generate(args: argparse.Namespace) -> int:
     from .dataset import generate
     if args.bin_size and args.scene != "bin":
         raise SystemExit("--bin-size is for --scene bin")
+    if args.randomize != "tuned" and args.scene != "bin":
+        raise SystemExit(f"--randomize {args.randomize} is for --scene bin")
     summary = generate(args.scene, args.cloth, args.count, args.out, seed=args.seed, jobs=args.jobs,
                        profile=args.camera, grid=tuple(args.grid) if args.grid else None,
-                       bin_inner_range_m=bin_inner_range(args.bin_size) if args.bin_size else None)
+                       bin_inner_range_m=bin_inner_range(args.bin_size) if args.bin_size else None,
+                       randomize=args.randomize)
     print(summary.table())
     print(json.dumps({k: v for k, v in summary.__dict__.items() if k != "files"}))
     return 0 if summary.kept == args.count else 1
@@ -56,6 +59,11 @@ def add_subcommands(subparsers) -> None:
     g.add_argument("--bin-size", type=float, nargs=4, metavar=("XMIN", "XMAX", "YMIN", "YMAX"), default=None,
                    help="bin scenes: range of the bin's inner size, metres (default %s %s %s %s; "
                    "e.g. 0.50 0.70 0.40 0.55 for shirts)" % tuple(x for r in BIN_INNER_RANGE_M for x in r))
+    g.add_argument("--randomize", choices=RANDOMIZE, default="tuned",
+                   help="bin scenes: 'tuned' (default) the ranges the wrinkle detector was tuned on; 'wide' a "
+                   "user's set-ups: camera 0.4-1.2 m above the rim, tilted 0-15 deg, any yaw; bins 0.3-0.8 m "
+                   "across, 0.12-0.40 m deep, on the floor or a table, boxes around; cloth size, grid and "
+                   "stiffness drawn (sim/README.md)")
     g.set_defaults(func=_generate)
     r = subparsers.add_parser("record", help="simulate one scene and write its camera stream to MCAP "
                               "(depth, camera_info, tf as a Camera node publishes them) + ground truth")

@@ -74,6 +74,32 @@ def cloth_spec(name: str, grid: tuple[int, int] | None = None) -> ClothSpec:
     return spec.with_grid(*grid) if grid else spec
 
 
+WIDE_HAND_TOWEL_SIZE_M = ((0.25, 0.45), (0.35, 0.70))   # x, y ranges of a wide hand towel
+WIDE_SIZE_SCALE = (0.80, 1.25)      # other cloths: each side scaled by this
+WIDE_GRID_SCALE = (0.70, 1.05)      # grid counts scaled by this (other mesh sizes)
+WIDE_YOUNG_PA = (4e5, 2.5e6)        # log-uniform
+WIDE_BEND_YIELD = (0.6e-2, 1.6e-2)  # log-uniform
+WIDE_AREAL_SCALE = (0.8, 1.25)      # mass per area scaled by this
+
+
+def randomize_cloth(spec: ClothSpec, rng: np.random.Generator) -> ClothSpec:
+    """``spec`` with size, grid, stiffness and weight drawn over the wide ranges above (``laundry sim
+    generate --randomize wide``): a hand towel 25-45 x 35-70 cm, other cloths each side x0.80-1.25;
+    grid counts x0.70-1.05 (at least 8); Young's modulus 0.4-2.5 MPa and bending yield strain
+    0.6-1.6 % log-uniform; mass per area x0.8-1.25. The name stays (results group by cloth type)."""
+    if spec.name == "hand_towel":
+        sx, sy = (rng.uniform(*r) for r in WIDE_HAND_TOWEL_SIZE_M)
+    else:
+        sx, sy = spec.size_x_m * rng.uniform(*WIDE_SIZE_SCALE), spec.size_y_m * rng.uniform(*WIDE_SIZE_SCALE)
+    g = rng.uniform(*WIDE_GRID_SCALE)
+    cx, cy = (max(8, int(round(c * g))) for c in (spec.count_x, spec.count_y))
+    areal = spec.mass_kg / spec.area_m2 * rng.uniform(*WIDE_AREAL_SCALE)
+    young = float(np.exp(rng.uniform(*np.log(WIDE_YOUNG_PA))))
+    bend = float(np.exp(rng.uniform(*np.log(WIDE_BEND_YIELD))))
+    return replace(spec, size_x_m=float(sx), size_y_m=float(sy), count_x=cx, count_y=cy,
+                   mass_kg=float(areal * sx * sy), young_pa=young, bend_yield_strain=bend)
+
+
 def material_uv(spec: ClothSpec) -> np.ndarray:
     """(V, 2) material coordinates in [0, 1] of every grid vertex (see module docstring)."""
     ix, iy = np.divmod(np.arange(spec.n_vertices), spec.count_y)

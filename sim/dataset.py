@@ -13,14 +13,14 @@ import multiprocessing as mp
 import sys
 import time
 from collections import Counter
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
 
 from . import noise as noise_mod
-from .camera import DEFAULT_PROFILE, PROFILES, CameraProfile, sample_camera_pose
-from .cloth import ClothSpec, cloth_spec, material_uv
+from .camera import DEFAULT_PROFILE, PROFILES, CameraProfile, camera_pose_values, sample_camera_pose
+from .cloth import ClothSpec, cloth_spec, material_uv, randomize_cloth
 from .crumple import CrumpleParams, crumple
 from .geometry import merge_convex_parts
 from .groundtruth import GroundTruthParams, ground_truth
@@ -28,6 +28,7 @@ from .render import Renderer, pixel_rays_camera
 from .scenes import Scene, make_scene, scene_from_meta
 
 FORMAT = "laundry-sim-scene/1"
+WIDE_MAX_CLOTH_TO_BIN_AREA = 3.0   # wide bin scenes: cloth area at most this many times the bin's floor
 
 
 @dataclass
@@ -100,19 +101,33 @@ def render_frame(scene: Scene, spec: ClothSpec | None, vertices: np.ndarray | No
 def make_sample(kind: str, cloth: str, seed: int, profile: str | None = None, grid: tuple[int, int] | None = None,
                 params: CrumpleParams = CrumpleParams(),
                 gt_params: GroundTruthParams = GroundTruthParams(),
-                bin_inner_range_m=None) -> tuple[SceneSample | None, dict]:
+                bin_inner_range_m=None, randomize: str = "tuned") -> tuple[SceneSample | None, dict]:
     """Simulate one scene from ``seed``. ``cloth="none"`` gives the empty scene (no physics).
     ``bin_inner_range_m``: bin scenes, the inner size ranges ((x lo, hi), (y lo, hi)) m the bin is
     drawn from (``sim.scenes.bin_inner_range``; default the original 0.40-0.60 x 0.30-0.45 m).
+    ``randomize="wide"`` (bin scenes): the wide bin, surroundings and camera (``sim.scenes``,
+    ``sim.camera``) and the cloth's size, grid and stiffness drawn too (``sim.cloth.randomize_cloth``,
+    stream ``[seed, 5]``; ``grid`` then only sets the starting counts).
     Returns (sample or None if rejected, stats with ``reason``)."""
     t0 = time.perf_counter()
     has_cloth = cloth != "none"
-    scene = make_scene(kind, seed, has_cloth=has_cloth, bin_inner_range_m=bin_inner_range_m)
+    scene = make_scene(kind, seed, has_cloth=has_cloth, bin_inner_range_m=bin_inner_range_m, randomize=randomize)
     prof = PROFILES[profile or DEFAULT_PROFILE[kind]]
     spec, verts, faces, plastic = None, None, None, np.zeros(0)
     stats: dict = {"reason": "ok", "settled": True, "sim_time_s": 0.0, "physics_wall_s": 0.0}
     if has_cloth:
         spec = cloth_spec(cloth, grid)
+        if randomize == "wide":
+            spec = randomize_cloth(spec, np.random.default_rng([seed, 5]))
+            inner = scene.params["inner_size_m"]
+            if kind == "bin" and spec.area_m2 > WIDE_MAX_CLOTH_TO_BIN_AREA * inner[0] * inner[1]:
+                # cannot lie inside: rejected before any physics (a bath towel in a 0.3 m bin)
+                stats.update(reason="cloth_too_large", wall_s=round(time.perf_counter() - t0, 3))
+                return None, stats
+            if params.release_height_m == CrumpleParams().release_height_m and kind == "bin":
+                # deep bins and long cloths: release anywhere from 6 cm above the bottom to 10 cm above
+                # the rim, or most of the cloth piles up over the rim (measured: 4 of 6 over_wall)
+                params = replace(params, release_height_m=(-(scene.params["inner_size_m"][2] - 0.06), 0.10))
         sim, res = crumple(scene, spec, seed, params)
         stats = {"reason": res.reason, "settled": res.settled, "sim_time_s": round(res.sim_time_s, 3),
                  "physics_wall_s": round(res.wall_time_s, 3),
@@ -129,7 +144,9 @@ def make_sample(kind: str, cloth: str, seed: int, profile: str | None = None, gr
     meta = {
         "format": FORMAT, "scene": kind, "seed": seed, "has_cloth": has_cloth,
         "cloth": asdict(spec) if spec else None,
-        "camera": {"profile": prof.name, "width": prof.width, "height": prof.height},
+        "randomize": randomize,
+        "camera": {"profile": prof.name, "width": prof.width, "height": prof.height,
+                   "pose": camera_pose_values(scene, T_wc)},
         "scene_params": scene.params, "settle": stats, "ground_truth": asdict(gt_params),
         "crumple": asdict(params),
     }
@@ -201,19 +218,20 @@ class GenerateSummary:
 
 
 def _attempt(args):
-    kind, cloth, seed, profile, grid, params, bin_range = args
-    sample, stats = make_sample(kind, cloth, seed, profile, grid, params, bin_inner_range_m=bin_range)
+    kind, cloth, seed, profile, grid, params, bin_range, randomize = args
+    sample, stats = make_sample(kind, cloth, seed, profile, grid, params, bin_inner_range_m=bin_range,
+                                randomize=randomize)
     return seed, sample, stats
 
 
 def generate(scene: str, cloth: str, count: int, out_dir: str | Path, seed: int = 0, jobs: int = 1,
              profile: str | None = None, grid: tuple[int, int] | None = None,
              params: CrumpleParams = CrumpleParams(), max_attempts: int | None = None,
-             progress=None, bin_inner_range_m=None) -> GenerateSummary:
+             progress=None, bin_inner_range_m=None, randomize: str = "tuned") -> GenerateSummary:
     """Generate ``count`` kept scenes into ``out_dir``. Attempt ``a`` uses scene seed
     ``seed * 1_000_000 + a`` (stored in each JSON, so any scene can be remade alone with
     ``make_sample``); rejected attempts are counted by reason and retried with the next seed, up to
-    ``max_attempts`` (default 4 * count). ``bin_inner_range_m``: see ``make_sample``. ``progress`` is called with a line of text per attempt
+    ``max_attempts`` (default 4 * count). ``bin_inner_range_m``, ``randomize``: see ``make_sample``. ``progress`` is called with a line of text per attempt
     (default: print to stderr)."""
     progress = progress or (lambda s: print(s, file=sys.stderr, flush=True))
     max_attempts = max_attempts or 4 * count
@@ -229,7 +247,7 @@ def generate(scene: str, cloth: str, count: int, out_dir: str | Path, seed: int 
         while summ.kept < count:
             while len(pending) < max(1, jobs) and summ.attempts + len(pending) < max_attempts:
                 s = next(seeds)
-                a = (scene, cloth, s, profile, grid, params, bin_inner_range_m)
+                a = (scene, cloth, s, profile, grid, params, bin_inner_range_m, randomize)
                 pending.append(pool.apply_async(_attempt, (a,)) if pool else a)
             if not pending:
                 break

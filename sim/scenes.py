@@ -12,6 +12,13 @@ Randomised per scene from a seed (ranges are choices, meant to cover the papers'
   x 0.55-0.70 m, y -0.10..0.10 m, yaw -30..30 deg, standing on the floor (paper 001's laundry bin). The
   size is drawn as ``lo + (hi - lo) u`` from the same random stream whatever the range, so a seed's other
   draws (depth, pose) do not depend on it and the default range remakes every earlier scene exactly.
+- ``bin`` with ``randomize="wide"`` (``make_bin_wide``): a user's set-up rather than the tuned one:
+  inner size 0.30-0.80 m per axis (``WIDE_BIN_INNER_RANGE_M``), depth 0.12-0.40 m, any yaw, standing
+  on the floor (half the scenes) or on a table top 0.40-0.80 m high and 0.15-0.40 m larger than the
+  bin each way; 0-3 boxes (0.08-0.40 m, 0.05-0.45 m high, any yaw) on the same support around it,
+  3-25 cm from the bin's outer walls. Every drawn value is in ``Scene.params`` (``surround``,
+  ``table``, ``objects``). Drawn from its own stream (``[seed, 1, 1]``), so the tuned default's
+  scenes stay what they were.
 - ``table``: table top 1.2 x 0.8 m at 0.70-0.78 m height, centre x 0.65-0.75 m, yaw -10..10 deg
   (paper 000: clothing on a horizontal plane under a fixed camera).
 - ``washer``: a front-loader (sim.washer) at 0.85-0.95 m, yaw 170-190 deg so its door faces the robot,
@@ -28,7 +35,10 @@ from .geometry import box_vertices, pose, rot_z, transform
 from . import washer as washer_mod
 
 SCENE_KINDS = ("bin", "table", "washer")
+RANDOMIZE = ("tuned", "wide")   # tuned: the ranges the wrinkle detector was tuned on; wide: a user's set-ups
 BIN_INNER_RANGE_M = ((0.40, 0.60), (0.30, 0.45))  # default inner size ranges of a bin: (x lo, hi), (y lo, hi)
+WIDE_BIN_INNER_RANGE_M = ((0.30, 0.80), (0.30, 0.80))
+WIDE_BIN_DEPTH_M = (0.12, 0.40)
 
 
 @dataclass
@@ -99,6 +109,75 @@ def make_bin(rng: np.random.Generator, seed: int, inner_range_m=None) -> Scene:
                          "inner_range_m": [list(r) for r in bin_inner_range(inner_range_m)]})
 
 
+def _bin_parts(T: np.ndarray, inner: np.ndarray, wall: float) -> list[np.ndarray]:
+    """Bottom and four walls of an open box, world frame (bin frame ``T``: centre of the inner bottom)."""
+    hx, hy, hz = inner / 2
+    local = [
+        box_vertices([0, 0, -wall / 2], [hx + wall, hy + wall, wall / 2]),
+        box_vertices([hx + wall / 2, 0, hz], [wall / 2, hy + wall, hz]),
+        box_vertices([-hx - wall / 2, 0, hz], [wall / 2, hy + wall, hz]),
+        box_vertices([0, hy + wall / 2, hz], [hx, wall / 2, hz]),
+        box_vertices([0, -hy - wall / 2, hz], [hx, wall / 2, hz]),
+    ]
+    return [transform(T, p) for p in local]
+
+
+def make_bin_wide(rng: np.random.Generator, seed: int, inner_range_m=None) -> Scene:
+    """A bin as users set it up (module docstring, ``randomize="wide"``)."""
+    (x0, x1), (y0, y1) = bin_inner_range(inner_range_m or WIDE_BIN_INNER_RANGE_M)
+    inner = np.array([rng.uniform(x0, x1), rng.uniform(y0, y1), rng.uniform(*WIDE_BIN_DEPTH_M)])
+    wall = 0.012
+    yaw = rng.uniform(-np.pi, np.pi)
+    centre_xy = np.array([rng.uniform(0.55, 0.75), rng.uniform(-0.10, 0.10)])
+    on_table = bool(rng.uniform() < 0.5)
+    parts = [floor_part()]
+    params: dict = {"randomize": "wide", "surround": "table" if on_table else "floor"}
+    support_z = 0.0
+    R = rot_z(yaw)
+    outer_half = inner[:2] / 2 + wall
+    if on_table:
+        height = rng.uniform(0.40, 0.80)
+        margin = rng.uniform(0.15, 0.40, 2)
+        top_half = outer_half + margin
+        t_off = rng.uniform(-0.5, 0.5, 2) * margin          # the bin need not sit in the table's centre
+        t_yaw = yaw + rng.uniform(-np.pi / 12, np.pi / 12)
+        Tt = pose(rot_z(t_yaw), np.r_[centre_xy + R[:2, :2] @ t_off, height])
+        local = [box_vertices([0, 0, -0.015], [top_half[0], top_half[1], 0.015])]
+        for sx in (-1, 1):
+            for sy in (-1, 1):
+                local.append(box_vertices([sx * (top_half[0] - 0.03), sy * (top_half[1] - 0.03), -(height + 0.03) / 2],
+                                          [0.02, 0.02, (height - 0.03) / 2]))
+        parts += [transform(Tt, p) for p in local]
+        support_z = float(height)
+        params["table"] = {"height_m": float(height), "top_half_size_m": top_half.tolist(),
+                           "offset_m": t_off.tolist(), "yaw_rad": float(t_yaw)}
+    T = pose(R, np.r_[centre_xy, support_z + wall])    # bin frame: centre of the inner bottom face
+    parts += _bin_parts(T, inner, wall)
+    objects = []
+    for _ in range(int(rng.integers(0, 4))):
+        half = np.r_[rng.uniform(0.04, 0.20, 2), rng.uniform(0.025, 0.225)]
+        o_yaw = rng.uniform(-np.pi, np.pi)
+        side = rng.uniform(-np.pi, np.pi)               # direction from the bin centre, bin frame
+        gap = rng.uniform(0.03, 0.25)
+        d = np.array([np.cos(side), np.sin(side)])
+        # distance from the bin centre to its outer wall along d, plus the box's own radius and the gap
+        reach = min(outer_half[0] / max(abs(d[0]), 1e-9), outer_half[1] / max(abs(d[1]), 1e-9))
+        c_local = d * (reach + np.linalg.norm(half[:2]) + gap)
+        if on_table and np.any(np.abs(c_local - params["table"]["offset_m"]) > top_half):
+            continue                                    # would overhang the table: drawn, not placed
+        c = centre_xy + R[:2, :2] @ c_local
+        parts.append(box_vertices(np.r_[c, support_z + half[2]], half, rot_z(o_yaw)))
+        objects.append({"center_m": np.r_[c, support_z + half[2]].tolist(), "half_size_m": half.tolist(),
+                        "yaw_rad": float(o_yaw)})
+    params.update(objects=objects, inner_size_m=inner.tolist(), wall_m=wall, yaw_rad=float(yaw),
+                  center_m=[float(centre_xy[0]), float(centre_xy[1]), support_z],
+                  inner_range_m=[list(r) for r in bin_inner_range(inner_range_m or WIDE_BIN_INNER_RANGE_M)])
+    top = transform(T, np.array([[0, 0, inner[2]]]))[0]
+    return Scene("bin", seed, parts, T, support_z_m=float(T[2, 3]),
+                 drop_center_world=top, drop_half_extent_m=inner[:2] / 4,
+                 camera_target_world=transform(T, np.array([[0, 0, 0.0]]))[0], params=params)
+
+
 def make_table(rng: np.random.Generator, seed: int) -> Scene:
     height = rng.uniform(0.70, 0.78)
     size = np.array([0.8, 1.2, 0.03])
@@ -133,9 +212,17 @@ def make_washer(rng: np.random.Generator, seed: int, has_cloth: bool = True) -> 
                  params={"washer": p.__dict__, "yaw_rad": float(yaw), "center_m": center.tolist()})
 
 
-def make_scene(kind: str, seed: int, has_cloth: bool = True, bin_inner_range_m=None) -> Scene:
+def make_scene(kind: str, seed: int, has_cloth: bool = True, bin_inner_range_m=None,
+               randomize: str = "tuned") -> Scene:
     """Scene ``kind`` randomised from ``seed`` (same seed and options, same scene).
-    ``bin_inner_range_m``: bin scenes only, see ``bin_inner_range`` (default ``BIN_INNER_RANGE_M``)."""
+    ``bin_inner_range_m``: bin scenes only, see ``bin_inner_range`` (default ``BIN_INNER_RANGE_M``, or
+    ``WIDE_BIN_INNER_RANGE_M`` with ``randomize="wide"``). ``randomize``: one of ``RANDOMIZE``."""
+    if randomize not in RANDOMIZE:
+        raise ValueError(f"randomize {randomize!r}: expected one of {RANDOMIZE}")
+    if kind == "bin" and randomize == "wide":
+        return make_bin_wide(np.random.default_rng([seed, 1, 1]), seed, bin_inner_range_m)
+    if randomize == "wide" and kind != "bin":
+        raise ValueError(f"randomize 'wide' is for bin scenes, not {kind!r}")
     rng = np.random.default_rng([seed, 1])
     if kind == "bin":
         return make_bin(rng, seed, bin_inner_range_m)
@@ -150,6 +237,8 @@ def make_scene(kind: str, seed: int, has_cloth: bool = True, bin_inner_range_m=N
 
 def scene_from_meta(meta: dict) -> Scene:
     """The static scene of a stored scene's JSON (``scene``, ``seed``, ``has_cloth``, the bin's
-    ``scene_params.inner_range_m``; files written before that key existed used the default range)."""
-    r = meta.get("scene_params", {}).get("inner_range_m") if meta["scene"] == "bin" else None
-    return make_scene(meta["scene"], meta["seed"], has_cloth=meta.get("has_cloth", True), bin_inner_range_m=r)
+    ``scene_params.inner_range_m`` and ``scene_params.randomize``; files written before that key existed used the default range)."""
+    sp = meta.get("scene_params", {})
+    r = sp.get("inner_range_m") if meta["scene"] == "bin" else None
+    return make_scene(meta["scene"], meta["seed"], has_cloth=meta.get("has_cloth", True), bin_inner_range_m=r,
+                      randomize=sp.get("randomize", "tuned"))

@@ -24,7 +24,14 @@ Physics success (simulated scenes: those with ``mesh_vertices``; off with ``--no
 simulator's ``sim.grasp.check_grasp`` holds the fabric after the lift (its pinch rule: fingers stop on
 the bin or in the cloth, a fold or a free edge between the pads; then MuJoCo lifts the cloth).
 ``physics_check(scene_path, T_world_grasp)`` is the hook: it returns a bool or ``(bool, reason)``.
-A pose equal to another method's on the same scene reuses that result. ``--cache FILE`` keeps one JSON
+A pose equal to another method's on the same scene reuses that result.
+
+Per range bin (simulated bin scenes: ``T_world_camera``, ``bin_T_world``, ``bin_size_m``): every row
+carries ``ranges`` -- camera height above the rim, tilt of the optical axis from straight down, the
+bin's larger inner side -- and a second table gives each method's physics successes per bin of each
+(``RANGE_BINS``), so a weak corner of a wide set (``laundry sim generate --randomize wide``) shows.
+``no_output_with_cloth`` counts frames with cloth in view (ground-truth ``cloth_mask``) but no pose
+from ``wrinkles``. ``--cache FILE`` keeps one JSON
 line per scene and reuses it on the next run while the scene file and every parameter are unchanged.
 
 Geometric check of a grasp (all must hold):
@@ -52,6 +59,64 @@ from .core import WrinkleParams, detect_grasps
 from .segmentation import back_project
 
 METHODS = ("wrinkles", "wrinkles_height", "highest", "centroid", "farthest_from_border")
+# range bins of the per-range table: (key, label, bin edges); the last bin is open above
+RANGE_BINS = (("height_above_rim_m", "height m", (0.0, 0.6, 0.8, 1.0)),
+              ("tilt_deg", "tilt deg", (0.0, 5.0, 10.0)),
+              ("bin_size_m", "bin m", (0.0, 0.45, 0.6)))
+
+
+def scene_ranges(scene: dict) -> dict | None:
+    """Camera height above the rim (m), tilt from straight down (deg) and the bin's larger inner side
+    (m) of a simulated bin scene (arrays ``T_world_camera``, ``bin_T_world``, ``bin_size_m``), else None."""
+    if not all(k in scene for k in ("T_world_camera", "bin_T_world", "bin_size_m")):
+        return None
+    T, B, size = (np.asarray(scene[k], dtype=np.float64) for k in ("T_world_camera", "bin_T_world", "bin_size_m"))
+    if T.shape != (4, 4) or B.shape != (4, 4) or size.shape != (3,):
+        return None
+    return {"height_above_rim_m": float(T[2, 3] - (B[2, 3] + size[2])),
+            "tilt_deg": float(np.degrees(np.arccos(np.clip(-T[2, 2], -1.0, 1.0)))),
+            "bin_size_m": float(max(size[0], size[1]))}
+
+
+def range_label(value: float, edges) -> str:
+    """``"lo-hi"`` of the bin of ``edges`` holding ``value`` (the last bin ``">=lo"``)."""
+    k = int(np.searchsorted(edges, value, side="right")) - 1
+    k = min(max(k, 0), len(edges) - 1)
+    return f">={edges[k]:g}" if k == len(edges) - 1 else f"{edges[k]:g}-{edges[k + 1]:g}"
+
+
+def summarise_ranges(rows: list) -> dict:
+    """Per ``RANGE_BINS`` variable and bin: frames and each method's physics successes (held, n)."""
+    out: dict = {}
+    for key, _, edges in RANGE_BINS:
+        per: dict = {}
+        for r in rows:
+            rg = r.get("ranges")
+            if not rg:
+                continue
+            b = per.setdefault(range_label(rg[key], edges), {"frames": 0, "methods": {}})
+            b["frames"] += 1
+            for m, x in r["methods"].items():
+                if x.get("physics") is not None:
+                    h = b["methods"].setdefault(m, [0, 0])
+                    h[0] += int(bool(x["physics"]))
+                    h[1] += 1
+        if per:
+            out[key] = dict(sorted(per.items(), key=lambda kv: float(kv[0].lstrip(">=").split("-")[0])))
+    return out
+
+
+def format_ranges(ranges: dict) -> str:
+    """Text table of ``summarise_ranges``: one line per range bin, physics held/n per method."""
+    lines = [f"{'range':<10} {'bin':<9} {'n':>3} " + " ".join(f"{m:>20}" for m in METHODS)]
+    for key, label, _ in RANGE_BINS:
+        for b, v in ranges.get(key, {}).items():
+            cells = []
+            for m in METHODS:
+                h = v["methods"].get(m)
+                cells.append(f"{f'{h[0]}/{h[1]} {h[0] / h[1]:.2f}' if h and h[1] else '-':>20}")
+            lines.append(f"{label:<10} {b:<9} {v['frames']:>3} " + " ".join(cells))
+    return "\n".join(lines)
 
 
 @dataclass
@@ -216,7 +281,9 @@ def evaluate_scene(path, params: WrinkleParams, check: GraspCheckParams, physics
     paper = detect_grasps(scene["depth_m"], scene["K"], replace(params, selection="height"))
     if paper.best is not None:
         grasps["wrinkles_height"] = paper.best
-    row = {"scene": str(path), "group": scene_group(path), "status": r.status, "detail": r.detail, "methods": {}}
+    row = {"scene": str(path), "group": scene_group(path), "status": r.status, "detail": r.detail, "methods": {},
+           "ranges": scene_ranges(scene),
+           "cloth_px": int(np.count_nonzero(scene["cloth_mask"])) if "cloth_mask" in scene else None}
     done: list = []                                  # (pose, physics result) already simulated
     for m in METHODS:
         if m not in grasps:
@@ -294,7 +361,9 @@ def summarise(rows: list) -> dict:
     statuses: dict = {}
     for r in rows:
         statuses[r["status"]] = statuses.get(r["status"], 0) + 1
-    out = {"frames": len(rows), "status_counts": statuses, "methods": {}}
+    out = {"frames": len(rows), "status_counts": statuses, "methods": {},
+           "no_output_with_cloth": sum(1 for r in rows if (r.get("cloth_px") or 0) > 0
+                                       and r["methods"].get("wrinkles", {}).get("physics_reason") == "no_grasp")}
     for m in METHODS:
         per = [r["methods"][m] for r in rows if m in r["methods"]]
         if not per:
@@ -333,7 +402,8 @@ def format_table(groups: dict) -> str:
             else:
                 phys = "-"
             lines.append(f"{g:<14} {m:<22} {phys:>14} {s['success']:>10.2f} {s['n']:>4}")
-        lines.append(f"{'':<14} statuses {summ['status_counts']}")
+        lines.append(f"{'':<14} statuses {summ['status_counts']}; no output with cloth in view "
+                     f"{summ.get('no_output_with_cloth', 0)}")
     return "\n".join(lines)
 
 
@@ -444,7 +514,10 @@ def main(argv=None) -> int:
         if len(summaries) > 1:
             summaries["all"] = summarise(ordered)
     print(format_table(summaries))
-    print(json.dumps({"eval": "wrinkles", "groups": summaries}, default=float))
+    ranges = summarise_ranges(ordered)
+    if ranges:
+        print(format_ranges(ranges))
+    print(json.dumps({"eval": "wrinkles", "groups": summaries, "ranges": ranges}, default=float))
     return 0
 
 
