@@ -142,7 +142,13 @@ def test_empty_and_over_wall_statuses():
     empty = render_scene(SceneParams(ridges=[], cloth_extent_m=(0.0, 0.0)))
     assert detect_grasps(empty["depth_m"], empty["K"]).status == "empty_bin"
     flat = render_scene(SceneParams(ridges=[]))
-    assert detect_grasps(flat["depth_m"], flat["K"]).status == "no_wrinkles"
+    r = detect_grasps(flat["depth_m"], flat["K"])
+    # no wrinkle, but cloth in the bin: fallback frames on the cloth, pointing down into the bin
+    assert r.status == "no_wrinkles" and len(r.poses) > 0 and np.all(r.pose_spline == -1)
+    up = np.linalg.inv(flat["T_world_camera"])[:3, :3] @ [0.0, 0.0, 1.0]
+    assert np.allclose(r.best[:3, 2], -up, atol=0.05)
+    u, v = (flat["K"] @ r.best[:3, 3])[:2] / r.best[2, 3]
+    assert flat["cloth_mask"][int(round(v)), int(round(u))]
     draped = render_scene(SceneParams(drape_width_m=0.15))
     r = detect_grasps(draped["depth_m"], draped["K"])
     assert r.status == "cloth_over_wall" and len(r.poses) > 0

@@ -12,7 +12,10 @@ Entry points:
   (the washer recovery feeds its difference-map points here, sec. IV-C: "directly from step 2");
   optional ``drum_centre`` ranks by distance from it instead.
 
-Never raises on bad input: the result carries a status code and a detail string.
+Never raises on bad input: the result carries a status code and a detail string. ``no_wrinkles``
+with cloth segmented in a bin still gives poses: frames at the cloth's highest points
+(``poses.fallback_frames``), selected like wrinkle frames (a bin with cloth always has something to
+grasp); ``pose_spline`` is -1 for them.
 Everything is in the camera frame of the input.
 """
 
@@ -25,8 +28,8 @@ import numpy as np
 
 from .entropy import EntropyParams, ProjectedMap, projected_entropy_map
 from .graph import GraphParams, SupervoxelGraph, build_paths, supervoxels
-from .poses import (PoseParams, fit_spline, fold_heights, frames_on_spline, rank_by_distance, rank_by_fold,
-                    rank_by_height, refine_fold)
+from .poses import (PoseParams, fallback_frames, fit_spline, fold_heights, frames_on_spline, rank_by_distance,
+                    rank_by_fold, rank_by_height, refine_fold)
 from .segmentation import BinSegmentation, SegmentationParams, depth_noise_m, segment_bin
 
 STATUSES = ("ok", "no_valid_depth", "no_bin", "empty_bin", "cloth_over_wall", "no_wrinkles", "error")
@@ -140,11 +143,17 @@ def _grasps_from_cloud(points, plane, p: WrinkleParams, axis_hint, drum_centre, 
         poses.append(T)
         spl_idx.append(np.full(len(T), len(res.splines) - 1))
     timings["splines_poses"] = time.perf_counter() - t
+    fallback = ""
     if not poses or sum(len(T) for T in poses) == 0:
-        res.status, res.detail = "no_wrinkles", (f"{len(g.intensity)} supervoxels, {len(paths)} paths of >= "
-                                                 f"{p.min_path_nodes} nodes, no grasp frame")
-        res.timings_s = timings
-        return res
+        detail = f"{len(g.intensity)} supervoxels, {len(paths)} paths of >= {p.min_path_nodes} nodes, no grasp frame"
+        P = fallback_frames(pm.height_m, pm.valid, pm.origin, pm.axes, pm.lower_uv_m, pm.resolution_m,
+                            p.cloth_min_height_m, p) if drum_centre is None else np.zeros((0, 4, 4))
+        if len(P) == 0:
+            res.status, res.detail = "no_wrinkles", detail
+            res.timings_s = timings
+            return res
+        res.status, fallback = "no_wrinkles", f"{detail}; {len(P)} fallback frames on the cloth, "
+        poses, spl_idx = [P], [np.full(len(P), -1)]
     P = np.concatenate(poses)
     S = np.concatenate(spl_idx)
     t = time.perf_counter()
@@ -166,7 +175,7 @@ def _grasps_from_cloud(points, plane, p: WrinkleParams, axis_hint, drum_centre, 
     n = plane[:3] / np.linalg.norm(plane[:3])
     res.poses, res.pose_spline, res.pose_fold_heights_m = P[order], S[order], folds[order]
     res.pose_heights_m = res.poses[:, :3, 3] @ n + plane[3]
-    res.detail = f"{len(res.splines)} splines, {len(P)} poses from {len(g.intensity)} supervoxels"
+    res.detail = fallback + f"{len(res.splines)} splines, {len(P)} poses from {len(g.intensity)} supervoxels"
     res.timings_s = timings
     return res
 

@@ -89,6 +89,9 @@ class PoseParams:
     refine_shift_m: float = 0.005          # refine_fold: shifts tried across the sliding axis
     pad_height_window_m: float = 0.015     # fold_heights: pads read the map's maximum over this window
     pad_view_margin_px: float = 1.0        # fold_heights: pads must project this far inside the image
+    fallback_spacing_m: float = 0.015      # fallback_frames: candidate points at least this far apart
+    fallback_points: int = 150             # fallback_frames: at most this many (highest first)
+    fallback_yaws: int = 4                 # fallback_frames: sliding axes tried per point (180 deg / n apart)
 
 
 def fit_spline(nodes_xyz: np.ndarray, spacing_m: float, smoothing_m: float = 0.0,
@@ -151,6 +154,36 @@ def frames_on_spline(samples: np.ndarray, tangents: np.ndarray, nodes_xyz: np.nd
         T = np.eye(4)
         T[:3, 0], T[:3, 1], T[:3, 2], T[:3, 3] = x, np.cross(z, x), z, samples[j]
         out.append(T)
+    return np.array(out).reshape(-1, 4, 4)
+
+
+def fallback_frames(height_m: np.ndarray, valid: np.ndarray, origin: np.ndarray, axes: np.ndarray,
+                    lower_uv_m: np.ndarray, resolution_m: float, min_height_m: float, p: PoseParams) -> np.ndarray:
+    """Grasp frames without a wrinkle path (a bin with cloth always has something to grasp): on the
+    projected map's cells at least ``min_height_m`` above the plane (cloth), the highest first, kept
+    at least ``fallback_spacing_m`` apart (greedy), at most ``fallback_points``; at each,
+    ``fallback_yaws`` sliding axes 180 deg / ``fallback_yaws`` apart, z = -n, origin on the map's
+    surface. (N,4,4) in the map's frame (camera), to be scored like any frame (``refine_fold``)."""
+    h = np.where(valid, height_m, -np.inf)
+    cand = np.flatnonzero(h.ravel() >= min_height_m)
+    cand = cand[np.argsort(-h.ravel()[cand], kind="stable")]
+    ij = np.stack(np.unravel_index(cand, h.shape), axis=1)
+    uv = lower_uv_m + (ij + 0.5) * resolution_m
+    kept: list = []
+    for k in range(len(uv)):
+        if len(kept) >= p.fallback_points:
+            break
+        if not kept or np.min(np.linalg.norm(uv[kept] - uv[k], axis=1)) >= p.fallback_spacing_m:
+            kept.append(k)
+    out = []
+    e1, e2, n = axes
+    for k in kept:
+        o = origin + uv[k, 0] * e1 + uv[k, 1] * e2 + h.ravel()[cand[k]] * n
+        for a in np.arange(p.fallback_yaws) * np.pi / max(p.fallback_yaws, 1):
+            x = np.cos(a) * e1 + np.sin(a) * e2
+            T = np.eye(4)
+            T[:3, 0], T[:3, 1], T[:3, 2], T[:3, 3] = x, np.cross(-n, x), -n, o
+            out.append(T)
     return np.array(out).reshape(-1, 4, 4)
 
 

@@ -50,6 +50,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 from scipy import ndimage
+from scipy.spatial import cKDTree
 
 
 @dataclass
@@ -77,6 +78,10 @@ class SegmentationParams:
     min_over_wall_fraction: float = 0.002      # of the valid pixels
     min_valid_points: int = 500
     random_seed: int = 0
+    outline_inset_m: float = 0.03              # outline walls: inner faces this far inside the outer footprint
+    outline_max_size_m: float = 1.5            # an outline larger than this (a table, a room) is no bin
+    outline_levels: int = 3                    # support levels tried (floor, table top, bin bottom)
+    outline_ring_m: float = 0.10               # raised points this near the hole (on the level plane) outline it
 
 
 @dataclass
@@ -217,6 +222,21 @@ def surface_normal_mode(xyz: np.ndarray, valid: np.ndarray, near: np.ndarray, ma
     return m / np.linalg.norm(m)
 
 
+def min_area_rectangle(uv: np.ndarray, percentiles=(1, 99)) -> tuple[float, np.ndarray, np.ndarray, np.ndarray]:
+    """Minimum-area rectangle of 2-D points ``uv`` (N,2) with robust extents (``percentiles`` of the
+    coordinates), searched over 0..89 deg in 1 deg steps. Returns (angle rad, the points in the
+    rectangle's axes (N,2), lower and upper extents (2,) in those axes)."""
+    best = None
+    for ang in np.deg2rad(np.arange(0.0, 90.0, 1.0)):
+        c, s = np.cos(ang), np.sin(ang)
+        ab = uv @ np.array([[c, -s], [s, c]])
+        lo, hi = np.percentile(ab, percentiles, axis=0)
+        area = float(np.prod(hi - lo))
+        if best is None or area < best[0]:
+            best = (area, ang, ab, lo, hi)
+    return best[1], best[2], best[3], best[4]
+
+
 def walls_from_rim(points: np.ndarray, planes: list, up: np.ndarray, p: SegmentationParams,
                    up_surface: np.ndarray | None = None) -> list:
     """Walls from the top faces of the rim (module docstring): list of (wall plane (4,), points on its
@@ -258,15 +278,7 @@ def walls_from_rim(points: np.ndarray, planes: list, up: np.ndarray, p: Segmenta
         e1 /= np.linalg.norm(e1)
         e2 = np.cross(n, e1)
         uv = rim @ np.c_[e1, e2]
-        best = None
-        for ang in np.deg2rad(np.arange(0.0, 90.0, 1.0)):    # minimum-area rectangle, robust extents
-            c, s = np.cos(ang), np.sin(ang)
-            ab = uv @ np.array([[c, -s], [s, c]])
-            lo, hi = np.percentile(ab, [1, 99], axis=0)
-            area = float(np.prod(hi - lo))
-            if best is None or area < best[0]:
-                best = (area, ang, ab, lo, hi)
-        _, ang, ab, lo, hi = best
+        ang, ab, lo, hi = min_area_rectangle(uv)
         centre, half = 0.5 * (lo + hi), 0.5 * (hi - lo)
         if np.any(2 * half < p.min_wall_length_m):
             continue
@@ -306,6 +318,107 @@ def walls_from_rim(points: np.ndarray, planes: list, up: np.ndarray, p: Segmenta
     return []
 
 
+def walls_from_outline(xyz: np.ndarray, valid: np.ndarray, K: np.ndarray, planes: list, up: np.ndarray,
+                       p: SegmentationParams, up_surface: np.ndarray | None = None) -> list:
+    """Walls from the bin's outline in the organized cloud, for views where neither the walls' planes
+    nor the rim's top faces are found (a camera high above a bin, the floor, a table or boxes round
+    it): list of (wall plane (4,) with the interior on its positive side, points on its inner face),
+    or [].
+
+    For each support level (the ``outline_levels`` largest camera-facing RANSAC planes parallel to the
+    reference up, at distinct heights: floor, table top, bin bottom), the pixels more than
+    ``min_wall_height_m`` above it are the raised things (walls, rim, cloth, boxes, a table). A bin is
+    a raised region that encloses a hole at most that high (its bottom seen past the cloth) of at
+    least ``min_wall_length_m`` squared; a box or a table top encloses none. The largest such hole
+    and the points of the raised components touching it that lie within ``outline_ring_m`` of it on
+    the level plane give the bin's footprint: the minimum-area rectangle
+    (``min_area_rectangle``, 1st-99th percentile extents) of their points on the level plane, no
+    side shorter than ``min_wall_length_m`` nor longer than ``outline_max_size_m``. The inner faces
+    are taken ``outline_inset_m`` inside it (wall thickness plus the smoothed depth's blur), from
+    the level to the 90th percentile height of the raised part; each inner face at the inner edge (5th
+    percentile) of the raised points above 60 % of that height beyond the edge of the bottom seen on its
+    side and along the inner 96 % of the bottom's extent on the other axis (smoothing and
+    mixed pixels push the footprint outwards), else ``outline_inset_m`` inside the footprint."""
+    n = up_surface if up_surface is not None else up
+    cos_tol = np.cos(p.wall_perpendicular_tolerance_rad)
+    facing = sorted([(pl, q) for pl, q in planes if pl[:3] @ up >= cos_tol], key=lambda t: -len(t[1]))
+    levels: list = []
+    for _, q in facing:
+        d0 = -float(np.median(q @ n))
+        if all(abs(d0 - e) > 2 * p.min_wall_height_m / 3 for e in levels):
+            levels.append(d0)
+    if not levels:
+        return []
+    e1 = np.cross(n, [1.0, 0.0, 0.0] if abs(n[0]) < 0.9 else [0.0, 1.0, 0.0])
+    e1 /= np.linalg.norm(e1)
+    e2 = np.cross(n, e1)
+    z = np.where(valid, xyz[..., 2], 0.0)
+    px_area = z * z / (K[0, 0] * K[1, 1])                      # metric area of a pixel, facing the camera
+    h_all = np.where(valid, xyz @ n.astype(np.float32), np.nan)
+    eight = np.ones((3, 3), bool)
+    for d0 in levels[:p.outline_levels]:
+        h = h_all + d0
+        high = valid & (h > p.min_wall_height_m)
+        holes = ndimage.binary_fill_holes(high) & ~high & valid
+        lab, n_holes = ndimage.label(holes)
+        if n_holes == 0:
+            continue
+        areas = ndimage.sum(px_area, lab, index=np.arange(1, n_holes + 1))
+        high_lab, _ = ndimage.label(high, structure=eight)
+        for k in np.argsort(-areas):
+            if areas[k] < p.min_wall_length_m ** 2:
+                break
+            hole = lab == k + 1
+            ids = np.unique(high_lab[ndimage.binary_dilation(hole, iterations=2) & high])
+            comp = np.isin(high_lab, ids[ids > 0])
+            # the raised points near the hole on the level plane (a vertical face projects onto its
+            # foot; boxes and a table farther out are left out)
+            hole_uv = xyz[hole].astype(np.float64) @ np.c_[e1, e2]
+            if len(hole_uv) > 3000:
+                hole_uv = hole_uv[np.linspace(0, len(hole_uv) - 1, 3000).astype(int)]
+            cq = xyz[comp].astype(np.float64)
+            near = cKDTree(hole_uv).query(cq @ np.c_[e1, e2], distance_upper_bound=p.outline_ring_m)[0] < np.inf
+            q = np.vstack([xyz[hole].astype(np.float64), cq[near]])
+            if near.sum() < 10:
+                continue
+            ang, ab, lo, hi = min_area_rectangle(q @ np.c_[e1, e2])
+            size = hi - lo
+            if np.any(size < p.min_wall_length_m) or np.any(size > p.outline_max_size_m):
+                continue
+            rim_height = float(np.percentile(cq[near] @ n + d0, 90))
+            axes = np.c_[e1, e2] @ np.array([[np.cos(ang), -np.sin(ang)], [np.sin(ang), np.cos(ang)]])
+            centre = axes @ (0.5 * (lo + hi)) - d0 * n                  # rectangle centre on the level
+            rel = ab - 0.5 * (lo + hi)
+            top = q @ n + d0 > 0.6 * rim_height                        # the walls' upper part and the rim
+            outer = 0.5 * size
+            walls, inner = [], np.zeros((2, 2))
+            n_hole = int(hole.sum())
+            h_lo, h_hi = np.percentile(rel[:n_hole], [2, 98], axis=0)      # the bottom seen, rectangle axes
+            for j in (0, 1):
+                o = 1 - j
+                along = (rel[:, o] > h_lo[o] + 0.02) & (rel[:, o] < h_hi[o] - 0.02)   # not the other walls
+                for si, sign in enumerate((1.0, -1.0)):
+                    t = sign * rel[:, j]
+                    edge = h_hi[j] if sign > 0 else -h_lo[j]
+                    sel = top & along & (t > edge - 0.02)
+                    # the inner face: the inner edge of the wall's top points (smoothing and mixed pixels
+                    # push the footprint outwards), else the footprint less the inset
+                    inner[j, si] = (float(np.percentile(t[sel], 5)) if sel.sum() >= 10
+                                    else outer[j] - p.outline_inset_m)
+            half = np.minimum(inner, (outer - p.outline_inset_m)[:, None] + p.outline_inset_m)
+            if np.any(half.sum(axis=1) <= 2 * p.wall_margin_m):
+                continue
+            for j in (0, 1):
+                for si, sign in enumerate((1.0, -1.0)):
+                    inward = -sign * axes[:, j]
+                    p0 = centre + sign * half[j, si] * axes[:, j]
+                    A, D = np.meshgrid(np.linspace(-outer[1 - j], outer[1 - j], 12), np.linspace(0.0, rim_height, 5))
+                    face = p0 + A.reshape(-1, 1) * axes[:, 1 - j] + D.reshape(-1, 1) * n
+                    walls.append((np.r_[inward, -inward @ p0], face))
+            return walls
+    return []
+
+
 def segment_bin(depth_m: np.ndarray, K: np.ndarray, p: SegmentationParams) -> BinSegmentation:
     """Find bottom plane and walls of the bin in a depth image; keep the interior points."""
     xyz, valid = back_project(depth_m, K)
@@ -337,14 +450,41 @@ def segment_bin(depth_m: np.ndarray, K: np.ndarray, p: SegmentationParams) -> Bi
             keep.append(i)
     walls, wall_pts = [walls[i] for i in keep], [wall_pts[i] for i in keep]
     rim_note = ""
+    up_surface = None
     if len(walls) < p.min_wall_count:
         up_surface = surface_normal_mode(xyz, valid, up, p.wall_perpendicular_tolerance_rad)
         rim_walls = walls_from_rim(pts.astype(np.float64), planes, up, p, up_surface)
-        if not rim_walls:
-            return BinSegmentation("no_bin", f"{len(walls)} wall planes found (< {p.min_wall_count}), no rim")
-        walls, wall_pts = [w for w, _ in rim_walls], [q for _, q in rim_walls]
-        rim_note = " (from the rim)"
-    W = np.array([fit_plane_lsq(wp) for wp in wall_pts])
+        if rim_walls:
+            walls, wall_pts = [w for w, _ in rim_walls], [q for _, q in rim_walls]
+            rim_note = " (from the rim)"
+    seg = None
+    if len(walls) >= p.min_wall_count or rim_note:
+        seg = _segment_inside(xyz, valid, pts, sub, n_valid, up, [fit_plane_lsq(wp) for wp in wall_pts], wall_pts,
+                              rim_note, p)
+        if seg.status != "no_bin":
+            return seg
+    # the walls' planes or the rim gave nothing usable: the bin's outline (floor, table or objects round it)
+    if up_surface is None:
+        up_surface = surface_normal_mode(xyz, valid, up, p.wall_perpendicular_tolerance_rad)
+    outline = walls_from_outline(xyz, valid, K, planes, up, p, up_surface)
+    if outline:
+        seg = _segment_inside(xyz, valid, pts, sub, n_valid, up, [w for w, _ in outline], [q for _, q in outline],
+                              " (from the outline)", p)
+        if seg.status != "no_bin":
+            return seg
+        return BinSegmentation("no_bin", f"{len(walls)} wall planes, outline: {seg.detail}")
+    if seg is not None:
+        return seg
+    return BinSegmentation("no_bin", f"{len(walls)} wall planes found (< {p.min_wall_count}), no rim, no outline")
+
+
+def _segment_inside(xyz, valid, pts, sub, n_valid, up, W_list, wall_pts, rim_note, p) -> BinSegmentation:
+    """Bottom, rim and interior of a bin whose walls are ``W_list`` (planes, interior on the positive
+    side) with their points ``wall_pts``; ``pts`` the valid points, ``sub`` the RANSAC subset, ``up``
+    the reference up (the largest camera-facing plane's normal)."""
+    walls = W_list
+    sin_tol, cos_tol = np.sin(p.wall_perpendicular_tolerance_rad), np.cos(p.wall_perpendicular_tolerance_rad)
+    W = np.array(W_list)
     # a wall without an opposite one (out of view, hidden): bound that side by the far end of the
     # perpendicular walls' inliers, so the floor beyond the missing wall is not taken as interior
     extra = []

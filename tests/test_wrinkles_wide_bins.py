@@ -1,0 +1,48 @@
+"""Bin finding off the tuned ranges: simulated empty bins (``sim.scenes`` ``randomize="wide"``,
+rendered without physics) with the floor all round, boxes or a table around them, tilted and far."""
+
+import numpy as np
+import pytest
+
+from operators.wrinkles.core import detect_grasps
+from sim.camera import PROFILES, camera_pose_values, sample_camera_pose
+from sim.dataset import render_frame
+from sim.scenes import make_scene
+
+
+def _view(seed):
+    sc = make_scene("bin", seed, has_cloth=False, randomize="wide")
+    prof = PROFILES["picoflexx"]
+    T = sample_camera_pose(sc, prof, np.random.default_rng([seed, 3]))
+    fr = render_frame(sc, None, None, None, prof, T, np.random.default_rng([seed, 4]), with_ground_truth=False)
+    return sc, T, fr.arrays["depth_m"], fr.arrays["K"]
+
+
+# seed: floor all round, 1.2 m above the rim, straight down; floor + 2 boxes, 1.1 m, tilted 13 deg;
+# a small bin on a table, 1.1 m, tilted 9 deg (every bin wholly in view)
+@pytest.mark.parametrize("seed,surround,far_m,tilt_deg", [(12, "floor", 1.1, 0.0), (0, "floor", 1.0, 12.0),
+                                                          (39, "table", 1.0, 8.0)])
+def test_whole_bin_in_view_is_found(seed, surround, far_m, tilt_deg):
+    sc, T, depth, K = _view(seed)
+    pv = camera_pose_values(sc, T)
+    assert sc.params["surround"] == surround and pv["height_above_rim_m"] > far_m and pv["tilt_deg"] >= tilt_deg
+    r = detect_grasps(depth, K)
+    assert r.status == "empty_bin", r.detail
+    # the bottom is the bin's, the walls' inner faces within 3 cm of the true ones
+    Tcw = np.linalg.inv(T)
+    centre = Tcw[:3, :3] @ sc.T_world_object[:3, 3] + Tcw[:3, 3]
+    assert abs(centre @ r.bottom_plane[:3] + r.bottom_plane[3]) < 0.005
+    up = Tcw[:3, :3] @ [0.0, 0.0, 1.0]
+    assert r.bottom_plane[:3] @ up > np.cos(np.deg2rad(1.0))
+    d = np.sort(centre @ r.wall_planes[:, :3].T + r.wall_planes[:, 3])
+    half = np.sort(np.repeat(np.array(sc.params["inner_size_m"][:2]) / 2, 2))
+    assert len(d) == 4 and np.all(np.abs(d - half) < 0.03), (d, half)
+
+
+def test_wide_scene_records_what_it_drew():
+    sc, T, _, _ = _view(3)
+    assert sc.params["randomize"] == "wide" and sc.params["surround"] in ("floor", "table")
+    assert 0.3 <= min(sc.params["inner_size_m"][:2]) and max(sc.params["inner_size_m"][:2]) <= 0.8
+    pv = camera_pose_values(sc, T)
+    assert 0.4 <= pv["height_above_rim_m"] <= 1.2 and 0.0 <= pv["tilt_deg"] <= 15.0 + 1e-6
+    assert make_scene("bin", 3).params.get("randomize") is None      # the tuned default is unchanged
