@@ -81,6 +81,7 @@ class SegmentationParams:
     outline_inset_m: float = 0.03              # outline walls: inner faces this far inside the outer footprint
     outline_max_size_m: float = 1.5            # an outline larger than this (a table, a room) is no bin
     outline_levels: int = 3                    # support levels tried (floor, table top, bin bottom)
+    min_outline_extra_fraction: float = 0.05   # of the outline's interior (see segment_bin)
     outline_ring_m: float = 0.10               # raised points this near the hole (on the level plane) outline it
 
 
@@ -461,12 +462,28 @@ def segment_bin(depth_m: np.ndarray, K: np.ndarray, p: SegmentationParams) -> Bi
     if len(walls) >= p.min_wall_count or rim_note:
         seg = _segment_inside(xyz, valid, pts, sub, n_valid, up, [fit_plane_lsq(wp) for wp in wall_pts], wall_pts,
                               rim_note, p)
-        if seg.status != "no_bin":
-            return seg
-    # the walls' planes or the rim gave nothing usable: the bin's outline (floor, table or objects round it)
+    # the bin's outline (floor, table or objects round it): when the walls' planes or the rim gave
+    # nothing usable, or their interior holds the outline's wall tops (a box's or the table's face
+    # taken for a wall, an outer face)
     if up_surface is None:
         up_surface = surface_normal_mode(xyz, valid, up, p.wall_perpendicular_tolerance_rad)
     outline = walls_from_outline(xyz, valid, K, planes, up, p, up_surface)
+    if seg is not None and seg.status != "no_bin":
+        if not outline:
+            return seg
+        alt = _segment_inside(xyz, valid, pts, sub, n_valid, up, [w for w, _ in outline], [q for _, q in outline],
+                              " (from the outline)", p)
+        if alt.status == "no_bin" or alt.interior_mask is None or seg.interior_mask is None:
+            return seg
+        extra = seg.interior_mask & ~alt.interior_mask
+        if extra.sum() < p.min_outline_extra_fraction * max(1, int(alt.interior_mask.sum())):
+            return seg
+        e = xyz[extra].astype(np.float64)
+        h_extra = e @ alt.bottom_plane[:3] + alt.bottom_plane[3]
+        if float(np.median(h_extra)) > 0.5 * alt.rim_height_m:
+            alt.detail += f"; the walls' planes held {int(extra.sum())} points of its rim"
+            return alt
+        return seg
     if outline:
         seg = _segment_inside(xyz, valid, pts, sub, n_valid, up, [w for w, _ in outline], [q for _, q in outline],
                               " (from the outline)", p)
