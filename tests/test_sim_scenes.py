@@ -114,3 +114,24 @@ def test_sample_from_file_round_trip(bin_scene):
     s = sample_from_file(bin_scene / "scene_00000.npz")
     assert s.scene.kind == "bin" and s.spec.count_x == GRID[0] and s.profile.name == "picoflexx"
     assert np.allclose(s.scene.bin_T_world, s.arrays["bin_T_world"])
+
+
+def test_wide_bin_scene_records_its_draws_and_rebuilds():
+    from sim.cloth import WIDE_HAND_TOWEL_SIZE_M
+    from sim.scenes import scene_from_meta
+
+    sample, stats = make_sample("bin", "hand_towel", 5, grid=GRID, params=FAST, randomize="wide")
+    assert stats["reason"] == "ok"
+    m = sample.meta
+    assert m["randomize"] == "wide" and m["scene_params"]["randomize"] == "wide"
+    assert m["scene_params"]["surround"] in ("floor", "table") and isinstance(m["scene_params"]["objects"], list)
+    pose = m["camera"]["pose"]
+    assert 0.4 <= pose["height_above_rim_m"] <= 1.2 + 1e-6 and 0.0 <= pose["tilt_deg"] <= 15.0 + 1e-6
+    (x0, x1), (y0, y1) = WIDE_HAND_TOWEL_SIZE_M
+    assert x0 <= m["cloth"]["size_x_m"] <= x1 and y0 <= m["cloth"]["size_y_m"] <= y1
+    again = scene_from_meta(json.loads(json.dumps(m, default=float)))
+    assert len(again.parts) == len(sample.scene.parts)
+    assert all(np.array_equal(a, b) for a, b in zip(again.parts, sample.scene.parts))
+    # the tuned default draws what it always drew
+    tuned, _ = make_sample("bin", "none", 5)
+    assert tuned.meta["randomize"] == "tuned" and "surround" not in tuned.meta["scene_params"]
