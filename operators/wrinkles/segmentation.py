@@ -450,6 +450,15 @@ def segment_bin(depth_m: np.ndarray, K: np.ndarray, p: SegmentationParams) -> Bi
                for j in keep):
             keep.append(i)
     walls, wall_pts = [walls[i] for i in keep], [wall_pts[i] for i in keep]
+    # the interior is on the positive side of every wall, so are the other walls: drop, worst first,
+    # a wall with most of the other walls' points behind it (a slab of cloth or a box face, not a wall)
+    while len(walls) > 2:
+        front = [np.mean(np.concatenate([q @ walls[i][:3] + walls[i][3] for j, q in enumerate(wall_pts) if j != i])
+                         > -p.wall_merge_distance_m) for i in range(len(walls))]
+        worst = int(np.argmin(front))
+        if front[worst] >= 0.5:
+            break
+        del walls[worst], wall_pts[worst]
     rim_note = ""
     up_surface = None
     if len(walls) < p.min_wall_count:
