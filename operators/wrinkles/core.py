@@ -173,6 +173,8 @@ def _grasps_from_cloud(points, plane, p: WrinkleParams, axis_hint, drum_centre, 
         raise ValueError(f"selection {p.selection!r}: expected 'fold' or 'height'")
     timings["selection"] = time.perf_counter() - t
     n = plane[:3] / np.linalg.norm(plane[:3])
+    if fallback:        # only where something rises between the fingers (not a wall's edge in an empty bin)
+        order = order[folds[order] > 0]
     res.poses, res.pose_spline, res.pose_fold_heights_m = P[order], S[order], folds[order]
     res.pose_heights_m = res.poses[:, :3, 3] @ n + plane[3]
     res.detail = fallback + f"{len(res.splines)} splines, {len(P)} poses from {len(g.intensity)} supervoxels"
