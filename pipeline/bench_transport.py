@@ -15,7 +15,6 @@ with attachment) to a ``BenchSink`` operator (receive queue, CDR decode to a num
 
 from __future__ import annotations
 
-import argparse
 import json
 import os
 import statistics
@@ -176,6 +175,14 @@ nodes:
     return _stats(out, size)
 
 
+COMMON = ("repeats",)
+
+
+def add_arguments(parser) -> None:
+    parser.add_argument("--sizes", nargs="*", choices=list(SIZES), default=None,
+                        help="payload sizes to run (default: all)")
+
+
 def run(args=None) -> dict:
     sizes = list(SIZES.items())
     if args is not None and getattr(args, "sizes", None):
@@ -209,20 +216,24 @@ def run(args=None) -> dict:
         finally:
             hub.close()
 
-    print(f"{'payload':<8} {'path':<10} {'msg/s':>10} {'MB/s':>9} {'p50 ms':>8} {'p99 ms':>8}")
-    for label, med in results.items():
-        for kind in ("raw", "framework"):
-            m = med[kind]
-            print(f"{label:<8} {kind:<10} {m['msg_s']:>10.0f} {m['MB_s']:>9.1f} {m['p50_ms']:>8.3f} {m['p99_ms']:>8.3f}")
-        print(f"{'':<8} {'ratio':<10} {med['ratio_throughput']:>10.2f}x {'':>9} {med['delta_p50_ms']:>+8.3f}")
     target = results.get("1.2MB")
     summary = {"bench": "transport", "repeats": repeats, "results": results}
     if target:
         summary["target_met"] = bool(target["ratio_throughput"] >= 0.8 and target["delta_p50_ms"] <= 0.3)
-        print(f"target at 1.2MB (>= 0.8x raw throughput, <= +0.3 ms p50): "
-              f"{'met' if summary['target_met'] else 'NOT met'}")
-    print(json.dumps(summary))
     return summary
+
+
+def format_table(summary: dict) -> str:
+    lines = [f"{'payload':<8} {'path':<10} {'msg/s':>10} {'MB/s':>9} {'p50 ms':>8} {'p99 ms':>8}"]
+    for label, med in summary["results"].items():
+        for kind in ("raw", "framework"):
+            m = med[kind]
+            lines.append(f"{label:<8} {kind:<10} {m['msg_s']:>10.0f} {m['MB_s']:>9.1f} {m['p50_ms']:>8.3f} {m['p99_ms']:>8.3f}")
+        lines.append(f"{'':<8} {'ratio':<10} {med['ratio_throughput']:>10.2f}x {'':>9} {med['delta_p50_ms']:>+8.3f}")
+    if "target_met" in summary:
+        lines.append(f"target at 1.2MB (>= 0.8x raw throughput, <= +0.3 ms p50): "
+                     f"{'met' if summary['target_met'] else 'NOT met'}")
+    return "\n".join(lines)
 
 
 if __name__ == "__main__":
@@ -230,7 +241,6 @@ if __name__ == "__main__":
         role, hub, key, size, rate, count, out = sys.argv[2:9]
         _raw_child(role, hub, key, int(size), float(rate), int(count), out)
         sys.exit(0)
-    ap = argparse.ArgumentParser()
-    ap.add_argument("--sizes", nargs="*", choices=list(SIZES))
-    ap.add_argument("--repeats", type=int, default=3)
-    run(ap.parse_args())
+    from .measure import execute
+
+    raise SystemExit(execute("bench", "transport", sys.modules[__name__], sys.argv[1:]))

@@ -10,19 +10,7 @@ from pathlib import Path
 
 DEFAULT_GRAPH = "pipeline.yaml"
 
-# Modules that add verbs: each has ``register(subparsers)``.
-EXTENSIONS = [
-    "pipeline.recording.cli",   # record, info, replay, recover
-    "pipeline.monitor.cli",     # monitor, view
-    "pipeline.bench",           # bench <what>
-    "pipeline.evaluate",        # eval <what>
-    "sim.cli",                  # sim generate|record
-    "operators.hems.cli",       # hems train
-    "robot.experiment",         # experiment bin-picking|empty-bin
-]
-
-
-def _load_graph(path: str, overrides=None):
+def load_graph_or_exit(path: str, overrides=None):
     from .graph import GraphError, load
 
     try:
@@ -39,7 +27,7 @@ def _load_graph(path: str, overrides=None):
 
 
 def cmd_validate(args) -> int:
-    g = _load_graph(args.graph)
+    g = load_graph_or_exit(args.graph)
     edges = sum(len(rn.inputs) for rn in g.resolved.values())
     print(f"{args.graph}: ok ({len(g.nodes)} nodes, {edges} edges, namespace {g.namespace!r})")
     return 0
@@ -48,7 +36,7 @@ def cmd_validate(args) -> int:
 def cmd_graph(args) -> int:
     from .graph_view import mermaid, text
 
-    g = _load_graph(args.graph)
+    g = load_graph_or_exit(args.graph)
     print(mermaid(g) if args.format == "mermaid" else text(g))
     return 0
 
@@ -78,7 +66,7 @@ def run_extras(g, args, run_dir: Path) -> list:
 def cmd_run(args) -> int:
     from .launcher import Launcher, utc_stamp
 
-    g = _load_graph(args.graph, args.set)
+    g = load_graph_or_exit(args.graph, args.set)
     run_dir = Path(args.run_dir) if args.run_dir else Path("runs") / f"{g.name}-{utc_stamp()}"
     if args.host is not None and args.host not in g.hosts:
         print(f"error: --host {args.host!r}: {args.graph} names hosts {', '.join(g.hosts) or '(none)'}",
@@ -93,7 +81,7 @@ def cmd_demo(args) -> int:
     exists), then a short account of what happened and where everything went."""
     from .launcher import Launcher, utc_stamp
 
-    g = _load_graph(args.graph)
+    g = load_graph_or_exit(args.graph)
     stamp = utc_stamp()
     run_dir = Path("runs") / f"{g.name}-{stamp}"
     rec_path = Path("recordings") / f"{g.name}-{stamp}.mcap"
@@ -122,7 +110,7 @@ def cmd_demo(args) -> int:
 def cmd_certs(args) -> int:
     from .security import make_certs
 
-    g = _load_graph(args.graph)
+    g = load_graph_or_exit(args.graph)
     if not g.hosts:
         print(f"error: {args.graph} has no 'hosts' section: certificates are for links between hosts", file=sys.stderr)
         return 2
@@ -134,7 +122,7 @@ def cmd_certs(args) -> int:
 def cmd_chaos(args) -> int:
     from .chaos import format_report, run_chaos, to_json
 
-    _load_graph(args.graph)
+    load_graph_or_exit(args.graph)
     report = run_chaos(args.graph, args.duration, seed=args.seed, mean_interval_s=args.every,
                        cut_s=args.cut, run_dir=Path(args.run_dir) if args.run_dir else None)
     print(format_report(report))
@@ -151,7 +139,7 @@ def cmd_ps(args) -> int:
 # --- parser ------------------------------------------------------------------------------------
 
 
-def build_parser() -> argparse.ArgumentParser:
+def build_parser(argv: list[str] | None = None) -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="laundry", description="Robotic laundry perception and manipulation "
                                 "pipeline: run, record, replay and inspect operator graphs over Zenoh.")
     sub = p.add_subparsers(dest="verb", metavar="VERB")
@@ -210,19 +198,30 @@ def build_parser() -> argparse.ArgumentParser:
     ps.add_argument("--wait", type=float, default=2.0, metavar="S", help="seconds to collect health (default 2)")
     ps.set_defaults(func=cmd_ps)
 
-    for mod in EXTENSIONS:
-        try:
-            module = __import__(mod, fromlist=["register"])
-        except ModuleNotFoundError as exc:
-            if exc.name is not None and mod.startswith(exc.name):
-                continue   # that part of the project has not landed
-            raise
-        module.register(sub)
+    _register_verbs(sub, argv)
     return p
 
 
+def _register_verbs(sub, argv: list[str] | None) -> None:
+    """Add the verbs the installed packages register (entry points ``laundry.verbs``, see
+    ``pipeline.plugins``): only the one being run, so that no other application is imported; every one
+    when the verb is help, unknown or missing (so that the help and the error list them all)."""
+    from .plugins import VERBS, registered
+
+    eps = registered(VERBS)
+    words = sys.argv[1:] if argv is None else argv
+    verb = next((w for w in words if not w.startswith("-")), None)
+    chosen = [eps[verb]] if verb in eps else ([] if verb in sub.choices else list(eps.values()))
+    done = set()
+    for ep in chosen:
+        if ep.value in done:                 # one register() may add several verbs
+            continue
+        done.add(ep.value)
+        ep.load()(sub)
+
+
 def main(argv: list[str] | None = None) -> int:
-    args = build_parser().parse_args(argv)
+    args = build_parser(argv).parse_args(argv)
     return args.func(args) or 0
 
 

@@ -1,4 +1,4 @@
-"""Reachability of the bin-picking cycle over a bin's footprint: ``python -m robot.reach``.
+"""Reachability of the bin-picking cycle over a bin's footprint: ``laundry eval reach`` (= ``python -m robot.reach``).
 
 Paper 001, sec. VI-A: grasp in the bin, lift 1 m, release over the bin. For a grid of grasp points over
 the bin's inner footprint (inset ``inset_m`` from the walls, where the fingers fit; heights above the
@@ -20,7 +20,6 @@ failed execution left it).
 
 from __future__ import annotations
 
-import argparse
 import dataclasses
 import json
 import sys
@@ -135,11 +134,12 @@ def graph_placement(graph: Path | None = None) -> tuple[list[float], float]:
     return list(node["params"]["sim_origin_m"]), float(node["params"].get("sim_yaw_rad", 0.0))
 
 
-def main(argv=None) -> int:
-    from robot.model import load_arm
+COMMON = ("seed",)
 
-    ap = argparse.ArgumentParser(prog="python -m robot.reach", description=__doc__.splitlines()[0])
-    ap.add_argument("--seed", type=int, default=1, help="bin seed (default 1, the graph's)")
+
+def add_arguments(ap) -> None:
+    """``laundry eval reach``'s options (``--seed``: the bin's, default 1 as in the graph)."""
+    ap.set_defaults(seed=1)
     ap.add_argument("--origin", default=None, help="sim_origin_m as x,y,z (default: pipeline.yaml's)")
     ap.add_argument("--yaw", type=float, default=None, help="sim_yaw_rad (default: pipeline.yaml's)")
     ap.add_argument("--fractions", default="-1,0,1", help="grid over the inset half-sizes (default -1,0,1)")
@@ -153,7 +153,12 @@ def main(argv=None) -> int:
     ap.add_argument("--chain", type=int, default=0, metavar="N", help="N chained random cycles instead of the grid")
     ap.add_argument("--chain-seed", type=int, default=0, help="seed of the chained cycles' grasps")
     ap.add_argument("--no-return-home", action="store_true", help="chained cycles without the joint-space escape")
-    a = ap.parse_args(argv)
+
+
+def run(a) -> dict:
+    """The grid (or ``--chain N`` chained cycles); a line per point or cycle as it ends, returns the summary."""
+    from robot.model import load_arm
+
     origin, yaw = graph_placement()
     origin = [float(v) for v in a.origin.split(",")] if a.origin else origin
     yaw = yaw if a.yaw is None else a.yaw
@@ -163,9 +168,8 @@ def main(argv=None) -> int:
     if a.chain:
         rows = chain_cycles(arm, T, size, SCENES["baxter_left"], a.chain, a.chain_seed, a.inset, not a.no_return_home,
                             progress=lambda r: print(json.dumps(r), flush=True))
-        print(json.dumps({"chain_seed": a.chain_seed, "escape": not a.no_return_home, **chain_summary(rows),
-                          "wall_s": round(time.time() - t0, 1)}))
-        return 0
+        return {"chain_seed": a.chain_seed, "escape": not a.no_return_home, **chain_summary(rows),
+                "wall_s": round(time.time() - t0, 1)}
     pts = reach_grid(arm, T, size, SCENES["baxter_left"], [float(v) for v in a.fractions.split(",")],
                      [float(v) for v in a.heights.split(",")], [np.deg2rad(float(v)) for v in a.yaws_deg.split(",")],
                      a.inset, ExecutiveParams(lift_free_orientation_from_m=float("inf")) if a.keep_orientation else None,
@@ -175,10 +179,20 @@ def main(argv=None) -> int:
         print(f"bin ({p.bin_xy_fraction[0]:+.1f}, {p.bin_xy_fraction[1]:+.1f}) h {p.height_m:.2f} m "
               f"yaw {np.rad2deg(p.yaw_rad):3.0f}: {'ok' if p.success else 'FAILED'} lift {p.lift_m:.2f} m {p.message}")
     full = sum(p.success and p.lift_m >= target - 0.02 for p in pts)   # 2 cm: the executive's tolerance and the world's measure
-    print(json.dumps({"destination": a.destination, "keep_orientation": a.keep_orientation, "seed": a.seed, "sim_origin_m": origin, "sim_yaw_rad": yaw, "points": len(pts), "cycle_ok": sum(p.success for p in pts),
-                      "lift_1m": full,
-                      "min_lift_m": min((p.lift_m for p in pts if p.success), default=None), "wall_s": round(time.time() - t0, 1)}))
-    return 0
+    return {"destination": a.destination, "keep_orientation": a.keep_orientation, "seed": a.seed, "sim_origin_m": origin, "sim_yaw_rad": yaw, "points": len(pts), "cycle_ok": sum(p.success for p in pts),
+            "lift_1m": full,
+            "min_lift_m": min((p.lift_m for p in pts if p.success), default=None), "wall_s": round(time.time() - t0, 1)}
+
+
+def format_table(result: dict) -> str:
+    return ""          # a line per point or cycle is printed as it ends
+
+
+def main(argv=None) -> int:
+    """``python -m robot.reach [options]``: the same as ``laundry eval reach``."""
+    from pipeline.measure import execute
+
+    return execute("eval", "reach", sys.modules[__name__], sys.argv[1:] if argv is None else list(argv))
 
 
 if __name__ == "__main__":

@@ -1,4 +1,4 @@
-"""Command line: ``laundry sim generate ...`` (the lead hooks ``add_subcommands`` into ``laundry``).
+"""Command line: ``laundry sim generate ...`` and ``laundry sim record ...`` (entry point ``laundry.verbs``: sim).
 
 Standalone: ``python -m sim.cli generate --scene bin --cloth hand_towel --count 10 --out data/bin``.
 """
@@ -33,14 +33,8 @@ def _record(args: argparse.Namespace) -> int:
     return 0
 
 
-def _bench(args: argparse.Namespace) -> int:
-    from .bench import run
-    run(scenes=args.scenes)
-    return 0
-
-
 def add_subcommands(subparsers) -> None:
-    """Register ``generate``, ``record`` and ``bench`` on an ``argparse`` subparsers object."""
+    """Register ``generate`` and ``record`` on an ``argparse`` subparsers object."""
     g = subparsers.add_parser("generate", help="simulate, render and store N scenes (npz + JSON)")
     g.add_argument("--scene", choices=SCENE_KINDS, required=True)
     g.add_argument("--cloth", choices=sorted(CLOTHS) + ["none"], default="hand_towel",
@@ -68,9 +62,6 @@ def add_subcommands(subparsers) -> None:
     r.add_argument("--camera", choices=sorted(PROFILES), default=None)
     r.add_argument("--grid", type=int, nargs=2, metavar=("NX", "NY"), default=None)
     r.set_defaults(func=_record)
-    b = subparsers.add_parser("bench", help="settled scenes per hour per core, render+noise ms per frame")
-    b.add_argument("--scenes", type=int, default=2, help="scenes to simulate for the physics figure")
-    b.set_defaults(func=_bench)
 
 
 def register(sub) -> None:

@@ -122,7 +122,9 @@ class GraspOutcome:
     pinch: list = field(default_factory=list)   # per pose: PinchAnalysis
 
 
-def _load(scene) -> tuple[dict, dict]:
+def scene_arrays(scene) -> tuple[dict, dict]:
+    """(arrays, meta) of a scene given as a stored ``.npz`` path, an (arrays, meta) pair or a
+    ``SceneSample``: what every check here takes as ``scene``."""
     if isinstance(scene, (str, Path)):
         from .dataset import load_sample
         return load_sample(scene)
@@ -354,7 +356,7 @@ def check_grasp(scene, grasps_world: np.ndarray, params: GraspCheckParams = Gras
                 sim_params: SimParams = SimParams()) -> GraspOutcome:
     """Simulate pinching the settled cloth of ``scene`` (npz path, (arrays, meta) or SceneSample) at
     one or two poses ``grasps_world`` ((4, 4), (1, 4, 4) or (2, 4, 4)) and return the outcome."""
-    arrays, meta = _load(scene)
+    arrays, meta = scene_arrays(scene)
     G = np.asarray(grasps_world, float).reshape(-1, 4, 4)
     if len(G) not in (1, 2):
         raise ValueError("check_grasp takes one or two poses")

@@ -5,7 +5,7 @@ import pytest
 
 from operators.hems import core
 from operators.hems.database import LabelParams, label_scene, load_database, save_database, train
-from operators.hems.evaluate import evaluate, format_table, proxy_spreads
+from evaluation.hems.evaluate import evaluate, format_table, proxy_spreads
 from operators.hems.synthetic import make_towel_scene, save_scenes
 
 PARAMS = core.HemParams(n_clusters=50, coarse_clusters=10, match_shortlist=4, max_pairs_for_clustering=5000)

@@ -6,7 +6,7 @@ import shutil
 import numpy as np
 
 from operators.hems import core
-from operators.hems.evaluate import evaluate, leave_one_scene_out, scene_group
+from evaluation.hems.evaluate import evaluate, leave_one_scene_out, scene_group
 from operators.hems.synthetic import save_scenes
 
 FAST = core.HemParams(n_clusters=20, coarse_clusters=5, match_shortlist=4, max_pairs_for_clustering=2000,
@@ -29,7 +29,7 @@ def test_views_leave_together(tmp_path, monkeypatch):
         for v in range(2):
             shutil.copyfile(p, out / f"{p.stem}_v{v:02d}.npz")
             (out / f"{p.stem}_v{v:02d}.json").write_text(json.dumps({"source_scene": p.stem, "view": v}))
-    from operators.hems import evaluate as ev
+    from evaluation.hems import evaluate as ev
     sizes = []
     real = ev.match_sample
 

@@ -4,7 +4,7 @@ import numpy as np
 
 from operators.hems import core
 from operators.hems.database import LabelParams
-from operators.hems.evaluate import EdgeProxyParams, edge_pairs, edge_proxy_spreads, proxy_spreads
+from evaluation.hems.evaluate import EdgeProxyParams, edge_pairs, edge_proxy_spreads, proxy_spreads
 
 
 def _uv_scene(points_m, size=(0.3, 0.5)):
@@ -92,7 +92,7 @@ def test_pinch_pose_turns_a_tilted_approach_vertical():
     """A flat cloth on a table, a hem element on its edge with a tilted approach axis: the judge
     approaches from above and finds a pose that pinches the edge (sim.grasp's rule)."""
     from sim.grasp import GraspCheckParams
-    from operators.hems.judge import SpreadJudgeParams, pinch_pose
+    from evaluation.hems.judge import SpreadJudgeParams, pinch_pose
     nx, ny = 16, 11
     xs, ys = np.meshgrid(np.linspace(0, 0.3, nx), np.linspace(0, 0.2, ny), indexing="ij")
     verts = np.stack([xs.ravel(), ys.ravel(), np.full(xs.size, 0.003)], axis=1)

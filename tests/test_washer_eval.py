@@ -5,7 +5,7 @@ from dataclasses import asdict
 
 import numpy as np
 
-from operators.washer.evaluate import evaluate, scene_truth, write_synthetic_scenes
+from evaluation.washer.evaluate import evaluate, scene_truth, write_synthetic_scenes
 from operators.washer.geometry import synthetic_scene
 
 

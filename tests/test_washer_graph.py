@@ -11,7 +11,7 @@ import yaml
 from rosbags.highlevel import AnyReader
 
 from operators.washer.core import world_up_in_camera
-from operators.washer.evaluate import pose_error, scene_truth
+from evaluation.washer.evaluate import pose_error, scene_truth
 from operators.washer.geometry import WasherGeometry
 from operators.washer.node import TfUpHint
 from pipeline import msgs

@@ -2,8 +2,8 @@
 
 import numpy as np
 
-from operators.wrinkles import bench
-from operators.wrinkles.evaluate import METHODS, check_grasp, evaluate, GraspCheckParams
+from evaluation.wrinkles import bench
+from evaluation.wrinkles.evaluate import METHODS, check_grasp, evaluate, GraspCheckParams
 from operators.wrinkles.synthetic import SceneParams, render_scene, write_dataset
 
 
@@ -27,12 +27,12 @@ def test_evaluate_reports_every_method_and_calls_physics_hook(tmp_path):
 def test_main_prints_table_and_json_per_folder_group(tmp_path, capsys):
     import json
 
-    from operators.wrinkles.evaluate import main
+    from pipeline.cli import main
 
     for name, seed in (("towel_a", 3), ("towel_b", 5)):
         write_dataset(tmp_path / "parent" / name, 2, seed=seed)
     cache = tmp_path / "cache.jsonl"
-    assert main([str(tmp_path / "parent"), "--cache", str(cache)]) == 0
+    assert main(["eval", "wrinkles", "--data", str(tmp_path / "parent"), "--cache", str(cache)]) == 0
     out = capsys.readouterr().out.splitlines()
     assert out[0].split() == ["cloth", "method", "physics", "geometric", "n"]
     rows = [l.split() for l in out[1:-1] if not l.strip().startswith("statuses")]
@@ -42,8 +42,8 @@ def test_main_prints_table_and_json_per_folder_group(tmp_path, capsys):
     assert j["groups"]["towel_a"]["methods"]["wrinkles"]["n"] == 2
     assert len(cache.read_text().splitlines()) == 4
     # several folders; the cache answers without recomputing
-    assert main([str(tmp_path / "parent" / "towel_a"), str(tmp_path / "parent" / "towel_b"),
-                 "--cache", str(cache)]) == 0
+    assert main(["eval", "wrinkles", "--data", str(tmp_path / "parent" / "towel_a"),
+                 str(tmp_path / "parent" / "towel_b"), "--cache", str(cache)]) == 0
     assert json.loads(capsys.readouterr().out.splitlines()[-1])["groups"]["all"] == j["groups"]["all"]
     assert len(cache.read_text().splitlines()) == 4
 
@@ -67,6 +67,6 @@ def test_check_grasp_geometry():
 
 
 def test_bench_runs():
-    r = bench.run(repeats=1, warmup=0)
+    r = bench.measure(repeats=1, warmup=0)
     assert set(r) == {"224x171", "640x480"}
     assert r["224x171"]["status"] == "ok" and r["224x171"]["median_ms"]["total"] > 0

@@ -4,7 +4,7 @@ measure, on a synthetic scene whose 'cloth mesh' is the noise-free observed surf
 import numpy as np
 
 from operators.wrinkles.core import WrinkleParams
-from operators.wrinkles.evaluate import calibration_summary, fold_calibration
+from evaluation.wrinkles.evaluate import calibration_summary, fold_calibration
 from operators.wrinkles.segmentation import back_project
 from operators.wrinkles.synthetic import SceneParams, render_scene
 

@@ -10,14 +10,12 @@ Modules
 ``database``  automatic labels from the sim's ground truth, ``train(data_dir, params) -> Database``,
               ``save_database`` / ``load_database`` (one ``.npz``, format in the module docstring);
               CLI ``python -m operators.hems.database DATA_DIR OUT.npz --k 200``.
-``evaluate``  leave-one-out table of paper 000's Table I (``evaluate(data_dir, k_values, ...)``);
-              CLI ``python -m operators.hems.evaluate DATA_DIR``.
-``judge``     physics judge of "the towel spreads" on ``sim.grasp`` (vertical approach, jaw search,
-              one held vertex per gripper, shake-out): ``judge_spread(scene, poses) -> SpreadOutcome``;
-              ``evaluate --sim-check`` uses it.
 ``synthetic`` seeded folded-towel scenes in the sim's file layout, for tests.
 ``node``      the shell ``HemGrasps`` (inputs ``depth``, ``camera_info``; outputs ``grasps``,
               ``likelihood``, ``elements``, ``match``; param ``database``).
+
+The leave-one-out evaluation (paper 000's Table I) and its physics judge are in ``evaluation.hems``
+(``laundry eval hems --data DIR``).
 
 Usage::
 

@@ -250,24 +250,29 @@ def run(args=None) -> dict:
               f"{100 * summ['monitor_busy_throttled_fraction_median']:.0f} % of the time")
     costs = mapping_costs()
     result["mapping_ms_per_message"] = costs
-    print(f"\n{'monitor mapping, one message':<48} {'ms (median)':>12}")
-    for k, v in costs.items():
-        print(f"{k:<48} {v:>12.3f}")
-    print(json.dumps(result))
     return result
+
+
+def format_table(result: dict) -> str:
+    """The per-scenario phase tables are printed as each scenario ends; this is the mapping's cost."""
+    lines = [f"\n{'monitor mapping, one message':<48} {'ms (median)':>12}"]
+    lines += [f"{k:<48} {v:>12.3f}" for k, v in result["mapping_ms_per_message"].items()]
+    return "\n".join(lines)
+
+
+COMMON = ("repeats",)
+
+
+def add_arguments(parser) -> None:
+    parser.add_argument("--duration", type=float, default=None, metavar="S", help="seconds per phase (default 5)")
 
 
 if __name__ == "__main__":
     import argparse
 
-    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("--repeats", type=int, default=3, help="on phases (cycles)")
-    ap.add_argument("--duration", type=float, default=5.0, help="seconds per phase")
-    ap.add_argument("--null-subscriber", metavar="ENDPOINT", help="internal: run null_subscriber")
-    ap.add_argument("--ready-file", help="internal: with --null-subscriber")
-    ap.add_argument("--no-subscriptions", action="store_true", help="internal: with --null-subscriber")
+    ap = argparse.ArgumentParser(description="internal: the null subscriber of `laundry bench monitor`")
+    ap.add_argument("--null-subscriber", metavar="ENDPOINT", required=True)
+    ap.add_argument("--ready-file")
+    ap.add_argument("--no-subscriptions", action="store_true")
     a = ap.parse_args()
-    if a.null_subscriber:
-        null_subscriber(a.null_subscriber, a.ready_file, subscribe=not a.no_subscriptions)
-    else:
-        run(a)
+    null_subscriber(a.null_subscriber, a.ready_file, subscribe=not a.no_subscriptions)

@@ -170,6 +170,9 @@ def _live(work: Path, name: str, graph_text: str, seconds: float, compression: s
     return res
 
 
+COMMON = ("repeats",)
+
+
 def run(args=None) -> dict:
     repeats = getattr(args, "repeats", 3) if args is not None else 3
     live_s = float(os.environ.get("LAUNDRY_BENCH_RECORD_S", "8"))
@@ -182,12 +185,21 @@ def run(args=None) -> dict:
             "depth-max/none": _live(work, "dmaxn", GRAPH_LIVE.format(rate=0, extra=""), live_s / 2, "none"),
             "1KB-max/lz4": _live(work, "small", SMALL, live_s / 2, "lz4"),
         }
-    print(f"{'writer (one process)':<22} {'raw msg/s':>10} {'recorder':>10} {'ratio':>6} {'MB/msg':>7} {'file/in':>8}")
+    d30 = live["depth30+default"].get("laundry/camera/depth", {})
+    target = bool(d30 and d30["missed"] == 0 and d30["rate_hz"] >= 29.0
+                  and all((r.get("missed") or 0) == 0 for r in live["depth30+default"].values() if isinstance(r, dict)))
+    return {"bench": "record", "repeats": repeats, "live_s": live_s, "writer": writer, "live": live,
+            "target_met": target}
+
+
+def format_table(summary: dict) -> str:
+    writer, live = summary["writer"], summary["live"]
+    lines = [f"{'writer (one process)':<22} {'raw msg/s':>10} {'recorder':>10} {'ratio':>6} {'MB/msg':>7} {'file/in':>8}"]
     for k, r in writer.items():
-        print(f"{k:<22} {r['raw_msg_s']:>10.0f} {r['recorder_msg_s']:>10.0f} {r['ratio']:>6.2f} "
-              f"{r['bytes_per_msg'] / 1e6:>7.3f} {r['file_ratio']:>8.2f}")
-    print()
-    print(f"{'live run (laundry run --record)':<34} {'key':<24} {'received':>8} {'missed':>7} {'msg/s':>8} {'vs raw':>7}")
+        lines.append(f"{k:<22} {r['raw_msg_s']:>10.0f} {r['recorder_msg_s']:>10.0f} {r['ratio']:>6.2f} "
+                     f"{r['bytes_per_msg'] / 1e6:>7.3f} {r['file_ratio']:>8.2f}")
+    lines.append("")
+    lines.append(f"{'live run (laundry run --record)':<34} {'key':<24} {'received':>8} {'missed':>7} {'msg/s':>8} {'vs raw':>7}")
     raw_of = {"depth-max/lz4": writer["depth/lz4"]["raw_msg_s"], "depth-max/none": writer["depth/none"]["raw_msg_s"],
               "1KB-max/lz4": writer["1KB/lz4"]["raw_msg_s"]}
     for name, res in live.items():
@@ -195,20 +207,15 @@ def run(args=None) -> dict:
             if not isinstance(r, dict):
                 continue
             ratio = r["rate_hz"] / raw_of[name] if name in raw_of else float("nan")
-            print(f"{name:<34} {key:<24} {r['received']:>8} {str(r['missed']):>7} {r['rate_hz']:>8.1f} {ratio:>7.2f}")
-    d30 = live["depth30+default"].get("laundry/camera/depth", {})
-    target = bool(d30 and d30["missed"] == 0 and d30["rate_hz"] >= 29.0
-                  and all((r.get("missed") or 0) == 0 for r in live["depth30+default"].values() if isinstance(r, dict)))
-    print(f"target (30 Hz 640x480 depth + default graph, zero missed, >= 29 Hz recorded): {'met' if target else 'NOT met'}")
-    summary = {"bench": "record", "repeats": repeats, "live_s": live_s, "writer": writer, "live": live,
-               "target_met": target}
-    print(json.dumps(summary))
-    return summary
+            lines.append(f"{name:<34} {key:<24} {r['received']:>8} {str(r['missed']):>7} {r['rate_hz']:>8.1f} {ratio:>7.2f}")
+    lines.append(f"target (30 Hz 640x480 depth + default graph, zero missed, >= 29 Hz recorded): "
+                 f"{'met' if summary['target_met'] else 'NOT met'}")
+    return "\n".join(lines)
 
 
 if __name__ == "__main__":
-    import argparse
+    import sys
 
-    ap = argparse.ArgumentParser()
-    ap.add_argument("--repeats", type=int, default=3)
-    run(ap.parse_args())
+    from ..measure import execute
+
+    raise SystemExit(execute("bench", "record", sys.modules[__name__], sys.argv[1:]))

@@ -177,7 +177,7 @@ def plan_graph_replay(g, recorded: set[str], p, replace: set[str] = frozenset()
 def _replay_graph(args) -> int:
     import sys as _sys
 
-    from ..cli import _load_graph
+    from ..cli import load_graph_or_exit
     from ..launcher import ExtraProc, Launcher, utc_stamp
     from .compare import Tolerance, compare, format_comparison
     from .fileinfo import read_info
@@ -189,7 +189,7 @@ def _replay_graph(args) -> int:
         from .fileinfo import BadRecording
 
         raise BadRecording(f"{args.file}: has no index; run `laundry recover {args.file} -o OUT` first")
-    g = _load_graph(args.graph)
+    g = load_graph_or_exit(args.graph)
     from .replay import selected_channels
 
     recorded, _ = selected_channels(args.file, p)    # --topics / --exclude say what the recording holds

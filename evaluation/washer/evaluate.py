@@ -40,7 +40,6 @@ Goals (issue 7): registration >= 99 %, IoU >= 0.9, no-cloth recognised >= 99 %, 
 
 from __future__ import annotations
 
-import argparse
 import json
 import time
 from pathlib import Path
@@ -49,11 +48,11 @@ from dataclasses import replace
 
 import numpy as np
 
-from .core import WasherRecovery
-from .geometry import WasherGeometry, depth_to_points, random_offset, transform_points
-from .model import build_model, default_model
-from .recovery import RecoveryParams, recovery_poses
-from .registration import ModelFeatures, register, rotation_angle_rad
+from operators.washer.core import WasherRecovery
+from operators.washer.geometry import WasherGeometry, depth_to_points, random_offset, transform_points
+from operators.washer.model import build_model, default_model
+from operators.washer.recovery import RecoveryParams, recovery_poses
+from operators.washer.registration import ModelFeatures, register, rotation_angle_rad
 
 GOALS = {"registration_success": 0.99, "iou_mean": 0.9, "no_cloth_recognised": 0.99, "recovery_success": 0.9}
 FIGURES = tuple(GOALS)
@@ -84,7 +83,8 @@ def _iou(a: np.ndarray, b: np.ndarray) -> float:
 def evaluate(data_dir, offsets: int = 3, max_offset_deg: float = 30.0, max_offset_m: float = 0.10,
              physics: bool = False, seed: int = 0, limit: int = 0, verbose: bool = True,
              model: str = "scene", cache: str | Path | None = None, frames: int = RecoveryParams.fuse_frames) -> dict:
-    """Run the evaluation over the scenes in ``data_dir``; prints a table and a JSON line, returns the dict."""
+    """Run the evaluation over the scenes in ``data_dir``; prints a line per scene when ``verbose``,
+    returns the summary (``format_table`` prints it)."""
     dirs = [Path(d) for d in ([data_dir] if isinstance(data_dir, (str, Path)) else data_dir)]
     files = [(d, f) for d in dirs for f in sorted(d.rglob("scene_*.npz"))]
     if limit:
@@ -194,9 +194,6 @@ def evaluate(data_dir, offsets: int = 3, max_offset_deg: float = 30.0, max_offse
     summary["wall_s"] = time.perf_counter() - t_start
     summary["physics"] = check_grasp is not None
     summary["model"] = model
-    if verbose:
-        print_table(summary)
-        print(json.dumps({k: v for k, v in summary.items() if k != "rows"}))
     summary["rows"] = rows
     return summary
 
@@ -249,7 +246,7 @@ def summarise(rows: list[dict]) -> dict:
     return s
 
 
-def print_table(s: dict) -> None:
+def format_table(s: dict) -> str:
     def f(v, fmt):
         return "n/a" if v is None else format(v, fmt)
     lines = [("scenes (cloth / empty)", f"{s['scenes']} ({s['cloth_scenes']} / {s['empty_scenes']})", ""),
@@ -263,17 +260,18 @@ def print_table(s: dict) -> None:
              ("  paper rule (farthest from drum)", f(s.get("recovery_distance_success"), ".3f") + f" of {s.get('recovery_distance_trials', 0)}", ""),
              ("frame / registration median", f(s["frame_s_median"], ".3f") + " s / " + f(s["registration_s_median"], ".3f") + " s", "")]
     w = max(len(a) for a, _, _ in lines)
-    print(f"{'washer evaluation':<{w}}  {'value':<28} goal")
+    out = [f"{'washer evaluation':<{w}}  {'value':<28} goal"]
     for a, b, c in lines:
-        print(f"{a:<{w}}  {b:<28} {c}")
+        out.append(f"{a:<{w}}  {b:<28} {c}")
     if s.get("by_cloth"):
-        print(f"\n{'cloth':<12} {'scenes':>6}  {'registration':>16}  {'IoU mean':>8}  {'no cloth':>8}  {'recovery':>14}  {'paper rule':>14}")
+        out.append(f"\n{'cloth':<12} {'scenes':>6}  {'registration':>16}  {'IoU mean':>8}  {'no cloth':>8}  {'recovery':>14}  {'paper rule':>14}")
         for c, b in s["by_cloth"].items():
-            print(f"{c:<12} {b['scenes']:>6}  {f(b['registration_success'], '.3f'):>7} of {b['registration_trials']:<5}  "
+            out.append(f"{c:<12} {b['scenes']:>6}  {f(b['registration_success'], '.3f'):>7} of {b['registration_trials']:<5}  "
                   f"{f(b['iou_mean'], '.3f'):>8}  {f(b['no_cloth_recognised'], '.3f'):>8}  "
                   f"{f(b['recovery_success'], '.3f'):>7} of {b['recovery_trials']:<3}  "
                   f"{f(b.get('recovery_distance_success'), '.3f'):>7} of {b.get('recovery_distance_trials', 0):<3}")
-        print(f"{'goal':<12} {'':>6}  {'>= 0.99':>16}  {'>= 0.9':>8}  {'>= 0.99':>8}  {'>= 0.9':>14}")
+        out.append(f"{'goal':<12} {'':>6}  {'>= 0.99':>16}  {'>= 0.9':>8}  {'>= 0.99':>8}  {'>= 0.9':>14}")
+    return "\n".join(out)
 
 
 def write_synthetic_scenes(folder, count: int, seed: int = 0) -> Path:
@@ -281,7 +279,7 @@ def write_synthetic_scenes(folder, count: int, seed: int = 0) -> Path:
     file layout (npz: depth_m, K, T_world_camera, cloth_mask; json: scene, has_cloth, scene_params)."""
     from dataclasses import asdict
 
-    from .geometry import synthetic_scene
+    from operators.washer.geometry import synthetic_scene
 
     folder = Path(folder)
     folder.mkdir(parents=True, exist_ok=True)
@@ -300,18 +298,12 @@ def write_synthetic_scenes(folder, count: int, seed: int = 0) -> Path:
     return folder
 
 
-def main(argv=None) -> int:
-    """Command line; ``argv`` may also be the ``laundry eval`` namespace (``data``, ``limit``). Without
-    ``--data`` it evaluates on synthetic scenes written to a temporary folder."""
-    if isinstance(argv, argparse.Namespace):
-        data, limit = argv.data, argv.limit or 0
-        if data is None:
-            return _synthetic(limit or 8)
-        evaluate(data, limit=limit, physics=bool(getattr(argv, "physics", False)))
-        return 0
-    ap = argparse.ArgumentParser(prog="laundry eval washer", description=__doc__.split("\n")[0])
-    ap.add_argument("--data", nargs="+", default=None,
-                    help="folders of simulator washer scenes, searched recursively (default: synthetic ones)")
+COMMON = ("data", "seed")
+
+
+def add_arguments(ap) -> None:
+    """``laundry eval washer``'s own options (the common ones: ``pipeline.measure``); without ``--data``
+    it evaluates on synthetic scenes written to a temporary folder."""
     ap.add_argument("--offsets", type=int, default=3, help="registration trials per scene")
     ap.add_argument("--physics", action="store_true", help="check the best grasp with sim.grasp.check_grasp")
     ap.add_argument("--limit", type=int, default=0, help="at most this many scenes (0 = all)")
@@ -322,22 +314,25 @@ def main(argv=None) -> int:
                          "(recovery, step 3; 1 = the stored frame alone)")
     ap.add_argument("--model", choices=("scene", "nominal"), default="scene",
                     help="scene: P_O of each scene's machine; nominal: the stored model for all")
-    a = ap.parse_args(argv)
+
+
+def run(a) -> dict:
     if a.data is None:
-        return _synthetic(a.limit or 8, offsets=a.offsets)
-    evaluate(a.data, offsets=a.offsets, physics=a.physics, limit=a.limit, model=a.model, cache=a.cache,
-             frames=a.frames)
-    return 0
+        import tempfile
 
-
-def _synthetic(count: int, **kw) -> int:
-    import tempfile
-
-    with tempfile.TemporaryDirectory() as tmp:
-        print(f"no --data: {count} synthetic scenes (operators.washer.geometry), not the simulator's")
-        evaluate(write_synthetic_scenes(tmp, count), **kw)
-    return 0
+        count = a.limit or 8
+        with tempfile.TemporaryDirectory() as tmp:
+            print(f"no --data: {count} synthetic scenes (operators.washer.geometry), not the simulator's")
+            s = evaluate(write_synthetic_scenes(tmp, count), offsets=a.offsets, seed=a.seed)
+    else:
+        s = evaluate(a.data, offsets=a.offsets, physics=a.physics, limit=a.limit, model=a.model, cache=a.cache,
+                     frames=a.frames, seed=a.seed)
+    return {k: v for k, v in s.items() if k != "rows"}
 
 
 if __name__ == "__main__":
-    raise SystemExit(main())
+    import sys
+
+    from pipeline.measure import execute
+
+    raise SystemExit(execute("eval", "washer", sys.modules[__name__], sys.argv[1:]))

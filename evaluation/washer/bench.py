@@ -13,15 +13,14 @@ figures: the development machine is shared.
 
 from __future__ import annotations
 
-import json
 import os
 import time
 
 import numpy as np
 
-from .core import WasherRecovery, WasherRecoveryParams
-from .geometry import synthetic_scene
-from .model import default_model
+from operators.washer.core import WasherRecovery, WasherRecoveryParams
+from operators.washer.geometry import synthetic_scene
+from operators.washer.model import default_model
 
 
 def _frames(n: int):
@@ -46,6 +45,9 @@ def _measure(core: WasherRecovery, frames, track: bool, repeats: int) -> dict:
             "ok": ok, "stages_s": {k: float(np.median(v)) for k, v in stages.items()}}
 
 
+COMMON = ("repeats",)
+
+
 def run(args=None) -> dict:
     repeats = int(getattr(args, "repeats", 3) or 3)
     frames = _frames(4)
@@ -59,23 +61,31 @@ def run(args=None) -> dict:
                "tracked": _measure(core, frames, True, repeats),
                "baseline_global_stride1": _measure(base, frames, False, 1)}
     load = os.getloadavg()
-    print(f"washer bench: {len(frames)} frames x {repeats} repeats, 224x171, load average {load[0]:.1f} on {os.cpu_count()} cores")
-    print(f"{'mode':<26} {'reg+diff s':>10} {'wall s':>8} {'cpu s':>8} {'ok':>6}  stages (median s)")
-    for name, r in results.items():
-        st = " ".join(f"{k.replace('registration.', '')}={v:.3f}" for k, v in r["stages_s"].items() if k != "total")
-        print(f"{name:<26} {r['registration_difference_wall_s']:10.3f} {r['wall_s']:8.3f} {r['cpu_s']:8.3f} "
-              f"{r['ok']:>3}/{r['frames']:<3} {st}")
     ratio = results["baseline_global_stride1"]["wall_s"] / max(results["global"]["wall_s"], 1e-9)
-    print(f"global vs baseline (stride 1): {ratio:.2f}x faster; goal: reg+diff <= 0.5 s per frame")
-    out = {"bench": "washer",
-           "global_registration_difference_wall_s": results["global"]["registration_difference_wall_s"],
-           "tracked_registration_difference_wall_s": results["tracked"]["registration_difference_wall_s"],
-           "global_wall_s": results["global"]["wall_s"], "tracked_wall_s": results["tracked"]["wall_s"],
-           "baseline_wall_s": results["baseline_global_stride1"]["wall_s"], "speedup_vs_baseline": ratio,
-           "load_average_1m": load[0], "cores": os.cpu_count(), "results": results}
-    print(json.dumps(out))
-    return out
+    return {"bench": "washer",
+            "global_registration_difference_wall_s": results["global"]["registration_difference_wall_s"],
+            "tracked_registration_difference_wall_s": results["tracked"]["registration_difference_wall_s"],
+            "global_wall_s": results["global"]["wall_s"], "tracked_wall_s": results["tracked"]["wall_s"],
+            "baseline_wall_s": results["baseline_global_stride1"]["wall_s"], "speedup_vs_baseline": ratio,
+            "load_average_1m": load[0], "cores": os.cpu_count(), "frames": len(frames), "repeats": repeats,
+            "results": results}
+
+
+def format_table(out: dict) -> str:
+    lines = [f"washer bench: {out['frames']} frames x {out['repeats']} repeats, 224x171, load average "
+             f"{out['load_average_1m']:.1f} on {out['cores']} cores",
+             f"{'mode':<26} {'reg+diff s':>10} {'wall s':>8} {'cpu s':>8} {'ok':>6}  stages (median s)"]
+    for name, r in out["results"].items():
+        st = " ".join(f"{k.replace('registration.', '')}={v:.3f}" for k, v in r["stages_s"].items() if k != "total")
+        lines.append(f"{name:<26} {r['registration_difference_wall_s']:10.3f} {r['wall_s']:8.3f} {r['cpu_s']:8.3f} "
+                     f"{r['ok']:>3}/{r['frames']:<3} {st}")
+    lines.append(f"global vs baseline (stride 1): {out['speedup_vs_baseline']:.2f}x faster; goal: reg+diff <= 0.5 s per frame")
+    return "\n".join(lines)
 
 
 if __name__ == "__main__":
-    run()
+    import sys
+
+    from pipeline.measure import execute
+
+    raise SystemExit(execute("bench", "washer", sys.modules[__name__], sys.argv[1:]))

@@ -13,7 +13,7 @@ Files: ``<out>/<prefix><scene stem>_v<NN>.npz`` + ``.json`` (the sidecar of the 
 Because views of one towel share its shape, the evaluation leaves one *scene* out (all views of
 the query's towel leave the learning set; ``evaluate.scene_group``).
 
-Run: ``python -m operators.hems.views SRC_DIR OUT_DIR --views 10``.
+Run: ``python -m evaluation.hems.views SRC_DIR OUT_DIR --views 10``.
 """
 
 from __future__ import annotations

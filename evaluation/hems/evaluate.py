@@ -1,14 +1,14 @@
 """Leave-one-out evaluation of the hem-element grasp detector (paper 000, sec. VI, Table I).
 
 Every labelled image is once the query, the labelled images of the *other* towels the learning
-data: images made by ``operators.hems.views`` (several camera poses of one settled towel, sidecar
+data: images made by ``evaluation.hems.views`` (several camera poses of one settled towel, sidecar
 ``source_scene``) leave the learning set together with the query (leave-one-scene-out,
 :func:`scene_group`), so no view of the test towel is ever in the database.  A query
 succeeds at "best of N" when two of its best N candidates spread the towel.  "Spreads" is judged
 by a cheap proxy of the paper's criterion, :func:`edge_proxy_spreads`: the two candidates'
 material points (``uv`` at their pixels) lie on one outer edge of the flat towel, at least
 ``EdgeProxyParams.min_span_fraction`` of its length apart (validated against the physics judge
-``operators.hems.judge``, README "hems3"); rows also report the stricter older proxy
+``evaluation.hems.judge``, README "hems3"); rows also report the stricter older proxy
 (:func:`proxy_spreads`: within ``corner_radius_m`` of two visible corners sharing an edge) as
 ``corner5_pct`` / ``corner3_pct``.
 ``spread_check(scene, poses_world (2,4,4)) -> bool`` replaces the proxy when given (e.g.
@@ -27,12 +27,11 @@ retrieval of the most similar learning sample; voting is the same for all rows. 
 is used to pick the baselines' cloth points (evaluation only).  The learning-set sweep repeats
 ``k=max(k_values)`` with random learning subsets of the given sizes.
 
-Run: ``python -m operators.hems.evaluate DATA_DIR [--k 10 100 ...] [--max-queries N]``.
+Run: ``laundry eval hems --data DIR [--k 10 100 ...] [--max-queries N]``.
 """
 
 from __future__ import annotations
 
-import argparse
 import json
 import time
 from dataclasses import dataclass, replace
@@ -41,10 +40,10 @@ from pathlib import Path
 import numpy as np
 from scipy.spatial import cKDTree
 
-from .core import (HemParams, backproject, coarse_descriptor, describe_shape, match_sample, posture_vectors,
+from operators.hems.core import (HemParams, backproject, coarse_descriptor, describe_shape, match_sample, posture_vectors,
                    relative_grasp_transforms, select_candidates, shape_similarity, unit_rows,
                    vote_grasp_likelihood)
-from .database import (LabelParams, cloth_size_m, element_corner_distance_m, load_scene,
+from operators.hems.database import (LabelParams, cloth_size_m, element_corner_distance_m, load_scene,
                        prepare_samples, scene_paths, visible_corner_ids)
 
 
@@ -80,7 +79,7 @@ class EdgeProxyParams:
     """The paper's criterion (sec. VI-A: "spread by picking two grasp points out of five
     candidates", judged by a person) as a geometric rule on the flat cloth: two candidates whose
     material points lie on the same outer edge, far enough apart along it.  Validated against the
-    physics judge ``operators.hems.judge`` (README, "hems3")."""
+    physics judge ``evaluation.hems.judge`` (README, "hems3")."""
 
     edge_band_m: float = 0.03
     """A material point is on an edge when it is this close to it on the flat cloth (the sim's
@@ -386,24 +385,33 @@ def format_table(result: dict) -> str:
     return "\n".join(lines)
 
 
-def main(argv=None):
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("data_dir")
+COMMON = ("data", "seed")
+
+
+def add_arguments(ap) -> None:
+    """``laundry eval hems``'s own options (the common ones: ``pipeline.measure``)."""
     ap.add_argument("--k", type=int, nargs="*", default=[10, 100, 200, 500, 1000])
     ap.add_argument("--learning", type=int, nargs="*", default=[50, 100, 300, 400])
     ap.add_argument("--max-queries", type=int, default=None)
     ap.add_argument("--original-queries", type=int, default=5)
     ap.add_argument("--baselines", nargs="*", default=["fpfh", "spin", "random", "chance"])
     ap.add_argument("--sim-check", action="store_true",
-                    help="judge spreading with the physics judge (operators.hems.judge, ~20-60 s per pair)")
-    a = ap.parse_args(argv)
+                    help="judge spreading with the physics judge (evaluation.hems.judge, ~20-60 s per pair)")
+
+
+def run(a) -> dict:
+    if not a.data or len(a.data) != 1:
+        raise SystemExit("laundry eval hems: --data takes one folder of labelled images "
+                         "(`laundry sim generate --scene table`, or views of them: evaluation.hems.views)")
     from .judge import judge_spread_check
-    res = evaluate(a.data_dir, a.k, a.learning, max_queries=a.max_queries,
-                   original_queries=a.original_queries, baselines=a.baselines, verbose=False,
-                   spread_check=judge_spread_check() if a.sim_check else None)
-    print(format_table(res))
-    print(json.dumps(res))
+    return evaluate(a.data[0], a.k, a.learning, max_queries=a.max_queries,
+                    original_queries=a.original_queries, baselines=a.baselines, verbose=False,
+                    spread_check=judge_spread_check() if a.sim_check else None, seed=a.seed)
 
 
 if __name__ == "__main__":
-    main()
+    import sys
+
+    from pipeline.measure import execute
+
+    raise SystemExit(execute("eval", "hems", sys.modules[__name__], sys.argv[1:]))

@@ -122,12 +122,12 @@ def judge_spread(scene, poses_world: np.ndarray, params: SpreadJudgeParams = Spr
     import time
 
     from sim.cloth import ClothSpec, material_uv
-    from sim.grasp import GraspCheckParams, _load, side_coverage, spread_apart, static_raycaster
+    from sim.grasp import GraspCheckParams, scene_arrays, side_coverage, spread_apart, static_raycaster
     from sim.physics import ClothSim
     from sim.scenes import scene_from_meta
 
     t0 = time.perf_counter()
-    arrays, meta = _load(scene)
+    arrays, meta = scene_arrays(scene)
     spec = ClothSpec(**meta["cloth"])
     sc = scene_from_meta(dict(meta, has_cloth=True))
     verts, faces = arrays["mesh_vertices"], arrays["mesh_faces"]
@@ -166,7 +166,7 @@ def judge_spread(scene, poses_world: np.ndarray, params: SpreadJudgeParams = Spr
 
 
 def judge_spread_check(params: SpreadJudgeParams = SpreadJudgeParams()):
-    """``spread_check`` hook for ``operators.hems.evaluate``: ``(scene dict, poses (2,4,4)) -> bool``."""
+    """``spread_check`` hook for ``evaluation.hems.evaluate``: ``(scene dict, poses (2,4,4)) -> bool``."""
     def check(scene: dict, poses_world: np.ndarray) -> bool:
         return judge_spread(scene["path"], poses_world, params).spreads
     return check

@@ -1,6 +1,6 @@
 """Evaluation of the top-ranked wrinkle grasp, with physics, against region-based baselines (paper 001 sec. II).
 
-``laundry eval wrinkles --data DIR [DIR ...]`` (or ``python -m operators.wrinkles.evaluate DIR ...``):
+``laundry eval wrinkles --data DIR [DIR ...]`` (``evaluate(DIR)`` from Python):
 every ``*.npz`` scene in each DIR (keys ``depth_m``, ``K``, ``T_world_camera``, ``cloth_mask``,
 ``ridge_map`` (> 0 = ridge); as written by the simulator or by ``synthetic.write_dataset``); a DIR without
 scenes stands for its sub-folders that have some. Rows are grouped by cloth type (the simulator's JSON
@@ -48,8 +48,8 @@ import numpy as np
 from scipy import ndimage
 from scipy.spatial import cKDTree
 
-from .core import WrinkleParams, detect_grasps
-from .segmentation import back_project
+from operators.wrinkles.core import WrinkleParams, detect_grasps
+from operators.wrinkles.segmentation import back_project
 
 METHODS = ("wrinkles", "wrinkles_height", "highest", "centroid", "farthest_from_border")
 
@@ -249,7 +249,7 @@ def fold_calibration(scene: dict, params: WrinkleParams, static=None, max_poses:
     above where the physics fingertips stop), ``physics_ok`` (the pinch rule holds) and
     ``stopped_by``."""
     from sim.grasp import GraspCheckParams as PhysicsParams, pinch_analysis
-    from .poses import fold_heights
+    from operators.wrinkles.poses import fold_heights
 
     r = detect_grasps(scene["depth_m"], scene["K"], params)
     if r.best is None or r.projected is None:
@@ -323,7 +323,7 @@ def evaluate(data_dir, params: WrinkleParams | None = None, check: GraspCheckPar
     return summarise([evaluate_scene(f, params, check, physics_check) for f in scene_files([data_dir])])
 
 
-def format_table(groups: dict) -> str:
+def format_groups(groups: dict) -> str:
     """Text table: per group (cloth) and method, physics success, geometric success, n."""
     lines = [f"{'cloth':<14} {'method':<22} {'physics':>14} {'geometric':>10} {'n':>4}"]
     for g, summ in groups.items():
@@ -354,32 +354,31 @@ def _work(args):
         return None
 
 
-def main(argv=None) -> int:
-    import argparse
-    import json
-    import tempfile
+COMMON = ("data", "jobs", "seed", "rows")
 
-    from .synthetic import write_dataset
 
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("data", nargs="*", help="folders of npz scenes, or a parent folder of such folders "
-                                            "(default: generate synthetic ones, no physics)")
-    ap.add_argument("--data", nargs="+", action="extend", default=[], dest="data_flag", metavar="DIR",
-                    help="same as the positional folders (`laundry eval wrinkles --data DIR [DIR ...]`)")
-    ap.add_argument("--count", type=int, default=20, help="synthetic scenes when no folder is given")
-    ap.add_argument("--seed", type=int, default=100)
+def add_arguments(ap) -> None:
+    """``laundry eval wrinkles``'s own options (the common ones: ``pipeline.measure``)."""
+    ap.set_defaults(seed=100)
+    ap.add_argument("--count", type=int, default=20, help="synthetic scenes when no --data is given (seed: --seed)")
     ap.add_argument("--no-physics", action="store_true", help="skip sim.grasp.check_grasp (~5-15 s per grasp)")
     ap.add_argument("--limit", type=int, default=0, help="at most this many scenes per folder group (0 = all)")
-    ap.add_argument("--jobs", type=int, default=1, help="worker processes")
     ap.add_argument("--cache", default="", help="JSON-lines file of per-scene results, reused when unchanged")
-    ap.add_argument("--rows", action="store_true", help="also print one line per scene")
     ap.add_argument("--fold-calibration", action="store_true",
                     help="instead: the fold estimate of every ranked pose against the physics pinch rule's "
                          "fold measure (simulated scenes; no lift, ~1 s per scene), per cloth")
-    a = ap.parse_args(argv)
-    a.data = list(a.data) + list(a.data_flag)
+
+
+def run(a) -> dict:
+    """Without ``--data``: ``--count`` synthetic scenes (``synthetic.write_dataset``), no physics."""
+    import json
+    import tempfile
+
+    from operators.wrinkles.synthetic import write_dataset
+
+    a.data = list(a.data or [])
     if a.fold_calibration:
-        return _fold_calibration_main(scene_files(a.data))
+        return _fold_calibration(scene_files(a.data))
     params, check = WrinkleParams(), GraspCheckParams()
     with tempfile.TemporaryDirectory() as tmp:
         files = scene_files(a.data) if a.data else []
@@ -443,14 +442,10 @@ def main(argv=None) -> int:
         summaries = {g: summarise(rs) for g, rs in groups.items()}
         if len(summaries) > 1:
             summaries["all"] = summarise(ordered)
-    print(format_table(summaries))
-    print(json.dumps({"eval": "wrinkles", "groups": summaries}, default=float))
-    return 0
+    return {"groups": summaries}
 
 
-def _fold_calibration_main(files) -> int:
-    import json
-
+def _fold_calibration(files) -> dict:
     from sim.dataset import load_sample
     from sim.scenes import scene_from_meta
 
@@ -463,14 +458,24 @@ def _fold_calibration_main(files) -> int:
             fold_calibration(arrays, WrinkleParams(), scene_from_meta(meta)))
     by["all"] = [q for g in list(by) for q in by[g]]
     out = {g: calibration_summary(q) for g, q in by.items()}
-    print(f"{'cloth':<12} {'poses':>6} {'bias median':>12} {'mean':>7} {'p10..p90':>14} {'top-1 pinch':>12}")
-    for g, c in out.items():
+    return {"eval": "wrinkles_fold_calibration", "groups": out}
+
+
+def format_table(result: dict) -> str:
+    """The table of ``run``'s result: per cloth and method, or the fold calibration's per cloth."""
+    if result.get("eval") != "wrinkles_fold_calibration":
+        return format_groups(result["groups"])
+    lines = [f"{'cloth':<12} {'poses':>6} {'bias median':>12} {'mean':>7} {'p10..p90':>14} {'top-1 pinch':>12}"]
+    for g, c in result["groups"].items():
         if c["n"]:
-            print(f"{g:<12} {c['n']:>6} {c['median_bias_m'] * 100:>10.2f}cm {c['mean_bias_m'] * 100:>6.2f} "
-                  f"{c['bias_p10_m'] * 100:>6.2f}..{c['bias_p90_m'] * 100:.2f} {c['top1_pinch_ok']:>6}/{c['top1_n']}")
-    print(json.dumps({"eval": "wrinkles_fold_calibration", "groups": out}, default=float))
-    return 0
+            lines.append(f"{g:<12} {c['n']:>6} {c['median_bias_m'] * 100:>10.2f}cm {c['mean_bias_m'] * 100:>6.2f} "
+                         f"{c['bias_p10_m'] * 100:>6.2f}..{c['bias_p90_m'] * 100:.2f} {c['top1_pinch_ok']:>6}/{c['top1_n']}")
+    return "\n".join(lines)
 
 
 if __name__ == "__main__":
-    raise SystemExit(main())
+    import sys
+
+    from pipeline.measure import execute
+
+    raise SystemExit(execute("eval", "wrinkles", sys.modules[__name__], sys.argv[1:]))

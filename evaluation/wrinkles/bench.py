@@ -1,13 +1,13 @@
 """Per-stage timing of ``detect_grasps`` on synthetic 224x171 (PicoFlexx-like) and 640x480 frames.
 
-``run()`` returns, per resolution, the median milliseconds of every stage and of the total over
+``measure()`` returns, per resolution, the median milliseconds of every stage and of the total over
 ``repeats`` frames (after ``warmup`` frames), the median process CPU time (all threads; on a shared,
 loaded machine wall time mostly measures the queue for a core, so the 1-minute load average is
 reported with it), plus the targets (50 ms at 224x171, 200 ms at 640x480 on
 2 cores). Same-run baseline of the costliest step, the sequential RANSAC planes of the
 segmentation: ours (``segmentation.extract_planes``) against Open3D's ``segment_plane`` with the same
 settings on the same subset (what the operator used before), median ms and the ratio.
-``python -m operators.wrinkles.bench`` prints it as JSON.
+``laundry bench wrinkles [--repeats N]`` prints it as a table and a JSON line.
 """
 
 from __future__ import annotations
@@ -16,14 +16,26 @@ import time
 
 import numpy as np
 
-from .core import WrinkleParams, detect_grasps
-from .segmentation import back_project, extract_planes
-from .synthetic import SceneParams, render_scene
+from operators.wrinkles.core import WrinkleParams, detect_grasps
+from operators.wrinkles.segmentation import back_project, extract_planes
+from operators.wrinkles.synthetic import SceneParams, render_scene
 
 TARGETS_MS = {"224x171": 50.0, "640x480": 200.0}
 
 
-def run(repeats: int = 15, warmup: int = 2, params: WrinkleParams | None = None) -> dict:
+COMMON = ("repeats",)
+
+
+def run(args) -> dict:
+    """``laundry bench wrinkles [--repeats N]``."""
+    return {"results": measure(repeats=args.repeats)}
+
+
+def format_table(result: dict) -> str:
+    return _table(result["results"])
+
+
+def measure(repeats: int = 15, warmup: int = 2, params: WrinkleParams | None = None) -> dict:
     params = params or WrinkleParams()
     out = {}
     for w, h in ((224, 171), (640, 480)):
@@ -42,24 +54,25 @@ def run(repeats: int = 15, warmup: int = 2, params: WrinkleParams | None = None)
                      "median_cpu_ms": float(np.median(cpu) * 1e3), "load_average_1min": _load(),
                      "target_ms": TARGETS_MS[name], "status": r.status, "poses": int(len(r.poses)),
                      "ransac_planes_ms": planes}
-    _print_table(out)
     return out
 
 
-def _print_table(out: dict) -> None:
+def _table(out: dict) -> str:
+    lines = []
     names = list(out)
     stages = [k for k in out[names[0]]["median_ms"] if k != "total"]
-    print(f"{'wrinkles, ms per frame (median)':<34}" + "".join(f"{n:>12}" for n in names))
+    lines.append(f"{'wrinkles, ms per frame (median)':<34}" + "".join(f"{n:>12}" for n in names))
     for k in stages + ["total"]:
-        print(f"{k:<34}" + "".join(f"{out[n]['median_ms'].get(k, float('nan')):>12.1f}" for n in names))
-    print(f"{'CPU (all threads)':<34}" + "".join(f"{out[n]['median_cpu_ms']:>12.1f}" for n in names))
-    print(f"{'target':<34}" + "".join(f"{out[n]['target_ms']:>12.0f}" for n in names))
-    print(f"{'RANSAC planes: ours':<34}" + "".join(f"{out[n]['ransac_planes_ms']['ours']:>12.1f}" for n in names))
-    print(f"{'RANSAC planes: Open3D (baseline)':<34}"
+        lines.append(f"{k:<34}" + "".join(f"{out[n]['median_ms'].get(k, float('nan')):>12.1f}" for n in names))
+    lines.append(f"{'CPU (all threads)':<34}" + "".join(f"{out[n]['median_cpu_ms']:>12.1f}" for n in names))
+    lines.append(f"{'target':<34}" + "".join(f"{out[n]['target_ms']:>12.0f}" for n in names))
+    lines.append(f"{'RANSAC planes: ours':<34}" + "".join(f"{out[n]['ransac_planes_ms']['ours']:>12.1f}" for n in names))
+    lines.append(f"{'RANSAC planes: Open3D (baseline)':<34}"
           + "".join(f"{out[n]['ransac_planes_ms']['open3d_segment_plane']:>12.1f}" for n in names))
-    print(f"{'ratio ours / Open3D':<34}"
+    lines.append(f"{'ratio ours / Open3D':<34}"
           + "".join(f"{out[n]['ransac_planes_ms']['ratio_ours_over_open3d']:>12.2f}" for n in names))
-    print(f"{'1-min load average':<34}" + "".join(f"{out[n]['load_average_1min']:>12.2f}" for n in names))
+    lines.append(f"{'1-min load average':<34}" + "".join(f"{out[n]['load_average_1min']:>12.2f}" for n in names))
+    return "\n".join(lines)
 
 
 def _open3d_planes(points: np.ndarray, p) -> list:
@@ -114,6 +127,8 @@ def _load() -> float:
 
 
 if __name__ == "__main__":
-    import json
+    import sys
 
-    print(json.dumps(run(), indent=2))
+    from pipeline.measure import execute
+
+    raise SystemExit(execute("bench", "wrinkles", sys.modules[__name__], sys.argv[1:]))

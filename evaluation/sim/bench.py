@@ -1,25 +1,37 @@
-"""Figures for ``laundry bench sim``: settled scenes per hour per core, render + noise ms per frame."""
+"""Settled scenes per hour per core and render + noise ms per frame of the simulated world (``laundry bench sim``)."""
 
 from __future__ import annotations
 
-import json
 import time
 
 import numpy as np
 
-from .camera import PROFILES, sample_camera_pose
-from .dataset import make_sample, render_frame
-from .geometry import merge_convex_parts
-from .render import Renderer
+from sim.camera import PROFILES, sample_camera_pose
+from sim.dataset import make_sample, render_frame
+from sim.geometry import merge_convex_parts
+from sim.render import Renderer
 
 
-def run(args=None, *, scenes: int = 2, frames: int = 10, cloth: str = "hand_towel", seed: int = 0,
-        quiet: bool = False) -> dict:
+COMMON = ("seed", "repeats")
+
+
+def add_arguments(parser) -> None:
+    parser.add_argument("--scenes", type=int, default=2, help="scenes to simulate for the physics figure (default 2)")
+    parser.add_argument("--cloth", default="hand_towel", help="cloth of the scenes (default hand_towel)")
+
+
+def run(args) -> dict:
+    """``laundry bench sim [--scenes N] [--repeats R]``: R x 10 frames per camera profile."""
+    return measure(scenes=args.scenes, frames=10 * args.repeats, cloth=args.cloth, seed=args.seed)
+
+
+def format_table(fig: dict) -> str:
+    return "\n".join([f"{'figure':40s} value"] + [f"{k:40s} {v}" for k, v in fig.items()])
+
+
+def measure(*, scenes: int = 2, frames: int = 10, cloth: str = "hand_towel", seed: int = 0) -> dict:
     """Simulate ``scenes`` bin scenes (one process, so per core), then render ``frames`` frames per
-    camera profile of the first kept scene with fresh camera poses. Prints a table and a JSON line,
-    returns the figures. ``args`` (from ``laundry bench sim``) may carry ``repeats`` (frames = 10 x)."""
-    if args is not None and getattr(args, "repeats", None):
-        frames = 10 * int(args.repeats)
+    camera profile of the first kept scene with fresh camera poses; returns the figures."""
     t0, c0 = time.perf_counter(), time.process_time()
     kept, attempts, sample = 0, 0, None
     physics_s = []
@@ -57,12 +69,7 @@ def run(args=None, *, scenes: int = 2, frames: int = 10, cloth: str = "hand_towe
             fig[f"{name}_render_ms"] = round(float(np.median(r_ms)), 2)
             fig[f"{name}_noise_ms"] = round(float(np.median(n_ms)), 2)
             fig[f"{name}_render_noise_ms"] = round(float(np.median(np.add(r_ms, n_ms))), 2)
-    if not quiet:
-        print(f"{'figure':40s} value")
-        for k, v in fig.items():
-            print(f"{k:40s} {v}")
-        print(json.dumps({"bench": "sim", **fig}))
     return fig
 
 
-__all__ = ["run"]
+__all__ = ["measure", "run"]

@@ -1,0 +1,1 @@
+"""Benchmarks and evaluations of the robot package, registered as ``laundry bench`` / ``laundry eval``."""
