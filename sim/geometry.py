@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from geometry.meshes import box_vertices, convex_triangles, merge_convex_parts  # noqa: F401 (used across sim)
+
 
 def rot_z(angle_rad: float) -> np.ndarray:
     c, s = np.cos(angle_rad), np.sin(angle_rad)
@@ -46,39 +48,6 @@ def quat_wxyz(R: np.ndarray) -> np.ndarray:
         q = [(m[1, 0] - m[0, 1]) / s, (m[0, 2] + m[2, 0]) / s, (m[1, 2] + m[2, 1]) / s, 0.25 * s]
     q = np.array(q)
     return q / np.linalg.norm(q)
-
-
-def box_vertices(center: np.ndarray, half_size: np.ndarray, R: np.ndarray | None = None) -> np.ndarray:
-    """8 corners of an oriented box."""
-    signs = np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)], float)
-    local = signs * np.asarray(half_size, float)
-    R = np.eye(3) if R is None else R
-    return local @ R.T + np.asarray(center, float)
-
-
-def convex_triangles(vertices: np.ndarray) -> np.ndarray:
-    """Outward-wound triangles (F, 3) of the convex hull of ``vertices`` (indices into ``vertices``)."""
-    from scipy.spatial import ConvexHull   # here, not at import: every `laundry` verb imports sim.cli
-
-    hull = ConvexHull(vertices)
-    faces = hull.simplices.copy()
-    centroid = vertices.mean(axis=0)
-    for i, f in enumerate(faces):
-        n = np.cross(vertices[f[1]] - vertices[f[0]], vertices[f[2]] - vertices[f[0]])
-        if np.dot(n, vertices[f[0]] - centroid) < 0:
-            faces[i] = f[[0, 2, 1]]
-    return faces
-
-
-def merge_convex_parts(parts: list[np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
-    """One triangle mesh (V, 3), (F, 3) from a list of convex vertex sets."""
-    verts, faces, off = [], [], 0
-    for p in parts:
-        f = convex_triangles(p)
-        verts.append(p)
-        faces.append(f + off)
-        off += len(p)
-    return np.concatenate(verts).astype(np.float64), np.concatenate(faces).astype(np.int64)
 
 
 def look_at(eye: np.ndarray, target: np.ndarray, up_hint: np.ndarray) -> np.ndarray:

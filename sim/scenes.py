@@ -14,7 +14,7 @@ Randomised per scene from a seed (ranges are choices, meant to cover the papers'
   draws (depth, pose) do not depend on it and the default range remakes every earlier scene exactly.
 - ``table``: table top 1.2 x 0.8 m at 0.70-0.78 m height, centre x 0.65-0.75 m, yaw -10..10 deg
   (paper 000: clothing on a horizontal plane under a fixed camera).
-- ``washer``: a front-loader (sim.washer) at 0.85-0.95 m, yaw 170-190 deg so its door faces the robot,
+- ``washer``: a front-loader (geometry.washer) at 0.85-0.95 m, yaw 170-190 deg so its door faces the robot,
   with the cloth hanging partly out of the door (paper 001's recovery task), or empty (``has_cloth``).
 """
 
@@ -25,7 +25,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .geometry import box_vertices, pose, rot_z, transform
-from . import washer as washer_mod
+from geometry import washer as washer_mod
 
 SCENE_KINDS = ("bin", "table", "washer")
 BIN_INNER_RANGE_M = ((0.40, 0.60), (0.30, 0.45))  # default inner size ranges of a bin: (x lo, hi), (y lo, hi)

@@ -9,7 +9,7 @@ import pytest
 from sim.cli import add_subcommands
 from sim.crumple import CrumpleParams
 from sim.dataset import generate, iter_scenes, load_sample, make_sample
-from sim.washer import washer_mesh, write_obj
+from geometry.washer import washer_mesh, write_obj
 
 FAST = CrumpleParams(hang_s=0.5, carry_s=0.5, max_settle_s=3.0)
 GRID = (8, 12)

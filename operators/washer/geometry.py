@@ -1,8 +1,8 @@
-"""The front-loading washing machine of the project's simulator (``sim.washer``) as triangle meshes,
+"""The front-loading washing machine (``geometry.washer``, the one the simulator builds) as triangle meshes,
 depth rendering by ray casting, and small synthetic scenes (machine + a cloth hanging out of the door)
 for tests, benchmarks and the demo source.
 
-Washer frame (``sim.washer``): origin on the floor below the door centre, x out of the front face (toward
+Washer frame (``geometry.washer``): origin on the floor below the door centre, x out of the front face (toward
 the camera), y to the machine's left, z up. The front face is the plane x = 0. The open door is a disc
 swung outward about a vertical hinge on the opening's +y side by ``door_open_rad`` (95-130 deg in the
 simulator's scenes). The machine is split here into its static part and the door, because the door's
@@ -15,13 +15,13 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 import open3d as o3d
-from sim import washer as sim_washer
-from sim.geometry import merge_convex_parts
+from geometry import washer as machine
+from geometry.meshes import merge_convex_parts
 
 
 @dataclass(unsafe_hash=True)   # models are cached per geometry: hash by value (treat it as frozen)
-class WasherGeometry(sim_washer.WasherParams):
-    """Dimensions of the machine: the fields and defaults of ``sim.washer.WasherParams`` (the
+class WasherGeometry(machine.WasherParams):
+    """Dimensions of the machine: the fields and defaults of ``geometry.washer.WasherParams`` (the
     simulated washer is the one we model), plus what registration needs from them."""
 
     @classmethod
@@ -30,8 +30,8 @@ class WasherGeometry(sim_washer.WasherParams):
         names = cls.__dataclass_fields__.keys()
         return cls(**{k: (int(v) if k == "n_segments" else float(v)) for k, v in d.items() if k in names})
 
-    def sim_params(self, **changes) -> "sim_washer.WasherParams":
-        return sim_washer.WasherParams(**{**asdict(self), **changes})
+    def sim_params(self, **changes) -> "machine.WasherParams":
+        return machine.WasherParams(**{**asdict(self), **changes})
 
     @property
     def door_center_m(self) -> np.ndarray:
@@ -45,27 +45,27 @@ class WasherGeometry(sim_washer.WasherParams):
 
     @property
     def hinge_point_m(self) -> np.ndarray:
-        """A point on the door's vertical hinge axis (``sim.washer.door_part``)."""
+        """A point on the door's vertical hinge axis (``geometry.washer.door_part``)."""
         return np.array([0.0, self.door_radius_m + self.door_rim_m + 0.01, 0.0])
 
 
 def static_mesh(g: WasherGeometry = WasherGeometry()) -> tuple[np.ndarray, np.ndarray]:
     """The machine without its door: vertices (V, 3) float64 (washer frame), triangles (F, 3)."""
     p = g.sim_params()
-    door = sim_washer.door_part(p)
-    parts = [q for q in sim_washer.washer_parts(p) if not (q.shape == door.shape and np.allclose(q, door))]
+    door = machine.door_part(p)
+    parts = [q for q in machine.washer_parts(p) if not (q.shape == door.shape and np.allclose(q, door))]
     return merge_convex_parts(parts)
 
 
 def door_mesh(g: WasherGeometry = WasherGeometry(), door_open_rad: float | None = None) -> tuple[np.ndarray, np.ndarray]:
     """The door alone, open by ``door_open_rad`` (default ``g.door_open_rad``; 0 = closed)."""
     a = g.door_open_rad if door_open_rad is None else door_open_rad
-    return merge_convex_parts([sim_washer.door_part(g.sim_params(door_open_rad=a))])
+    return merge_convex_parts([machine.door_part(g.sim_params(door_open_rad=a))])
 
 
 def washer_mesh(g: WasherGeometry = WasherGeometry()) -> tuple[np.ndarray, np.ndarray]:
-    """The whole machine with its door open by ``g.door_open_rad`` (``sim.washer.washer_mesh``)."""
-    return sim_washer.washer_mesh(g.sim_params())
+    """The whole machine with its door open by ``g.door_open_rad`` (``geometry.washer.washer_mesh``)."""
+    return machine.washer_mesh(g.sim_params())
 
 
 def transform_points(T: np.ndarray, pts: np.ndarray) -> np.ndarray:

@@ -8,7 +8,7 @@ The circular opening and the drum are regular ``n_segments``-gons (24 by default
 opening is split into angular sectors, each a convex prism; the drum wall is a ring of trapezoid prisms
 plus a back disc. ``washer_mesh`` gives the whole machine as one small triangle mesh, ``write_obj``
 stores it for viewers; ``sim/washer.obj`` (26 KB, package data) is that file for the default parameters,
-regenerate it with ``python -c "from sim.washer import write_obj; write_obj('sim/washer.obj')"``.
+regenerate it with ``python -c "from geometry.washer import write_obj; write_obj('sim/washer.obj')"``.
 """
 
 from __future__ import annotations
@@ -18,7 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .geometry import box_vertices, merge_convex_parts
+from .meshes import box_vertices, merge_convex_parts
 
 
 @dataclass
