@@ -22,9 +22,8 @@ nodes:
     # (python -m robot.reach: 35 of 36 grid cycles, robot/README.md).
     operator: sim.world:SimWorld
     params: {cloth: hand_towel, clothes: 1, grid: [12, 20], profile: picoflexx, rate_hz: 5, seed: 1,
-             cache_dir: runs/sim_cache, sim_origin_m: [0.121, 0.774, -0.582], sim_yaw_rad: -1.07,
-             arm: baxter_left}
-    inputs: {joint_states: driver/joint_states, gripper: driver/gripper_state}
+             cache_dir: runs/sim_cache, sim_origin_m: [0.121, 0.774, -0.582], sim_yaw_rad: -1.07}
+    inputs: {ee_pose: driver/ee_pose, gripper: driver/gripper_state}
     restart: on-failure
 
   - id: wrinkles

@@ -59,11 +59,13 @@ def _twist(v: np.ndarray, stamp_ns: int, frame_id: str):
 class Driver(Operator):
     """Simulated arm driver (``robot.driver.SimulatedArmDriver``): integrates velocity commands at
     ``rate_hz``, clamps them to the model's limits, stops when commands are older than
-    ``command_timeout_s``, publishes the joint state every tick."""
+    ``command_timeout_s``, publishes the joint state and the end effector's pose every tick."""
 
     inputs = {"command": Input("sensor_msgs/msg/JointState", queue=1, policy="latest", doc="joint velocities"),
               "gripper": Input("std_msgs/msg/Bool", queue=1, policy="latest", doc="true = closed")}
     outputs = {"joint_states": Output("sensor_msgs/msg/JointState", reliable=False),
+               "ee_pose": Output("geometry_msgs/msg/PoseStamped", "the end effector's (gripper's) pose in frame "
+                                 "world, from the joint states of the same tick", reliable=False),
                "gripper_state": Output("std_msgs/msg/Bool", reliable=False)}
     params = {"arm": ARM,
               "rate_hz": Param(float, 100.0, "integration and publish rate", unit="Hz"),
@@ -91,6 +93,8 @@ class Driver(Operator):
         now_ns = msgs.now_ns()
         state = self.core.step(now_ns * 1e-9)
         self.publish("joint_states", msgs.joint_state(state.names, state.q_rad, state.qdot_rad_s, now_ns))
+        self.publish("ee_pose", msgs.make("geometry_msgs/msg/PoseStamped", header=msgs.header(now_ns, "world"),
+                                          pose=msgs.pose(self.arm.ee_pose(state.q_rad))))
         self.publish("gripper_state", msgs.make("std_msgs/msg/Bool", data=state.gripper_closed))
         if state.stopped_by_watchdog:
             self.set_status("stopped", f"no command for {state.command_age_s:.2f} s")

@@ -35,10 +35,12 @@ exactly as ``operators.camera:Camera`` (in the default graph its node id is ``ca
 consumer and recording is unchanged), plus ``world_state`` (laundry_msgs/Status: ``ready`` / ``holding``
 / ``simulating`` / ``settling`` / ``empty``) and ``grasp_outcome`` (laundry_msgs/Status, code ``held``,
 ``dropped``, ``missed`` or ``low_lift``: still in the gripper but the arm rose less than ``min_lift_m``; detail = JSON with the cloth, attempt number, pinched vertex count, lift).
+Inputs: ``ee_pose`` (geometry_msgs/PoseStamped, the gripper's pose in the robot's world frame) and
+``gripper`` (std_msgs/Bool, true = closed): the world needs no arm model.
 
 Physics runs slower than real time (a 20x32 cloth: ~1-3 s of wall time per simulated second on this
 machine). The world therefore does not pretend to be in lock-step with the arm: it timestamps every
-joint state while the gripper is closed and replays that trajectory in simulated time on a worker
+end-effector pose (the driver's ``ee_pose``, robot world frame) while the gripper is closed and replays that trajectory in simulated time on a worker
 thread (the gripper follows exactly the path the end effector took, at the speed it took it, only
 later in wall time); on open it releases, settles and renders. While it is busy it publishes no depth
 frames, so the next frame (stamped after the settle) shows the new configuration: the executive, which
@@ -542,8 +544,8 @@ class SimWorld(Operator):
     """The simulated world (see module docstring): depth camera over a bin of cloth whose gripper
     follows the arm; publishes frames, the world's state and each grasp's measured outcome."""
 
-    inputs = {"joint_states": Input("sensor_msgs/msg/JointState", queue=8, policy="latest",
-                                    doc="the arm's joint states (driver)"),
+    inputs = {"ee_pose": Input("geometry_msgs/msg/PoseStamped", queue=8, policy="latest",
+                               doc="the gripper's pose in the robot's world frame (the arm driver's ee_pose)"),
               "gripper": Input("std_msgs/msg/Bool", queue=4, policy="latest", doc="gripper state, true = closed")}
     outputs = {"depth": Output("sensor_msgs/msg/Image", "depth, 32FC1 metres, NaN = no data"),
                "camera_info": Output("sensor_msgs/msg/CameraInfo", "intrinsics of the depth image"),
@@ -551,7 +553,6 @@ class SimWorld(Operator):
                "world_state": Output("laundry_msgs/msg/Status", "ready / holding / simulating / settling / empty"),
                "grasp_outcome": Output("laundry_msgs/msg/Status", "code held / dropped / missed / low_lift; detail JSON")}
     params = {
-        "arm": Param(str, "baxter_left", "arm model whose end effector moves the gripper"),
         "cloth": Param(str, "hand_towel", "cloth(s) in the bin, comma-separated (hand_towel, bath_towel, shirt)"),
         "clothes": Param(int, 1, "number of clothes in the bin (the cloth list is cycled)"),
         "seed": Param(int, 0, "scene seed"),
@@ -577,8 +578,6 @@ class SimWorld(Operator):
     }
 
     def setup(self):
-        from robot.model import load_arm
-
         p = self.params
         self.set_status("starting", "simulating the scene")
         names = [c.strip() for c in p.cloth.split(",") if c.strip()]
@@ -592,14 +591,13 @@ class SimWorld(Operator):
         self.T_wc_sim = T_wc
         self.T_wc = self.T_robot_sim @ T_wc
         self.T_wb = self.T_robot_sim @ self.world.scene.T_world_object   # bin frame: centre of the inner bottom face
-        self.arm = load_arm(p.arm)
         self.rng = np.random.default_rng([p.seed, max(p.drop_seed, 0), 11])   # sensor noise, drops
         self.jobs: queue.Queue = queue.Queue()
         self.results: queue.Queue = queue.Queue()
         self.closed = False
         self.last_sample_s = -1.0
         self.attempt = 0
-        self.q = None
+        self.T_ee = None              # the gripper's pose, robot world frame (last ee_pose)
         self.state = "ready"
         self.frame = self.world.render(self.profile, self.T_wc_sim, self.rng)
         self.frame_index = 0
@@ -609,33 +607,29 @@ class SimWorld(Operator):
         self.set_status("ok", f"{len(cloths)} cloth(s) in the bin")
         self.add_timer(1.0 / p.rate_hz, self.tick)
 
-    def _T_sim(self, q) -> np.ndarray:
-        return self.T_sim_robot @ self.arm.ee_pose(q)
+    def _T_sim(self) -> np.ndarray:
+        """The gripper's pose in the simulated world's frame."""
+        return self.T_sim_robot @ self.T_ee
 
     def on_input(self, name, msg, meta):
         if name == "gripper":
             closed = bool(msg.data)
-            if closed != self.closed and self.q is not None:
+            if closed != self.closed and self.T_ee is not None:
                 self.closed = closed
                 stamp_s = time.time()
                 if closed:
                     self.attempt += 1
                     self.state = "holding"
-                    self.jobs.put(("close", stamp_s, self._T_sim(self.q), self.attempt))
+                    self.jobs.put(("close", stamp_s, self._T_sim(), self.attempt))
                 else:
                     self.state = "simulating"
-                    self.jobs.put(("open", stamp_s, self._T_sim(self.q), None))
+                    self.jobs.put(("open", stamp_s, self._T_sim(), None))
             return
-        from robot.nodes import _ordered
-
-        q = _ordered(msg, self.arm.joint_names)
-        if q is None:
-            return
-        self.q = q
+        self.T_ee = msgs.pose_matrix(msg.pose)
         stamp_s = (msgs.stamp_ns(msg.header) or msgs.now_ns()) * 1e-9
         if self.closed and stamp_s - self.last_sample_s >= self.params.sample_period_s:
             self.last_sample_s = stamp_s
-            self.jobs.put(("move", stamp_s, self._T_sim(q), None))
+            self.jobs.put(("move", stamp_s, self._T_sim(), None))
 
     def _physics(self):
         cycle, last_s = None, None
