@@ -2,7 +2,7 @@
 
 ``laundry eval wrinkles --data DIR [DIR ...]`` (``evaluate(DIR)`` from Python):
 every ``*.npz`` scene in each DIR (keys ``depth_m``, ``K``, ``T_world_camera``, ``cloth_mask``,
-``ridge_map`` (> 0 = ridge); as written by the simulator or by ``synthetic.write_dataset``); a DIR without
+``ridge_map`` (> 0 = ridge); as written by the simulator or by ``evaluation.wrinkles.scenes.write_dataset``); a DIR without
 scenes stands for its sub-folders that have some. Rows are grouped by cloth type (the simulator's JSON
 sidecar ``cloth.name``, else the folder name). Prints a table (per cloth and method: physics success,
 geometric success, n) and one JSON line. One grasp per method and scene:
@@ -48,8 +48,8 @@ import numpy as np
 from scipy import ndimage
 from scipy.spatial import cKDTree
 
+from geometry.camera import back_project, project
 from operators.wrinkles.core import WrinkleParams, detect_grasps
-from operators.wrinkles.segmentation import back_project
 
 METHODS = ("wrinkles", "wrinkles_height", "highest", "centroid", "farthest_from_border")
 
@@ -78,7 +78,7 @@ def baseline_grasps(result, depth_m: np.ndarray, K: np.ndarray, cloth_height_m: 
     if result.bottom_plane is None or result.entropy_image is None:
         return {}
     n, d = result.bottom_plane[:3], result.bottom_plane[3]
-    xyz, valid = back_project(depth_m, K)
+    xyz, valid = back_project(depth_m, K, organized=True, dtype=np.float32)
     interior = np.isfinite(result.entropy_image)
     h = xyz @ n + d
     cloth = interior & valid & (h > cloth_height_m)
@@ -108,13 +108,13 @@ def baseline_grasps(result, depth_m: np.ndarray, K: np.ndarray, cloth_height_m: 
 def check_grasp(T_cam_grasp: np.ndarray, scene: dict, p: GraspCheckParams) -> dict:
     """The geometric check of one camera-frame grasp against the scene's ground truth."""
     K, T_wc = scene["K"], scene["T_world_camera"]
-    xyz, valid = back_project(scene["depth_m"], K)
+    xyz, valid = back_project(scene["depth_m"], K, organized=True, dtype=np.float32)
     o = T_cam_grasp[:3, 3]
     out = {"on_cloth": False, "on_ridge": False, "axis_ok": False, "tall_ok": False, "axis_error_deg": np.nan,
            "prominence_m": np.nan}
     if o[2] <= 0:
         return out
-    u, v = K[0, 0] * o[0] / o[2] + K[0, 2], K[1, 1] * o[1] / o[2] + K[1, 2]
+    u, v = project(o, K)
     H, W = scene["depth_m"].shape
     iu, iv = int(round(u)), int(round(v))
     if 0 <= iv < H and 0 <= iu < W:
@@ -370,11 +370,11 @@ def add_arguments(ap) -> None:
 
 
 def run(a) -> dict:
-    """Without ``--data``: ``--count`` synthetic scenes (``synthetic.write_dataset``), no physics."""
+    """Without ``--data``: ``--count`` synthetic scenes (``evaluation.wrinkles.scenes.write_dataset``), no physics."""
     import json
     import tempfile
 
-    from operators.wrinkles.synthetic import write_dataset
+    from evaluation.wrinkles.scenes import write_dataset
 
     a.data = list(a.data or [])
     if a.fold_calibration:

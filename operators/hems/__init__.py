@@ -10,7 +10,7 @@ Modules
 ``database``  automatic labels from the sim's ground truth, ``train(data_dir, params) -> Database``,
               ``save_database`` / ``load_database`` (one ``.npz``, format in the module docstring);
               CLI ``python -m operators.hems.database DATA_DIR OUT.npz --k 200``.
-``synthetic`` seeded folded-towel scenes in the sim's file layout, for tests.
+Seeded folded-towel scenes in the sim's file layout, for tests: ``evaluation.hems.scenes``.
 ``node``      the shell ``HemGrasps`` (inputs ``depth``, ``camera_info``; outputs ``grasps``,
               ``likelihood``, ``elements``, ``match``; param ``database``).
 
