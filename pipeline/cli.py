@@ -212,6 +212,9 @@ def _register_verbs(sub, argv: list[str] | None) -> None:
     words = sys.argv[1:] if argv is None else argv
     verb = next((w for w in words if not w.startswith("-")), None)
     chosen = [eps[verb]] if verb in eps else ([] if verb in sub.choices else list(eps.values()))
+    if not eps and verb not in sub.choices:
+        print("laundry: no package registers verbs here (entry points laundry.verbs): is the project "
+              "installed? pip install -e .", file=sys.stderr)
     done = set()
     for ep in chosen:
         if ep.value in done:                 # one register() may add several verbs
