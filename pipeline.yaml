@@ -9,7 +9,7 @@ namespace: laundry
 rerun: {robot_urdf: baxter}   # the monitor draws the arm from the joint states
 nodes:
   - id: camera
-    # The simulated world (sim/world.py): the bin of cloth under the depth camera, whose gripper follows
+    # The simulated world (sim/world_node.py): the bin of cloth under the depth camera, whose gripper follows
     # the arm's end effector; the physics decides whether a grasp held. Same outputs as the Camera node
     # (depth, camera_info, tf), plus world_state and grasp_outcome. The first run simulates the scene
     # (~10 s at this grid); it is cached in runs/sim_cache for the next ones. The 12x20 cloth grid keeps
@@ -20,7 +20,7 @@ nodes:
     # in front of Baxter's torso frame, 0.30 m to the left, in front of the left arm; floor 0.57 m below
     # the torso frame). From there grasp, a 1 m lift straight up and release are reachable over the bin
     # (python -m robot.reach: 35 of 36 grid cycles, robot/README.md).
-    operator: sim.world:SimWorld
+    operator: sim.world_node:SimWorld
     params: {cloth: hand_towel, clothes: 1, grid: [12, 20], profile: picoflexx, rate_hz: 5, seed: 1,
              cache_dir: runs/sim_cache, sim_origin_m: [0.121, 0.774, -0.582], sim_yaw_rad: -1.07}
     inputs: {ee_pose: driver/ee_pose, gripper: driver/gripper_state}

@@ -202,7 +202,7 @@ class GraspExecutive(Operator):
     the way, or of the cloth before it was moved, are dropped.
 
     Closing the loop (paper 001, sec. VI-A): with ``outcome`` wired to the simulated world's
-    ``grasp_outcome`` (``sim.world:SimWorld``), every measured outcome (held / dropped / missed /
+    ``grasp_outcome`` (``sim.world_node:SimWorld``), every measured outcome (held / dropped / missed /
     low_lift) is tallied per cloth type (``robot.outcomes.OutcomeTally``); the success rate per cloth
     (held / grasps) is logged and published on ``stats`` (Status, code ``bin_picking``, detail JSON
     ``{cloth: {grasps, held, dropped, missed, low_lift, success_rate}}``). Where tf carries ``world ->

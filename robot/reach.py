@@ -8,7 +8,7 @@ executive, exactly the code the graph runs) and the lift reached is measured. Th
 wrinkle operator's: approach straight down (-z of the bin bottom), sliding axis yawed.
 
 The bin is the simulated world's (``sim.scenes.make_scene("bin", seed)``) moved into the robot's world by
-``sim_origin_m`` and ``sim_yaw_rad`` (as ``sim.world:SimWorld`` does); ``--origin`` / ``--yaw`` default to
+``sim_origin_m`` and ``sim_yaw_rad`` (as ``sim.world_node:SimWorld`` does); ``--origin`` / ``--yaw`` default to
 ``pipeline.yaml``'s.
 
 ``--chain N``: N cycles chained instead (each starts from the joints where the previous one ended, as
@@ -48,9 +48,9 @@ class ReachPoint:
 
 def bin_in_robot_world(seed: int, sim_origin_m, sim_yaw_rad: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
     """(T_world_bin (centre of the inner bottom face), inner size (3,)) of the simulated world's bin
-    ``seed``, in the robot's world (``sim.world.robot_from_sim(sim_origin_m, sim_yaw_rad)``)."""
+    ``seed``, in the robot's world (``sim.geometry.robot_from_sim(sim_origin_m, sim_yaw_rad)``)."""
     from sim.scenes import make_scene
-    from sim.world import robot_from_sim
+    from sim.geometry import robot_from_sim
 
     s = make_scene("bin", seed)
     return robot_from_sim(sim_origin_m, sim_yaw_rad) @ s.T_world_object, np.asarray(s.params["inner_size_m"], float)

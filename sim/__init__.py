@@ -4,5 +4,7 @@ depth with sensor noise, exact ground truth, and a physics grasp check. See sim/
 Modules: ``cloth`` (cloth specs), ``scenes`` / ``washer`` (static geometry), ``physics`` (MuJoCo world),
 ``crumple`` (crumpling process, settle, rejection), ``camera`` (profiles, poses), ``render`` (ray
 casting), ``noise`` (sensor models), ``groundtruth``, ``dataset`` (make / save / load / generate),
-``grasp`` (check_grasp), ``bench``, ``cli``.
+``grasp`` (check_grasp), ``world`` (the closed loop's physics: bin, clothes, gripper),
+``grasp_cycle`` (one grasp replayed from the robot's trajectory, its outcome record), ``world_node``
+(the ``SimWorld`` operator), ``cli``.
 """

@@ -1,4 +1,4 @@
-"""Small geometry helpers shared by the scene builders and the renderer (numpy only)."""
+"""Small geometry helpers shared by the scene builders, the renderer and the world node (numpy only)."""
 
 from __future__ import annotations
 
@@ -28,6 +28,15 @@ def pose(R: np.ndarray, t: np.ndarray) -> np.ndarray:
 
 def transform(T: np.ndarray, pts: np.ndarray) -> np.ndarray:
     return pts @ T[:3, :3].T + T[:3, 3]
+
+
+def robot_from_sim(sim_origin_m, sim_yaw_rad: float = 0.0) -> np.ndarray:
+    """4x4 ``T_robot_sim``: the simulated world (floor z = 0) placed in the robot's world, turned by
+    ``sim_yaw_rad`` about the vertical and its origin at ``sim_origin_m``."""
+    T = np.eye(4)
+    T[:3, :3] = rot_z(float(sim_yaw_rad))
+    T[:3, 3] = np.asarray(sim_origin_m, float)
+    return T
 
 
 def quat_wxyz(R: np.ndarray) -> np.ndarray:

@@ -1,5 +1,5 @@
 """The simulated world of the closed loop: a bin with one or more MuJoCo flex cloths, one mocap gripper
-that follows the robot's end effector, and the depth camera over the bin.
+that follows the robot's end effector, and the depth camera over the bin: the physics core.
 
 Core (no Zenoh): ``World`` owns the physics (``world_xml``: the scene's convex parts, ``n`` flex cloths,
 one mocap gripper with ``PINCH_SLOTS`` re-targetable ``connect`` constraints, as in ``sim.physics``) and
@@ -30,31 +30,15 @@ and no longer pinched or rendered (``removed``). In bin-picking mode (``return_o
 that lands more than half outside the bin is dropped back in, as a person keeping the experiment going
 would do.
 
-Shell: ``SimWorld`` (operator ``sim.world:SimWorld``). Outputs ``depth``, ``camera_info`` and ``tf``
-exactly as ``operators.camera:Camera`` (in the default graph its node id is ``camera``, so every
-consumer and recording is unchanged), plus ``world_state`` (laundry_msgs/Status: ``ready`` / ``holding``
-/ ``simulating`` / ``settling`` / ``empty``) and ``grasp_outcome`` (laundry_msgs/Status, code ``held``,
-``dropped``, ``missed`` or ``low_lift``: still in the gripper but the arm rose less than ``min_lift_m``; detail = JSON with the cloth, attempt number, pinched vertex count, lift).
-Inputs: ``ee_pose`` (geometry_msgs/PoseStamped, the gripper's pose in the robot's world frame) and
-``gripper`` (std_msgs/Bool, true = closed): the world needs no arm model.
-
-Physics runs slower than real time (a 20x32 cloth: ~1-3 s of wall time per simulated second on this
-machine). The world therefore does not pretend to be in lock-step with the arm: it timestamps every
-end-effector pose (the driver's ``ee_pose``, robot world frame) while the gripper is closed and replays that trajectory in simulated time on a worker
-thread (the gripper follows exactly the path the end effector took, at the speed it took it, only
-later in wall time); on open it releases, settles and renders. While it is busy it publishes no depth
-frames, so the next frame (stamped after the settle) shows the new configuration: the executive, which
-accepts only grasps from frames stamped after its last execution ended, waits for it with no extra
-protocol. ``world_state`` says what the world is doing.
+Replaying a robot's grasp on a ``World`` (close, follow the end effector, open, the measured
+outcome): ``sim.grasp_cycle``; the Zenoh operator around both: ``sim.world_node:SimWorld``.
 """
 
 from __future__ import annotations
 
-import json
-import queue
-import threading
+import importlib
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 
 import mujoco
@@ -93,32 +77,6 @@ class PinchResult:
     vertex_ids: np.ndarray       # global vertex ids attached (nearest first)
     clothes: list                # cloth indices touched
     reason: str                  # "ok" or the pinch rule's failure
-
-
-@dataclass
-class GraspRecord:
-    """One grasp from close to settle."""
-
-    attempt: int
-    outcome: str                 # "held", "dropped", "missed", "low_lift"
-    clothes: list                # cloths pinched
-    cloth_names: list
-    pinched_vertices: int
-    attached_at_top: int         # vertices still attached at the highest point
-    lift_m: float                # highest rise of the gripper above the close pose while attached
-    slipped: int                 # vertices let go by the slip rule
-    reason: str
-    bin_cloth_names: list = field(default_factory=list)   # cloth types in the bin when the gripper closed
-    removed: list = field(default_factory=list)    # clothes that left the bin at this release
-    returned: list = field(default_factory=list)   # clothes put back into the bin
-    in_bin: int = 0
-    sim_time_s: float = 0.0
-    wall_time_s: float = 0.0
-    settled: bool = True
-    peak_pull_n: float = 0.0     # largest net pull on the gripper while attached (N)
-
-    def to_json(self) -> str:
-        return json.dumps({k: (v.tolist() if isinstance(v, np.ndarray) else v) for k, v in self.__dict__.items()})
 
 
 def world_xml(scene: Scene, specs: list[ClothSpec], params: SimParams = SimParams()) -> str:
@@ -406,63 +364,6 @@ class World:
         return f.arrays["depth_m"]
 
 
-# --- the grasp cycle, from the robot's trajectory ------------------------------------------------
-
-class GraspCycle:
-    """Replays one grasp on a ``World``: ``close(T)`` at the first pose, ``move(T, dt)`` for every
-    following end-effector pose, ``open(...)`` returns the ``GraspRecord``. Poses in the sim world."""
-
-    def __init__(self, world: World, attempt: int):
-        self.world, self.attempt = world, attempt
-        self.pinch: PinchResult | None = None
-        self.bin_names: list = []
-        self.z0 = 0.0
-        self.top_rise_m = 0.0
-        self.attached_at_top = 0
-        self.t0_sim, self.t0_wall = world.sim_time_s, world.wall_time_s
-
-    def close(self, T: np.ndarray) -> PinchResult:
-        w = self.world
-        self.bin_names = sorted({w.specs[i].name for i in range(len(w.specs)) if w.in_bin[i]})
-        self.pinch = w.close(T)
-        self.z0 = float(T[2, 3])
-        self.attached_at_top = len(self.world.attached)
-        return self.pinch
-
-    def move(self, T: np.ndarray, dt_s: float) -> None:
-        w = self.world
-        if w.attached:
-            w.follow(T, dt_s)
-        else:   # nothing held: the gripper's path does not matter to the cloth, no physics needed
-            w.set_gripper(T)
-        rise = float(w.gripper_pose()[2, 3]) - self.z0
-        if w.attached and rise > self.top_rise_m:
-            self.top_rise_m = rise
-            self.attached_at_top = len(w.attached)
-
-    def open(self, return_outside: bool, rng: np.random.Generator) -> GraspRecord:
-        w = self.world
-        p = self.pinch
-        held = bool(p is not None and len(p.vertex_ids) and self.attached_at_top > 0
-                    and self.top_rise_m >= w.params.min_lift_m)
-        slipped = w.slipped > 0
-        w.release()
-        settled = w.settle() if p is not None and len(p.vertex_ids) else True
-        removed, returned = w.after_release(return_outside, rng)
-        if p is None or len(p.vertex_ids) == 0:
-            outcome = "missed"
-        else:   # not held: it slipped out, or it stayed in the gripper but the arm never rose min_lift_m
-            outcome = "held" if held else ("dropped" if slipped else "low_lift")
-        return GraspRecord(
-            attempt=self.attempt, outcome=outcome, clothes=p.clothes if p else [],
-            cloth_names=[w.specs[i].name for i in (p.clothes if p else [])],
-            pinched_vertices=int(len(p.vertex_ids)) if p else 0, attached_at_top=int(self.attached_at_top),
-            lift_m=round(self.top_rise_m, 3), slipped=int(w.slipped), peak_pull_n=round(w.peak_pull_n, 2), reason=p.reason if p else "no_close",
-            bin_cloth_names=self.bin_names, removed=removed, returned=returned, in_bin=int(w.in_bin.sum()),
-            sim_time_s=round(w.sim_time_s - self.t0_sim, 2), wall_time_s=round(w.wall_time_s - self.t0_wall, 2),
-            settled=bool(settled))
-
-
 # --- building the initial world --------------------------------------------------------------------
 
 def build_world(cloths: list[str], seed: int, profile: str = "picoflexx", grid=None, cache_dir: str | None = None,
@@ -498,187 +399,15 @@ def build_world(cloths: list[str], seed: int, profile: str = "picoflexx", grid=N
     return world, sample.arrays["T_world_camera"], sample.arrays["K"], prof
 
 
-def robot_from_sim(sim_origin_m, sim_yaw_rad: float = 0.0) -> np.ndarray:
-    """4x4 ``T_robot_sim``: the simulated world (floor z = 0) placed in the robot's world, turned by
-    ``sim_yaw_rad`` about the vertical and its origin at ``sim_origin_m``."""
-    T = np.eye(4)
-    T[:3, :3] = rot_z(float(sim_yaw_rad))
-    T[:3, 3] = np.asarray(sim_origin_m, float)
-    return T
+# names kept in their own modules, importable from here too (graph files name ``sim.world:SimWorld``)
+_MOVED = {"GraspCycle": "sim.grasp_cycle", "GraspRecord": "sim.grasp_cycle", "SimWorld": "sim.world_node",
+          "robot_from_sim": "sim.geometry"}
 
 
-# --- shell -----------------------------------------------------------------------------------------
-
-from pipeline import msgs  # noqa: E402
-from pipeline.node import Input, Operator, Output, Param  # noqa: E402
-
-
-class SimWorld(Operator):
-    """The simulated world (see module docstring): depth camera over a bin of cloth whose gripper
-    follows the arm; publishes frames, the world's state and each grasp's measured outcome."""
-
-    inputs = {"ee_pose": Input("geometry_msgs/msg/PoseStamped", queue=8, policy="latest", optional=True,
-                               doc="the gripper's pose in the robot's world frame (the arm driver's ee_pose)"),
-              "gripper": Input("std_msgs/msg/Bool", queue=4, policy="latest", optional=True,
-                               doc="gripper state, true = closed")}
-    outputs = {"depth": Output("sensor_msgs/msg/Image", "depth, 32FC1 metres, NaN = no data"),
-               "camera_info": Output("sensor_msgs/msg/CameraInfo", "intrinsics of the depth image"),
-               "tf": Output("tf2_msgs/msg/TFMessage", "world -> camera, world -> bin", key="tf"),
-               "world_state": Output("laundry_msgs/msg/Status", "ready / holding / simulating / settling / empty"),
-               "grasp_outcome": Output("laundry_msgs/msg/Status", "code held / dropped / missed / low_lift; detail JSON")}
-    params = {
-        "cloth": Param(str, "hand_towel", "cloth(s) in the bin, comma-separated (hand_towel, bath_towel, shirt)"),
-        "clothes": Param(int, 1, "number of clothes in the bin (the cloth list is cycled)"),
-        "seed": Param(int, 0, "scene seed"),
-        "drop_seed": Param(int, -1, "seed of how the second and further clothes are dropped in, and of the "
-                                   "sensor noise (-1 = seed); vary it for independent runs on the same bin"),
-        "profile": Param(str, "picoflexx", "camera profile"),
-        "grid": Param(list, [], "cloth grid [nx, ny] (empty = the cloth's own)"),
-        "rate_hz": Param(float, 5.0, "frame rate while the world is idle", unit="Hz"),
-        "frame_id": Param(str, "camera", "frame of the depth image"),
-        "cache_dir": Param(str, "", "folder keeping simulated scenes (empty = none)"),
-        "sim_origin_m": Param(list, [0.0, 0.0, 0.0], "where the simulated world's origin lies in the robot's "
-                              "world frame", unit="m"),
-        "sim_yaw_rad": Param(float, 0.0, "the simulated world's turn about the vertical in the robot's world "
-                             "(robot = Rz(yaw) sim + origin)", unit="rad"),
-        "return_outside": Param(bool, True, "drop clothes that land outside the bin back in (bin picking); "
-                                "false: they leave the bin (emptying a bin)"),
-        "grip_force_n": Param(float, WorldParams.grip_force_n, "gripper closing force (slip threshold: "
-                              "2 x pad_friction x this)", unit="N"),
-        "pad_friction": Param(float, WorldParams.pad_friction, "friction coefficient fabric on the pads"),
-        "min_lift_m": Param(float, WorldParams.min_lift_m, "lift above the close pose that makes a grasp held",
-                            unit="m"),
-        "sample_period_s": Param(float, 0.02, "end-effector trajectory sampling while closed", unit="s"),
-    }
-
-    def setup(self):
-        p = self.params
-        self.set_status("starting", "simulating the scene")
-        names = [c.strip() for c in p.cloth.split(",") if c.strip()]
-        cloths = [names[i % len(names)] for i in range(max(1, p.clothes))]
-        wp = WorldParams(grip_force_n=p.grip_force_n, pad_friction=p.pad_friction, min_lift_m=p.min_lift_m)
-        self.world, T_wc, self.K, self.profile = build_world(cloths, p.seed, p.profile, p.grid or None,
-                                                             p.cache_dir or None, wp, self.log,
-                                                             None if p.drop_seed < 0 else p.drop_seed)
-        self.T_robot_sim = robot_from_sim(p.sim_origin_m, p.sim_yaw_rad)
-        self.T_sim_robot = np.linalg.inv(self.T_robot_sim)
-        self.T_wc_sim = T_wc
-        self.T_wc = self.T_robot_sim @ T_wc
-        self.T_wb = self.T_robot_sim @ self.world.scene.T_world_object   # bin frame: centre of the inner bottom face
-        self.rng = np.random.default_rng([p.seed, max(p.drop_seed, 0), 11])   # sensor noise, drops
-        self.jobs: queue.Queue = queue.Queue()
-        self.results: queue.Queue = queue.Queue()
-        self.closed = False
-        self.last_sample_s = -1.0
-        self.attempt = 0
-        self.T_ee = None              # the gripper's pose, robot world frame (last ee_pose)
-        self.state = "ready"
-        self.frame = self.world.render(self.profile, self.T_wc_sim, self.rng)
-        self.frame_index = 0
-        self.published_state = None
-        self.worker = threading.Thread(target=self._physics, daemon=True)
-        self.worker.start()
-        self.set_status("ok", f"{len(cloths)} cloth(s) in the bin")
-        self.add_timer(1.0 / p.rate_hz, self.tick)
-
-    def _T_sim(self) -> np.ndarray:
-        """The gripper's pose in the simulated world's frame."""
-        return self.T_sim_robot @ self.T_ee
-
-    def on_input(self, name, msg, meta):
-        if name == "gripper":
-            closed = bool(msg.data)
-            if closed != self.closed and self.T_ee is not None:
-                self.closed = closed
-                stamp_s = time.time()
-                if closed:
-                    self.attempt += 1
-                    self.state = "holding"
-                    self.jobs.put(("close", stamp_s, self._T_sim(), self.attempt))
-                else:
-                    self.state = "simulating"
-                    self.jobs.put(("open", stamp_s, self._T_sim(), None))
-            return
-        self.T_ee = msgs.pose_matrix(msg.pose)
-        stamp_s = (msgs.stamp_ns(msg.header) or msgs.now_ns()) * 1e-9
-        if self.closed and stamp_s - self.last_sample_s >= self.params.sample_period_s:
-            self.last_sample_s = stamp_s
-            self.jobs.put(("move", stamp_s, self._T_sim(), None))
-
-    def _physics(self):
-        cycle, last_s = None, None
-        while True:
-            kind, stamp_s, T, attempt = self.jobs.get()
-            if kind == "stop":
-                return
-            try:
-                cycle, last_s = self._job(kind, stamp_s, T, attempt, cycle, last_s)
-            except Exception:   # never leave the world "holding" for ever: log, let go, go on
-                self.log.exception("physics failed on %s", kind)
-                self.world.release()
-                cycle = None
-                self.results.put(("error", None, self.world.render(self.profile, self.T_wc_sim, self.rng)))
-
-    def _job(self, kind, stamp_s, T, attempt, cycle, last_s):
-        """One trajectory event on the physics thread; returns the (cycle, last stamp) carried on."""
-        if kind == "close":
-            cycle = GraspCycle(self.world, attempt)
-            cycle.close(T)
-            return cycle, stamp_s
-        if cycle is None:
-            return None, last_s
-        cycle.move(T, max(1e-3, stamp_s - last_s))
-        if kind == "open":
-            self.results.put(("settling", None, None))
-            rec = cycle.open(self.params.return_outside, self.rng)
-            frame = self.world.render(self.profile, self.T_wc_sim, self.rng)
-            self.results.put(("record", rec, frame))
-            return None, stamp_s
-        return cycle, stamp_s
-
-    def tick(self):
-        while True:
-            try:
-                kind, rec, frame = self.results.get_nowait()
-            except queue.Empty:
-                break
-            if kind == "settling":
-                self.state = "settling"
-                continue
-            if kind == "error":
-                self.frame, self.frame_index = frame, 0
-                self.state = "ready" if self.world.in_bin.any() else "empty"
-                continue
-            self.frame = frame
-            self.frame_index = 0
-            if self.state != "holding":   # a new close may already be queued
-                self.state = "ready" if self.world.in_bin.any() else "empty"
-            stamp = msgs.now_ns()
-            self.publish("grasp_outcome", msgs.status(rec.outcome, rec.to_json(), stamp, "world"))
-            self.log.info("grasp %d: %s (%s)", rec.attempt, rec.outcome, rec.to_json())
-        stamp = msgs.now_ns()
-        busy = self.state in ("holding", "simulating", "settling") or not self.jobs.empty()
-        if self.state != self.published_state or self.frame_index % 5 == 0:
-            self.publish("world_state", msgs.status(self.state, json.dumps(
-                {"in_bin": int(self.world.in_bin.sum()), "attempts": self.attempt,
-                 "sim_time_s": round(self.world.sim_time_s, 1), "physics_wall_s": round(self.world.wall_time_s, 1)}),
-                stamp, "world"))
-            self.published_state = self.state
-            self.set_status(self.state, f"{int(self.world.in_bin.sum())} in bin, {self.attempt} grasps")
-        if busy:   # no frames while the world is changing: the next one shows where the cloth settled
-            self.frame_index += 1
-            return
-        if self.frame_index > 0:   # fresh sensor noise on every frame of the same scene
-            self.frame = self.world.render(self.profile, self.T_wc_sim, self.rng)
-        self.frame_index += 1
-        H, W = self.frame.shape
-        fid = self.params.frame_id
-        self.publish("depth", msgs.depth_image(self.frame, stamp, fid))
-        self.publish("camera_info", msgs.camera_info(self.K, W, H, stamp, fid))
-        self.publish("tf", msgs.tf_message([("world", fid, self.T_wc, stamp), ("world", "bin", self.T_wb, stamp)]))
-
-    def stop(self):
-        self.jobs.put(("stop", 0.0, None, None))
+def __getattr__(name: str):
+    if name in _MOVED:
+        return getattr(importlib.import_module(_MOVED[name]), name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 
-__all__ = ["World", "WorldParams", "GraspCycle", "GraspRecord", "PinchResult", "build_world", "world_xml", "robot_from_sim", "SimWorld"]
+__all__ = ["World", "WorldParams", "PinchResult", "build_world", "world_xml"]

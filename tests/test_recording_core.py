@@ -295,8 +295,8 @@ SIM_LOOP = """\
 name: loop
 nodes:
   - id: camera
-    operator: sim.world:SimWorld
-    inputs: {joint_states: arm/joint_states}
+    operator: sim.world_node:SimWorld
+    inputs: {ee_pose: arm/ee_pose}
   - id: wrinkles
     operator: operators.wrinkles.node:WrinkleGrasps
     inputs: {depth: camera/depth, camera_info: camera/camera_info}

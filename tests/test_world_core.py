@@ -1,4 +1,4 @@
-"""sim.world core: pinch, hold through a 1 m lift, slip, release and settle on a small grid."""
+"""sim.world and sim.grasp_cycle: pinch, hold through a 1 m lift, slip, release and settle on a small grid."""
 
 import json
 
@@ -6,8 +6,9 @@ import numpy as np
 import pytest
 
 from sim.cloth import ClothSpec
+from sim.grasp_cycle import GraspCycle
 from sim.scenes import make_scene
-from sim.world import GraspCycle, World, WorldParams
+from sim.world import World, WorldParams
 
 SPEC = ClothSpec("test", 0.20, 0.20, 7, 7, mass_kg=0.05)
 

@@ -1,0 +1,99 @@
+"""One grasp replayed on a ``sim.world.World`` from the robot's end-effector trajectory, and its record.
+
+``GraspCycle(world, attempt)``: ``close(T)`` at the first pose (the pinch rule over the clothes in the
+bin), ``move(T, dt_s)`` for every following end-effector pose (the gripper follows with physics only
+while something is held), ``open(return_outside, rng)`` releases, settles and returns the
+``GraspRecord``: ``held`` (still attached after the gripper rose ``WorldParams.min_lift_m`` above the
+close pose), ``dropped`` (slipped out), ``low_lift`` (still in the gripper, the arm rose less) or
+``missed`` (nothing pinched). Poses in the sim world.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .world import PinchResult, World
+
+
+@dataclass
+class GraspRecord:
+    """One grasp from close to settle."""
+
+    attempt: int
+    outcome: str                 # "held", "dropped", "missed", "low_lift"
+    clothes: list                # cloths pinched
+    cloth_names: list
+    pinched_vertices: int
+    attached_at_top: int         # vertices still attached at the highest point
+    lift_m: float                # highest rise of the gripper above the close pose while attached
+    slipped: int                 # vertices let go by the slip rule
+    reason: str
+    bin_cloth_names: list = field(default_factory=list)   # cloth types in the bin when the gripper closed
+    removed: list = field(default_factory=list)    # clothes that left the bin at this release
+    returned: list = field(default_factory=list)   # clothes put back into the bin
+    in_bin: int = 0
+    sim_time_s: float = 0.0
+    wall_time_s: float = 0.0
+    settled: bool = True
+    peak_pull_n: float = 0.0     # largest net pull on the gripper while attached (N)
+
+    def to_json(self) -> str:
+        return json.dumps({k: (v.tolist() if isinstance(v, np.ndarray) else v) for k, v in self.__dict__.items()})
+
+
+class GraspCycle:
+    """Replays one grasp on a ``World``: ``close(T)`` at the first pose, ``move(T, dt)`` for every
+    following end-effector pose, ``open(...)`` returns the ``GraspRecord``. Poses in the sim world."""
+
+    def __init__(self, world: World, attempt: int):
+        self.world, self.attempt = world, attempt
+        self.pinch: PinchResult | None = None
+        self.bin_names: list = []
+        self.z0 = 0.0
+        self.top_rise_m = 0.0
+        self.attached_at_top = 0
+        self.t0_sim, self.t0_wall = world.sim_time_s, world.wall_time_s
+
+    def close(self, T: np.ndarray) -> PinchResult:
+        w = self.world
+        self.bin_names = sorted({w.specs[i].name for i in range(len(w.specs)) if w.in_bin[i]})
+        self.pinch = w.close(T)
+        self.z0 = float(T[2, 3])
+        self.attached_at_top = len(self.world.attached)
+        return self.pinch
+
+    def move(self, T: np.ndarray, dt_s: float) -> None:
+        w = self.world
+        if w.attached:
+            w.follow(T, dt_s)
+        else:   # nothing held: the gripper's path does not matter to the cloth, no physics needed
+            w.set_gripper(T)
+        rise = float(w.gripper_pose()[2, 3]) - self.z0
+        if w.attached and rise > self.top_rise_m:
+            self.top_rise_m = rise
+            self.attached_at_top = len(w.attached)
+
+    def open(self, return_outside: bool, rng: np.random.Generator) -> GraspRecord:
+        w = self.world
+        p = self.pinch
+        held = bool(p is not None and len(p.vertex_ids) and self.attached_at_top > 0
+                    and self.top_rise_m >= w.params.min_lift_m)
+        slipped = w.slipped > 0
+        w.release()
+        settled = w.settle() if p is not None and len(p.vertex_ids) else True
+        removed, returned = w.after_release(return_outside, rng)
+        if p is None or len(p.vertex_ids) == 0:
+            outcome = "missed"
+        else:   # not held: it slipped out, or it stayed in the gripper but the arm never rose min_lift_m
+            outcome = "held" if held else ("dropped" if slipped else "low_lift")
+        return GraspRecord(
+            attempt=self.attempt, outcome=outcome, clothes=p.clothes if p else [],
+            cloth_names=[w.specs[i].name for i in (p.clothes if p else [])],
+            pinched_vertices=int(len(p.vertex_ids)) if p else 0, attached_at_top=int(self.attached_at_top),
+            lift_m=round(self.top_rise_m, 3), slipped=int(w.slipped), peak_pull_n=round(w.peak_pull_n, 2), reason=p.reason if p else "no_close",
+            bin_cloth_names=self.bin_names, removed=removed, returned=returned, in_bin=int(w.in_bin.sum()),
+            sim_time_s=round(w.sim_time_s - self.t0_sim, 2), wall_time_s=round(w.wall_time_s - self.t0_wall, 2),
+            settled=bool(settled))
