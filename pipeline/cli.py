@@ -10,6 +10,18 @@ from pathlib import Path
 
 DEFAULT_GRAPH = "pipeline.yaml"
 
+
+def find_graph(path: str | Path) -> Path:
+    """``path``; for the default name when the working directory has no such file, the project's own
+    default graph (the ``pipeline.yaml`` beside the ``pipeline`` package), so a verb run from another
+    directory finds it."""
+    p = Path(path)
+    if str(path) == DEFAULT_GRAPH and not p.exists():
+        project = Path(__file__).resolve().parent.parent / DEFAULT_GRAPH
+        if project.is_file():
+            return project
+    return p
+
 # Modules that add verbs: each has ``register(subparsers)``.
 EXTENSIONS = [
     "pipeline.recording.cli",   # record, info, replay, recover

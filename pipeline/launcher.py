@@ -5,8 +5,10 @@
 - Restart by the node's policy (``never``, ``on-failure``, ``always``) with exponential backoff
   from ``backoff_s`` (doubling, capped at 30 s) up to ``max_restarts``.
 - SIGINT/SIGTERM (or ``--duration``) stops the graph: SIGTERM to every node, SIGKILL after
-  ``stop_timeout_s``. Children get SIGKILL if the launcher itself dies (PR_SET_PDEATHSIG), so no
-  process outlives the run.
+  ``stop_timeout_s``; each node's process group goes with it. Children get SIGKILL if the launcher
+  itself dies (PR_SET_PDEATHSIG), so no process outlives the run. To run a graph from a program
+  (an experiment, a test), use ``pipeline.session.GraphSession``: it starts ``laundry run`` the
+  same way, so the launcher dies with its caller.
 - Exit status 0 when no node failed, 1 otherwise.
 - The launcher hosts the graph's Zenoh hub (see ``pipeline.bus``) and writes ``bus.json`` into the
   run directory so ``laundry ps`` / ``laundry monitor`` can attach from another terminal.
@@ -37,14 +39,37 @@ MAX_BACKOFF_S = 30.0
 PR_SET_PDEATHSIG = 1
 
 
-def _die_with_parent() -> None:
+def die_with_parent(new_session: bool = False) -> Callable[[], None]:
+    """A ``preexec_fn`` for a child that must not outlive this process: the child gets SIGKILL when its
+    parent dies (``prctl(PR_SET_PDEATHSIG)``; if the parent is already gone by then, at once) and runs in
+    its own process group (``setpgrp``), so a terminal's Ctrl-C reaches only the parent, which stops its
+    children in order, and the parent can kill the child's whole group. With ``new_session`` (Popen's
+    ``start_new_session``, which makes the group itself) it only sets the death signal.
+
+    Linux ties the death signal to the *thread* that started the child: start children from a thread
+    that lives as long as they should (the launcher's and the session's start from the main thread)."""
+    parent = os.getpid()
+
+    def setup() -> None:
+        try:
+            libc = ctypes.CDLL("libc.so.6", use_errno=True)
+            libc.prctl(PR_SET_PDEATHSIG, signal.SIGKILL)
+        except OSError:
+            pass
+        if os.getppid() != parent:          # the parent died before the death signal was armed
+            os.kill(os.getpid(), signal.SIGKILL)
+        if not new_session:
+            os.setpgrp()
+
+    return setup
+
+
+def kill_group(proc: subprocess.Popen) -> None:
+    """SIGKILL the process group ``proc`` leads (itself and anything it started that stayed in its group)."""
     try:
-        libc = ctypes.CDLL("libc.so.6", use_errno=True)
-        libc.prctl(PR_SET_PDEATHSIG, signal.SIGKILL)
-    except OSError:
+        os.killpg(proc.pid, signal.SIGKILL)
+    except (ProcessLookupError, PermissionError):
         pass
-    # Own process group: a terminal's Ctrl-C reaches the launcher, which stops nodes in order.
-    os.setpgrp()
 
 
 def node_spec(g: Graph, rn: ResolvedNode, zenoh_section: dict[str, Any]) -> dict[str, Any]:
@@ -169,7 +194,7 @@ class Launcher:
         if np_.log_file is None:
             np_.log_file = open(np_.log_path, "a", buffering=1)
         np_.proc = subprocess.Popen(argv, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
-                                    stdin=subprocess.DEVNULL, preexec_fn=_die_with_parent, text=True,
+                                    stdin=subprocess.DEVNULL, preexec_fn=die_with_parent(), text=True,
                                     errors="replace")
         np_.reader = threading.Thread(target=self._pump, args=(np_, np_.proc), daemon=True)
         np_.reader.start()
@@ -182,7 +207,7 @@ class Launcher:
         env["LAUNDRY_NAMESPACE"] = self.g.namespace
         x.log_file = open(self.run_dir / "logs" / f"{x.name}.log", "a", buffering=1)
         x.proc = subprocess.Popen(x.argv, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
-                                  stdin=subprocess.DEVNULL, preexec_fn=_die_with_parent, text=True,
+                                  stdin=subprocess.DEVNULL, preexec_fn=die_with_parent(), text=True,
                                   errors="replace")
         x.reader = threading.Thread(target=self._pump, args=(x, x.proc), daemon=True)
         x.reader.start()
@@ -206,8 +231,9 @@ class Launcher:
                     x.proc.wait(timeout=x.stop_timeout_s)
                 except subprocess.TimeoutExpired:
                     self.echo(f"[launcher] {x.name} did not stop in {x.stop_timeout_s:.0f} s; SIGKILL")
-                    x.proc.kill()
+                    kill_group(x.proc)
                     x.proc.wait()
+            kill_group(x.proc)     # whatever it started in its group goes with it
             if x.proc.returncode not in (0, -signal.SIGTERM):
                 self.extra_failed.append(x.name)
                 self.echo(f"[launcher] {x.name} exited with status {x.proc.returncode}")
@@ -236,6 +262,7 @@ class Launcher:
             code = np_.proc.poll()
             if code is None:
                 continue
+            kill_group(np_.proc)   # whatever the node started in its group goes with it
             if np_.reader is not None:
                 np_.reader.join(timeout=1.0)
             np_.last_exit = code
@@ -368,11 +395,12 @@ class Launcher:
                     p.proc.wait(timeout=max(0.0, deadline - time.monotonic()))
                 except subprocess.TimeoutExpired:
                     self.echo(f"[launcher] node {p.rn.id!r} did not stop in {self.stop_timeout_s:.0f} s; SIGKILL")
-                    p.proc.kill()
+                    kill_group(p.proc)
                     p.proc.wait()
         for p in self.procs.values():
             if p.proc is not None:
                 code = p.proc.poll()
+                kill_group(p.proc)
                 # A node that exited on its own with an error during shutdown still counts as failed.
                 if code not in (0, None, -signal.SIGKILL, -signal.SIGTERM):
                     p.failures += 1

@@ -9,8 +9,10 @@ collects the outcomes until N grasps were made. The paper: 76% success over 100 
 destination outside the bin (``executive.destination: outside``) and released there, until the bin is
 empty; prints the grasps needed. The paper: 5.2 grasps on average for four clothes.
 
-Both launch ``laundry run`` of the graph in a subprocess (every node its own process, Zenoh between
-them: the same graph ``laundry run`` starts, with ``--set`` overrides) and listen to
+Both launch ``laundry run`` of the graph in a subprocess through ``pipeline.session.GraphSession``
+(every node its own process, Zenoh between them: the same graph ``laundry run`` starts, with ``--set``
+overrides; relative paths mean the same from any working directory, and no process of the graph
+outlives the experiment, however it ends: Ctrl-C and SIGTERM print the figures so far) and listen to
 ``<ns>/camera/grasp_outcome``, ``<ns>/camera/world_state`` and ``<ns>/executive/phase``. A grasp is a
 gripper closure (``missed`` = nothing between the fingers, ``dropped`` = slipped out before the
 lift, ``low_lift`` = still held but the arm rose less than the world's ``min_lift_m``, 0.8 m); executions the arm abandoned before
@@ -22,6 +24,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import signal
 import sys
 import time
 from pathlib import Path
@@ -69,73 +72,100 @@ def table(summary: dict) -> str:
 
 
 def run_experiment(kind: str, graph: Path, sets: list[str], grasps: int | None, timeout_s: float,
-                   run_dir: Path, progress=print, stall_s: float = 180.0) -> dict:
-    """Launch the graph, collect outcomes until ``grasps`` (bin-picking) or an empty bin (empty-bin)."""
+                   run_dir: Path | None, progress=print, stall_s: float = 180.0) -> dict:
+    """Launch the graph, collect outcomes until ``grasps`` (bin-picking) or an empty bin (empty-bin).
+
+    The graph runs in a ``pipeline.session.GraphSession``: however this ends (the count reached, a
+    timeout, a stall, the graph exiting, an error, Ctrl-C or SIGTERM raised here as KeyboardInterrupt,
+    or this process killed), no process of the graph outlives it. Ctrl-C returns the figures so far
+    (``interrupted`` in the summary)."""
     import queue as queue_mod
 
-    from pipeline.testing import RunningGraph
+    from pipeline.session import GraphSession
 
-    run_dir.mkdir(parents=True, exist_ok=True)
     records, not_executed, returned_home = [], 0, 0
     state = {"code": "", "in_bin": None}
     t0 = time.monotonic()
     last_outcome = t0
-    stalled = False
-    with RunningGraph(run_dir, graph.resolve(), args=sum((["--set", s] for s in sets), [])) as run:
+    stalled, interrupted, graph_exit = False, False, None
+    run = GraphSession(graph, run_dir=run_dir, sets=sets)
+    taps = []
+    try:
+        run.start()
+        progress(f"graph up (launcher pid {run.proc.pid}, run directory {run.run_dir}); "
+                 f"waiting for the world ({time.monotonic() - t0:.0f} s)")
         outcome = run.tap("laundry/camera/grasp_outcome", "laundry_msgs/msg/Status")
         world = run.tap("laundry/camera/world_state", "laundry_msgs/msg/Status")
         phase = run.tap("laundry/executive/phase", "laundry_msgs/msg/Status")
-        try:
-            while time.monotonic() - t0 < timeout_s:
-                if run.proc.poll() is not None:
-                    progress("the graph exited early:\n" + "\n".join(run.lines[-20:]))
-                    break
-                try:
-                    _, msg, _ = outcome.next(timeout=0.5)
-                    rec = json.loads(msg.detail)
-                    records.append(rec)
-                    last_outcome = time.monotonic()
-                    progress(f"grasp {len(records)}: {rec['outcome']} (pinched {rec['pinched_vertices']}, "
-                             f"lift {rec['lift_m']:.2f} m, peak pull {rec.get('peak_pull_n', 0):.1f} N, "
-                             f"in bin {rec['in_bin']}, {time.monotonic() - t0:.0f} s)")
-                    if kind == "empty-bin" and rec["in_bin"] == 0:
-                        state["code"], state["in_bin"] = "empty", 0
-                except queue_mod.Empty:
-                    pass
-                for _, m, _ in phase.drain():
-                    if m.code == "return_home":
-                        returned_home += 1
-                        progress(f"return_home: {m.detail} ({time.monotonic() - t0:.0f} s)")
-                    if m.code == "failed" and not m.detail.startswith(("lift", "transfer", "release", "retreat")):
-                        not_executed += 1
-                for _, m, _ in world.drain():
-                    if state["code"] in ("", "starting") and m.code == "ready":
-                        last_outcome = time.monotonic()   # the stall clock starts when the world is up
-                    state["code"] = m.code
-                    state["in_bin"] = json.loads(m.detail).get("in_bin")
-                if kind == "bin-picking" and grasps and len(records) >= grasps:
-                    break
-                if state["code"] == "ready" and time.monotonic() - last_outcome > stall_s:
-                    stalled = True   # the world waits, no grasp came (perception found none to make)
-                    progress(f"no grasp for {stall_s:.0f} s with the world ready: stopping")
-                    break
-                if kind == "empty-bin" and (state["code"] == "empty" or (grasps and len(records) >= grasps)):
-                    break
-        except KeyboardInterrupt:
-            progress("interrupted: the figures so far")
-        finally:
-            for t in (outcome, world, phase):
+        taps = [outcome, world, phase]
+        while time.monotonic() - t0 < timeout_s:
+            if not run.alive():
+                graph_exit = run.proc.returncode
+                progress(f"the graph exited early (status {graph_exit}):\n" + run.tail(20))
+                break
+            try:
+                _, msg, _ = outcome.next(timeout=0.5)
+                rec = json.loads(msg.detail)
+                records.append(rec)
+                last_outcome = time.monotonic()
+                progress(f"grasp {len(records)}: {rec['outcome']} (pinched {rec['pinched_vertices']}, "
+                         f"lift {rec['lift_m']:.2f} m, peak pull {rec.get('peak_pull_n', 0):.1f} N, "
+                         f"in bin {rec['in_bin']}, {time.monotonic() - t0:.0f} s)")
+                if kind == "empty-bin" and rec["in_bin"] == 0:
+                    state["code"], state["in_bin"] = "empty", 0
+            except queue_mod.Empty:
+                pass
+            for _, m, _ in phase.drain():
+                if m.code == "return_home":
+                    returned_home += 1
+                    progress(f"return_home: {m.detail} ({time.monotonic() - t0:.0f} s)")
+                if m.code == "failed" and not m.detail.startswith(("lift", "transfer", "release", "retreat")):
+                    not_executed += 1
+            for _, m, _ in world.drain():
+                if state["code"] in ("", "starting") and m.code == "ready":
+                    last_outcome = time.monotonic()   # the stall clock starts when the world is up
+                    progress(f"world ready ({time.monotonic() - t0:.0f} s)")
+                state["code"] = m.code
+                state["in_bin"] = json.loads(m.detail).get("in_bin")
+            if kind == "bin-picking" and grasps and len(records) >= grasps:
+                break
+            if state["code"] == "ready" and time.monotonic() - last_outcome > stall_s:
+                stalled = True   # the world waits, no grasp came (perception found none to make)
+                progress(f"no grasp for {stall_s:.0f} s with the world ready: stopping")
+                break
+            if kind == "empty-bin" and (state["code"] == "empty" or (grasps and len(records) >= grasps)):
+                break
+        else:
+            progress(f"timed out after {timeout_s:.0f} s: the figures so far")
+    except KeyboardInterrupt:
+        interrupted = True
+        progress("interrupted: stopping the graph; the figures so far")
+    finally:
+        for t in taps:
+            try:
                 t.close()
-    extra = {"experiment": kind, "graph": str(graph), "set": sets, "stalled": stalled}
+            except Exception:
+                pass
+        run.close()
+    extra = {"experiment": kind, "graph": str(graph), "set": sets, "stalled": stalled,
+             "interrupted": interrupted, "graph_exit": graph_exit, "run_dir": str(run.run_dir)}
     if kind == "empty-bin":
         extra.update(emptied=state["in_bin"] == 0, grasps_to_empty=len(records), left_in_bin=state["in_bin"])
     return summarise(records, not_executed, time.monotonic() - t0, returned_home, **extra)
 
 
+def _interrupt(signum, _frame):
+    raise KeyboardInterrupt(f"signal {signum}")
+
+
 def cmd_experiment(args) -> int:
+    from pipeline.cli import find_graph
     from pipeline.launcher import utc_stamp
 
-    graph = Path(args.graph)
+    graph = find_graph(args.graph)
+    if not graph.is_file():
+        print(f"laundry experiment: graph {args.graph}: no such file", file=sys.stderr)
+        return 2
     sets = [f"camera.cloth={args.cloth}", f"camera.seed={args.seed}"]
     if args.grid:
         sets.append(f"camera.grid=[{args.grid.replace('x', ', ')}]")
@@ -149,16 +179,24 @@ def cmd_experiment(args) -> int:
         grasps, timeout = args.max_grasps, args.timeout or 240.0 * args.max_grasps + 120
         extra_clothes = args.clothes
     sets += args.set
-    run_dir = Path(args.run_dir) if args.run_dir else Path("runs") / f"experiment-{args.kind}-{utc_stamp()}"
+    run_dir = Path(args.run_dir or Path("runs") / f"experiment-{args.kind}-{utc_stamp()}").resolve()
     print(f"laundry experiment {args.kind}: {graph} with {' '.join(sets)}; run directory {run_dir}", flush=True)
-    summary = run_experiment(args.kind, graph, sets, grasps, timeout, run_dir,
-                             progress=lambda s: print(s, flush=True), stall_s=args.stall)
+    # SIGTERM and SIGHUP end the experiment as Ctrl-C does: the graph is stopped, the figures printed.
+    previous = {s: signal.signal(s, _interrupt) for s in (signal.SIGTERM, signal.SIGHUP)}
+    try:
+        summary = run_experiment(args.kind, graph, sets, grasps, timeout, run_dir,
+                                 progress=lambda s: print(s, flush=True), stall_s=args.stall)
+    finally:
+        for s, h in previous.items():
+            signal.signal(s, h)
     if args.kind == "empty-bin":
         summary["clothes"] = extra_clothes
     summary["paper"] = ({"success_rate": 0.76, "grasps": 100} if args.kind == "bin-picking"
                         else {"grasps_to_empty": 5.2, "clothes": 4})
     print(table(summary))
     print(json.dumps(summary))
+    if summary["interrupted"]:
+        return 130
     return 0 if summary["grasps"] else 1
 
 
@@ -166,7 +204,8 @@ def register(sub) -> None:
     e = sub.add_parser("experiment", help="paper 001's experiments on the simulated world through the real graph: "
                        "bin-picking (success rate) and empty-bin (grasps needed)")
     e.add_argument("kind", choices=["bin-picking", "empty-bin"])
-    e.add_argument("--graph", default="pipeline.yaml", help="graph YAML (default: pipeline.yaml)")
+    e.add_argument("--graph", default="pipeline.yaml",
+                   help="graph YAML (default: pipeline.yaml here, else the project's own)")
     e.add_argument("--cloth", default="hand_towel", help="cloth(s), comma-separated (cycled over the clothes)")
     e.add_argument("--grasps", type=int, default=20, help="bin-picking: grasps to make (default 20)")
     e.add_argument("--clothes", type=int, default=4, help="empty-bin: clothes in the bin (default 4)")
