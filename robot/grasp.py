@@ -82,6 +82,15 @@ class PlanParams:
     release_height_m: float = 0.35  # above the bin centre when placing back in the bin
     drum_insert_m: float = 0.10  # past the door plane along the drum axis
     retreat_distance_m: float = 0.20
+    # The gripper closes where the approach ends: it ends within this of the grasp pose, not within the
+    # executive's looser tolerance (the arm lags its moving target by ~1 cm along the approach, and a
+    # fingertip 1 cm short leaves a low fold below the pads); if the arm cannot settle that close, it
+    # closes within ``grasp_fallback_tolerance_m`` after ``ExecutiveParams.best_effort_s``.
+    grasp_position_tolerance_m: float = 0.002
+    grasp_fallback_tolerance_m: float = 0.01
+    # Releasing over a bin (or outside it) need not be exact: a transfer that cannot settle on the
+    # release point (an arm at a joint limit) releases where it got, if this close.
+    release_tolerance_m: float = 0.05
 
 
 @dataclass
@@ -89,6 +98,8 @@ class Waypoint:
     phase: Phase
     T_world_ee: np.ndarray  # 4x4 target at the end of the phase
     gripper_closed: bool  # gripper command during the phase
+    position_tolerance_m: float | None = None  # None: the executive's
+    accept_within_m: float | None = None  # not settled ``best_effort_s`` after the interpolation: ends if this close
 
 
 def grasp_in_world(T_camera_grasp: np.ndarray, T_world_camera: np.ndarray) -> np.ndarray:
@@ -152,12 +163,13 @@ def plan_grasp(T_world_grasp: np.ndarray, scene: Scene, destination: str = "drum
         place[:3, 3] = np.asarray(centre) + np.array([0.0, 0.0, p.release_height_m if destination == "bin" else 0.0])
     retreat = place.copy()
     retreat[:3, 3] -= p.retreat_distance_m * place[:3, 2]
+    release_m = None if destination == "drum" else p.release_tolerance_m
     return [
         Waypoint(Phase.PRE_GRASP, pre, False),
-        Waypoint(Phase.APPROACH, G, False),
+        Waypoint(Phase.APPROACH, G, False, p.grasp_position_tolerance_m, p.grasp_fallback_tolerance_m),
         Waypoint(Phase.CLOSE, G, True),
         Waypoint(Phase.LIFT, lift, True),
-        Waypoint(Phase.TRANSFER, place, True),
+        Waypoint(Phase.TRANSFER, place, True, None, release_m),
         Waypoint(Phase.RELEASE, place, False),
         Waypoint(Phase.RETREAT, retreat, False),
     ]
@@ -188,6 +200,7 @@ class ExecutiveParams:
     gripper_time_s: float = 0.5  # dwell while the gripper closes / opens
     settle_timeout_s: float = 5.0  # after the interpolation ends, this long to reach tolerance
     lift_timeout_s: float = 1.0  # a lift not reached by then ends where the arm got (out of reach above)
+    best_effort_s: float = 2.0  # a way-point with ``accept_within_m`` not settled by then ends if that close
     # Lift with the orientation free once the cloth is off the bin (choice, see GraspExecutive): the
     # end-effector task's orientation rows fade out between these rises of the target above the grasp
     # (bins are at most 0.30 m deep), and back in over ``orientation_return_s`` at the transfer's start.
@@ -228,7 +241,10 @@ class GraspExecutive:
     """State machine over a plan's way-points; ``step`` once per control tick.
 
     Motion phases end when the interpolation is over and the end effector is within tolerance of the
-    way-point; gripper phases after ``gripper_time_s``. A motion phase that does not settle within
+    way-point (its own ``position_tolerance_m`` where it has one: the approach's is tighter, since the
+    gripper closes where it ends; one with ``accept_within_m`` also ends that close once
+    ``best_effort_s`` have passed after its interpolation: the approach's fallback, the release over a
+    bin); gripper phases after ``gripper_time_s``. A motion phase that does not settle within
     ``settle_timeout_s`` after its interpolation ends fails the execution (``Phase.FAILED``), holding
     the current target; except the lift, which ends ``lift_timeout_s`` after its interpolation wherever
     the arm got (a grasp high on a pile asks for more than the arm reaches above the shoulder; the
@@ -329,7 +345,10 @@ class GraspExecutive:
             if t >= self._duration_s:
                 dp, dr = pose_error(T_world_ee, wp.T_world_ee)
                 free = self.orientation_activation < 1.0
-                done = dp <= p.position_tolerance_m and (free or dr <= p.orientation_tolerance_rad)
+                tol = p.position_tolerance_m if wp.position_tolerance_m is None else wp.position_tolerance_m
+                if t >= self._duration_s + p.best_effort_s and wp.accept_within_m is not None:
+                    tol = max(tol, wp.accept_within_m)
+                done = dp <= tol and (free or dr <= p.orientation_tolerance_rad)
                 if not done and wp.phase == Phase.LIFT and t >= self._duration_s + p.lift_timeout_s:
                     done = True   # best effort: lift as high as the arm reaches, then go on (reported)
                     self.lift_shortfall_m = dp

@@ -296,6 +296,11 @@ class GraspExecutive(Operator):
         if cmd.phase_changed:
             if "not reached" in cmd.message or "short" in cmd.message:
                 cmd.message += self._near_limits(q)
+            if cmd.phase == Phase.CLOSE:
+                # where the gripper closes, in the grasp's frame (x sliding, z approach), mm
+                G = next(w.T_world_ee for w in self.executive.plan if w.phase == Phase.CLOSE)
+                d = G[:3, :3].T @ (T_ee[:3, 3] - G[:3, 3])
+                cmd.message = f"at ({d[0] * 1e3:+.1f}, {d[1] * 1e3:+.1f}, {d[2] * 1e3:+.1f}) mm from the grasp pose"
             self.publish("phase", msgs.status(cmd.phase.value, cmd.message, now_ns, "world"))
             self.log.info("phase %s %s", cmd.phase.value, cmd.message)
             self.set_status(cmd.phase.value, cmd.message)
@@ -345,9 +350,12 @@ class GraspExecutive(Operator):
         elif frame not in ("world", ""):
             self.set_status("bad_frame", f"grasps in {frame!r}")
             return
-        T = next((T for T in Ts if all(np.linalg.norm(T[:3, 3] - f) > self.params.retry_exclusion_m
-                                       for f in self.failed_xyz)), Ts[0])
+        rank = next((k for k, T in enumerate(Ts) if all(np.linalg.norm(T[:3, 3] - f) > self.params.retry_exclusion_m
+                                                        for f in self.failed_xyz)), 0)
+        T = Ts[rank]
         self.current_xyz = T[:3, 3].copy()
+        self.log.info("grasp pose %d of %d: world (%.3f, %.3f, %.3f) m, approach (%.2f, %.2f, %.2f)", rank + 1, len(Ts),
+                      *T[:3, 3], *T[:3, 2])
         self.last_grasp_stamp = stamp
         self.executive = ExecutiveCore(plan_grasp(T, self.scene, self.params.destination, T_world_ee=T_ee),
                                        ExecutiveParams(linear_speed_m_s=self.params.linear_speed_m_s,
