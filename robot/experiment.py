@@ -29,6 +29,8 @@ import sys
 import time
 from pathlib import Path
 
+import numpy as np
+
 OUTCOMES = ("held", "dropped", "missed", "low_lift")
 
 
@@ -154,6 +156,33 @@ def run_experiment(kind: str, graph: Path, sets: list[str], grasps: int | None, 
     return summarise(records, not_executed, time.monotonic() - t0, returned_home, **extra)
 
 
+def bin_at_tuned_placement(seed: int, graph: Path) -> tuple[list[float], float]:
+    """(``sim_origin_m``, ``sim_yaw_rad``) that stand the simulated world's bin ``seed`` where the graph's
+    own bin (its world node's ``seed``, placement and yaw) stands in the robot's world: same centre, the
+    same way round (up to the half turn that maps a rectangular bin onto itself). Each scene seed puts
+    its bin elsewhere in the simulated world (up to 0.19 m and 57 deg from seed 1's); a robot is set up
+    in front of its bin, so ``--place-bin tuned`` compares bins, not placements."""
+    import yaml
+
+    from sim.scenes import make_scene
+    from sim.world import robot_from_sim
+
+    node = next(n for n in yaml.safe_load(graph.read_text())["nodes"] if n["id"] == "camera")
+    params = node.get("params", {})
+    T_ref = robot_from_sim(params["sim_origin_m"], params.get("sim_yaw_rad", 0.0)) @ make_scene(
+        "bin", int(params.get("seed", 1))).T_world_object
+    T_bin = make_scene("bin", seed).T_world_object                 # in the simulated world
+    yaw_ref = np.arctan2(T_ref[1, 0], T_ref[0, 0])
+    yaw_bin = np.arctan2(T_bin[1, 0], T_bin[0, 0])
+    yaw = yaw_ref - yaw_bin
+    yaw_bin_turn = (yaw - float(params.get("sim_yaw_rad", 0.0)) + np.pi / 2) % np.pi - np.pi / 2
+    yaw = float(params.get("sim_yaw_rad", 0.0)) + yaw_bin_turn      # the smaller turn of the two
+    R = robot_from_sim([0.0, 0.0, 0.0], yaw)[:3, :3]
+    origin = T_ref[:3, 3] - R @ T_bin[:3, 3]
+    origin[2] = float(params["sim_origin_m"][2])                     # the floor stays where it is
+    return [round(float(v), 4) for v in origin], round(yaw, 4)
+
+
 def _interrupt(signum, _frame):
     raise KeyboardInterrupt(f"signal {signum}")
 
@@ -178,6 +207,9 @@ def cmd_experiment(args) -> int:
         sets += [f"camera.clothes={args.clothes}", "camera.return_outside=false", "executive.destination=outside"]
         grasps, timeout = args.max_grasps, args.timeout or 240.0 * args.max_grasps + 120
         extra_clothes = args.clothes
+    if args.place_bin == "tuned":
+        origin, yaw = bin_at_tuned_placement(args.seed, graph)
+        sets += [f"camera.sim_origin_m=[{', '.join(map(str, origin))}]", f"camera.sim_yaw_rad={yaw}"]
     sets += args.set
     run_dir = Path(args.run_dir or Path("runs") / f"experiment-{args.kind}-{utc_stamp()}").resolve()
     print(f"laundry experiment {args.kind}: {graph} with {' '.join(sets)}; run directory {run_dir}", flush=True)
@@ -211,6 +243,9 @@ def register(sub) -> None:
     e.add_argument("--clothes", type=int, default=4, help="empty-bin: clothes in the bin (default 4)")
     e.add_argument("--max-grasps", type=int, default=15, help="empty-bin: give up after this many (default 15)")
     e.add_argument("--seed", type=int, default=1, help="scene seed (default 1, the graph's)")
+    e.add_argument("--place-bin", choices=["seed", "tuned"], default="seed",
+                   help="seed: the bin where the scene seed puts it (default); tuned: moved and turned to "
+                        "where the graph's own bin stands in front of the robot")
     e.add_argument("--grid", default="", help="cloth grid NXxNY (default: the graph's)")
     e.add_argument("--cache-dir", default="runs/sim_cache", help="simulated scenes cache (default runs/sim_cache)")
     e.add_argument("--timeout", type=float, default=None, metavar="S", help="give up after S seconds")
