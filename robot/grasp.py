@@ -201,6 +201,13 @@ class ExecutiveParams:
     settle_timeout_s: float = 5.0  # after the interpolation ends, this long to reach tolerance
     lift_timeout_s: float = 1.0  # a lift not reached by then ends where the arm got (out of reach above)
     best_effort_s: float = 2.0  # a way-point with ``accept_within_m`` not settled by then ends if that close
+    # The timeouts above count only while the arm has stopped closing in: a motion phase ends short (the
+    # lift) or fails (the others) once its timeout has passed *and* the distance to the way-point has not
+    # shrunk by ``progress_m`` for ``stall_window_s`` (an arm slowed down, e.g. a starved control loop on a
+    # busy machine, is still on its way); ``max_overrun_s`` after the interpolation it ends regardless.
+    progress_m: float = 0.002
+    stall_window_s: float = 1.0
+    max_overrun_s: float = 20.0
     # Lift with the orientation free once the cloth is off the bin (choice, see GraspExecutive): the
     # end-effector task's orientation rows fade out between these rises of the target above the grasp
     # (bins are at most 0.30 m deep), and back in over ``orientation_return_s`` at the transfer's start.
@@ -244,7 +251,9 @@ class GraspExecutive:
     way-point (its own ``position_tolerance_m`` where it has one: the approach's is tighter, since the
     gripper closes where it ends; one with ``accept_within_m`` also ends that close once
     ``best_effort_s`` have passed after its interpolation: the approach's fallback, the release over a
-    bin); gripper phases after ``gripper_time_s``. A motion phase that does not settle within
+    bin); gripper phases after ``gripper_time_s``. The timeouts below apply once the arm has stopped
+    closing in on the way-point (``ExecutiveParams.progress_m`` / ``stall_window_s``): a slow arm is not
+    a stuck one. A motion phase that does not settle within
     ``settle_timeout_s`` after its interpolation ends fails the execution (``Phase.FAILED``), holding
     the current target; except the lift, which ends ``lift_timeout_s`` after its interpolation wherever
     the arm got (a grasp high on a pile asks for more than the arm reaches above the shoulder; the
@@ -311,7 +320,15 @@ class GraspExecutive:
         p = self.params
         self._duration_s = max(dp / p.linear_speed_m_s, dr / p.angular_speed_rad_s, p.min_segment_s)
         self._gripper_closed = wp.gripper_closed
+        self._progress_dp, self._progress_s = dp, now_s
         self.history.append(PhaseRecord(wp.phase, now_s))
+
+    def _stalled(self, now_s: float, t: float, dp: float, timeout_s: float) -> bool:
+        """Past ``timeout_s`` after the interpolation and no progress for ``stall_window_s`` (or past
+        ``max_overrun_s``): see ``ExecutiveParams``."""
+        p = self.params
+        over = t - self._duration_s
+        return over >= p.max_overrun_s or (over >= timeout_s and now_s - self._progress_s >= p.stall_window_s)
 
     def step(self, now_s: float, T_world_ee: np.ndarray, q_rad: np.ndarray | None = None) -> ExecutiveCommand:
         """One tick: ``T_world_ee`` the end effector's pose; ``q_rad`` the joint positions (needed for the
@@ -342,6 +359,9 @@ class GraspExecutive:
                 velocity[:3] = (ahead[:3, 3] - self._target[:3, 3]) / h
                 velocity[3:] = pin.log3(ahead[:3, :3] @ self._target[:3, :3].T) / h
             done = False
+            dp_now = float(np.linalg.norm(T_world_ee[:3, 3] - wp.T_world_ee[:3, 3]))
+            if dp_now <= self._progress_dp - p.progress_m:
+                self._progress_dp, self._progress_s = dp_now, now_s
             if t >= self._duration_s:
                 dp, dr = pose_error(T_world_ee, wp.T_world_ee)
                 free = self.orientation_activation < 1.0
@@ -349,10 +369,10 @@ class GraspExecutive:
                 if t >= self._duration_s + p.best_effort_s and wp.accept_within_m is not None:
                     tol = max(tol, wp.accept_within_m)
                 done = dp <= tol and (free or dr <= p.orientation_tolerance_rad)
-                if not done and wp.phase == Phase.LIFT and t >= self._duration_s + p.lift_timeout_s:
+                if not done and wp.phase == Phase.LIFT and self._stalled(now_s, t, dp, p.lift_timeout_s):
                     done = True   # best effort: lift as high as the arm reaches, then go on (reported)
                     self.lift_shortfall_m = dp
-                if not done and t >= self._duration_s + p.settle_timeout_s:
+                if not done and self._stalled(now_s, t, dp, p.settle_timeout_s):
                     rec = self.history[-1]
                     rec.end_s, rec.position_error_m, rec.orientation_error_rad = now_s, dp, dr
                     msg = f"{wp.phase.value}: not reached ({dp:.3f} m, {dr:.3f} rad)"

@@ -354,8 +354,8 @@ class GraspExecutive(Operator):
                                                         for f in self.failed_xyz)), 0)
         T = Ts[rank]
         self.current_xyz = T[:3, 3].copy()
-        self.log.info("grasp pose %d of %d: world (%.3f, %.3f, %.3f) m, approach (%.2f, %.2f, %.2f)", rank + 1, len(Ts),
-                      *T[:3, 3], *T[:3, 2])
+        self.log.info("grasp pose %d of %d: world (%.3f, %.3f, %.3f) m, approach (%.2f, %.2f, %.2f), "
+                      "sliding (%.2f, %.2f, %.2f)", rank + 1, len(Ts), *T[:3, 3], *T[:3, 2], *T[:3, 0])
         self.last_grasp_stamp = stamp
         self.executive = ExecutiveCore(plan_grasp(T, self.scene, self.params.destination, T_world_ee=T_ee),
                                        ExecutiveParams(linear_speed_m_s=self.params.linear_speed_m_s,

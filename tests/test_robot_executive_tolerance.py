@@ -66,3 +66,23 @@ def test_way_point_tolerance_and_best_effort():
     assert phases[-1] == Phase.DONE
     phases, _ = run_at([Waypoint(Phase.TRANSFER, G, True)], far, 10.0, p)
     assert phases[-1] == Phase.FAILED
+
+
+def test_a_slow_arm_is_not_a_stuck_one():
+    """The lift ends short only once the arm stops rising; one rising slowly (a starved control loop)
+    gets there."""
+    G = np.eye(4)
+    top = G.copy()
+    top[2, 3] = 0.5
+    p = ExecutiveParams(min_segment_s=0.1)
+    for speed_m_s, reached in ((0.05, True), (0.0, False)):
+        ex = GraspExecutive([Waypoint(Phase.LIFT, top, True)], p)
+        T, t = G.copy(), 0.0
+        while not ex.finished and t < 60.0:
+            ex.step(t, T)
+            T[2, 3] = min(0.5, T[2, 3] + speed_m_s * 0.01)
+            t += 0.01
+        assert ex.phase == Phase.DONE
+        assert (ex.lift_shortfall_m == 0.0) == reached, ex.lift_shortfall_m
+        if not reached:
+            assert ex.history[0].end_s <= ex._duration_s + p.lift_timeout_s + p.stall_window_s + 0.05
