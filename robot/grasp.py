@@ -206,6 +206,7 @@ class ExecutiveParams:
     # shrunk by ``progress_m`` for ``stall_window_s`` (an arm slowed down, e.g. a starved control loop on a
     # busy machine, is still on its way); ``max_overrun_s`` after the interpolation it ends regardless.
     progress_m: float = 0.002
+    progress_rad: float = 0.02  # orientation (a way-point) or largest joint error (the return home)
     stall_window_s: float = 1.0
     max_overrun_s: float = 20.0
     # Lift with the orientation free once the cloth is off the bin (choice, see GraspExecutive): the
@@ -320,7 +321,7 @@ class GraspExecutive:
         p = self.params
         self._duration_s = max(dp / p.linear_speed_m_s, dr / p.angular_speed_rad_s, p.min_segment_s)
         self._gripper_closed = wp.gripper_closed
-        self._progress_dp, self._progress_s = dp, now_s
+        self._progress_dp, self._progress_dr, self._progress_s = dp, dr, now_s
         self.history.append(PhaseRecord(wp.phase, now_s))
 
     def _stalled(self, now_s: float, t: float, dp: float, timeout_s: float) -> bool:
@@ -359,9 +360,10 @@ class GraspExecutive:
                 velocity[:3] = (ahead[:3, 3] - self._target[:3, 3]) / h
                 velocity[3:] = pin.log3(ahead[:3, :3] @ self._target[:3, :3].T) / h
             done = False
-            dp_now = float(np.linalg.norm(T_world_ee[:3, 3] - wp.T_world_ee[:3, 3]))
-            if dp_now <= self._progress_dp - p.progress_m:
-                self._progress_dp, self._progress_s = dp_now, now_s
+            dp_now, dr_now = pose_error(T_world_ee, wp.T_world_ee)
+            if dp_now <= self._progress_dp - p.progress_m or dr_now <= self._progress_dr - p.progress_rad:
+                self._progress_dp, self._progress_dr = min(dp_now, self._progress_dp), min(dr_now, self._progress_dr)
+                self._progress_s = now_s
             if t >= self._duration_s:
                 dp, dr = pose_error(T_world_ee, wp.T_world_ee)
                 free = self.orientation_activation < 1.0
@@ -409,6 +411,7 @@ class GraspExecutive:
         self._target = np.array(T_world_ee, float)
         self._failure_message = failure
         self.orientation_activation = 1.0
+        self._progress_dp, self._progress_dr, self._progress_s = np.inf, float(np.max(np.abs(self.q_home_rad - self._q_start))), now_s
         self.history.append(PhaseRecord(Phase.RETURN_HOME, now_s))
         return ExecutiveCommand(Phase.RETURN_HOME, self._target.copy(), np.zeros(6), False, True,
                                 f"{failure}; returning home in joint space ({self._duration_s:.1f} s)", 1.0,
@@ -425,10 +428,12 @@ class GraspExecutive:
         xc = min(max(x, 0.0), 1.0)
         qdot_t = (30.0 * xc * xc * (1.0 - xc) ** 2 / self._duration_s) * dq  # d/dt of 6x^5 - 15x^4 + 10x^3
         self._target = np.array(T_world_ee, float)
+        err = float(np.max(np.abs(self.q_home_rad - q_rad))) if q_rad is not None else np.inf
+        if err <= self._progress_dr - p.progress_rad:
+            self._progress_dr, self._progress_s = err, now_s
         if t >= self._duration_s:
-            err = float(np.max(np.abs(self.q_home_rad - q_rad))) if q_rad is not None else np.inf
             reached = err <= p.joint_tolerance_rad
-            if reached or t >= self._duration_s + p.settle_timeout_s:
+            if reached or self._stalled(now_s, t, err, p.settle_timeout_s):
                 rec = self.history[-1]
                 rec.end_s = now_s
                 rec.position_error_m = err   # here: the largest joint error, rad
