@@ -112,7 +112,9 @@ def run_experiment(kind: str, graph: Path, sets: list[str], grasps: int | None, 
                 last_outcome = time.monotonic()
                 progress(f"grasp {len(records)}: {rec['outcome']} (pinched {rec['pinched_vertices']}, "
                          f"lift {rec['lift_m']:.2f} m, peak pull {rec.get('peak_pull_n', 0):.1f} N, "
-                         f"in bin {rec['in_bin']}, {time.monotonic() - t0:.0f} s)")
+                         f"in bin {rec['in_bin']}, {time.monotonic() - t0:.0f} s"
+                         + (f"; {rec.get('reason')}, fold {1e3 * rec.get('fold_height_m', 0.0):.1f} mm"
+                            if rec["outcome"] == "missed" else "") + ")")
                 if kind == "empty-bin" and rec["in_bin"] == 0:
                     state["code"], state["in_bin"] = "empty", 0
             except queue_mod.Empty:

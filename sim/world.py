@@ -90,6 +90,7 @@ class PinchResult:
     vertex_ids: np.ndarray       # global vertex ids attached (nearest first)
     clothes: list                # cloth indices touched
     reason: str                  # "ok" or the pinch rule's failure
+    fold_height_m: float = 0.0   # highest fabric between the pads above the fingertips (the rule needs 1 cm)
 
 
 @dataclass
@@ -113,6 +114,7 @@ class GraspRecord:
     wall_time_s: float = 0.0
     settled: bool = True
     peak_pull_n: float = 0.0     # largest net pull on the gripper while attached (N)
+    fold_height_m: float = 0.0   # the pinch rule's fold between the pads at the close
 
     def to_json(self) -> str:
         return json.dumps({k: (v.tolist() if isinstance(v, np.ndarray) else v) for k, v in self.__dict__.items()})
@@ -250,7 +252,7 @@ class World:
     def close(self, T: np.ndarray, pinch_params=None) -> PinchResult:
         """Gripper at ``T`` (sim world, fingertip centre, x sliding, z approach) closes: the pinch rule
         of ``sim.grasp.pinch_vertices`` over every cloth in the bin, then attach."""
-        from .grasp import GraspCheckParams, pinch_vertices
+        from .grasp import GraspCheckParams, pinch_analysis
 
         self.set_gripper(T)
         verts, faces, gids = self.mesh()
@@ -259,13 +261,13 @@ class World:
         if self._static_rs is None:   # the bin stops the fingers (sim.grasp's approach model)
             from .grasp import static_raycaster
             self._static_rs = static_raycaster(self.scene)
-        ids, reason = pinch_vertices(T, verts, faces, pinch_params or GraspCheckParams(), self._static_rs)
-        ids = gids[ids]
+        a = pinch_analysis(T, verts, faces, pinch_params or GraspCheckParams(), self._static_rs)
+        ids, reason = gids[a.vertex_ids], a.reason
         self.slipped = 0
         self.peak_pull_n = 0.0
         if len(ids):
             self.attach(ids)
-        return PinchResult(ids, sorted(set(self.cloth_of[ids].tolist())), reason)
+        return PinchResult(ids, sorted(set(self.cloth_of[ids].tolist())), reason, round(float(a.fold_height_m), 4))
 
     def release(self) -> None:
         for e in self.eq_ids:
@@ -455,6 +457,7 @@ class GraspCycle:
             cloth_names=[w.specs[i].name for i in (p.clothes if p else [])],
             pinched_vertices=int(len(p.vertex_ids)) if p else 0, attached_at_top=int(self.attached_at_top),
             lift_m=round(self.top_rise_m, 3), slipped=int(w.slipped), peak_pull_n=round(w.peak_pull_n, 2), reason=p.reason if p else "no_close",
+            fold_height_m=p.fold_height_m if p else 0.0,
             bin_cloth_names=self.bin_names, removed=removed, returned=returned, in_bin=int(w.in_bin.sum()),
             sim_time_s=round(w.sim_time_s - self.t0_sim, 2), wall_time_s=round(w.wall_time_s - self.t0_wall, 2),
             settled=bool(settled))
