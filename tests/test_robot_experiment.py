@@ -28,3 +28,24 @@ def test_empty_bin_summary_and_verb_registered():
     assert "grasps needed: 3" in table(s)
     args = build_parser().parse_args(["experiment", "empty-bin", "--clothes", "4"])
     assert args.kind == "empty-bin" and args.clothes == 4
+
+
+def test_place_bin_tuned_stands_every_seed_where_the_graphs_bin_stands():
+    from pathlib import Path
+
+    import numpy as np
+
+    from robot.experiment import bin_at_tuned_placement
+    from robot.reach import bin_in_robot_world, graph_placement
+
+    graph = Path(__file__).parent.parent / "pipeline.yaml"
+    origin1, yaw1 = graph_placement(graph)
+    T1, _ = bin_in_robot_world(1, origin1, yaw1)
+    assert bin_at_tuned_placement(1, graph) == (origin1, round(yaw1, 4))
+    for seed in (2, 3, 5):
+        origin, yaw = bin_at_tuned_placement(seed, graph)
+        T, _ = bin_in_robot_world(seed, origin, yaw)
+        np.testing.assert_allclose(T[:3, 3], T1[:3, 3], atol=1e-3)
+        turn = np.arctan2(T[1, 0], T[0, 0]) - np.arctan2(T1[1, 0], T1[0, 0])
+        assert abs((turn + np.pi / 2) % np.pi - np.pi / 2) < 1e-3        # the same way round, up to a half turn
+        assert origin[2] == origin1[2]
