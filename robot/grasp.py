@@ -89,7 +89,8 @@ class PlanParams:
     grasp_position_tolerance_m: float = 0.002
     grasp_fallback_tolerance_m: float = 0.01
     # Releasing over a bin (or outside it) need not be exact: a transfer that cannot settle on the
-    # release point (an arm at a joint limit) releases where it got, if this close.
+    # release point (an arm at a joint limit) releases where it got, if this close; the retreat after it
+    # likewise.
     release_tolerance_m: float = 0.05
 
 
@@ -171,7 +172,7 @@ def plan_grasp(T_world_grasp: np.ndarray, scene: Scene, destination: str = "drum
         Waypoint(Phase.LIFT, lift, True),
         Waypoint(Phase.TRANSFER, place, True, None, release_m),
         Waypoint(Phase.RELEASE, place, False),
-        Waypoint(Phase.RETREAT, retreat, False),
+        Waypoint(Phase.RETREAT, retreat, False, None, release_m),
     ]
 
 

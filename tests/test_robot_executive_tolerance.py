@@ -34,6 +34,7 @@ def test_plan_sets_the_approach_and_release_tolerances():
     assert plan[Phase.APPROACH].position_tolerance_m == PlanParams.grasp_position_tolerance_m == 0.002
     assert plan[Phase.APPROACH].accept_within_m == PlanParams.grasp_fallback_tolerance_m
     assert plan[Phase.TRANSFER].accept_within_m == PlanParams.release_tolerance_m
+    assert plan[Phase.RETREAT].accept_within_m == PlanParams.release_tolerance_m
     drum = {w.phase: w for w in plan_grasp(top_grasp(scene), scene, "drum")}
     assert drum[Phase.TRANSFER].accept_within_m is None          # into the drum: the executive's tolerance
 
