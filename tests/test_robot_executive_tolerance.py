@@ -4,7 +4,10 @@ where the arm got when within 5 cm."""
 
 import numpy as np
 
-from robot.grasp import SCENES, ExecutiveParams, GraspExecutive, Phase, PlanParams, Waypoint, execute_in_sim, plan_grasp
+from robot.closed_loop import execute_in_sim
+from robot.executive import ExecutiveParams, GraspExecutive
+from robot.placements import SCENES
+from robot.planner import Phase, PlanParams, Waypoint, plan_grasp
 from robot.model import load_arm
 
 
