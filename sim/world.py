@@ -36,8 +36,8 @@ consumer and recording is unchanged), plus ``world_state`` (laundry_msgs/Status:
 / ``simulating`` / ``settling`` / ``empty``) and ``grasp_outcome`` (laundry_msgs/Status, code ``held``,
 ``dropped``, ``missed`` or ``low_lift``: still in the gripper but the arm rose less than ``min_lift_m``; detail = JSON with the cloth, attempt number, pinched vertex count, lift).
 
-Physics runs slower than real time (a 20x32 cloth: ~1-3 s of wall time per simulated second on this
-machine). The world therefore does not pretend to be in lock-step with the arm: it timestamps every
+Physics runs slower than real time (a 20x32 cloth: ~1-3 s of wall time per simulated second on a
+2-core machine). The world therefore does not pretend to be in lock-step with the arm: it timestamps every
 joint state while the gripper is closed and replays that trajectory in simulated time on a worker
 thread (the gripper follows exactly the path the end effector took, at the speed it took it, only
 later in wall time); on open it releases, settles and renders. While it is busy it publishes no depth

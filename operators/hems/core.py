@@ -84,7 +84,7 @@ class HemParams:
     """The ordered pairs are randomly subsampled (seeded) to this many before k-means.  With
     ``kmeans_max_iter`` = 5 this is 0.07 s CPU at k = 1000 instead of 0.69 s (20000 pairs, 20
     iterations); 120 synthetic leave-one-out queries, k = 1000: best 5 / best 3 75.8 / 65.0 %
-    against 68.3 / 63.3 % (within query noise; operators/hems/README.md)."""
+    against 68.3 / 63.3 % (within query noise; docs/experiments/hems.md)."""
     kmeans_seed: int = 0
     kmeans_max_iter: int = 5
     coarse_clusters: int = 50
@@ -323,7 +323,7 @@ def _cloth_window(P: np.ndarray, plane, p: HemParams):
     plane (raw depth on every 4th pixel, 3x3 opening there against noise specks), grown by the filters' reach and the
     ellipsoid sphere (24 px); the whole image when nothing is above the plane.  Choice: the
     filters, jump test and fits then run on the towel's window only (640x480 xtion image,
-    towel ~300x250 px: extraction 0.27 -> ~0.1 s CPU, measured in the README)."""
+    towel ~300x250 px: extraction 0.27 -> ~0.1 s CPU, docs/experiments/hems.md)."""
     H, W = P.shape[:2]
     s = 4                                     # on every 4th pixel: the opening is 16x cheaper
     with np.errstate(invalid="ignore"):

@@ -8,7 +8,7 @@ succeeds at "best of N" when two of its best N candidates spread the towel.  "Sp
 by a cheap proxy of the paper's criterion, :func:`edge_proxy_spreads`: the two candidates'
 material points (``uv`` at their pixels) lie on one outer edge of the flat towel, at least
 ``EdgeProxyParams.min_span_fraction`` of its length apart (validated against the physics judge
-``operators.hems.judge``, README "hems3"); rows also report the stricter older proxy
+``operators.hems.judge``, docs/experiments/hems.md); rows also report the stricter older proxy
 (:func:`proxy_spreads`: within ``corner_radius_m`` of two visible corners sharing an edge) as
 ``corner5_pct`` / ``corner3_pct``.
 ``spread_check(scene, poses_world (2,4,4)) -> bool`` replaces the proxy when given (e.g.
@@ -80,7 +80,7 @@ class EdgeProxyParams:
     """The paper's criterion (sec. VI-A: "spread by picking two grasp points out of five
     candidates", judged by a person) as a geometric rule on the flat cloth: two candidates whose
     material points lie on the same outer edge, far enough apart along it.  Validated against the
-    physics judge ``operators.hems.judge`` (README, "hems3")."""
+    physics judge ``operators.hems.judge`` (docs/experiments/hems.md)."""
 
     edge_band_m: float = 0.03
     """A material point is on an edge when it is this close to it on the flat cloth (the sim's

@@ -3,7 +3,7 @@
 The paper's judge is a person: "target cloth can be spread by picking two grasp points out of five
 candidates" (into "a planar state", sec. II).  ``sim.grasp.check_grasp`` (its pinch rule, lift,
 pull apart, side coverage >= 0.8) spread only about a third of the towels even from the perfect
-label pair (two visible adjacent corners; README, "hems3").  This judge uses ``sim.grasp``'s
+label pair (two visible adjacent corners; docs/experiments/hems.md).  This judge uses ``sim.grasp``'s
 pinch rule, ``ClothSim`` and ``side_coverage`` unchanged and changes how they are called, each
 step measured on label pairs of the sim table towels:
 

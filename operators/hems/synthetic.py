@@ -1,9 +1,9 @@
-"""Seeded synthetic towel scenes for tests and evaluation until the MuJoCo sim data exists.
+"""Seeded synthetic towel scenes for tests and evaluation, without the physics simulator.
 
 A rectangular towel (material coordinates ``uv`` in [0, 1]^2) is a triangle grid that is folded
 a few times along random lines, given smooth wrinkles, dropped on a table at a random pose and
 raycast from a camera looking down (Open3D ``RaycastingScene``).  The output is a dict with the
-same keys as the sim engineer's per-scene npz files:
+same keys as the simulator's per-scene npz files (``sim.dataset``):
 
 ``depth_m`` (H,W float32 metres, NaN = no data), ``K`` (3,3), ``T_world_camera`` (4,4),
 ``cloth_mask`` (H,W bool), ``hem_mask`` (H,W bool, cloth pixels within ``hem_width_m`` of the
@@ -216,7 +216,7 @@ def render_scene(xyz, uv, tris, params: TowelSceneParams, rng) -> dict:
 
 
 def save_scenes(out_dir, seeds, params: TowelSceneParams | None = None, crumpled: bool = False):
-    """Write ``scene_<seed>.npz`` files (the sim engineer's layout) and return their paths."""
+    """Write ``scene_<seed>.npz`` files (the layout of ``sim.dataset``) and return their paths."""
     from pathlib import Path
 
     out = Path(out_dir)

@@ -17,7 +17,7 @@ ray cast with Open3D's ``RaycastingScene``. Choices (the paper gives none):
 - the floor the machine stands on is part of the model (``floor_extent_m`` around the cabinet): the
   front face, the opening and the drum are symmetric under rotations about the door axis (by 15 deg for
   the 24-gon opening), and without the floor RANSAC + ICP often settled on a rotated copy (measured:
-  3 of 20 synthetic frames right without the floor; see the README figures with it);
+  3 of 20 synthetic frames right without the floor; docs/experiments/washer.md has the figures with it);
 - the door axis (through the door centre along the front-face normal) is stored: registration tests
   rotations about it (see ``registration``);
 - the reference plane is fitted (least squares over the RANSAC inliers of Open3D ``segment_plane``) to

@@ -1,129 +1,56 @@
 """Recovery grasp poses from the segmented difference map (paper 001 sec. IV-C and VI).
 
-"The segmented P_D is employed directly from step 2" of the wrinkle algorithm (sec. III), and the pose
-most distant from the drum centre is preferred "since this would allow the insertion of a greater
-portion of the cloth inside the drum" (sec. VI). ``recovery_poses`` is that boundary: when the wrinkle
-operator (``operators.wrinkles``) is importable its ``grasps_from_cloud`` does steps 2-4 with the
-washer's front plane as the reference plane; until then (and when it finds no wrinkle) a stand-in
-places one pose per ``cell_m`` cell of P_D:
+``recovery_poses(P_D, plane, drum_centre, params, snap_points, hem, seen)`` returns ``(poses, method)``,
+poses (N, 4, 4) in the camera frame, best first; x = gripper sliding axis, z = approach.
 
-- origin: the centroid of the cell's points;
-- z (approach): into the machine front, -n of the reference plane;
-- x (gripper sliding axis): the principal direction, within the plane, of the P_D points within
-  ``neighbourhood_m``, the direction along which the cloth hangs (for a sheet hanging from the door: the
-  direction of its folds);
-- ranked farthest from the drum centre first (sec. VI).
+Candidates. "The segmented P_D is employed directly from step 2" of the wrinkle algorithm (sec. III):
+``operators.wrinkles.grasps_from_cloud`` does steps 2-4 with the washer's front plane as the reference
+plane. Where it is not importable or finds no wrinkle, a stand-in puts one pose per ``cell_m`` cell of
+P_D: origin the cell's centroid, z into the machine front (-n of the plane), x the in-plane principal
+direction of the P_D points within ``neighbourhood_m`` (the direction the cloth hangs in). Every pose
+origin is then moved to the nearest of ``snap_points`` (P_D points at least 2 px inside the region),
+orientation kept.
 
-Whichever made them, each pose origin is then moved to the nearest of ``snap_points`` (default P_D;
-the core passes the P_D points at least 2 pixels inside the segmented region, whose depth is the
-cloth's and not the machine's behind a border pixel), orientation kept:
-the wrinkle splines are smoothed through supervoxel centroids and their outermost pose, the one the
-ranking picks, may lie off the cloth (1 of 3 simulator recoveries failed "off_cloth", more than 1.5 cm
-from the cloth surface, before this).
+Selection (``RecoveryParams.selection``):
 
-Selection (``RecoveryParams.selection``). ``"distance"`` is the paper's plain rule: farthest from the
-drum centre first. Measured with main's physics pinch rule (``sim.grasp``: a fold >= 1 cm above the
-fingertips or a free edge between the pads) that pose often lands on the flat sheet hanging down the
-front, where the fingers close on nothing (``no_fold_between_fingers``; bath towel 8/14 on a subset).
-Choice, beyond the paper (default ``"fold"``): keep the paper's intent (push back the part farthest from
-the drum) with a pose the gripper can close on, in two steps.
+- ``"distance"``: the paper's rule (sec. VI), farthest from the drum centre first, "since this would
+  allow the insertion of a greater portion of the cloth inside the drum".
+- ``"fold"`` (default, beyond the paper): the paper's intent with a pose the gripper can close on.
+  1. Free hem at the hanging tip (``hem_poses``): boundary pixels of the region where the cloth ends in
+     front of the machine or floor (every outside pixel within 3 px valid and >= ``hem_background_m``
+     behind, not within ``hem_border_px`` of the image border); a pose across the edge there (z = -n,
+     y outward across the edge, x along it: the pads straddle the free edge). When the farthest such
+     pose is within ``hem_reach_m`` of P_D's farthest point it comes first.
+  2. Farthest robust fold: every wrinkle frame and every stand-in cell, scored with the wrinkle
+     operator's fold estimate (``operators.wrinkles.poses.fold_heights``) at the 9 variants of
+     ``pose_variants`` (0, +-10 deg, +-5 mm); robust score = the smallest of the 9; poses with a robust
+     score >= ``min_fold_m`` first, farthest first, then the rest by their own fold.
+  3. Pinch replayed on what the camera saw (``pinch_replay``): the physics rule's approach and close
+     (``sim.grasp`` rules 2-3, the same gripper) run on the depth points. The pads come along z from
+     ``approach_standoff_m``; the tips stop 4 mm beyond the nearest seen point under either pad
+     (footprints widened by ``pinch_margin_m``), at most ``max_insertion_m`` beyond the origin; the score
+     is the height above the tips of the ``pinch_min_points``-th highest seen point between the pads.
+     A pad with an unseen ``pinch_cell_m`` strip scores -2; a pad sweep passing more than
+     ``hidden_tolerance_m`` behind the seen surface scores -1 minus the hidden share. Step 2's poses
+     are re-sorted by this score (step 2's order breaks ties); step 1's hem stays first.
 
-1. The free hem at the hanging tip. ``hem_poses`` (the core passes them from the difference mask and the
-   depth image) finds the region's boundary pixels where the cloth ends in front of the machine or the
-   floor (every outside pixel within 3 px valid and >= ``hem_background_m`` behind; not within
-   ``hem_border_px`` of the image border, where the cloth leaves the view) and puts a pose across the
-   edge there (z = -n, y outward across the edge, x along it: the pads straddle the free edge, the
-   physics rule's edge pinch). When the farthest of them is within ``hem_reach_m`` (2 cm) of the
-   farthest P_D point, i.e. the tip the paper would push back ends in a visible free edge, it is the
-   first pose. Hand towels: the whole towel is in view and its lower hem is the tip; bath towels run
-   out of the view at the bottom (on the floor), there the tip is the image border and step 2 decides.
-2. The farthest robust fold. Candidates: every wrinkle frame and every ``cell_m`` stand-in cell (the
-   frames alone were 3-6 in some scenes and all flat), snapped as above, scored with the wrinkle
-   operator's gripper-aware fold estimate (``operators.wrinkles.poses.fold_heights`` on the wrinkle
-   step's projected height map of P_D above the front plane, imported) at 9 variants (0, +-10 deg about
-   z x 0, +-5 mm along y, as ``refine_fold``); the pose becomes its best variant. Robust score = the
-   smallest fold over the 9 variants. Poses with a robust score >= ``min_fold_m`` (2 cm) come first,
-   farthest from the drum centre first; then the others by the fold at the candidate itself (unshifted).
-3. The pinch replayed on what the camera saw decides (session 6): ``pinch_replay`` re-runs the physics
-   rule's approach and close (``sim.grasp`` rules 2-3, the same gripper) on the depth image itself, cloth
-   and machine alike (the core passes the frames of a static view fused, ``fuse_frames``):
-   - approach: the pads come along z from 0.3 m; the tips stop 4 mm beyond the nearest seen point under
-     either pad (footprints widened by ``pinch_margin_m``, 4 mm, for the pose's error), at most 2 cm
-     beyond the origin;
-   - close: the score is the height above the tips of the 4th highest seen point between the pads
-     (``pinch_min_points``: one point is often a flying pixel), 0 when fewer than 4 are within 3 cm;
-   - unseen pads: a pad whose footprint has no seen point in one of its 5 mm strips along x scores -2;
-   - hidden sweep: a pad sweep (5 x 3 samples per pad every 5 mm, up to 6 mm short of the stop) with a
-     sample more than 2 cm behind the seen surface at its pixel scores -1 - the hidden share. Cloth the
-     camera did not see (under an overhang, a curtain hanging in front lower down) stops the pads there;
-     in the failures the mesh stopped them 5-26 cm before the pose;
-   - fused frames (``fuse_frames``, 8): the per-pixel median of this frame and the previous 7 whose
-     registered machine pose agrees within 5 mm / 1 deg (``core``): ToF range noise is new in every frame
-     (1 % of range here, the datasheet's temporal noise; systematic errors such as multipath are not
-     simulated, and would not average out). The first frames of a view use what there is.
-   The fold candidates are re-sorted by that score, step 2's order breaking ties (many reach the 3 cm pad
-   length); the free hem of step 1 stays first (the replay cannot judge an edge pinch: it measures folds).
-   Why: the height map is the wrong model even on noise-free depth. Over the 25 tuning scenes' 2073 fold
-   candidates, the map's robust score predicts the mesh's pinch with an AUC of 0.78 on the stored frames and
-   0.75 on the noise-free ones; a plain replay on the same points 0.85 and 0.91. The map fills unseen cells by
-   smoothing, so a pad over a hole reads the sheet's height; it never asks what lies in front.
-   Chosen offline (candidate dumps with every candidate's pinch verdict, 78 scenes x 4 noise realisations,
-   310 frames: the 42 washer5 scenes and 36 new ones of session 6, washer6; the pick's verdict counted):
-   previous rule 238 / 310 (0.77); replay on one frame 265 (0.86); + hidden sweep check 272 (0.88); on the
-   median of 8 frames 273; both 283 (0.91); noise-free depth with both 287 (0.93). Also measured there,
-   not taken: margin 0 or 8 mm (single frame, first version) 132, 138 against 149 / 166 (washer5 only); the
-   highest point instead of the 4th 107 against 114 / 144 (washer6); hidden tolerance 1 or 3 cm 282, 279;
-   a hidden share up to 2 % allowed 274; the smallest replay over step 2's 9 variants (28 / 42 against 39 /
-   42 on the stored frames: a shifted pad leaves the seen surface); without the tip hem first, hand towels
-   26-27 against 29-32 / 32. The figures on scenes generated after the choice: README.
+Choices, one line each (measurements: docs/experiments/washer.md):
 
-Measured on the 62 cloth scenes of the previous shift's table (``sim.grasp.pinch_analysis`` at the top
-pose; these scenes chose the rule, so they are not held out; the new shirt scenes are):
-previous "fold" (wrinkle frames only, mean fold over the variants >= 2 cm) bath towel 21 / 27, hand
-towel 18 / 22, shirt 9 / 13; frames + cells with the robust score (step 2 alone) 25 / 27, 17 / 22,
-11 / 13; with step 1: 25 / 27, 19 / 22, 11 / 13. The fold estimate's calibration over all 3414
-candidates (share pinchable): mean fold over the variants 1-2 cm 0.73, 2-3 cm 0.90, >= 3 cm 0.95; robust
-score 1-2 cm 0.85, >= 2 cm 1.0 (11 candidates). Measured and rejected (same scenes, top pose):
-- the pinch rule replayed on the P_D points (pads' columns, the model P_O as the static world) instead
-  of the height map: 5-11 / 16 bath towels, with the approach along the front normal, the local
-  surface normal or straight down (the map: 14 / 16);
-- approach along the camera's optical axis (height map on the image plane): 13-14 vs 14 / 16;
-- a local search per candidate (yaw 0-165 deg x shift +-1 cm, best robust score): 14 / 20 bath
-  towels against 17 / 20 (previous) and 20 / 20 (step 2): the maximum over 60 noisy estimates picks noise;
-- a logistic model of pinchability on the fold statistics (5-fold cross-validated): 42-46 / 62;
-- free-edge poses as the only rule: hand towel 19 / 22 but bath towel 4 / 23, shirt 4 / 13 (side
-  silhouettes of bath towels and shirts are rolled edges, not free hems); the pose turned to the
-  local surface normal 13 / 27, 12 / 22, 6 / 13; approaching in the sheet's plane (jaws either side of
-  the sheet): 6 / 22 hand towels, the back finger hits the machine front (``fingers_blocked``).
-The earlier rejected hem pose (P_D's farthest point, 0 / 5) was the image border of bath towels.
-- the wrinkle operator's later pad read (the higher of the smoothed map and the 3x3 median of the raw
-  cell heights, ``height_raw_m``, tuned on bin scenes): 22 / 27, 20 / 22, 10 / 13 against 25, 19, 11.
-Several frames, scored on height maps (washer5, removed in session 6): each candidate's robust score
-averaged over the maps of up to 3 frames of the static view. On the scenes never looked at it won 1 scene
-and lost 3, so it stayed an option (``fold_frames``, off); session 6 fuses the frames' depth for the
-replay instead (step 3).
-
-Measured and rejected in washer5 (scenes regenerated: 13 shirts seed 600, 12 hand towels seed 100, the
-same seeds as the tuning sets above; the pinch rule at the top pose, ``sim.grasp.pinch_analysis``; "frames":
-the stored frame plus 3 more noise realisations of the same scene, ``sim.dataset.render_frame``, as the
-stream of a static camera gives them; this rule: shirts 43 / 52 frames, hand towels 46 / 48):
-- several frames fused before the difference map (per-pixel median of 8 frames) and, as the limit, the
-  noise-free depth: shirts 6 / 11 and 6 / 11 against 9 / 11 for the single frame (mean of 8: 2 / 4). With
-  less noise the fold estimate ranks no better and the free-edge test accepts more shirt silhouettes;
-- the pose origin moved onto the smoothed height map (the snapped P_D point carries the frame's ~1 cm range
-  noise; 1 top pose of 11 was ``off_cloth`` at 16 mm): off-cloth candidates 29 -> 67 of 1250, top 9 / 11 both;
-- the variants' best pose replaced by the candidate itself: 10 / 13 shirts against 11 / 13 (stored frames);
-  the fallback by the robust score instead of the unshifted fold: 41 / 52 shirts; ``min_fold_m`` 1.5 / 1 cm: 40, 36 / 52 (hand towels 46, 48 / 48); no
-  free-hem step: shirts 44 / 52 but hand towels 39 / 48;
-- fold candidates near a free-edge pose (within 3 cm; robust score >= 0.5 cm) pinch more often than the
-  others (shirts 195 / 234 against 329 / 625, hand towels 203 / 227 against 21 / 42), but preferring them
-  (first, after the >= 2 cm ones, or by score; within 2 or 3 cm): shirts 33-44 / 52, hand towels 47-48 / 48
-  against 43, 46: the pooled rate comes from the scenes with many such candidates.
-Why shirts stay under 0.9: the free edge seen in the image is mostly not the cloth's edge. Of 561 free-edge
-poses on the shirt scenes, 233 had a mesh boundary within 2 cm (101 pinched), the other 328 are silhouettes
-where the sheet folds back (9 pinched); hand towels: 98 of 135 (75 pinched). The fold failures are the
-scenes without any candidate scoring >= 2 cm, and 4 of the 9 failing frames missed the 1 cm fold by <= 2 mm.
-Figures: operators/washer/README.md.
+- the pose farthest from the drum often lies on the flat sheet hanging down the front, where the
+  fingers close on nothing: hence "fold";
+- the free hem first: hand towels hang fully in view and end in their lower hem, the part sec. VI
+  would push back (the replay measures folds, so it cannot judge an edge pinch);
+- stand-in cells beside the wrinkle frames: the frames alone were 3-6 per scene in some scenes, all flat;
+- robust score = the smallest over the variants, not the mean: the mean let poses through whose
+  variants disagreed;
+- the replay over the height map: the map fills unseen cells by smoothing, so a pad over a hole reads
+  the sheet's height; the replay predicted the mesh's pinch better, also on noise-free depth;
+- the 4th highest point, not the highest: one point is often a flying pixel;
+- the hidden-sweep test: cloth the camera cannot see (under an overhang, a curtain hanging in front)
+  stops the real pads before the pose;
+- the replay reads the per-pixel median of the last ``fuse_frames`` frames of a static view (the core
+  fuses frames whose registered machine pose agrees within 5 mm / 1 deg): ToF range noise is new in
+  every frame; systematic errors (multipath) are not simulated and would not average out.
 """
 
 from __future__ import annotations
@@ -230,7 +157,7 @@ def _fold_ranked(poses: np.ndarray, pts: np.ndarray, plane: np.ndarray, centre: 
     from operators.wrinkles.entropy import projected_entropy_map
     from operators.wrinkles.poses import fold_heights, pose_variants
 
-    # The fold estimate as the recovery figures were measured with (README): pads read the height map
+    # The fold estimate as the recovery figures were measured with (docs/experiments/washer.md): pads read the height map
     # cell by cell (the wrinkle operator's pad window, tuned on bin scenes, is off).
     wp = WrinkleParams(pad_height_window_m=0.0)
     pm = projected if projected is not None else projected_entropy_map(pts, plane, wp, None)

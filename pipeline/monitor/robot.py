@@ -2,8 +2,8 @@
 
 Links are drawn as frames at each joint of the kinematic tree (``oMi`` of Pinocchio: the child link's
 frame at that joint) plus a skeleton joining each joint to its parent. Joints absent from a
-JointState stay at the model's neutral position. ``robot/`` (the arm model) can provide another
-hook with the same two methods once it lands; rerun 0.41's ``rerun.urdf.UrdfTree`` can draw the
+JointState stay at the model's neutral position. Another arm model can provide a
+hook with the same two methods; rerun 0.41's ``rerun.urdf.UrdfTree`` can draw the
 meshes too, but its transforms live in named frames that do not yet combine with the entity-path
 transforms the rest of the monitor uses, so the skeleton is the choice for now.
 """
