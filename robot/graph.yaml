@@ -1,6 +1,6 @@
-# The robot side of the graph (for the lead to merge into pipeline.yaml): simulated driver,
-# task-priority controller and grasp executive. The executive takes grasps from the grasp-selection
-# node (here an absolute key until that node exists) and T_world_camera from /laundry/tf.
+# The robot side of the graph (pipeline.yaml runs the same three nodes): simulated driver,
+# task-priority controller and grasp executive. The executive takes grasps from an absolute key
+# (any grasp source publishing there) and T_world_camera from /laundry/tf.
 name: robot
 namespace: laundry
 nodes:
