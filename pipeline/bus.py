@@ -1,6 +1,6 @@
 """Zenoh configuration and the wire conventions shared by every process of a graph.
 
-Topology (measured, see README "Zenoh topology"): the launcher opens a *hub* peer that listens on
+Topology (measured, see docs/experiments/framework.md): the launcher opens a *hub* peer that listens on
 one loopback port; every node is a peer that connects to the hub and listens on its own ephemeral
 loopback port. Gossip scouting through the hub tells the nodes about each other, so they connect
 directly (a full mesh): data never takes an extra hop and shared memory works between any two

@@ -237,7 +237,7 @@ class GraspExecutive:
     The lift goes straight up in world z by the plan's lift height; its orientation is free once the
     cloth is off the bin (our choice: the paper lifts 1 m without saying how the wrist turns; with the
     gripper kept pointing down, Baxter's left arm cannot rise 1 m from the near half of a bin on the
-    floor, see robot/README.md): ``orientation_activation`` falls from 1 to 0 (quintic) while the
+    floor, see docs/experiments/robot.md): ``orientation_activation`` falls from 1 to 0 (quintic) while the
     target rises from ``lift_free_orientation_from_m`` to that plus ``lift_free_orientation_width_m``
     above the grasp, so the controller's end-effector task becomes a position task and the lower
     levels turn the wrist as the arm needs; the lift ends on position alone. The transfer starts from
@@ -247,7 +247,7 @@ class GraspExecutive:
     Joint-space escape (ours, beyond the paper): the controller is local (velocity level), and after a
     lift it can be caught at a joint limit / local minimum from which no Cartesian way-point is reached
     (measured: a 30-grasp bath-towel run stalled after 29 grasps, the arm 0.34 m short of every new
-    pre-grasp, robot/README.md). So, given the arm's home posture ``q_home_rad`` and the joint
+    pre-grasp, docs/experiments/robot.md). So, given the arm's home posture ``q_home_rad`` and the joint
     positions (``step(..., q_rad)``), a motion phase that fails does not end the execution at once:
     phase ``return_home`` opens the gripper (an execution abandoned while holding lets the cloth fall
     where it is, as before) and commands a joint-space target moving from the current joint positions

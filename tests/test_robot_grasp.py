@@ -182,7 +182,7 @@ def test_no_return_home_without_joints_or_when_off(q_given, enabled):
 # graph's bin) got caught: both wrist rolls wound up towards -pi over the earlier free-orientation lifts.
 # From there the next pre-grasp asks the wrist to turn on, into its limits (joint-limit task active on w0
 # and w2), and the local controller stops 0.32 m / 0.10 rad short, the signature of the bath-towel stall
-# (0.34 m / 0.11 rad, robot/README.md).
+# (0.34 m / 0.11 rad, docs/experiments/robot.md).
 STUCK_Q = np.array([-0.6159, 0.5791, -0.6216, 0.3985, -2.4264, -0.94, -2.1179])
 STUCK_GRASP = np.array([[-0.90829, -0.39754, -0.13028, 0.3515], [-0.41581, 0.8921, 0.17681, 0.30172],
                         [0.04593, 0.21476, -0.97559, -0.42547], [0.0, 0.0, 0.0, 1.0]])
