@@ -13,7 +13,7 @@ nodes:
     # the arm's end effector; the physics decides whether a grasp held. Same outputs as the Camera node
     # (depth, camera_info, tf), plus world_state and grasp_outcome. The first run simulates the scene
     # (~10 s at this grid); it is cached in runs/sim_cache for the next ones. The 12x20 cloth grid keeps
-    # the physics near real time on 2 cores (20x32: 3-5x slower than real time, see robot/README.md).
+    # the physics near real time on 2 cores (20x32: 3-5x slower than real time, see docs/experiments/robot.md).
     # seed 1: the bin all the arm's checks were made with (other seeds place bins up to 0.30 m deep and
     # farther away, where some grasps are out of reach). sim_origin_m / sim_yaw_rad place the simulated
     # world in the robot's: turned so that the bin's long side runs across the robot (its centre 0.45 m
