@@ -143,7 +143,7 @@ def ransac_plane(points: np.ndarray, p: SegmentationParams, rng: np.random.Gener
     planes of a frame; the first (largest) plane the same on all 16, the later ones (walls and
     layers with similar inlier counts) often found in another order. Open3D's ``segment_plane``,
     used before with the same settings, took ~16 ms (two threads) and gave 28/30 top-1 physics
-    successes on 30 fresh sim scenes, this 28/30 (docs/experiments/wrinkles.md)."""
+    successes on 30 fresh sim scenes, this 28/30 (operators/wrinkles/README.md)."""
     n = len(points)
     idx = rng.integers(0, n, size=(p.ransac_iterations, 3))
     a = points[idx[:, 0]]
