@@ -1,4 +1,4 @@
-"""Command line: ``laundry sim generate ...`` (``register`` adds it to ``laundry``).
+"""Command line: ``laundry sim generate ...`` (the lead hooks ``add_subcommands`` into ``laundry``).
 
 Standalone: ``python -m sim.cli generate --scene bin --cloth hand_towel --count 10 --out data/bin``.
 """

@@ -6,7 +6,7 @@ points), ``entropy`` (32FC1 entropy map, NaN outside the bin), ``splines`` (Mark
 Every field of ``core.WrinkleParams`` is a Param of the same name (units from the name's suffix).
 
 ``SyntheticBinCamera``: a source publishing one rendered synthetic bin scene (``synthetic.py``) as
-``depth`` + ``camera_info`` at ``rate_hz``, for demos and shell tests without the simulator.
+``depth`` + ``camera_info`` at ``rate_hz``, for demos and shell tests until the simulator's camera lands.
 """
 
 from __future__ import annotations
