@@ -48,8 +48,9 @@ import numpy as np
 from scipy import ndimage
 from scipy.spatial import cKDTree
 
+from geometry.camera import back_project, project
+
 from .core import WrinkleParams, detect_grasps
-from .segmentation import back_project
 
 METHODS = ("wrinkles", "wrinkles_height", "highest", "centroid", "farthest_from_border")
 
@@ -78,7 +79,7 @@ def baseline_grasps(result, depth_m: np.ndarray, K: np.ndarray, cloth_height_m: 
     if result.bottom_plane is None or result.entropy_image is None:
         return {}
     n, d = result.bottom_plane[:3], result.bottom_plane[3]
-    xyz, valid = back_project(depth_m, K)
+    xyz, valid = back_project(depth_m, K, organized=True, dtype=np.float32)
     interior = np.isfinite(result.entropy_image)
     h = xyz @ n + d
     cloth = interior & valid & (h > cloth_height_m)
@@ -108,13 +109,13 @@ def baseline_grasps(result, depth_m: np.ndarray, K: np.ndarray, cloth_height_m: 
 def check_grasp(T_cam_grasp: np.ndarray, scene: dict, p: GraspCheckParams) -> dict:
     """The geometric check of one camera-frame grasp against the scene's ground truth."""
     K, T_wc = scene["K"], scene["T_world_camera"]
-    xyz, valid = back_project(scene["depth_m"], K)
+    xyz, valid = back_project(scene["depth_m"], K, organized=True, dtype=np.float32)
     o = T_cam_grasp[:3, 3]
     out = {"on_cloth": False, "on_ridge": False, "axis_ok": False, "tall_ok": False, "axis_error_deg": np.nan,
            "prominence_m": np.nan}
     if o[2] <= 0:
         return out
-    u, v = K[0, 0] * o[0] / o[2] + K[0, 2], K[1, 1] * o[1] / o[2] + K[1, 2]
+    u, v = project(o, K)
     H, W = scene["depth_m"].shape
     iu, iv = int(round(u)), int(round(v))
     if 0 <= iv < H and 0 <= iu < W:
@@ -359,7 +360,7 @@ def main(argv=None) -> int:
     import json
     import tempfile
 
-    from .synthetic import write_dataset
+    from evaluation.wrinkles.scenes import write_dataset
 
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("data", nargs="*", help="folders of npz scenes, or a parent folder of such folders "
