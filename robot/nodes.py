@@ -15,7 +15,6 @@ controller that computes from stale states. Times on the bus are wall-clock nano
 
 from __future__ import annotations
 
-import dataclasses
 import json
 import time
 
@@ -25,8 +24,11 @@ from pipeline import msgs
 from pipeline.node import Input, Operator, Output, Param
 from robot.controller import ControllerParams, TaskPriorityController
 from robot.driver import DriverParams, SimulatedArmDriver
-from robot.grasp import DESTINATIONS, SCENES, ExecutiveParams, Phase, grasp_in_world, plan_grasp
-from robot.grasp import GraspExecutive as ExecutiveCore
+from robot.executive import ExecutiveParams
+from robot.executive import GraspExecutive as ExecutiveCore
+from robot.outcomes import OutcomeTally, RetryExclusion
+from robot.placements import SCENES, scene_with_bin
+from robot.planner import DESTINATIONS, Phase, grasp_in_world, plan_grasp
 from robot.model import ARM_NAMES, load_arm
 
 ARM = Param(str, "baxter_left", "arm model", choices=ARM_NAMES)
@@ -59,11 +61,13 @@ def _twist(v: np.ndarray, stamp_ns: int, frame_id: str):
 class Driver(Operator):
     """Simulated arm driver (``robot.driver.SimulatedArmDriver``): integrates velocity commands at
     ``rate_hz``, clamps them to the model's limits, stops when commands are older than
-    ``command_timeout_s``, publishes the joint state every tick."""
+    ``command_timeout_s``, publishes the joint state and the end effector's pose every tick."""
 
     inputs = {"command": Input("sensor_msgs/msg/JointState", queue=1, policy="latest", doc="joint velocities"),
               "gripper": Input("std_msgs/msg/Bool", queue=1, policy="latest", doc="true = closed")}
     outputs = {"joint_states": Output("sensor_msgs/msg/JointState", reliable=False),
+               "ee_pose": Output("geometry_msgs/msg/PoseStamped", "the end effector's (gripper's) pose in frame "
+                                 "world, from the joint states of the same tick", reliable=False),
                "gripper_state": Output("std_msgs/msg/Bool", reliable=False)}
     params = {"arm": ARM,
               "rate_hz": Param(float, 100.0, "integration and publish rate", unit="Hz"),
@@ -91,6 +95,8 @@ class Driver(Operator):
         now_ns = msgs.now_ns()
         state = self.core.step(now_ns * 1e-9)
         self.publish("joint_states", msgs.joint_state(state.names, state.q_rad, state.qdot_rad_s, now_ns))
+        self.publish("ee_pose", msgs.make("geometry_msgs/msg/PoseStamped", header=msgs.header(now_ns, "world"),
+                                          pose=msgs.pose(self.arm.ee_pose(state.q_rad))))
         self.publish("gripper_state", msgs.make("std_msgs/msg/Bool", data=state.gripper_closed))
         if state.stopped_by_watchdog:
             self.set_status("stopped", f"no command for {state.command_age_s:.2f} s")
@@ -188,7 +194,7 @@ class Controller(Operator):
 
 
 class GraspExecutive(Operator):
-    """Grasp execution (``robot.grasp``, paper 001 Fig. 5 / 8): takes the best grasp of the newest
+    """Grasp execution (``robot.planner``, ``robot.executive``, paper 001 Fig. 5 / 8): takes the best grasp of the newest
     PoseArray, maps it to world through ``T_world_camera`` (from tf) when it is in ``camera``, and
     drives the controller's target and the gripper through pre-grasp, approach, close, lift,
     transfer, release, retreat; reports every phase. Then waits for a grasp whose stamp (camera
@@ -197,21 +203,18 @@ class GraspExecutive(Operator):
 
     Closing the loop (paper 001, sec. VI-A): with ``outcome`` wired to the simulated world's
     ``grasp_outcome`` (``sim.world:SimWorld``), every measured outcome (held / dropped / missed /
-    low_lift) is
-    tallied per cloth type (the types in the bin at the grasp); the success rate per cloth (held / grasps) is logged and published on
-    ``stats`` (Status, code ``bin_picking``, detail JSON ``{cloth: {grasps, held, dropped, missed,
-    success_rate}}``). Where tf carries ``world -> bin`` (the simulated world publishes it), releases
-    over the bin go above that bin instead of the arm's fixed placement.
+    low_lift) is tallied per cloth type (``robot.outcomes.OutcomeTally``); the success rate per cloth
+    (held / grasps) is logged and published on ``stats`` (Status, code ``bin_picking``, detail JSON
+    ``{cloth: {grasps, held, dropped, missed, low_lift, success_rate}}``). Where tf carries ``world ->
+    bin`` (the simulated world publishes it), releases over the bin go above that bin instead of the
+    arm's fixed placement (``robot.placements.scene_with_bin``).
 
-    Not the same failure twice (ours, beyond the paper): after a grasp that missed, or whose
-    way-points the arm could not reach, the scene is unchanged and the next frame ranks the same pose
-    first again (measured: a bath-towel run stalled after 5 misses and 14 unreachable pre-grasps in a
-    row). So the executive takes the best-ranked pose farther than ``retry_exclusion_m`` from every
-    such failure since the cloth last moved (an outcome held, dropped or low_lift clears them); when
-    every pose is that close, the best one.
+    Not the same failure twice (ours, beyond the paper, ``robot.outcomes.RetryExclusion``): after a
+    grasp that missed or could not be executed, the best-ranked pose farther than
+    ``retry_exclusion_m`` from every such failure since the cloth last moved.
 
     Joint-space escape (ours): a way-point not reached sends the arm home in joint space first (phase
-    ``return_home`` on ``phase``, its targets on ``joint_target``, ``robot.grasp.GraspExecutive``), then
+    ``return_home`` on ``phase``, its targets on ``joint_target``, ``robot.executive.GraspExecutive``), then
     the execution ends ``failed`` and the next grasp starts from home (``return_home: false`` turns it off)."""
 
     inputs = {"grasps": Input("geometry_msgs/msg/PoseArray", queue=1, policy="latest", doc="ranked best first"),
@@ -246,8 +249,8 @@ class GraspExecutive(Operator):
         self.last_grasp_stamp = None
         self.accept_after_ns = 0
         self.executive = None
-        self.tally: dict[str, dict[str, int]] = {}
-        self.failed_xyz: list[np.ndarray] = []   # world positions of failed grasps since the cloth moved
+        self.tally = OutcomeTally()
+        self.retry = RetryExclusion(self.params.retry_exclusion_m)
         self.current_xyz = None                  # world position of the grasp being executed
         self.set_status(Phase.IDLE.value, "waiting for grasps")
 
@@ -259,15 +262,11 @@ class GraspExecutive(Operator):
                 self.T_world_camera = T
             B = tfs.get(("world", self.params.bin_frame))
             if B is not None:
-                self.scene = dataclasses.replace(SCENES[self.params.arm], bin_center_m=tuple(B[:3, 3] + [0.0, 0.0, 0.10]),
-                                                 bin_floor_z_m=float(B[2, 3]))
+                self.scene = scene_with_bin(SCENES[self.params.arm], B)
             return
         if name == "outcome":
             self._count(msg)
-            if msg.code == "missed" and self.current_xyz is not None:
-                self.failed_xyz.append(self.current_xyz)
-            elif msg.code in ("held", "dropped", "low_lift"):
-                self.failed_xyz = []
+            self.retry.outcome(msg.code, self.current_xyz)
             return
         if name == "grasps":
             stamp = msgs.stamp_ns(msg.header)
@@ -305,7 +304,7 @@ class GraspExecutive(Operator):
                 # cloth until the next grasp; the world sees the release and the cloth falls
                 self.publish("gripper", msgs.make("std_msgs/msg/Bool", data=False))
             if cmd.phase == Phase.FAILED and self.current_xyz is not None:
-                self.failed_xyz.append(self.current_xyz)
+                self.retry.not_executed(self.current_xyz)
             self.accept_after_ns = now_ns
             self.pending = None
 
@@ -321,17 +320,9 @@ class GraspExecutive(Operator):
             detail = json.loads(msg.detail)
         except ValueError:
             detail = {}
-        names = detail.get("bin_cloth_names") or detail.get("cloth_names") or ["unknown"]
-        t = self.tally.setdefault("+".join(sorted(set(names))),
-                                  {"grasps": 0, "held": 0, "dropped": 0, "missed": 0, "low_lift": 0})
-        t["grasps"] += 1
-        if msg.code in t:
-            t[msg.code] += 1
-        for v in self.tally.values():
-            v["success_rate"] = round(v["held"] / v["grasps"], 3)
-        line = "; ".join(f"{k}: {v['held']}/{v['grasps']} held ({100 * v['success_rate']:.0f}%)" for k, v in self.tally.items())
-        self.log.info("grasp %s: %s; success rate %s", detail.get("attempt", "?"), msg.code, line)
-        self.publish("stats", msgs.status("bin_picking", json.dumps(self.tally), msgs.now_ns(), "world"))
+        self.tally.add(msg.code, detail)
+        self.log.info("grasp %s: %s; success rate %s", detail.get("attempt", "?"), msg.code, self.tally.line())
+        self.publish("stats", msgs.status("bin_picking", json.dumps(self.tally.table), msgs.now_ns(), "world"))
 
     def _start(self, T_ee, now_ns):
         stamp, frame, Ts = self.pending
@@ -345,8 +336,7 @@ class GraspExecutive(Operator):
         elif frame not in ("world", ""):
             self.set_status("bad_frame", f"grasps in {frame!r}")
             return
-        T = next((T for T in Ts if all(np.linalg.norm(T[:3, 3] - f) > self.params.retry_exclusion_m
-                                       for f in self.failed_xyz)), Ts[0])
+        T = self.retry.choose(Ts)
         self.current_xyz = T[:3, 3].copy()
         self.last_grasp_stamp = stamp
         self.executive = ExecutiveCore(plan_grasp(T, self.scene, self.params.destination, T_world_ee=T_ee),
