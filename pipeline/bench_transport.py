@@ -8,9 +8,18 @@ topology (hub + peers, shared memory on, blocking congestion control):
 - latency: the publisher sends at ``latency_rate_hz``; each message carries its creation time and
   the subscriber takes ``now - created`` after it has the message in hand (p50, p99).
 
-"framework" = a ``BytesSource`` operator publishing a ``sensor_msgs/Image`` (CDR encode, publish
-with attachment) to a ``BenchSink`` operator (receive queue, CDR decode to a numpy view).
+"framework" = a ``BenchSource`` operator publishing a ``sensor_msgs/Image`` (CDR encode, publish
+with attachment, ledger) to a ``BenchSink`` operator (receive queue, CDR decode to a numpy view).
 "raw" = ``session.put(bytes)`` to a subscriber callback taking ``payload.to_bytes()``.
+
+Raw and framework runs alternate (``--repeats``, at least 5 by default), so both see the same
+machine; the bench prints the load (``uptime``, CPU count) before and after, each side's spread
+(min / median / max over the repeats), the per-repeat ratios, and one verdict line per target.
+
+``python -m pipeline.bench_transport --profile`` times each stage of one message's path instead
+(publish: build, encode, attachment, put, bookkeeping; subscribe: callback, payload, attachment,
+queue, decode, handler) at 100 Hz, median over a few hundred messages, next to raw Zenoh's put and
+receive.
 """
 
 from __future__ import annotations
@@ -28,6 +37,7 @@ from pathlib import Path
 import numpy as np
 
 from . import bus, msgs
+from .load import load_line as _load_line, machine_load
 from .node import Input, Operator, Output, Param
 
 SIZES = {"1KB": 1_000, "300KB": 307_200, "1.2MB": 1_228_800, "3.7MB": 3_686_400}
@@ -94,36 +104,54 @@ class BenchSink(Operator):
 def _raw_child(role: str, hub: str, key: str, size: int, rate: float, count: int, out: str) -> None:
     import zenoh
 
+    prof = os.environ.get("LAUNDRY_PROFILE_DIR")
     s = zenoh.open(bus.config(connect=[hub]))
     if role == "sub":
-        t, lat = [], []
+        t, lat, probes = [], [], []
 
         def cb(sample):
+            t0 = time.time_ns()
             data = sample.payload.to_bytes()
             now = time.time_ns()
             t.append(now)
-            lat.append((now - int.from_bytes(data[:8], "little")) / 1e6)
+            sent = int.from_bytes(data[:8], "little")
+            lat.append((now - sent) / 1e6)
+            if prof:
+                probes.append((sent, t0, now))
 
         sub = s.declare_subscriber(key, cb)
         Path(out + ".ready").write_text("1")
         t_end = time.monotonic() + 120
         while len(t) < count and time.monotonic() < t_end:
             time.sleep(0.01)
-        Path(out).write_text(json.dumps({"t": t[:count], "lat_ms": lat[:count]}))
+            if t and time.time_ns() - t[-1] > 10e9:   # the publisher is done: take what came
+                break
+        Path(out).write_text(json.dumps({"t": t[:count], "lat_ms": lat[:count], "probes": probes[:count]}))
         sub.undeclare()
     else:
         pub = s.declare_publisher(key, congestion_control=zenoh.CongestionControl.BLOCK)
         body = bytearray(np.random.default_rng(0).bytes(size))
-        time.sleep(1.5)
+        t_end = time.monotonic() + 30   # like the framework's outputs: wait for Zenoh to match the subscriber
+        while not pub.matching_status.matching and time.monotonic() < t_end:
+            time.sleep(0.01)
+        time.sleep(0.5)
         period = 1.0 / rate if rate > 0 else 0.0
         nxt = time.monotonic()
+        probes = []
         for i in range(count + 50):   # a few extra in case the first ones raced the subscription
             if period:
                 nxt += period
                 while time.monotonic() < nxt:
                     time.sleep(max(0.0, nxt - time.monotonic()))
-            body[:8] = time.time_ns().to_bytes(8, "little")
-            pub.put(bytes(body), attachment=bus.attachment(i, 0, 1))
+            t0 = time.time_ns()
+            body[:8] = t0.to_bytes(8, "little")
+            data = bytes(body)
+            t1 = time.time_ns()
+            pub.put(data, attachment=bus.attachment(i, 0, 1))
+            if prof:
+                probes.append((t0, t1, time.time_ns()))
+        if prof:
+            Path(out + ".pub").write_text(json.dumps(probes))
         time.sleep(0.5)
     s.close()
 
@@ -139,7 +167,7 @@ def _stats(path: Path, size: int) -> dict:
             "p99_ms": float(np.percentile(lat, 99)), "n": len(t)}
 
 
-def _run_raw(hub: str, size: int, rate: float, count: int, work: Path, tag: str) -> dict:
+def _run_raw(hub: str, size: int, rate: float, count: int, work: Path, tag: str) -> Path:
     out = work / f"raw-{tag}.json"
     key = f"bench/raw/{tag}"
     args = [hub, key, str(size), str(rate), str(count), str(out)]
@@ -149,11 +177,17 @@ def _run_raw(hub: str, size: int, rate: float, count: int, work: Path, tag: str)
         time.sleep(0.02)
     pub = subprocess.Popen([sys.executable, "-m", "pipeline.bench_transport", "--child", "pub", *args])
     pub.wait(timeout=300)
-    sub.wait(timeout=60)
-    return _stats(out, size)
+    try:
+        sub.wait(timeout=150)
+    except subprocess.TimeoutExpired:
+        sub.kill()
+        sub.wait()
+    if not out.exists():
+        out.write_text(json.dumps({"t": [], "lat_ms": [], "probes": []}))
+    return out
 
 
-def _run_framework(size: int, rate: float, count: int, work: Path, tag: str) -> dict:
+def _run_framework(size: int, rate: float, count: int, work: Path, tag: str) -> Path:
     from .graph import loads
     from .launcher import Launcher
 
@@ -173,56 +207,172 @@ nodes:
     restart: never
 """, f"bench-{tag}")
     Launcher(g, run_dir=work / f"run-{tag}", echo=lambda line: None).run(duration_s=300, install_signals=False)
-    return _stats(out, size)
+    return out
+
+
+# Targets: payload -> (min throughput ratio, max p50 delta ms or None)
+TARGETS = {"1.2MB": (0.8, 0.3), "3.7MB": (0.8, 0.3), "300KB": (0.6, None), "1KB": (0.3, None)}
+COUNTS = {"1KB": 20000, "300KB": 600, "1.2MB": 400, "3.7MB": 200}
+DEFAULT_REPEATS = 5
+
+
+def _spread(xs: list[float]) -> dict:
+    return {"min": min(xs), "median": statistics.median(xs), "max": max(xs)}
 
 
 def run(args=None) -> dict:
     sizes = list(SIZES.items())
     if args is not None and getattr(args, "sizes", None):
         sizes = [(k, SIZES[k]) for k in args.sizes]
-    repeats = getattr(args, "repeats", 3) if args is not None else 3
+    repeats = (getattr(args, "repeats", None) if args is not None else None) or DEFAULT_REPEATS
     import zenoh
 
+    load_before = machine_load()
+    print(_load_line("before", load_before), flush=True)
     results = {}
     with tempfile.TemporaryDirectory() as tmp:
         work = Path(tmp)
-        hub_port = bus.free_port()
-        hub_ep = f"tcp/127.0.0.1:{hub_port}"
+        hub_ep = f"tcp/127.0.0.1:{bus.free_port()}"
         hub = zenoh.open(bus.config(listen=[hub_ep]))
         try:
             for label, size in sizes:
-                count = 4000 if size < 10_000 else (400 if size < 2_000_000 else 200)
+                count = COUNTS.get(label, 400)
                 rows = {"framework": [], "raw": []}
                 for r in range(repeats):     # interleaved, so both see the same machine load
                     for kind in ("raw", "framework"):
                         tag = f"{label}-{kind}-{r}"
-                        thr = (_run_raw(hub_ep, size, 0.0, count, work, tag + "-thr") if kind == "raw"
-                               else _run_framework(size, 0.0, count, work, tag + "-thr"))
-                        lat = (_run_raw(hub_ep, size, 100.0, 200, work, tag + "-lat") if kind == "raw"
-                               else _run_framework(size, 100.0, 200, work, tag + "-lat"))
+                        if kind == "raw":
+                            thr = _stats(_run_raw(hub_ep, size, 0.0, count, work, tag + "-thr"), size)
+                            lat = _stats(_run_raw(hub_ep, size, 100.0, 200, work, tag + "-lat"), size)
+                        else:
+                            thr = _stats(_run_framework(size, 0.0, count, work, tag + "-thr"), size)
+                            lat = _stats(_run_framework(size, 100.0, 200, work, tag + "-lat"), size)
                         rows[kind].append({"msg_s": thr["msg_s"], "MB_s": thr["MB_s"],
                                            "p50_ms": lat["p50_ms"], "p99_ms": lat["p99_ms"]})
+                    print(f"  {label} repeat {r + 1}/{repeats}: raw {rows['raw'][-1]['msg_s']:.0f} msg/s, "
+                          f"framework {rows['framework'][-1]['msg_s']:.0f} msg/s, load {os.getloadavg()[0]:.2f}",
+                          flush=True)
                 med = {k: {m: statistics.median(x[m] for x in v) for m in v[0]} for k, v in rows.items()}
+                med["spread"] = {k: {"msg_s": _spread([x["msg_s"] for x in v]),
+                                     "p50_ms": _spread([x["p50_ms"] for x in v])} for k, v in rows.items()}
+                pair = [f["msg_s"] / r_["msg_s"] for f, r_ in zip(rows["framework"], rows["raw"]) if r_["msg_s"] > 0]
+                med["ratio_per_repeat"] = pair
                 med["ratio_throughput"] = med["framework"]["msg_s"] / med["raw"]["msg_s"]
                 med["delta_p50_ms"] = med["framework"]["p50_ms"] - med["raw"]["p50_ms"]
                 results[label] = med
         finally:
             hub.close()
+    load_after = machine_load()
 
-    print(f"{'payload':<8} {'path':<10} {'msg/s':>10} {'MB/s':>9} {'p50 ms':>8} {'p99 ms':>8}")
+    print(f"{'payload':<8} {'path':<10} {'msg/s':>10} {'MB/s':>9} {'p50 ms':>8} {'p99 ms':>8}   "
+          f"{'msg/s min / median / max':>28}")
     for label, med in results.items():
         for kind in ("raw", "framework"):
-            m = med[kind]
-            print(f"{label:<8} {kind:<10} {m['msg_s']:>10.0f} {m['MB_s']:>9.1f} {m['p50_ms']:>8.3f} {m['p99_ms']:>8.3f}")
-        print(f"{'':<8} {'ratio':<10} {med['ratio_throughput']:>10.2f}x {'':>9} {med['delta_p50_ms']:>+8.3f}")
-    target = results.get("1.2MB")
-    summary = {"bench": "transport", "repeats": repeats, "results": results}
-    if target:
-        summary["target_met"] = bool(target["ratio_throughput"] >= 0.8 and target["delta_p50_ms"] <= 0.3)
-        print(f"target at 1.2MB (>= 0.8x raw throughput, <= +0.3 ms p50): "
-              f"{'met' if summary['target_met'] else 'NOT met'}")
+            m, sp = med[kind], med["spread"][kind]["msg_s"]
+            print(f"{label:<8} {kind:<10} {m['msg_s']:>10.0f} {m['MB_s']:>9.1f} {m['p50_ms']:>8.3f} {m['p99_ms']:>8.3f}   "
+                  f"{sp['min']:>8.0f} / {sp['median']:>8.0f} / {sp['max']:>8.0f}")
+        pr = med["ratio_per_repeat"]
+        print(f"{'':<8} {'ratio':<10} {med['ratio_throughput']:>9.2f}x {'':>9} {med['delta_p50_ms']:>+8.3f}   "
+              f"per repeat {min(pr):.2f} / {statistics.median(pr):.2f} / {max(pr):.2f}")
+    print(_load_line("after", load_after))
+    summary = {"bench": "transport", "repeats": repeats, "load_before": load_before, "load_after": load_after,
+               "results": results, "targets": {}}
+    for label, (min_ratio, max_dp50) in TARGETS.items():
+        med = results.get(label)
+        if med is None:
+            continue
+        ok = med["ratio_throughput"] >= min_ratio and (max_dp50 is None or med["delta_p50_ms"] <= max_dp50)
+        summary["targets"][label] = ok
+        want = f">= {min_ratio}x raw throughput" + (f", <= +{max_dp50} ms p50" if max_dp50 is not None else "")
+        got = f"{med['ratio_throughput']:.2f}x" + (f", {med['delta_p50_ms']:+.2f} ms" if max_dp50 is not None else "")
+        print(f"target at {label} ({want}): {'met' if ok else 'NOT met'} ({got})")
+    if "1.2MB" in summary["targets"]:
+        summary["target_met"] = summary["targets"]["1.2MB"]
     print(json.dumps(summary))
     return summary
+
+
+# --- where the time goes: one message's path, stage by stage -----------------------------------------
+
+PUB_STAGES = ("build message", "encode (CDR)", "attachment", "put", "tap + ledger + counters")
+SUB_STAGES = ("transit (put -> callback)", "payload to_bytes", "attachment parse", "enqueue (lock, notify)",
+              "queue wait (-> worker)", "decode (CDR, numpy views)", "handler")
+
+
+def _profile_framework(size: int, count: int, work: Path, tag: str) -> dict:
+    pdir = work / f"prof-{tag}"
+    pdir.mkdir()
+    os.environ["LAUNDRY_PROFILE_DIR"] = str(pdir)
+    try:
+        _run_framework(size, 100.0, count, work, tag)
+    finally:
+        del os.environ["LAUNDRY_PROFILE_DIR"]
+    src = json.loads((pdir / "src.json").read_text())
+    sink = json.loads((pdir / "sink.json").read_text())
+    pub = {p[0]: p for p in src["publish"]}
+    cb = {(c[0], c[1]): c for c in sink["callback"]}
+    stages: dict[str, list[float]] = {k: [] for k in PUB_STAGES + SUB_STAGES + ("total",)}
+    for epoch, seq, st, d0, d1, d2 in sink["deliver"]:
+        p, c = pub.get(seq), cb.get((epoch, seq))
+        if p is None or c is None or epoch != src["epoch"]:
+            continue
+        _, t0, t1, t2, t3, t4 = p
+        _, _, c0, c1, c2, c3 = c
+        vals = (t0 - st, t1 - t0, t2 - t1, t3 - t2, t4 - t3,
+                c0 - t2, c1 - c0, c2 - c1, c3 - c2, d0 - c3, d1 - d0, d2 - d1, d2 - st)
+        for k, v in zip(PUB_STAGES + SUB_STAGES + ("total",), vals):
+            stages[k].append(v / 1e3)
+    return {k: statistics.median(v) if v else float("nan") for k, v in stages.items()}
+
+
+def _profile_raw(hub: str, size: int, count: int, work: Path, tag: str) -> dict:
+    os.environ["LAUNDRY_PROFILE_DIR"] = str(work)
+    try:
+        out = _run_raw(hub, size, 100.0, count, work, tag)
+    finally:
+        del os.environ["LAUNDRY_PROFILE_DIR"]
+    pub = {p[0]: p for p in json.loads(Path(str(out) + ".pub").read_text())}
+    st: dict[str, list[float]] = {"copy to bytes": [], "put": [], "transit (put -> callback)": [],
+                                  "payload to_bytes": [], "total": []}
+    for sent, c0, c1 in json.loads(out.read_text())["probes"]:
+        p = pub.get(sent)
+        if p is None:
+            continue
+        t0, t1, t2 = p
+        for k, v in zip(st, (t1 - t0, t2 - t1, c0 - t1, c1 - c0, c1 - t0)):
+            st[k].append(v / 1e3)
+    return {k: statistics.median(v) if v else float("nan") for k, v in st.items()}
+
+
+def profile(sizes=None, count: int = 300) -> dict:
+    """Median µs per stage of one message's path at 100 Hz, framework and raw, per payload size."""
+    import zenoh
+
+    labels = sizes or list(SIZES)
+    load_before = machine_load()
+    print(_load_line("before", load_before), flush=True)
+    res = {}
+    with tempfile.TemporaryDirectory() as tmp:
+        work = Path(tmp)
+        hub_ep = f"tcp/127.0.0.1:{bus.free_port()}"
+        hub = zenoh.open(bus.config(listen=[hub_ep]))
+        try:
+            for label in labels:
+                res[label] = {"framework": _profile_framework(SIZES[label], count, work, f"{label}-fw"),
+                              "raw": _profile_raw(hub_ep, SIZES[label], count, work, f"{label}-raw")}
+        finally:
+            hub.close()
+    print(f"median µs per message at 100 Hz ({count} messages), framework path:")
+    print(f"{'stage':<30}" + "".join(f"{label:>10}" for label in labels))
+    for k in PUB_STAGES + SUB_STAGES + ("total",):
+        print(f"{k:<30}" + "".join(f"{res[label]['framework'][k]:>10.1f}" for label in labels))
+    print("raw zenoh-python, same run:")
+    for k in res[labels[0]]["raw"]:
+        print(f"{k:<30}" + "".join(f"{res[label]['raw'][k]:>10.1f}" for label in labels))
+    print(_load_line("after", machine_load()))
+    out = {"bench": "transport-profile", "load_before": load_before, "results": res}
+    print(json.dumps(out))
+    return out
 
 
 if __name__ == "__main__":
@@ -232,5 +382,10 @@ if __name__ == "__main__":
         sys.exit(0)
     ap = argparse.ArgumentParser()
     ap.add_argument("--sizes", nargs="*", choices=list(SIZES))
-    ap.add_argument("--repeats", type=int, default=3)
-    run(ap.parse_args())
+    ap.add_argument("--repeats", type=int, default=DEFAULT_REPEATS)
+    ap.add_argument("--profile", action="store_true", help="time each stage of one message's path instead")
+    a = ap.parse_args()
+    if a.profile:
+        profile(a.sizes)
+    else:
+        run(a)

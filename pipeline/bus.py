@@ -20,6 +20,7 @@ import struct
 from typing import Any
 
 import zenoh
+import zenoh.shm
 
 ATTACHMENT = struct.Struct("<QQQ")
 BLOCK_CLOSE_US = 30_000_000
@@ -51,6 +52,49 @@ def config(*, listen: list[str] | None = None, connect: list[str] | None = None,
     for path, value in (overrides or {}).items():
         cfg.insert_json5(path, json.dumps(value))
     return cfg
+
+
+def shm_enabled(overrides: dict[str, Any] | None) -> bool:
+    """Whether a process configured with these overrides (see ``config``) has shared memory on."""
+    return bool((overrides or {}).get("transport/shared_memory/enabled", True))
+
+
+# Payloads from this size up are written straight into a shared-memory buffer of the publishing
+# process (one copy) instead of being handed to ``put`` as bytes, which Zenoh copies twice: into
+# its own buffer and then, for a local subscriber, into shared memory (measured, 3.7 MB put
+# 0.68 -> 0.34 ms; docs/experiments/framework.md). Subscribers on other hosts get the bytes.
+SHM_MIN_BYTES = 64 * 1024
+SHM_POOL_BYTES = 64 * 1024 * 1024   # per process, reserved at its first large payload
+
+
+class ShmPool:
+    """The publishing process's shared-memory pool, created at the first payload of at least
+    ``min_bytes``. ``wrap(data)`` returns what to ``put``: a shared-memory buffer holding a copy
+    of ``data``, or ``data`` itself when it is small, shared memory is off, or the pool is full
+    (never blocks: buffers come back as soon as subscribers have copied them out)."""
+
+    def __init__(self, enabled: bool = True, min_bytes: int = SHM_MIN_BYTES, pool_bytes: int = SHM_POOL_BYTES):
+        self.enabled, self.min_bytes, self.pool_bytes = enabled, min_bytes, pool_bytes
+        self.provider = None
+        self.fallbacks = 0       # payloads sent as bytes because the pool was full
+
+    def wrap(self, data):
+        n = len(data)
+        if n < self.min_bytes or not self.enabled:
+            return data
+        if self.provider is None:
+            try:
+                self.provider = zenoh.shm.ShmProvider.default_backend(max(self.pool_bytes, 4 * n))
+            except Exception:
+                self.enabled = False
+                return data
+        try:
+            buf = self.provider.alloc(n, zenoh.shm.GarbageCollect())
+        except Exception:
+            self.fallbacks += 1
+            return data
+        buf[:] = data
+        return buf
 
 
 def encoding(typename: str) -> zenoh.Encoding:

@@ -69,6 +69,54 @@ def decode(data: bytes | bytearray | memoryview, typename: str) -> Any:
         raise DecodeError(f"payload of {len(data)} bytes does not decode as {typename}: {exc}") from exc
 
 
+def decoder(typename: str):
+    """``decode`` for one type, with the type's deserializer looked up once (a node's input)."""
+    md = TYPESTORE.get_msgdef(typename)
+    le, be, cls, store = md.deserialize_cdr_le, md.deserialize_cdr_be, md.cls, TYPESTORE
+
+    def dec(data: bytes | bytearray | memoryview) -> Any:
+        mv = data if isinstance(data, memoryview) else memoryview(data)
+        try:
+            if len(mv) < 4 or mv[0] != 0 or mv[1] > 1:
+                raise ValueError("invalid or unsupported CDR encapsulation")
+            msg, pos = (le if mv[1] else be)(mv[4:], 0, cls, store)
+            if pos + 4 + 3 < len(mv):
+                raise ValueError("CDR message size mismatch")
+        except Exception as exc:
+            raise DecodeError(f"payload of {len(mv)} bytes does not decode as {typename}: {exc}") from exc
+        return msg
+
+    return dec
+
+
+def parts(msg: Any, limit: int = 64) -> list | None:
+    """Every object of a message tree (fields, nested messages, list items) in a fixed order, or
+    None when there are more than ``limit`` of them. ``same_parts`` of an earlier list and the
+    message's list now is true only if no field was reassigned in between (the list holds the
+    objects themselves, so no identity can be reused); arrays decoded from received bytes are
+    read-only views, so their contents cannot have changed either. The runtime uses it to forward
+    a received message's own bytes instead of encoding it again."""
+    out: list = []
+    stack = [msg]
+    while stack:
+        o = stack.pop()
+        out.append(o)
+        if len(out) > limit:
+            return None
+        fields = getattr(o, "__dataclass_fields__", None)
+        if fields is not None:
+            stack.extend(getattr(o, f) for f in fields)
+        elif isinstance(o, list):
+            stack.extend(o)
+        elif isinstance(o, np.ndarray) and o.flags.writeable:
+            return None
+    return out
+
+
+def same_parts(a: list, b: list | None) -> bool:
+    return b is not None and len(a) == len(b) and all(x is y for x, y in zip(a, b))
+
+
 def msgdef(typename: str) -> str:
     """The full ros2msg definition text (with dependencies) for MCAP schemas."""
     return TYPESTORE.generate_msgdef(typename, ros_version=2)[0]

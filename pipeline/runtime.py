@@ -20,6 +20,7 @@ import collections
 import heapq
 import json
 import logging
+import mmap
 import os
 import random
 import signal
@@ -55,6 +56,14 @@ EXIT_SETUP_ERROR = 3
 
 LOG_MATCH_WAIT_S = 2.0   # how long a node's first log line waits for the recorder / monitor route
 
+# A received message at least this big that the operator publishes again unchanged goes out as
+# the bytes it came in, without being encoded again (smaller ones cost less to encode than to check).
+FORWARD_MIN_BYTES = 16 * 1024
+
+# Per-stage timing of every message (``laundry bench transport --profile``): when set, each node
+# writes ``<dir>/<node>.json`` at its stop with the wall-clock ns of each stage of each message.
+PROFILE_DIR = os.environ.get("LAUNDRY_PROFILE_DIR")
+
 
 @dataclass
 class KeyCounters:
@@ -84,6 +93,7 @@ class _InputQueue:
         self.items: collections.deque = collections.deque()
         self.counters = KeyCounters(key, "in")
         self.warned_decode = False
+        self.decode = msgs.decoder(typename)
 
 
 class _PublishLogHandler(logging.Handler):
@@ -129,10 +139,19 @@ class Runtime:
         self.seq: dict[str, int] = {}
         self.log_pub = None
         self._refused: set[str] = set()
-        self.ledger: dict[str, int] = {}   # output -> fd of its publish ledger
+        self.ledger: dict[str, mmap.mmap] = {}   # output -> its publish ledger, mapped
+        self.shm: bus.ShmPool | None = None
+        self.forward: dict[str, tuple] = {}   # type -> (message, its received bytes, its parts)
+        self.blocked = 0   # receive callbacks waiting for room in a full ``block`` queue
         self.consumers_ready = threading.Event()
         self.session: zenoh.Session | None = None
         self.log = logging.getLogger(self.node_id)
+        # Stage probes, None unless profiling: (seq, t_publish, t_encoded, t_attached, t_put, t_done)
+        # per publish; (epoch, seq, t_callback, t_payload, t_attachment, t_queued) per arrival;
+        # (epoch, seq, stamp, t_dequeued, t_decoded, t_handled) per delivery.
+        self.prof_pub = [] if PROFILE_DIR else None
+        self.prof_cb = [] if PROFILE_DIR else None
+        self.prof_dl = [] if PROFILE_DIR else None
 
     # --- operator-facing -------------------------------------------------------------------
     def publish(self, output: str, msg: Any) -> None:
@@ -149,20 +168,35 @@ class Runtime:
         if getattr(msg, "__msgtype__", typename) != typename:
             raise TypeError(f"node {self.node_id!r}: output {output!r} is {typename}, "
                             f"got a {msg.__msgtype__}")
-        data = msgs.encode(msg, typename)
+        prof = self.prof_pub
+        if prof is not None:
+            t0 = time.time_ns()
+        fwd = self.forward.get(typename)
+        if fwd is not None and fwd[0] is msg and msgs.same_parts(fwd[2], msgs.parts(msg)):
+            data = fwd[1]      # forwarded unchanged: the bytes it came in
+        else:
+            data = msgs.encode(msg, typename)
+        if prof is not None:
+            t1 = time.time_ns()
         seq = self.seq[output] = self.seq[output] + 1
         now_ns = time.time_ns()
         att = bus.attachment(seq, now_ns, self.epoch)
-        pub.put(data, attachment=att)
+        if prof is not None:
+            t2 = time.time_ns()
+        pub.put(self.shm.wrap(data), attachment=att)
+        if prof is not None:
+            t3 = time.time_ns()
         tap = self.taps.get(output)
         if tap is not None:
             tap.offer(data, att, now_ns)
-        fd = self.ledger.get(output)
-        if fd is not None:
-            os.pwrite(fd, LEDGER.pack(seq), 8)
+        led = self.ledger.get(output)
+        if led is not None:
+            LEDGER.pack_into(led, 8, seq)   # a shared mapping: survives a SIGKILL in the page cache
         c = self.out_counters[output]
         c.count += 1
         c.window_count += 1
+        if prof is not None:
+            prof.append((seq, t0, t1, t2, t3, time.time_ns()))
 
     def add_timer(self, period_s: float, callback: Callable[[], None]) -> None:
         if period_s <= 0:
@@ -180,9 +214,16 @@ class Runtime:
 
     # --- Zenoh side ------------------------------------------------------------------------
     def _on_sample(self, q: _InputQueue, sample: zenoh.Sample) -> None:
+        prof = self.prof_cb
+        if prof is not None:
+            t0 = time.time_ns()
         data = sample.payload.to_bytes()
+        if prof is not None:
+            t1 = time.time_ns()
         att = bus.parse_attachment(sample.attachment)
         item = (data, att, time.time_ns())
+        if prof is not None:
+            t2 = item[2]
         c = q.counters
         with self.cv:
             c.count += 1          # arrivals: rate and drops are against what reached the node
@@ -191,12 +232,16 @@ class Runtime:
                 c.note_seq(att[2], att[0])
             if q.policy == "block":
                 while len(q.items) >= q.depth and not self.stopping:
+                    self.blocked += 1
                     self.cv.wait(0.1)
+                    self.blocked -= 1
             elif len(q.items) >= q.depth:
                 q.items.popleft()
                 q.counters.dropped += 1
             q.items.append(item)
             self.cv.notify_all()
+        if prof is not None and att is not None:
+            prof.append((att[2], att[0], t0, t1, t2, time.time_ns()))
 
     def _health_loop(self) -> None:
         pub = self.session.declare_publisher(bus.health_key(self.namespace, self.node_id),
@@ -234,6 +279,7 @@ class Runtime:
         cfg = bus.config(listen=zc.get("listen"), connect=zc.get("connect"), mode=zc.get("mode", "peer"),
                          overrides=zc.get("overrides"))
         self.session = zenoh.open(cfg)
+        self.shm = bus.ShmPool(enabled=bus.shm_enabled(zc.get("overrides")))
         try:
             return self._run()
         finally:
@@ -269,8 +315,10 @@ class Runtime:
             self.out_counters[name] = KeyCounters(o["key"], "out")
             if ledger_dir:
                 path = os.path.join(ledger_dir, ledger_name(self.node_id, name, self.epoch))
-                self.ledger[name] = os.open(path, os.O_CREAT | os.O_WRONLY | os.O_TRUNC, 0o644)
-                os.pwrite(self.ledger[name], LEDGER_HEAD.pack(time.time_ns()) + LEDGER.pack(0), 0)
+                fd = os.open(path, os.O_CREAT | os.O_RDWR | os.O_TRUNC, 0o644)
+                os.write(fd, LEDGER_HEAD.pack(time.time_ns()) + LEDGER.pack(0))
+                self.ledger[name] = mmap.mmap(fd, LEDGER_HEAD.size + LEDGER.size)
+                os.close(fd)
         threading.Thread(target=self._health_loop, name="health", daemon=True).start()
 
         try:
@@ -306,6 +354,8 @@ class Runtime:
         for tap in self.taps.values():
             tap.undeclare()
         token.undeclare()
+        if PROFILE_DIR:
+            self._write_profile()
         return code
 
     def _wait_for_consumers(self) -> None:
@@ -353,7 +403,8 @@ class Runtime:
         for q in self.queues.values():
             if q.items:
                 item = q.items.popleft()
-                self.cv.notify_all()   # room for a blocked publisher
+                if self.blocked:
+                    self.cv.notify_all()   # room for a blocked publisher
                 return ("input", q, item)
         now = time.monotonic()
         if self.timers and self.timers[0][0] <= now:
@@ -408,22 +459,39 @@ class Runtime:
         return 0
 
     def _deliver(self, q: _InputQueue, data: bytes, att, recv_ns: int) -> None:
+        prof = self.prof_dl
+        if prof is not None:
+            t0 = time.time_ns()
         c = q.counters
         seq = epoch = None
         if att is not None:
             seq, _send_ns, epoch = att
         try:
-            msg = msgs.decode(data, q.typename)
+            msg = q.decode(data)
         except msgs.DecodeError as exc:
             c.decode_errors += 1
             if not q.warned_decode:
                 q.warned_decode = True
                 self.log.warning("input %r on key %s: %s (counting further ones silently)", q.name, q.key, exc)
             return
+        if prof is not None:
+            t1 = time.time_ns()
+        if len(data) >= FORWARD_MIN_BYTES:
+            parts = msgs.parts(msg)
+            if parts is not None:
+                self.forward[q.typename] = (msg, data, parts)
         st = msgs.stamp_ns(msg)
         if st:
             c.latencies_ms.append((recv_ns - st) / 1e6)
         self.op.on_input(q.name, msg, Meta(q.key, seq, st, recv_ns, epoch))
+        if prof is not None and seq is not None:
+            prof.append((epoch, seq, st, t0, t1, time.time_ns()))
+
+    def _write_profile(self) -> None:
+        path = os.path.join(PROFILE_DIR, f"{self.node_id}.json")
+        with open(path, "w") as f:
+            json.dump({"epoch": self.epoch, "publish": self.prof_pub, "callback": self.prof_cb,
+                       "deliver": self.prof_dl}, f)
 
 
 _SIGNALLED = threading.Event()

@@ -1,5 +1,9 @@
 """Controller tick time: our task-priority controller against pink, same targets, same run.
 
+Rounds are interleaved (every controller in each round, ``repeats`` rounds, medians reported) and
+the machine's load is printed before and after, with one verdict line per target (pinv <= 0.5 ms;
+the QP form at or below pink's fastest solver).
+
 One tick = one Pinocchio pass + every task + the solve, for the paper's five tasks on a 7-DoF arm
 (joint limits, end-effector pose, elbow, manipulability, velocity minimiser). The end-effector
 target moves on a 10 cm circle at 0.25 Hz (ours gets its velocity as feed-forward; pink's
@@ -101,31 +105,71 @@ def time_pink(arm, targets, dt: float, solver: str) -> dict:
     return out
 
 
-def run(arm_name: str = "baxter_left", ticks: int = 2000, dt: float = 0.002, verbose: bool = True) -> dict:
-    """Time every controller on the same moving target; returns ``{name: {p50_ms, p99_ms, ...}}``."""
+SLOW_SOLVERS = ("osqp",)   # timed once, on a quarter of the ticks (tens of ms per tick)
+DEFAULT_REPEATS = 5
+
+
+def _median_fig(figs: list[dict]) -> dict:
+    out = {k: float(np.median([f[k] for f in figs])) for k in ("p50_ms", "p99_ms", "tracking_error_p50_mm")}
+    out["ticks"] = int(sum(f["ticks"] for f in figs))
+    out["p50_ms_per_repeat"] = [f["p50_ms"] for f in figs]
+    return out
+
+
+def run(arm_name: str = "baxter_left", ticks: int = 600, dt: float = 0.002, verbose: bool = True,
+        repeats: int = DEFAULT_REPEATS) -> dict:
+    """Time every controller on the same moving target, ``repeats`` interleaved rounds of ``ticks``
+    ticks each; returns ``{name: {p50_ms, p99_ms, ...}}`` (medians over the rounds)."""
+    from pipeline.load import load_line, machine_load
+
+    load_before = machine_load()
+    if verbose:
+        print(load_line("before", load_before), flush=True)
     arm = load_arm(arm_name)
     targets = _targets(arm, ticks, dt)
-    results = {"ours_pinv": time_ours(arm, targets, dt, "pinv")}
-    qp_ticks = targets[: max(ticks // 4, 50)]
-    for solver in pink_solvers():
-        results[f"ours_qp_{solver}"] = time_ours(arm, qp_ticks, dt, "qp", solver)
-    pink_all = {s: time_pink(arm, targets, dt, s) for s in pink_solvers()}
-    for s, r in pink_all.items():
-        results[f"pink_{s}"] = r
+    solvers = pink_solvers()
+    runs: dict[str, list[dict]] = {}
+    for r in range(max(1, repeats)):     # interleaved: every controller in every round
+        runs.setdefault("ours_pinv", []).append(time_ours(arm, targets, dt, "pinv"))
+        for solver in solvers:
+            if solver in SLOW_SOLVERS and r > 0:
+                continue
+            tg = targets[: max(ticks // 4, 50)] if solver in SLOW_SOLVERS else targets
+            runs.setdefault(f"ours_qp_{solver}", []).append(time_ours(arm, tg, dt, "qp", solver))
+            runs.setdefault(f"pink_{solver}", []).append(time_pink(arm, tg, dt, solver))
+    results = {name: _median_fig(figs) for name, figs in runs.items()}
+    pink_all = {s: results[f"pink_{s}"] for s in solvers}
+    ours_qp = {s: results[f"ours_qp_{s}"] for s in solvers}
     if pink_all:
         fastest = min(pink_all, key=lambda s: pink_all[s]["p50_ms"])
         results["pink_fastest"] = dict(pink_all[fastest], solver=fastest)
-    results["load_avg_1min"] = os.getloadavg()[0]
+        ours_fastest = min(ours_qp, key=lambda s: ours_qp[s]["p50_ms"])
+        results["ours_qp_fastest"] = dict(ours_qp[ours_fastest], solver=ours_fastest)
+    load_after = machine_load()
+    results["load_avg_1min"] = load_after["loadavg"][0]
+    results["load_before"], results["load_after"] = load_before, load_after
+    targets_met = {"pinv_le_0.5ms": results["ours_pinv"]["p50_ms"] <= 0.5}
+    if pink_all:
+        targets_met["qp_le_pink_fastest"] = results["ours_qp_fastest"]["p50_ms"] <= results["pink_fastest"]["p50_ms"]
+    results["targets"] = targets_met
     if verbose:
-        print(f"controller tick, {arm_name}, 7 DoF, five tasks, dt {dt * 1e3:.0f} ms, "
-              f"load average {results['load_avg_1min']:.1f} on {os.cpu_count()} cores")
-        print(f"{'controller':<22}{'p50 ms':>9}{'p99 ms':>9}{'ticks':>7}{'track mm':>10}")
+        print(f"controller tick, {arm_name}, 7 DoF, five tasks, dt {dt * 1e3:.0f} ms, {repeats} interleaved rounds "
+              f"of {ticks} ticks (medians over rounds)")
+        print(f"{'controller':<22}{'p50 ms':>9}{'p99 ms':>9}{'ticks':>7}{'track mm':>10}   p50 per round")
         for name, r in results.items():
-            if not isinstance(r, dict) or name == "pink_fastest":
+            if not isinstance(r, dict) or name in ("pink_fastest", "ours_qp_fastest") or "p50_ms" not in r:
                 continue
-            print(f"{name:<22}{r['p50_ms']:>9.3f}{r['p99_ms']:>9.3f}{r['ticks']:>7d}{r['tracking_error_p50_mm']:>10.2f}")
+            per = " ".join(f"{x:.3f}" for x in r["p50_ms_per_repeat"])
+            print(f"{name:<22}{r['p50_ms']:>9.3f}{r['p99_ms']:>9.3f}{r['ticks']:>7d}{r['tracking_error_p50_mm']:>10.2f}   {per}")
+        print(load_line("after", load_after))
+        p = results["ours_pinv"]["p50_ms"]
+        print(f"target pinv <= 0.5 ms p50: {'met' if targets_met['pinv_le_0.5ms'] else 'NOT met'} ({p:.3f} ms)")
         if pink_all:
-            print(f"pink fastest solver: {results['pink_fastest']['solver']}")
+            o, k = results["ours_qp_fastest"], results["pink_fastest"]
+            print(f"target QP (hard limits, strict priority) <= pink's fastest solver, same tasks, same run: "
+                  f"{'met' if targets_met['qp_le_pink_fastest'] else 'NOT met'} "
+                  f"(ours {o['solver']} {o['p50_ms']:.3f} ms, pink {k['solver']} {k['p50_ms']:.3f} ms, "
+                  f"ratio {o['p50_ms'] / k['p50_ms']:.2f})")
     return results
 
 

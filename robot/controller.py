@@ -228,8 +228,16 @@ class TaskPriorityController:
             first = False
         return rho.copy()
 
-    def _solve_one_qp(self, qpsolvers, H, c, G, h):
+    def _solve_one_qp(self, qpsolvers, H, c, A, lower, upper):
+        """``min 0.5 z^T H z + c^T z`` subject to ``lower <= A z <= upper``; None if it failed."""
         solver = self.params.qp_solver
+        if solver == "daqp":  # straight to DAQP: two-sided rows as they are, no qpsolvers layer
+            import daqp
+
+            z, _, flag, _ = daqp.solve(H, c, A, upper, lower)
+            return z if flag >= 1 else None
+        G = np.vstack([A, -A])
+        h = np.concatenate([upper, -lower])
         if solver == "osqp":  # OSQP wants sparse matrices and defaults to 1e-3 tolerances
             import scipy.sparse as sp
 
@@ -264,19 +272,18 @@ class TaskPriorityController:
             r0 = aa * (J @ qdot - t.reference[active])
             H = WJZ.T @ WJZ + p.qp_damping * np.eye(Z.shape[1])
             c = WJZ.T @ r0
-            G_parts = [Z, -Z]
-            h_parts = [ub - qdot, qdot - lb]
+            A, upper, lower = Z, ub - qdot, lb - qdot
             if band_rows:
                 Br = np.array(band_rows)
-                BZ = Br @ Z
                 v = np.array(band_vals) - Br @ qdot
                 hw = np.array(band_half)
-                G_parts += [BZ, -BZ]
-                h_parts += [hw + v, hw - v]
-            G = np.vstack(G_parts)
-            h = np.concatenate(h_parts)
-            h = np.maximum(h, 0.0)  # z = 0 stays feasible despite solver tolerance on earlier levels
-            z = self._solve_one_qp(qpsolvers, H, c, G, h)
+                A = np.vstack([Z, Br @ Z])
+                upper = np.concatenate([upper, v + hw])
+                lower = np.concatenate([lower, v - hw])
+            # z = 0 stays feasible despite solver tolerance on earlier levels
+            upper = np.maximum(upper, 0.0)
+            lower = np.minimum(lower, 0.0)
+            z = self._solve_one_qp(qpsolvers, H, c, np.ascontiguousarray(A), lower, upper)
             if z is None or not np.all(np.isfinite(z)):
                 ok = False
                 z = np.zeros(Z.shape[1])

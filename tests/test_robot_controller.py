@@ -99,8 +99,10 @@ class RowsTask(Task):
 
 
 def solve_levels(arm, form, make_tasks, q, n_levels, **params):
+    """``form`` is "pinv", "qp" (OSQP) or "qp:<backend>"."""
+    form, _, solver = form.partition(":")
     tasks = make_tasks()[:n_levels]
-    c = TaskPriorityController(arm, ControllerParams(form=form, qp_solver="osqp", **params), tasks)
+    c = TaskPriorityController(arm, ControllerParams(form=form, qp_solver=solver or "osqp", **params), tasks)
     arm.forward(q)
     for t in c.tasks:
         t.update(arm, q)
@@ -112,7 +114,7 @@ def solve_levels(arm, form, make_tasks, q, n_levels, **params):
     return qdot, c.tasks
 
 
-@pytest.mark.parametrize("form", ["pinv", "qp"])
+@pytest.mark.parametrize("form", ["pinv", "qp", "qp:daqp"])
 def test_strict_priority_over_four_levels(baxter, form):
     """Adding lower levels never changes what a higher level gets: |J_k (qdot_all - qdot_k)| < 1e-9.
 
@@ -147,7 +149,7 @@ def test_strict_priority_over_four_levels(baxter, form):
         assert np.abs(tasks[0].jacobian @ full - tasks[0].reference).max() < 1e-6
 
 
-@pytest.mark.parametrize("form", ["pinv", "qp"])
+@pytest.mark.parametrize("form", ["pinv", "qp", "qp:daqp"])
 def test_strict_priority_on_paper_stack(baxter, form):
     arm = baxter
     rng = np.random.default_rng(5)

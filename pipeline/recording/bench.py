@@ -133,6 +133,30 @@ DEFAULT_NODES = """\
     inputs: {x: counter/value}
 """
 
+DEPTH_STREAMS = 3
+
+
+def default_graph_with_depth(streams: int = DEPTH_STREAMS, rate_hz: float = 30.0, base: Path | None = None) -> str:
+    """The default graph (``pipeline.yaml`` of the current directory, or of the project) with
+    ``streams`` more 640x480 depth sources at ``rate_hz``, as YAML text. The world's scene cache
+    is kept where ``laundry run`` keeps it (``runs/sim_cache`` of the current directory)."""
+    import yaml
+
+    path = base or (Path.cwd() / "pipeline.yaml")
+    if not path.exists():
+        path = Path(__file__).resolve().parents[2] / "pipeline.yaml"
+    g = yaml.safe_load(path.read_text())
+    g["name"] = "bench-record-default"
+    for n in g["nodes"]:
+        cache = (n.get("params") or {}).get("cache_dir")
+        if cache and not Path(cache).is_absolute():
+            n["params"]["cache_dir"] = str(Path.cwd() / cache)
+    for i in range(streams):
+        g["nodes"].append({"id": f"depth{i + 1}", "operator": "pipeline.recording.bench:DepthSource",
+                           "params": {"rate_hz": rate_hz}})
+    return yaml.safe_dump(g, sort_keys=False)
+
+
 SMALL = """\
 name: bench-record-1kb
 nodes:
@@ -149,7 +173,7 @@ def _live(work: Path, name: str, graph_text: str, seconds: float, compression: s
     g.write_text(graph_text + f"record: {{compression: {compression}}}\n")
     rec = work / f"{name}.mcap"
     proc = subprocess.Popen([sys.executable, "-m", "pipeline", "run", str(g), "--run-dir", str(work / name),
-                             "--record", str(rec)], stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+                             "--record", str(rec), "--rerun", "off"], stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
                             cwd=work, start_new_session=True)
     ready = work / name / "recorder.ready"
     t_end = time.monotonic() + 60
@@ -170,38 +194,65 @@ def _live(work: Path, name: str, graph_text: str, seconds: float, compression: s
     return res
 
 
+MIN_RATIO = 0.8   # target: the recorder at least this fraction of the raw mcap Writer, same compression
+DEFAULT_REPEATS = 5
+
+
 def run(args=None) -> dict:
-    repeats = getattr(args, "repeats", 3) if args is not None else 3
+    from ..load import load_line, machine_load
+
+    repeats = (getattr(args, "repeats", None) if args is not None else None) or DEFAULT_REPEATS
     live_s = float(os.environ.get("LAUNDRY_BENCH_RECORD_S", "8"))
+    load_before = machine_load()
+    print(load_line("before", load_before), flush=True)
     with tempfile.TemporaryDirectory() as tmp:
         work = Path(tmp)
         writer = bench_writer(work, repeats)
         live = {
-            "depth30+default": _live(work, "d30", GRAPH_LIVE.format(rate=30, extra=DEFAULT_NODES), live_s, "lz4"),
+            f"depth30x{DEPTH_STREAMS}+default": _live(work, "d30", default_graph_with_depth(), live_s, "lz4"),
             "depth-max/lz4": _live(work, "dmax", GRAPH_LIVE.format(rate=0, extra=""), live_s / 2, "lz4"),
             "depth-max/none": _live(work, "dmaxn", GRAPH_LIVE.format(rate=0, extra=""), live_s / 2, "none"),
             "1KB-max/lz4": _live(work, "small", SMALL, live_s / 2, "lz4"),
         }
+    load_after = machine_load()
     print(f"{'writer (one process)':<22} {'raw msg/s':>10} {'recorder':>10} {'ratio':>6} {'MB/msg':>7} {'file/in':>8}")
     for k, r in writer.items():
         print(f"{k:<22} {r['raw_msg_s']:>10.0f} {r['recorder_msg_s']:>10.0f} {r['ratio']:>6.2f} "
               f"{r['bytes_per_msg'] / 1e6:>7.3f} {r['file_ratio']:>8.2f}")
     print()
-    print(f"{'live run (laundry run --record)':<34} {'key':<24} {'received':>8} {'missed':>7} {'msg/s':>8} {'vs raw':>7}")
+    print(f"{'live run (laundry run --record)':<34} {'key':<28} {'received':>8} {'missed':>7} {'msg/s':>8} {'vs raw':>7}")
     raw_of = {"depth-max/lz4": writer["depth/lz4"]["raw_msg_s"], "depth-max/none": writer["depth/none"]["raw_msg_s"],
               "1KB-max/lz4": writer["1KB/lz4"]["raw_msg_s"]}
+    live_ratio = {}
     for name, res in live.items():
         for key, r in res.items():
             if not isinstance(r, dict):
                 continue
             ratio = r["rate_hz"] / raw_of[name] if name in raw_of else float("nan")
-            print(f"{name:<34} {key:<24} {r['received']:>8} {str(r['missed']):>7} {r['rate_hz']:>8.1f} {ratio:>7.2f}")
-    d30 = live["depth30+default"].get("laundry/camera/depth", {})
-    target = bool(d30 and d30["missed"] == 0 and d30["rate_hz"] >= 29.0
-                  and all((r.get("missed") or 0) == 0 for r in live["depth30+default"].values() if isinstance(r, dict)))
-    print(f"target (30 Hz 640x480 depth + default graph, zero missed, >= 29 Hz recorded): {'met' if target else 'NOT met'}")
-    summary = {"bench": "record", "repeats": repeats, "live_s": live_s, "writer": writer, "live": live,
-               "target_met": target}
+            if name in raw_of and key.endswith(("/depth", "/bytes")):
+                live_ratio[name] = ratio
+            print(f"{name:<34} {key:<28} {r['received']:>8} {str(r['missed']):>7} {r['rate_hz']:>8.1f} {ratio:>7.2f}")
+    print(load_line("after", load_after))
+    d30 = live[f"depth30x{DEPTH_STREAMS}+default"]
+    streams = [r for k, r in d30.items() if isinstance(r, dict) and k.split("/")[-2].startswith("depth")
+               and k.endswith("/depth")]
+    missed = sum((r.get("missed") or 0) for r in d30.values() if isinstance(r, dict))
+    rates = ", ".join(f"{r['rate_hz']:.1f}" for r in streams)
+    target_live = bool(len(streams) == DEPTH_STREAMS and missed == 0 and all(r["rate_hz"] >= 29.0 for r in streams))
+    print(f"target ({DEPTH_STREAMS} x 640x480 depth at 30 Hz + the default graph, 0 missed on every key, "
+          f"each stream >= 29 Hz recorded): {'met' if target_live else 'NOT met'} "
+          f"({missed} missed; streams at {rates} Hz)")
+    ratios = {k: r["ratio"] for k, r in writer.items() if k.startswith("depth/")}
+    target_writer = all(v >= MIN_RATIO for v in ratios.values())
+    print(f"target (recorder >= {MIN_RATIO}x the raw mcap Writer, same compression, one process): "
+          f"{'met' if target_writer else 'NOT met'} ({', '.join(f'{k} {v:.2f}x' for k, v in ratios.items())})")
+    target_rate = all(v >= MIN_RATIO for k, v in live_ratio.items() if k.startswith("depth"))
+    print(f"target (live recorder sustained rate >= {MIN_RATIO}x the raw mcap Writer, same compression): "
+          f"{'met' if target_rate else 'NOT met'} ({', '.join(f'{k} {v:.2f}x' for k, v in live_ratio.items())})")
+    summary = {"bench": "record", "repeats": repeats, "live_s": live_s, "load_before": load_before,
+               "load_after": load_after, "writer": writer, "live": live, "live_ratio": live_ratio,
+               "targets": {"live_0_missed": target_live, "writer_ratio": target_writer, "live_ratio": target_rate},
+               "target_met": bool(target_live and target_writer and target_rate)}
     print(json.dumps(summary))
     return summary
 
@@ -210,5 +261,5 @@ if __name__ == "__main__":
     import argparse
 
     ap = argparse.ArgumentParser()
-    ap.add_argument("--repeats", type=int, default=3)
+    ap.add_argument("--repeats", type=int, default=DEFAULT_REPEATS)
     run(ap.parse_args())
