@@ -15,6 +15,7 @@ and latency can be counted by any subscriber, including the recorder.
 from __future__ import annotations
 
 import json
+import os
 import socket
 import struct
 from typing import Any
@@ -63,7 +64,7 @@ def shm_enabled(overrides: dict[str, Any] | None) -> bool:
 # process (one copy) instead of being handed to ``put`` as bytes, which Zenoh copies twice: into
 # its own buffer and then, for a local subscriber, into shared memory (measured, 3.7 MB put
 # 0.68 -> 0.34 ms; docs/experiments/framework.md). Subscribers on other hosts get the bytes.
-SHM_MIN_BYTES = 64 * 1024
+SHM_MIN_BYTES = int(os.environ.get("LAUNDRY_SHM_MIN_BYTES", 64 * 1024))   # the variable: for experiments
 SHM_POOL_BYTES = 64 * 1024 * 1024   # per process, reserved at its first large payload
 
 
@@ -84,7 +85,7 @@ class ShmPool:
             return data
         if self.provider is None:
             try:
-                self.provider = zenoh.shm.ShmProvider.default_backend(max(self.pool_bytes, 4 * n))
+                self.provider = zenoh.shm.ShmProvider.default_backend(max(self.pool_bytes, 32 * n))
             except Exception:
                 self.enabled = False
                 return data
