@@ -107,6 +107,25 @@ class Slow(Operator):
         self.publish("y", msg)
 
 
+class Relabel(Operator):
+    """Passes images on; every ``every``-th one with ``header.frame_id`` set to ``frame_id`` first
+    (the others go out unchanged: the runtime forwards their received bytes)."""
+
+    inputs = {"image": Input("sensor_msgs/msg/Image", queue=4, policy="block")}
+    outputs = {"image": Output("sensor_msgs/msg/Image")}
+    params = {"every": Param(int, 2, "relabel one image in this many"),
+              "frame_id": Param(str, "relabelled", "the new frame id")}
+
+    def setup(self):
+        self.n = 0
+
+    def on_input(self, name, msg, meta):
+        self.n += 1
+        if self.n % self.params.every == 0:
+            msg.header.frame_id = self.params.frame_id
+        self.publish("image", msg)
+
+
 class Trespasser(Operator):
     """Tries to publish where it may not (for the access-control tests): an undeclared output
     through the API, and a foreign key straight through its Zenoh session."""
