@@ -4,7 +4,8 @@ Two parts:
 
 1. *writer*: in one process, the same messages through the raw ``mcap.writer.Writer``
    (``add_message`` + ``finish``) and through :class:`RecordingWriter` (channel lookup, stamp,
-   gap count, flush timer, stats), for a 640x480 float32 depth frame (1.2 MB, a synthetic depth
+   gap count, flush timer, stats), timed in the process's CPU time (``time.process_time``: what
+   the other work on a shared machine takes from it does not count), raw and ours alternating, for a 640x480 float32 depth frame (1.2 MB, a synthetic depth
    scene with 1 mm Gaussian noise: the worst case for compression) with each compression, the
    same frame quantized to millimetres (what a 16UC1 sensor gives), and 1 KB messages. Messages per second, medians of ``repeats``; ratio = recorder / raw.
 2. *live*: real graphs with ``laundry run --record``: (a) a 30 Hz 640x480 depth source plus the
@@ -71,10 +72,11 @@ def _messages(kind: str, n: int) -> list[bytes]:
     return [bytes(msgs.encode(msgs.make("std_msgs/msg/String", data=rng.bytes(500).hex()))) for _ in range(n)]
 
 
-def _raw(path: Path, data: list[bytes], compression: str, typename: str) -> float:
+def _raw(path: Path, data: list[bytes], compression: str, typename: str) -> tuple[float, float]:
+    """(messages per CPU second, per wall second) of the raw mcap Writer."""
     from mcap.writer import Writer
 
-    t = time.perf_counter()
+    t, tw = time.process_time(), time.perf_counter()
     with open(path, "wb") as f:
         w = Writer(f, chunk_size=4 * 1024 * 1024, compression=COMPRESSIONS[compression])
         w.start(profile="ros2", library="bench")
@@ -83,16 +85,16 @@ def _raw(path: Path, data: list[bytes], compression: str, typename: str) -> floa
         for i, d in enumerate(data):
             w.add_message(cid, T0 + i, d, T0 + i, i)
         w.finish()
-    return len(data) / (time.perf_counter() - t)
+    return len(data) / (time.process_time() - t), len(data) / (time.perf_counter() - tw)
 
 
-def _recorder(path: Path, data: list[bytes], compression: str, typename: str) -> float:
-    t = time.perf_counter()
+def _recorder(path: Path, data: list[bytes], compression: str, typename: str) -> tuple[float, float]:
+    t, tw = time.process_time(), time.perf_counter()
     w = RecordingWriter(path, WriterParams(compression=compression))
     for i, d in enumerate(data):
         w.write("laundry/bench", typename, d, T0 + i, (i + 1, T0, 1))
     w.close()
-    return len(data) / (time.perf_counter() - t)
+    return len(data) / (time.process_time() - t), len(data) / (time.perf_counter() - tw)
 
 
 def bench_writer(work: Path, repeats: int) -> dict:
@@ -104,12 +106,15 @@ def bench_writer(work: Path, repeats: int) -> dict:
         n = 60 if depth else 20000
         data = _messages(kind, n)
         typename = "sensor_msgs/msg/Image" if depth else "std_msgs/msg/String"
-        raw, rec = [], []
+        raw, rec, raw_wall = [], [], []
         for r in range(repeats):
-            raw.append(_raw(work / "raw.mcap", data, comp, typename))
-            rec.append(_recorder(work / "rec.mcap", data, comp, typename))
+            cpu, wall = _raw(work / "raw.mcap", data, comp, typename)
+            raw.append(cpu)
+            raw_wall.append(wall)
+            rec.append(_recorder(work / "rec.mcap", data, comp, typename)[0])
         size = (work / "rec.mcap").stat().st_size
         row = {"raw_msg_s": statistics.median(raw), "recorder_msg_s": statistics.median(rec),
+               "raw_wall_msg_s": statistics.median(raw_wall),
                "bytes_per_msg": len(data[0]), "file_ratio": size / sum(len(d) for d in data)}
         row["ratio"] = row["recorder_msg_s"] / row["raw_msg_s"]
         out[f"{kind}/{comp}"] = row
@@ -215,14 +220,16 @@ def run(args=None) -> dict:
             "1KB-max/lz4": _live(work, "small", SMALL, live_s / 2, "lz4"),
         }
     load_after = machine_load()
-    print(f"{'writer (one process)':<22} {'raw msg/s':>10} {'recorder':>10} {'ratio':>6} {'MB/msg':>7} {'file/in':>8}")
+    print(f"{'writer (one process, per CPU s)':<32} {'raw msg/s':>10} {'recorder':>10} {'ratio':>6} {'MB/msg':>7} {'file/in':>8}")
     for k, r in writer.items():
-        print(f"{k:<22} {r['raw_msg_s']:>10.0f} {r['recorder_msg_s']:>10.0f} {r['ratio']:>6.2f} "
+        print(f"{k:<32} {r['raw_msg_s']:>10.0f} {r['recorder_msg_s']:>10.0f} {r['ratio']:>6.2f} "
               f"{r['bytes_per_msg'] / 1e6:>7.3f} {r['file_ratio']:>8.2f}")
     print()
     print(f"{'live run (laundry run --record)':<34} {'key':<28} {'received':>8} {'missed':>7} {'msg/s':>8} {'vs raw':>7}")
-    raw_of = {"depth-max/lz4": writer["depth/lz4"]["raw_msg_s"], "depth-max/none": writer["depth/none"]["raw_msg_s"],
-              "1KB-max/lz4": writer["1KB/lz4"]["raw_msg_s"]}
+    # live rates are wall-clock: against the raw Writer's wall-clock rate of the same run
+    raw_of = {"depth-max/lz4": writer["depth/lz4"]["raw_wall_msg_s"],
+              "depth-max/none": writer["depth/none"]["raw_wall_msg_s"],
+              "1KB-max/lz4": writer["1KB/lz4"]["raw_wall_msg_s"]}
     live_ratio = {}
     for name, res in live.items():
         for key, r in res.items():
@@ -242,11 +249,11 @@ def run(args=None) -> dict:
     print(f"target ({DEPTH_STREAMS} x 640x480 depth at 30 Hz + the default graph, 0 missed on every key, "
           f"each stream >= 29 Hz recorded): {'met' if target_live else 'NOT met'} "
           f"({missed} missed; streams at {rates} Hz)")
-    ratios = {k: r["ratio"] for k, r in writer.items() if k.startswith("depth/")}
+    ratios = {k: r["ratio"] for k, r in writer.items()}
     target_writer = all(v >= MIN_RATIO for v in ratios.values())
     print(f"target (recorder >= {MIN_RATIO}x the raw mcap Writer, same compression, one process): "
           f"{'met' if target_writer else 'NOT met'} ({', '.join(f'{k} {v:.2f}x' for k, v in ratios.items())})")
-    target_rate = all(v >= MIN_RATIO for k, v in live_ratio.items() if k.startswith("depth"))
+    target_rate = all(v >= MIN_RATIO for v in live_ratio.values())
     print(f"target (live recorder sustained rate >= {MIN_RATIO}x the raw mcap Writer, same compression): "
           f"{'met' if target_rate else 'NOT met'} ({', '.join(f'{k} {v:.2f}x' for k, v in live_ratio.items())})")
     summary = {"bench": "record", "repeats": repeats, "live_s": live_s, "load_before": load_before,

@@ -319,14 +319,27 @@ class RecordingWriter:
         if self.splitting and self._split_due(len(data)):
             self._finish_file()
             self._open_next()
-        cid = self._channel(topic, typename)
+        cid = self._channels.get(topic)
+        if cid is None:
+            cid = self._channel(topic, typename)
         reader = self._stamp_readers.get(typename)
         if reader is None:
             reader = self._stamp_readers[typename] = stamp_reader(typename)
         publish = reader(data) or log_time_ns
         seq = attachment[0] & 0xFFFFFFFF if attachment else 0
         self._pending_bytes += len(data)
-        self._guard(lambda: self._w.add_message(cid, log_time_ns, data, publish, seq), adds_message=True)
+        # _guard(add_message) inlined: this is the per-message path
+        f = self._f
+        before = f.pos
+        try:
+            self._w.add_message(cid, log_time_ns, data, publish, seq)
+        except OSError as exc:
+            self._fail(exc)
+        self._messages += 1
+        if f.pos != before:
+            self._good_pos = f.pos
+            self._durable_messages = self._messages
+            self._pending_bytes = 0
         tot = self.totals.get(topic)
         if tot is None:
             tot = self.totals[topic] = ChannelStats(topic, typename)
