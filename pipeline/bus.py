@@ -60,22 +60,24 @@ def shm_enabled(overrides: dict[str, Any] | None) -> bool:
     return bool((overrides or {}).get("transport/shared_memory/enabled", True))
 
 
-# Payloads from this size up are written straight into a shared-memory buffer of the publishing
-# process (one copy) instead of being handed to ``put`` as bytes, which Zenoh copies twice: into
-# its own buffer and then, for a local subscriber, into shared memory (measured, 3.7 MB put
-# 0.68 -> 0.34 ms; docs/experiments/framework.md). Subscribers on other hosts get the bytes.
-SHM_MIN_BYTES = int(os.environ.get("LAUNDRY_SHM_MIN_BYTES", 64 * 1024))   # the variable: for experiments
+# Explicit shared memory (opt-in, ``LAUNDRY_SHM_MIN_BYTES=65536``): payloads from that size up are
+# copied once into a shared-memory buffer of the publishing process and put as that buffer, instead
+# of being handed to ``put`` as bytes, which Zenoh copies twice (into its own buffer, then into its
+# own shared memory for a local subscriber). Put alone: 3.7 MB 0.68 -> 0.34 ms. Off by default: at
+# a load average of ~40 on 2 cores, 2 of 5 saturated 1.2 MB runs with it had sequence holes on a
+# blocking stream (1 and 4 missed), none of 4 without it (docs/experiments/framework.md).
+SHM_MIN_BYTES = int(os.environ.get("LAUNDRY_SHM_MIN_BYTES", "0"))   # 0 = off
 SHM_POOL_BYTES = 64 * 1024 * 1024   # per process, reserved at its first large payload
 
 
 class ShmPool:
-    """The publishing process's shared-memory pool, created at the first payload of at least
-    ``min_bytes``. ``wrap(data)`` returns what to ``put``: a shared-memory buffer holding a copy
+    """The publishing process's shared-memory pool (off unless ``min_bytes`` > 0), created at the
+    first payload of at least ``min_bytes``. ``wrap(data)`` returns what to ``put``: a shared-memory buffer holding a copy
     of ``data``, or ``data`` itself when it is small, shared memory is off, or the pool is full
     (never blocks: buffers come back as soon as subscribers have copied them out)."""
 
     def __init__(self, enabled: bool = True, min_bytes: int = SHM_MIN_BYTES, pool_bytes: int = SHM_POOL_BYTES):
-        self.enabled, self.min_bytes, self.pool_bytes = enabled, min_bytes, pool_bytes
+        self.enabled, self.min_bytes, self.pool_bytes = enabled and min_bytes > 0, min_bytes, pool_bytes
         self.provider = None
         self.fallbacks = 0       # payloads sent as bytes because the pool was full
 

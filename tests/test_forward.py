@@ -4,6 +4,7 @@ in, changed ones are encoded again (real processes over real Zenoh)."""
 import time
 
 import numpy as np
+import pytest
 
 from pipeline import msgs
 from pipeline.testing import RunningGraph, wait_for
@@ -35,7 +36,8 @@ def test_parts_give_up_on_writeable_arrays_and_big_trees():
     assert msgs.parts(poses) is None           # more objects than the limit: encode instead
 
 
-def test_relay_forwards_unchanged_bytes_and_encodes_changed_messages(tmp_path):
+@pytest.mark.parametrize("shm_min_bytes", ["0", "65536"])   # explicit shared memory off / on
+def test_relay_forwards_unchanged_bytes_and_encodes_changed_messages(tmp_path, shm_min_bytes):
     g = """\
 name: fwd
 nodes:
@@ -47,7 +49,7 @@ nodes:
     inputs: {image: src/image}
     params: {every: 2, frame_id: relabelled}
 """
-    with RunningGraph(tmp_path, g) as run:
+    with RunningGraph(tmp_path, g, env={"LAUNDRY_SHM_MIN_BYTES": shm_min_bytes}) as run:
         src = run.tap("laundry/src/image")
         out = run.tap("laundry/relay/image")
         wait_for(lambda: out.q.qsize() >= 12, 30, what="12 relayed images")

@@ -180,13 +180,21 @@ def _live(work: Path, name: str, graph_text: str, seconds: float, compression: s
     proc = subprocess.Popen([sys.executable, "-m", "pipeline", "run", str(g), "--run-dir", str(work / name),
                              "--record", str(rec), "--rerun", "off"], stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
                             cwd=work, start_new_session=True)
-    ready = work / name / "recorder.ready"
-    t_end = time.monotonic() + 60
-    while not ready.exists() and time.monotonic() < t_end and proc.poll() is None:
-        time.sleep(0.05)
-    time.sleep(seconds + 2.0)     # node start-up, then the measured stretch
+    import threading
+
+    lines: list[str] = []
+    pump = threading.Thread(target=lambda: lines.extend(proc.stdout), daemon=True)
+    pump.start()
+    nodes = graph_text.count("operator:")
+    t_end = time.monotonic() + 180   # a loaded machine can take a minute to start a graph
+    while (time.monotonic() < t_end and proc.poll() is None
+           and sum("INFO running (pid" in ln for ln in list(lines)) < nodes):
+        time.sleep(0.1)
+    time.sleep(seconds + 1.0)     # every node runs: the measured stretch
     proc.send_signal(signal.SIGINT)
-    out = proc.communicate(timeout=120)[0]
+    proc.wait(timeout=180)
+    pump.join(timeout=10)
+    out = "".join(lines)
     info = read_info(rec)
     res = {}
     for key, c in info.channels.items():
