@@ -352,7 +352,8 @@ class RecordingWriter:
         fil.bytes += len(data)
         fil.missed += tot.missed - missed_before
         fil.publishers = tot.publishers
-        self.tick()
+        if self.clock() - self._last_flush >= self.params.flush_period_s:   # tick(), inlined
+            self.tick()
 
     def _split_due(self, incoming: int) -> bool:
         if self._messages == 0:
