@@ -39,7 +39,7 @@ def cmd_bench(args) -> int:
     if style == "args":
         func(args)
         return 0
-    result = func(repeats=args.repeats) if style == "repeats" else func()
+    result = func(repeats=args.repeats or 3) if style == "repeats" else func()
     print(json.dumps({"bench": args.what, "results": result}, default=float))
     return 0
 
@@ -48,6 +48,8 @@ def register(sub) -> None:
     b = sub.add_parser("bench", help="run a benchmark (table + JSON line, same-run baseline and ratio)")
     whats = {k: v for k, v in BENCHES.items() if _available(v[0])}
     b.add_argument("what", choices=sorted(whats), help="; ".join(f"{k}: {v[1]}" for k, v in sorted(whats.items())))
-    b.add_argument("--repeats", type=int, default=3, help="repetitions; medians are reported (default 3)")
+    b.add_argument("--repeats", type=int, default=None,
+                   help="repetitions; medians are reported (default: the bench's own; 5 interleaved for "
+                        "transport, record and control, 3 for the others)")
     b.add_argument("--sizes", nargs="*", default=None, help="transport: payload sizes to run (1KB 300KB 1.2MB 3.7MB)")
     b.set_defaults(func=cmd_bench)
