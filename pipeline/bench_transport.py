@@ -24,7 +24,6 @@ receive.
 
 from __future__ import annotations
 
-import argparse
 import json
 import os
 import statistics
@@ -220,7 +219,20 @@ def _spread(xs: list[float]) -> dict:
     return {"min": min(xs), "median": statistics.median(xs), "max": max(xs)}
 
 
+COMMON = ("repeats",)
+
+
+def add_arguments(parser) -> None:
+    parser.add_argument("--sizes", nargs="*", choices=list(SIZES), default=None,
+                        help="payload sizes to run (default: all)")
+    parser.add_argument("--profile", action="store_true",
+                        help="time each stage of one message's path at 100 Hz instead (median µs per stage)")
+    parser.set_defaults(repeats=DEFAULT_REPEATS)
+
+
 def run(args=None) -> dict:
+    if args is not None and getattr(args, "profile", False):
+        return profile(getattr(args, "sizes", None))
     sizes = list(SIZES.items())
     if args is not None and getattr(args, "sizes", None):
         sizes = [(k, SIZES[k]) for k in args.sizes]
@@ -264,32 +276,44 @@ def run(args=None) -> dict:
             hub.close()
     load_after = machine_load()
 
-    print(f"{'payload':<8} {'path':<10} {'msg/s':>10} {'MB/s':>9} {'p50 ms':>8} {'p99 ms':>8}   "
-          f"{'msg/s min / median / max':>28}")
-    for label, med in results.items():
-        for kind in ("raw", "framework"):
-            m, sp = med[kind], med["spread"][kind]["msg_s"]
-            print(f"{label:<8} {kind:<10} {m['msg_s']:>10.0f} {m['MB_s']:>9.1f} {m['p50_ms']:>8.3f} {m['p99_ms']:>8.3f}   "
-                  f"{sp['min']:>8.0f} / {sp['median']:>8.0f} / {sp['max']:>8.0f}")
-        pr = med["ratio_per_repeat"]
-        print(f"{'':<8} {'ratio':<10} {med['ratio_throughput']:>9.2f}x {'':>9} {med['delta_p50_ms']:>+8.3f}   "
-              f"per repeat {min(pr):.2f} / {statistics.median(pr):.2f} / {max(pr):.2f}")
-    print(_load_line("after", load_after))
-    summary = {"bench": "transport", "repeats": repeats, "load_before": load_before, "load_after": load_after,
+    summary = {"repeats": repeats, "load_before": load_before, "load_after": load_after,
                "results": results, "targets": {}}
     for label, (min_ratio, max_dp50) in TARGETS.items():
         med = results.get(label)
         if med is None:
             continue
-        ok = med["ratio_throughput"] >= min_ratio and (max_dp50 is None or med["delta_p50_ms"] <= max_dp50)
-        summary["targets"][label] = ok
-        want = f">= {min_ratio}x raw throughput" + (f", <= +{max_dp50} ms p50" if max_dp50 is not None else "")
-        got = f"{med['ratio_throughput']:.2f}x" + (f", {med['delta_p50_ms']:+.2f} ms" if max_dp50 is not None else "")
-        print(f"target at {label} ({want}): {'met' if ok else 'NOT met'} ({got})")
+        summary["targets"][label] = bool(med["ratio_throughput"] >= min_ratio
+                                         and (max_dp50 is None or med["delta_p50_ms"] <= max_dp50))
     if "1.2MB" in summary["targets"]:
         summary["target_met"] = summary["targets"]["1.2MB"]
-    print(json.dumps(summary))
     return summary
+
+
+def format_table(summary: dict) -> str:
+    """The table (each side's median and min / median / max over the repeats), the load after, and
+    one verdict line per target."""
+    if summary.get("profile"):      # --profile printed its own tables
+        return ""
+    results = summary["results"]
+    lines = [f"{'payload':<8} {'path':<10} {'msg/s':>10} {'MB/s':>9} {'p50 ms':>8} {'p99 ms':>8}   "
+             f"{'msg/s min / median / max':>28}"]
+    for label, med in results.items():
+        for kind in ("raw", "framework"):
+            m, sp = med[kind], med["spread"][kind]["msg_s"]
+            lines.append(f"{label:<8} {kind:<10} {m['msg_s']:>10.0f} {m['MB_s']:>9.1f} {m['p50_ms']:>8.3f} "
+                         f"{m['p99_ms']:>8.3f}   {sp['min']:>8.0f} / {sp['median']:>8.0f} / {sp['max']:>8.0f}")
+        pr = med["ratio_per_repeat"] or [float("nan")]
+        lines.append(f"{'':<8} {'ratio':<10} {med['ratio_throughput']:>9.2f}x {'':>9} {med['delta_p50_ms']:>+8.3f}   "
+                     f"per repeat {min(pr):.2f} / {statistics.median(pr):.2f} / {max(pr):.2f}")
+    lines.append(_load_line("after", summary["load_after"]))
+    for label, (min_ratio, max_dp50) in TARGETS.items():
+        if label not in summary["targets"]:
+            continue
+        med = results[label]
+        want = f">= {min_ratio}x raw throughput" + (f", <= +{max_dp50} ms p50" if max_dp50 is not None else "")
+        got = f"{med['ratio_throughput']:.2f}x" + (f", {med['delta_p50_ms']:+.2f} ms" if max_dp50 is not None else "")
+        lines.append(f"target at {label} ({want}): {'met' if summary['targets'][label] else 'NOT met'} ({got})")
+    return "\n".join(lines)
 
 
 # --- where the time goes: one message's path, stage by stage -----------------------------------------
@@ -370,9 +394,7 @@ def profile(sizes=None, count: int = 300) -> dict:
     for k in res[labels[0]]["raw"]:
         print(f"{k:<30}" + "".join(f"{res[label]['raw'][k]:>10.1f}" for label in labels))
     print(_load_line("after", machine_load()))
-    out = {"bench": "transport-profile", "load_before": load_before, "results": res}
-    print(json.dumps(out))
-    return out
+    return {"profile": True, "load_before": load_before, "results": res}
 
 
 if __name__ == "__main__":
@@ -380,12 +402,6 @@ if __name__ == "__main__":
         role, hub, key, size, rate, count, out = sys.argv[2:9]
         _raw_child(role, hub, key, int(size), float(rate), int(count), out)
         sys.exit(0)
-    ap = argparse.ArgumentParser()
-    ap.add_argument("--sizes", nargs="*", choices=list(SIZES))
-    ap.add_argument("--repeats", type=int, default=DEFAULT_REPEATS)
-    ap.add_argument("--profile", action="store_true", help="time each stage of one message's path instead")
-    a = ap.parse_args()
-    if a.profile:
-        profile(a.sizes)
-    else:
-        run(a)
+    from .measure import execute
+
+    raise SystemExit(execute("bench", "transport", sys.modules[__name__], sys.argv[1:]))

@@ -209,6 +209,11 @@ def _live(work: Path, name: str, graph_text: str, seconds: float, compression: s
 
 MIN_RATIO = 0.8   # target: the recorder at least this fraction of the raw mcap Writer, same compression
 DEFAULT_REPEATS = 5
+COMMON = ("repeats",)
+
+
+def add_arguments(parser) -> None:
+    parser.set_defaults(repeats=DEFAULT_REPEATS)
 
 
 def run(args=None) -> dict:
@@ -228,12 +233,6 @@ def run(args=None) -> dict:
             "1KB-max/lz4": _live(work, "small", SMALL, live_s / 2, "lz4"),
         }
     load_after = machine_load()
-    print(f"{'writer (one process, per CPU s)':<32} {'raw msg/s':>10} {'recorder':>10} {'ratio':>6} {'MB/msg':>7} {'file/in':>8}")
-    for k, r in writer.items():
-        print(f"{k:<32} {r['raw_msg_s']:>10.0f} {r['recorder_msg_s']:>10.0f} {r['ratio']:>6.2f} "
-              f"{r['bytes_per_msg'] / 1e6:>7.3f} {r['file_ratio']:>8.2f}")
-    print()
-    print(f"{'live run (laundry run --record)':<34} {'key':<28} {'received':>8} {'missed':>7} {'msg/s':>8} {'vs raw':>7}")
     # live rates are wall-clock: against the raw Writer's wall-clock rate of the same run
     raw_of = {"depth-max/lz4": writer["depth/lz4"]["raw_wall_msg_s"],
               "depth-max/none": writer["depth/none"]["raw_wall_msg_s"],
@@ -241,40 +240,66 @@ def run(args=None) -> dict:
     live_ratio = {}
     for name, res in live.items():
         for key, r in res.items():
+            if isinstance(r, dict) and name in raw_of and key.endswith(("/depth", "/image")):
+                live_ratio[name] = r["rate_hz"] / raw_of[name]
+    d30 = live[f"depth30x{DEPTH_STREAMS}+default"]
+    streams = {k: r for k, r in d30.items() if isinstance(r, dict) and k.split("/")[-2].startswith("depth")
+               and k.endswith("/depth")}
+    missed = sum((r.get("missed") or 0) for r in d30.values() if isinstance(r, dict))
+    target_live = bool(len(streams) == DEPTH_STREAMS and missed == 0
+                       and all(r["rate_hz"] >= 29.0 for r in streams.values()))
+    ratios = {k: r["ratio"] for k, r in writer.items()}
+    return {"repeats": repeats, "live_s": live_s, "load_before": load_before, "load_after": load_after,
+            "writer": writer, "live": live, "raw_wall_of": raw_of, "live_ratio": live_ratio,
+            "targets": {"live_0_missed_30hz": target_live,
+                        "writer_ratio": all(v >= MIN_RATIO for v in ratios.values()),
+                        "live_ratio": all(v >= MIN_RATIO for v in live_ratio.values())},
+            "target_met": bool(target_live and all(v >= MIN_RATIO for v in ratios.values())
+                               and all(v >= MIN_RATIO for v in live_ratio.values()))}
+
+
+def format_table(summary: dict) -> str:
+    from ..load import load_line
+
+    writer, live, raw_of = summary["writer"], summary["live"], summary["raw_wall_of"]
+    lines = [f"{'writer (one process, per CPU s)':<32} {'raw msg/s':>10} {'recorder':>10} {'ratio':>6} "
+             f"{'MB/msg':>7} {'file/in':>8}"]
+    for k, r in writer.items():
+        lines.append(f"{k:<32} {r['raw_msg_s']:>10.0f} {r['recorder_msg_s']:>10.0f} {r['ratio']:>6.2f} "
+                     f"{r['bytes_per_msg'] / 1e6:>7.3f} {r['file_ratio']:>8.2f}")
+    lines.append("")
+    lines.append(f"{'live run (laundry run --record)':<34} {'key':<28} {'received':>8} {'missed':>7} {'msg/s':>8} "
+                 f"{'vs raw':>7}")
+    for name, res in live.items():
+        for key, r in res.items():
             if not isinstance(r, dict):
                 continue
             ratio = r["rate_hz"] / raw_of[name] if name in raw_of else float("nan")
-            if name in raw_of and key.endswith(("/depth", "/bytes")):
-                live_ratio[name] = ratio
-            print(f"{name:<34} {key:<28} {r['received']:>8} {str(r['missed']):>7} {r['rate_hz']:>8.1f} {ratio:>7.2f}")
-    print(load_line("after", load_after))
+            lines.append(f"{name:<34} {key:<28} {r['received']:>8} {str(r['missed']):>7} {r['rate_hz']:>8.1f} "
+                         f"{ratio:>7.2f}")
+    lines.append(load_line("after", summary["load_after"]))
     d30 = live[f"depth30x{DEPTH_STREAMS}+default"]
     streams = [r for k, r in d30.items() if isinstance(r, dict) and k.split("/")[-2].startswith("depth")
                and k.endswith("/depth")]
     missed = sum((r.get("missed") or 0) for r in d30.values() if isinstance(r, dict))
     rates = ", ".join(f"{r['rate_hz']:.1f}" for r in streams)
-    target_live = bool(len(streams) == DEPTH_STREAMS and missed == 0 and all(r["rate_hz"] >= 29.0 for r in streams))
-    print(f"target ({DEPTH_STREAMS} x 640x480 depth at 30 Hz + the default graph, 0 missed on every key, "
-          f"each stream >= 29 Hz recorded): {'met' if target_live else 'NOT met'} "
-          f"({missed} missed; streams at {rates} Hz)")
-    ratios = {k: r["ratio"] for k, r in writer.items()}
-    target_writer = all(v >= MIN_RATIO for v in ratios.values())
-    print(f"target (recorder >= {MIN_RATIO}x the raw mcap Writer, same compression, one process): "
-          f"{'met' if target_writer else 'NOT met'} ({', '.join(f'{k} {v:.2f}x' for k, v in ratios.items())})")
-    target_rate = all(v >= MIN_RATIO for v in live_ratio.values())
-    print(f"target (live recorder sustained rate >= {MIN_RATIO}x the raw mcap Writer, same compression): "
-          f"{'met' if target_rate else 'NOT met'} ({', '.join(f'{k} {v:.2f}x' for k, v in live_ratio.items())})")
-    summary = {"bench": "record", "repeats": repeats, "live_s": live_s, "load_before": load_before,
-               "load_after": load_after, "writer": writer, "live": live, "live_ratio": live_ratio,
-               "targets": {"live_0_missed": target_live, "writer_ratio": target_writer, "live_ratio": target_rate},
-               "target_met": bool(target_live and target_writer and target_rate)}
-    print(json.dumps(summary))
-    return summary
+    t = summary["targets"]
+    wr = ", ".join(f"{k} {r['ratio']:.2f}x" for k, r in writer.items())
+    lines.append(f"target ({DEPTH_STREAMS} x 640x480 depth at 30 Hz + the default graph, 0 missed on every key, "
+                 f"each stream >= 29 Hz recorded): {'met' if t['live_0_missed_30hz'] else 'NOT met'} "
+                 f"({missed} missed; streams at {rates} Hz)")
+    lines.append(f"target (recorder >= {MIN_RATIO}x the raw mcap Writer, same compression, one process): "
+                 f"{'met' if t['writer_ratio'] else 'NOT met'} "
+                 f"({wr})")
+    lines.append(f"target (live recorder sustained rate >= {MIN_RATIO}x the raw mcap Writer's wall-clock rate, "
+                 f"same compression): {'met' if t['live_ratio'] else 'NOT met'} "
+                 f"({', '.join(f'{k} {v:.2f}x' for k, v in summary['live_ratio'].items())})")
+    return "\n".join(lines)
 
 
 if __name__ == "__main__":
-    import argparse
+    import sys
 
-    ap = argparse.ArgumentParser()
-    ap.add_argument("--repeats", type=int, default=DEFAULT_REPEATS)
-    run(ap.parse_args())
+    from ..measure import execute
+
+    raise SystemExit(execute("bench", "record", sys.modules[__name__], sys.argv[1:]))

@@ -1,8 +1,8 @@
 """Evaluation of the top-ranked wrinkle grasp, with physics, against region-based baselines (paper 001 sec. II).
 
-``laundry eval wrinkles --data DIR [DIR ...]`` (or ``python -m operators.wrinkles.evaluate DIR ...``):
+``laundry eval wrinkles --data DIR [DIR ...]`` (``evaluate(DIR)`` from Python):
 every ``*.npz`` scene in each DIR (keys ``depth_m``, ``K``, ``T_world_camera``, ``cloth_mask``,
-``ridge_map`` (> 0 = ridge); as written by the simulator or by ``synthetic.write_dataset``); a DIR without
+``ridge_map`` (> 0 = ridge); as written by the simulator or by ``evaluation.wrinkles.scenes.write_dataset``); a DIR without
 scenes stands for its sub-folders that have some. Rows are grouped by cloth type (the simulator's JSON
 sidecar ``cloth.name``, else the folder name). Prints a table (per cloth and method: physics success,
 geometric success, n) and one JSON line. One grasp per method and scene:
@@ -24,7 +24,14 @@ Physics success (simulated scenes: those with ``mesh_vertices``; off with ``--no
 simulator's ``sim.grasp.check_grasp`` holds the fabric after the lift (its pinch rule: fingers stop on
 the bin or in the cloth, a fold or a free edge between the pads; then MuJoCo lifts the cloth).
 ``physics_check(scene_path, T_world_grasp)`` is the hook: it returns a bool or ``(bool, reason)``.
-A pose equal to another method's on the same scene reuses that result. ``--cache FILE`` keeps one JSON
+A pose equal to another method's on the same scene reuses that result.
+
+Per range bin (simulated bin scenes: ``T_world_camera``, ``bin_T_world``, ``bin_size_m``): every row
+carries ``ranges`` -- camera height above the rim, tilt of the optical axis from straight down, the
+bin's larger inner side -- and a second table gives each method's physics successes per bin of each
+(``RANGE_BINS``), so a weak corner of a wide set (``laundry sim generate --randomize wide``) shows.
+``no_output_with_cloth`` counts frames with cloth in view (ground-truth ``cloth_mask``) but no pose
+from ``wrinkles``. ``--cache FILE`` keeps one JSON
 line per scene and reuses it on the next run while the scene file and every parameter are unchanged.
 
 Geometric check of a grasp (all must hold):
@@ -49,10 +56,67 @@ from scipy import ndimage
 from scipy.spatial import cKDTree
 
 from geometry.camera import back_project, project
-
-from .core import WrinkleParams, detect_grasps
+from operators.wrinkles.core import WrinkleParams, detect_grasps
 
 METHODS = ("wrinkles", "wrinkles_height", "highest", "centroid", "farthest_from_border")
+# range bins of the per-range table: (key, label, bin edges); the last bin is open above
+RANGE_BINS = (("height_above_rim_m", "height m", (0.0, 0.6, 0.8, 1.0)),
+              ("tilt_deg", "tilt deg", (0.0, 5.0, 10.0)),
+              ("bin_size_m", "bin m", (0.0, 0.45, 0.6)))
+
+
+def scene_ranges(scene: dict) -> dict | None:
+    """Camera height above the rim (m), tilt from straight down (deg) and the bin's larger inner side
+    (m) of a simulated bin scene (arrays ``T_world_camera``, ``bin_T_world``, ``bin_size_m``), else None."""
+    if not all(k in scene for k in ("T_world_camera", "bin_T_world", "bin_size_m")):
+        return None
+    T, B, size = (np.asarray(scene[k], dtype=np.float64) for k in ("T_world_camera", "bin_T_world", "bin_size_m"))
+    if T.shape != (4, 4) or B.shape != (4, 4) or size.shape != (3,):
+        return None
+    return {"height_above_rim_m": float(T[2, 3] - (B[2, 3] + size[2])),
+            "tilt_deg": float(np.degrees(np.arccos(np.clip(-T[2, 2], -1.0, 1.0)))),
+            "bin_size_m": float(max(size[0], size[1]))}
+
+
+def range_label(value: float, edges) -> str:
+    """``"lo-hi"`` of the bin of ``edges`` holding ``value`` (the last bin ``">=lo"``)."""
+    k = int(np.searchsorted(edges, value, side="right")) - 1
+    k = min(max(k, 0), len(edges) - 1)
+    return f">={edges[k]:g}" if k == len(edges) - 1 else f"{edges[k]:g}-{edges[k + 1]:g}"
+
+
+def summarise_ranges(rows: list) -> dict:
+    """Per ``RANGE_BINS`` variable and bin: frames and each method's physics successes (held, n)."""
+    out: dict = {}
+    for key, _, edges in RANGE_BINS:
+        per: dict = {}
+        for r in rows:
+            rg = r.get("ranges")
+            if not rg:
+                continue
+            b = per.setdefault(range_label(rg[key], edges), {"frames": 0, "methods": {}})
+            b["frames"] += 1
+            for m, x in r["methods"].items():
+                if x.get("physics") is not None:
+                    h = b["methods"].setdefault(m, [0, 0])
+                    h[0] += int(bool(x["physics"]))
+                    h[1] += 1
+        if per:
+            out[key] = dict(sorted(per.items(), key=lambda kv: float(kv[0].lstrip(">=").split("-")[0])))
+    return out
+
+
+def format_ranges(ranges: dict) -> str:
+    """Text table of ``summarise_ranges``: one line per range bin, physics held/n per method."""
+    lines = [f"{'range':<10} {'bin':<9} {'n':>3} " + " ".join(f"{m:>20}" for m in METHODS)]
+    for key, label, _ in RANGE_BINS:
+        for b, v in ranges.get(key, {}).items():
+            cells = []
+            for m in METHODS:
+                h = v["methods"].get(m)
+                cells.append(f"{f'{h[0]}/{h[1]} {h[0] / h[1]:.2f}' if h and h[1] else '-':>20}")
+            lines.append(f"{label:<10} {b:<9} {v['frames']:>3} " + " ".join(cells))
+    return "\n".join(lines)
 
 
 @dataclass
@@ -217,7 +281,9 @@ def evaluate_scene(path, params: WrinkleParams, check: GraspCheckParams, physics
     paper = detect_grasps(scene["depth_m"], scene["K"], replace(params, selection="height"))
     if paper.best is not None:
         grasps["wrinkles_height"] = paper.best
-    row = {"scene": str(path), "group": scene_group(path), "status": r.status, "detail": r.detail, "methods": {}}
+    row = {"scene": str(path), "group": scene_group(path), "status": r.status, "detail": r.detail, "methods": {},
+           "ranges": scene_ranges(scene),
+           "cloth_px": int(np.count_nonzero(scene["cloth_mask"])) if "cloth_mask" in scene else None}
     done: list = []                                  # (pose, physics result) already simulated
     for m in METHODS:
         if m not in grasps:
@@ -250,7 +316,7 @@ def fold_calibration(scene: dict, params: WrinkleParams, static=None, max_poses:
     above where the physics fingertips stop), ``physics_ok`` (the pinch rule holds) and
     ``stopped_by``."""
     from sim.grasp import GraspCheckParams as PhysicsParams, pinch_analysis
-    from .poses import fold_heights
+    from operators.wrinkles.poses import fold_heights
 
     r = detect_grasps(scene["depth_m"], scene["K"], params)
     if r.best is None or r.projected is None:
@@ -295,7 +361,9 @@ def summarise(rows: list) -> dict:
     statuses: dict = {}
     for r in rows:
         statuses[r["status"]] = statuses.get(r["status"], 0) + 1
-    out = {"frames": len(rows), "status_counts": statuses, "methods": {}}
+    out = {"frames": len(rows), "status_counts": statuses, "methods": {},
+           "no_output_with_cloth": sum(1 for r in rows if (r.get("cloth_px") or 0) > 0
+                                       and r["methods"].get("wrinkles", {}).get("physics_reason") == "no_grasp")}
     for m in METHODS:
         per = [r["methods"][m] for r in rows if m in r["methods"]]
         if not per:
@@ -324,7 +392,7 @@ def evaluate(data_dir, params: WrinkleParams | None = None, check: GraspCheckPar
     return summarise([evaluate_scene(f, params, check, physics_check) for f in scene_files([data_dir])])
 
 
-def format_table(groups: dict) -> str:
+def format_groups(groups: dict) -> str:
     """Text table: per group (cloth) and method, physics success, geometric success, n."""
     lines = [f"{'cloth':<14} {'method':<22} {'physics':>14} {'geometric':>10} {'n':>4}"]
     for g, summ in groups.items():
@@ -334,7 +402,8 @@ def format_table(groups: dict) -> str:
             else:
                 phys = "-"
             lines.append(f"{g:<14} {m:<22} {phys:>14} {s['success']:>10.2f} {s['n']:>4}")
-        lines.append(f"{'':<14} statuses {summ['status_counts']}")
+        lines.append(f"{'':<14} statuses {summ['status_counts']}; no output with cloth in view "
+                     f"{summ.get('no_output_with_cloth', 0)}")
     return "\n".join(lines)
 
 
@@ -355,32 +424,31 @@ def _work(args):
         return None
 
 
-def main(argv=None) -> int:
-    import argparse
+COMMON = ("data", "jobs", "seed", "rows")
+
+
+def add_arguments(ap) -> None:
+    """``laundry eval wrinkles``'s own options (the common ones: ``pipeline.measure``)."""
+    ap.set_defaults(seed=100)
+    ap.add_argument("--count", type=int, default=20, help="synthetic scenes when no --data is given (seed: --seed)")
+    ap.add_argument("--no-physics", action="store_true", help="skip sim.grasp.check_grasp (~5-15 s per grasp)")
+    ap.add_argument("--limit", type=int, default=0, help="at most this many scenes per folder group (0 = all)")
+    ap.add_argument("--cache", default="", help="JSON-lines file of per-scene results, reused when unchanged")
+    ap.add_argument("--fold-calibration", action="store_true",
+                    help="instead: the fold estimate of every ranked pose against the physics pinch rule's "
+                         "fold measure (simulated scenes; no lift, ~1 s per scene), per cloth")
+
+
+def run(a) -> dict:
+    """Without ``--data``: ``--count`` synthetic scenes (``evaluation.wrinkles.scenes.write_dataset``), no physics."""
     import json
     import tempfile
 
     from evaluation.wrinkles.scenes import write_dataset
 
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("data", nargs="*", help="folders of npz scenes, or a parent folder of such folders "
-                                            "(default: generate synthetic ones, no physics)")
-    ap.add_argument("--data", nargs="+", action="extend", default=[], dest="data_flag", metavar="DIR",
-                    help="same as the positional folders (`laundry eval wrinkles --data DIR [DIR ...]`)")
-    ap.add_argument("--count", type=int, default=20, help="synthetic scenes when no folder is given")
-    ap.add_argument("--seed", type=int, default=100)
-    ap.add_argument("--no-physics", action="store_true", help="skip sim.grasp.check_grasp (~5-15 s per grasp)")
-    ap.add_argument("--limit", type=int, default=0, help="at most this many scenes per folder group (0 = all)")
-    ap.add_argument("--jobs", type=int, default=1, help="worker processes")
-    ap.add_argument("--cache", default="", help="JSON-lines file of per-scene results, reused when unchanged")
-    ap.add_argument("--rows", action="store_true", help="also print one line per scene")
-    ap.add_argument("--fold-calibration", action="store_true",
-                    help="instead: the fold estimate of every ranked pose against the physics pinch rule's "
-                         "fold measure (simulated scenes; no lift, ~1 s per scene), per cloth")
-    a = ap.parse_args(argv)
-    a.data = list(a.data) + list(a.data_flag)
+    a.data = list(a.data or [])
     if a.fold_calibration:
-        return _fold_calibration_main(scene_files(a.data))
+        return _fold_calibration(scene_files(a.data))
     params, check = WrinkleParams(), GraspCheckParams()
     with tempfile.TemporaryDirectory() as tmp:
         files = scene_files(a.data) if a.data else []
@@ -444,14 +512,10 @@ def main(argv=None) -> int:
         summaries = {g: summarise(rs) for g, rs in groups.items()}
         if len(summaries) > 1:
             summaries["all"] = summarise(ordered)
-    print(format_table(summaries))
-    print(json.dumps({"eval": "wrinkles", "groups": summaries}, default=float))
-    return 0
+    return {"groups": summaries, "ranges": summarise_ranges(ordered)}
 
 
-def _fold_calibration_main(files) -> int:
-    import json
-
+def _fold_calibration(files) -> dict:
     from sim.dataset import load_sample
     from sim.scenes import scene_from_meta
 
@@ -464,14 +528,25 @@ def _fold_calibration_main(files) -> int:
             fold_calibration(arrays, WrinkleParams(), scene_from_meta(meta)))
     by["all"] = [q for g in list(by) for q in by[g]]
     out = {g: calibration_summary(q) for g, q in by.items()}
-    print(f"{'cloth':<12} {'poses':>6} {'bias median':>12} {'mean':>7} {'p10..p90':>14} {'top-1 pinch':>12}")
-    for g, c in out.items():
+    return {"eval": "wrinkles_fold_calibration", "groups": out}
+
+
+def format_table(result: dict) -> str:
+    """The table of ``run``'s result: per cloth and method, or the fold calibration's per cloth."""
+    if result.get("eval") != "wrinkles_fold_calibration":
+        table = format_groups(result["groups"])
+        return table + ("\n" + format_ranges(result["ranges"]) if result.get("ranges") else "")
+    lines = [f"{'cloth':<12} {'poses':>6} {'bias median':>12} {'mean':>7} {'p10..p90':>14} {'top-1 pinch':>12}"]
+    for g, c in result["groups"].items():
         if c["n"]:
-            print(f"{g:<12} {c['n']:>6} {c['median_bias_m'] * 100:>10.2f}cm {c['mean_bias_m'] * 100:>6.2f} "
-                  f"{c['bias_p10_m'] * 100:>6.2f}..{c['bias_p90_m'] * 100:.2f} {c['top1_pinch_ok']:>6}/{c['top1_n']}")
-    print(json.dumps({"eval": "wrinkles_fold_calibration", "groups": out}, default=float))
-    return 0
+            lines.append(f"{g:<12} {c['n']:>6} {c['median_bias_m'] * 100:>10.2f}cm {c['mean_bias_m'] * 100:>6.2f} "
+                         f"{c['bias_p10_m'] * 100:>6.2f}..{c['bias_p90_m'] * 100:.2f} {c['top1_pinch_ok']:>6}/{c['top1_n']}")
+    return "\n".join(lines)
 
 
 if __name__ == "__main__":
-    raise SystemExit(main())
+    import sys
+
+    from pipeline.measure import execute
+
+    raise SystemExit(execute("eval", "wrinkles", sys.modules[__name__], sys.argv[1:]))
