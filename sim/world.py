@@ -38,8 +38,8 @@ consumer and recording is unchanged), plus ``world_state`` (laundry_msgs/Status:
 Inputs: ``ee_pose`` (geometry_msgs/PoseStamped, the gripper's pose in the robot's world frame) and
 ``gripper`` (std_msgs/Bool, true = closed): the world needs no arm model.
 
-Physics runs slower than real time (a 20x32 cloth: ~1-3 s of wall time per simulated second on this
-machine). The world therefore does not pretend to be in lock-step with the arm: it timestamps every
+Physics runs slower than real time (a 20x32 cloth: ~1-3 s of wall time per simulated second on a
+2-core machine). The world therefore does not pretend to be in lock-step with the arm: it timestamps every
 end-effector pose (the driver's ``ee_pose``, robot world frame) while the gripper is closed and replays that trajectory in simulated time on a worker
 thread (the gripper follows exactly the path the end effector took, at the speed it took it, only
 later in wall time); on open it releases, settles and renders. While it is busy it publishes no depth
