@@ -15,11 +15,13 @@ and latency can be counted by any subscriber, including the recorder.
 from __future__ import annotations
 
 import json
+import os
 import socket
 import struct
 from typing import Any
 
 import zenoh
+import zenoh.shm
 
 ATTACHMENT = struct.Struct("<QQQ")
 BLOCK_CLOSE_US = 30_000_000
@@ -51,6 +53,51 @@ def config(*, listen: list[str] | None = None, connect: list[str] | None = None,
     for path, value in (overrides or {}).items():
         cfg.insert_json5(path, json.dumps(value))
     return cfg
+
+
+def shm_enabled(overrides: dict[str, Any] | None) -> bool:
+    """Whether a process configured with these overrides (see ``config``) has shared memory on."""
+    return bool((overrides or {}).get("transport/shared_memory/enabled", True))
+
+
+# Explicit shared memory (opt-in, ``LAUNDRY_SHM_MIN_BYTES=65536``): payloads from that size up are
+# copied once into a shared-memory buffer of the publishing process and put as that buffer, instead
+# of being handed to ``put`` as bytes, which Zenoh copies twice (into its own buffer, then into its
+# own shared memory for a local subscriber). Put alone: 3.7 MB 0.68 -> 0.34 ms. Off by default: at
+# a load average of ~40 on 2 cores, 2 of 5 saturated 1.2 MB runs with it had sequence holes on a
+# blocking stream (1 and 4 missed), none of 4 without it (docs/experiments/framework.md).
+SHM_MIN_BYTES = int(os.environ.get("LAUNDRY_SHM_MIN_BYTES", "0"))   # 0 = off
+SHM_POOL_BYTES = 64 * 1024 * 1024   # per process, reserved at its first large payload
+
+
+class ShmPool:
+    """The publishing process's shared-memory pool (off unless ``min_bytes`` > 0), created at the
+    first payload of at least ``min_bytes``. ``wrap(data)`` returns what to ``put``: a shared-memory buffer holding a copy
+    of ``data``, or ``data`` itself when it is small, shared memory is off, or the pool is full
+    (never blocks: buffers come back as soon as subscribers have copied them out)."""
+
+    def __init__(self, enabled: bool = True, min_bytes: int = SHM_MIN_BYTES, pool_bytes: int = SHM_POOL_BYTES):
+        self.enabled, self.min_bytes, self.pool_bytes = enabled and min_bytes > 0, min_bytes, pool_bytes
+        self.provider = None
+        self.fallbacks = 0       # payloads sent as bytes because the pool was full
+
+    def wrap(self, data):
+        n = len(data)
+        if n < self.min_bytes or not self.enabled:
+            return data
+        if self.provider is None:
+            try:
+                self.provider = zenoh.shm.ShmProvider.default_backend(max(self.pool_bytes, 32 * n))
+            except Exception:
+                self.enabled = False
+                return data
+        try:
+            buf = self.provider.alloc(n, zenoh.shm.GarbageCollect())
+        except Exception:
+            self.fallbacks += 1
+            return data
+        buf[:] = data
+        return buf
 
 
 def encoding(typename: str) -> zenoh.Encoding:
