@@ -296,7 +296,7 @@ name: loop
 nodes:
   - id: camera
     operator: sim.world:SimWorld
-    inputs: {joint_states: arm/joint_states}
+    inputs: {ee_pose: arm/ee_pose}
   - id: wrinkles
     operator: operators.wrinkles.node:WrinkleGrasps
     inputs: {depth: camera/depth, camera_info: camera/camera_info}
@@ -315,11 +315,11 @@ def test_plan_replay_stands_in_for_a_source_that_listens_and_never_published_is_
 
     g = loads(SIM_LOOP)
     cam = ["laundry/camera/depth", "laundry/camera/camera_info", "laundry/tf", "laundry/camera/world_state"]
-    whole = set(cam) | {"laundry/wrinkles/grasps", "laundry/arm/joint_states", "laundry/_health/camera"}
+    whole = set(cam) | {"laundry/wrinkles/grasps", "laundry/arm/ee_pose", "laundry/_health/camera"}
     counts = {k: 10 for k in cam} | {"laundry/camera/grasp_outcome": 0}
     plan = plan_replay(g, whole, ReplayParams(), published=counts)
     assert plan.skip == {"camera", "arm"} and not plan.lacking        # arm: its input nothing feeds
-    assert plan.replayed == sorted(cam + ["laundry/arm/joint_states"])
+    assert plan.replayed == sorted(cam + ["laundry/arm/ee_pose"])
     assert plan.regenerated == ["laundry/wrinkles/grasps"]
     # A recording without the node's health (sim record, a sensor, another tool): it holds what was sent.
     assert plan_replay(g, set(cam[:3]), ReplayParams()).skip == {"camera"}
