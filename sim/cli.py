@@ -17,9 +17,12 @@ def _generate(args: argparse.Namespace) -> int:
     from .dataset import generate
     if args.bin_size and args.scene != "bin":
         raise SystemExit("--bin-size is for --scene bin")
+    if args.placement == "placed" and args.scene != "table":
+        raise SystemExit("--placement placed is for --scene table")
     summary = generate(args.scene, args.cloth, args.count, args.out, seed=args.seed, jobs=args.jobs,
                        profile=args.camera, grid=tuple(args.grid) if args.grid else None,
-                       bin_inner_range_m=bin_inner_range(args.bin_size) if args.bin_size else None)
+                       bin_inner_range_m=bin_inner_range(args.bin_size) if args.bin_size else None,
+                       placement=args.placement)
     print(summary.table())
     print(json.dumps({k: v for k, v in summary.__dict__.items() if k != "files"}))
     return 0 if summary.kept == args.count else 1
@@ -56,6 +59,9 @@ def add_subcommands(subparsers) -> None:
     g.add_argument("--bin-size", type=float, nargs=4, metavar=("XMIN", "XMAX", "YMIN", "YMAX"), default=None,
                    help="bin scenes: range of the bin's inner size, metres (default %s %s %s %s; "
                    "e.g. 0.50 0.70 0.40 0.55 for shirts)" % tuple(x for r in BIN_INNER_RANGE_M for x in r))
+    g.add_argument("--placement", choices=("crumpled", "placed"), default="crumpled",
+                   help="crumpled: pinch-lift-drop pile (default); placed (table): laid down by one or two "
+                   "held points while moving sideways, then 0-2 fold moves (sim/placement.py)")
     g.set_defaults(func=_generate)
     r = subparsers.add_parser("record", help="simulate one scene and write its camera stream to MCAP "
                               "(depth, camera_info, tf as a Camera node publishes them) + ground truth")

@@ -25,6 +25,7 @@ from .camera import DEFAULT_PROFILE, PROFILES, CameraProfile, sample_camera_pose
 from .cloth import ClothSpec, cloth_spec, material_uv
 from .crumple import CrumpleParams, crumple
 from .geometry import merge_convex_parts
+from .placement import PLACEMENTS, PlacementParams, place
 from .groundtruth import GroundTruthParams, ground_truth
 from .render import Renderer
 from .scenes import Scene, make_scene, scene_from_meta
@@ -102,10 +103,13 @@ def render_frame(scene: Scene, spec: ClothSpec | None, vertices: np.ndarray | No
 def make_sample(kind: str, cloth: str, seed: int, profile: str | None = None, grid: tuple[int, int] | None = None,
                 params: CrumpleParams = CrumpleParams(),
                 gt_params: GroundTruthParams = GroundTruthParams(),
-                bin_inner_range_m=None) -> tuple[SceneSample | None, dict]:
+                bin_inner_range_m=None, placement: str = "crumpled",
+                placement_params: PlacementParams = PlacementParams()) -> tuple[SceneSample | None, dict]:
     """Simulate one scene from ``seed``. ``cloth="none"`` gives the empty scene (no physics).
     ``bin_inner_range_m``: bin scenes, the inner size ranges ((x lo, hi), (y lo, hi)) m the bin is
     drawn from (``sim.scenes.bin_inner_range``; default the original 0.40-0.60 x 0.30-0.45 m).
+    ``placement``: ``"crumpled"`` (``sim.crumple``, the default) or ``"placed"`` (table only:
+    ``sim.placement``, laid down and folded 0-2 times with ``placement_params``).
     Returns (sample or None if rejected, stats with ``reason``)."""
     t0 = time.perf_counter()
     has_cloth = cloth != "none"
@@ -113,9 +117,18 @@ def make_sample(kind: str, cloth: str, seed: int, profile: str | None = None, gr
     prof = PROFILES[profile or DEFAULT_PROFILE[kind]]
     spec, verts, faces, plastic = None, None, None, np.zeros(0)
     stats: dict = {"reason": "ok", "settled": True, "sim_time_s": 0.0, "physics_wall_s": 0.0}
+    if placement not in PLACEMENTS:
+        raise ValueError(f"placement: {placement!r} is not one of {PLACEMENTS}")
+    if placement == "placed" and kind != "table":
+        raise ValueError(f"placement 'placed' is for scene 'table', not {kind!r}")
+    placement_meta: dict = {"kind": placement}
     if has_cloth:
         spec = cloth_spec(cloth, grid)
-        sim, res = crumple(scene, spec, seed, params)
+        if placement == "placed":
+            sim, res = place(scene, spec, seed, placement_params)
+            placement_meta.update(params=asdict(placement_params), drawn=res.drawn, area_share=res.area_share)
+        else:
+            sim, res = crumple(scene, spec, seed, params)
         stats = {"reason": res.reason, "settled": res.settled, "sim_time_s": round(res.sim_time_s, 3),
                  "physics_wall_s": round(res.wall_time_s, 3),
                  "final_max_speed_m_s": round(res.final_max_speed_m_s, 4)}
@@ -133,7 +146,7 @@ def make_sample(kind: str, cloth: str, seed: int, profile: str | None = None, gr
         "cloth": asdict(spec) if spec else None,
         "camera": {"profile": prof.name, "width": prof.width, "height": prof.height},
         "scene_params": scene.params, "settle": stats, "ground_truth": asdict(gt_params),
-        "crumple": asdict(params),
+        "crumple": asdict(params), "placement": placement_meta,
     }
     return SceneSample(scene, spec, prof, seed, arrays, meta), stats
 
@@ -203,19 +216,20 @@ class GenerateSummary:
 
 
 def _attempt(args):
-    kind, cloth, seed, profile, grid, params, bin_range = args
-    sample, stats = make_sample(kind, cloth, seed, profile, grid, params, bin_inner_range_m=bin_range)
+    kind, cloth, seed, profile, grid, params, bin_range, placement = args
+    sample, stats = make_sample(kind, cloth, seed, profile, grid, params, bin_inner_range_m=bin_range,
+                                placement=placement)
     return seed, sample, stats
 
 
 def generate(scene: str, cloth: str, count: int, out_dir: str | Path, seed: int = 0, jobs: int = 1,
              profile: str | None = None, grid: tuple[int, int] | None = None,
              params: CrumpleParams = CrumpleParams(), max_attempts: int | None = None,
-             progress=None, bin_inner_range_m=None) -> GenerateSummary:
+             progress=None, bin_inner_range_m=None, placement: str = "crumpled") -> GenerateSummary:
     """Generate ``count`` kept scenes into ``out_dir``. Attempt ``a`` uses scene seed
     ``seed * 1_000_000 + a`` (stored in each JSON, so any scene can be remade alone with
     ``make_sample``); rejected attempts are counted by reason and retried with the next seed, up to
-    ``max_attempts`` (default 4 * count). ``bin_inner_range_m``: see ``make_sample``. ``progress`` is called with a line of text per attempt
+    ``max_attempts`` (default 4 * count). ``bin_inner_range_m``, ``placement``: see ``make_sample``. ``progress`` is called with a line of text per attempt
     (default: print to stderr)."""
     progress = progress or (lambda s: print(s, file=sys.stderr, flush=True))
     max_attempts = max_attempts or 4 * count
@@ -231,7 +245,7 @@ def generate(scene: str, cloth: str, count: int, out_dir: str | Path, seed: int 
         while summ.kept < count:
             while len(pending) < max(1, jobs) and summ.attempts + len(pending) < max_attempts:
                 s = next(seeds)
-                a = (scene, cloth, s, profile, grid, params, bin_inner_range_m)
+                a = (scene, cloth, s, profile, grid, params, bin_inner_range_m, placement)
                 pending.append(pool.apply_async(_attempt, (a,)) if pool else a)
             if not pending:
                 break

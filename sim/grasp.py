@@ -68,7 +68,7 @@ from geometry.gripper import ParallelGripper
 from geometry.raycast import RayCaster
 
 from .cloth import ClothSpec, material_uv
-from .geometry import merge_convex_parts
+from .geometry import merge_convex_parts, projected_area_m2
 from .physics import PINCH_SLOTS, ClothSim, SimParams
 from .scenes import scene_from_meta
 
@@ -242,28 +242,8 @@ def side_coverage(verts: np.ndarray, faces: np.ndarray, a: np.ndarray, b: np.nda
     d /= max(np.linalg.norm(d), 1e-9)
     s = (verts - a) @ d
     z = verts[:, 2]
-    s0, z0 = s.min(), z.min()
-    ns, nz = int((s.max() - s0) / cell_m) + 2, int((z.max() - z0) / cell_m) + 2
-    grid = np.zeros((nz, ns), bool)
-    P = np.stack([(s - s0) / cell_m, (z - z0) / cell_m], axis=1)
-    for f in faces:
-        t = P[f]
-        lo = np.floor(t.min(0)).astype(int)
-        hi = np.ceil(t.max(0)).astype(int)
-        xs, ys = np.meshgrid(np.arange(lo[0], hi[0] + 1) + 0.5, np.arange(lo[1], hi[1] + 1) + 0.5)
-        q = np.stack([xs.ravel(), ys.ravel()], axis=1)
-        e0, e1 = t[1] - t[0], t[2] - t[0]
-        den = e0[0] * e1[1] - e0[1] * e1[0]
-        if abs(den) < 1e-12:
-            continue
-        r = q - t[0]
-        l1 = (r[:, 0] * e1[1] - r[:, 1] * e1[0]) / den
-        l2 = (e0[0] * r[:, 1] - e0[1] * r[:, 0]) / den
-        ok = (l1 >= 0) & (l2 >= 0) & (l1 + l2 <= 1)
-        qi = np.floor(q[ok]).astype(int)
-        qi = qi[(qi[:, 0] < ns) & (qi[:, 1] < nz)]
-        grid[qi[:, 1], qi[:, 0]] = True
-    return float(grid.sum() * cell_m**2), float(s.max() - s.min())
+    area = projected_area_m2(np.stack([s, z], axis=1), faces, cell_m)
+    return area, float(s.max() - s.min())
 
 
 def _static_contact_vertices(sim: ClothSim) -> np.ndarray:
