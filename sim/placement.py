@@ -50,7 +50,7 @@ OPPOSITE = {(0, 1): (3, 2), (1, 2): (0, 3), (2, 3): (1, 0), (3, 0): (2, 1)}
 
 @dataclass
 class PlacementParams:
-    grasp_p: tuple[float, ...] = (0.1, 0.1, 0.5, 0.3)          # probabilities of GRASP_KINDS
+    grasp_p: tuple[float, ...] = (0.05, 0.05, 0.55, 0.35)      # probabilities of GRASP_KINDS
     hold_spread: tuple[float, float] = (0.9, 1.0)              # two-point hold: gripper gap / flat distance
     hang_s: float = 0.5
     hang_tilt_rad: float = 0.3          # the held sheet's start tilt out of the vertical, at most
@@ -58,6 +58,7 @@ class PlacementParams:
     release_height_m: tuple[float, float] = (0.01, 0.05)       # grippers above the top at release
     side_speed_m_s: tuple[float, float] = (0.3, 0.6)           # horizontal speed while lowering
     travel_factor: tuple[float, float] = (1.0, 1.3)            # horizontal travel / hanging length
+    lay_overshoot_m: float = 0.15        # the laid cloth reaches about this far beyond the release point
     direction_spread_rad: float = 0.6    # sideways direction within this of the table's long axis
     fold_count_p: tuple[float, ...] = (0.3, 0.45, 0.25)        # probabilities of 0, 1, 2 fold moves
     fold_p: tuple[float, ...] = (0.4, 0.3, 0.3)                # probabilities of FOLD_KINDS
@@ -175,7 +176,7 @@ def lay_down(sim: ClothSim, rng: np.random.Generator, params: PlacementParams) -
     travel = hang_est * rng.uniform(*params.travel_factor)
     jitter = np.r_[rng.uniform(-1, 1, 2) * sc.drop_half_extent_m * 0.5, 0.0]
     centre = sc.drop_center_world + jitter
-    start = centre - d * travel / 2
+    start = centre - d * (travel + params.lay_overshoot_m) / 2   # centre the footprint, not the travel
     z0 = top + hang_est + params.touch_clearance_m + 0.02
     sim.set_vertices(local + [start[0], start[1], z0])
     verts = sim.vertices()
