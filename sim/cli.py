@@ -1,4 +1,4 @@
-"""Command line: ``laundry sim generate ...`` (the lead hooks ``add_subcommands`` into ``laundry``).
+"""Command line: ``laundry sim generate ...`` and ``laundry sim record ...`` (entry point ``laundry.verbs``: sim).
 
 Standalone: ``python -m sim.cli generate --scene bin --cloth hand_towel --count 10 --out data/bin``.
 """
@@ -10,19 +10,21 @@ import json
 
 from .camera import PROFILES
 from .cloth import CLOTHS
-from .scenes import BIN_INNER_RANGE_M, SCENE_KINDS, bin_inner_range
+from .scenes import BIN_INNER_RANGE_M, RANDOMIZE, SCENE_KINDS, bin_inner_range
 
 
 def _generate(args: argparse.Namespace) -> int:
     from .dataset import generate
     if args.bin_size and args.scene != "bin":
         raise SystemExit("--bin-size is for --scene bin")
+    if args.randomize != "tuned" and args.scene != "bin":
+        raise SystemExit(f"--randomize {args.randomize} is for --scene bin")
     if args.placement == "placed" and args.scene != "table":
         raise SystemExit("--placement placed is for --scene table")
     summary = generate(args.scene, args.cloth, args.count, args.out, seed=args.seed, jobs=args.jobs,
                        profile=args.camera, grid=tuple(args.grid) if args.grid else None,
                        bin_inner_range_m=bin_inner_range(args.bin_size) if args.bin_size else None,
-                       placement=args.placement)
+                       randomize=args.randomize, placement=args.placement)
     print(summary.table())
     print(json.dumps({k: v for k, v in summary.__dict__.items() if k != "files"}))
     return 0 if summary.kept == args.count else 1
@@ -36,14 +38,8 @@ def _record(args: argparse.Namespace) -> int:
     return 0
 
 
-def _bench(args: argparse.Namespace) -> int:
-    from .bench import run
-    run(scenes=args.scenes)
-    return 0
-
-
 def add_subcommands(subparsers) -> None:
-    """Register ``generate``, ``record`` and ``bench`` on an ``argparse`` subparsers object."""
+    """Register ``generate`` and ``record`` on an ``argparse`` subparsers object."""
     g = subparsers.add_parser("generate", help="simulate, render and store N scenes (npz + JSON)")
     g.add_argument("--scene", choices=SCENE_KINDS, required=True)
     g.add_argument("--cloth", choices=sorted(CLOTHS) + ["none"], default="hand_towel",
@@ -62,6 +58,11 @@ def add_subcommands(subparsers) -> None:
     g.add_argument("--placement", choices=("crumpled", "placed"), default="crumpled",
                    help="crumpled: pinch-lift-drop pile (default); placed (table): laid down by one or two "
                    "held points while moving sideways, then 0-2 fold moves (sim/placement.py)")
+    g.add_argument("--randomize", choices=RANDOMIZE, default="tuned",
+                   help="bin scenes: 'tuned' (default) the ranges the wrinkle detector was tuned on; 'wide' a "
+                   "user's set-ups: camera 0.4-1.2 m above the rim, tilted 0-15 deg, any yaw; bins 0.3-0.8 m "
+                   "across, 0.12-0.40 m deep, on the floor or a table, boxes around; cloth size, grid and "
+                   "stiffness drawn (sim/README.md)")
     g.set_defaults(func=_generate)
     r = subparsers.add_parser("record", help="simulate one scene and write its camera stream to MCAP "
                               "(depth, camera_info, tf as a Camera node publishes them) + ground truth")
@@ -74,9 +75,6 @@ def add_subcommands(subparsers) -> None:
     r.add_argument("--camera", choices=sorted(PROFILES), default=None)
     r.add_argument("--grid", type=int, nargs=2, metavar=("NX", "NY"), default=None)
     r.set_defaults(func=_record)
-    b = subparsers.add_parser("bench", help="settled scenes per hour per core, render+noise ms per frame")
-    b.add_argument("--scenes", type=int, default=2, help="scenes to simulate for the physics figure")
-    b.set_defaults(func=_bench)
 
 
 def register(sub) -> None:

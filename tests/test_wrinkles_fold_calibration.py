@@ -4,9 +4,9 @@ measure, on a synthetic scene whose 'cloth mesh' is the noise-free observed surf
 import numpy as np
 
 from operators.wrinkles.core import WrinkleParams
-from operators.wrinkles.evaluate import calibration_summary, fold_calibration
-from geometry.camera import back_project
+from evaluation.wrinkles.evaluate import calibration_summary, fold_calibration
 from evaluation.wrinkles.scenes import SceneParams, render_scene
+from geometry.camera import back_project
 
 
 def _surface_mesh(scene):
