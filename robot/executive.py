@@ -27,6 +27,15 @@ class ExecutiveParams:
     gripper_time_s: float = 0.5  # dwell while the gripper closes / opens
     settle_timeout_s: float = 5.0  # after the interpolation ends, this long to reach tolerance
     lift_timeout_s: float = 1.0  # a lift not reached by then ends where the arm got (out of reach above)
+    best_effort_s: float = 2.0  # a way-point with ``accept_within_m`` not settled by then ends if that close
+    # The timeouts above count only while the arm has stopped closing in: a motion phase ends short (the
+    # lift) or fails (the others) once its timeout has passed *and* the distance to the way-point has not
+    # shrunk by ``progress_m`` for ``stall_window_s`` (an arm slowed down, e.g. a starved control loop on a
+    # busy machine, is still on its way); ``max_overrun_s`` after the interpolation it ends regardless.
+    progress_m: float = 0.002
+    progress_rad: float = 0.02  # orientation (a way-point) or largest joint error (the return home)
+    stall_window_s: float = 1.0
+    max_overrun_s: float = 20.0
     # Lift with the orientation free once the cloth is off the bin (choice, see GraspExecutive): the
     # end-effector task's orientation rows fade out between these rises of the target above the grasp
     # (bins are at most 0.30 m deep), and back in over ``orientation_return_s`` at the transfer's start.
@@ -67,7 +76,12 @@ class GraspExecutive:
     """State machine over a plan's way-points; ``step`` once per control tick.
 
     Motion phases end when the interpolation is over and the end effector is within tolerance of the
-    way-point; gripper phases after ``gripper_time_s``. A motion phase that does not settle within
+    way-point (its own ``position_tolerance_m`` where it has one: the approach's is tighter, since the
+    gripper closes where it ends; one with ``accept_within_m`` also ends that close once
+    ``best_effort_s`` have passed after its interpolation: the approach's fallback, the release over a
+    bin); gripper phases after ``gripper_time_s``. The timeouts below apply once the arm has stopped
+    closing in on the way-point (``ExecutiveParams.progress_m`` / ``stall_window_s``): a slow arm is not
+    a stuck one. A motion phase that does not settle within
     ``settle_timeout_s`` after its interpolation ends fails the execution (``Phase.FAILED``), holding
     the current target; except the lift, which ends ``lift_timeout_s`` after its interpolation wherever
     the arm got (a grasp high on a pile asks for more than the arm reaches above the shoulder; the
@@ -76,7 +90,7 @@ class GraspExecutive:
     The lift goes straight up in world z by the plan's lift height; its orientation is free once the
     cloth is off the bin (our choice: the paper lifts 1 m without saying how the wrist turns; with the
     gripper kept pointing down, Baxter's left arm cannot rise 1 m from the near half of a bin on the
-    floor, see robot/README.md): ``orientation_activation`` falls from 1 to 0 (quintic) while the
+    floor, see docs/experiments/robot.md): ``orientation_activation`` falls from 1 to 0 (quintic) while the
     target rises from ``lift_free_orientation_from_m`` to that plus ``lift_free_orientation_width_m``
     above the grasp, so the controller's end-effector task becomes a position task and the lower
     levels turn the wrist as the arm needs; the lift ends on position alone. The transfer starts from
@@ -86,7 +100,7 @@ class GraspExecutive:
     Joint-space escape (ours, beyond the paper): the controller is local (velocity level), and after a
     lift it can be caught at a joint limit / local minimum from which no Cartesian way-point is reached
     (measured: a 30-grasp bath-towel run stalled after 29 grasps, the arm 0.34 m short of every new
-    pre-grasp, robot/README.md). So, given the arm's home posture ``q_home_rad`` and the joint
+    pre-grasp, docs/experiments/robot.md). So, given the arm's home posture ``q_home_rad`` and the joint
     positions (``step(..., q_rad)``), a motion phase that fails does not end the execution at once:
     phase ``return_home`` opens the gripper (an execution abandoned while holding lets the cloth fall
     where it is, as before) and commands a joint-space target moving from the current joint positions
@@ -134,7 +148,15 @@ class GraspExecutive:
         p = self.params
         self._duration_s = max(dp / p.linear_speed_m_s, dr / p.angular_speed_rad_s, p.min_segment_s)
         self._gripper_closed = wp.gripper_closed
+        self._progress_dp, self._progress_dr, self._progress_s = dp, dr, now_s
         self.history.append(PhaseRecord(wp.phase, now_s))
+
+    def _stalled(self, now_s: float, t: float, dp: float, timeout_s: float) -> bool:
+        """Past ``timeout_s`` after the interpolation and no progress for ``stall_window_s`` (or past
+        ``max_overrun_s``): see ``ExecutiveParams``."""
+        p = self.params
+        over = t - self._duration_s
+        return over >= p.max_overrun_s or (over >= timeout_s and now_s - self._progress_s >= p.stall_window_s)
 
     def step(self, now_s: float, T_world_ee: np.ndarray, q_rad: np.ndarray | None = None) -> ExecutiveCommand:
         """One tick: ``T_world_ee`` the end effector's pose; ``q_rad`` the joint positions (needed for the
@@ -165,14 +187,21 @@ class GraspExecutive:
                 velocity[:3] = (ahead[:3, 3] - self._target[:3, 3]) / h
                 velocity[3:] = pin.log3(ahead[:3, :3] @ self._target[:3, :3].T) / h
             done = False
+            dp_now, dr_now = pose_error(T_world_ee, wp.T_world_ee)
+            if dp_now <= self._progress_dp - p.progress_m or dr_now <= self._progress_dr - p.progress_rad:
+                self._progress_dp, self._progress_dr = min(dp_now, self._progress_dp), min(dr_now, self._progress_dr)
+                self._progress_s = now_s
             if t >= self._duration_s:
                 dp, dr = pose_error(T_world_ee, wp.T_world_ee)
                 free = self.orientation_activation < 1.0
-                done = dp <= p.position_tolerance_m and (free or dr <= p.orientation_tolerance_rad)
-                if not done and wp.phase == Phase.LIFT and t >= self._duration_s + p.lift_timeout_s:
+                tol = p.position_tolerance_m if wp.position_tolerance_m is None else wp.position_tolerance_m
+                if t >= self._duration_s + p.best_effort_s and wp.accept_within_m is not None:
+                    tol = max(tol, wp.accept_within_m)
+                done = dp <= tol and (free or dr <= p.orientation_tolerance_rad)
+                if not done and wp.phase == Phase.LIFT and self._stalled(now_s, t, dp, p.lift_timeout_s):
                     done = True   # best effort: lift as high as the arm reaches, then go on (reported)
                     self.lift_shortfall_m = dp
-                if not done and t >= self._duration_s + p.settle_timeout_s:
+                if not done and self._stalled(now_s, t, dp, p.settle_timeout_s):
                     rec = self.history[-1]
                     rec.end_s, rec.position_error_m, rec.orientation_error_rad = now_s, dp, dr
                     msg = f"{wp.phase.value}: not reached ({dp:.3f} m, {dr:.3f} rad)"
@@ -209,6 +238,7 @@ class GraspExecutive:
         self._target = np.array(T_world_ee, float)
         self._failure_message = failure
         self.orientation_activation = 1.0
+        self._progress_dp, self._progress_dr, self._progress_s = np.inf, float(np.max(np.abs(self.q_home_rad - self._q_start))), now_s
         self.history.append(PhaseRecord(Phase.RETURN_HOME, now_s))
         return ExecutiveCommand(Phase.RETURN_HOME, self._target.copy(), np.zeros(6), False, True,
                                 f"{failure}; returning home in joint space ({self._duration_s:.1f} s)", 1.0,
@@ -225,10 +255,12 @@ class GraspExecutive:
         xc = min(max(x, 0.0), 1.0)
         qdot_t = (30.0 * xc * xc * (1.0 - xc) ** 2 / self._duration_s) * dq  # d/dt of 6x^5 - 15x^4 + 10x^3
         self._target = np.array(T_world_ee, float)
+        err = float(np.max(np.abs(self.q_home_rad - q_rad))) if q_rad is not None else np.inf
+        if err <= self._progress_dr - p.progress_rad:
+            self._progress_dr, self._progress_s = err, now_s
         if t >= self._duration_s:
-            err = float(np.max(np.abs(self.q_home_rad - q_rad))) if q_rad is not None else np.inf
             reached = err <= p.joint_tolerance_rad
-            if reached or t >= self._duration_s + p.settle_timeout_s:
+            if reached or self._stalled(now_s, t, err, p.settle_timeout_s):
                 rec = self.history[-1]
                 rec.end_s = now_s
                 rec.position_error_m = err   # here: the largest joint error, rad

@@ -48,6 +48,16 @@ class PlanParams:
     release_height_m: float = 0.35  # above the bin centre when placing back in the bin
     drum_insert_m: float = 0.10  # past the door plane along the drum axis
     retreat_distance_m: float = 0.20
+    # The gripper closes where the approach ends: it ends within this of the grasp pose, not within the
+    # executive's looser tolerance (the arm lags its moving target by ~1 cm along the approach, and a
+    # fingertip 1 cm short leaves a low fold below the pads); if the arm cannot settle that close, it
+    # closes within ``grasp_fallback_tolerance_m`` after ``ExecutiveParams.best_effort_s``.
+    grasp_position_tolerance_m: float = 0.002
+    grasp_fallback_tolerance_m: float = 0.01
+    # Releasing over a bin (or outside it) need not be exact: a transfer that cannot settle on the
+    # release point (an arm at a joint limit) releases where it got, if this close; the retreat after it
+    # likewise.
+    release_tolerance_m: float = 0.05
 
 
 @dataclass
@@ -55,6 +65,8 @@ class Waypoint:
     phase: Phase
     T_world_ee: np.ndarray  # 4x4 target at the end of the phase
     gripper_closed: bool  # gripper command during the phase
+    position_tolerance_m: float | None = None  # None: the executive's
+    accept_within_m: float | None = None  # not settled ``best_effort_s`` after the interpolation: ends if this close
 
 
 def grasp_in_world(T_camera_grasp: np.ndarray, T_world_camera: np.ndarray) -> np.ndarray:
@@ -118,14 +130,15 @@ def plan_grasp(T_world_grasp: np.ndarray, scene: Scene, destination: str = "drum
         place[:3, 3] = np.asarray(centre) + np.array([0.0, 0.0, p.release_height_m if destination == "bin" else 0.0])
     retreat = place.copy()
     retreat[:3, 3] -= p.retreat_distance_m * place[:3, 2]
+    release_m = None if destination == "drum" else p.release_tolerance_m
     return [
         Waypoint(Phase.PRE_GRASP, pre, False),
-        Waypoint(Phase.APPROACH, G, False),
+        Waypoint(Phase.APPROACH, G, False, p.grasp_position_tolerance_m, p.grasp_fallback_tolerance_m),
         Waypoint(Phase.CLOSE, G, True),
         Waypoint(Phase.LIFT, lift, True),
-        Waypoint(Phase.TRANSFER, place, True),
+        Waypoint(Phase.TRANSFER, place, True, None, release_m),
         Waypoint(Phase.RELEASE, place, False),
-        Waypoint(Phase.RETREAT, retreat, False),
+        Waypoint(Phase.RETREAT, retreat, False, None, release_m),
     ]
 
 

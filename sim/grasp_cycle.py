@@ -39,6 +39,7 @@ class GraspRecord:
     wall_time_s: float = 0.0
     settled: bool = True
     peak_pull_n: float = 0.0     # largest net pull on the gripper while attached (N)
+    fold_height_m: float = 0.0   # the pinch rule's fold between the pads at the close
 
     def to_json(self) -> str:
         return json.dumps({k: (v.tolist() if isinstance(v, np.ndarray) else v) for k, v in self.__dict__.items()})
@@ -94,6 +95,7 @@ class GraspCycle:
             cloth_names=[w.specs[i].name for i in (p.clothes if p else [])],
             pinched_vertices=int(len(p.vertex_ids)) if p else 0, attached_at_top=int(self.attached_at_top),
             lift_m=round(self.top_rise_m, 3), slipped=int(w.slipped), peak_pull_n=round(w.peak_pull_n, 2), reason=p.reason if p else "no_close",
+            fold_height_m=p.fold_height_m if p else 0.0,
             bin_cloth_names=self.bin_names, removed=removed, returned=returned, in_bin=int(w.in_bin.sum()),
             sim_time_s=round(w.sim_time_s - self.t0_sim, 2), wall_time_s=round(w.wall_time_s - self.t0_wall, 2),
             settled=bool(settled))

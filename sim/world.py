@@ -77,6 +77,7 @@ class PinchResult:
     vertex_ids: np.ndarray       # global vertex ids attached (nearest first)
     clothes: list                # cloth indices touched
     reason: str                  # "ok" or the pinch rule's failure
+    fold_height_m: float = 0.0   # highest fabric between the pads above the fingertips (the rule needs 1 cm)
 
 
 def world_xml(scene: Scene, specs: list[ClothSpec], params: SimParams = SimParams()) -> str:
@@ -211,7 +212,7 @@ class World:
     def close(self, T: np.ndarray, pinch_params=None) -> PinchResult:
         """Gripper at ``T`` (sim world, fingertip centre, x sliding, z approach) closes: the pinch rule
         of ``sim.grasp.pinch_vertices`` over every cloth in the bin, then attach."""
-        from .grasp import GraspCheckParams, pinch_vertices
+        from .grasp import GraspCheckParams, pinch_analysis
 
         self.set_gripper(T)
         verts, faces, gids = self.mesh()
@@ -220,13 +221,13 @@ class World:
         if self._static_rs is None:   # the bin stops the fingers (sim.grasp's approach model)
             from .grasp import static_raycaster
             self._static_rs = static_raycaster(self.scene)
-        ids, reason = pinch_vertices(T, verts, faces, pinch_params or GraspCheckParams(), self._static_rs)
-        ids = gids[ids]
+        a = pinch_analysis(T, verts, faces, pinch_params or GraspCheckParams(), self._static_rs)
+        ids, reason = gids[a.vertex_ids], a.reason
         self.slipped = 0
         self.peak_pull_n = 0.0
         if len(ids):
             self.attach(ids)
-        return PinchResult(ids, sorted(set(self.cloth_of[ids].tolist())), reason)
+        return PinchResult(ids, sorted(set(self.cloth_of[ids].tolist())), reason, round(float(a.fold_height_m), 4))
 
     def release(self) -> None:
         for e in self.eq_ids:

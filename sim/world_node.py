@@ -11,8 +11,8 @@ the arm rose less than ``min_lift_m``; detail = JSON with the cloth, attempt num
 count, lift). The simulated world sits in the robot's world at ``sim.geometry.robot_from_sim(sim_origin_m,
 sim_yaw_rad)``.
 
-Physics runs slower than real time (a 20x32 cloth: ~1-3 s of wall time per simulated second on this
-machine). The world therefore does not pretend to be in lock-step with the arm: it timestamps every
+Physics runs slower than real time (a 20x32 cloth: ~1-3 s of wall time per simulated second on a
+2-core machine). The world therefore does not pretend to be in lock-step with the arm: it timestamps every
 end-effector pose (the driver's ``ee_pose``, robot world frame) while the gripper is closed and
 replays that trajectory in simulated time on a worker thread (the gripper follows exactly the path
 the end effector took, at the speed it took it, only later in wall time); on open it releases,

@@ -2,17 +2,23 @@
 
 from __future__ import annotations
 
+COMMON = ("repeats",)
+
 
 def add_arguments(parser) -> None:
+    from robot import bench
+
     parser.add_argument("--arm", default="baxter_left", help="arm model (default baxter_left)")
-    parser.add_argument("--ticks", type=int, default=2000, help="controller ticks per controller (default 2000)")
+    parser.add_argument("--ticks", type=int, default=600, help="controller ticks per controller and round (default 600)")
+    parser.set_defaults(repeats=bench.DEFAULT_REPEATS)
 
 
 def run(args) -> dict:
-    """``laundry bench control``: ``robot.bench.run`` (which prints its table as it ends)."""
+    """``laundry bench control``: ``robot.bench.run`` (which prints its table and verdicts as it ends),
+    ``--repeats`` interleaved rounds."""
     from robot import bench
 
-    return {"results": bench.run(arm_name=args.arm, ticks=args.ticks, verbose=True)}
+    return {"results": bench.run(arm_name=args.arm, ticks=args.ticks, verbose=True, repeats=args.repeats)}
 
 
 def format_table(result: dict) -> str:

@@ -162,7 +162,7 @@ def _cloth_window(P: np.ndarray, plane, p: HemParams):
     plane (raw depth on every 4th pixel, 3x3 opening there against noise specks), grown by the filters' reach and the
     ellipsoid sphere (24 px); the whole image when nothing is above the plane.  Choice: the
     filters, jump test and fits then run on the towel's window only (640x480 xtion image,
-    towel ~300x250 px: extraction 0.27 -> ~0.1 s CPU, measured in the README)."""
+    towel ~300x250 px: extraction 0.27 -> ~0.1 s CPU, docs/experiments/hems.md)."""
     H, W = P.shape[:2]
     s = 4                                     # on every 4th pixel: the opening is 16x cheaper
     with np.errstate(invalid="ignore"):

@@ -58,7 +58,7 @@ class HemParams:
     """The ordered pairs are randomly subsampled (seeded) to this many before k-means.  With
     ``kmeans_max_iter`` = 5 this is 0.07 s CPU at k = 1000 instead of 0.69 s (20000 pairs, 20
     iterations); 120 synthetic leave-one-out queries, k = 1000: best 5 / best 3 75.8 / 65.0 %
-    against 68.3 / 63.3 % (within query noise; operators/hems/README.md)."""
+    against 68.3 / 63.3 % (within query noise; docs/experiments/hems.md)."""
     kmeans_seed: int = 0
     kmeans_max_iter: int = 5
     coarse_clusters: int = 50
