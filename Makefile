@@ -6,7 +6,7 @@ VENV   ?= .venv
 PY     := $(VENV)/bin/python
 DEMO_SECONDS ?= 60
 
-.PHONY: setup demo test bench clean system-deps
+.PHONY: setup demo test test-fast bench clean system-deps
 
 setup: $(VENV)/.installed
 
@@ -30,6 +30,10 @@ demo: setup
 
 test: setup
 	$(PY) -m pytest -q
+
+# Unit tests only: no process started, no Zenoh session, no network namespace (about a minute).
+test-fast: setup
+	$(PY) -m pytest -q tests/unit
 
 bench: setup
 	$(VENV)/bin/laundry bench transport

@@ -1,7 +1,7 @@
 """Where the bin, the washer drum and the release place outside the bin are, per arm (``SCENES``).
 
 A ``Scene`` is in ``world`` (robot base, z up), metres; the placements are checked reachable by
-tests/test_robot_grasp.py (grasp in the bin, 1 m lift, release). The grasp planner
+tests/unit/test_robot_grasp.py (grasp in the bin, 1 m lift, release). The grasp planner
 (``robot.planner.plan_grasp``) takes one.
 """
 

@@ -38,7 +38,7 @@ def test_place_bin_tuned_stands_every_seed_where_the_graphs_bin_stands():
     from robot.experiment import bin_at_tuned_placement
     from robot.reach import bin_in_robot_world, graph_placement
 
-    graph = Path(__file__).parent.parent / "pipeline.yaml"
+    graph = Path(__file__).parents[2] / "pipeline.yaml"
     origin1, yaw1 = graph_placement(graph)
     T1, _ = bin_in_robot_world(1, origin1, yaw1)
     assert bin_at_tuned_placement(1, graph) == (origin1, round(yaw1, 4))

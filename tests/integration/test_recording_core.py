@@ -183,10 +183,10 @@ def test_write_error_leaves_a_valid_file(tmp_path):
     path = tmp_path / "limited.mcap"
     code = f"""
 import resource, signal, sys
-sys.path.insert(0, {str(Path(__file__).resolve().parent.parent)!r})
+sys.path.insert(0, {str(Path(__file__).resolve().parents[2])!r})
 signal.signal(signal.SIGXFSZ, signal.SIG_IGN)
 resource.setrlimit(resource.RLIMIT_FSIZE, (300_000, 300_000))
-from tests.test_recording_core import write_some
+from tests.integration.test_recording_core import write_some
 from pipeline.recording.writer import RecordingError, WriterParams
 try:
     write_some({str(path)!r}, n=400, params=WriterParams(chunk_size_bytes=50_000))

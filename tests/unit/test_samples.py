@@ -9,7 +9,7 @@ from rosbags.typesys import Stores, get_typestore
 
 from pipeline import msgs
 
-SAMPLES = sorted((Path(__file__).parent.parent / "recordings").glob("sample-*.mcap"))
+SAMPLES = sorted((Path(__file__).parents[2] / "recordings").glob("sample-*.mcap"))
 
 
 def test_there_are_samples_of_every_scene():

@@ -1,6 +1,6 @@
 """pipeline.pairing: paired inputs hand each primary over with its partners, whatever the order
 the messages arrive in (the runtime's hook; replayed recordings in every key order are in
-tests/test_replay_barrier.py)."""
+tests/integration/test_replay_barrier.py)."""
 
 import itertools
 

@@ -19,7 +19,7 @@ from mcap.reader import make_reader
 from pipeline import msgs
 from pipeline.recording.writer import RecordingWriter
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 PY = [sys.executable, "-m", "pipeline"]
 SAMPLE = ROOT / "recordings" / "sample-bin.mcap"
 KEYS = {"depth": ("laundry/camera/depth", "sensor_msgs/msg/Image"),

@@ -8,7 +8,7 @@ from rosbags.highlevel import AnyReader
 
 from pipeline.testing import RunningGraph
 
-DEFAULT_GRAPH = Path(__file__).parent.parent / "pipeline.yaml"
+DEFAULT_GRAPH = Path(__file__).parents[2] / "pipeline.yaml"
 
 
 def test_default_graph_publishes_and_records_a_measured_grasp_outcome(tmp_path):

@@ -38,7 +38,7 @@ def test_every_core_param_is_a_node_param():
 
 def test_graph_publishes_ranked_grasps(tmp_path):
     # the node processes must import this checkout's operators package (cwd is tmp_path)
-    root = str(Path(__file__).resolve().parents[1])
+    root = str(Path(__file__).resolve().parents[2])
     env = {"PYTHONPATH": os.pathsep.join(p for p in (root, os.environ.get("PYTHONPATH", "")) if p)}
     with RunningGraph(tmp_path, GRAPH, env=env) as run:
         with run.tap("laundry/wrinkles/grasps", "geometry_msgs/msg/PoseArray") as grasps, \
@@ -73,7 +73,7 @@ nodes:
     operator: operators.wrinkles.node:WrinkleGrasps
     inputs: {{depth: camera/depth, camera_info: camera/camera_info}}
 """
-    root = str(Path(__file__).resolve().parents[1])
+    root = str(Path(__file__).resolve().parents[2])
     env = {"PYTHONPATH": os.pathsep.join(p for p in (root, os.environ.get("PYTHONPATH", "")) if p)}
     with RunningGraph(tmp_path, graph, env=env) as run:
         with run.tap("laundry/wrinkles/grasps", "geometry_msgs/msg/PoseArray") as grasps:

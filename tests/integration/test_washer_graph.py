@@ -17,7 +17,7 @@ from operators.washer.node import TfUpHint
 from pipeline import msgs
 from pipeline.testing import RunningGraph, wait_for
 
-GRAPH = Path(__file__).parent.parent / "graphs" / "washer.yaml"
+GRAPH = Path(__file__).parents[2] / "graphs" / "washer.yaml"
 WASHER_KEYS = ("transform", "difference", "difference_map", "grasps", "status")
 
 

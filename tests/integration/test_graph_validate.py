@@ -136,7 +136,7 @@ def test_default_graph_validates():
 
     from pipeline.graph import load
 
-    g = load(Path(__file__).parent.parent / "pipeline.yaml")
+    g = load(Path(__file__).parents[2] / "pipeline.yaml")
     assert {"camera", "wrinkles", "executive", "controller", "driver"} <= {n.id for n in g.nodes}
-    for other in (Path(__file__).parent.parent / "graphs").glob("*.yaml"):
+    for other in (Path(__file__).parents[2] / "graphs").glob("*.yaml"):
         load(other)
