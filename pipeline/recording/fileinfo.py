@@ -19,9 +19,11 @@ from mcap.reader import SeekingReader
 from mcap.records import Channel, Chunk, Header, Message, MessageIndex, Metadata, Schema
 from mcap.stream_reader import StreamReader, breakup_chunk
 from mcap.data_stream import ReadDataStream
-from mcap.writer import Writer
+from mcap.writer import CompressionType, Writer
 
-from .writer import COMPRESSIONS, MCAP_MAGIC
+# The file format's facts, shared by the writer and the readers here.
+COMPRESSIONS = {"none": CompressionType.NONE, "lz4": CompressionType.LZ4, "zstd": CompressionType.ZSTD}
+MCAP_MAGIC = b"\x89MCAP0\r\n"
 
 
 class BadRecording(Exception):

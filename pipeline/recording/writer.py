@@ -36,11 +36,10 @@ from mcap.well_known import MessageEncoding, SchemaEncoding
 
 from .. import msgs
 from .defaults import DEFAULT_COMPRESSION
+from .fileinfo import COMPRESSIONS, MCAP_MAGIC, index_in_place
 
-COMPRESSIONS = {"none": CompressionType.NONE, "lz4": CompressionType.LZ4, "zstd": CompressionType.ZSTD}
 PROFILE = "ros2"
 LIBRARY = "laundry-pipeline recorder"
-MCAP_MAGIC = b"\x89MCAP0\r\n"
 
 
 class RecordingError(Exception):
@@ -238,7 +237,6 @@ class RecordingWriter:
         """Cut the file back to its last complete chunk and close it as well as the disk allows:
         with a full summary (every reader opens it), else with a bare Data End and Footer (a valid
         file that readers stream; ``laundry recover`` indexes it)."""
-        from .fileinfo import index_in_place
 
         path, kept = self._path_now, self._durable_messages
         reason = exc.strerror or str(exc)
