@@ -157,6 +157,18 @@ def reject_reason(sim: ClothSim) -> str:
     return "ok"
 
 
+def settle_and_judge(sim: ClothSim, params) -> tuple[bool, str]:
+    """Settle (``params.settle_*``, ``max_settle_s``), then judge: ``unstable``, ``not_settled`` or
+    ``reject_reason``'s verdict (empty when the scene is kept)."""
+    settled = sim.settle(params.settle_window_s, params.settle_max_disp_m, params.settle_mean_disp_m,
+                         params.max_settle_s)
+    if not sim.ok():
+        return settled, "unstable"
+    if not settled:
+        return settled, "not_settled"
+    return settled, reject_reason(sim)
+
+
 def crumple(scene: Scene, spec: ClothSpec, seed: int, params: CrumpleParams = CrumpleParams(),
             sim_params: SimParams = SimParams()) -> tuple[ClothSim, CrumpleResult]:
     """Build the world, run the process for ``scene.kind`` from ``seed``, settle and judge it."""
@@ -166,14 +178,7 @@ def crumple(scene: Scene, spec: ClothSpec, seed: int, params: CrumpleParams = Cr
         hang_into_washer(sim, rng, params)
     else:
         crumple_into(sim, rng, params)
-    settled = sim.settle(params.settle_window_s, params.settle_max_disp_m, params.settle_mean_disp_m,
-                         params.max_settle_s)
-    if not sim.ok():
-        reason = "unstable"
-    elif not settled:
-        reason = "not_settled"
-    else:
-        reason = reject_reason(sim)
+    settled, reason = settle_and_judge(sim, params)
     speeds = sim.vertex_speeds()
     res = CrumpleResult(settled=settled, reason=reason, vertices=sim.vertices(), plastic=sim.plastic_state(),
                         sim_time_s=sim.sim_time_s, wall_time_s=sim.wall_time_s,

@@ -34,7 +34,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .cloth import ClothSpec, corner_vertex_ids, material_uv
-from .crumple import reject_reason
+from .crumple import settle_and_judge
 from .geometry import projected_area_m2
 from .physics import PINCH_SLOTS, ClothSim, SimParams
 from .scenes import Scene
@@ -265,14 +265,7 @@ def place(scene: Scene, spec: ClothSpec, seed: int, params: PlacementParams = Pl
     for _ in range(n_folds):
         kind = FOLD_KINDS[int(rng.choice(len(FOLD_KINDS), p=params.fold_p))]
         drawn["folds"].append(fold_move(sim, rng, params, kind))
-    settled = sim.settle(params.settle_window_s, params.settle_max_disp_m, params.settle_mean_disp_m,
-                         params.max_settle_s)
-    if not sim.ok():
-        reason = "unstable"
-    elif not settled:
-        reason = "not_settled"
-    else:
-        reason = reject_reason(sim)
+    settled, reason = settle_and_judge(sim, params)
     v = sim.vertices()
     speeds = sim.vertex_speeds()
     share = top_area_share(spec, v, sim.faces) if np.all(np.isfinite(v)) else 0.0

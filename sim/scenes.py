@@ -91,15 +91,7 @@ def make_bin(rng: np.random.Generator, seed: int, inner_range_m=None) -> Scene:
     center = np.array([rng.uniform(0.55, 0.70), rng.uniform(-0.10, 0.10), 0.0])
     yaw = rng.uniform(-np.pi / 6, np.pi / 6)
     T = pose(rot_z(yaw), center + [0, 0, wall])  # bin frame: centre of the inner bottom face
-    hx, hy, hz = inner / 2
-    local = [
-        box_vertices([0, 0, -wall / 2], [hx + wall, hy + wall, wall / 2]),
-        box_vertices([hx + wall / 2, 0, hz], [wall / 2, hy + wall, hz]),
-        box_vertices([-hx - wall / 2, 0, hz], [wall / 2, hy + wall, hz]),
-        box_vertices([0, hy + wall / 2, hz], [hx, wall / 2, hz]),
-        box_vertices([0, -hy - wall / 2, hz], [hx, wall / 2, hz]),
-    ]
-    parts = [floor_part()] + [transform(T, p) for p in local]
+    parts = [floor_part()] + _bin_parts(T, inner, wall)
     top = transform(T, np.array([[0, 0, inner[2]]]))[0]
     return Scene("bin", seed, parts, T, support_z_m=float(T[2, 3]),
                  drop_center_world=top, drop_half_extent_m=inner[:2] / 4,
