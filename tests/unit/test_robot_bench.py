@@ -1,6 +1,6 @@
 import math
 
-from robot import bench
+from evaluation.robot import bench
 
 
 def test_bench_runs_and_reports_every_controller():

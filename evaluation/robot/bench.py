@@ -14,7 +14,7 @@ pink (weighted QP, not a strict hierarchy) gets the same tasks: ``FrameTask`` on
 its default configuration and velocity limits (its joint-limit handling); it is timed with every
 installed QP backend it can use and the fastest is reported.
 
-Run: ``python -m robot.bench`` (prints a table; ``run()`` returns the figures).
+Run: ``python -m evaluation.robot.bench`` or ``laundry bench control`` (prints a table; ``run()`` returns the figures).
 """
 
 from __future__ import annotations
