@@ -24,6 +24,7 @@ receive.
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import statistics
@@ -38,6 +39,20 @@ import numpy as np
 from . import bus, msgs
 from .load import load_line as _load_line, machine_load
 from .node import Input, Operator, Output, Param
+
+
+@contextlib.contextmanager
+def _hub_and_scratch():
+    """A loopback Zenoh hub on a free port and a scratch folder, for one bench run: (hub endpoint, folder)."""
+    import zenoh
+
+    with tempfile.TemporaryDirectory() as tmp:
+        hub_ep = f"tcp/127.0.0.1:{bus.free_port()}"
+        hub = zenoh.open(bus.config(listen=[hub_ep]))
+        try:
+            yield hub_ep, Path(tmp)
+        finally:
+            hub.close()
 
 SIZES = {"1KB": 1_000, "300KB": 307_200, "1.2MB": 1_228_800, "3.7MB": 3_686_400}
 
@@ -237,43 +252,35 @@ def run(args=None) -> dict:
     if args is not None and getattr(args, "sizes", None):
         sizes = [(k, SIZES[k]) for k in args.sizes]
     repeats = (getattr(args, "repeats", None) if args is not None else None) or DEFAULT_REPEATS
-    import zenoh
-
     load_before = machine_load()
     print(_load_line("before", load_before), flush=True)
     results = {}
-    with tempfile.TemporaryDirectory() as tmp:
-        work = Path(tmp)
-        hub_ep = f"tcp/127.0.0.1:{bus.free_port()}"
-        hub = zenoh.open(bus.config(listen=[hub_ep]))
-        try:
-            for label, size in sizes:
-                count = COUNTS.get(label, 400)
-                rows = {"framework": [], "raw": []}
-                for r in range(repeats):     # interleaved, so both see the same machine load
-                    for kind in ("raw", "framework"):
-                        tag = f"{label}-{kind}-{r}"
-                        if kind == "raw":
-                            thr = _stats(_run_raw(hub_ep, size, 0.0, count, work, tag + "-thr"), size)
-                            lat = _stats(_run_raw(hub_ep, size, 100.0, 200, work, tag + "-lat"), size)
-                        else:
-                            thr = _stats(_run_framework(size, 0.0, count, work, tag + "-thr"), size)
-                            lat = _stats(_run_framework(size, 100.0, 200, work, tag + "-lat"), size)
-                        rows[kind].append({"msg_s": thr["msg_s"], "MB_s": thr["MB_s"],
-                                           "p50_ms": lat["p50_ms"], "p99_ms": lat["p99_ms"]})
-                    print(f"  {label} repeat {r + 1}/{repeats}: raw {rows['raw'][-1]['msg_s']:.0f} msg/s, "
-                          f"framework {rows['framework'][-1]['msg_s']:.0f} msg/s, load {os.getloadavg()[0]:.2f}",
-                          flush=True)
-                med = {k: {m: statistics.median(x[m] for x in v) for m in v[0]} for k, v in rows.items()}
-                med["spread"] = {k: {"msg_s": _spread([x["msg_s"] for x in v]),
-                                     "p50_ms": _spread([x["p50_ms"] for x in v])} for k, v in rows.items()}
-                pair = [f["msg_s"] / r_["msg_s"] for f, r_ in zip(rows["framework"], rows["raw"]) if r_["msg_s"] > 0]
-                med["ratio_per_repeat"] = pair
-                med["ratio_throughput"] = med["framework"]["msg_s"] / med["raw"]["msg_s"]
-                med["delta_p50_ms"] = med["framework"]["p50_ms"] - med["raw"]["p50_ms"]
-                results[label] = med
-        finally:
-            hub.close()
+    with _hub_and_scratch() as (hub_ep, work):
+        for label, size in sizes:
+            count = COUNTS.get(label, 400)
+            rows = {"framework": [], "raw": []}
+            for r in range(repeats):     # interleaved, so both see the same machine load
+                for kind in ("raw", "framework"):
+                    tag = f"{label}-{kind}-{r}"
+                    if kind == "raw":
+                        thr = _stats(_run_raw(hub_ep, size, 0.0, count, work, tag + "-thr"), size)
+                        lat = _stats(_run_raw(hub_ep, size, 100.0, 200, work, tag + "-lat"), size)
+                    else:
+                        thr = _stats(_run_framework(size, 0.0, count, work, tag + "-thr"), size)
+                        lat = _stats(_run_framework(size, 100.0, 200, work, tag + "-lat"), size)
+                    rows[kind].append({"msg_s": thr["msg_s"], "MB_s": thr["MB_s"],
+                                       "p50_ms": lat["p50_ms"], "p99_ms": lat["p99_ms"]})
+                print(f"  {label} repeat {r + 1}/{repeats}: raw {rows['raw'][-1]['msg_s']:.0f} msg/s, "
+                      f"framework {rows['framework'][-1]['msg_s']:.0f} msg/s, load {os.getloadavg()[0]:.2f}",
+                      flush=True)
+            med = {k: {m: statistics.median(x[m] for x in v) for m in v[0]} for k, v in rows.items()}
+            med["spread"] = {k: {"msg_s": _spread([x["msg_s"] for x in v]),
+                                 "p50_ms": _spread([x["p50_ms"] for x in v])} for k, v in rows.items()}
+            pair = [f["msg_s"] / r_["msg_s"] for f, r_ in zip(rows["framework"], rows["raw"]) if r_["msg_s"] > 0]
+            med["ratio_per_repeat"] = pair
+            med["ratio_throughput"] = med["framework"]["msg_s"] / med["raw"]["msg_s"]
+            med["delta_p50_ms"] = med["framework"]["p50_ms"] - med["raw"]["p50_ms"]
+            results[label] = med
     load_after = machine_load()
 
     summary = {"repeats": repeats, "load_before": load_before, "load_after": load_after,
@@ -370,22 +377,14 @@ def _profile_raw(hub: str, size: int, count: int, work: Path, tag: str) -> dict:
 
 def profile(sizes=None, count: int = 300) -> dict:
     """Median µs per stage of one message's path at 100 Hz, framework and raw, per payload size."""
-    import zenoh
-
     labels = sizes or list(SIZES)
     load_before = machine_load()
     print(_load_line("before", load_before), flush=True)
     res = {}
-    with tempfile.TemporaryDirectory() as tmp:
-        work = Path(tmp)
-        hub_ep = f"tcp/127.0.0.1:{bus.free_port()}"
-        hub = zenoh.open(bus.config(listen=[hub_ep]))
-        try:
-            for label in labels:
-                res[label] = {"framework": _profile_framework(SIZES[label], count, work, f"{label}-fw"),
-                              "raw": _profile_raw(hub_ep, SIZES[label], count, work, f"{label}-raw")}
-        finally:
-            hub.close()
+    with _hub_and_scratch() as (hub_ep, work):
+        for label in labels:
+            res[label] = {"framework": _profile_framework(SIZES[label], count, work, f"{label}-fw"),
+                          "raw": _profile_raw(hub_ep, SIZES[label], count, work, f"{label}-raw")}
     print(f"median µs per message at 100 Hz ({count} messages), framework path:")
     print(f"{'stage':<30}" + "".join(f"{label:>10}" for label in labels))
     for k in PUB_STAGES + SUB_STAGES + ("total",):
