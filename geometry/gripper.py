@@ -6,6 +6,11 @@ hem / wrinkle), y = the direction the jaws close along, z = approach direction. 
 open, the inner pad faces are ``opening_m`` apart, centred on the origin. The gripper comes along +z
 from ``approach_standoff_m`` behind the origin, the fingertips at most ``max_insertion_m`` beyond it.
 
+A fold is pinched only if the fabric between the pads rises at least ``min_fold_height_m`` above the
+fingertips (the pads' lower edges are rounded: material flush with the tips slides out beneath them
+as the jaws close); the physics check (``sim.grasp``) and the wrinkle ranking (``operators.wrinkles.poses``)
+both read it here.
+
 The rules here work on points already in the gripper frame (``x, y, z`` arrays): the physics check
 (``sim.grasp``) applies them to the cloth mesh, the washer recovery to the points the camera saw.
 """
@@ -27,6 +32,7 @@ class ParallelGripper:
     finger_thickness_m: float = 0.008    # pad extent along the closing axis y
     max_insertion_m: float = 0.02        # the fingertips go at most this far beyond the pose origin
     approach_standoff_m: float = 0.3     # the approach starts this far behind the pose origin
+    min_fold_height_m: float = 0.01      # fabric between the pads must rise this far above the fingertips
 
     @property
     def half_gap_m(self) -> float:

@@ -20,7 +20,7 @@ Pinch rule (``pinch_analysis``; all distances along the approach z measured from
 3. Close: the jaws close along y and squeeze whatever fabric is between the pads above the tips. The
    pinch holds if either
    - a fold: the cloth surface between the pads (|x| <= width / 2, |y| <= opening / 2) rises at least
-     ``min_fold_height_m`` (1 cm) above the fingertips: a wrinkle or fold the pads can close on (the
+     the gripper's ``min_fold_height_m`` (1 cm) above the fingertips: a wrinkle or fold the pads can close on (the
      pads' lower edge is rounded: material flush with the tips slides out beneath them), or
    - an edge: a free edge of the cloth (a mesh boundary edge) crosses the gap between the pads at
      more than ``min_edge_angle_rad`` (45 deg) to y and lies at least ``edge_catch_m`` (1.5 mm) above
@@ -78,7 +78,6 @@ class GraspCheckParams:
     gripper: ParallelGripper = field(default_factory=ParallelGripper)
     cloth_compression_m: float = 0.004
     static_clearance_m: float = 0.001
-    min_fold_height_m: float = 0.01
     edge_catch_m: float = 0.0015
     min_edge_angle_rad: float = float(np.deg2rad(45.0))
     sample_spacing_m: float = 0.003
@@ -198,7 +197,7 @@ def pinch_analysis(T: np.ndarray, verts: np.ndarray, faces: np.ndarray, p: Grasp
     height = tip - oz
     fold_height = float(height[gap].max()) if gap.any() else 0.0
     squeezed = gap & (height >= p.edge_catch_m)
-    ids = np.unique(faces[tri_of[squeezed]].ravel()) if fold_height >= p.min_fold_height_m else np.zeros(0, int)
+    ids = np.unique(faces[tri_of[squeezed]].ravel()) if fold_height >= g.min_fold_height_m else np.zeros(0, int)
     # edges: sample the free edges crossing the gap
     be = _boundary_edges(faces)
     edge_caught = False

@@ -165,8 +165,8 @@ def _grasps_from_cloud(points, plane, p: WrinkleParams, axis_hint, drum_centre, 
     if drum_centre is not None:
         order, folds = rank_by_distance(P, drum_centre), fold_of(P)
     elif p.selection == "fold":
-        P, folds = refine_fold(P, fold_of, p)
-        order = rank_by_fold(P, plane, folds)
+        P, folds, score = refine_fold(P, fold_of, p)
+        order = rank_by_fold(P, plane, folds, score)
     elif p.selection == "height":
         order, folds = rank_by_height(P, plane), fold_of(P)
     else:

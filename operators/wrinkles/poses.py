@@ -94,6 +94,7 @@ class PoseParams:
     fallback_spacing_m: float = 0.015      # fallback_frames: candidate points at least this far apart
     fallback_points: int = 150             # fallback_frames: at most this many (highest first)
     fallback_yaws: int = 4                 # fallback_frames: sliding axes tried per point (180 deg / n apart)
+    fold_score: str = "mean"               # refine_fold's ranking score: "mean" fold or "pinch" (capped)
 
 
 def fit_spline(nodes_xyz: np.ndarray, spacing_m: float, smoothing_m: float = 0.0,
@@ -272,21 +273,35 @@ def pose_variants(poses: np.ndarray, p: PoseParams) -> np.ndarray:
     return np.stack(variants)
 
 
-def refine_fold(poses: np.ndarray, fold_of, p: PoseParams) -> tuple[np.ndarray, np.ndarray]:
+def refine_fold(poses: np.ndarray, fold_of, p: PoseParams) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Each pose's 9 variants (turned by 0, +-``refine_yaw_rad`` about its z axis, shifted by 0,
     +-``refine_shift_m`` along its y axis) scored by ``fold_of``; returns (the variant with the largest
-    fold per pose, the mean fold over its variants). A variant with a pad off the map counts as -1 m,
-    which ranks that pose after every pose whose variants all stay on the map."""
+    fold per pose, the mean fold over its variants, the ranking score). A variant with a pad off the
+    map counts as -1 m, which ranks that pose after every pose whose variants all stay on the map.
+    Score (``fold_score``): ``"mean"`` the mean fold; ``"pinch"`` the mean of each variant's fold
+    capped at the gripper's ``min_fold_height_m`` (a fold taller than the pinch needs counts no more
+    than one just tall enough, so a pose whose variants all clear it beats one with a single tall
+    variant)."""
     if len(poses) == 0:
-        return poses, np.zeros(0)
+        return poses, np.zeros(0), np.zeros(0)
     V = pose_variants(poses, p)                             # (9, N, 4, 4), the unchanged pose first
     F = fold_of(V.reshape(-1, 4, 4)).reshape(len(V), len(poses))
     best = np.argmax(F, axis=0)                              # first maximum: unchanged wins ties
     k = np.arange(len(poses))
-    return V[best, k], np.where(np.isfinite(F), F, -1.0).mean(axis=0)
+    F = np.where(np.isfinite(F), F, -1.0)
+    mean = F.mean(axis=0)
+    if p.fold_score == "mean":
+        score = mean
+    elif p.fold_score == "pinch":
+        score = np.minimum(F, p.gripper.min_fold_height_m).mean(axis=0)
+    else:
+        raise ValueError(f"fold_score {p.fold_score!r}: expected 'mean' or 'pinch'")
+    return V[best, k], mean, score
 
 
-def rank_by_fold(poses: np.ndarray, plane: np.ndarray, folds: np.ndarray) -> np.ndarray:
-    """Indices of ``poses`` by ``folds``, largest first; ties: higher above ``plane`` first."""
+def rank_by_fold(poses: np.ndarray, plane: np.ndarray, folds: np.ndarray, score: np.ndarray | None = None) -> np.ndarray:
+    """Indices of ``poses`` by ``score`` (default ``folds``), largest first; ties: the larger ``folds``,
+    then higher above ``plane`` first."""
     n = plane[:3] / np.linalg.norm(plane[:3])
-    return np.lexsort((-(poses[:, :3, 3] @ n + plane[3]), -folds))
+    score = folds if score is None else score
+    return np.lexsort((-(poses[:, :3, 3] @ n + plane[3]), -folds, -score))

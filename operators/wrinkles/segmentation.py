@@ -75,6 +75,7 @@ class SegmentationParams:
     wall_merge_distance_m: float = 0.03        # parallel walls closer than this are one wall
     wall_margin_m: float = 0.012               # interior points must be this far inside every wall
     cloth_min_height_m: float = 0.006          # above the bottom: counts as cloth
+    cloth_wall_clearance_m: float = 0.05       # the empty-bin test counts cloth this far inside every wall
     min_cloth_fraction: float = 0.004          # of the valid pixels, above cloth_min_height_m
     over_wall_band_m: float = 0.08
     over_wall_height_m: float = 0.006
@@ -86,6 +87,8 @@ class SegmentationParams:
     outline_levels: int = 3                    # support levels tried (floor, table top, bin bottom)
     min_outline_extra_fraction: float = 0.05   # of the outline's interior (see segment_bin)
     outline_ring_m: float = 0.10               # raised points this near the hole (on the level plane) outline it
+    bound_search_m: float = 0.10               # pull_in_bound: a missing wall's top sought this far inside its stand-in
+    rim_band_m: float = 0.02                   # pull_in_bound: the wall's top lies within this of the highest rim
 
 
 @dataclass
@@ -448,6 +451,41 @@ def segment_bin(depth_m: np.ndarray, K: np.ndarray, p: SegmentationParams) -> Bi
     return BinSegmentation("no_bin", f"{len(walls)} wall planes found (< {p.min_wall_count}), no rim, no outline")
 
 
+def pull_in_bound(bound: np.ndarray, W: np.ndarray, bottom: np.ndarray, pts: np.ndarray, rim_m: float,
+                  p: SegmentationParams) -> tuple[np.ndarray, float | None]:
+    """A missing wall's stand-in ``bound`` (plane, interior on its positive side) moved in to the inner
+    edge of that wall's top when the top is seen: the points inside the found walls ``W`` within
+    ``bound_search_m`` inside the bound (or ``wall_merge_distance_m`` beyond it) whose height above
+    ``bottom`` is within ``rim_band_m`` below the highest rim ``rim_m`` (or up to that above it),
+    spread at least ``min_wall_length_m`` along the bound and a band thinner than 2/3 of
+    ``wall_merge_distance_m`` across it (2nd-98th percentile; cloth heaped to the rim spreads wider);
+    the bound goes to the 95th percentile of
+    their distances inside it. Returns (the bound, the median height of that top or None when not
+    seen). The far end of the perpendicular walls' inliers, where the stand-in
+    comes from, runs past the corner over a cloth draped on the wall or a table's edge."""
+    if len(pts) == 0:
+        return bound, None
+    P = np.asarray(pts, dtype=np.float32)
+    t = P @ bound[:3].astype(np.float32) + np.float32(bound[3])
+    near = (t > -p.wall_merge_distance_m) & (t < p.bound_search_m)
+    if not near.any():
+        return bound, None
+    q = P[near].astype(np.float64)
+    h = q @ bottom[:3] + bottom[3]
+    top = (np.abs(h - rim_m) < p.rim_band_m) & np.all(q @ W[:, :3].T + W[:, 3] > 0.0, axis=1)
+    if top.sum() < 10:
+        return bound, None
+    along = np.cross(bound[:3], bottom[:3])
+    if _extent(q[top] @ along) < p.min_wall_length_m:
+        return bound, None
+    lo, hi = np.percentile(t[near][top], [2, 98])
+    if hi - lo > 2.0 / 3.0 * p.wall_merge_distance_m:      # cloth heaped to the rim, not a wall's top
+        return bound, None
+    shift = float(np.percentile(t[near][top], 95))
+    rim_seen = float(np.median(h[top]))
+    return (bound if shift <= 0 else np.r_[bound[:3], bound[3] - shift]), rim_seen
+
+
 def _segment_inside(xyz, valid, pts, sub, n_valid, up, W_list, wall_pts, rim_note, p) -> BinSegmentation:
     """Bottom, rim and interior of a bin whose walls are ``W_list`` (planes, interior on the positive
     side) with their points ``wall_pts``; ``pts`` the valid points, ``sub`` the RANSAC subset, ``up``
@@ -456,11 +494,14 @@ def _segment_inside(xyz, valid, pts, sub, n_valid, up, W_list, wall_pts, rim_not
     sin_tol, cos_tol = np.sin(p.wall_perpendicular_tolerance_rad), np.cos(p.wall_perpendicular_tolerance_rad)
     W = np.array(W_list)
     # a wall without an opposite one (out of view, hidden): bound that side by the far end of the
-    # perpendicular walls' inliers, so the floor beyond the missing wall is not taken as interior
+    # perpendicular walls' inliers, so the floor beyond the missing wall is not taken as interior;
+    # their upper half only (the floor along a wall's plane beyond the corner is within the RANSAC
+    # distance of it too, and lies at its foot)
     extra = []
     for i, n_i in enumerate(W[:, :3]):
         if not np.any(W[:, :3] @ n_i < -cos_tol):
             perp = [wp for j, wp in enumerate(wall_pts) if abs(W[j, :3] @ n_i) < sin_tol]
+            perp = [wp[wp @ up >= np.median(wp @ up)] for wp in perp]
             if perp:
                 far = max(float(np.percentile(wp @ n_i, 99)) for wp in perp)
                 extra.append(np.r_[-n_i, far])          # x . n_i < far
@@ -495,8 +536,12 @@ def _segment_inside(xyz, valid, pts, sub, n_valid, up, W_list, wall_pts, rim_not
     centre = 0.5 * (edges[k] + edges[k + 1])
     s0 = float(np.median(sh[np.abs(sh - centre) < p.ransac_distance_m]))
     bottom = np.r_[up_w, -s0]
-    for _ in range(2):          # local least-squares refinement in a band too thin to straddle layers
-        band = np.abs(sub_in @ bottom[:3] + bottom[3]) < 0.5 * p.ransac_distance_m
+    # local least-squares refinement in a band too thin to straddle layers (floor and bottom a wall's
+    # floor apart) but as wide as half the cloth threshold: a band narrower than the remaining depth
+    # noise clips it and lets the fit tilt (0.9 deg, 5 mm across a 0.7 m bin seen 1.1 m away)
+    bottom_band_m = max(0.5 * p.ransac_distance_m, 0.5 * p.cloth_min_height_m)
+    for _ in range(2):
+        band = np.abs(sub_in @ bottom[:3] + bottom[3]) < bottom_band_m
         if band.sum() < 10:
             break
         bottom = fit_plane_lsq(sub_in[band])
@@ -520,6 +565,11 @@ def _segment_inside(xyz, valid, pts, sub, n_valid, up, W_list, wall_pts, rim_not
     if not rims:
         return BinSegmentation("no_bin", "no points on the walls' tops")
     rim = sorted(rims)[-2] if len(rims) > 1 else rims[0]   # second highest: a draped wall is too high
+    if extra:       # stand-ins pulled in to the missing walls' tops; a top seen is one more rim
+        pulled = [pull_in_bound(e, W, bottom, pts, max(rims), p) for e in extra]
+        W_all = np.vstack([W] + [b[None] for b, _ in pulled])
+        rims += [h for _, h in pulled if h is not None]
+        rim = sorted(rims)[-2] if len(rims) > 1 else rims[0]
 
     # full-resolution tests, one plane at a time (matrix-vector products are far cheaper here than
     # an (N,3) x (3,k) product)
@@ -534,7 +584,7 @@ def _segment_inside(xyz, valid, pts, sub, n_valid, up, W_list, wall_pts, rim_not
         n_outside += sw <= p.wall_margin_m
         np.minimum(smin, sw, out=smin)
     # final least-squares refinement of the bottom on the full-resolution points in its band
-    band = in_walls & (np.abs(height) < 0.5 * p.ransac_distance_m)
+    band = in_walls & (np.abs(height) < bottom_band_m)
     if band.sum() >= 10:
         bottom = fit_plane_lsq(pts[band].astype(np.float64))
         bf = bottom.astype(np.float32)
@@ -543,7 +593,9 @@ def _segment_inside(xyz, valid, pts, sub, n_valid, up, W_list, wall_pts, rim_not
     mask = np.zeros(valid.shape, bool)
     mask[valid] = interior
     seg = BinSegmentation("ok", "", bottom, W, rim, mask, pts[interior], wall_axis)
-    n_cloth = int(np.sum(height[interior] > p.cloth_min_height_m))
+    # cloth for the empty-bin test: away from the walls (depth smoothing and mixed pixels spread a
+    # wall's foot into the interior, by up to ~4 cm seen from 1.2 m; any cloth reaches farther in)
+    n_cloth = int(np.sum((height > p.cloth_min_height_m) & interior & (smin > p.cloth_wall_clearance_m)))
     if n_cloth < p.min_cloth_fraction * n_valid:
         seg.status, seg.detail = "empty_bin", f"{n_cloth} of {n_valid} points above the bottom"
         return seg
