@@ -94,7 +94,7 @@ class PoseParams:
     fallback_spacing_m: float = 0.015      # fallback_frames: candidate points at least this far apart
     fallback_points: int = 150             # fallback_frames: at most this many (highest first)
     fallback_yaws: int = 4                 # fallback_frames: sliding axes tried per point (180 deg / n apart)
-    fold_score: str = "mean"               # refine_fold's ranking score: "mean" fold or "pinch" (capped)
+    fold_score: str = "pinch"              # refine_fold's ranking score: "pinch" (capped fold) or "mean"
 
 
 def fit_spline(nodes_xyz: np.ndarray, spacing_m: float, smoothing_m: float = 0.0,
