@@ -62,3 +62,25 @@ def test_pads_outside_the_image_give_no_fold():
     assert inside > 0.01 and np.isclose(inside, fold_heights(*args)[0])
     # the image ends 1 cm beside the ridge: one pad (2 .. 2.8 cm off the axis) is out of view
     assert fold_heights(*args, (K, (105, 201)))[0] == -np.inf
+
+
+def test_pinch_score_prefers_folds_that_all_clear_the_gripper_need():
+    """refine_fold's default score caps each variant's fold at the gripper's min_fold_height_m: a pose
+    whose 9 variants all clear it ranks above one with a single tall variant and the rest below it
+    (the plain mean ranks them the other way)."""
+    from operators.wrinkles.poses import rank_by_fold, refine_fold
+
+    need = PoseParams().gripper.min_fold_height_m
+    folds = np.array([[need + 0.001] * 9, [need + 0.06] + [need - 0.003] * 8]).T   # (9 variants, 2 poses)
+    poses = np.stack([np.eye(4), np.eye(4)])
+    poses[1, 0, 3] = 0.1
+
+    def fold_of(V):            # variant v of pose k at row v * 2 + k (pose_variants' order)
+        return folds.reshape(-1)
+
+    plane = np.array([0.0, 0.0, 1.0, 0.0])
+    _, mean, score = refine_fold(poses, fold_of, PoseParams())
+    assert mean[1] > mean[0] and score[0] > score[1]
+    assert rank_by_fold(poses, plane, mean, score)[0] == 0
+    _, mean, score = refine_fold(poses, fold_of, replace(PoseParams(), fold_score="mean"))
+    assert rank_by_fold(poses, plane, mean, score)[0] == 1

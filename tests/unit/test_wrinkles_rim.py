@@ -80,3 +80,33 @@ def test_two_opposite_rim_bands_make_a_bin():
     assert segment_bin(empty, K, SegmentationParams()).status == "empty_bin"
     one_long_wall = _top_down(lambda x, y: np.where(np.abs(y - 0.05) < 0.006, 0.22, 0.0))
     assert segment_bin(one_long_wall, K, SegmentationParams()).status == "no_bin"
+
+
+def _bin_with_missing_wall(top_band=True, heap=False):
+    """Points of a bin in a frame with up = +z and the bottom at z = 0: the walls found are x = 0
+    (interior x > 0) and y = +-0.2; the wall whose inner face is x = 0.44 is missing, its top (rim
+    0.2 m, 12 mm thick) seen when ``top_band``; optionally a cloth heap at rim height beside it."""
+    rng = np.random.default_rng(0)
+    bottom = np.array([0.0, 0.0, 1.0, 0.0])
+    W = np.array([[1.0, 0.0, 0.0, 0.0], [0.0, 1.0, 0.0, 0.2], [0.0, -1.0, 0.0, 0.2]])
+    floor = np.c_[rng.uniform(0.0, 0.44, (3000, 1)), rng.uniform(-0.2, 0.2, (3000, 1)), np.zeros((3000, 1))]
+    parts = [floor]
+    if top_band:
+        parts.append(np.c_[rng.uniform(0.44, 0.452, (400, 1)), rng.uniform(-0.2, 0.2, (400, 1)), np.full((400, 1), 0.2)])
+    if heap:
+        parts.append(np.c_[rng.uniform(0.36, 0.44, (800, 1)), rng.uniform(-0.1, 0.1, (800, 1)), np.full((800, 1), 0.195)])
+    return np.vstack(parts), W, bottom
+
+
+def test_missing_wall_bound_pulled_in_to_its_top():
+    from operators.wrinkles.segmentation import SegmentationParams, pull_in_bound
+
+    pts, W, bottom = _bin_with_missing_wall()
+    stand_in = np.array([-1.0, 0.0, 0.0, 0.5])             # x < 0.5: 6 cm beyond the real wall
+    b, rim = pull_in_bound(stand_in, W, bottom, pts, 0.2, SegmentationParams())
+    assert abs(b[3] - 0.44) < 0.003 and abs(rim - 0.2) < 1e-6     # x < 0.44: the top's inner edge
+    # no top seen, or cloth heaped to the rim beside it (a broad band): the stand-in stays
+    for kw in ({"top_band": False}, {"heap": True}):
+        pts, W, bottom = _bin_with_missing_wall(**kw)
+        b, rim = pull_in_bound(stand_in, W, bottom, pts, 0.2, SegmentationParams())
+        assert np.allclose(b, stand_in) and rim is None

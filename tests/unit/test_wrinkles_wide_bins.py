@@ -46,3 +46,17 @@ def test_wide_scene_records_what_it_drew():
     pv = camera_pose_values(sc, T)
     assert 0.4 <= pv["height_above_rim_m"] <= 1.2 and 0.0 <= pv["tilt_deg"] <= 15.0 + 1e-6
     assert make_scene("bin", 3).params.get("randomize") is None      # the tuned default is unchanged
+
+
+# empty bins that showed "cloth": the stand-in bound of the missing near wall 20 cm beyond it (the
+# floor along a wall's plane past the corner); the bottom refit in a band narrower than the remaining
+# noise, tilted 0.9 deg; a wall's foot smeared into the interior by the smoothing, 1.2 m up
+@pytest.mark.parametrize("seed", [2044, 2049, 2018])
+def test_empty_bin_shows_no_cloth(seed):
+    sc, T, depth, K = _view(seed)
+    r = detect_grasps(depth, K)
+    assert r.status == "empty_bin", r.detail
+    assert len(r.poses) == 0
+    Tcw = np.linalg.inv(T)
+    centre = Tcw[:3, :3] @ sc.T_world_object[:3, 3] + Tcw[:3, 3]
+    assert abs(centre @ r.bottom_plane[:3] + r.bottom_plane[3]) < 0.003
