@@ -28,9 +28,13 @@ map (a wall, outside the bin) would land on the rim: no fold (-inf). Each frame 
 (``refine_fold``) over 9 variants: turned by 0, +-``refine_yaw_rad`` about the approach and shifted by
 0, +-``refine_shift_m`` across its sliding axis (the spline's tangent and position are only as good as
 the 2 cm supervoxels, and the robot places the gripper with an error of that order). The frame becomes
-its variant with the largest fold; frames are ranked by the mean fold over their variants, largest
-first (ties: higher above the bottom first): the fold expected under small pose errors, which the
-noisy ToF height map estimates more reliably than any single pose's. Why: the highest wrinkle point is
+its variant with the largest fold; frames are ranked by the mean over their variants of the fold
+capped at the gripper's ``min_fold_height_m`` (``fold_score = "pinch"``, the default; ``"mean"``:
+uncapped), largest first (ties: the uncapped mean, then higher above the bottom first): the fold
+expected under small pose errors, which the noisy ToF height map estimates more reliably than any
+single pose's; capped, a fold taller than the pinch needs buys nothing, so a frame whose variants all
+clear the need beats one with a single tall variant (the arm's misses were folds of 8-9.8 mm against
+the 10 mm needed). Why: the highest wrinkle point is
 often the crest of a broad mound where both pads land on fabric and nothing rises between them.
 Measured with the physics pinch rule (``sim.grasp.pinch_analysis``, no lift) on the 32 simulated bin
 scenes available at the time with grasps found (hand towel, bath towel, shirt; these scenes chose
