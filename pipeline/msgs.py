@@ -16,6 +16,8 @@ from typing import Any, Iterable, Sequence
 import numpy as np
 from rosbags.typesys import Stores, get_typestore, get_types_from_msg
 
+from geometry.rotations import matrix_from_quat_xyzw, quat_xyzw
+
 MSG_DIR = Path(__file__).parent / "msg"
 
 
@@ -277,35 +279,13 @@ def intrinsics(info) -> np.ndarray:
 
 
 def quat_from_matrix(R: np.ndarray) -> np.ndarray:
-    """(x, y, z, w) unit quaternion of a rotation matrix: the largest of the trace and the diagonal picks
-    the well-conditioned formula (Shepperd's method, as scipy's ``Rotation.from_matrix``, which costs
-    milliseconds per call in scipy 1.17 against microseconds here)."""
-    R = np.asarray(R, dtype=np.float64)
-    decision = (R[0, 0], R[1, 1], R[2, 2], R[0, 0] + R[1, 1] + R[2, 2])
-    choice = int(np.argmax(decision))
-    q = np.empty(4)
-    if choice != 3:
-        i, j, k = choice, (choice + 1) % 3, (choice + 2) % 3
-        q[i] = 1.0 - decision[3] + 2.0 * R[i, i]
-        q[j] = R[j, i] + R[i, j]
-        q[k] = R[k, i] + R[i, k]
-        q[3] = R[k, j] - R[j, k]
-    else:
-        q[0] = R[2, 1] - R[1, 2]
-        q[1] = R[0, 2] - R[2, 0]
-        q[2] = R[1, 0] - R[0, 1]
-        q[3] = 1.0 + decision[3]
-    return q / np.linalg.norm(q)
+    """(x, y, z, w) unit quaternion of a rotation matrix, as ROS messages carry it."""
+    return quat_xyzw(R)
 
 
 def matrix_from_quat(q) -> np.ndarray:
     """Rotation matrix of an (x, y, z, w) quaternion (normalised first)."""
-    x, y, z, w = np.asarray(q, dtype=np.float64) / np.linalg.norm(np.asarray(q, dtype=np.float64))
-    x2, y2, z2, w2 = x * x, y * y, z * z, w * w
-    xy, zw, xz, yw, yz, xw = x * y, z * w, x * z, y * w, y * z, x * w
-    return np.array([[x2 - y2 - z2 + w2, 2 * (xy - zw), 2 * (xz + yw)],
-                     [2 * (xy + zw), -x2 + y2 - z2 + w2, 2 * (yz - xw)],
-                     [2 * (xz - yw), 2 * (yz + xw), -x2 - y2 + z2 + w2]])
+    return matrix_from_quat_xyzw(q)
 
 
 def pose(T: np.ndarray):

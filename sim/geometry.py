@@ -5,18 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from geometry.meshes import box_vertices, convex_triangles, merge_convex_parts  # noqa: F401 (used across sim)
-
-
-def rot_z(angle_rad: float) -> np.ndarray:
-    c, s = np.cos(angle_rad), np.sin(angle_rad)
-    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
-
-
-def rot_axis(axis: np.ndarray, angle_rad: float) -> np.ndarray:
-    """Rodrigues rotation about a unit ``axis``."""
-    a = np.asarray(axis, float) / np.linalg.norm(axis)
-    k = np.array([[0, -a[2], a[1]], [a[2], 0, -a[0]], [-a[1], a[0], 0]])
-    return np.eye(3) + np.sin(angle_rad) * k + (1 - np.cos(angle_rad)) * k @ k
+from geometry.rotations import quat_wxyz, rot_axis, rot_z  # noqa: F401 (used across sim)
 
 
 def pose(R: np.ndarray, t: np.ndarray) -> np.ndarray:
@@ -37,28 +26,6 @@ def robot_from_sim(sim_origin_m, sim_yaw_rad: float = 0.0) -> np.ndarray:
     T[:3, :3] = rot_z(float(sim_yaw_rad))
     T[:3, 3] = np.asarray(sim_origin_m, float)
     return T
-
-
-def quat_wxyz(R: np.ndarray) -> np.ndarray:
-    """Unit quaternion (w, x, y, z) of a rotation matrix."""
-    m = R
-    tr = np.trace(m)
-    if tr > 0:
-        s = np.sqrt(tr + 1.0) * 2
-        q = [0.25 * s, (m[2, 1] - m[1, 2]) / s, (m[0, 2] - m[2, 0]) / s, (m[1, 0] - m[0, 1]) / s]
-    elif m[0, 0] > m[1, 1] and m[0, 0] > m[2, 2]:
-        s = np.sqrt(1.0 + m[0, 0] - m[1, 1] - m[2, 2]) * 2
-        q = [(m[2, 1] - m[1, 2]) / s, 0.25 * s, (m[0, 1] + m[1, 0]) / s, (m[0, 2] + m[2, 0]) / s]
-    elif m[1, 1] > m[2, 2]:
-        s = np.sqrt(1.0 + m[1, 1] - m[0, 0] - m[2, 2]) * 2
-        q = [(m[0, 2] - m[2, 0]) / s, (m[0, 1] + m[1, 0]) / s, 0.25 * s, (m[1, 2] + m[2, 1]) / s]
-    else:
-        s = np.sqrt(1.0 + m[2, 2] - m[0, 0] - m[1, 1]) * 2
-        q = [(m[1, 0] - m[0, 1]) / s, (m[0, 2] + m[2, 0]) / s, (m[1, 2] + m[2, 1]) / s, 0.25 * s]
-    q = np.array(q)
-    return q / np.linalg.norm(q)
-
-
 
 
 def projected_area_m2(P: np.ndarray, faces: np.ndarray, cell_m: float) -> float:
