@@ -105,7 +105,9 @@ class BenchSink(Operator):
             self.request_stop()
 
     def _write(self):
-        Path(self.params.out).write_text(json.dumps({"t": self.t, "lat_ms": self.lat}))
+        tmp = Path(self.params.out + ".tmp")
+        tmp.write_text(json.dumps({"t": self.t, "lat_ms": self.lat}))
+        tmp.replace(self.params.out)    # whole or absent, whatever thread the handler ran on
 
     def stop(self):
         if self.t and not Path(self.params.out).exists():

@@ -63,6 +63,55 @@ class Sink(Operator):
             self.f.close()
 
 
+class Exclusive(Operator):
+    """A ``block`` input and a 2 ms timer that write, at stop, to ``path`` (JSON): the values received,
+    how often two handlers overlapped (must be 0) and how many messages were handled off the main
+    thread (inline delivery, see ``pipeline.runtime.INLINE``). ``handler_ms`` makes each message slow."""
+
+    inputs = {"x": Input("std_msgs/msg/Float64", queue=8, policy="block")}
+    params = {"path": Param(str, "", "JSON file written at stop, or once ``count`` messages came"),
+              "count": Param(int, 0, "write the report after this many messages (0 = at stop only)"),
+              "handler_ms": Param(float, 0.0, "time each message's handler takes", unit="ms")}
+
+    def setup(self):
+        import threading
+
+        self.main = threading.get_ident()
+        self.busy = False
+        self.values, self.overlaps, self.off_main, self.ticks = [], 0, 0, 0
+        self.add_timer(0.002, self.tick)
+
+    def _enter(self):
+        if self.busy:
+            self.overlaps += 1
+        self.busy = True
+
+    def tick(self):
+        self._enter()
+        self.ticks += 1
+        time.sleep(0.0002)
+        self.busy = False
+
+    def on_input(self, name, msg, meta):
+        import threading
+
+        self._enter()
+        self.values.append(msg.data)
+        self.off_main += threading.get_ident() != self.main
+        if self.params.handler_ms > 0:
+            time.sleep(self.params.handler_ms / 1000.0)
+        self.busy = False
+        if len(self.values) == self.params.count:
+            self.stop()
+
+    def stop(self):
+        tmp = self.params.path + ".tmp"
+        with open(tmp, "w") as f:
+            json.dump({"values": self.values, "overlaps": self.overlaps, "off_main": self.off_main,
+                       "ticks": self.ticks}, f)
+        os.replace(tmp, self.params.path)
+
+
 class Hang(Operator):
     """Sleeps forever in setup (for tests: a node hanging in start-up must not hang the graph)."""
 

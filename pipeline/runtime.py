@@ -7,9 +7,12 @@ the ``LAUNDRY_NODE_SPEC`` environment variable. It
   ``<ns>/_health/<node>`` once a second (from its own thread, so a busy handler still shows alive);
 - keeps one bounded queue per input with the input's policy (``latest``: drop the oldest and count
   it; ``block``: hold the Zenoh callback, and so a blocking publisher, until there is room);
-- decodes on the worker thread; a payload that does not decode is logged once per key, counted,
+- decodes before the handler; a payload that does not decode is logged once per key, counted,
   and skipped;
-- calls the operator's handlers and timers from that one worker thread;
+- calls the operator's handlers and timers one at a time, never two at once: timers and queued
+  messages from the worker thread; a message on a ``block`` input whose queue is empty, while
+  nothing else is being handled, straight from the Zenoh thread that received it ("inline"), which
+  spares the hand-off between the two threads (see ``INLINE``);
 - on an exception in a handler logs the traceback and exits with status 1 (the launcher restarts
   it by policy); on SIGTERM/SIGINT calls ``stop()`` and exits 0.
 """
@@ -60,6 +63,18 @@ LOG_MATCH_WAIT_S = 2.0   # how long a node's first log line waits for the record
 # the bytes it came in, without being encoded again (smaller ones cost less to encode than to check).
 FORWARD_MIN_BYTES = 16 * 1024
 
+# Inline delivery (``block`` inputs only; ``LAUNDRY_INLINE=0`` turns it off): a message whose input
+# queue is empty, arriving while no handler or timer runs, is handled on the Zenoh thread that
+# received it instead of being queued for the worker thread. The hand-off costs more than the
+# queueing suggests: while the Zenoh thread waits for the GIL that the worker holds, Zenoh keeps the
+# sample, and so its shared-memory buffer; with the publisher's shared-memory pool used up, Zenoh sends
+# the next ones over the socket (at 1.2 MB, 18-60 % of the samples against 4-6 % inline or for a raw
+# subscriber; docs/experiments/framework.md). An input whose handler takes longer than
+# ``INLINE_MAX_S`` on average (moving average over about 10 messages) is queued while it does, so that
+# a slow handler does not hold Zenoh's thread.
+INLINE = os.environ.get("LAUNDRY_INLINE", "1") != "0"
+INLINE_MAX_S = 0.005
+
 # Per-stage timing of every message (``laundry bench transport --profile``): when set, each node
 # writes ``<dir>/<node>.json`` at its stop with the wall-clock ns of each stage of each message.
 PROFILE_DIR = os.environ.get("LAUNDRY_PROFILE_DIR")
@@ -94,6 +109,8 @@ class _InputQueue:
         self.counters = KeyCounters(key, "in")
         self.warned_decode = False
         self.decode = msgs.decoder(typename)
+        self.inline = INLINE and policy == "block"   # see INLINE; off while handlers are slow
+        self.handler_s = 0.0   # moving average of the handler's duration (s), inline or queued
 
 
 class _PublishLogHandler(logging.Handler):
@@ -154,6 +171,10 @@ class Runtime:
         self.prof_dl = [] if PROFILE_DIR else None
         self.pairer = None      # pipeline.pairing.Pairer when the operator pairs inputs
         self.ack_pub = None     # <ns>/_ack/<node> under a replay barrier (spec "ack")
+        # Held while a handler or timer runs, on whichever thread: handlers never run two at once.
+        self.handler_lock = threading.Lock()
+        self.inline_open = False   # inline delivery allowed: the operator runs and is not stopping
+        self.inline_failed = False # an inline handler raised: the worker exits with EXIT_HANDLER_ERROR
 
     # --- operator-facing -------------------------------------------------------------------
     def publish(self, output: str, msg: Any) -> None:
@@ -227,6 +248,22 @@ class Runtime:
         if prof is not None:
             t2 = item[2]
         c = q.counters
+        if q.inline and self.inline_open and self.handler_lock.acquire(blocking=False):
+            try:
+                with self.cv:
+                    direct = self.inline_open and not q.items
+                    if direct:
+                        c.count += 1
+                        c.window_count += 1
+                        if att is not None:
+                            c.note_seq(att[2], att[0])
+                if direct:
+                    if prof is not None and att is not None:
+                        prof.append((att[2], att[0], t0, t1, t2, time.time_ns()))
+                    self._handle_inline(q, item)
+                    return
+            finally:
+                self.handler_lock.release()
         with self.cv:
             c.count += 1          # arrivals: rate and drops are against what reached the node
             c.window_count += 1
@@ -244,6 +281,21 @@ class Runtime:
             self.cv.notify_all()
         if prof is not None and att is not None:
             prof.append((att[2], att[0], t0, t1, t2, time.time_ns()))
+
+    def _handle_inline(self, q: _InputQueue, item) -> None:
+        """Deliver one message on the Zenoh thread (``handler_lock`` held). A handler that raises
+        stops the node as on the worker thread."""
+        try:
+            self._deliver(q, *item)
+            if self.ack_pub is not None:
+                self._ack(q, item[1])
+        except Exception:
+            self.log.error("handler raised:\n%s", traceback.format_exc())
+            self.failed = self.inline_failed = True
+            self.inline_open = False
+            with self.cv:
+                self.cv.notify_all()
+            return
 
     def _health_loop(self) -> None:
         pub = self.session.declare_publisher(bus.health_key(self.namespace, self.node_id),
@@ -399,7 +451,7 @@ class Runtime:
         outs = {n: o for n, o in self.spec["outputs"].items() if o.get("wait_match")}
         consumers = {c for o in outs.values() for c in o.get("consumers", [])}
         if not outs:
-            self.consumers_ready.set()
+            self._open_inputs()
             return
         timeout = float(self.spec.get("wait_consumers_s", 10.0))
         t_end = time.monotonic() + timeout
@@ -423,15 +475,19 @@ class Runtime:
                              f"consumers {', '.join(missing)}" if missing else "a subscriber on every output")
         finally:
             sub.undeclare()
+            self._open_inputs()
+
+    def _open_inputs(self) -> None:
+        """Our consumers are live: queued messages and timers are served, inline delivery may start."""
+        with self.cv:
             self.consumers_ready.set()
-            with self.cv:
-                self.cv.notify_all()
+            self.inline_open = not (self.stop_requested or _SIGNALLED.is_set())
+            self.cv.notify_all()
 
     def _next_work(self):
-        """Under the lock: a ready input item or due timer, or None after waiting a little.
+        """Under ``cv``: a ready input item or due timer, or None (never waits).
         Nothing is handled before our consumers are live (``_wait_for_consumers``)."""
         if not self.consumers_ready.is_set():
-            self.cv.wait(0.05)
             return None
         for q in self.queues.values():
             if q.items:
@@ -447,33 +503,52 @@ class Runtime:
                 nxt = now + period
             heapq.heappush(self.timers, (nxt, tid, period, cb))
             return ("timer", cb, None)
+        return None
+
+    def _idle_wait(self) -> None:
+        """Under ``cv``, with nothing to do: wait for a message, the next timer, or 0.1 s."""
+        if not self.consumers_ready.is_set():
+            self.cv.wait(0.05)
+            return
+        if any(q.items for q in self.queues.values()):
+            return
         wait = 0.1
         if self.timers:
-            wait = min(wait, max(0.0, self.timers[0][0] - now))
-        self.cv.wait(wait)
-        return None
+            wait = min(wait, max(0.0, self.timers[0][0] - time.monotonic()))
+        if wait > 0:
+            self.cv.wait(wait)
 
     def _loop(self) -> int:
         # Fairness: rotate the order of queues so one busy input cannot starve another.
-        while not (self.stop_requested or _SIGNALLED.is_set()):
+        while not (self.stop_requested or _SIGNALLED.is_set() or self.inline_failed):
+            # The handler lock is taken before an item is popped, so that an inline delivery
+            # (which needs an empty queue) can never overtake an item already popped.
+            with self.handler_lock:
+                with self.cv:
+                    work = self._next_work()
+                    if work is not None and work[0] == "input":
+                        q = work[1]
+                        self.queues[q.name] = self.queues.pop(q.name)  # move to the end
+                if work is not None:
+                    try:
+                        if work[0] == "timer":
+                            work[1]()
+                        else:
+                            self._deliver(work[1], *work[2])
+                            if self.ack_pub is not None:
+                                self._ack(work[1], work[2][1])
+                    except Exception:
+                        self.log.error("handler raised:\n%s", traceback.format_exc())
+                        self.failed = True
+                        self.inline_open = False
+                        return EXIT_HANDLER_ERROR
+                    continue
             with self.cv:
-                work = self._next_work()
-                if work is not None and work[0] == "input":
-                    q = work[1]
-                    self.queues[q.name] = self.queues.pop(q.name)  # move to the end
-            if work is None:
-                continue
-            try:
-                if work[0] == "timer":
-                    work[1]()
-                else:
-                    self._deliver(work[1], *work[2])
-                    if self.ack_pub is not None:
-                        self._ack(work[1], work[2][1])
-            except Exception:
-                self.log.error("handler raised:\n%s", traceback.format_exc())
-                self.failed = True
-                return EXIT_HANDLER_ERROR
+                self._idle_wait()
+        with self.handler_lock:        # an inline delivery under way ends first; none starts after
+            self.inline_open = False
+        if self.inline_failed:
+            return EXIT_HANDLER_ERROR
         return self._drain()
 
     def _drain(self) -> int:
@@ -519,11 +594,15 @@ class Runtime:
         if st:
             c.latencies_ms.append((recv_ns - st) / 1e6)
         meta = Meta(q.key, seq, st, recv_ns, epoch)
+        t_handler = time.perf_counter()
         if self.pairer is None:
             self.op.on_input(q.name, msg, meta)
         else:   # paired inputs (pipeline.pairing): what is due now, partners in meta.paired
             for name, m, mt in self.pairer.offer(q.name, msg, meta):
                 self.op.on_input(name, m, mt)
+        if q.policy == "block":
+            q.handler_s += 0.1 * (time.perf_counter() - t_handler - q.handler_s)
+            q.inline = INLINE and q.handler_s < INLINE_MAX_S
         if prof is not None and seq is not None:
             prof.append((epoch, seq, st, t0, t1, time.time_ns()))
 
