@@ -536,12 +536,8 @@ def _segment_inside(xyz, valid, pts, sub, n_valid, up, W_list, wall_pts, rim_not
     centre = 0.5 * (edges[k] + edges[k + 1])
     s0 = float(np.median(sh[np.abs(sh - centre) < p.ransac_distance_m]))
     bottom = np.r_[up_w, -s0]
-    # local least-squares refinement in a band too thin to straddle layers (floor and bottom a wall's
-    # floor apart) but as wide as half the cloth threshold: a band narrower than the remaining depth
-    # noise clips it and lets the fit tilt (0.9 deg, 5 mm across a 0.7 m bin seen 1.1 m away)
-    bottom_band_m = max(0.5 * p.ransac_distance_m, 0.5 * p.cloth_min_height_m)
-    for _ in range(2):
-        band = np.abs(sub_in @ bottom[:3] + bottom[3]) < bottom_band_m
+    for _ in range(2):          # local least-squares refinement in a band too thin to straddle layers
+        band = np.abs(sub_in @ bottom[:3] + bottom[3]) < 0.5 * p.ransac_distance_m
         if band.sum() < 10:
             break
         bottom = fit_plane_lsq(sub_in[band])
@@ -584,7 +580,7 @@ def _segment_inside(xyz, valid, pts, sub, n_valid, up, W_list, wall_pts, rim_not
         n_outside += sw <= p.wall_margin_m
         np.minimum(smin, sw, out=smin)
     # final least-squares refinement of the bottom on the full-resolution points in its band
-    band = in_walls & (np.abs(height) < bottom_band_m)
+    band = in_walls & (np.abs(height) < 0.5 * p.ransac_distance_m)
     if band.sum() >= 10:
         bottom = fit_plane_lsq(pts[band].astype(np.float64))
         bf = bottom.astype(np.float32)
