@@ -10,7 +10,9 @@ topology (hub + peers, shared memory on, blocking congestion control):
 
 "framework" = a ``BenchSource`` operator publishing a ``sensor_msgs/Image`` (CDR encode, publish
 with attachment, ledger) to a ``BenchSink`` operator (receive queue, CDR decode to a numpy view).
-"raw" = ``session.put(bytes)`` to a subscriber callback taking ``payload.to_bytes()``.
+"raw" = ``session.put(bytes)`` to a subscriber callback taking ``payload.to_bytes()``. Both sides run
+with the C allocator settings the launcher gives every process of a graph (``bus.MALLOC_TUNABLES``,
+unless GLIBC_TUNABLES is set), so the ratio is the framework's own cost.
 
 Raw and framework runs alternate (``--repeats``, at least 5 by default), so both see the same
 machine; the bench prints the load (``uptime``, CPU count) before and after, each side's spread
@@ -187,11 +189,12 @@ def _run_raw(hub: str, size: int, rate: float, count: int, work: Path, tag: str)
     out = work / f"raw-{tag}.json"
     key = f"bench/raw/{tag}"
     args = [hub, key, str(size), str(rate), str(count), str(out)]
-    sub = subprocess.Popen([sys.executable, "-m", "pipeline.bench_transport", "--child", "sub", *args])
+    env = bus.process_env(dict(os.environ))   # the allocator the graph's processes get (bus.MALLOC_TUNABLES)
+    sub = subprocess.Popen([sys.executable, "-m", "pipeline.bench_transport", "--child", "sub", *args], env=env)
     t_end = time.monotonic() + 30
     while not Path(str(out) + ".ready").exists() and time.monotonic() < t_end:
         time.sleep(0.02)
-    pub = subprocess.Popen([sys.executable, "-m", "pipeline.bench_transport", "--child", "pub", *args])
+    pub = subprocess.Popen([sys.executable, "-m", "pipeline.bench_transport", "--child", "pub", *args], env=env)
     pub.wait(timeout=300)
     try:
         sub.wait(timeout=150)

@@ -100,6 +100,23 @@ class ShmPool:
         return buf
 
 
+# The C allocator of every process of a graph (nodes, recorder, monitor; the launcher sets it in their
+# environment unless GLIBC_TUNABLES is set already). glibc serves blocks from 128 KB up (until its
+# threshold adapts) with mmap and gives freed ones back with munmap, and trims the heap's top beyond
+# 128 KB: every large message costs fresh pages and, in a process with several threads, TLB
+# shoot-downs across the CPUs, for the encoded bytes, Zenoh's copy and the received bytes alike.
+# With blocks up to 16 MB from the heap and up to 64 MB of free heap kept, a put of a 300 KB message
+# from a fresh buffer took 122 µs instead of 362 µs (median of 5 x 400, docs/experiments/framework.md).
+# A process keeps at most that much freed memory: its resident size can stay up to 64 MB higher.
+MALLOC_TUNABLES = "glibc.malloc.mmap_threshold=16777216:glibc.malloc.trim_threshold=67108864"
+
+
+def process_env(env: dict[str, str]) -> dict[str, str]:
+    """``env`` for a process of the graph: ``MALLOC_TUNABLES`` added unless GLIBC_TUNABLES is set."""
+    env.setdefault("GLIBC_TUNABLES", MALLOC_TUNABLES)
+    return env
+
+
 def encoding(typename: str) -> zenoh.Encoding:
     return zenoh.Encoding(ENCODING_PREFIX + typename)
 

@@ -186,7 +186,7 @@ class Launcher:
 
     # --- process management ------------------------------------------------------------------
     def _start(self, np_: NodeProc) -> None:
-        env = dict(os.environ)
+        env = bus.process_env(dict(os.environ))
         env["LAUNDRY_NODE_SPEC"] = json.dumps(dict(np_.spec, restarts=np_.restarts))
         env["PYTHONUNBUFFERED"] = "1"
         env["LAUNDRY_LEDGER_DIR"] = str(self.ledger_dir)
@@ -200,7 +200,7 @@ class Launcher:
         np_.reader.start()
 
     def _start_extra(self, x: ExtraProc) -> None:
-        env = dict(os.environ)
+        env = bus.process_env(dict(os.environ))
         env.update(x.env)
         env["PYTHONUNBUFFERED"] = "1"
         env["LAUNDRY_HUB"] = self.hub_endpoint
