@@ -12,7 +12,8 @@ An operator is a class::
             self.publish("y", msgs.make("std_msgs/msg/Float64", data=msg.data * self.params.gain))
 
 The framework (``pipeline.runtime``) runs each operator in its own process, decodes inputs from
-Zenoh, calls ``on_input`` from one worker thread (handlers never run concurrently), and encodes
+Zenoh, calls ``on_input`` one message at a time (handlers and timers never run concurrently; a
+fast handler of a ``block`` input may run on Zenoh's receiving thread, see ``pipeline.runtime.INLINE``), and encodes
 what ``publish`` is given. ``setup`` runs once before inputs arrive, ``stop`` once at shutdown.
 Inputs that belong together (depth with its camera_info) are declared with ``Input.pair_with``:
 the runtime hands them over together (``pipeline.pairing``).
@@ -149,7 +150,7 @@ class Operator:
         """Called once, before any input is delivered."""
 
     def on_input(self, name: str, msg: Any, meta: Meta) -> None:
-        """Called for each message on input ``name`` (from one worker thread)."""
+        """Called for each message on input ``name``, never while another handler or timer runs."""
 
     def stop(self) -> None:
         """Called once at shutdown."""
@@ -160,7 +161,7 @@ class Operator:
         self._runtime.publish(output, msg)
 
     def add_timer(self, period_s: float, callback: Callable[[], None]) -> None:
-        """Call ``callback()`` every ``period_s`` seconds from the worker thread."""
+        """Call ``callback()`` every ``period_s`` seconds from the worker thread (never during a handler)."""
         self._runtime.add_timer(period_s, callback)
 
     def set_status(self, code: str, detail: str = "") -> None:
