@@ -11,7 +11,10 @@ baseline 75 mm. Fixed above the table looking down, as in paper 000.
 
 Poses (choices): picoflexx over a bin 0.45-0.65 m above the rim, 5 cm lateral jitter, looking at the
 bin's bottom centre (+-5 cm) -> tilt under ~10 deg, image rotated -180..180 deg about the optical axis
-(the wrist turns). Xtion 1.0-1.2 m above the table top, up to 10 cm lateral offset. Washer:
+(the wrist turns). Xtion 1.0-1.2 m above the table top, up to 10 cm lateral offset, then turned
+about the point it looks at by 0-18 deg (``TABLE_TILT_RAD``) towards any azimuth, so the table is
+not perpendicular to the optical axis: the real Kinect images of garments on a table of the CloPeMa
+set show 2-16 deg (sim/README.md). Washer:
 picoflexx 0.55-0.75 m in front of the door, 0.05-0.25 m above the door centre, looking 12 cm below it.
 
 Wide bin scenes (``sim.scenes`` ``randomize="wide"``): 0.40-1.20 m above the rim (``WIDE_HEIGHT_M``),
@@ -58,6 +61,7 @@ PROFILES = {
 DEFAULT_PROFILE = {"bin": "picoflexx", "washer": "picoflexx", "table": "xtion"}
 WIDE_HEIGHT_M = (0.40, 1.20)                  # camera above the bin rim
 WIDE_TILT_RAD = (0.0, np.deg2rad(15.0))       # optical axis from straight down
+TABLE_TILT_RAD = (0.0, np.deg2rad(18.0))      # xtion over a table: the table is not perpendicular to it
 
 
 def camera_pose_values(scene: Scene, T_world_camera: np.ndarray) -> dict:
@@ -112,4 +116,11 @@ def sample_camera_pose(scene: Scene, profile: CameraProfile, rng: np.random.Gene
     T_wc = look_at(eye, target, T[:3, 0])
     spin = rng.uniform(-np.pi, np.pi) if profile.name == "picoflexx" else rng.uniform(-0.2, 0.2)
     T_wc[:3, :3] = T_wc[:3, :3] @ rot_axis(np.array([0, 0, 1.0]), spin)
+    if scene.kind == "table" and profile.name == "xtion":
+        # drawn after every earlier draw: the untilted pose of a seed is the one it always had
+        tilt, azimuth = rng.uniform(*TABLE_TILT_RAD), rng.uniform(-np.pi, np.pi)
+        axis = np.array([np.cos(azimuth), np.sin(azimuth), 0.0])
+        R = rot_axis(axis, tilt)
+        T_wc[:3, :3] = R @ T_wc[:3, :3]
+        T_wc[:3, 3] = target + R @ (T_wc[:3, 3] - target)
     return T_wc

@@ -138,23 +138,84 @@ def extract_hem_elements(depth_m: np.ndarray, K: np.ndarray, params: HemParams |
     empty = HemElements(np.zeros((0, 4, 4)), np.zeros((0, 2), int), np.zeros(0, int), np.zeros((H, W), bool))
     if depth_m.ndim != 2 or not np.isfinite(depth_m).any():
         return empty
-    plane, (v0, v1, u0, u1) = None, (0, H, 0, W)
+    plane, (v0, v1, u0, u1), cloth = None, (0, H, 0, W), None
     if p.support_plane:
         P = back_project(np.asarray(depth_m, np.float32), K, organized=True)[0]
         fin = np.isfinite(P[..., 2])
         plane = fit_support_plane(P[fin], p.support_inlier_m)
-        if plane is not None:
+        if plane is not None and p.cloth_mask == "layer":
+            cloth = layer_cloth_mask(P, plane, K, p)
+            v0, v1, u0, u1 = _mask_window(cloth, 24)
+        elif plane is not None:
             v0, v1, u0, u1 = _cloth_window(P, plane, p)
     Kw = np.array(K, dtype=np.float64)
     Kw[0, 2] -= u0
     Kw[1, 2] -= v0
-    el = _extract_in_window(np.asarray(depth_m, np.float32)[v0:v1, u0:u1], Kw, p, plane)
+    el = _extract_in_window(np.asarray(depth_m, np.float32)[v0:v1, u0:u1], Kw, p, plane,
+                            None if cloth is None else cloth[v0:v1, u0:u1])
     full_mask = np.zeros((H, W), bool)
     full_mask[v0:v1, u0:u1] = el.hem_pixel_mask
     el.hem_pixel_mask = full_mask
     if len(el.pixels):
         el.pixels = el.pixels + np.array([u0, v0])
     return el
+
+
+def _normalized_blur(x: np.ndarray, mask: np.ndarray, sigma_px: float) -> tuple[np.ndarray, np.ndarray]:
+    """Gaussian mean of ``x`` over ``mask`` pixels only, and the mask's own blurred weight."""
+    w = ndimage.gaussian_filter(mask.astype(np.float32), sigma_px)
+    return ndimage.gaussian_filter(np.where(mask, x, 0.0).astype(np.float32), sigma_px) / np.maximum(w, 1e-6), w
+
+
+def _hysteresis(x: np.ndarray, seed: float, grow: float) -> np.ndarray:
+    lab, _ = ndimage.label(x > grow)
+    keep = np.unique(lab[x > seed])
+    return np.isin(lab, keep[keep > 0])
+
+
+def layer_cloth_mask(P: np.ndarray, plane, K: np.ndarray, p: HemParams, rounds: int = 3) -> np.ndarray:
+    """(H, W) bool cloth mask from organized camera-frame points ``P`` (H, W, 3) on the support
+    ``plane`` (``HemParams.cloth_mask == "layer"``; the field's docstring).  Departure from the paper
+    (sec. III-A takes hem pixels from depth jumps alone): a single cloth layer on a table is a step of
+    about one quantisation level of a Kinect-class sensor, below any jump threshold that the sensor's
+    noise allows, so the cloth is first found as a region and its outline counts as a jump.  Runs on
+    every 2nd pixel (the smoothing is 15 mm: nothing finer is lost) and is upsampled."""
+    H, W = P.shape[:2]
+    Q = P[::2, ::2]
+    with np.errstate(invalid="ignore"):
+        h = Q @ plane[0] + plane[1]
+    fin = np.isfinite(h)
+    if not fin.any():
+        return np.zeros((H, W), bool)
+    z = float(np.median(Q[..., 2][fin]))
+    px = float(K[0][0]) / 2 / z                               # pixels (of the half image) per metre
+    h = np.where(fin, h, 0.0).astype(np.float32)
+    flat = fin & (np.abs(h) < 0.01)
+    hs, _ = _normalized_blur(h, fin, p.layer_smooth_m * px)
+    cloth = _hysteresis(np.where(fin, hs, 0.0), 2 * p.layer_seed_m, p.layer_grow_m)
+    min_px = p.min_cloth_area_m2 * px * px
+    for _ in range(rounds):
+        table = flat & ~ndimage.binary_dilation(cloth, iterations=2)
+        bg, w = _normalized_blur(h, table, p.layer_background_m * px)
+        bg_far, _ = _normalized_blur(h, table, 6 * p.layer_background_m * px)
+        bg = np.where(w > 0.05, bg, bg_far)
+        hs, _ = _normalized_blur(h - bg, fin, p.layer_smooth_m * px)
+        cloth = ndimage.binary_fill_holes(_hysteresis(np.where(fin, hs, 0.0), p.layer_seed_m, p.layer_grow_m))
+        lab, n = ndimage.label(cloth)
+        if n:
+            sizes = ndimage.sum(np.ones_like(lab), lab, np.arange(1, n + 1))
+            cloth = np.isin(lab, 1 + np.nonzero(sizes >= min_px)[0])
+    full = np.repeat(np.repeat(cloth, 2, axis=0), 2, axis=1)[:H, :W]
+    return full
+
+
+def _mask_window(mask: np.ndarray, margin: int):
+    """Bounding box (v0, v1, u0, u1) of ``mask`` grown by ``margin``; the whole image when empty."""
+    H, W = mask.shape
+    rows, cols = np.nonzero(mask.any(axis=1))[0], np.nonzero(mask.any(axis=0))[0]
+    if len(rows) == 0:
+        return 0, H, 0, W
+    return max(rows[0] - margin, 0), min(rows[-1] + margin + 1, H), max(cols[0] - margin, 0), min(cols[-1] + margin + 1, W)
 
 
 def _cloth_window(P: np.ndarray, plane, p: HemParams):
@@ -175,14 +236,18 @@ def _cloth_window(P: np.ndarray, plane, p: HemParams):
     return max(rows[0] - m, 0), min(rows[-1] + m + 1, H), max(cols[0] - m, 0), min(cols[-1] + m + 1, W)
 
 
-def _extract_in_window(depth_m: np.ndarray, K: np.ndarray, p: HemParams, plane) -> HemElements:
-    """:func:`extract_hem_elements` on one window with the support ``plane`` (or None) known."""
+def _extract_in_window(depth_m: np.ndarray, K: np.ndarray, p: HemParams, plane,
+                       cloth: np.ndarray | None = None) -> HemElements:
+    """:func:`extract_hem_elements` on one window with the support ``plane`` (or None) known and,
+    with ``cloth_mask == "layer"``, the window's ``cloth`` mask."""
     H, W = depth_m.shape
     empty = HemElements(np.zeros((0, 4, 4)), np.zeros((0, 2), int), np.zeros(0, int), np.zeros((H, W), bool))
     depth_m = prepare_depth(depth_m, p)
     P = back_project(depth_m, K, organized=True)[0]
     above = None
-    if plane is not None:
+    if cloth is not None:
+        above = cloth & np.isfinite(depth_m)
+    elif plane is not None:
         with np.errstate(invalid="ignore"):
             above = (P @ plane[0] + plane[1]) > p.support_margin_m   # height above the plane
             # drop specks of sensor noise above the support, fill pinholes in the cloth

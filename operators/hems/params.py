@@ -34,6 +34,20 @@ class HemParams:
     """Above the 99th percentile of filtered xtion noise on the table at 1.1 m (2.0-2.4 mm) and
     below the height of a flat towel on it (sim: 3-4 mm); the mask is opened and closed 3x3."""
     support_inlier_m: float = 0.005
+    cloth_mask: str = "layer"
+    """How the cloth is told from its support. ``"plane"``: pixels higher than ``support_margin_m``
+    above the RANSAC plane (right for ideal sensors). ``"layer"`` (default): the height above the
+    plane minus the table's own smooth residual (low-frequency distortion of a Kinect-class sensor,
+    interpolated under the cloth from table pixels by a Gaussian of ``layer_background_m``), smoothed
+    by ``layer_smooth_m``, thresholded with hysteresis (seeds above ``layer_seed_m``, grown over
+    ``layer_grow_m``), holes filled, components under ``min_cloth_area_m2`` dropped; three rounds.
+    A single 2-4 mm towel layer is about one quantisation step at 1 m: a per-pixel margin cannot see
+    it through the sensor's correlated noise and distortion (docs/experiments/hems.md)."""
+    layer_smooth_m: float = 0.015
+    layer_seed_m: float = 0.0022
+    layer_grow_m: float = 0.0013
+    layer_background_m: float = 0.04
+    min_cloth_area_m2: float = 0.01
     neighbour_offset_px: int = 2
     """Depth is compared with the 8 neighbours this many pixels away."""
     jump_threshold_m: float = 0.004
