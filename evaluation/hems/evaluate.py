@@ -48,6 +48,8 @@ from operators.hems.core import (HemParams, coarse_descriptor, describe_shape, m
 from operators.hems.database import (LabelParams, cloth_size_m, element_corner_distance_m, load_scene,
                        prepare_samples, scene_paths, visible_corner_ids)
 
+from .outline import chance_share, element_outline_share
+
 
 def scene_group(scene: dict) -> str:
     """The settled towel an image shows: the sidecar's ``source_scene`` (views) or the file stem."""
@@ -271,6 +273,7 @@ def evaluate(data_dir, k_values=(10, 100, 200, 500, 1000), learning_sizes=(50, 1
     all_q = np.arange(n)
     queries = all_q if max_queries is None or max_queries >= n else np.sort(rng.choice(n, max_queries, replace=False))
     out = {"n_scenes": len(paths), "n_labelled": n, "n_towels": int(len(set(groups))), "rows": [], "sweep": []}
+    out.update(outline_shares(samples, scenes, lp))
     if n < 2:
         return out
 
@@ -375,8 +378,25 @@ def evaluate(data_dir, k_values=(10, 100, 200, 500, 1000), learning_sizes=(50, 1
     return out
 
 
+def outline_shares(samples, scenes, label: LabelParams) -> dict:
+    """``outline_share_pct``: hem elements of the labelled images within 3 cm of the cloth's outline
+    (``evaluation.hems.outline``, pooled); ``outline_chance_pct``: the same for every cloth pixel."""
+    on = tot = c_on = c_tot = 0
+    for s, sc in zip(samples, scenes):
+        if "cloth_mask" not in sc or "uv" not in sc:
+            continue
+        size = cloth_size_m(sc, label)
+        a, b = element_outline_share(sc, s.elements.pixels, size)
+        c, d = chance_share(sc, size)
+        on, tot, c_on, c_tot = on + a, tot + b, c_on + c, c_tot + d
+    return {"outline_share_pct": round(100.0 * on / max(tot, 1), 2),
+            "outline_chance_pct": round(100.0 * c_on / max(c_tot, 1), 2)}
+
+
 def format_table(result: dict) -> str:
-    lines = [f"images {result['n_scenes']}, labelled {result['n_labelled']}, towels {result.get('n_towels', '?')}",
+    lines = [f"images {result['n_scenes']}, labelled {result['n_labelled']}, towels {result.get('n_towels', '?')}, "
+             f"hem elements within 3 cm of the outline {result.get('outline_share_pct', float('nan')):.1f} % "
+             f"(cloth pixels {result.get('outline_chance_pct', float('nan')):.1f} %)",
              f"{'method':<14}{'best5 %':>9}{'best3 %':>9}{'corner5 %':>10}{'corner3 %':>10}"
              f"{'s/image':>10}{'cpu s':>8}{'queries':>9}"]
     for r in result["rows"] + result["sweep"]:

@@ -173,7 +173,7 @@ def _hysteresis(x: np.ndarray, seed: float, grow: float) -> np.ndarray:
     return np.isin(lab, keep[keep > 0])
 
 
-def layer_cloth_mask(P: np.ndarray, plane, K: np.ndarray, p: HemParams, rounds: int = 3) -> np.ndarray:
+def layer_cloth_mask(P: np.ndarray, plane, K: np.ndarray, p: HemParams) -> np.ndarray:
     """(H, W) bool cloth mask from organized camera-frame points ``P`` (H, W, 3) on the support
     ``plane`` (``HemParams.cloth_mask == "layer"``; the field's docstring).  Departure from the paper
     (sec. III-A takes hem pixels from depth jumps alone): a single cloth layer on a table is a step of
@@ -192,20 +192,49 @@ def layer_cloth_mask(P: np.ndarray, plane, K: np.ndarray, p: HemParams, rounds: 
     h = np.where(fin, h, 0.0).astype(np.float32)
     flat = fin & (np.abs(h) < 0.01)
     hs, _ = _normalized_blur(h, fin, p.layer_smooth_m * px)
-    cloth = _hysteresis(np.where(fin, hs, 0.0), 2 * p.layer_seed_m, p.layer_grow_m)
     min_px = p.min_cloth_area_m2 * px * px
-    for _ in range(rounds):
+
+    def clean(c):
+        c = ndimage.binary_fill_holes(c)
+        lab, n = ndimage.label(c)
+        if n:
+            sizes = ndimage.sum(np.ones_like(lab), lab, np.arange(1, n + 1))
+            c = np.isin(lab, 1 + np.nonzero(sizes >= min_px)[0])
+        return c
+
+    cloth = clean(_hysteresis(np.where(fin, hs, 0.0), p.layer_init_seed_m, p.layer_grow_m))
+    if not cloth.any():
+        # nothing stands a layer pair above the plane (a single flat layer): start from the height
+        # above the table's large-scale residual instead
+        bg, _ = _normalized_blur(h, flat, 6 * p.layer_background_m * px)
+        hs, _ = _normalized_blur(h - bg, fin, p.layer_smooth_m * px)
+        cloth = clean(_hysteresis(np.where(fin, hs, 0.0), p.layer_seed_m, p.layer_grow_m))
+    bg = np.zeros_like(h)
+    for _ in range(p.layer_rounds):
         table = flat & ~ndimage.binary_dilation(cloth, iterations=2)
         bg, w = _normalized_blur(h, table, p.layer_background_m * px)
         bg_far, _ = _normalized_blur(h, table, 6 * p.layer_background_m * px)
         bg = np.where(w > 0.05, bg, bg_far)
         hs, _ = _normalized_blur(h - bg, fin, p.layer_smooth_m * px)
-        cloth = ndimage.binary_fill_holes(_hysteresis(np.where(fin, hs, 0.0), p.layer_seed_m, p.layer_grow_m))
-        lab, n = ndimage.label(cloth)
-        if n:
-            sizes = ndimage.sum(np.ones_like(lab), lab, np.arange(1, n + 1))
-            cloth = np.isin(lab, 1 + np.nonzero(sizes >= min_px)[0])
-    full = np.repeat(np.repeat(cloth, 2, axis=0), 2, axis=1)[:H, :W]
+        cloth = clean(_hysteresis(np.where(fin, hs, 0.0), p.layer_seed_m, p.layer_grow_m))
+    tall = np.zeros_like(cloth)
+    if cloth.any():
+        # the smoothing moves the outline of a tall step outwards by about its width: there, where
+        # the cloth stands clearly above the table, the lightly smoothed height decides the outline
+        band = int(np.ceil(2 * p.layer_smooth_m * px))
+        fine, _ = _normalized_blur(h - bg, fin, 1.0)
+        tall = ndimage.maximum_filter(np.where(cloth, hs, 0.0), 2 * band + 1) > 3 * p.layer_grow_m
+        near_edge = cloth & ~ndimage.binary_erosion(cloth, iterations=band)
+        cloth &= ~(near_edge & tall & (fine < p.layer_grow_m))
+        cloth = ndimage.binary_fill_holes(ndimage.binary_opening(cloth))
+    up = lambda a: np.repeat(np.repeat(a, 2, axis=0), 2, axis=1)[:H, :W]   # noqa: E731
+    full = up(cloth)
+    if full.any():
+        # the same at full resolution on the 3 pixels inside the upsampled outline
+        with np.errstate(invalid="ignore"):
+            h_full = P @ plane[0] + plane[1] - up(bg)
+        rim = full & ~ndimage.binary_erosion(full, iterations=3)
+        full &= ~(rim & up(tall) & ~(h_full > p.layer_grow_m))
     return full
 
 

@@ -44,14 +44,19 @@ class HemParams:
     A single 2-4 mm towel layer is about one quantisation step at 1 m: a per-pixel margin cannot see
     it through the sensor's correlated noise and distortion (docs/experiments/hems.md)."""
     layer_smooth_m: float = 0.015
-    layer_seed_m: float = 0.0022
-    layer_grow_m: float = 0.0013
+    layer_seed_m: float = 0.0026
+    layer_grow_m: float = 0.0016
     layer_background_m: float = 0.04
+    layer_rounds: int = 3
+    layer_init_seed_m: float = 0.0052
     min_cloth_area_m2: float = 0.01
     neighbour_offset_px: int = 2
     """Depth is compared with the 8 neighbours this many pixels away."""
-    jump_threshold_m: float = 0.004
-    """A neighbour is 'far' when it is deeper by more than this (or has no data)."""
+    jump_threshold_m: float = 0.007
+    """A neighbour is 'far' when it is deeper by more than this (or has no data).  7 mm, two
+    quantisation steps of a Kinect-class sensor at 1.1 m: at 4 mm the correlated noise of one step
+    makes interior hem pixels (placed towels, realistic xtion: 66.9 % of elements on the outline at
+    7 mm vs 64.5 % at 4 mm, same scenes; docs/experiments/hems.md)."""
     min_far_neighbours: int = 3
     """'Several': a pixel is a hem pixel when at least this many of its 8 neighbours are far."""
     sphere_diameter_m: float = 0.012

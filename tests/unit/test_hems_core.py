@@ -116,7 +116,9 @@ def test_bad_inputs_never_raise():
     assert det.detect(np.full((240, 320), 0.7, np.float32), np.eye(2)).status == "no_hem_elements"
     tiny = np.full((240, 320), 0.7, np.float32)
     tiny[100:106, 100:106] = 0.69
-    r = det.detect(tiny, K)
+    r = det.detect(tiny, K)                      # 14 mm across: under min_cloth_area_m2, no cloth
+    assert r.status == "no_hem_elements" and len(r.grasp_poses) == 0
+    r = core.HemGraspDetector(None, core.HemParams(cloth_mask="plane")).detect(tiny, K)
     assert r.status == "too_few_hem_elements" and len(r.grasp_poses) == 0
     r = det.detect(step_depth(), K)
     assert r.status == "empty_database" and len(r.elements) > 10 and len(r.grasp_poses) == 0

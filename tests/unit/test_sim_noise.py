@@ -10,7 +10,7 @@ from sim.camera import PROFILES
 
 
 def test_structured_light_noise_grows_with_depth_squared_and_is_quantised():
-    p = noise.StructuredLightParams()
+    p = noise.StructuredLightParams.ideal()
     rng = np.random.default_rng(0)
     fb = p.focal_px * p.baseline_m
     for z in (1.0, 2.0, 3.0):
@@ -23,8 +23,33 @@ def test_structured_light_noise_grows_with_depth_squared_and_is_quantised():
         sigma_model = z**2 / fb * np.hypot(p.sigma_disparity_px, p.disparity_step_px / np.sqrt(12))
         sigma = float(np.std(out - clean))
         assert 0.8 * sigma_model < sigma < 1.2 * sigma_model, (z, sigma, sigma_model)
-    # Khoshelham & Elberink's figure: ~4 cm random error at 5 m
-    assert 0.03 < 25 / fb * p.sigma_disparity_px < 0.05
+    # Khoshelham & Elberink's figure: ~4 cm random error at 5 m (noise and quantisation)
+    assert 0.03 < 25 / fb * np.hypot(p.sigma_disparity_px, p.disparity_step_px / np.sqrt(12)) < 0.05
+
+
+def test_realistic_structured_light_is_correlated_distorted_and_keeps_a_layer_step():
+    """The default (realistic) xtion: on a flat plane at 1.1 m the values change between horizontal
+    neighbours on few pixels (correlated noise: quantisation bands, as on real Kinect images), a
+    smooth distortion of about a millimetre remains after a plane fit, and a 3 mm cloth layer is a
+    step seen on average."""
+    rng = np.random.default_rng(3)
+    clean = np.full((240, 320), 1.1, np.float32)
+    clean[80:160, 100:220] -= 0.003
+    out = noise.structured_light(clean, np.zeros_like(clean), np.ones(clean.shape, bool), rng)
+    assert np.isfinite(out).all()
+    table = np.ones(clean.shape, bool)
+    table[70:170, 90:230] = False
+    pair = table[:, 1:] & table[:, :-1]
+    change = np.mean((out[:, 1:] != out[:, :-1])[pair])
+    ideal = noise.structured_light(clean, np.zeros_like(clean), np.ones(clean.shape, bool), rng,
+                                   noise.StructuredLightParams.ideal())
+    change_ideal = np.mean((ideal[:, 1:] != ideal[:, :-1])[pair])
+    assert change < 0.6 * change_ideal, (change, change_ideal)
+    step = np.mean(out[table]) - np.mean(out[90:150, 110:210])
+    assert 0.0015 < step < 0.0045, step
+    field = noise.distortion_field((240, 320), np.random.default_rng(0))
+    assert abs(np.std(field) - 1.0) < 1e-6
+    assert np.std(np.diff(field, axis=0)) < 0.1              # smooth down the image
 
 
 def test_structured_light_drops_grazing_and_unlit_pixels_and_out_of_range():
