@@ -111,13 +111,44 @@ def share_over(data_dir, params=None, p: OutlineParams = OutlineParams()) -> dic
             "chance_pct": 100.0 * c_on / max(c_tot, 1), "cpu_s_per_image": float(np.median(secs)) if secs else 0.0}
 
 
+def real_share(folder, params=None, pattern: str = "cloD*.png", focal_px: float = 570.0,
+               p: OutlineParams = OutlineParams()) -> dict:
+    """Real 16-bit depth PNGs (mm) without ground truth: the share of hem elements within
+    ``radius_m`` of the outline of ``evaluation.sim.sensor.reference_cloth_mask`` (a cloth detector
+    independent of the extraction's, 3 px smoothing, 1.5 mm above the table; fine on 4-5 mm garment
+    edges, not a ground truth).  ``focal_px``: the Kinect's nominal focal length, principal point
+    at the centre (the images come without intrinsics)."""
+    from PIL import Image
+
+    from evaluation.sim.sensor import reference_cloth_mask
+    from operators.hems.elements import extract_hem_elements
+    from operators.hems.params import HemParams
+
+    rows = []
+    for f in sorted(Path(folder).rglob(pattern)):
+        a = np.asarray(Image.open(f)).astype(np.float32)
+        d = np.where(a > 0, a / 1e3, np.nan).astype(np.float32)
+        H, W = d.shape
+        K = np.array([[focal_px, 0, (W - 1) / 2], [0, focal_px, (H - 1) / 2], [0, 0, 1.0]])
+        cloth, _, _ = reference_cloth_mask(d)
+        el = extract_hem_elements(d, K, params or HemParams())
+        edge = cloth & ~ndimage.binary_erosion(cloth, border_value=1)
+        dist = ndimage.distance_transform_edt(~edge) * np.nan_to_num(d, nan=float(np.nanmedian(d))) / focal_px
+        near = dist[el.pixels[:, 1], el.pixels[:, 0]] <= p.radius_m if len(el) else np.zeros(0, bool)
+        chance = float(np.mean(dist[cloth] <= p.radius_m)) if cloth.any() else 0.0
+        rows.append({"image": f.name, "elements": len(el), "outline_share_pct": 100.0 * float(np.mean(near)) if len(el) else 0.0,
+                     "chance_pct": 100.0 * chance})
+    return {"images": rows, "outline_share_pct": float(np.median([r["outline_share_pct"] for r in rows])) if rows else 0.0}
+
+
 if __name__ == "__main__":
     import argparse
 
     from operators.hems.params import HemParams
 
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--data", nargs="+", required=True)
+    ap.add_argument("--data", nargs="*", default=[])
+    ap.add_argument("--real", default=None, help="folder of real 16-bit depth PNGs (mm), e.g. CloPeMa's example/")
     ap.add_argument("--variants", nargs="*", default=["default"],
                     help="HemParams overrides as JSON objects, or 'default'")
     a = ap.parse_args()
@@ -126,3 +157,7 @@ if __name__ == "__main__":
             hp = HemParams() if v == "default" else replace(HemParams(), **json.loads(v))
             r = share_over(folder, hp)
             print(json.dumps({"data": str(Path(folder).name), "variant": v, **{k: round(x, 3) if isinstance(x, float) else x for k, x in r.items()}}), flush=True)
+    if a.real:
+        for v in a.variants:
+            hp = HemParams() if v == "default" else replace(HemParams(), **json.loads(v))
+            print(json.dumps({"data": "real", "variant": v, **real_share(a.real, hp)}, default=float), flush=True)

@@ -71,16 +71,15 @@ def _smooth(x: np.ndarray, mask: np.ndarray, sigma: float) -> np.ndarray:
     return ndimage.gaussian_filter(np.where(mask, x, 0.0), sigma) / np.maximum(w, 1e-9)
 
 
-def depth_statistics(depth_m: np.ndarray) -> dict:
-    """The statistics of one depth image (module docstring); ``depth_m`` (H, W) metres, NaN or 0 = none."""
+def reference_cloth_mask(depth_m: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(cloth, near-plane pixels, residual mm) of one depth image: the cloth as this module finds it
+    (module docstring), independent of the hem extraction's own mask; a reference for real images,
+    which have no ground truth."""
     z = np.asarray(depth_m, np.float64)
     valid = np.isfinite(z) & (z > 0)
-    rows, cols = np.nonzero(valid.any(axis=1))[0], np.nonzero(valid.any(axis=0))[0]
-    frame = np.zeros_like(valid)
-    frame[rows[0]:rows[-1] + 1, cols[0]:cols[-1] + 1] = True
     zn = np.where(valid, z, np.nan)
     zp, _ = _inverse_plane(zn, valid)
-    r = (zn - zp) * 1e3                                                  # mm, negative = above the table
+    r = (zn - zp) * 1e3
     near = valid & (np.abs(r) < 15.0)
     up = _smooth(-r, near, 3.0)
     cloth = near & (up > 1.5)
@@ -89,6 +88,18 @@ def depth_statistics(depth_m: np.ndarray) -> dict:
     if n:
         sizes = ndimage.sum(np.ones_like(lab), lab, np.arange(1, n + 1))
         cloth = np.isin(lab, 1 + np.nonzero(sizes >= 2000)[0])
+    return cloth, near, r
+
+
+def depth_statistics(depth_m: np.ndarray) -> dict:
+    """The statistics of one depth image (module docstring); ``depth_m`` (H, W) metres, NaN or 0 = none."""
+    z = np.asarray(depth_m, np.float64)
+    valid = np.isfinite(z) & (z > 0)
+    rows, cols = np.nonzero(valid.any(axis=1))[0], np.nonzero(valid.any(axis=0))[0]
+    frame = np.zeros_like(valid)
+    frame[rows[0]:rows[-1] + 1, cols[0]:cols[-1] + 1] = True
+    zn = np.where(valid, z, np.nan)
+    cloth, near, _ = reference_cloth_mask(z)
     table = near & ~ndimage.binary_dilation(cloth, iterations=8)
     zp, c = _inverse_plane(zn, table, rounds=3, keep=0.98)
     r = (zn - zp) * 1e3

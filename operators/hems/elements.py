@@ -199,7 +199,8 @@ def layer_cloth_mask(P: np.ndarray, plane, K: np.ndarray, p: HemParams) -> np.nd
         lab, n = ndimage.label(c)
         if n:
             sizes = ndimage.sum(np.ones_like(lab), lab, np.arange(1, n + 1))
-            c = np.isin(lab, 1 + np.nonzero(sizes >= min_px)[0])
+            keep = (sizes >= min_px) & (sizes >= p.min_cloth_fraction_of_largest * sizes.max())
+            c = np.isin(lab, 1 + np.nonzero(keep)[0])
         return c
 
     cloth = clean(_hysteresis(np.where(fin, hs, 0.0), p.layer_init_seed_m, p.layer_grow_m))

@@ -50,6 +50,10 @@ class HemParams:
     layer_rounds: int = 3
     layer_init_seed_m: float = 0.0052
     min_cloth_area_m2: float = 0.01
+    min_cloth_fraction_of_largest: float = 0.5
+    """Cloth components smaller than this fraction of the largest are dropped (0 = keep all). 0.5:
+    one towel on a table; the sensor's distortion bands make smaller blobs (tuning scenes: 78.9 ->
+    81.1 % hand towel, 74.2 -> 74.5 % bath towel of the elements on the outline)."""
     neighbour_offset_px: int = 2
     """Depth is compared with the 8 neighbours this many pixels away."""
     jump_threshold_m: float = 0.007
