@@ -11,7 +11,11 @@ perpendicular to the hem, pointing out of the cloth across the boundary (towards
 z = x cross y = ellipsoid minor axis, pointing away from the camera (approach direction).
 
 The support plane comes from ``geometry.planes.ransac_plane`` and the 3D points from
-``geometry.camera.back_project``.
+``geometry.camera.back_project``.  With ``HemParams.cloth_mask == "layer"`` (default) the cloth is
+first found as a region above the support (:func:`layer_cloth_mask`) and a neighbour off it counts
+as far: a departure from the paper's jump test alone (sec. III-A), which on a Kinect-class sensor
+at 1 m cannot see a single 2-4 mm layer's edge (one quantisation step) and puts elements on the
+table and the cloth's interior; measured side by side in docs/experiments/hems.md.
 """
 
 from __future__ import annotations
