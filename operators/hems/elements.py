@@ -20,6 +20,7 @@ table and the cloth's interior; measured side by side in docs/experiments/hems.m
 
 from __future__ import annotations
 
+import warnings
 from dataclasses import dataclass
 
 import numpy as np
@@ -177,6 +178,43 @@ def _hysteresis(x: np.ndarray, seed: float, grow: float) -> np.ndarray:
     return np.isin(lab, keep[keep > 0])
 
 
+def _table_model(h: np.ndarray, table: np.ndarray, trim: bool, degree: int = 3) -> np.ndarray:
+    """The table's residual height as a smooth surface plus vertical bands: a cubic in (u, v) fitted
+    to the ``table`` pixels of ``h``, then the median of what is left per column (columns with
+    fewer than 20 % table pixels get 0).  ``trim``: the cloth is not known yet, fit twice and keep
+    the lower 70 % of the residuals the second time (cloth only adds height)."""
+    H, W = h.shape
+    xs = ((np.arange(W, dtype=np.float32) - W / 2) / W)
+    ys = ((np.arange(H, dtype=np.float32) - H / 2) / W)
+    ij = [(i, j) for i in range(degree + 1) for j in range(degree + 1 - i)]
+    xp = [xs ** i for i in range(degree + 1)]
+    yp = [ys ** j for j in range(degree + 1)]
+    m = table.copy()
+    sub = np.zeros_like(m)
+    sub[::3, ::3] = True
+    smooth = np.zeros_like(h)
+    for k in range(2 if trim else 1):
+        vv, uu = np.nonzero(m & sub)
+        if len(vv) < len(ij) * 5:
+            return np.zeros_like(h)
+        A = np.stack([xp[i][uu] * yp[j][vv] for i, j in ij], axis=1).astype(np.float64)
+        c = np.linalg.solve(A.T @ A + 1e-12 * np.eye(len(ij)), A.T @ h[vv, uu].astype(np.float64))
+        smooth = np.zeros_like(h)
+        for ci, (i, j) in zip(c, ij):
+            smooth += np.float32(ci) * np.outer(yp[j], xp[i])
+        if trim and k == 0:
+            r = h - smooth
+            m = table & (r <= np.quantile(r[table], 0.7))
+    r = np.where(m, h - smooth, np.nan)
+    frac = m.mean(axis=0)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)            # columns without table pixels
+        col = np.nanmedian(r, axis=0) if m.any() else np.zeros(W)
+    col = np.where((frac >= 0.2) & np.isfinite(col), col, 0.0)
+    col = ndimage.gaussian_filter1d(col, 1.0)
+    return smooth + col[None, :].astype(np.float32)
+
+
 def layer_cloth_mask(P: np.ndarray, plane, K: np.ndarray, p: HemParams) -> np.ndarray:
     """(H, W) bool cloth mask from organized camera-frame points ``P`` (H, W, 3) on the support
     ``plane`` (``HemParams.cloth_mask == "layer"``; the field's docstring).  Departure from the paper
@@ -207,21 +245,30 @@ def layer_cloth_mask(P: np.ndarray, plane, K: np.ndarray, p: HemParams) -> np.nd
             c = np.isin(lab, 1 + np.nonzero(keep)[0])
         return c
 
-    cloth = clean(_hysteresis(np.where(fin, hs, 0.0), p.layer_init_seed_m, p.layer_grow_m))
-    if not cloth.any():
-        # nothing stands a layer pair above the plane (a single flat layer): start from the height
-        # above the table's large-scale residual instead
-        bg, _ = _normalized_blur(h, flat, 6 * p.layer_background_m * px)
-        hs, _ = _normalized_blur(h - bg, fin, p.layer_smooth_m * px)
-        cloth = clean(_hysteresis(np.where(fin, hs, 0.0), p.layer_seed_m, p.layer_grow_m))
-    bg = np.zeros_like(h)
-    for _ in range(p.layer_rounds):
-        table = flat & ~ndimage.binary_dilation(cloth, iterations=2)
-        bg, w = _normalized_blur(h, table, p.layer_background_m * px)
-        bg_far, _ = _normalized_blur(h, table, 6 * p.layer_background_m * px)
-        bg = np.where(w > 0.05, bg, bg_far)
-        hs, _ = _normalized_blur(h - bg, fin, p.layer_smooth_m * px)
-        cloth = clean(_hysteresis(np.where(fin, hs, 0.0), p.layer_seed_m, p.layer_grow_m))
+    if p.layer_background == "model":
+        cloth = np.zeros_like(fin)
+        bg = np.zeros_like(h)
+        for k in range(p.layer_rounds + 1):
+            table = flat & ~ndimage.binary_dilation(cloth, iterations=2)
+            bg = _table_model(h, table, trim=k == 0)
+            hs, _ = _normalized_blur(h - bg, fin, p.layer_smooth_m * px)
+            cloth = clean(_hysteresis(np.where(fin, hs, 0.0), p.layer_seed_m, p.layer_grow_m))
+    else:
+        cloth = clean(_hysteresis(np.where(fin, hs, 0.0), p.layer_init_seed_m, p.layer_grow_m))
+        if not cloth.any():
+            # nothing stands a layer pair above the plane (a single flat layer): start from the
+            # height above the table's large-scale residual instead
+            bg, _ = _normalized_blur(h, flat, 6 * p.layer_background_m * px)
+            hs, _ = _normalized_blur(h - bg, fin, p.layer_smooth_m * px)
+            cloth = clean(_hysteresis(np.where(fin, hs, 0.0), p.layer_seed_m, p.layer_grow_m))
+        bg = np.zeros_like(h)
+        for _ in range(p.layer_rounds):
+            table = flat & ~ndimage.binary_dilation(cloth, iterations=2)
+            bg, w = _normalized_blur(h, table, p.layer_background_m * px)
+            bg_far, _ = _normalized_blur(h, table, 6 * p.layer_background_m * px)
+            bg = np.where(w > 0.05, bg, bg_far)
+            hs, _ = _normalized_blur(h - bg, fin, p.layer_smooth_m * px)
+            cloth = clean(_hysteresis(np.where(fin, hs, 0.0), p.layer_seed_m, p.layer_grow_m))
     tall = np.zeros_like(cloth)
     if cloth.any():
         # the smoothing moves the outline of a tall step outwards by about its width: there, where

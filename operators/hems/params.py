@@ -37,10 +37,11 @@ class HemParams:
     cloth_mask: str = "layer"
     """How the cloth is told from its support. ``"plane"``: pixels higher than ``support_margin_m``
     above the RANSAC plane (right for ideal sensors). ``"layer"`` (default): the height above the
-    plane minus the table's own smooth residual (low-frequency distortion of a Kinect-class sensor,
-    interpolated under the cloth from table pixels by a Gaussian of ``layer_background_m``), smoothed
-    by ``layer_smooth_m``, thresholded with hysteresis (seeds above ``layer_seed_m``, grown over
-    ``layer_grow_m``), holes filled, components under ``min_cloth_area_m2`` dropped; three rounds.
+    plane minus the table's own residual (the low-frequency distortion of a Kinect-class sensor,
+    ``layer_background``, fitted to table pixels), smoothed by ``layer_smooth_m``, thresholded with
+    hysteresis (seeds above ``layer_seed_m``, grown over ``layer_grow_m``), holes filled, components
+    under ``min_cloth_area_m2`` dropped; ``layer_rounds`` + 1 rounds, each fitting the table
+    without the cloth found before.
     A single 2-4 mm towel layer is about one quantisation step at 1 m: a per-pixel margin cannot see
     it through the sensor's correlated noise and distortion (docs/experiments/hems.md)."""
     layer_smooth_m: float = 0.015
@@ -48,6 +49,12 @@ class HemParams:
     layer_grow_m: float = 0.0016
     layer_background_m: float = 0.04
     layer_rounds: int = 3
+    layer_background: str = "model"
+    """The table's residual under the cloth: ``"model"`` a cubic in (u, v) plus a median per column
+    (the distortion's smooth part and its vertical bands), fitted to table pixels; ``"blur"`` a
+    Gaussian of ``layer_background_m`` over table pixels (absorbs the inside of a flat single layer
+    it has not yet found: tuning scenes 81.1 / 74.5 % against 82.1 / 79.5 % of elements on the
+    outline, hand / bath towels; docs/experiments/hems.md)."""
     layer_init_seed_m: float = 0.0052
     min_cloth_area_m2: float = 0.01
     min_cloth_fraction_of_largest: float = 0.5
