@@ -49,7 +49,15 @@ class WrinkleParams(PoseParams, GraphParams, EntropyParams, SegmentationParams):
     ``noise_target_m`` the depth image is smoothed (NaN-aware Gaussian, sigma_px = sigma /
     (2 sqrt(pi) noise_target_m), at most ``max_depth_smoothing_px``), which brings white noise down to
     about the target; ``cloth_min_height_m`` is at least ``noise_height_factor`` times the remaining
-    noise. (Measured: widening the RANSAC distance to the raw ToF noise instead makes RANSAC return
+    noise.
+
+    Depth jumps (``drop_jump_pixels``): a pixel whose (smoothed) depth departs from the median of the
+    raw depth over ``jump_window_px`` x ``jump_window_px`` pixels by more than ``jump_noise_factor``
+    times the estimated noise (at least ``min_jump_m``) becomes no data. Such pixels lie on no surface:
+    at an occlusion edge (a wall's top against the floor far below it) the sensor's mixed pixels and the
+    smoothing fill the jump with points in mid-air, which the entropy reads as a steep wrinkle and the
+    fold estimate as a tall fold (measured: arm-loop grasps ranked first on them, just outside a wall's
+    outer face 3-11 cm below the rim, missed ``off_cloth``). (Measured: widening the RANSAC distance to the raw ToF noise instead makes RANSAC return
     horizontal slabs through walls and cloth rather than the walls.)
     """
 
@@ -57,6 +65,9 @@ class WrinkleParams(PoseParams, GraphParams, EntropyParams, SegmentationParams):
     noise_target_m: float = 0.0025
     max_depth_smoothing_px: float = 3.0
     noise_height_factor: float = 3.0
+    jump_window_px: int = 5
+    jump_noise_factor: float = 3.0
+    min_jump_m: float = 0.01
 
 
 @dataclass
@@ -192,6 +203,21 @@ def smooth_depth(depth_m: np.ndarray, sigma_px: float) -> np.ndarray:
     return np.where(valid, num / np.maximum(den, 1e-6), np.nan).astype(np.float32)
 
 
+def drop_jump_pixels(depth_raw_m: np.ndarray, depth_m: np.ndarray, window_px: int, tol_m: float) -> np.ndarray:
+    """``depth_m`` with NaN where it departs from the ``window_px`` median of ``depth_raw_m`` by more than
+    ``tol_m`` (WrinkleParams: depth jumps); a window touching no-data pixels counts them as far away."""
+    from scipy import ndimage
+
+    valid = np.isfinite(depth_raw_m)
+    if not valid.any():
+        return depth_m
+    far = float(np.nanmax(depth_raw_m)) + 1.0
+    med = ndimage.median_filter(np.where(valid, depth_raw_m, far).astype(np.float32), size=window_px, mode="nearest")
+    with np.errstate(invalid="ignore"):
+        jump = np.abs(depth_m - med) > tol_m
+    return np.where(jump, np.nan, depth_m).astype(np.float32)
+
+
 def auto_stride(depth_m: np.ndarray, K: np.ndarray, voxel_resolution_m: float) -> int:
     """Largest pixel stride keeping the pixel footprint at the median depth within half a voxel."""
     z = depth_m[::8, ::8]
@@ -218,10 +244,13 @@ def detect_grasps(depth_m: np.ndarray, K: np.ndarray, params: WrinkleParams | No
             K = np.diag([1.0 / stride, 1.0 / stride, 1.0]) @ K
         noise = depth_noise_m(depth)
         remaining = noise
+        raw = depth
         if noise > p.noise_target_m:
             sigma_px = min(p.max_depth_smoothing_px, noise / (2.0 * np.sqrt(np.pi) * p.noise_target_m))
             depth = smooth_depth(depth, sigma_px)
             remaining = noise / (2.0 * np.sqrt(np.pi) * sigma_px)
+        if p.jump_window_px > 1:
+            depth = drop_jump_pixels(raw, depth, p.jump_window_px, max(p.min_jump_m, p.jump_noise_factor * noise))
         p = replace(p, cloth_min_height_m=max(p.cloth_min_height_m, p.noise_height_factor * remaining))
         t1 = time.perf_counter()
         seg: BinSegmentation = segment_bin(depth, K, p)
