@@ -51,9 +51,10 @@ class WrinkleParams(PoseParams, GraphParams, EntropyParams, SegmentationParams):
     about the target; ``cloth_min_height_m`` is at least ``noise_height_factor`` times the remaining
     noise.
 
-    Depth jumps (``drop_jump_pixels``): a pixel whose (smoothed) depth departs from the median of the
-    raw depth over ``jump_window_px`` x ``jump_window_px`` pixels by more than ``jump_noise_factor``
-    times the estimated noise (at least ``min_jump_m``) becomes no data. Such pixels lie on no surface:
+    Depth jumps (``drop_jump_pixels``): a bin-interior pixel whose (smoothed) depth departs from the
+    median of the raw depth over ``jump_window_px`` x ``jump_window_px`` pixels by more than
+    ``jump_noise_factor`` times the estimated noise (at least ``min_jump_m``) is left out of the
+    segmented cloud (the segmentation itself sees every pixel). Such pixels lie on no surface:
     at an occlusion edge (a wall's top against the floor far below it) the sensor's mixed pixels and the
     smoothing fill the jump with points in mid-air, which the entropy reads as a steep wrinkle and the
     fold estimate as a tall fold (measured: arm-loop grasps ranked first on them, just outside a wall's
@@ -66,8 +67,8 @@ class WrinkleParams(PoseParams, GraphParams, EntropyParams, SegmentationParams):
     max_depth_smoothing_px: float = 3.0
     noise_height_factor: float = 3.0
     jump_window_px: int = 5
-    jump_noise_factor: float = 3.0
-    min_jump_m: float = 0.01
+    jump_noise_factor: float = 4.0
+    min_jump_m: float = 0.02
 
 
 @dataclass
@@ -249,11 +250,14 @@ def detect_grasps(depth_m: np.ndarray, K: np.ndarray, params: WrinkleParams | No
             sigma_px = min(p.max_depth_smoothing_px, noise / (2.0 * np.sqrt(np.pi) * p.noise_target_m))
             depth = smooth_depth(depth, sigma_px)
             remaining = noise / (2.0 * np.sqrt(np.pi) * sigma_px)
-        if p.jump_window_px > 1:
-            depth = drop_jump_pixels(raw, depth, p.jump_window_px, max(p.min_jump_m, p.jump_noise_factor * noise))
         p = replace(p, cloth_min_height_m=max(p.cloth_min_height_m, p.noise_height_factor * remaining))
         t1 = time.perf_counter()
         seg: BinSegmentation = segment_bin(depth, K, p)
+        if p.jump_window_px > 1 and seg.interior_mask is not None and seg.status in ("ok", "cloth_over_wall"):
+            tol = max(p.min_jump_m, p.jump_noise_factor * noise)
+            jump = ~np.isfinite(drop_jump_pixels(raw, depth, p.jump_window_px, tol))
+            keep = ~jump[seg.interior_mask]
+            seg = replace(seg, interior_mask=seg.interior_mask & ~jump, points=seg.points[keep])
         timings = {"denoise": t1 - t0, "segmentation": time.perf_counter() - t1}
         if seg.status not in ("ok", "cloth_over_wall"):
             res = WrinkleResult(seg.status, seg.detail, bottom_plane=seg.bottom_plane, wall_planes=seg.wall_planes,
