@@ -22,10 +22,15 @@ KD-tree on unit vectors, on ``original_queries`` queries against at most
 ``spin`` (mean spin image of the hem elements, cosine similarity), ``random`` (a random
 learning sample: what voting alone achieves without shape retrieval) and ``chance`` (five random
 hem elements of the query: the judge's chance level; ``ceiling_pct`` = queries with any passing
-pair of elements).  Baselines only change the
+pair of elements), ``oracle`` (voting with the query's own label: the ceiling of voting) and
+``learned`` (the second method, ``operators.hems.scorer``: a pair scorer over the same hem
+elements, trained on the other folds' images, :func:`learned_row`).  Baselines only change the
 retrieval of the most similar learning sample; voting is the same for all rows.  The cloth mask
 is used to pick the baselines' cloth points (evaluation only).  The learning-set sweep repeats
-``k=max(k_values)`` with random learning subsets of the given sizes.
+``k=max(k_values)`` with random learning subsets of the given sizes.  Every row has two judge
+columns: ``best5_pct`` / ``best3_pct`` (span >= 0.9, the validated proxy) and ``loose5_pct`` /
+``loose3_pct`` (span >= :data:`LOOSE_SPAN` = 0.6, closer to the paper's "two points far apart on
+one hem"), plus ``n_queries``.
 
 Run: ``laundry eval hems --data DIR [--k 10 100 ...] [--max-queries N]``.
 """
@@ -34,7 +39,7 @@ from __future__ import annotations
 
 import json
 import time
-from dataclasses import dataclass, replace
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -45,8 +50,8 @@ from geometry.camera import back_project
 from operators.hems.core import (HemParams, coarse_descriptor, describe_shape, match_sample, posture_vectors,
                    relative_grasp_transforms, select_candidates, shape_similarity, unit_rows,
                    vote_grasp_likelihood)
-from operators.hems.database import (LabelParams, cloth_size_m, element_corner_distance_m, load_scene,
-                       prepare_samples, scene_paths, visible_corner_ids)
+from operators.hems.database import (EdgeProxyParams, LabelParams, edge_spans, element_corner_distance_m,
+                                     load_scene, prepare_samples, scene_paths, visible_corner_ids)
 
 
 def scene_group(scene: dict) -> str:
@@ -74,44 +79,6 @@ def proxy_spreads(scene: dict, pixels: np.ndarray, label: LabelParams) -> bool:
             if any(i != j for i in a for j in b):
                 return True
     return False
-
-
-@dataclass
-class EdgeProxyParams:
-    """The paper's criterion (sec. VI-A: "spread by picking two grasp points out of five
-    candidates", judged by a person) as a geometric rule on the flat cloth: two candidates whose
-    material points lie on the same outer edge, far enough apart along it.  Validated against the
-    physics judge ``evaluation.hems.judge`` (docs/experiments/hems.md)."""
-
-    edge_band_m: float = 0.03
-    """A material point is on an edge when it is this close to it on the flat cloth (the sim's
-    hem band, ``ground_truth.hem_width_m``)."""
-    min_span_fraction: float = 0.9
-    """Their distance along that edge is at least this fraction of the edge's length.  Validated
-    on 42 pairs of 14 sim towels against ``judge.judge_spread``: agreement 73.8 / 76.2 / 81.0 /
-    83.3 / 85.7 % at 0.5 / 0.6 / 0.7 / 0.8 / 0.9 (corner proxy 88.1 %): pairs 50-85 % of an edge
-    apart hang with their ends flopped over (coverage 0.5-0.8), so the physics asks for nearly
-    the whole edge."""
-
-
-def edge_spans(scene: dict, pixels: np.ndarray, label: LabelParams,
-               edge: EdgeProxyParams = EdgeProxyParams()) -> np.ndarray:
-    """(n, n) float: for element pairs ``(i, j)`` (pixels) on one outer edge, their distance along
-    it as a fraction of its length (the largest over shared edges; 0 where they share none).
-    Edges: 0 = v=0 (corners 0-1), 1 = u=1 (1-2), 2 = v=1 (2-3), 3 = u=0 (3-0); an element's
-    material point is the ``uv`` at its pixel."""
-    pixels = np.asarray(pixels, int).reshape(-1, 2)
-    size = cloth_size_m(scene, label)
-    uv = np.asarray(scene["uv"], float)[pixels[:, 1], pixels[:, 0]]
-    m = uv * size                                                   # (n, 2) on the flat cloth
-    ok = np.isfinite(m).all(axis=1)
-    m = np.where(ok[:, None], m, -1.0)
-    across = np.stack([m[:, 1], size[0] - m[:, 0], size[1] - m[:, 1], m[:, 0]], axis=1)   # (n, 4)
-    along = np.stack([m[:, 0], m[:, 1], m[:, 0], m[:, 1]], axis=1)
-    length = np.array([size[0], size[1], size[0], size[1]])
-    on = (np.abs(across) <= edge.edge_band_m) & ok[:, None]
-    span = np.abs(along[:, None, :] - along[None, :, :]) / length            # (n, n, 4)
-    return np.where(on[:, None, :] & on[None, :, :], span, 0.0).max(axis=2)
 
 
 def edge_pairs(scene: dict, pixels: np.ndarray, label: LabelParams,
@@ -200,10 +167,37 @@ def _evaluation_view(scene: dict) -> dict:
     return {k: v for k, v in scene.items() if k in _EVAL_KEYS}
 
 
+LOOSE_SPAN = 0.6
+"""The paper-like judge column: two candidates on one outer edge at least this fraction of it apart."""
+
+
+def _summary(ok5, ok3, corner5, corner3, spans, times, cpu, n_queries) -> dict:
+    """A Table I row from per-query outcomes; ``loose5_pct`` / ``loose3_pct``: the span >= 0.6 judge."""
+    n = max(n_queries, 1)
+    sp = np.asarray(spans, float).reshape(-1, 2) if spans else np.zeros((0, 2))
+    return {"best5_pct": 100.0 * ok5 / n, "best3_pct": 100.0 * ok3 / n,
+            "loose5_pct": 100.0 * float((sp[:, 0] >= LOOSE_SPAN).sum()) / n,
+            "loose3_pct": 100.0 * float((sp[:, 1] >= LOOSE_SPAN).sum()) / n,
+            "corner5_pct": 100.0 * corner5 / n, "corner3_pct": 100.0 * corner3 / n,
+            "edge_spans": [[round(a, 3), round(b, 3)] for a, b in sp],
+            "s_per_image": float(np.median(times)) if len(times) else 0.0,
+            "cpu_s_per_image": float(np.median(cpu)) if len(cpu) else 0.0, "queries": n_queries,
+            "n_queries": n_queries}
+
+
+def _judge_ranked(scene, frames, pix, ranked, label, spread_check):
+    """(ok5, ok3, corner5, corner3, (span5, span3)) of one query's ranked candidates."""
+    memo: dict = {}
+    ok3 = spreads(scene, frames, pix, ranked, 3, label, spread_check, memo)
+    ok5 = spreads(scene, frames, pix, ranked, 5, label, spread_check, memo)
+    return (ok5, ok3, proxy_spreads(scene, pix[ranked[:5]], label), proxy_spreads(scene, pix[ranked[:3]], label),
+            (best_edge_span(scene, pix[ranked[:5]], label), best_edge_span(scene, pix[ranked[:3]], label)))
+
+
 def _run_queries(samples, scenes, retrieve, params, label, queries, learning_of, spread_check,
                  query_time_s):
     """Leave-one-out over ``queries``; ``retrieve(q, learning) -> best learning index``."""
-    ok5 = ok3 = corner5 = corner3 = 0
+    tally = np.zeros(4)
     times, cpu, spans = [], [], []
     for q in queries:
         t0, c0 = time.perf_counter(), time.process_time()
@@ -217,45 +211,85 @@ def _run_queries(samples, scenes, retrieve, params, label, queries, learning_of,
         ranked = select_candidates(frames, L, params.n_candidates, params.candidate_separation_m)
         times.append(time.perf_counter() - t0 + query_time_s[q][0])
         cpu.append(time.process_time() - c0 + query_time_s[q][1])
-        pix = samples[q].elements.pixels
-        memo: dict = {}
-        ok3 += spreads(scenes[q], frames, pix, ranked, 3, label, spread_check, memo)
-        ok5 += spreads(scenes[q], frames, pix, ranked, 5, label, spread_check, memo)
-        corner3 += proxy_spreads(scenes[q], pix[ranked[:3]], label)
-        corner5 += proxy_spreads(scenes[q], pix[ranked[:5]], label)
-        spans.append((best_edge_span(scenes[q], pix[ranked[:5]], label),
-                      best_edge_span(scenes[q], pix[ranked[:3]], label)))
-    n = max(len(queries), 1)
-    return {"best5_pct": 100.0 * ok5 / n, "best3_pct": 100.0 * ok3 / n,
-            "corner5_pct": 100.0 * corner5 / n, "corner3_pct": 100.0 * corner3 / n,
-            "edge_spans": [[round(a, 3), round(b, 3)] for a, b in spans],
-            "s_per_image": float(np.median(times)) if times else 0.0,
-            "cpu_s_per_image": float(np.median(cpu)) if cpu else 0.0, "queries": len(queries)}
+        *flags, span = _judge_ranked(scenes[q], frames, samples[q].elements.pixels, ranked, label, spread_check)
+        tally += flags
+        spans.append(span)
+    return _summary(*tally, spans, times, cpu, len(queries))
+
+
+def placement_folds(groups: np.ndarray, folds: int, seed: int) -> np.ndarray:
+    """Fold of every image, by placement (all images of one settled towel in one fold), seeded."""
+    names = np.unique(groups)
+    order = np.random.default_rng(seed).permutation(len(names))
+    fold_of = {names[k]: int(r % folds) for r, k in enumerate(order)}
+    return np.array([fold_of[g] for g in groups])
+
+
+def learned_row(samples, scenes, params, label, queries, groups, spread_check=None, folds: int = 5,
+                seed: int = 0, scorer_params=None, extract_s=None, edge=EdgeProxyParams()) -> dict:
+    """The learned pair scorer (``operators.hems.scorer``) under ``folds``-fold cross-validation by
+    placement: each query is ranked by a model trained on the labelled images of the other folds
+    (training labels: :func:`edge_spans` >= ``edge.min_span_fraction``)."""
+    from operators.hems.scorer import ScorerParams, fit_scorer, rank_from_pairs
+    sp = scorer_params or ScorerParams(seed=seed)
+    fold = placement_folds(groups, folds, seed)
+    good = [edge_spans(scenes[i], s.elements.pixels, label, edge) >= edge.min_span_fraction
+            for i, s in enumerate(samples)]
+    qset = set(int(q) for q in queries)
+    tally = np.zeros(4)
+    times, cpu, spans, train_s = [], [], [], []
+    for f in range(folds):
+        test = [q for q in np.nonzero(fold == f)[0] if int(q) in qset]
+        if not test:
+            continue
+        train = np.nonzero(fold != f)[0]
+        t0 = time.perf_counter()
+        model = fit_scorer([(samples[i].elements.frames, scenes[i]["depth_m"], scenes[i]["K"], good[i])
+                            for i in train], params, sp)
+        train_s.append(time.perf_counter() - t0)
+        for q in test:
+            frames = samples[q].elements.frames
+            t0, c0 = time.perf_counter(), time.process_time()
+            el, pairs, ps = model.score(frames, np.asarray(scenes[q]["depth_m"], np.float32), scenes[q]["K"], params)
+            ranked = rank_from_pairs(frames, pairs, ps, params.n_candidates, params.candidate_separation_m, el)
+            ex = extract_s[q] if extract_s is not None else (0.0, 0.0)
+            times.append(time.perf_counter() - t0 + ex[0])
+            cpu.append(time.process_time() - c0 + ex[1])
+            *flags, span = _judge_ranked(scenes[q], frames, samples[q].elements.pixels, ranked, label, spread_check)
+            tally += flags
+            spans.append(span)
+    row = _summary(*tally, spans, times, cpu, len(queries))
+    row["train_s_per_fold"] = float(np.median(train_s)) if train_s else 0.0
+    row["folds"] = folds
+    return row
 
 
 def _chance_row(samples, scenes, label, queries, params, seed):
     """Five distinct random hem elements of the query as the candidates (no retrieval, no voting):
     the chance level of the judge; ``ceiling_pct``: queries where any pair of elements passes."""
-    ok5 = ok3 = ceiling = 0
-    spans = []
+    tally = np.zeros(4)
+    ceiling = 0
+    spans, ceil_spans = [], []
     for q in queries:
         pix = samples[q].elements.pixels
         ranked = np.random.default_rng(seed + 3000 + q).permutation(len(pix))[:params.n_candidates]
-        ok5 += edge_proxy_spreads(scenes[q], pix[ranked[:5]], label)
-        ok3 += edge_proxy_spreads(scenes[q], pix[ranked[:3]], label)
+        *flags, span = _judge_ranked(scenes[q], samples[q].elements.frames, pix, ranked, label, None)
+        tally += flags
+        spans.append(span)
         ceiling += edge_proxy_spreads(scenes[q], pix, label)
-        spans.append((best_edge_span(scenes[q], pix[ranked[:5]], label),
-                      best_edge_span(scenes[q], pix[ranked[:3]], label), best_edge_span(scenes[q], pix, label)))
+        ceil_spans.append(best_edge_span(scenes[q], pix, label))
+    row = _summary(*tally, spans, [], [], len(queries))
     n = max(len(queries), 1)
-    return {"best5_pct": 100.0 * ok5 / n, "best3_pct": 100.0 * ok3 / n, "ceiling_pct": 100.0 * ceiling / n,
-            "edge_spans": [[round(x, 3) for x in t] for t in spans],
-            "s_per_image": 0.0, "cpu_s_per_image": 0.0, "queries": len(queries)}
+    row["ceiling_pct"] = 100.0 * ceiling / n
+    row["loose_ceiling_pct"] = 100.0 * float(np.sum(np.asarray(ceil_spans) >= LOOSE_SPAN)) / n
+    return row
 
 
 def evaluate(data_dir, k_values=(10, 100, 200, 500, 1000), learning_sizes=(50, 100, 300, 400),
              params: HemParams | None = None, label: LabelParams | None = None,
              max_queries: int | None = None, original_queries: int = 5, original_max_learning: int = 100,
-             baselines=("fpfh", "spin", "random", "chance"), spread_check=None, seed: int = 0, verbose: bool = True) -> dict:
+             baselines=("fpfh", "spin", "random", "chance", "oracle", "learned"), spread_check=None, seed: int = 0,
+             verbose: bool = True, learned_folds: int = 5) -> dict:
     """Leave-one-out table (see module docstring).  Returns ``{"rows": [...], "sweep": [...],
     "n_scenes", "n_labelled"}``; each row has method, best5_pct, best3_pct, s_per_image."""
     p = params or HemParams()
@@ -336,6 +370,16 @@ def evaluate(data_dir, k_values=(10, 100, 200, 500, 1000), learning_sizes=(50, 1
         if name == "chance":
             out["rows"].append(log({"method": "chance", **_chance_row(samples, scenes, lp, queries, p, seed)}))
             continue
+        if name == "oracle":
+            row = _run_queries(samples, scenes, lambda q, learning: int(q), p, lp, queries, loo, spread_check,
+                               extract_s)
+            out["rows"].append(log({"method": "oracle", **row}))
+            continue
+        if name == "learned":
+            row = learned_row(samples, scenes, p, lp, queries, groups, spread_check, learned_folds, seed,
+                              extract_s=extract_s)
+            out["rows"].append(log({"method": "learned", **row}))
+            continue
         if name == "random":
             def retrieve_random(q, learning):
                 return int(np.random.default_rng(seed + 2000 + q).choice(learning))
@@ -377,11 +421,12 @@ def evaluate(data_dir, k_values=(10, 100, 200, 500, 1000), learning_sizes=(50, 1
 
 def format_table(result: dict) -> str:
     lines = [f"images {result['n_scenes']}, labelled {result['n_labelled']}, towels {result.get('n_towels', '?')}",
-             f"{'method':<14}{'best5 %':>9}{'best3 %':>9}{'corner5 %':>10}{'corner3 %':>10}"
-             f"{'s/image':>10}{'cpu s':>8}{'queries':>9}"]
+             f"{'method':<14}{'best5 %':>9}{'best3 %':>9}{'span.6 5 %':>11}{'span.6 3 %':>11}{'corner5 %':>10}"
+             f"{'corner3 %':>10}{'s/image':>10}{'cpu s':>8}{'queries':>9}"]
     for r in result["rows"] + result["sweep"]:
         name = r["method"] + (f" n={r['learning']}" if "learning" in r else "")
-        lines.append(f"{name:<14}{r['best5_pct']:>9.1f}{r['best3_pct']:>9.1f}{r.get('corner5_pct', float('nan')):>10.1f}"
+        lines.append(f"{name:<14}{r['best5_pct']:>9.1f}{r['best3_pct']:>9.1f}{r.get('loose5_pct', float('nan')):>11.1f}"
+                     f"{r.get('loose3_pct', float('nan')):>11.1f}{r.get('corner5_pct', float('nan')):>10.1f}"
                      f"{r.get('corner3_pct', float('nan')):>10.1f}{r['s_per_image']:>10.3f}"
                      f"{r.get('cpu_s_per_image', 0.0):>8.3f}{r['queries']:>9}")
     return "\n".join(lines)
@@ -396,7 +441,11 @@ def add_arguments(ap) -> None:
     ap.add_argument("--learning", type=int, nargs="*", default=[50, 100, 300, 400])
     ap.add_argument("--max-queries", type=int, default=None)
     ap.add_argument("--original-queries", type=int, default=5)
-    ap.add_argument("--baselines", nargs="*", default=["fpfh", "spin", "random", "chance"])
+    ap.add_argument("--baselines", nargs="*", default=["fpfh", "spin", "random", "chance", "oracle", "learned"],
+                    help="extra rows: fpfh, spin (retrieval baselines), random (a random learning sample), chance "
+                         "(five random elements), oracle (the query's own label), learned (the pair scorer, "
+                         "cross-validated by placement)")
+    ap.add_argument("--learned-folds", type=int, default=5, help="folds by placement for the learned row")
     ap.add_argument("--sim-check", action="store_true",
                     help="judge spreading with the physics judge (evaluation.hems.judge, ~20-60 s per pair)")
 
@@ -408,7 +457,8 @@ def run(a) -> dict:
     from .judge import judge_spread_check
     return evaluate(a.data[0], a.k, a.learning, max_queries=a.max_queries,
                     original_queries=a.original_queries, baselines=a.baselines, verbose=False,
-                    spread_check=judge_spread_check() if a.sim_check else None, seed=a.seed)
+                    spread_check=judge_spread_check() if a.sim_check else None, seed=a.seed,
+                    learned_folds=a.learned_folds)
 
 
 if __name__ == "__main__":

@@ -130,6 +130,44 @@ def visible_corner_ids(scene: dict) -> set[int]:
     return {int(c) for c, v in zip(ids, vis) if v}
 
 
+@dataclass
+class EdgeProxyParams:
+    """The paper's criterion (sec. VI-A: "spread by picking two grasp points out of five
+    candidates", judged by a person) as a geometric rule on the flat cloth: two candidates whose
+    material points lie on the same outer edge, far enough apart along it.  Validated against the
+    physics judge ``evaluation.hems.judge`` (docs/experiments/hems.md)."""
+
+    edge_band_m: float = 0.03
+    """A material point is on an edge when it is this close to it on the flat cloth (the sim's
+    hem band, ``ground_truth.hem_width_m``)."""
+    min_span_fraction: float = 0.9
+    """Their distance along that edge is at least this fraction of the edge's length.  Validated
+    on 42 pairs of 14 sim towels against ``judge.judge_spread``: agreement 73.8 / 76.2 / 81.0 /
+    83.3 / 85.7 % at 0.5 / 0.6 / 0.7 / 0.8 / 0.9 (corner proxy 88.1 %): pairs 50-85 % of an edge
+    apart hang with their ends flopped over (coverage 0.5-0.8), so the physics asks for nearly
+    the whole edge."""
+
+
+def edge_spans(scene: dict, pixels: np.ndarray, label: LabelParams,
+               edge: EdgeProxyParams = EdgeProxyParams()) -> np.ndarray:
+    """(n, n) float: for element pairs ``(i, j)`` (pixels) on one outer edge, their distance along
+    it as a fraction of its length (the largest over shared edges; 0 where they share none).
+    Edges: 0 = v=0 (corners 0-1), 1 = u=1 (1-2), 2 = v=1 (2-3), 3 = u=0 (3-0); an element's
+    material point is the ``uv`` at its pixel."""
+    pixels = np.asarray(pixels, int).reshape(-1, 2)
+    size = cloth_size_m(scene, label)
+    uv = np.asarray(scene["uv"], float)[pixels[:, 1], pixels[:, 0]]
+    m = uv * size                                                   # (n, 2) on the flat cloth
+    ok = np.isfinite(m).all(axis=1)
+    m = np.where(ok[:, None], m, -1.0)
+    across = np.stack([m[:, 1], size[0] - m[:, 0], size[1] - m[:, 1], m[:, 0]], axis=1)   # (n, 4)
+    along = np.stack([m[:, 0], m[:, 1], m[:, 0], m[:, 1]], axis=1)
+    length = np.array([size[0], size[1], size[0], size[1]])
+    on = (np.abs(across) <= edge.edge_band_m) & ok[:, None]
+    span = np.abs(along[:, None, :] - along[None, :, :]) / length            # (n, n, 4)
+    return np.where(on[:, None, :] & on[None, :, :], span, 0.0).max(axis=2)
+
+
 def label_scene(scene: dict, elements: HemElements, label: LabelParams | None = None):
     """Two grasp elements that spread the towel: ``((i, j), (corner_i, corner_j))`` or None."""
     lp = label or LabelParams()
