@@ -226,13 +226,17 @@ def placement_folds(groups: np.ndarray, folds: int, seed: int) -> np.ndarray:
 
 
 def learned_row(samples, scenes, params, label, queries, groups, spread_check=None, folds: int = 5,
-                seed: int = 0, scorer_params=None, extract_s=None, edge=EdgeProxyParams()) -> dict:
+                seed: int = 0, scorer_params=None, extract_s=None, edge=EdgeProxyParams(),
+                unlabelled=()) -> dict:
     """The learned pair scorer (``operators.hems.scorer``) under ``folds``-fold cross-validation by
-    placement: each query is ranked by a model trained on the labelled images of the other folds
-    (training labels: :func:`edge_spans` >= ``edge.min_span_fraction``)."""
+    placement: each query is ranked by a model trained on the images of the other folds (training
+    labels: :func:`edge_spans` >= ``edge.min_span_fraction``).  ``unlabelled``: ``(group, (frames,
+    depth_m, K, good))`` of the images without a label pair (no queries, but free training data)."""
     from operators.hems.scorer import ScorerParams, fit_scorer, rank_from_pairs
     sp = scorer_params or ScorerParams(seed=seed)
-    fold = placement_folds(groups, folds, seed)
+    extra_groups = np.array([g for g, _ in unlabelled], dtype=groups.dtype if len(groups) else str)
+    fold_all = placement_folds(np.concatenate([groups, extra_groups]), folds, seed)
+    fold, extra_fold = fold_all[:len(groups)], fold_all[len(groups):]
     good = [edge_spans(scenes[i], s.elements.pixels, label, edge) >= edge.min_span_fraction
             for i, s in enumerate(samples)]
     qset = set(int(q) for q in queries)
@@ -244,8 +248,9 @@ def learned_row(samples, scenes, params, label, queries, groups, spread_check=No
             continue
         train = np.nonzero(fold != f)[0]
         t0 = time.perf_counter()
-        model = fit_scorer([(samples[i].elements.frames, scenes[i]["depth_m"], scenes[i]["K"], good[i])
-                            for i in train], params, sp)
+        images = [(samples[i].elements.frames, scenes[i]["depth_m"], scenes[i]["K"], good[i]) for i in train]
+        images += [im for (_, im), fx in zip(unlabelled, extra_fold) if fx != f]
+        model = fit_scorer(images, params, sp)
         train_s.append(time.perf_counter() - t0)
         for q in test:
             frames = samples[q].elements.frames
@@ -376,8 +381,13 @@ def evaluate(data_dir, k_values=(10, 100, 200, 500, 1000), learning_sizes=(50, 1
             out["rows"].append(log({"method": "oracle", **row}))
             continue
         if name == "learned":
+            from operators.hems.scorer import training_images
+            used = {s.sample_id for s in samples}
+            rest = [x for x in paths if Path(x).stem not in used]
+            extra = [(scene_group(load_scene(x)), im) for x in rest for im in training_images([x], p, lp)]
             row = learned_row(samples, scenes, p, lp, queries, groups, spread_check, learned_folds, seed,
-                              extract_s=extract_s)
+                              extract_s=extract_s, unlabelled=extra)
+            row["n_unlabelled_train"] = len(extra)
             out["rows"].append(log({"method": "learned", **row}))
             continue
         if name == "random":

@@ -79,9 +79,12 @@ def _empty_result(status, shape, elements=None, message="", timings=None):
 class HemGraspDetector:
     """Grasp points of a towel from one range image, against a learning database."""
 
-    def __init__(self, database: Database | None, params: HemParams | None = None):
+    def __init__(self, database: Database | None, params: HemParams | None = None, scorer=None):
+        """``scorer``: a :class:`~.scorer.PairScorer` (``load_scorer``), used when
+        ``params.method == "learned"`` (the database is then not needed)."""
         self.params = params or (database.params if database is not None else HemParams())
         self.database = database
+        self.scorer = scorer
         self._relative_cache: dict[int, np.ndarray] = {}
 
     def relative_for(self, n: int) -> np.ndarray:
@@ -113,6 +116,8 @@ class HemGraspDetector:
             return _empty_result("no_hem_elements", shape, elements, "no hem pixels", timings)
         if len(elements) < p.min_elements:
             return _empty_result("too_few_hem_elements", shape, elements, f"{len(elements)} hem elements", timings)
+        if p.method == "learned":
+            return self._detect_learned(depth, K, elements, shape, timings, t0)
         if descriptor is None:
             descriptor = unit_rows(describe_shape(elements.frames, p))
         t2 = time.perf_counter()
@@ -129,13 +134,33 @@ class HemGraspDetector:
         cand = select_candidates(elements.frames, L, p.n_candidates, p.candidate_separation_m)
         t4 = time.perf_counter()
         timings["vote_s"] = t4 - t3
-        fx = K[0, 0]
+        return self._result(elements, K, shape, L, cand, timings, t0, str(db.sample_ids[best]), similarity)
+
+    def _result(self, elements, K, shape, L, cand, timings, t0, match="", similarity=0.0, message=""):
+        p = self.params
         zmed = float(np.median(elements.frames[:, 2, 3]))
-        radius_px = max(1, int(round(p.element_spacing_m / 2 * fx / max(zmed, 1e-3))))
+        radius_px = max(1, int(round(p.element_spacing_m / 2 * K[0, 0] / max(zmed, 1e-3))))
         img = likelihood_image(shape, elements.pixels, L, radius_px)
         timings["total_s"] = time.perf_counter() - t0
         return HemGraspResult(status="ok", elements=elements.frames, element_pixels=elements.pixels,
                               likelihood=img, element_likelihood=L,
                               grasp_poses=elements.frames[cand], grasp_scores=L[cand],
-                              grasp_element_index=cand, matched_sample_id=str(db.sample_ids[best]),
-                              similarity=similarity, timings_s=timings)
+                              grasp_element_index=cand, matched_sample_id=match,
+                              similarity=similarity, timings_s=timings, message=message)
+
+    def _detect_learned(self, depth, K, elements, shape, timings, t0) -> HemGraspResult:
+        """``method = learned``: the pair scorer ranks the input's own elements (:mod:`.scorer`);
+        the element likelihood is the best pair score an element takes part in."""
+        if self.scorer is None:
+            return _empty_result("no_model", shape, elements, "method learned needs a scorer model", timings)
+        from .scorer import rank_from_pairs
+        t1 = time.perf_counter()
+        try:
+            L, pairs, ps = self.scorer.score(elements.frames, depth, K, self.params)
+        except Exception as exc:  # never raise on bad input
+            return _empty_result("no_hem_elements", shape, elements, f"scoring failed: {exc}", timings)
+        cand = rank_from_pairs(elements.frames, pairs, ps, self.params.n_candidates,
+                               self.params.candidate_separation_m, L)
+        timings["score_s"] = time.perf_counter() - t1
+        best = float(ps.max()) if len(ps) else 0.0
+        return self._result(elements, K, shape, L, cand, timings, t0, message=f"best pair {best:.2f}")

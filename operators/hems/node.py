@@ -21,7 +21,9 @@ class HemGrasps(Operator):
                "likelihood": Output("sensor_msgs/msg/Image", "32FC1 grasp likelihood in [0, 1]"),
                "elements": Output("geometry_msgs/msg/PoseArray", "hem-element frames"),
                "match": Output("std_msgs/msg/String", "id of the most similar learning sample")}
-    params = {"database": Param(str, "", "learning database .npz written by operators.hems.database")}
+    params = {"database": Param(str, "", "learning database .npz written by operators.hems.database"),
+              "method": Param(str, "vote", "vote (the paper's retrieval and voting) or learned (the pair scorer)"),
+              "model": Param(str, "", "pair-scorer model .npz written by operators.hems.scorer (method learned)")}
 
     def setup(self):
         db = None
@@ -32,7 +34,23 @@ class HemGrasps(Operator):
                 self.log.info("hems database %s: %d samples", self.params.database, len(db))
             except (OSError, ValueError, KeyError) as exc:
                 self.log.error("cannot load hems database %s: %s", self.params.database, exc)
-        self.detector = HemGraspDetector(db)
+        scorer = None
+        if self.params.method not in ("vote", "learned"):
+            self.log.error("hems: method %r is neither vote nor learned; using vote", self.params.method)
+        if self.params.method == "learned" and self.params.model:
+            from .scorer import load_scorer
+            try:
+                scorer = load_scorer(self.params.model)
+                self.log.info("hems scorer model %s", self.params.model)
+            except (OSError, ValueError, KeyError) as exc:
+                self.log.error("cannot load hems scorer model %s: %s", self.params.model, exc)
+        params = db.params if db is not None else None
+        if self.params.method == "learned":
+            from dataclasses import replace
+
+            from .params import HemParams
+            params = replace(params or HemParams(), method="learned")
+        self.detector = HemGraspDetector(db, params, scorer)
 
     def on_input(self, name, msg, meta):
         # name == "depth": its camera_info comes with it (a depth that arrives first waits for it).

@@ -77,6 +77,11 @@ class HemParams:
     max_voters: int = 300
     """Learning elements C_k used for voting (evenly strided) to bound N_in x N_k proposals."""
 
+    # --- method
+    method: str = "vote"
+    """``vote``: the paper's retrieval of the most similar learning sample and voting (sec. IV-V);
+    ``learned``: the pair scorer of :mod:`.scorer` over the same hem elements (needs a model)."""
+
     # --- output
     n_candidates: int = 5
     candidate_separation_m: float = 0.03

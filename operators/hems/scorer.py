@@ -330,3 +330,47 @@ def load_scorer(path) -> PairScorer:
         raw = json.loads(str(z["params_json"]))
         sp = ScorerParams(**{k: v for k, v in raw.items() if k in ScorerParams.__dataclass_fields__})
         return PairScorer(TreeEnsemble.from_arrays(z, "unary"), TreeEnsemble.from_arrays(z, "pair"), sp)
+
+
+# ----------------------------------------------------------------------------- training from scene files
+
+def training_images(paths, hem: HemParams, label=None, edge=None):
+    """``(frames, depth_m, K, good)`` for each scene file (labelled or not: every image gives free
+    labels), ``good`` = ``database.edge_spans >= edge.min_span_fraction``; images with fewer than
+    ``hem.min_elements`` hem elements are skipped."""
+    from .database import EdgeProxyParams, LabelParams, edge_spans, load_scene
+    from .elements import extract_hem_elements
+    lp, ep = label or LabelParams(), edge or EdgeProxyParams()
+    out = []
+    for path in paths:
+        scene = load_scene(path)
+        el = extract_hem_elements(scene["depth_m"], scene["K"], hem)
+        if len(el) < hem.min_elements:
+            continue
+        out.append((el.frames, np.asarray(scene["depth_m"], np.float32), np.asarray(scene["K"], float),
+                    edge_spans(scene, el.pixels, lp, ep) >= ep.min_span_fraction))
+    return out
+
+
+def main(argv=None):
+    """``python -m operators.hems.scorer DATA_DIR OUT.npz``: train the pair scorer on every scene file."""
+    import argparse
+
+    from .database import scene_paths
+
+    ap = argparse.ArgumentParser(description="Train the hem-element pair scorer (method learned) from scene files.")
+    ap.add_argument("data_dir")
+    ap.add_argument("out")
+    ap.add_argument("--seed", type=int, default=0)
+    a = ap.parse_args(argv)
+    paths = scene_paths(a.data_dir)
+    images = training_images(paths, HemParams())
+    if not images:
+        raise SystemExit(f"{a.data_dir}: no scene files with hem elements")
+    scorer = fit_scorer(images, HemParams(), ScorerParams(seed=a.seed))
+    save_scorer(scorer, a.out)
+    print(f"pair scorer from {len(images)} of {len(paths)} scenes -> {a.out}")
+
+
+if __name__ == "__main__":
+    main()
