@@ -95,3 +95,17 @@ def test_leave_one_out_table(tmp_path):
     res2 = evaluate(tmp_path, k_values=(10,), learning_sizes=(), params=FAST, max_queries=2,
                     original_queries=0, baselines=(), spread_check=never, verbose=False)
     assert res2["rows"][0]["best5_pct"] == 0 and calls and calls[0] == (2, 4, 4)
+
+
+def test_oracle_chance_and_learned_rows(tmp_path):
+    save_scenes(tmp_path, range(12))
+    res = evaluate(tmp_path, k_values=(), learning_sizes=(), params=FAST, original_queries=0,
+                   baselines=("chance", "oracle", "learned"), verbose=False, learned_folds=3)
+    rows = {r["method"]: r for r in res["rows"]}
+    assert list(rows) == ["chance", "oracle", "learned"]
+    for r in rows.values():
+        assert 0 <= r["best3_pct"] <= r["best5_pct"] <= r["loose5_pct"] <= 100
+        assert r["best3_pct"] <= r["loose3_pct"] and r["n_queries"] == res["n_labelled"]
+    assert rows["oracle"]["best5_pct"] >= rows["chance"]["best5_pct"]
+    assert rows["learned"]["folds"] == 3 and rows["learned"]["s_per_image"] > 0
+    assert "span.6 5 %" in format_table(res)
