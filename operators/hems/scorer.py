@@ -29,14 +29,134 @@ import json
 from dataclasses import asdict, dataclass
 
 import numpy as np
+from scipy import ndimage
 from scipy.spatial import ConvexHull, cKDTree
 
+from geometry.camera import back_project
+
+from .elements import fit_support_plane
 from .frames import euler_xyz, invert_frames
 from .params import HemParams
 
 FORMAT = "laundry.hems.scorer/1"
 _DIRECTIONS = np.deg2rad(np.arange(0.0, 180.0, 22.5))
 _PATCH = np.array([-0.03, -0.015, 0.0, 0.015, 0.03])
+_RADII = np.array([0.02, 0.04, 0.07, 0.11])
+_ANGLES = np.linspace(0, 2 * np.pi, 16, endpoint=False)
+_ALONG = np.linspace(0.1, 0.9, 9)
+_STRIDE = 2
+
+
+@dataclass
+class ClothMap:
+    """What the scorer reads of the image besides the elements: the cloth (pixels higher than the
+    support margin above the RANSAC support plane, on a 2x-strided, median-filtered depth image),
+    the plane, and the cloth points projected into it."""
+
+    cloth: np.ndarray          # (H/2, W/2) bool
+    height_m: np.ndarray       # (H/2, W/2) float, height above the plane (NaN = no data)
+    normal: np.ndarray         # (3,) plane normal towards the camera
+    K: np.ndarray
+    cloth_xy: np.ndarray       # (M, 2) cloth points in the plane's 2-D basis
+    basis: np.ndarray          # (2, 3) in-plane axes
+
+    def lookup(self, pts: np.ndarray):
+        """(cloth bool, height) at camera-frame points (..., 3): projected into the image; outside
+        it or without data: not cloth, height 0."""
+        z = np.maximum(pts[..., 2], 1e-3)
+        u = np.round((self.K[0, 0] * pts[..., 0] / z + self.K[0, 2]) / _STRIDE).astype(int)
+        v = np.round((self.K[1, 1] * pts[..., 1] / z + self.K[1, 2]) / _STRIDE).astype(int)
+        H, W = self.cloth.shape
+        ok = (u >= 0) & (u < W) & (v >= 0) & (v < H)
+        uc, vc = np.clip(u, 0, W - 1), np.clip(v, 0, H - 1)
+        h = self.height_m[vc, uc]
+        return ok & self.cloth[vc, uc], np.where(ok & np.isfinite(h), h, 0.0)
+
+
+def cloth_map(depth_m: np.ndarray, K: np.ndarray, hem: HemParams) -> ClothMap:
+    """:class:`ClothMap` of one depth image (camera frame)."""
+    d = np.asarray(depth_m, np.float32)[::_STRIDE, ::_STRIDE]
+    d = np.where(np.isfinite(d), d, np.nan)
+    P, valid = back_project(np.asarray(depth_m, np.float32), K, stride=_STRIDE, organized=True)
+    plane = fit_support_plane(P[valid], hem.support_inlier_m)
+    if plane is None:
+        n, off = np.array([0.0, 0.0, -1.0]), float(np.nanmax(np.where(valid, P[..., 2], np.nan))) if valid.any() else 1.0
+    else:
+        n, off = np.asarray(plane[0], float), float(plane[1])
+    h = np.where(valid, P @ n + off, np.nan)
+    hf = ndimage.median_filter(np.where(valid, h, 0.0), size=3)
+    cloth = valid & (hf > hem.support_margin_m)
+    a = np.cross(n, [1.0, 0.0, 0.0])
+    if np.linalg.norm(a) < 0.1:
+        a = np.cross(n, [0.0, 1.0, 0.0])
+    a /= np.linalg.norm(a)
+    basis = np.stack([a, np.cross(n, a)])
+    pts = P[cloth][::4]
+    return ClothMap(cloth, np.where(valid, hf, np.nan), n, np.asarray(K, float), pts @ basis.T, basis)
+
+
+def _ring_points(p: np.ndarray, basis: np.ndarray, radii: np.ndarray, angles: np.ndarray) -> np.ndarray:
+    """(N, R, A, 3) points on circles of ``radii`` around ``p`` (N, 3) in the plane spanned by ``basis``."""
+    c, s_ = np.cos(angles), np.sin(angles)
+    off = (radii[:, None, None] * (c[None, :, None] * basis[0] + s_[None, :, None] * basis[1]))   # (R, A, 3)
+    return p[:, None, None, :] + off[None]
+
+
+def cloth_features(frames: np.ndarray, cm: ClothMap) -> np.ndarray:
+    """(N, F) per element: the cloth's share on circles of 2-11 cm around it, the longest run of
+    non-cloth directions at 4 and 7 cm, its height, and where it lies in the cloth's own extent
+    (8 directions, distance to the cloth's convex hull)."""
+    p = frames[:, :3, 3]
+    cl, h = cm.lookup(_ring_points(p, cm.basis, _RADII, _ANGLES))       # (N, R, A)
+    share = cl.mean(axis=2)
+    runs = []
+    for r in (1, 2):
+        off = ~cl[:, r, :]
+        doubled = np.concatenate([off, off], axis=1).astype(int)
+        best = np.zeros(len(p))
+        run = np.zeros(len(p))
+        for k in range(doubled.shape[1]):
+            run = (run + 1) * doubled[:, k]
+            best = np.maximum(best, run)
+        runs.append(np.minimum(best, len(_ANGLES)) / len(_ANGLES))
+    _, h0 = cm.lookup(p)
+    ring_h = np.where(cl[:, 1], h[:, 1], np.nan)
+    mean_h = np.nan_to_num(np.nanmean(np.where(cl[:, 1].any(axis=1)[:, None], ring_h, 0.0), axis=1))
+    q = p @ cm.basis.T
+    ang = np.stack([np.cos(_DIRECTIONS), np.sin(_DIRECTIONS)])
+    if len(cm.cloth_xy) >= 10:
+        proj = cm.cloth_xy @ ang
+        lo, hi = proj.min(axis=0), proj.max(axis=0)
+        ext = (q @ ang - lo) / np.maximum(hi - lo, 1e-6)
+        hull_d = _hull_distance(np.concatenate([cm.cloth_xy, q]))[len(cm.cloth_xy):]
+        size = hi - lo
+    else:
+        ext, hull_d, size = np.full((len(p), 8), 0.5), np.zeros(len(p)), np.zeros(8)
+    e2 = np.abs(ext - 0.5) * 2
+    return np.concatenate([share, np.stack(runs, axis=1), np.clip(h0, -0.05, 0.05)[:, None],
+                           np.clip(mean_h, -0.05, 0.05)[:, None], ext, e2, e2.max(axis=1, keepdims=True),
+                           np.sort(e2, axis=1)[:, -2:-1], hull_d[:, None],
+                           np.broadcast_to(np.array([size.max(), size.min()]), (len(p), 2))], axis=1)
+
+
+def segment_features(frames: np.ndarray, cm: ClothMap, i: np.ndarray, j: np.ndarray) -> np.ndarray:
+    """(P, 6) per pair: the cloth's share along the segment i-j, and 3 cm to each side of it in the
+    support plane (an outer edge has cloth on one side only): centre, min and max of the sides,
+    their difference, and the share within 1.5 cm of each side."""
+    p = frames[:, :3, 3]
+    a, b = p[i], p[j]
+    dvec = b - a
+    dplane = dvec - np.outer(dvec @ cm.normal, cm.normal)
+    side = np.cross(cm.normal, dplane)
+    side /= np.maximum(np.linalg.norm(side, axis=1, keepdims=True), 1e-9)
+    line = a[:, None, :] + _ALONG[None, :, None] * dvec[:, None, :]           # (P, 9, 3)
+    out = []
+    for off in (0.0, 0.03, -0.03, 0.015, -0.015):
+        cl, _ = cm.lookup(line + off * side[:, None, :])
+        out.append(cl.mean(axis=1))
+    c, l3, r3, l1, r1 = out
+    return np.stack([c, np.minimum(l3, r3), np.maximum(l3, r3), np.abs(l3 - r3), np.minimum(l1, r1),
+                     np.maximum(l1, r1)], axis=1)
 
 
 @dataclass
@@ -51,7 +171,7 @@ class ScorerParams:
     patch_clip_m: float = 0.05
     """Height-patch values (depth at the sample minus the sample's own depth) are clipped to
     +- this; missing depth counts as +clip (far)."""
-    n_trees: int = 200
+    n_trees: int = 100
     max_leaf_nodes: int = 15
     learning_rate: float = 0.1
     l2_regularization: float = 1.0
@@ -87,8 +207,9 @@ def _hull_distance(q: np.ndarray) -> np.ndarray:
 
 
 def element_features(frames: np.ndarray, depth_m: np.ndarray, K: np.ndarray,
-                     sp: ScorerParams = ScorerParams()) -> np.ndarray:
-    """(N, F) float32 features of every hem element (see the module docstring)."""
+                     sp: ScorerParams = ScorerParams(), cm: ClothMap | None = None) -> np.ndarray:
+    """(N, F) float32 features of every hem element (see the module docstring); ``cm``: the
+    image's :class:`ClothMap` (none: the element-only features)."""
     n = len(frames)
     p = frames[:, :3, 3]
     R = frames[:, :3, :3]
@@ -129,11 +250,12 @@ def element_features(frames: np.ndarray, depth_m: np.ndarray, K: np.ndarray,
     glob = np.broadcast_to(np.array([n, scale[0], scale[1]], float), (n, 3))
     return np.concatenate([qn, np.abs(qn), np.linalg.norm(qn, axis=1, keepdims=True), extreme, ext,
                            ext.max(axis=1, keepdims=True), hull_d[:, None], (hull_d / scale.mean())[:, None],
-                           *feats_nb, patch, R[:, :, 2], R[:, 2, :2], glob], axis=1).astype(np.float32)
+                           *feats_nb, patch, R[:, :, 2], R[:, 2, :2], glob,
+                           *([cloth_features(frames, cm)] if cm is not None else [])], axis=1).astype(np.float32)
 
 
 def pair_features(frames: np.ndarray, feats: np.ndarray, unary: np.ndarray, i: np.ndarray, j: np.ndarray,
-                  alpha_per_m: float) -> np.ndarray:
+                  alpha_per_m: float, cm: ClothMap | None = None) -> np.ndarray:
     """(P, G) float32 features of the element pairs (i[k], j[k]): eq. 2 postures both ways,
     distances, both elements' features and unary scores."""
     inv = invert_frames(frames)
@@ -145,7 +267,9 @@ def pair_features(frames: np.ndarray, feats: np.ndarray, unary: np.ndarray, i: n
     return np.concatenate([alpha_per_m * Tij[:, :3, 3], euler_xyz(Tij[:, :3, :3]),
                            alpha_per_m * Tji[:, :3, 3], euler_xyz(Tji[:, :3, :3]),
                            dist[:, None], (dist / scale.mean())[:, None],
-                           unary[i, None], unary[j, None], feats[i], feats[j]], axis=1).astype(np.float32)
+                           unary[i, None], unary[j, None], feats[i], feats[j],
+                           *([segment_features(frames, cm, i, j)] if cm is not None else [])],
+                          axis=1).astype(np.float32)
 
 
 def shortlist_pairs(unary: np.ndarray, m: int):
@@ -237,10 +361,11 @@ class PairScorer:
     def score(self, frames: np.ndarray, depth_m: np.ndarray, K: np.ndarray, hem: HemParams):
         """(element scores (N,), pairs (P, 2), pair scores (P,)) for one image's hem elements;
         an element's score is the best pair score it takes part in (unary score / 2 if none)."""
-        feats = element_features(frames, depth_m, K, self.params)
+        cm = cloth_map(depth_m, K, hem)
+        feats = element_features(frames, depth_m, K, self.params, cm)
         unary = self.unary.predict(feats)
         i, j = shortlist_pairs(unary, self.params.shortlist)
-        ps = self.pair.predict(pair_features(frames, feats, unary, i, j, hem.alpha_per_m))
+        ps = self.pair.predict(pair_features(frames, feats, unary, i, j, hem.alpha_per_m, cm))
         el = unary / 2
         np.maximum.at(el, i, ps)
         np.maximum.at(el, j, ps)
@@ -300,7 +425,8 @@ def fit_scorer(images, hem: HemParams, sp: ScorerParams = ScorerParams()) -> Pai
     image's elements; stage 2 the pairs among each training image's stage-1 shortlist (all the
     good ones plus a seeded sample of the rest).  Seeded: the same images give the same model."""
     rng = np.random.default_rng(sp.seed)
-    feats = [element_features(f, d, K, sp) for f, d, K, _ in images]
+    cms = [cloth_map(d, K, hem) for _, d, K, _ in images]
+    feats = [element_features(f, d, K, sp, cm) for (f, d, K, _), cm in zip(images, cms)]
     yu = [g.any(axis=1) for *_, g in images]
     rows = [_balanced(y, sp.max_elements_per_image, rng) for y in yu]
     unary = _fit(np.concatenate([x[r] for x, r in zip(feats, rows)]),
@@ -311,7 +437,7 @@ def fit_scorer(images, hem: HemParams, sp: ScorerParams = ScorerParams()) -> Pai
         i, j = shortlist_pairs(us, sp.shortlist)
         y = good[i, j]
         sel = _balanced(y, sp.max_pairs_per_image, rng)
-        Xp.append(pair_features(frames, feats[k], us, i[sel], j[sel], hem.alpha_per_m))
+        Xp.append(pair_features(frames, feats[k], us, i[sel], j[sel], hem.alpha_per_m, cms[k]))
         yp.append(y[sel])
     pair = _fit(np.concatenate(Xp), np.concatenate(yp).astype(int), sp)
     return PairScorer(unary, pair, sp)
