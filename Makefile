@@ -6,7 +6,7 @@ VENV   ?= .venv
 PY     := $(VENV)/bin/python
 DEMO_SECONDS ?= 60
 
-.PHONY: setup demo test test-fast bench clean system-deps
+.PHONY: setup demo test test-fast bench clean system-deps hems-model
 
 setup: $(VENV)/.installed
 
@@ -37,6 +37,15 @@ test-fast: setup
 
 bench: setup
 	$(VENV)/bin/laundry bench transport
+
+# The packaged pair-scorer model of the hems operator (method learned): 120 placed towels on the
+# simulated table (hand towel seeds 52000 and 52100, bath towel 53000; 40 each), then training.
+HEMS_SCENES := runs/hems-model
+hems-model: setup
+	$(VENV)/bin/laundry sim generate --scene table --placement placed --cloth hand_towel --camera xtion --grid 14 22 --count 40 --seed 52000 --jobs 2 --out $(HEMS_SCENES)/hand_towel_52000
+	$(VENV)/bin/laundry sim generate --scene table --placement placed --cloth hand_towel --camera xtion --grid 14 22 --count 40 --seed 52100 --jobs 2 --out $(HEMS_SCENES)/hand_towel_52100
+	$(VENV)/bin/laundry sim generate --scene table --placement placed --cloth bath_towel --camera xtion --grid 14 22 --count 40 --seed 53000 --jobs 2 --out $(HEMS_SCENES)/bath_towel_53000
+	$(VENV)/bin/laundry hems train-scorer --data $(HEMS_SCENES)/hand_towel_52000 $(HEMS_SCENES)/hand_towel_52100 $(HEMS_SCENES)/bath_towel_53000 -o operators/hems/models/pair_scorer.npz
 
 clean:
 	rm -rf $(VENV) runs build *.egg-info

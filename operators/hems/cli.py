@@ -14,7 +14,7 @@ def cmd_train(args) -> int:
 def cmd_train_scorer(args) -> int:
     from .scorer import main
 
-    main([args.data, args.out, "--seed", str(args.seed)])
+    main([*args.data, args.out, "--seed", str(args.seed)])
     return 0
 
 
@@ -28,7 +28,7 @@ def register(sub) -> None:
     t.add_argument("--k", type=int, default=None, help="k-means clusters per image (default: HemParams.n_clusters)")
     t.set_defaults(func=cmd_train)
     s = hs.add_parser("train-scorer", help="train the pair scorer of method learned on simulated scenes (.npz)")
-    s.add_argument("--data", required=True, help="scenes from `laundry sim generate --scene table`")
+    s.add_argument("--data", required=True, nargs="+", help="folders of scenes from `laundry sim generate --scene table`")
     s.add_argument("-o", "--out", required=True, help="model file to write (.npz)")
     s.add_argument("--seed", type=int, default=0)
     s.set_defaults(func=cmd_train_scorer)

@@ -23,7 +23,8 @@ class HemGrasps(Operator):
                "match": Output("std_msgs/msg/String", "id of the most similar learning sample")}
     params = {"database": Param(str, "", "learning database .npz written by operators.hems.database"),
               "method": Param(str, "vote", "vote (the paper's retrieval and voting) or learned (the pair scorer)"),
-              "model": Param(str, "", "pair-scorer model .npz written by operators.hems.scorer (method learned)")}
+              "model": Param(str, "", "pair-scorer model .npz written by operators.hems.scorer (method learned; "
+                                     "empty = the packaged operators/hems/models/pair_scorer.npz)")}
 
     def setup(self):
         db = None
@@ -37,13 +38,14 @@ class HemGrasps(Operator):
         scorer = None
         if self.params.method not in ("vote", "learned"):
             self.log.error("hems: method %r is neither vote nor learned; using vote", self.params.method)
-        if self.params.method == "learned" and self.params.model:
-            from .scorer import load_scorer
+        if self.params.method == "learned":
+            from .scorer import DEFAULT_MODEL, load_scorer
+            path = self.params.model or str(DEFAULT_MODEL)
             try:
-                scorer = load_scorer(self.params.model)
-                self.log.info("hems scorer model %s", self.params.model)
+                scorer = load_scorer(path)
+                self.log.info("hems scorer model %s", path)
             except (OSError, ValueError, KeyError) as exc:
-                self.log.error("cannot load hems scorer model %s: %s", self.params.model, exc)
+                self.log.error("cannot load hems scorer model %s: %s", path, exc)
         params = db.params if db is not None else None
         if self.params.method == "learned":
             from dataclasses import replace

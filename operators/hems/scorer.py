@@ -27,6 +27,7 @@ from __future__ import annotations
 
 import json
 from dataclasses import asdict, dataclass
+from pathlib import Path
 
 import numpy as np
 from scipy import ndimage
@@ -39,6 +40,8 @@ from .frames import euler_xyz, invert_frames
 from .params import HemParams
 
 FORMAT = "laundry.hems.scorer/1"
+DEFAULT_MODEL = Path(__file__).parent / "models" / "pair_scorer.npz"
+"""The packaged model (``make hems-model`` rebuilds it), used when no other is given."""
 _DIRECTIONS = np.deg2rad(np.arange(0.0, 180.0, 22.5))
 _PATCH = np.array([-0.03, -0.015, 0.0, 0.015, 0.03])
 _RADII = np.array([0.02, 0.04, 0.07, 0.11])
@@ -479,21 +482,23 @@ def training_images(paths, hem: HemParams, label=None, edge=None):
 
 
 def main(argv=None):
-    """``python -m operators.hems.scorer DATA_DIR OUT.npz``: train the pair scorer on every scene file."""
+    """``python -m operators.hems.scorer DATA_DIR [DATA_DIR ...] OUT.npz``: train the pair scorer on
+    every scene file of the folders."""
     import argparse
 
     from .database import scene_paths
 
     ap = argparse.ArgumentParser(description="Train the hem-element pair scorer (method learned) from scene files.")
-    ap.add_argument("data_dir")
+    ap.add_argument("data_dir", nargs="+", help="folders of scene files (`laundry sim generate --scene table`)")
     ap.add_argument("out")
     ap.add_argument("--seed", type=int, default=0)
     a = ap.parse_args(argv)
-    paths = scene_paths(a.data_dir)
+    paths = [p for d in a.data_dir for p in scene_paths(d)]
     images = training_images(paths, HemParams())
     if not images:
-        raise SystemExit(f"{a.data_dir}: no scene files with hem elements")
+        raise SystemExit(f"{', '.join(a.data_dir)}: no scene files with hem elements")
     scorer = fit_scorer(images, HemParams(), ScorerParams(seed=a.seed))
+    Path(a.out).parent.mkdir(parents=True, exist_ok=True)
     save_scorer(scorer, a.out)
     print(f"pair scorer from {len(images)} of {len(paths)} scenes -> {a.out}")
 
