@@ -6,15 +6,17 @@ grasp transforms (sec. IV-C), two boosted-tree classifiers score the input's own
 
 1. **unary** -- for every element, "is one end of a grasp pair that spreads the towel": features
    :func:`element_features` (the element's place in the layout of all elements, its neighbours in
-   its own frame, a height patch around it, its frame's tilt);
+   its own frame, a height patch around it, its frame's tilt) and :func:`cloth_features` (the
+   cloth's share on rings around it in the :class:`ClothMap`, its place in the cloth's extent);
 2. **pair** -- for the ``shortlist`` best elements of stage 1, every pair (i, j): the eq. 2
    relative posture of j seen from i and of i seen from j, their distance (absolute and over the
-   layout's size) and both elements' features and unary scores (:func:`pair_features`).
+   layout's size), both elements' features and unary scores (:func:`pair_features`), and the
+   cloth along and to either side of the segment i-j (:func:`segment_features`).
 
 Candidates: pairs in descending pair score give their two elements in turn (3 cm suppression),
 until ``n_candidates``: the best pair is candidates 1 and 2.  Training labels
-(:func:`training_rows`): a pair is positive when its two material points lie on one outer edge of
-the flat towel at least ``EdgeProxyParams.min_span_fraction`` of its length apart (the judge of
+(:func:`fit_scorer`, :func:`training_images`): a pair is positive when its two material points
+lie on one outer edge of the flat towel at least ``EdgeProxyParams.min_span_fraction`` of its length apart (the judge of
 ``laundry eval hems``), an element when it belongs to such a pair.
 
 The model file is one ``.npz`` of plain arrays (no pickle; format in :func:`save_scorer`): each
