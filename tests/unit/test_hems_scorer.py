@@ -76,3 +76,11 @@ def test_the_detector_runs_method_learned(trained):
     assert "score_s" in res.timings_s and res.matched_sample_id == ""
     none = core.HemGraspDetector(None, replace(HEM, method="learned")).detect(scene["depth_m"], scene["K"])
     assert none.status == "no_model" and len(none.grasp_poses) == 0
+
+
+def test_the_packaged_model_loads_and_ranks():
+    from operators.hems.scorer import DEFAULT_MODEL
+    scene = make_towel_scene(301)
+    det = core.HemGraspDetector(None, replace(core.HemParams(), method="learned"), load_scorer(DEFAULT_MODEL))
+    res = det.detect(scene["depth_m"], scene["K"])
+    assert res.status == "ok" and 2 <= len(res.grasp_poses) <= 5
