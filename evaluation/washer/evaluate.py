@@ -165,6 +165,7 @@ def evaluate(data_dir, offsets: int = 3, max_offset_deg: float = 30.0, max_offse
                 out = check_grasp(f, (T_wc @ res.poses[0])[None])
                 row["recovered"] = bool(out.lifted)
                 row["recovery_reason"] = out.reason
+                row.update(loss_breakdown(f, T_wc @ res.poses, res.pose_scores, out))
                 d = res.difference
                 P_dist = recovery_poses(d.points, d.plane, res.drum_centre,
                                         replace(core.params.recovery, selection="distance"),
@@ -185,18 +186,93 @@ def evaluate(data_dir, offsets: int = 3, max_offset_deg: float = 30.0, max_offse
             extra = f"iou {row['iou']:.3f}" if "iou" in row else f"no-cloth {'ok' if row['no_cloth_ok'] else 'MISSED'}"
             if "recovered" in row:
                 extra += f" rec {'ok' if row['recovered'] else row['recovery_reason']}"
+                if not row["recovered"] and "loss" in row:
+                    est = "hem" if row["est_mm"] is None else f"{row['est_mm']:.0f}mm"
+                    extra += (f" [{row['loss']}: fold {row['truth_fold_mm']:.0f}mm {row['truth_stopped_by']}, est {est},"
+                              f" pinchable {row['truth_pinchable']}/{row['candidates']}]")
             if "recovered_distance" in row:
                 extra += f" paper {'ok' if row['recovered_distance'] else row['recovery_distance_reason']}"
             print(f"{row['scene']:<34} {res.status:<20} {extra:<24} {row['frame_s'] * 1000:6.0f} ms  {tr}", flush=True)
     summary = summarise(rows)
     summary["by_cloth"] = {c: {k: v for k, v in summarise([r for r in rows if r["cloth"] == c]).items()
-                               if k in FIGURES or k.endswith(("_trials", "scenes")) or k == "recovery_distance_success"}
+                               if k in FIGURES or k.endswith(("_trials", "scenes"))
+                               or k in ("recovery_distance_success", "recovery_losses", "recovery_truth_available")}
                            for c in sorted({r["cloth"] for r in rows})}
     summary["wall_s"] = time.perf_counter() - t_start
     summary["physics"] = check_grasp is not None
     summary["model"] = model
     summary["rows"] = rows
     return summary
+
+
+LOSSES = ("hold", "gripper", "estimate", "ranking", "no_candidate", "off_cloth")
+
+
+def loss_breakdown(scene, poses_world: np.ndarray, scores: np.ndarray, outcome) -> dict:
+    """Where a recovery grasp was lost, from the cloth's mesh (``sim.grasp.pinch_analysis``, the pinch rule
+    of ``check_grasp``) at every returned pose (world frame, best first) and the recovery's own estimate
+    (``scores``: ``RecoveryResult.pose_scores``, the pinch replay on the seen depth; NaN = the free hem,
+    taken on its edge). Fields: ``truth_*`` the rule at the top pose (reason, fold height above the tips
+    (mm), what stopped the tips); ``truth_loose`` whether a looser gripper (``LOOSE_GRIP``: tips 1 cm
+    deeper, 8 mm into the cloth, a 5 mm fold enough) pinches there; ``est_mm`` / ``est_pinchable``
+    the estimate at the top pose (>= the rule's 1 cm fold; the free hem counts as pinchable);
+    ``candidates``, ``truth_pinchable`` (how many returned poses the rule pinches), ``est_candidates``
+    (how many the estimate calls pinchable); ``loss`` for a miss, the first that applies:
+
+    - ``hold``: the rule pinched but the cloth was not lifted (the simulation let go);
+    - ``off_cloth``: the top pose is not on the cloth (registration / segmentation);
+    - ``gripper``: the mesh has something to close on there that the rule's gripper misses (fingers
+      blocked by the machine, or the looser gripper pinches): the gripper model's share;
+    - ``estimate``: nothing to close on there, and the estimate said there was: the fold estimate's share;
+    - ``ranking``: the estimate did not call the top pose pinchable, and a lower-ranked pose pinches;
+    - ``no_candidate``: the estimate did not call it pinchable and no returned pose pinches."""
+    from sim.grasp import GraspCheckParams, pinch_analysis, scene_arrays, static_raycaster
+    from sim.scenes import scene_from_meta
+
+    arrays, meta = scene_arrays(scene)
+    verts, faces = arrays["mesh_vertices"], arrays["mesh_faces"]
+    static = static_raycaster(scene_from_meta(dict(meta, has_cloth=True)))
+    p = GraspCheckParams()
+    top = outcome.pinch[0]
+    truth = [top.reason == "ok"] + [pinch_analysis(T, verts, faces, p, static).reason == "ok" for T in poses_world[1:]]
+    loose = pinch_analysis(poses_world[0], verts, faces, LOOSE_GRIP, static)
+    scores = np.asarray(scores, float)
+    called = np.isnan(scores) | (scores >= p.min_fold_height_m) if len(scores) else np.zeros(len(poses_world), bool)
+    row = {"truth_reason": top.reason, "truth_fold_mm": 1000 * float(top.fold_height_m),
+           "truth_tip_mm": 1000 * float(top.tip_depth_m) if np.isfinite(top.tip_depth_m) else None,
+           "truth_stopped_by": top.stopped_by, "truth_loose": loose.reason == "ok",
+           "est_mm": None if not len(scores) or np.isnan(scores[0]) else 1000 * float(scores[0]),
+           "est_pinchable": bool(called[0]) if len(called) else None, "candidates": len(poses_world),
+           "truth_pinchable": int(np.sum(truth)), "est_candidates": int(np.sum(called)),
+           "truth_first_rank": int(np.argmax(truth)) if any(truth) else None}
+    if outcome.lifted:
+        row["loss"] = None
+    elif top.reason == "ok":
+        row["loss"] = "hold"
+    elif top.reason == "off_cloth":
+        row["loss"] = "off_cloth"
+    elif top.reason == "fingers_blocked" or row["truth_loose"]:
+        row["loss"] = "gripper"
+    elif row["est_pinchable"]:
+        row["loss"] = "estimate"
+    else:
+        row["loss"] = "ranking" if any(truth) else "no_candidate"
+    return row
+
+
+def _loose_grip():
+    from geometry.gripper import ParallelGripper
+    from sim.grasp import GraspCheckParams
+
+    g = ParallelGripper()
+    return GraspCheckParams(gripper=ParallelGripper(max_insertion_m=g.max_insertion_m + 0.01),
+                            cloth_compression_m=0.008, min_fold_height_m=0.005)
+
+
+try:
+    LOOSE_GRIP = _loose_grip()
+except ImportError:          # no simulator: no physics, no breakdown
+    LOOSE_GRIP = None
 
 
 def extra_frames(path, meta: dict, arrays, n: int) -> list:
@@ -238,6 +314,8 @@ def summarise(rows: list[dict]) -> dict:
         "recovery_trials": len(rec),
         "recovery_distance_success": float(np.mean(rec_d)) if rec_d else None,
         "recovery_distance_trials": len(rec_d),
+        "recovery_losses": {k: sum(r.get("loss") == k for r in cloth) for k in LOSSES} if rec else None,
+        "recovery_truth_available": sum(r.get("truth_pinchable", 0) > 0 for r in cloth) if rec else None,
         "door_err_deg_median": float(np.median([r["door_err_deg"] for r in rows if "door_err_deg" in r]))
         if any("door_err_deg" in r for r in rows) else None,
         "frame_s_median": float(np.median([r["frame_s"] for r in rows])) if rows else None,
@@ -272,6 +350,16 @@ def format_table(s: dict) -> str:
                   f"{f(b['recovery_success'], '.3f'):>7} of {b['recovery_trials']:<3}  "
                   f"{f(b.get('recovery_distance_success'), '.3f'):>7} of {b.get('recovery_distance_trials', 0):<3}")
         out.append(f"{'goal':<12} {'':>6}  {'>= 0.99':>16}  {'>= 0.9':>8}  {'>= 0.99':>8}  {'>= 0.9':>14}")
+        if any(b.get("recovery_losses") for b in s["by_cloth"].values()):
+            out.append("\nrecovery misses by where they were lost (evaluate.loss_breakdown); 'pinchable in list' = "
+                       "scenes where the rule pinches at least one returned pose")
+            out.append(f"{'cloth':<12} {'held':>9}  " + "  ".join(f"{k:>12}" for k in LOSSES) + f"  {'pinchable in list':>17}")
+            for c, b in s["by_cloth"].items():
+                if not b.get("recovery_losses"):
+                    continue
+                n, ok = b["recovery_trials"], round(b["recovery_success"] * b["recovery_trials"])
+                out.append(f"{c:<12} {f'{ok} / {n}':>9}  " + "  ".join(f"{b['recovery_losses'][k]:>12}" for k in LOSSES)
+                           + f"  {b['recovery_truth_available']:>11} / {n:<3}")
     return "\n".join(out)
 
 

@@ -29,7 +29,7 @@ from geometry.camera import back_project, transform_points
 
 from .difference import DifferenceParams, DifferenceResult, difference_map
 from .model import WasherModel, estimate_door_angle
-from .recovery import RecoveryParams, hem_poses, recovery_poses
+from .recovery import RecoveryParams, hem_poses, pinch_replay, recovery_poses
 from .registration import IMAGE_UP, ModelFeatures, RegistrationParams, RegistrationResult, register
 
 STATUSES = ("ok", "no_valid_depth", "no_points", "poor_fit", "implausible_pose", "no_overlap",
@@ -53,6 +53,7 @@ class RecoveryResult:
     door_open_rad: float | None = None         # estimated door angle
     door_share: float = 0.0                    # share of the door's (2 cm) points matched at that angle
     frames_used: int = 1                       # frames fused for the pinch replay (this one and earlier ones of the view)
+    pose_scores: np.ndarray = field(default_factory=lambda: np.zeros(0))  # per pose: pinch replay score (m); NaN = free hem
     timings_s: dict = field(default_factory=dict)
 
     @property
@@ -152,6 +153,10 @@ class WasherRecovery:
                                                         snap_points=diff.interior_points, hem=hem,
                                                         seen=(seen, K))
             res.frames_used = 1 + len(earlier)
+            if p.recovery.selection == "fold" and len(res.poses):
+                res.pose_scores = pinch_replay(res.poses, seen, K, p.recovery)
+                if res.pose_method.startswith("hem"):
+                    res.pose_scores[0] = np.nan      # the free hem is taken on its edge, not on a replayed fold
             res.timings_s["poses"] = time.perf_counter() - t
             if not len(res.poses):
                 res.status = "no_grasp"

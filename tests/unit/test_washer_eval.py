@@ -56,3 +56,51 @@ def test_evaluate_cache_keeps_rows_and_skips_scenes_done(tmp_path):
     s2 = evaluate(data, offsets=0, verbose=False, cache=cache)      # every scene from the cache
     assert len(cache.read_text().splitlines()) == 2
     assert s2["iou_mean"] == s1["iou_mean"] and s2["recovery_distance_success"] is None
+
+
+def _floor_cloth_with_ridges():
+    """A washer scene's static world (seed 3) and a cloth mesh on the floor in front of the machine: flat,
+    with a 2.5 cm ridge along world x at y = +0.08 m and a 6 mm one at y = -0.08 m (5 mm grid)."""
+    x, y = np.meshgrid(np.arange(0.30, 0.60, 0.005), np.arange(-0.15, 0.15, 0.005), indexing="ij")
+    ridge = 0.025 * np.exp(-((y - 0.08) / 0.006) ** 2) + 0.006 * np.exp(-((y + 0.08) / 0.006) ** 2)
+    verts = np.column_stack([x.ravel(), y.ravel(), 0.003 + ridge.ravel()])
+    nx, ny = x.shape
+    i = np.arange(nx - 1)[:, None] * ny + np.arange(ny - 1)[None, :]
+    i = i.ravel()
+    faces = np.concatenate([np.column_stack([i, i + ny, i + 1]), np.column_stack([i + 1, i + ny, i + ny + 1])])
+    return {"mesh_vertices": verts, "mesh_faces": faces}, {"scene": "washer", "seed": 3, "has_cloth": True}
+
+
+def _down_pose(y, z):
+    T = np.eye(4)
+    T[:3, :3] = np.column_stack([[1.0, 0, 0], [0, -1.0, 0], [0, 0, -1.0]])   # x along the ridges, z down
+    T[:3, 3] = [0.45, y, z]
+    return T
+
+
+def test_loss_breakdown_names_where_a_missed_pinch_was_lost():
+    from evaluation.washer.evaluate import LOSSES, loss_breakdown
+    from sim.grasp import GraspCheckParams, GraspOutcome, pinch_analysis, static_raycaster
+    from sim.scenes import scene_from_meta
+
+    scene = _floor_cloth_with_ridges()
+    arrays, meta = scene
+    static = static_raycaster(scene_from_meta(meta))
+
+    def outcome(T):         # what check_grasp returns when the pinch rule fails (nothing simulated)
+        a = pinch_analysis(T, arrays["mesh_vertices"], arrays["mesh_faces"], GraspCheckParams(), static)
+        return GraspOutcome([a.reason == "ok"], [[]], a.reason == "ok", False, 0.0, reason=a.reason, pinch=[a])
+
+    flat, high, low = _down_pose(0.0, 0.003), _down_pose(0.08, 0.028), _down_pose(-0.08, 0.009)
+    assert outcome(high).pinch[0].reason == "ok" and outcome(flat).pinch[0].reason == "no_fold_between_fingers"
+    r = loss_breakdown(scene, flat[None], np.array([0.02]), outcome(flat))      # the estimate saw a fold
+    assert r["loss"] == "estimate" and r["est_pinchable"] and r["truth_pinchable"] == 0 and r["truth_fold_mm"] < 5
+    r = loss_breakdown(scene, np.stack([flat, high]), np.array([0.0, 0.0]), outcome(flat))
+    assert r["loss"] == "ranking" and r["truth_pinchable"] == 1 and r["truth_first_rank"] == 1
+    assert loss_breakdown(scene, flat[None], np.array([0.0]), outcome(flat))["loss"] == "no_candidate"
+    r = loss_breakdown(scene, low[None], np.array([0.02]), outcome(low))        # 6 mm: a looser gripper holds it
+    assert r["truth_reason"] == "no_fold_between_fingers" and r["truth_loose"] and r["loss"] == "gripper"
+    r = loss_breakdown(scene, flat[None], np.array([np.nan]), outcome(flat))     # the free hem counts as called
+    assert r["est_mm"] is None and r["loss"] == "estimate"
+    assert loss_breakdown(scene, high[None], np.array([0.02]), outcome(high))["loss"] is None
+    assert set(LOSSES) >= {"hold", "gripper", "estimate", "ranking", "no_candidate", "off_cloth"}
