@@ -20,7 +20,8 @@ Selection (``RecoveryParams.selection``):
      front of the machine or floor (every outside pixel within 3 px valid and >= ``hem_background_m``
      behind, not within ``hem_border_px`` of the image border); a pose across the edge there (z = -n,
      y outward across the edge, x along it: the pads straddle the free edge). When the farthest such
-     pose is within ``hem_reach_m`` of P_D's farthest point it comes first.
+     pose is within ``hem_reach_m`` of P_D's farthest point it comes first, unless step 3 replays a fold
+     of at least ``fold_over_hem_m`` (1 cm, the physics rule's fold) on one of step 2's poses.
   2. Farthest robust fold: every wrinkle frame and every stand-in cell, scored with the wrinkle
      operator's fold estimate (``operators.wrinkles.poses.fold_heights``) at the 9 variants of
      ``pose_variants`` (0, +-10 deg, +-5 mm); robust score = the smallest of the 9; poses with a robust
@@ -32,15 +33,19 @@ Selection (``RecoveryParams.selection``):
      ``max_insertion_m`` beyond the origin; the score
      is the height above the tips of the ``pinch_min_points``-th highest seen point between the pads.
      A pad with an unseen ``pinch_cell_m`` strip scores -2; a pad sweep passing more than
-     ``hidden_tolerance_m`` behind the seen surface scores -1 minus the hidden share. Step 2's poses
-     are re-sorted by this score (step 2's order breaks ties); step 1's hem stays first.
+     ``hidden_tolerance_m`` behind the seen surface scores -1 minus the hidden share; tips stopping more
+     than the pads' length before the origin lose ``early_stop_penalty_m`` (0.5). Step 2's poses
+     are re-sorted by this score (step 2's order breaks ties); step 1's hem stays first unless one scores
+     ``fold_over_hem_m``.
 
 Choices, one line each (measurements: docs/experiments/washer.md):
 
 - the pose farthest from the drum often lies on the flat sheet hanging down the front, where the
   fingers close on nothing: hence "fold";
 - the free hem first: hand towels hang fully in view and end in their lower hem, the part sec. VI
-  would push back (the replay measures folds, so it cannot judge an edge pinch);
+  would push back (the replay measures folds, so it cannot judge an edge pinch); but only when no replayed
+  fold reaches 1 cm: an edge in the image is often where the sheet folds back, not the cloth's hem (3 of
+  10 hem picks missed on fresh scenes while the replay's best pose pinched in all 10);
 - stand-in cells beside the wrinkle frames: the frames alone were 3-6 per scene in some scenes, all flat;
 - robust score = the smallest over the variants, not the mean: the mean let poses through whose
   variants disagreed;
@@ -49,6 +54,9 @@ Choices, one line each (measurements: docs/experiments/washer.md):
 - the 4th highest point, not the highest: one point is often a flying pixel;
 - the hidden-sweep test: cloth the camera cannot see (under an overhang, a curtain hanging in front)
   stops the real pads before the pose;
+- the early-stop penalty: where the pads meet cloth more than a pad length before the point aimed at,
+  they close on a sheet hanging in front, seen at a grazing angle or by its mixed edge pixels; replayed
+  folds >= 1 cm there pinched in 1 of 10 candidates, against 0.98 where the tips reach within 2 cm;
 - the replay reads the per-pixel median of the last ``fuse_frames`` frames of a static view (the core
   fuses frames whose registered machine pose agrees within 5 mm / 1 deg): ToF range noise is new in
   every frame; systematic errors (multipath) are not simulated and would not average out.
@@ -71,13 +79,15 @@ class RecoveryParams:
     max_poses: int = 20
     selection: str = "fold"      # "fold" (free hem at the tip, else farthest robust fold; default) or "distance" (the paper)
     min_fold_m: float = 0.02     # "fold": the smallest estimated fold over a pose's 9 variants it needs
-    hem_reach_m: float = 0.02    # "fold": a free-edge pose this close to P_D's farthest distance comes first
+    hem_reach_m: float = 0.02    # "fold": a free-edge pose this close to P_D's farthest distance comes first ...
+    fold_over_hem_m: float = 0.01    # ... unless a replayed fold (step 3) scores at least this (inf = the hem always first)
     hem_border_px: int = 4       # free edges: ignore the region's boundary this close to the image border
     hem_background_m: float = 0.01   # free edges: every outside pixel within 3 px this far behind the cloth
     hem_cell_m: float = 0.02     # free edges: one pose per cell of this size
     pinch_margin_m: float = 0.004    # "fold" replay: pad footprints widened by this (pose error)
     pinch_cell_m: float = 0.005      # "fold" replay: each pad needs a seen point in every strip this wide along x
     pinch_min_points: int = 4        # "fold" replay: the fold is the height of this many seen points between the pads
+    early_stop_penalty_m: float = 0.5    # "fold" replay: taken off a pose whose tips stop a pad length before its origin
     sweep_step_m: float = 0.005          # "fold" replay: the free-space check's samples along the sweep
     sweep_clearance_m: float = 0.006     # "fold" replay: ... up to this short of the stop
     hidden_tolerance_m: float = 0.02     # "fold" replay: a sample this far behind the seen surface is hidden
@@ -248,6 +258,8 @@ def pinch_replay(poses: np.ndarray, depth_m: np.ndarray, K: np.ndarray,
             continue
         between = np.sort(tip - oz[g.between_pads(ox, oy, oz, tip, m)])[::-1]
         out[i] = float(between[p.pinch_min_points - 1]) if len(between) >= p.pinch_min_points else 0.0
+        if tip < -g.pad_length_m:        # the pads meet other cloth before the point aimed at is between them
+            out[i] -= p.early_stop_penalty_m
     return out
 
 
@@ -318,6 +330,7 @@ def recovery_poses(P_D: np.ndarray, plane: np.ndarray, drum_centre: np.ndarray,
     except ImportError:
         grasps_from_cloud = None
     poses, how, projected = np.zeros((0, 4, 4)), "stand_in", None
+    best_replay = -np.inf
     fold = params.selection == "fold" and grasps_from_cloud is not None
     if grasps_from_cloud is not None:
         res = grasps_from_cloud(pts, np.asarray(plane, np.float64), drum_centre=centre)
@@ -342,8 +355,10 @@ def recovery_poses(P_D: np.ndarray, plane: np.ndarray, drum_centre: np.ndarray,
         if fold:
             poses = _fold_ranked(poses, pts, np.asarray(plane, np.float64), centre, projected, params)[0]
             if seen is not None:     # step 3: the pinch replayed on what the camera saw decides, ties keep that order
-                poses = poses[np.argsort(-pinch_replay(poses, *seen, params), kind="stable")]
-    if fold and hem is not None and len(hem):
+                score = pinch_replay(poses, *seen, params)
+                poses = poses[np.argsort(-score, kind="stable")]
+                best_replay = float(score.max())
+    if fold and hem is not None and len(hem) and best_replay < params.fold_over_hem_m:
         tip_m = float(np.linalg.norm(pts - centre, axis=1).max())
         if np.linalg.norm(hem[0, :3, 3] - centre) >= tip_m - params.hem_reach_m:
             poses, how = np.concatenate([hem[:1], poses]), "hem+" + how

@@ -241,6 +241,21 @@ def test_hem_poses_lie_across_the_free_edges_and_the_tip_hem_comes_first():
     assert not recovery_poses(pts, plane, centre, RecoveryParams(), hem=H)[1].startswith("hem")
 
 
+def test_a_replayed_fold_comes_before_the_free_hem():
+    from operators.washer.recovery import RecoveryParams, hem_poses, pinch_replay
+
+    mask, depth, K, plane, centre = _hanging_sheet_image()
+    H = hem_poses(mask, depth, K, plane, centre)
+    rows, cols = np.nonzero(mask)
+    pts = np.column_stack([(cols - K[0, 2]) / K[0, 0], (rows - K[1, 2]) / K[1, 1], np.ones(len(rows))]) * 0.75
+    P, how = recovery_poses(pts, plane, centre, RecoveryParams(), hem=H, seen=(depth, K))
+    flat = pinch_replay(P[1:], depth, K).max()              # a flat sheet: only the pads' few mm into it
+    assert how.startswith("hem+") and flat < RecoveryParams().fold_over_hem_m
+    # a fold scoring at least fold_over_hem_m comes first (here: the flat sheet's best, with the bar lowered)
+    P, how = recovery_poses(pts, plane, centre, RecoveryParams(fold_over_hem_m=flat), hem=H, seen=(depth, K))
+    assert not how.startswith("hem") and not np.allclose(P[0], H[0])
+
+
 def _ridge_image():
     """Depth image (120 x 160 px, fx = fy = 200) of a front at 0.8 m seen head on, with a ridge along the
     image's x: 2.5 cm proud, 1.6 cm wide (a fold), centred 5 cm below the image centre, and a 3 x 3 cm box
@@ -283,6 +298,11 @@ def test_pinch_replay_finds_the_fold_between_the_pads_and_not_on_flat_unseen_or_
     assert -2.0 < pinch_replay(behind[None], depth, K)[0] <= -1.0
     assert pinch_replay(_pose_at(-0.07, 0.05, 0.78, np.deg2rad(-40))[None], depth, K)[0] >= 0.015  # nothing in the way
     assert len(pinch_replay(np.zeros((0, 4, 4)), depth, K)) == 0
+    # aimed 5 cm behind the surface: the tips stop more than a pad length before the origin, the fold
+    # between the pads is not at the point aimed at: the score drops below every pose that reaches its target
+    short = pinch_replay(_pose_at(-0.05, 0.05, 0.83)[None], depth, K)[0]        # 2.6 cm before: kept
+    deep = pinch_replay(_pose_at(-0.05, 0.05, 0.85)[None], depth, K)[0]
+    assert short >= 0.015 and deep == pytest.approx(short - 0.5, abs=1e-6)        # the same tips, the same fold
     # in the selection (step 3): the pose the replay finds a fold at comes first
     pts, plane, centre = _sheet_with_a_fold()
     Q, _ = recovery_poses(pts, plane, centre, RecoveryParams(), seen=(depth, K))
