@@ -56,7 +56,7 @@ Choices, one line each (measurements: docs/experiments/washer.md):
   stops the real pads before the pose;
 - the early-stop penalty: where the pads meet cloth more than a pad length before the point aimed at,
   they close on a sheet hanging in front, seen at a grazing angle or by its mixed edge pixels; replayed
-  folds >= 1 cm there pinched in 1 of 10 candidates, against 0.98 where the tips reach within 2 cm;
+  folds >= 1 cm there pinched in 2 of 13 candidates, against 159 of 162 where the tips reach the pad length;
 - the replay reads the per-pixel median of the last ``fuse_frames`` frames of a static view (the core
   fuses frames whose registered machine pose agrees within 5 mm / 1 deg): ToF range noise is new in
   every frame; systematic errors (multipath) are not simulated and would not average out.
