@@ -237,7 +237,7 @@ def loss_breakdown(scene, poses_world: np.ndarray, scores: np.ndarray, outcome) 
     truth = [top.reason == "ok"] + [pinch_analysis(T, verts, faces, p, static).reason == "ok" for T in poses_world[1:]]
     loose = pinch_analysis(poses_world[0], verts, faces, LOOSE_GRIP, static)
     scores = np.asarray(scores, float)
-    called = np.isnan(scores) | (scores >= p.min_fold_height_m) if len(scores) else np.zeros(len(poses_world), bool)
+    called = np.isnan(scores) | (scores >= p.gripper.min_fold_height_m) if len(scores) else np.zeros(len(poses_world), bool)
     row = {"truth_reason": top.reason, "truth_fold_mm": 1000 * float(top.fold_height_m),
            "truth_tip_mm": 1000 * float(top.tip_depth_m) if np.isfinite(top.tip_depth_m) else None,
            "truth_stopped_by": top.stopped_by, "truth_loose": loose.reason == "ok",
@@ -265,8 +265,8 @@ def _loose_grip():
     from sim.grasp import GraspCheckParams
 
     g = ParallelGripper()
-    return GraspCheckParams(gripper=ParallelGripper(max_insertion_m=g.max_insertion_m + 0.01),
-                            cloth_compression_m=0.008, min_fold_height_m=0.005)
+    return GraspCheckParams(gripper=ParallelGripper(max_insertion_m=g.max_insertion_m + 0.01, min_fold_height_m=0.005),
+                            cloth_compression_m=0.008)
 
 
 try:
