@@ -1,22 +1,52 @@
-# Paper 001 sec. IV on the simulated world: a ToF camera in front of a front-loader with a hand towel
-# hanging out of its open door; the washer node registers the machine model (FPFH + RANSAC + ICP),
-# computes the difference map and publishes the recovery (push-back) grasp poses, farthest from the drum
-# centre first. No arm executes them here (laundry run graphs/washer.yaml --duration 30 --record).
+# Paper 001 sec. IV on the simulated world, closed loop: a ToF camera in front of a front-loader with a
+# cloth hanging out of its open door (sim/world_node.py, scene washer); the washer node registers the
+# machine model (FPFH + RANSAC + ICP), computes the difference map and publishes the recovery grasp poses;
+# the executive grasps the best one, pulls the cloth out of the door along the drum axis and drops it
+# in the basket beside the machine (destination basket); the physics decides each grasp (held: the cloth
+# left the door region still pinched). `laundry experiment washer` runs it and counts;
+# `laundry run graphs/washer.yaml --duration 120 --record` records it.
 name: washer
 namespace: laundry
+rerun: {robot_urdf: baxter}
 nodes:
   - id: camera
-    operator: operators.camera:Camera
-    # The first run simulates the scene (15-60 s); it is cached in runs/sim_cache for the next ones.
-    params: {source: sim, scene: washer, cloth: hand_towel, rate_hz: 2, seed: 0, cache_dir: runs/sim_cache}
+    # The world: washer scene seed 1 (its machine: door centre 0.503 m high, radius 0.168 m), the cloth hung
+    # from cloth seeds 1, 1001, ... (each one simulated once, ~5 s at this grid, cached in runs/sim_cache).
+    # sim_origin_m / sim_yaw_rad stand the machine in front of Baxter's left arm, its door facing the
+    # robot (door centre 0.70 m in front of the torso frame, 0.40 m to the left, 0.50 m above the floor, the bin world's floor);
+    # basket_m puts the basket 0.40 m in front of the machine and 0.35 m to its right (the robot's left).
+    # python -m robot.reach --washer measures the cycle over the door region (robot/README.md).
+    operator: sim.world_node:SimWorld
+    params: {scene: washer, cloth: hand_towel, grid: [12, 20], profile: picoflexx, rate_hz: 2, seed: 1,
+             cache_dir: runs/sim_cache, sim_origin_m: [-0.1453, 0.2073, -0.582], sim_yaw_rad: 0.1679,
+             basket_m: [0.40, -0.35]}
+    inputs: {ee_pose: driver/ee_pose, gripper: driver/gripper_state}
     restart: on-failure
 
   - id: washer
     operator: operators.washer.node:WasherRecovery
-    # The machine of this scene: camera seed 0 simulates sim scene 0 (rejected: the towel fell in) and
-    # then 1, whose machine is python -c "from sim.scenes import make_scene;
-    # print(make_scene('washer', 1).params['washer'])". P_O is built for it at start; the door angle is
+    # The machine of the world's scene seed 1 (python -c "from sim.scenes import make_scene;
+    # print(make_scene('washer', 1).params['washer'])"): P_O is built for it at start; the door angle is
     # estimated per frame; the world's up comes from the camera's world -> camera transform on tf.
     params: {machine: {door_center_height_m: 0.5032, door_radius_m: 0.1684}}
     inputs: {depth: camera/depth, camera_info: camera/camera_info, tf: camera/tf}
+    restart: on-failure
+
+  - id: executive
+    operator: robot.nodes:GraspExecutive
+    params: {arm: baxter_left, destination: basket}
+    inputs: {grasps: washer/grasps, tf: camera/tf, joint_states: driver/joint_states, outcome: camera/grasp_outcome}
+    restart: on-failure
+
+  - id: controller
+    operator: robot.nodes:Controller
+    params: {arm: baxter_left, dt_s: 0.01, form: pinv}
+    inputs: {joint_states: driver/joint_states, target: executive/target, target_velocity: executive/target_velocity,
+             orientation_activation: executive/orientation_activation, joint_target: executive/joint_target}
+    restart: on-failure
+
+  - id: driver
+    operator: robot.nodes:Driver
+    params: {arm: baxter_left, rate_hz: 100}
+    inputs: {command: controller/command, gripper: executive/gripper}
     restart: on-failure

@@ -83,8 +83,8 @@ class GraspExecutive:
     closing in on the way-point (``ExecutiveParams.progress_m`` / ``stall_window_s``): a slow arm is not
     a stuck one. A motion phase that does not settle within
     ``settle_timeout_s`` after its interpolation ends fails the execution (``Phase.FAILED``), holding
-    the current target; except the lift, which ends ``lift_timeout_s`` after its interpolation wherever
-    the arm got (a grasp high on a pile asks for more than the arm reaches above the shoulder; the
+    the current target; except the lift (and the washer's pull), which ends ``lift_timeout_s`` after its
+    interpolation wherever the arm got (a grasp high on a pile asks for more than the arm reaches above the shoulder; the
     lift achieved is what the world measures), with ``lift_shortfall_m`` recorded. ``history`` reports every phase with its times and final errors.
 
     The lift goes straight up in world z by the plan's lift height; its orientation is free once the
@@ -198,7 +198,7 @@ class GraspExecutive:
                 if t >= self._duration_s + p.best_effort_s and wp.accept_within_m is not None:
                     tol = max(tol, wp.accept_within_m)
                 done = dp <= tol and (free or dr <= p.orientation_tolerance_rad)
-                if not done and wp.phase == Phase.LIFT and self._stalled(now_s, t, dp, p.lift_timeout_s):
+                if not done and wp.phase in (Phase.LIFT, Phase.PULL) and self._stalled(now_s, t, dp, p.lift_timeout_s):
                     done = True   # best effort: lift as high as the arm reaches, then go on (reported)
                     self.lift_shortfall_m = dp
                 if not done and self._stalled(now_s, t, dp, p.settle_timeout_s):
@@ -219,8 +219,8 @@ class GraspExecutive:
             changed = True
             if self.finished:
                 return ExecutiveCommand(self.phase, self._target.copy(), np.zeros(6), self._gripper_closed, True)
-            msg = f"lift ended {self.lift_shortfall_m:.2f} m short (out of reach)" if (
-                wp.phase == Phase.LIFT and self.lift_shortfall_m > 0) else ""
+            msg = f"{wp.phase.value} ended {self.lift_shortfall_m:.2f} m short (out of reach)" if (
+                wp.phase in (Phase.LIFT, Phase.PULL) and self.lift_shortfall_m > 0) else ""
             self.orientation_activation = self._orientation_activation(self.plan[self.index], 0.0)
             return ExecutiveCommand(self.phase, self._start_pose.copy(), np.zeros(6), self._gripper_closed, True, msg,
                                     self.orientation_activation)

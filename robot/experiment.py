@@ -9,7 +9,31 @@ collects the outcomes until N grasps were made. The paper: 76% success over 100 
 destination outside the bin (``executive.destination: outside``) and released there, until the bin is
 empty; prints the grasps needed. The paper: 5.2 grasps on average for four clothes.
 
-Both launch ``laundry run`` of the graph in a subprocess through ``pipeline.session.GraphSession``
+``laundry experiment washer --cloth hand_towel|bath_towel|shirt --grasps N``: the washer recovery with the
+arm (paper 001 sec. IV; ``graphs/washer.yaml``): a cloth hangs out of the door of a front-loader, the
+washer node's recovery poses feed the executive, which grasps, pulls the cloth out of the door along the
+drum axis and drops it in the basket beside the machine; the world judges each grasp (``held`` = the
+cloth left the door region still pinched). After a held grasp the next cloth configuration is hung in.
+``--seed`` picks the machine (scene seed; the washer node gets its dimensions), stood where the graph's
+own machine stands (``--place-washer tuned``, the default: same door centre, facing the robot).
+The paper: 82 % at the washing machine.
+
+``laundry experiment paper --grasps 100``: paper 001's mixed protocol (sec. VI-A): bin picking and
+washer recovery interleaved, all three cloths: blocks of grasps in the order bin / washer for the hand
+towel, then the bath towel, then the shirt, the grasps shared out evenly (each block one graph run);
+prints the paper's table (70 % bin, 82 % washer, 76 % overall over 100 grasps) beside ours.
+
+Every experiment prints the wall time per grasp: the median time between consecutive outcomes (one
+whole cycle: perceive, grasp, lift or pull, release, settle), the first one excluded (it includes the
+start-up).
+
+Faults: a washer without cloth (``--set camera.has_cloth=false``): the washer node answers
+``no_misplaced_cloth`` on every frame and the executive makes no grasp (the run ends ``stalled``); the
+arm's driver killed mid-pull: the world releases the cloth where it is (``released_by: driver_lost``),
+the executive ends that execution (``driver lost in pull``, counted in ``driver_lost``), the launcher
+restarts the driver and the experiment goes on.
+
+All launch ``laundry run`` of the graph in a subprocess through ``pipeline.session.GraphSession``
 (every node its own process, Zenoh between them: the same graph ``laundry run`` starts, with ``--set``
 overrides; relative paths mean the same from any working directory, and no process of the graph
 outlives the experiment, however it ends: Ctrl-C and SIGTERM print the figures so far) and listen to
@@ -85,7 +109,7 @@ def run_experiment(kind: str, graph: Path, sets: list[str], grasps: int | None, 
 
     from pipeline.session import GraphSession
 
-    records, not_executed, returned_home = [], 0, 0
+    records, not_executed, returned_home, driver_lost, arrivals = [], 0, 0, 0, []
     state = {"code": "", "in_bin": None}
     t0 = time.monotonic()
     last_outcome = t0
@@ -110,11 +134,16 @@ def run_experiment(kind: str, graph: Path, sets: list[str], grasps: int | None, 
                 rec = json.loads(msg.detail)
                 records.append(rec)
                 last_outcome = time.monotonic()
+                arrivals.append(last_outcome)
                 progress(f"grasp {len(records)}: {rec['outcome']} (pinched {rec['pinched_vertices']}, "
                          f"lift {rec['lift_m']:.2f} m, peak pull {rec.get('peak_pull_n', 0):.1f} N, "
                          f"in bin {rec['in_bin']}, {time.monotonic() - t0:.0f} s"
                          + (f"; {rec.get('reason')}, fold {1e3 * rec.get('fold_height_m', 0.0):.1f} mm"
-                            if rec["outcome"] == "missed" else "") + ")")
+                            if rec["outcome"] == "missed" else "")
+                         + (f"; pulled {rec.get('pull_m', 0.0):.2f} m, left the door {rec.get('left_door')}, "
+                            f"in basket {rec.get('in_basket', 0.0):.2f}" if rec.get("scene") == "washer" else "")
+                         + (f"; released by {rec['released_by']}" if rec.get("released_by", "gripper") != "gripper"
+                            else "") + ")")
                 if kind == "empty-bin" and rec["in_bin"] == 0:
                     state["code"], state["in_bin"] = "empty", 0
             except queue_mod.Empty:
@@ -123,7 +152,12 @@ def run_experiment(kind: str, graph: Path, sets: list[str], grasps: int | None, 
                 if m.code == "return_home":
                     returned_home += 1
                     progress(f"return_home: {m.detail} ({time.monotonic() - t0:.0f} s)")
-                if m.code == "failed" and not m.detail.startswith(("lift", "transfer", "release", "retreat")):
+                if m.code == "pull":
+                    progress(f"pull ({time.monotonic() - t0:.0f} s)")
+                if m.code == "failed" and m.detail.startswith("driver lost"):
+                    driver_lost += 1
+                    progress(f"failed: {m.detail} ({time.monotonic() - t0:.0f} s)")
+                elif m.code == "failed" and not m.detail.startswith(("lift", "pull", "transfer", "release", "retreat")):
                     not_executed += 1
             for _, m, _ in world.drain():
                 if state["code"] in ("", "starting") and m.code == "ready":
@@ -131,7 +165,7 @@ def run_experiment(kind: str, graph: Path, sets: list[str], grasps: int | None, 
                     progress(f"world ready ({time.monotonic() - t0:.0f} s)")
                 state["code"] = m.code
                 state["in_bin"] = json.loads(m.detail).get("in_bin")
-            if kind == "bin-picking" and grasps and len(records) >= grasps:
+            if kind in ("bin-picking", "washer") and grasps and len(records) >= grasps:
                 break
             if state["code"] == "ready" and time.monotonic() - last_outcome > stall_s:
                 stalled = True   # the world waits, no grasp came (perception found none to make)
@@ -151,8 +185,12 @@ def run_experiment(kind: str, graph: Path, sets: list[str], grasps: int | None, 
             except Exception:
                 pass
         run.close()
+    gaps = np.diff(arrivals)
     extra = {"experiment": kind, "graph": str(graph), "set": sets, "stalled": stalled,
-             "interrupted": interrupted, "graph_exit": graph_exit, "run_dir": str(run.run_dir)}
+             "interrupted": interrupted, "graph_exit": graph_exit, "run_dir": str(run.run_dir),
+             "driver_lost": driver_lost,
+             "wall_per_grasp_s": round(float(np.median(gaps)), 1) if len(gaps) else None,
+             "first_grasp_s": round(arrivals[0] - t0, 1) if arrivals else None}
     if kind == "empty-bin":
         extra.update(emptied=state["in_bin"] == 0, grasps_to_empty=len(records), left_in_bin=state["in_bin"])
     return summarise(records, not_executed, time.monotonic() - t0, returned_home, **extra)
@@ -185,6 +223,160 @@ def bin_at_tuned_placement(seed: int, graph: Path) -> tuple[list[float], float]:
     return [round(float(v), 4) for v in origin], round(yaw, 4)
 
 
+def washer_at_tuned_placement(seed: int, graph: Path) -> tuple[list[float], float]:
+    """(``sim_origin_m``, ``sim_yaw_rad``) that stand the simulated washer ``seed`` where the graph's own
+    machine (its world node's ``seed``, placement and yaw) stands in the robot's world: the door's centre
+    over the same floor point, the front facing the same way; the floor stays where it is (the door's
+    height is the machine's own)."""
+    import yaml
+
+    from sim.geometry import robot_from_sim
+    from sim.scenes import make_scene
+    from sim.world import washer_frames
+
+    node = next(n for n in yaml.safe_load(graph.read_text())["nodes"] if n["id"] == "camera")
+    params = node.get("params", {})
+    yaw0 = float(params.get("sim_yaw_rad", 0.0))
+    D_ref = robot_from_sim(params["sim_origin_m"], yaw0) @ washer_frames(make_scene("washer", int(params.get("seed", 1))))[0]
+    D = washer_frames(make_scene("washer", seed))[0]
+    yaw = float(np.arctan2(D_ref[1, 0], D_ref[0, 0]) - np.arctan2(D[1, 0], D[0, 0]))
+    yaw = (yaw + np.pi) % (2 * np.pi) - np.pi
+    R = robot_from_sim([0.0, 0.0, 0.0], yaw)[:3, :3]
+    origin = D_ref[:3, 3] - R @ D[:3, 3]
+    origin[2] = float(params["sim_origin_m"][2])
+    return [round(float(v), 4) for v in origin], round(yaw, 4)
+
+
+def washer_sets(cloth: str, seed: int, graph: Path, place: str = "tuned") -> list[str]:
+    """``--set`` overrides of a washer run: the world's cloth and machine (scene ``seed``), the washer
+    node's machine dimensions, and (``place`` tuned) the placement of ``washer_at_tuned_placement``."""
+    from sim.scenes import make_scene
+
+    w = make_scene("washer", seed).params["washer"]
+    sets = ["camera.scene=washer", f"camera.cloth={cloth}", f"camera.seed={seed}",
+            f"washer.machine={{door_center_height_m: {w['door_center_height_m']:.4f}, "
+            f"door_radius_m: {w['door_radius_m']:.4f}}}"]
+    if place == "tuned":
+        origin, yaw = washer_at_tuned_placement(seed, graph)
+        sets += [f"camera.sim_origin_m=[{', '.join(map(str, origin))}]", f"camera.sim_yaw_rad={yaw}"]
+    return sets
+
+
+PAPER = {"bin": 0.70, "washer": 0.82, "overall": 0.76, "grasps": 100}   # paper 001, sec. VI-A
+PAPER_CLOTHS = ("hand_towel", "bath_towel", "shirt")
+
+
+def paper_blocks(n: int) -> list[tuple[str, str, int]]:
+    """(task, cloth, grasps) of the mixed protocol: bin / washer per cloth, ``n`` shared out evenly."""
+    order = [(task, cloth) for cloth in PAPER_CLOTHS for task in ("bin", "washer")]
+    return [(t, c, n // len(order) + (1 if k < n % len(order) else 0)) for k, (t, c) in enumerate(order)
+            if n // len(order) + (1 if k < n % len(order) else 0)]
+
+
+def paper_summary(blocks: list[dict]) -> dict:
+    """The mixed protocol's figures from its blocks' summaries (``task``, ``cloth``, ``records`` ...)."""
+    out: dict = {"experiment": "paper", "paper": PAPER, "blocks": []}
+    held = {"bin": [0, 0], "washer": [0, 0]}
+    per_cloth: dict = {}
+    gaps, wall = [], 0.0
+    for b in blocks:
+        s = b["summary"]
+        h = held[b["task"]]
+        h[0] += s.get("held", 0)
+        h[1] += s["grasps"]
+        c = per_cloth.setdefault(b["cloth"], {"grasps": 0, "held": 0})
+        c["grasps"] += s["grasps"]
+        c["held"] += s.get("held", 0)
+        wall += s["wall_s"]
+        if s.get("wall_per_grasp_s") is not None:
+            gaps.append(s["wall_per_grasp_s"])
+        out["blocks"].append({"task": b["task"], "cloth": b["cloth"], **{k: s.get(k) for k in (
+            "grasps", "held", "dropped", "missed", "low_lift", "not_executed", "driver_lost", "stalled",
+            "wall_s", "wall_per_grasp_s")}})
+    n = held["bin"][1] + held["washer"][1]
+    rate = lambda h, g: round(h / g, 3) if g else None   # noqa: E731
+    out.update(bin=rate(*held["bin"]), washer=rate(*held["washer"]),
+               overall=rate(held["bin"][0] + held["washer"][0], n), grasps=n,
+               bin_grasps=held["bin"][1], washer_grasps=held["washer"][1], by_cloth=per_cloth,
+               wall_per_grasp_s=round(float(np.median(gaps)), 1) if gaps else None, wall_s=round(wall, 1))
+    return out
+
+
+def paper_table(s: dict) -> str:
+    pct = lambda v: "-" if v is None else f"{100 * v:.0f} %"   # noqa: E731
+    rows = [f"{'':<22} {'bin':>8} {'washer':>8} {'overall':>8} {'grasps':>7}",
+            f"{'paper 001 (Baxter)':<22} {pct(PAPER['bin']):>8} {pct(PAPER['washer']):>8} "
+            f"{pct(PAPER['overall']):>8} {PAPER['grasps']:>7}",
+            f"{'ours (simulated)':<22} {pct(s['bin']):>8} {pct(s['washer']):>8} {pct(s['overall']):>8} "
+            f"{s['grasps']:>7}",
+            "",
+            f"{'block':<22} {'grasps':>6} {'held':>5} {'dropped':>7} {'missed':>6} {'low':>4} {'wall/grasp':>10}"]
+    for b in s["blocks"]:
+        w = "-" if b["wall_per_grasp_s"] is None else f"{b['wall_per_grasp_s']:.0f} s"
+        rows.append(f"{b['task'] + ' ' + b['cloth']:<22} {b['grasps']:>6} {b['held']:>5} {b['dropped']:>7} "
+                    f"{b['missed']:>6} {b['low_lift']:>4} {w:>10}")
+    rows.append("grasps per cloth: " + ", ".join(f"{c} {v['grasps']} ({v['held']} held)" for c, v in s["by_cloth"].items()))
+    w = "-" if s["wall_per_grasp_s"] is None else f"{s['wall_per_grasp_s']:.0f} s"
+    rows.append(f"wall time per grasp (median of the blocks' medians): {w}; total {s['wall_s']:.0f} s")
+    return "\n".join(rows)
+
+
+def cmd_paper(args) -> int:
+    """``laundry experiment paper``: the blocks of ``paper_blocks`` one after another."""
+    from pipeline.cli import find_graph
+    from pipeline.launcher import utc_stamp
+
+    bin_graph, washer_graph = find_graph(args.graph), find_graph(args.washer_graph)
+    for g, name in ((bin_graph, args.graph), (washer_graph, args.washer_graph)):
+        if not g.is_file():
+            print(f"laundry experiment paper: graph {name}: no such file", file=sys.stderr)
+            return 2
+    cache = Path(args.cache_dir).resolve()
+    root = Path(args.run_dir or Path("runs") / f"experiment-paper-{utc_stamp()}").resolve()
+    blocks = []
+    previous = {s: signal.signal(s, _interrupt) for s in (signal.SIGTERM, signal.SIGHUP)}
+    interrupted = False
+    try:
+        for k, (task, cloth, n) in enumerate(paper_blocks(args.grasps)):
+            if task == "bin":
+                graph = bin_graph
+                sets = [f"camera.cloth={cloth}", f"camera.seed={args.seed}", "camera.clothes=1",
+                        "camera.return_outside=true", "executive.destination=bin"]
+                if args.place_bin == "tuned":
+                    origin, yaw = bin_at_tuned_placement(args.seed, graph)
+                    sets += [f"camera.sim_origin_m=[{', '.join(map(str, origin))}]", f"camera.sim_yaw_rad={yaw}"]
+            else:
+                graph = washer_graph
+                sets = washer_sets(cloth, args.washer_seed, graph, args.place_washer)
+            sets += [f"camera.cache_dir={cache}"] + args.set
+            print(f"laundry experiment paper: block {k + 1}: {task} {cloth}, {n} grasps ({graph.name})", flush=True)
+            s = run_experiment("washer" if task == "washer" else "bin-picking", graph, sets, n,
+                               args.timeout or 240.0 * n + 180, root / f"{k + 1:02d}-{task}-{cloth}",
+                               progress=lambda line: print(line, flush=True), stall_s=args.stall)
+            blocks.append({"task": task, "cloth": cloth, "summary": s})
+            if s["interrupted"]:
+                interrupted = True
+                break
+    finally:
+        for sig, h in previous.items():
+            signal.signal(sig, h)
+    summary = paper_summary(blocks)
+    summary.update(interrupted=interrupted, run_dir=str(root), seed=args.seed, washer_seed=args.washer_seed)
+    print(paper_table(summary))
+    _emit(summary, args)
+    if interrupted:
+        return 130
+    return 0 if summary["grasps"] else 1
+
+
+def _emit(summary: dict, args) -> None:
+    """The JSON line (``pipeline.measure``'s convention: last, one line; also to ``--json-out``)."""
+    line = json.dumps(summary)
+    print(line)
+    if getattr(args, "json_out", None):
+        Path(args.json_out).write_text(line + "\n")
+
+
 def _interrupt(signum, _frame):
     raise KeyboardInterrupt(f"signal {signum}")
 
@@ -193,11 +385,22 @@ def cmd_experiment(args) -> int:
     from pipeline.cli import find_graph
     from pipeline.launcher import utc_stamp
 
+    if args.grasps is None:
+        args.grasps = 100 if args.kind == "paper" else 20
+    if args.seed is None and args.kind != "washer":
+        args.seed = 1
+    if args.kind == "paper":
+        return cmd_paper(args)
+    if args.kind == "washer" and args.graph == "pipeline.yaml":
+        args.graph = args.washer_graph
     graph = find_graph(args.graph)
     if not graph.is_file():
         print(f"laundry experiment: graph {args.graph}: no such file", file=sys.stderr)
         return 2
-    sets = [f"camera.cloth={args.cloth}", f"camera.seed={args.seed}"]
+    if args.kind == "washer":
+        sets = washer_sets(args.cloth, args.washer_seed if args.seed is None else args.seed, graph, args.place_washer)
+    else:
+        sets = [f"camera.cloth={args.cloth}", f"camera.seed={args.seed}"]
     if args.grid:
         sets.append(f"camera.grid=[{args.grid.replace('x', ', ')}]")
     cache = Path(args.cache_dir).resolve()
@@ -205,11 +408,13 @@ def cmd_experiment(args) -> int:
     if args.kind == "bin-picking":
         sets += ["camera.clothes=1", "camera.return_outside=true", "executive.destination=bin"]
         grasps, timeout = args.grasps, args.timeout or 240.0 * args.grasps + 120
+    elif args.kind == "washer":
+        grasps, timeout = args.grasps, args.timeout or 240.0 * args.grasps + 180
     else:
         sets += [f"camera.clothes={args.clothes}", "camera.return_outside=false", "executive.destination=outside"]
         grasps, timeout = args.max_grasps, args.timeout or 240.0 * args.max_grasps + 120
         extra_clothes = args.clothes
-    if args.place_bin == "tuned":
+    if args.place_bin == "tuned" and args.kind != "washer":
         origin, yaw = bin_at_tuned_placement(args.seed, graph)
         sets += [f"camera.sim_origin_m=[{', '.join(map(str, origin))}]", f"camera.sim_yaw_rad={yaw}"]
     sets += args.set
@@ -225,10 +430,11 @@ def cmd_experiment(args) -> int:
             signal.signal(s, h)
     if args.kind == "empty-bin":
         summary["clothes"] = extra_clothes
-    summary["paper"] = ({"success_rate": 0.76, "grasps": 100} if args.kind == "bin-picking"
-                        else {"grasps_to_empty": 5.2, "clothes": 4})
+    summary["paper"] = {"bin-picking": {"success_rate": 0.76, "grasps": 100},
+                        "washer": {"success_rate": PAPER["washer"]},
+                        "empty-bin": {"grasps_to_empty": 5.2, "clothes": 4}}[args.kind]
     print(table(summary))
-    print(json.dumps(summary))
+    _emit(summary, args)
     if summary["interrupted"]:
         return 130
     return 0 if summary["grasps"] else 1
@@ -237,14 +443,22 @@ def cmd_experiment(args) -> int:
 def register(sub) -> None:
     e = sub.add_parser("experiment", help="paper 001's experiments on the simulated world through the real graph: "
                        "bin-picking (success rate) and empty-bin (grasps needed)")
-    e.add_argument("kind", choices=["bin-picking", "empty-bin"])
+    e.add_argument("kind", choices=["bin-picking", "empty-bin", "washer", "paper"])
     e.add_argument("--graph", default="pipeline.yaml",
-                   help="graph YAML (default: pipeline.yaml here, else the project's own)")
+                   help="graph YAML (default: pipeline.yaml here, else the project's own; washer: "
+                        "--washer-graph)")
+    e.add_argument("--washer-graph", default="graphs/washer.yaml",
+                   help="washer and paper: the washer graph (default graphs/washer.yaml)")
     e.add_argument("--cloth", default="hand_towel", help="cloth(s), comma-separated (cycled over the clothes)")
-    e.add_argument("--grasps", type=int, default=20, help="bin-picking: grasps to make (default 20)")
+    e.add_argument("--grasps", type=int, default=None,
+                   help="bin-picking, washer: grasps to make (default 20); paper: in all (default 100)")
     e.add_argument("--clothes", type=int, default=4, help="empty-bin: clothes in the bin (default 4)")
     e.add_argument("--max-grasps", type=int, default=15, help="empty-bin: give up after this many (default 15)")
-    e.add_argument("--seed", type=int, default=1, help="scene seed (default 1, the graph's)")
+    e.add_argument("--seed", type=int, default=None, help="scene seed (default 1, the graph's; washer: the machine)")
+    e.add_argument("--washer-seed", type=int, default=1, help="paper: the washer's scene seed (default 1, the graph's)")
+    e.add_argument("--place-washer", choices=["seed", "tuned"], default="tuned",
+                   help="washer: tuned (default): the machine stood where the graph's own stands; seed: "
+                        "where the graph's placement puts that scene's machine")
     e.add_argument("--place-bin", choices=["seed", "tuned"], default="seed",
                    help="seed: the bin where the scene seed puts it (default); tuned: moved and turned to "
                         "where the graph's own bin stands in front of the robot")
@@ -254,6 +468,7 @@ def register(sub) -> None:
     e.add_argument("--stall", type=float, default=180.0, metavar="S",
                    help="stop when no grasp was made for S seconds while the world was ready (default 180)")
     e.add_argument("--run-dir", default=None, help="run directory (default runs/experiment-<kind>-<UTC time>)")
+    e.add_argument("--json-out", default=None, metavar="PATH", help="also write the JSON line to PATH")
     e.add_argument("--set", action="append", default=[], metavar="NODE.PARAM=VALUE",
                    help="further graph parameter overrides; repeatable")
     e.set_defaults(func=cmd_experiment)

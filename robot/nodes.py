@@ -27,7 +27,7 @@ from robot.driver import DriverParams, SimulatedArmDriver
 from robot.executive import ExecutiveParams
 from robot.executive import GraspExecutive as ExecutiveCore
 from robot.outcomes import OutcomeTally, RetryExclusion
-from robot.placements import SCENES, scene_with_bin
+from robot.placements import SCENES, scene_with_bin, scene_with_washer
 from robot.planner import DESTINATIONS, Phase, grasp_in_world, plan_grasp
 from robot.model import ARM_NAMES, load_arm
 
@@ -213,6 +213,15 @@ class GraspExecutive(Operator):
     grasp that missed or could not be executed, the best-ranked pose farther than
     ``retry_exclusion_m`` from every such failure since the cloth last moved.
 
+    Washer recovery (paper 001 sec. IV with the arm, ``destination: basket``): grasps are the washer
+    node's recovery poses; where tf carries ``world -> washer_door`` (and ``world -> basket``), the pull
+    goes along that door's axis and the release over that basket (``robot.placements.scene_with_washer``).
+
+    Driver lost: joint states whose stamps jump by more than ``driver_gap_s`` (the driver died and was
+    restarted) or whose publisher's sequence number starts again end the execution in progress at once:
+    phase ``failed`` with ``driver lost in <phase> ...``, gripper open (the cloth stays where it is), and
+    the executive waits for a grasp from a frame after that, as after any execution.
+
     Joint-space escape (ours): a way-point not reached sends the arm home in joint space first (phase
     ``return_home`` on ``phase``, its targets on ``joint_target``, ``robot.executive.GraspExecutive``), then
     the execution ends ``failed`` and the next grasp starts from home (``return_home: false`` turns it off)."""
@@ -235,6 +244,10 @@ class GraspExecutive(Operator):
               "destination": Param(str, "drum", "where the cloth goes", choices=DESTINATIONS),
               "camera_frame": Param(str, "camera", "frame id of camera-frame grasps"),
               "bin_frame": Param(str, "bin", "frame id of the bin in tf (release above it when present)"),
+              "washer_frame": Param(str, "washer_door", "frame id of the washer's door in tf (pull along its axis)"),
+              "basket_frame": Param(str, "basket", "frame id of the basket beside the washer in tf"),
+              "driver_gap_s": Param(float, 1.0, "joint-state stamps this far apart (or a new publisher): the "
+                                    "driver was lost, the execution in progress ends", unit="s"),
               "linear_speed_m_s": Param(float, ExecutiveParams.linear_speed_m_s, "way-point speed limit", unit="m/s"),
               "retry_exclusion_m": Param(float, 0.03, "skip poses this close to a failed grasp of the unchanged scene",
                                          unit="m"),
@@ -252,6 +265,8 @@ class GraspExecutive(Operator):
         self.tally = OutcomeTally()
         self.retry = RetryExclusion(self.params.retry_exclusion_m)
         self.current_xyz = None                  # world position of the grasp being executed
+        self.last_js = None                      # (stamp ns, seq) of the newest joint state
+        self.door = self.basket = None
         self.set_status(Phase.IDLE.value, "waiting for grasps")
 
     def on_input(self, name, msg, meta):
@@ -263,6 +278,9 @@ class GraspExecutive(Operator):
             B = tfs.get(("world", self.params.bin_frame))
             if B is not None:
                 self.scene = scene_with_bin(SCENES[self.params.arm], B)
+            D = tfs.get(("world", self.params.washer_frame))
+            if D is not None:
+                self.scene = scene_with_washer(SCENES[self.params.arm], D, tfs.get(("world", self.params.basket_frame)))
             return
         if name == "outcome":
             self._count(msg)
@@ -277,6 +295,8 @@ class GraspExecutive(Operator):
         if q is None:
             return
         now_ns = msgs.now_ns()
+        if self._driver_lost(msgs.stamp_ns(msg.header), meta.seq, now_ns):
+            return
         T_ee = self.arm.ee_pose(q)
         if (self.executive is None or self.executive.finished) and self.pending is not None:
             self._start(T_ee, now_ns)
@@ -312,6 +332,28 @@ class GraspExecutive(Operator):
                 self.retry.not_executed(self.current_xyz)
             self.accept_after_ns = now_ns
             self.pending = None
+
+    def _driver_lost(self, stamp_ns, seq, now_ns) -> bool:
+        """True (and the execution in progress ended, gripper open) when this joint state comes after a
+        gap of more than ``driver_gap_s`` or from a new publisher (class docstring)."""
+        prev, self.last_js = self.last_js, (stamp_ns, seq)
+        if prev is None or self.executive is None or self.executive.finished:
+            return False
+        gap_s = (stamp_ns - prev[0]) * 1e-9 if stamp_ns and prev[0] else 0.0
+        restarted = seq is not None and prev[1] is not None and seq < prev[1]
+        if gap_s <= self.params.driver_gap_s and not restarted:
+            return False
+        phase = self.executive.phase.value
+        why = "a new driver" if restarted else f"no joint state for {gap_s:.1f} s"
+        msg = f"driver lost in {phase} ({why}); gripper opened, the cloth stays where it is"
+        self.executive.phase = Phase.FAILED
+        self.publish("gripper", msgs.make("std_msgs/msg/Bool", data=False))
+        self.publish("phase", msgs.status(Phase.FAILED.value, msg, now_ns, "world"))
+        self.log.warning("phase failed: %s", msg)
+        self.set_status("driver_lost", msg)
+        self.accept_after_ns = now_ns
+        self.pending = None
+        return True
 
     def _near_limits(self, q, band_rad: float = 0.25) -> str:
         """Joints within ``band_rad`` of a limit (the joint-limit task's margin + transition, 0.05 + 0.2),

@@ -26,6 +26,7 @@ class Scene:
     drum_axis: tuple[float, float, float]
     lift_height_m: float = 1.0
     outside_center_m: tuple[float, float, float] | None = None  # a destination outside the bin (on the floor)
+    basket_center_m: tuple[float, float, float] | None = None  # the basket beside the washer (its floor's centre)
 
 
 OUTSIDE_LEFT = (0.15, 0.90, -0.30)
@@ -43,6 +44,15 @@ SCENES = {
     # vertical lift with the gripper down over a bin: it lifts 0.6 m.
     "panda": Scene((0.50, 0.0, -0.25), -0.35, (0.30, 0.40, 0.10), (0.0, 1.0, 0.0), 0.6),
 }
+
+
+def scene_with_washer(scene: Scene, T_world_door: np.ndarray, T_world_basket: np.ndarray | None = None) -> Scene:
+    """``scene`` with the washer where ``T_world_door`` (the door frame from tf: origin at the door's
+    centre, x out of the front face) puts it: the drum axis is ``-x`` (into the drum); the basket (its
+    floor's centre, from tf) where ``T_world_basket`` puts it, when given."""
+    D = np.asarray(T_world_door, float)
+    basket = scene.basket_center_m if T_world_basket is None else tuple(np.asarray(T_world_basket, float)[:3, 3])
+    return replace(scene, drum_door_center_m=tuple(D[:3, 3]), drum_axis=tuple(-D[:3, 0]), basket_center_m=basket)
 
 
 def scene_with_bin(scene: Scene, T_world_bin: np.ndarray) -> Scene:

@@ -22,7 +22,7 @@ import pinocchio as pin
 from robot.placements import Scene
 
 
-DESTINATIONS = ("drum", "bin", "outside")
+DESTINATIONS = ("drum", "bin", "outside", "basket")
 
 
 class Phase(str, enum.Enum):
@@ -33,6 +33,7 @@ class Phase(str, enum.Enum):
     APPROACH = "approach"
     CLOSE = "close"
     LIFT = "lift"
+    PULL = "pull"  # washer recovery: out of the door along the drum axis, toward the robot
     TRANSFER = "transfer"
     RELEASE = "release"
     RETREAT = "retreat"
@@ -58,6 +59,12 @@ class PlanParams:
     # release point (an arm at a joint limit) releases where it got, if this close; the retreat after it
     # likewise.
     release_tolerance_m: float = 0.05
+    # Washer recovery (destination "basket"): after the close, the gripper pulls the cloth straight out of
+    # the door along the drum axis (toward the robot) by ``pull_distance_m`` (a choice: the hanging cloths
+    # reach at most 0.30 m into the drum, sim.crumple), then carries it over the basket and releases it
+    # ``basket_release_height_m`` above the basket's floor.
+    pull_distance_m: float = 0.45
+    basket_release_height_m: float = 0.35
 
 
 @dataclass
@@ -105,11 +112,17 @@ def plan_grasp(T_world_grasp: np.ndarray, scene: Scene, destination: str = "drum
     ``"bin"``: lift and release over the bin (the bin-picking experiment of sec. VI-A).
     ``"outside"``: lift, move over ``scene.outside_center_m`` (a place on the floor beside the bin) and
     release there (emptying a bin, sec. VI-A's second experiment).
+    ``"basket"``: the washer recovery (sec. IV) with the arm: no lift; the cloth is pulled out of the door
+    along ``-scene.drum_axis`` by ``pull_distance_m`` (phase ``pull``, the grasp's orientation kept), then
+    carried over ``scene.basket_center_m`` (orientation still the grasp's: the wrist does not turn with
+    the cloth in it) and released there.
     """
     if destination not in DESTINATIONS:
         raise ValueError(f"destination must be one of {DESTINATIONS}, not {destination!r}")
     if destination == "outside" and scene.outside_center_m is None:
         raise ValueError("this scene has no 'outside' destination")
+    if destination == "basket" and scene.basket_center_m is None:
+        raise ValueError("this scene has no basket beside the washer")
     p = params or PlanParams()
     G = np.asarray(T_world_grasp, float)
     if T_world_ee is not None:
@@ -128,6 +141,8 @@ def plan_grasp(T_world_grasp: np.ndarray, scene: Scene, destination: str = "drum
         place[:3, :3] = _frame_with_z(np.array([0.0, 0.0, -1.0]), G[:3, 0])
         centre = scene.bin_center_m if destination == "bin" else scene.outside_center_m
         place[:3, 3] = np.asarray(centre) + np.array([0.0, 0.0, p.release_height_m if destination == "bin" else 0.0])
+    if destination == "basket":
+        return _basket_plan(G, pre, scene, p)
     retreat = place.copy()
     retreat[:3, 3] -= p.retreat_distance_m * place[:3, 2]
     release_m = None if destination == "drum" else p.release_tolerance_m
@@ -139,6 +154,28 @@ def plan_grasp(T_world_grasp: np.ndarray, scene: Scene, destination: str = "drum
         Waypoint(Phase.TRANSFER, place, True, None, release_m),
         Waypoint(Phase.RELEASE, place, False),
         Waypoint(Phase.RETREAT, retreat, False, None, release_m),
+    ]
+
+
+def _basket_plan(G: np.ndarray, pre: np.ndarray, scene: Scene, p: PlanParams) -> list[Waypoint]:
+    """Way-points of the washer recovery to the basket (``plan_grasp``'s ``"basket"``)."""
+    axis = np.asarray(scene.drum_axis, float)
+    axis /= np.linalg.norm(axis)
+    pull = G.copy()
+    pull[:3, 3] -= p.pull_distance_m * axis
+    place = G.copy()
+    place[:3, 3] = np.asarray(scene.basket_center_m, float) + [0.0, 0.0, p.basket_release_height_m]
+    retreat = place.copy()
+    retreat[:3, 3] += [0.0, 0.0, p.retreat_distance_m / 2]
+    retreat[:3, 3] -= (p.retreat_distance_m / 2) * place[:3, 2]
+    return [
+        Waypoint(Phase.PRE_GRASP, pre, False),
+        Waypoint(Phase.APPROACH, G, False, p.grasp_position_tolerance_m, p.grasp_fallback_tolerance_m),
+        Waypoint(Phase.CLOSE, G, True),
+        Waypoint(Phase.PULL, pull, True),
+        Waypoint(Phase.TRANSFER, place, True, None, p.release_tolerance_m),
+        Waypoint(Phase.RELEASE, place, False),
+        Waypoint(Phase.RETREAT, retreat, False, None, p.release_tolerance_m),
     ]
 
 

@@ -11,6 +11,14 @@ The bin is the simulated world's (``sim.scenes.make_scene("bin", seed)``) moved 
 ``sim_origin_m`` and ``sim_yaw_rad`` (as ``sim.world_node:SimWorld`` does); ``--origin`` / ``--yaw`` default to
 ``pipeline.yaml``'s.
 
+``--washer``: the washer recovery's cycle instead (paper 001 sec. IV with the arm: grasp at the door,
+pull out along the drum axis, carry to the basket, release), over a grid of grasp points in the door
+region (door frame: x out of the front face, from 10 cm inside the drum to 8 cm in front of it; across
+the opening; from the door centre down to 22 cm below it, where the cloth hangs), approach horizontal
+into the drum (the washer node's recovery poses), sliding axis horizontal or vertical. The washer is
+``sim.scenes.make_scene("washer", seed)`` moved by ``--origin`` / ``--yaw`` (default:
+``graphs/washer.yaml``'s world node), the basket where that node puts it (``basket_m``).
+
 ``--chain N``: N cycles chained instead (each starts from the joints where the previous one ended, as
 in the graph), random grasps over the same inset footprint (heights 3-20 cm, any yaw, approach tilted
 up to 25 deg from vertical; ``--chain-seed``): does the arm get caught (a run of way-points not
@@ -88,6 +96,55 @@ def reach_grid(arm, T_world_bin: np.ndarray, inner_size_m, scene: Scene, fractio
     return out
 
 
+def washer_in_robot_world(seed: int, sim_origin_m, sim_yaw_rad: float = 0.0, basket_m=(0.40, -0.35)):
+    """(T_world_door (door frame: origin the door's centre, x out of the front face), T_world_basket
+    (the basket floor's centre)) of the simulated washer ``seed`` in the robot's world; the basket at
+    ``basket_m`` (x, y) of the washer frame, on the floor (``sim.world.washer_frames``)."""
+    from sim.geometry import robot_from_sim
+    from sim.scenes import make_scene
+    from sim.world import washer_frames
+
+    T_door, T_basket = washer_frames(make_scene("washer", seed), basket_m)
+    T = robot_from_sim(sim_origin_m, sim_yaw_rad)
+    return T @ T_door, T @ T_basket
+
+
+def door_grasp(T_world_door: np.ndarray, offset_door_m, roll_rad: float) -> np.ndarray:
+    """A recovery grasp frame at ``offset_door_m`` (door frame): approach (z) horizontal into the drum
+    (-x of the door frame), sliding axis (x) rolled by ``roll_rad`` from horizontal."""
+    c, s = np.cos(roll_rad), np.sin(roll_rad)
+    z = np.array([-1.0, 0.0, 0.0])
+    x = np.array([0.0, c, s])
+    G = np.eye(4)
+    G[:3, :3] = T_world_door[:3, :3] @ np.column_stack([x, np.cross(z, x), z])
+    G[:3, 3] = T_world_door[:3, :3] @ np.asarray(offset_door_m, float) + T_world_door[:3, 3]
+    return G
+
+
+def washer_grid(arm, T_world_door: np.ndarray, T_world_basket: np.ndarray, scene: Scene,
+                depths_m=(-0.10, 0.0, 0.08), across_m=(-0.10, 0.0, 0.10), heights_m=(-0.22, -0.11, 0.0),
+                rolls_rad=(-np.pi / 6, 0.0, np.pi / 6)) -> list[ReachPoint]:
+    """The washer cycle (destination ``basket``) from every grid point (module docstring); ``lift_m`` is
+    the pull reached."""
+    from robot.placements import scene_with_washer
+    from robot.planner import PlanParams
+
+    scene = scene_with_washer(scene, T_world_door, T_world_basket)
+    pull = PlanParams().pull_distance_m
+    out = []
+    for dx in depths_m:
+        for dy in across_m:
+            for dz in heights_m:
+                for roll in rolls_rad:
+                    G = door_grasp(T_world_door, (dx, dy, dz), roll)
+                    r = execute_in_sim(arm, G, scene, "basket", rate_hz=100.0, max_time_s=60.0)
+                    ph = [p for p in r.history if p.phase == Phase.PULL and p.position_error_m is not None]
+                    pulled = pull - ph[0].position_error_m if ph else 0.0
+                    out.append(ReachPoint(tuple(np.round(G[:3, 3], 3)), (dx, dy), dz, float(roll), r.success,
+                                          round(float(pulled), 3), r.message))
+    return out
+
+
 def chain_cycles(arm, T_world_bin: np.ndarray, inner_size_m, scene: Scene, n: int, seed: int = 0,
                  inset_m: float = 0.05, return_home: bool = True, progress=None) -> list[dict]:
     """``n`` chained cycles from random grasps (module docstring); one dict per cycle."""
@@ -130,11 +187,16 @@ def chain_summary(rows: list[dict]) -> dict:
 
 def graph_placement(graph: Path | None = None) -> tuple[list[float], float]:
     """(sim_origin_m, sim_yaw_rad) of the world node in ``graph`` (default: the repository's pipeline.yaml)."""
+    p = graph_world_params(graph)
+    return list(p["sim_origin_m"]), float(p.get("sim_yaw_rad", 0.0))
+
+
+def graph_world_params(graph: Path | None = None) -> dict:
+    """The world node's (id ``camera``) params in ``graph`` (default: the repository's pipeline.yaml)."""
     import yaml
 
     graph = graph or Path(__file__).resolve().parent.parent / "pipeline.yaml"
-    node = next(n for n in yaml.safe_load(graph.read_text())["nodes"] if n["id"] == "camera")
-    return list(node["params"]["sim_origin_m"]), float(node["params"].get("sim_yaw_rad", 0.0))
+    return next(n for n in yaml.safe_load(graph.read_text())["nodes"] if n["id"] == "camera").get("params", {})
 
 
 COMMON = ("seed",)
@@ -153,6 +215,8 @@ def add_arguments(ap) -> None:
                     help="release over the bin (bin picking) or outside it (emptying a bin)")
     ap.add_argument("--keep-orientation", action="store_true",
                     help="lift with the grasp's orientation held (the lift before the orientation was freed)")
+    ap.add_argument("--washer", action="store_true",
+                    help="the washer recovery cycle over the door region (placement: graphs/washer.yaml's)")
     ap.add_argument("--chain", type=int, default=0, metavar="N", help="N chained random cycles instead of the grid")
     ap.add_argument("--chain-seed", type=int, default=0, help="seed of the chained cycles' grasps")
     ap.add_argument("--no-return-home", action="store_true", help="chained cycles without the joint-space escape")
@@ -162,10 +226,13 @@ def run(a) -> dict:
     """The grid (or ``--chain N`` chained cycles); a line per point or cycle as it ends, returns the summary."""
     from robot.model import load_arm
 
-    origin, yaw = graph_placement()
+    washer_graph = Path(__file__).resolve().parent.parent / "graphs" / "washer.yaml"
+    origin, yaw = graph_placement(washer_graph if a.washer else None)
     origin = [float(v) for v in a.origin.split(",")] if a.origin else origin
     yaw = yaw if a.yaw is None else a.yaw
     arm = load_arm("baxter_left")
+    if a.washer:
+        return run_washer(a, arm, origin, yaw, graph_world_params(washer_graph))
     T, size = bin_in_robot_world(a.seed, origin, yaw)
     t0 = time.time()
     if a.chain:
@@ -185,6 +252,25 @@ def run(a) -> dict:
     return {"destination": a.destination, "keep_orientation": a.keep_orientation, "seed": a.seed, "sim_origin_m": origin, "sim_yaw_rad": yaw, "points": len(pts), "cycle_ok": sum(p.success for p in pts),
             "lift_1m": full,
             "min_lift_m": min((p.lift_m for p in pts if p.success), default=None), "wall_s": round(time.time() - t0, 1)}
+
+
+def run_washer(a, arm, origin, yaw, world_params: dict) -> dict:
+    """``--washer``: the door-region grid (module docstring); a line per point, returns the summary."""
+    t0 = time.time()
+    seed = int(world_params.get("seed", 1)) if a.seed is None else a.seed
+    T_door, T_basket = washer_in_robot_world(seed, origin, yaw, world_params.get("basket_m", (0.40, -0.35)))
+    pts = washer_grid(arm, T_door, T_basket, SCENES["baxter_left"])
+    from robot.planner import PlanParams
+
+    pull = PlanParams().pull_distance_m
+    for p in pts:
+        print(f"door (x {p.bin_xy_fraction[0]:+.2f}, y {p.bin_xy_fraction[1]:+.2f}, z {p.height_m:+.2f}) m "
+              f"roll {np.rad2deg(p.yaw_rad):3.0f}: {'ok' if p.success else 'FAILED'} pull {p.lift_m:.2f} m {p.message}")
+    return {"washer": True, "seed": seed, "sim_origin_m": origin, "sim_yaw_rad": yaw,
+            "door_world_m": [round(float(v), 3) for v in T_door[:3, 3]],
+            "basket_world_m": [round(float(v), 3) for v in T_basket[:3, 3]], "points": len(pts),
+            "cycle_ok": sum(p.success for p in pts), "full_pull": sum(p.success and p.lift_m >= pull - 0.02 for p in pts),
+            "min_pull_m": min((p.lift_m for p in pts if p.success), default=None), "wall_s": round(time.time() - t0, 1)}
 
 
 def format_table(result: dict) -> str:

@@ -138,8 +138,11 @@ def hang_into_washer(sim: ClothSim, rng: np.random.Generator, params: CrumplePar
 
 def reject_reason(sim: ClothSim) -> str:
     """Why the final state is unusable, or "ok" (see module docstring)."""
-    sc = sim.scene
-    v = sim.vertices()
+    return state_reject_reason(sim.scene, sim.vertices())
+
+
+def state_reject_reason(sc: Scene, v: np.ndarray) -> str:
+    """``reject_reason`` of cloth vertices ``v`` (world) in scene ``sc``."""
     T = sc.T_world_object
     local = (v - T[:3, 3]) @ T[:3, :3]
     if sc.kind == "bin":

@@ -6,6 +6,13 @@ while something is held), ``open(return_outside, rng)`` releases, settles and re
 ``GraspRecord``: ``held`` (still attached after the gripper rose ``WorldParams.min_lift_m`` above the
 close pose), ``dropped`` (slipped out), ``low_lift`` (still in the gripper, the arm rose less) or
 ``missed`` (nothing pinched). Poses in the sim world.
+
+At the washer (``World.scene.kind == "washer"``, paper 001 sec. IV with the arm) the same cycle judges
+the pull instead of the lift: ``held`` = the cloth left the door region (``World.door_fraction`` 0)
+while still pinched, ``dropped`` = it slipped out (or was let go, ``released_by``) before that,
+``low_lift`` = still in the gripper at the release but never out of the door region; ``pull_m`` is how
+far the gripper came out along the door's normal while holding and ``in_basket`` the share of the cloth
+that lies over the basket once settled.
 """
 
 from __future__ import annotations
@@ -40,6 +47,11 @@ class GraspRecord:
     settled: bool = True
     peak_pull_n: float = 0.0     # largest net pull on the gripper while attached (N)
     fold_height_m: float = 0.0   # the pinch rule's fold between the pads at the close
+    scene: str = "bin"           # "bin" or "washer"
+    left_door: bool = False      # washer: the cloth left the door region while pinched
+    pull_m: float = 0.0          # washer: farthest the gripper came out along the door's normal while holding
+    in_basket: float = 0.0       # washer: share of the cloth's vertices over the basket after the settle
+    released_by: str = "gripper"  # "gripper" (opened), or "driver_lost" (the arm's driver went silent)
 
     def to_json(self) -> str:
         return json.dumps({k: (v.tolist() if isinstance(v, np.ndarray) else v) for k, v in self.__dict__.items()})
@@ -57,12 +69,17 @@ class GraspCycle:
         self.top_rise_m = 0.0
         self.attached_at_top = 0
         self.t0_sim, self.t0_wall = world.sim_time_s, world.wall_time_s
+        self.washer = world.scene.kind == "washer"
+        self.left_door = False
+        self.pull_m = 0.0
+        self.p0 = np.zeros(3)
 
     def close(self, T: np.ndarray) -> PinchResult:
         w = self.world
         self.bin_names = sorted({w.specs[i].name for i in range(len(w.specs)) if w.in_bin[i]})
         self.pinch = w.close(T)
         self.z0 = float(T[2, 3])
+        self.p0 = np.asarray(T[:3, 3], float).copy()
         self.attached_at_top = len(self.world.attached)
         return self.pinch
 
@@ -73,18 +90,33 @@ class GraspCycle:
         else:   # nothing held: the gripper's path does not matter to the cloth, no physics needed
             w.set_gripper(T)
         rise = float(w.gripper_pose()[2, 3]) - self.z0
+        if self.washer:
+            if w.attached:
+                out = float((w.gripper_pose()[:3, 3] - self.p0) @ w.scene.T_world_object[:3, 0])
+                self.pull_m = max(self.pull_m, out)
+                self.top_rise_m = max(self.top_rise_m, rise)
+                if not self.left_door and w.door_fraction() == 0.0:
+                    self.left_door = True
+                    self.attached_at_top = len(w.attached)
+            return
         if w.attached and rise > self.top_rise_m:
             self.top_rise_m = rise
             self.attached_at_top = len(w.attached)
 
-    def open(self, return_outside: bool, rng: np.random.Generator) -> GraspRecord:
+    def open(self, return_outside: bool, rng: np.random.Generator, released_by: str = "gripper") -> GraspRecord:
+        """Release (``released_by``: ``gripper``, or ``driver_lost`` when the world let go because the
+        arm's driver went silent), settle, and the record (module docstring)."""
         w = self.world
         p = self.pinch
-        held = bool(p is not None and len(p.vertex_ids) and self.attached_at_top > 0
-                    and self.top_rise_m >= w.params.min_lift_m)
-        slipped = w.slipped > 0
+        if self.washer:
+            held = bool(p is not None and len(p.vertex_ids) and self.left_door)
+        else:
+            held = bool(p is not None and len(p.vertex_ids) and self.attached_at_top > 0
+                        and self.top_rise_m >= w.params.min_lift_m)
+        slipped = w.slipped > 0 or (released_by != "gripper" and not held)
         w.release()
         settled = w.settle() if p is not None and len(p.vertex_ids) else True
+        in_basket = w.basket_fraction() if self.washer and w.in_bin.any() else 0.0
         removed, returned = w.after_release(return_outside, rng)
         if p is None or len(p.vertex_ids) == 0:
             outcome = "missed"
@@ -98,4 +130,5 @@ class GraspCycle:
             fold_height_m=p.fold_height_m if p else 0.0,
             bin_cloth_names=self.bin_names, removed=removed, returned=returned, in_bin=int(w.in_bin.sum()),
             sim_time_s=round(w.sim_time_s - self.t0_sim, 2), wall_time_s=round(w.wall_time_s - self.t0_wall, 2),
-            settled=bool(settled))
+            settled=bool(settled), scene=w.scene.kind, left_door=bool(self.left_door), pull_m=round(self.pull_m, 3),
+            in_basket=round(in_basket, 3), released_by=released_by)

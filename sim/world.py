@@ -30,6 +30,16 @@ and no longer pinched or rendered (``removed``). In bin-picking mode (``return_o
 that lands more than half outside the bin is dropped back in, as a person keeping the experiment going
 would do.
 
+Washer (``build_washer_world``): the front-loader of ``sim.scenes.make_scene("washer", seed)`` with one
+cloth hanging out of its door (``sim.crumple``'s hang on that same machine, cloth seeds ``seed + 1000 k``,
+cached), the camera in front of the door (``sim.camera.sample_camera_pose``). The door region is the
+drum behind the front face within the drum's radius (``door_fraction``); the basket is a 0.45 x 0.35 m
+footprint on the floor beside the machine (``washer_frames``; no walls: the released cloth lands on the
+floor there, ``basket_fraction`` says how much of it lies inside). After a release, a cloth that no
+longer hangs out of the door (taken out, or fallen wholly in or out: ``sim.crumple``'s
+``not_hanging_out``) is taken away and the next configuration is hung in, as a person keeping the
+experiment going would do; one still hanging out stays as it is for the next grasp.
+
 Replaying a robot's grasp on a ``World`` (close, follow the end effector, open, the measured
 outcome): ``sim.grasp_cycle``; the Zenoh operator around both: ``sim.world_node:SimWorld``.
 """
@@ -51,6 +61,21 @@ from .physics import PINCH_SLOTS, SimParams, pin_xml, scene_mjcf, simulation_ok
 from .scenes import Scene
 
 PARK_X_M = -1.0   # parked clothes lie flat on the floor here (sim world), behind the robot
+BASKET_HALF_SIZE_M = (0.225, 0.175)   # the basket's footprint beside the washer (half sizes, basket frame)
+
+
+def washer_frames(scene: Scene, basket_m=(0.40, -0.35)) -> tuple[np.ndarray, np.ndarray]:
+    """(T_world_door, T_world_basket) of a washer scene, its world frame: the door frame has its origin at
+    the door's centre, x out of the front face (the drum axis is -x), y to the machine's left, z up; the
+    basket frame (same axes) is on the floor at ``basket_m`` = (x in front of the face, y) of the washer
+    frame (default: 0.40 m in front and 0.35 m to the machine's right, the robot's left when it faces the
+    door)."""
+    T = scene.T_world_object
+    D = T.copy()
+    D[:3, 3] = T[:3, :3] @ [0.0, 0.0, scene.params["washer"]["door_center_height_m"]] + T[:3, 3]
+    B = T.copy()
+    B[:3, 3] = T[:3, :3] @ [float(basket_m[0]), float(basket_m[1]), 0.0] + T[:3, 3]
+    return D, B
 
 
 @dataclass
@@ -130,6 +155,8 @@ class World:
         sv, sf = merge_convex_parts(scene.parts)
         self.static_mesh = (sv, sf)
         self._static_rs = None
+        self.hangs = None          # washer: iterator of the next (vertices, plastic) hanging out of the door
+        self.T_world_basket = None  # washer: the basket frame (sim world)
         for i in range(len(self.specs)):   # start every cloth parked until placed
             self.park(i)
 
@@ -167,6 +194,24 @@ class World:
         T = self.scene.T_world_object
         local = (self.vertices(cloth) - T[:3, 3]) @ T[:3, :3]
         hx, hy = np.asarray(self.scene.params["inner_size_m"][:2]) / 2
+        return float(np.mean((np.abs(local[:, 0]) <= hx) & (np.abs(local[:, 1]) <= hy)))
+
+    def door_fraction(self, cloth: int = 0) -> float:
+        """Washer: fraction of the cloth's vertices in the door region (behind the front face, within the
+        drum's radius of its axis)."""
+        w = self.scene.params["washer"]
+        T = self.scene.T_world_object
+        local = (self.vertices(cloth) - T[:3, 3]) @ T[:3, :3]
+        r = np.hypot(local[:, 1], local[:, 2] - w["door_center_height_m"])
+        return float(np.mean((local[:, 0] < 0.0) & (r < w["drum_radius_m"] + w["wall_m"])))
+
+    def basket_fraction(self, cloth: int = 0) -> float:
+        """Washer: fraction of the cloth's vertices over the basket's footprint (0 without a basket)."""
+        if self.T_world_basket is None:
+            return 0.0
+        B = self.T_world_basket
+        local = (self.vertices(cloth) - B[:3, 3]) @ B[:3, :3]
+        hx, hy = BASKET_HALF_SIZE_M
         return float(np.mean((np.abs(local[:, 0]) <= hx) & (np.abs(local[:, 1]) <= hy)))
 
     def mesh(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -340,6 +385,8 @@ class World:
         """Park clothes fully outside the bin; with ``return_outside``, drop back in those more than
         half outside. Returns (removed, returned) cloth indices."""
         removed, returned = [], []
+        if self.scene.kind == "washer":
+            return self._after_release_washer()
         for i in range(len(self.specs)):
             if not self.in_bin[i]:
                 continue
@@ -350,6 +397,21 @@ class World:
             elif not return_outside and f == 0.0:
                 self.park(i)
                 removed.append(i)
+        return removed, returned
+
+    def _after_release_washer(self) -> tuple[list, list]:
+        """A cloth no longer hanging out of the door is taken away and the next one hung in (module
+        docstring). Returns (removed, hung in) cloth indices."""
+        from .crumple import state_reject_reason
+
+        removed, returned = [], []
+        for i in range(len(self.specs)):
+            if self.in_bin[i] and state_reject_reason(self.scene, self.vertices(i)) != "ok":
+                self.park(i)
+                removed.append(i)
+                if self.hangs is not None:
+                    self.place_from_sample(i, *next(self.hangs))
+                    returned.append(i)
         return removed, returned
 
     # --- camera ------------------------------------------------------------------------------------
@@ -400,6 +462,61 @@ def build_world(cloths: list[str], seed: int, profile: str = "picoflexx", grid=N
     return world, sample.arrays["T_world_camera"], sample.arrays["K"], prof
 
 
+def washer_hangs(scene: Scene, spec: ClothSpec, seed: int, cache_dir: str | None = None, log=None):
+    """Endless iterator of (vertices, plastic): the cloth ``spec`` hung out of the door of the washer
+    ``scene`` by ``sim.crumple.crumple`` from cloth seeds ``seed + 1000 k`` (k = 0, 1, ...; a rejected
+    one is skipped), each kept in ``cache_dir`` (``washerhang_<cloth>_<nx>x<ny>_<scene seed>_<seed>.npz``)."""
+    from .cache import attempt_seed
+    from .crumple import crumple
+
+    k = 0
+    while True:
+        s = attempt_seed(seed, k)
+        k += 1
+        stem = f"washerhang_{spec.name}_{spec.count_x}x{spec.count_y}_{scene.seed}_{s}"
+        path = Path(cache_dir) / stem if cache_dir else None
+        if path is not None and path.with_suffix(".rejected").exists():
+            continue
+        if path is not None and path.with_suffix(".npz").exists():
+            with np.load(path.with_suffix(".npz")) as z:
+                yield z["vertices"], z["plastic"]
+            continue
+        t = time.perf_counter()
+        _, res = crumple(scene, spec, s)
+        if log:
+            log.info("washer cloth seed %d: %s (%.1f s)", s, res.reason, time.perf_counter() - t)
+        if path is not None:
+            path.parent.mkdir(parents=True, exist_ok=True)
+            if res.reason != "ok":
+                path.with_suffix(".rejected").write_text(res.reason)
+            else:
+                np.savez_compressed(path.with_suffix(".npz"), vertices=res.vertices, plastic=res.plastic)
+        if res.reason == "ok":
+            yield res.vertices, res.plastic
+
+
+def build_washer_world(cloth: str, seed: int, profile: str = "picoflexx", grid=None, cache_dir: str | None = None,
+                       params: WorldParams = WorldParams(), log=None, hang_seed: int | None = None,
+                       has_cloth: bool = True, basket_m=(0.40, -0.35)):
+    """(World, T_world_camera (sim world), K, profile) of the washer of scene ``seed`` with ``cloth``
+    hanging out of its door (``washer_hangs`` from ``hang_seed``, default ``seed``; the first is what
+    ``sim.dataset.make_sample("washer", cloth, seed)`` simulates) or, ``has_cloth`` False, none (the
+    cloth is parked out of view). The camera as ``make_sample`` places it."""
+    from .camera import PROFILES, sample_camera_pose
+    from .scenes import make_scene
+
+    scene = make_scene("washer", seed)
+    prof = PROFILES[profile]
+    T_wc = sample_camera_pose(scene, prof, np.random.default_rng([seed, 3]))
+    spec = cloth_spec(cloth, tuple(grid) if grid else None)
+    world = World(scene, [spec], params)
+    world.T_world_basket = washer_frames(scene, basket_m)[1]
+    world.hangs = washer_hangs(scene, spec, seed if hang_seed is None else hang_seed, cache_dir, log)
+    if has_cloth:
+        world.place_from_sample(0, *next(world.hangs))
+    return world, T_wc, prof.K, prof
+
+
 # names kept in their own modules, importable from here too (graph files name ``sim.world:SimWorld``)
 _MOVED = {"GraspCycle": "sim.grasp_cycle", "GraspRecord": "sim.grasp_cycle", "SimWorld": "sim.world_node",
           "robot_from_sim": "sim.geometry"}
@@ -411,4 +528,5 @@ def __getattr__(name: str):
     raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 
-__all__ = ["World", "WorldParams", "PinchResult", "build_world", "world_xml"]
+__all__ = ["World", "WorldParams", "PinchResult", "build_world", "build_washer_world", "washer_frames",
+           "washer_hangs", "world_xml"]

@@ -20,6 +20,16 @@ settles and renders. While it is busy it publishes no depth
 frames, so the next frame (stamped after the settle) shows the new configuration: the executive, which
 accepts only grasps from frames stamped after its last execution ended, waits for it with no extra
 protocol. ``world_state`` says what the world is doing.
+
+``scene: washer`` (paper 001 sec. IV with the arm, ``sim.world.build_washer_world``): the front-loader
+of scene ``seed`` with the cloth hanging out of its door, the camera in front of it; tf carries
+``world -> washer_door`` (the door's centre, x out of the front face) and ``world -> basket`` (the
+basket's floor beside the machine, ``basket_m`` of the washer frame) instead of ``world -> bin``; the
+outcome judges the pull out of the door (``sim.grasp_cycle``). ``has_cloth: false``: the machine alone.
+
+Driver lost: while the gripper is closed, an ``ee_pose`` silence longer than ``driver_timeout_s`` (the
+arm's driver died) releases the cloth where the gripper last was (``released_by: driver_lost`` in the
+outcome); the restarted driver's first ``gripper`` message (open) then changes nothing.
 """
 
 from __future__ import annotations
@@ -36,7 +46,7 @@ from pipeline.node import Input, Operator, Output, Param
 
 from .geometry import robot_from_sim
 from .grasp_cycle import GraspCycle
-from .world import WorldParams, build_world
+from .world import WorldParams, build_washer_world, build_world, washer_frames
 
 
 class SimWorld(Operator):
@@ -53,6 +63,13 @@ class SimWorld(Operator):
                "world_state": Output("laundry_msgs/msg/Status", "ready / holding / simulating / settling / empty"),
                "grasp_outcome": Output("laundry_msgs/msg/Status", "code held / dropped / missed / low_lift; detail JSON")}
     params = {
+        "scene": Param(str, "bin", "bin (bin picking) or washer (the cloth hanging out of a front-loader's door)",
+                       choices=("bin", "washer")),
+        "has_cloth": Param(bool, True, "washer: a cloth hangs out of the door (false: the machine alone)"),
+        "basket_m": Param(list, [0.40, -0.35], "washer: the basket's centre on the floor, (x in front of the "
+                          "front face, y to the machine's left) of the washer frame", unit="m"),
+        "driver_timeout_s": Param(float, 2.0, "gripper closed and no ee_pose for this long: the driver is "
+                                  "lost, the cloth is released where it is", unit="s"),
         "cloth": Param(str, "hand_towel", "cloth(s) in the bin, comma-separated (hand_towel, bath_towel, shirt)"),
         "clothes": Param(int, 1, "number of clothes in the bin (the cloth list is cycled)"),
         "seed": Param(int, 0, "scene seed"),
@@ -83,14 +100,24 @@ class SimWorld(Operator):
         names = [c.strip() for c in p.cloth.split(",") if c.strip()]
         cloths = [names[i % len(names)] for i in range(max(1, p.clothes))]
         wp = WorldParams(grip_force_n=p.grip_force_n, pad_friction=p.pad_friction, min_lift_m=p.min_lift_m)
-        self.world, T_wc, self.K, self.profile = build_world(cloths, p.seed, p.profile, p.grid or None,
-                                                             p.cache_dir or None, wp, self.log,
-                                                             None if p.drop_seed < 0 else p.drop_seed)
+        drop_seed = None if p.drop_seed < 0 else p.drop_seed
+        if p.scene == "washer":
+            self.world, T_wc, self.K, self.profile = build_washer_world(
+                cloths[0], p.seed, p.profile, p.grid or None, p.cache_dir or None, wp, self.log, drop_seed,
+                p.has_cloth, p.basket_m)
+        else:
+            self.world, T_wc, self.K, self.profile = build_world(cloths, p.seed, p.profile, p.grid or None,
+                                                                 p.cache_dir or None, wp, self.log, drop_seed)
         self.T_robot_sim = robot_from_sim(p.sim_origin_m, p.sim_yaw_rad)
         self.T_sim_robot = np.linalg.inv(self.T_robot_sim)
         self.T_wc_sim = T_wc
         self.T_wc = self.T_robot_sim @ T_wc
-        self.T_wb = self.T_robot_sim @ self.world.scene.T_world_object   # bin frame: centre of the inner bottom face
+        if p.scene == "washer":
+            D, B = washer_frames(self.world.scene, p.basket_m)
+            self.frames = [("washer_door", self.T_robot_sim @ D), ("basket", self.T_robot_sim @ B)]
+        else:   # bin frame: centre of the inner bottom face
+            self.frames = [("bin", self.T_robot_sim @ self.world.scene.T_world_object)]
+        self.last_ee_s = None          # wall time of the newest ee_pose
         self.rng = np.random.default_rng([p.seed, max(p.drop_seed, 0), 11])   # sensor noise, drops
         self.jobs: queue.Queue = queue.Queue()
         self.results: queue.Queue = queue.Queue()
@@ -104,7 +131,7 @@ class SimWorld(Operator):
         self.published_state = None
         self.worker = threading.Thread(target=self._physics, daemon=True)
         self.worker.start()
-        self.set_status("ok", f"{len(cloths)} cloth(s) in the bin")
+        self.set_status("ok", f"{int(self.world.in_bin.sum())} cloth(s) in the {p.scene}")
         self.add_timer(1.0 / p.rate_hz, self.tick)
 
     def _T_sim(self) -> np.ndarray:
@@ -126,6 +153,7 @@ class SimWorld(Operator):
                     self.jobs.put(("open", stamp_s, self._T_sim(), None))
             return
         self.T_ee = msgs.pose_matrix(msg.pose)
+        self.last_ee_s = time.time()
         stamp_s = (msgs.stamp_ns(msg.header) or msgs.now_ns()) * 1e-9
         if self.closed and stamp_s - self.last_sample_s >= self.params.sample_period_s:
             self.last_sample_s = stamp_s
@@ -156,13 +184,21 @@ class SimWorld(Operator):
         cycle.move(T, max(1e-3, stamp_s - last_s))
         if kind == "open":
             self.results.put(("settling", None, None))
-            rec = cycle.open(self.params.return_outside, self.rng)
+            rec = cycle.open(self.params.return_outside, self.rng, attempt or "gripper")
             frame = self.world.render(self.profile, self.T_wc_sim, self.rng)
             self.results.put(("record", rec, frame))
             return None, stamp_s
         return cycle, stamp_s
 
     def tick(self):
+        if (self.closed and self.last_ee_s is not None
+                and time.time() - self.last_ee_s > self.params.driver_timeout_s):
+            # the driver went silent with the gripper closed: let go where the gripper last was
+            self.log.warning("no ee_pose for %.1f s with the gripper closed: driver lost, releasing the cloth",
+                             time.time() - self.last_ee_s)
+            self.closed = False
+            self.state = "simulating"
+            self.jobs.put(("open", self.last_ee_s, self._T_sim(), "driver_lost"))
         while True:
             try:
                 kind, rec, frame = self.results.get_nowait()
@@ -201,7 +237,8 @@ class SimWorld(Operator):
         fid = self.params.frame_id
         self.publish("depth", msgs.depth_image(self.frame, stamp, fid))
         self.publish("camera_info", msgs.camera_info(self.K, W, H, stamp, fid))
-        self.publish("tf", msgs.tf_message([("world", fid, self.T_wc, stamp), ("world", "bin", self.T_wb, stamp)]))
+        self.publish("tf", msgs.tf_message([("world", fid, self.T_wc, stamp)]
+                                           + [("world", name, T, stamp) for name, T in self.frames]))
 
     def stop(self):
         self.jobs.put(("stop", 0.0, None, None))
