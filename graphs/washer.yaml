@@ -13,12 +13,14 @@ nodes:
     # The world: washer scene seed 1 (its machine: door centre 0.503 m high, radius 0.168 m), the cloth hung
     # from cloth seeds 1, 1001, ... (each one simulated once, ~5 s at this grid, cached in runs/sim_cache).
     # sim_origin_m / sim_yaw_rad stand the machine in front of Baxter's left arm, its door facing the
-    # robot (door centre 0.70 m in front of the torso frame, 0.40 m to the left, 0.50 m above the floor, the bin world's floor);
+    # robot: door centre 0.66 m in front of the torso frame, 0.40 m to the left, 0.03 m above it; the floor
+    # 0.47 m below the torso frame (the bin world's is 0.58 m: with the door that low, grasps with a
+    # horizontal approach 0.26 m below its centre, where the cloth hangs, are out of the arm's reach).
     # basket_m puts the basket 0.40 m in front of the machine and 0.35 m to its right (the robot's left).
     # python -m robot.reach --washer measures the cycle over the door region (robot/README.md).
     operator: sim.world_node:SimWorld
     params: {scene: washer, cloth: hand_towel, grid: [12, 20], profile: picoflexx, rate_hz: 2, seed: 1,
-             cache_dir: runs/sim_cache, sim_origin_m: [-0.1453, 0.2073, -0.582], sim_yaw_rad: 0.1679,
+             cache_dir: runs/sim_cache, sim_origin_m: [-0.1853, 0.2073, -0.473], sim_yaw_rad: 0.1679,
              basket_m: [0.40, -0.35]}
     inputs: {ee_pose: driver/ee_pose, gripper: driver/gripper_state}
     restart: on-failure

@@ -12,12 +12,12 @@ DEFAULT_GRAPH = "pipeline.yaml"
 
 
 def find_graph(path: str | Path) -> Path:
-    """``path``; for the default name when the working directory has no such file, the project's own
-    default graph (the ``pipeline.yaml`` beside the ``pipeline`` package), so a verb run from another
-    directory finds it."""
+    """``path``; for a relative path the working directory has no such file of (the default name, or one
+    of the project's graphs such as ``graphs/washer.yaml``), the project's own file of that path (beside
+    the ``pipeline`` package), so a verb run from another directory finds it."""
     p = Path(path)
-    if str(path) == DEFAULT_GRAPH and not p.exists():
-        project = Path(__file__).resolve().parent.parent / DEFAULT_GRAPH
+    if not p.is_absolute() and not p.exists():
+        project = Path(__file__).resolve().parent.parent / p
         if project.is_file():
             return project
     return p
