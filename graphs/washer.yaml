@@ -36,7 +36,7 @@ nodes:
 
   - id: executive
     operator: robot.nodes:GraspExecutive
-    params: {arm: baxter_left, destination: basket}
+    params: {arm: baxter_left, destination: basket, reach_check: 5}
     inputs: {grasps: washer/grasps, tf: camera/tf, joint_states: driver/joint_states, outcome: camera/grasp_outcome}
     restart: on-failure
 

@@ -87,7 +87,15 @@ def table(summary: dict) -> str:
         rows.append(f"{k:<24} {t['grasps']:>6} {t['held']:>5} {t['dropped']:>7} {t['missed']:>6} "
                     f"{t['low_lift']:>8} {rate:>8}")
     if summary.get("stalled"):
-        rows.append("stalled: no grasp candidates for the cloth left in the bin")
+        rows.append("stalled: no grasp candidates for the cloth left in the washer" if summary.get("experiment") == "washer"
+                    else "stalled: no grasp candidates for the cloth left in the bin")
+    if summary.get("washer_status") is not None:
+        rows.append("washer node status per frame: " + (", ".join(f"{k} {v}" for k, v in summary["washer_status"].items())
+                                                         or "none"))
+    w = summary.get("wall_per_grasp_s")
+    rows.append(f"executions started: {summary.get('executions', 0)}; poses skipped out of reach: "
+                f"{summary.get('skipped_out_of_reach', 0)}; driver lost: {summary.get('driver_lost', 0)}; "
+                f"wall time per grasp (median between outcomes): {'-' if w is None else f'{w:.1f} s'}")
     rows.append(f"not executed (out of reach, before closing): {summary['not_executed']}; "
                 f"returned home (joint space, after a way-point not reached): {summary.get('returned_home', 0)}; "
                 f"wall time {summary['wall_s']:.0f} s")
@@ -98,13 +106,14 @@ def table(summary: dict) -> str:
 
 
 def run_experiment(kind: str, graph: Path, sets: list[str], grasps: int | None, timeout_s: float,
-                   run_dir: Path | None, progress=print, stall_s: float = 180.0) -> dict:
+                   run_dir: Path | None, progress=print, stall_s: float = 180.0, record: Path | None = None) -> dict:
     """Launch the graph, collect outcomes until ``grasps`` (bin-picking) or an empty bin (empty-bin).
 
     The graph runs in a ``pipeline.session.GraphSession``: however this ends (the count reached, a
     timeout, a stall, the graph exiting, an error, Ctrl-C or SIGTERM raised here as KeyboardInterrupt,
     or this process killed), no process of the graph outlives it. Ctrl-C returns the figures so far
-    (``interrupted`` in the summary)."""
+    (``interrupted`` in the summary). ``record``: the graph records every stream to that MCAP file.
+    Washer runs also count the washer node's status codes per frame (``washer_status``)."""
     import queue as queue_mod
 
     from pipeline.session import GraphSession
@@ -114,8 +123,9 @@ def run_experiment(kind: str, graph: Path, sets: list[str], grasps: int | None, 
     t0 = time.monotonic()
     last_outcome = t0
     stalled, interrupted, graph_exit = False, False, None
-    run = GraphSession(graph, run_dir=run_dir, sets=sets)
+    run = GraphSession(graph, run_dir=run_dir, sets=sets, args=["--record", str(record)] if record else ())
     taps = []
+    executions, washer_status, skipped = 0, {}, 0
     try:
         run.start()
         progress(f"graph up (launcher pid {run.proc.pid}, run directory {run.run_dir}); "
@@ -124,6 +134,9 @@ def run_experiment(kind: str, graph: Path, sets: list[str], grasps: int | None, 
         world = run.tap("laundry/camera/world_state", "laundry_msgs/msg/Status")
         phase = run.tap("laundry/executive/phase", "laundry_msgs/msg/Status")
         taps = [outcome, world, phase]
+        status = run.tap("laundry/washer/status", "laundry_msgs/msg/Status") if kind == "washer" else None
+        if status is not None:
+            taps.append(status)
         while time.monotonic() - t0 < timeout_s:
             if not run.alive():
                 graph_exit = run.proc.returncode
@@ -148,10 +161,17 @@ def run_experiment(kind: str, graph: Path, sets: list[str], grasps: int | None, 
                     state["code"], state["in_bin"] = "empty", 0
             except queue_mod.Empty:
                 pass
+            for _, m, _ in (status.drain() if status is not None else ()):
+                washer_status[m.code] = washer_status.get(m.code, 0) + 1
             for _, m, _ in phase.drain():
+                if m.code == "pre_grasp":
+                    executions += 1
                 if m.code == "return_home":
                     returned_home += 1
                     progress(f"return_home: {m.detail} ({time.monotonic() - t0:.0f} s)")
+                if m.code == "skipped":
+                    skipped += 1
+                    progress(f"skipped: {m.detail} ({time.monotonic() - t0:.0f} s)")
                 if m.code == "pull":
                     progress(f"pull ({time.monotonic() - t0:.0f} s)")
                 if m.code == "failed" and m.detail.startswith("driver lost"):
@@ -160,14 +180,15 @@ def run_experiment(kind: str, graph: Path, sets: list[str], grasps: int | None, 
                 elif m.code == "failed" and not m.detail.startswith(("lift", "pull", "transfer", "release", "retreat")):
                     not_executed += 1
             for _, m, _ in world.drain():
-                if state["code"] in ("", "starting") and m.code == "ready":
+                if state["code"] in ("", "starting") and (m.code == "ready" or (kind == "washer" and m.code == "empty")):
                     last_outcome = time.monotonic()   # the stall clock starts when the world is up
                     progress(f"world ready ({time.monotonic() - t0:.0f} s)")
                 state["code"] = m.code
                 state["in_bin"] = json.loads(m.detail).get("in_bin")
             if kind in ("bin-picking", "washer") and grasps and len(records) >= grasps:
                 break
-            if state["code"] == "ready" and time.monotonic() - last_outcome > stall_s:
+            waiting = state["code"] == "ready" or (kind == "washer" and state["code"] == "empty")
+            if waiting and time.monotonic() - last_outcome > stall_s:
                 stalled = True   # the world waits, no grasp came (perception found none to make)
                 progress(f"no grasp for {stall_s:.0f} s with the world ready: stopping")
                 break
@@ -186,11 +207,15 @@ def run_experiment(kind: str, graph: Path, sets: list[str], grasps: int | None, 
                 pass
         run.close()
     gaps = np.diff(arrivals)
+    if kind == "washer":
+        extra_status = {"washer_status": washer_status}
+    else:
+        extra_status = {}
     extra = {"experiment": kind, "graph": str(graph), "set": sets, "stalled": stalled,
              "interrupted": interrupted, "graph_exit": graph_exit, "run_dir": str(run.run_dir),
-             "driver_lost": driver_lost,
+             "driver_lost": driver_lost, "executions": executions, "skipped_out_of_reach": skipped,
              "wall_per_grasp_s": round(float(np.median(gaps)), 1) if len(gaps) else None,
-             "first_grasp_s": round(arrivals[0] - t0, 1) if arrivals else None}
+             "first_grasp_s": round(arrivals[0] - t0, 1) if arrivals else None, **extra_status}
     if kind == "empty-bin":
         extra.update(emptied=state["in_bin"] == 0, grasps_to_empty=len(records), left_in_bin=state["in_bin"])
     return summarise(records, not_executed, time.monotonic() - t0, returned_home, **extra)
@@ -424,7 +449,8 @@ def cmd_experiment(args) -> int:
     previous = {s: signal.signal(s, _interrupt) for s in (signal.SIGTERM, signal.SIGHUP)}
     try:
         summary = run_experiment(args.kind, graph, sets, grasps, timeout, run_dir,
-                                 progress=lambda s: print(s, flush=True), stall_s=args.stall)
+                                 progress=lambda s: print(s, flush=True), stall_s=args.stall,
+                                 record=run_dir / f"{args.kind}.mcap" if args.record else None)
     finally:
         for s, h in previous.items():
             signal.signal(s, h)
@@ -469,6 +495,8 @@ def register(sub) -> None:
                    help="stop when no grasp was made for S seconds while the world was ready (default 180)")
     e.add_argument("--run-dir", default=None, help="run directory (default runs/experiment-<kind>-<UTC time>)")
     e.add_argument("--json-out", default=None, metavar="PATH", help="also write the JSON line to PATH")
+    e.add_argument("--record", action="store_true",
+                   help="record every stream of the graph to <run directory>/<kind>.mcap")
     e.add_argument("--set", action="append", default=[], metavar="NODE.PARAM=VALUE",
                    help="further graph parameter overrides; repeatable")
     e.set_defaults(func=cmd_experiment)

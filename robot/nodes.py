@@ -217,6 +217,13 @@ class GraspExecutive(Operator):
     node's recovery poses; where tf carries ``world -> washer_door`` (and ``world -> basket``), the pull
     goes along that door's axis and the release over that basket (``robot.placements.scene_with_washer``).
 
+    Reach check (``reach_check`` > 0): before executing, the best-ranked poses (in the order the
+    retry exclusion leaves them, at most ``reach_check`` of them) are tried in a closed loop without any
+    bus (``robot.closed_loop.execute_in_sim`` up to the approach, from the current joint positions, the
+    same controller and executive): the first one the arm gets the gripper to is executed; each one
+    out of reach is said so on ``phase`` (code ``skipped``) and kept out of the next choices like a
+    failed execution; when none of them is reachable the frame is left and the next one waited for.
+
     Driver lost: joint states whose stamps jump by more than ``driver_gap_s`` (the driver died and was
     restarted) or whose publisher's sequence number starts again end the execution in progress at once:
     phase ``failed`` with ``driver lost in <phase> ...``, gripper open (the cloth stays where it is), and
@@ -246,6 +253,8 @@ class GraspExecutive(Operator):
               "bin_frame": Param(str, "bin", "frame id of the bin in tf (release above it when present)"),
               "washer_frame": Param(str, "washer_door", "frame id of the washer's door in tf (pull along its axis)"),
               "basket_frame": Param(str, "basket", "frame id of the basket beside the washer in tf"),
+              "reach_check": Param(int, 0, "check up to this many ranked poses for reach (closed loop without a "
+                                   "bus, up to the approach) and execute the first reachable one; 0 = off"),
               "driver_gap_s": Param(float, 1.0, "joint-state stamps this far apart (or a new publisher): the "
                                     "driver was lost, the execution in progress ends", unit="s"),
               "linear_speed_m_s": Param(float, ExecutiveParams.linear_speed_m_s, "way-point speed limit", unit="m/s"),
@@ -295,9 +304,10 @@ class GraspExecutive(Operator):
         if q is None:
             return
         now_ns = msgs.now_ns()
-        if self._driver_lost(msgs.stamp_ns(msg.header), meta.seq, now_ns):
-            return
         T_ee = self.arm.ee_pose(q)
+        self.q_now = q
+        if self._driver_lost(msgs.stamp_ns(msg.header), meta.seq, now_ns, T_ee):
+            return
         if (self.executive is None or self.executive.finished) and self.pending is not None:
             self._start(T_ee, now_ns)
         if self.executive is None or self.executive.finished:
@@ -333,9 +343,10 @@ class GraspExecutive(Operator):
             self.accept_after_ns = now_ns
             self.pending = None
 
-    def _driver_lost(self, stamp_ns, seq, now_ns) -> bool:
-        """True (and the execution in progress ended, gripper open) when this joint state comes after a
-        gap of more than ``driver_gap_s`` or from a new publisher (class docstring)."""
+    def _driver_lost(self, stamp_ns, seq, now_ns, T_ee) -> bool:
+        """True (and the execution in progress ended, gripper open, the arm told to stay at ``T_ee``)
+        when this joint state comes after a gap of more than ``driver_gap_s`` or from a new publisher
+        (class docstring)."""
         prev, self.last_js = self.last_js, (stamp_ns, seq)
         if prev is None or self.executive is None or self.executive.finished:
             return False
@@ -348,12 +359,35 @@ class GraspExecutive(Operator):
         msg = f"driver lost in {phase} ({why}); gripper opened, the cloth stays where it is"
         self.executive.phase = Phase.FAILED
         self.publish("gripper", msgs.make("std_msgs/msg/Bool", data=False))
+        self.publish("target", msgs.make("geometry_msgs/msg/PoseStamped", header=msgs.header(now_ns, "world"),
+                                         pose=msgs.pose(T_ee)))
         self.publish("phase", msgs.status(Phase.FAILED.value, msg, now_ns, "world"))
         self.log.warning("phase failed: %s", msg)
         self.set_status("driver_lost", msg)
         self.accept_after_ns = now_ns
         self.pending = None
         return True
+
+    def _first_reachable(self, Ts, now_ns):
+        """The first of the ranked poses (retry-exclusion order) the arm reaches (class docstring), or None."""
+        from robot.closed_loop import execute_in_sim
+
+        order = self.retry.order(Ts)[:self.params.reach_check]
+        for T in order:
+            rank = next(k for k, U in enumerate(Ts) if U is T)
+            r = execute_in_sim(self.arm, T, self.scene, self.params.destination, q0_rad=self.q_now,
+                               max_time_s=30.0, until=Phase.APPROACH,
+                               executive_params=ExecutiveParams(linear_speed_m_s=self.params.linear_speed_m_s,
+                                                                return_home=False))
+            if r.success:
+                return T
+            msg = f"grasp pose {rank + 1} of {len(Ts)} out of reach ({r.message})"
+            self.log.info("%s", msg)
+            self.publish("phase", msgs.status("skipped", msg, now_ns, "world"))
+            self.retry.not_executed(T[:3, 3].copy())
+        self.set_status("unreachable", f"none of the best {len(order)} poses is in reach; waiting for the next frame")
+        self.accept_after_ns = now_ns
+        return None
 
     def _near_limits(self, q, band_rad: float = 0.25) -> str:
         """Joints within ``band_rad`` of a limit (the joint-limit task's margin + transition, 0.05 + 0.2),
@@ -383,7 +417,12 @@ class GraspExecutive(Operator):
         elif frame not in ("world", ""):
             self.set_status("bad_frame", f"grasps in {frame!r}")
             return
-        T = self.retry.choose(Ts)
+        if self.params.reach_check > 0:
+            T = self._first_reachable(Ts, now_ns)
+            if T is None:
+                return
+        else:
+            T = self.retry.choose(Ts)
         rank = next(k for k, U in enumerate(Ts) if U is T)
         self.current_xyz = T[:3, 3].copy()
         self.log.info("grasp pose %d of %d: world (%.3f, %.3f, %.3f) m, approach (%.2f, %.2f, %.2f), "

@@ -59,6 +59,11 @@ class RetryExclusion:
         """An execution that failed (a way-point not reached)."""
         self.failed_xyz.append(grasp_xyz)
 
+    def order(self, T_world_grasps: list[np.ndarray]) -> list[np.ndarray]:
+        """The poses farther than ``exclusion_m`` from every failure (in rank order), then the others."""
+        far = [T for T in T_world_grasps if all(np.linalg.norm(T[:3, 3] - f) > self.exclusion_m for f in self.failed_xyz)]
+        return far + [T for T in T_world_grasps if not any(T is U for U in far)]
+
     def choose(self, T_world_grasps: list[np.ndarray]) -> np.ndarray:
         """The first (best-ranked) pose farther than ``exclusion_m`` from every failure, else the first."""
         return next((T for T in T_world_grasps if all(np.linalg.norm(T[:3, 3] - f) > self.exclusion_m

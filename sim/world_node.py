@@ -152,6 +152,8 @@ class SimWorld(Operator):
                     self.state = "simulating"
                     self.jobs.put(("open", stamp_s, self._T_sim(), None))
             return
+        if self._driver_silent():    # the first pose of a restarted driver: let go where the old one left off
+            self._release_lost()
         self.T_ee = msgs.pose_matrix(msg.pose)
         self.last_ee_s = time.time()
         stamp_s = (msgs.stamp_ns(msg.header) or msgs.now_ns()) * 1e-9
@@ -190,15 +192,21 @@ class SimWorld(Operator):
             return None, stamp_s
         return cycle, stamp_s
 
+    def _driver_silent(self) -> bool:
+        return (self.closed and self.last_ee_s is not None
+                and time.time() - self.last_ee_s > self.params.driver_timeout_s)
+
+    def _release_lost(self):
+        """The driver went silent with the gripper closed: let go where the gripper last was."""
+        self.log.warning("no ee_pose for %.1f s with the gripper closed: driver lost, releasing the cloth",
+                         time.time() - self.last_ee_s)
+        self.closed = False
+        self.state = "simulating"
+        self.jobs.put(("open", self.last_ee_s, self._T_sim(), "driver_lost"))
+
     def tick(self):
-        if (self.closed and self.last_ee_s is not None
-                and time.time() - self.last_ee_s > self.params.driver_timeout_s):
-            # the driver went silent with the gripper closed: let go where the gripper last was
-            self.log.warning("no ee_pose for %.1f s with the gripper closed: driver lost, releasing the cloth",
-                             time.time() - self.last_ee_s)
-            self.closed = False
-            self.state = "simulating"
-            self.jobs.put(("open", self.last_ee_s, self._T_sim(), "driver_lost"))
+        if self._driver_silent():
+            self._release_lost()
         while True:
             try:
                 kind, rec, frame = self.results.get_nowait()

@@ -76,7 +76,12 @@ class WasherRecovery(Operator):
                                "while no world -> camera transform near the frame's stamp came on tf"),
               "camera_frame": Param(str, "camera", "child frame of the world -> camera transform on tf"),
               "max_tf_offset_s": Param(float, 1.0, "a tf is used for a depth frame when their stamps differ "
-                                       "by at most this", unit="s")}
+                                       "by at most this", unit="s"),
+              "scene_change_m": Param(float, 0.05, "a pixel whose depth moved by more than this since the "
+                                      "previous frame has changed", unit="m"),
+              "scene_change_share": Param(float, 0.04, "with more than this share of the valid pixels changed "
+                                          "the scene changed (the cloth was moved): the earlier frames are not "
+                                          "fused with this one")}
 
     def setup(self):
         if self.params.machine:
@@ -108,6 +113,8 @@ class WasherRecovery(Operator):
             init = self.last_T_washer_camera if self.params.track else None
             up = self.tf_up.at(stamp)
             up_source = "up from tf" if up is not None else "up from param (no world -> camera on tf near the frame)"
+            if self.depth_history and self._changed(self.depth_history[-1][1], depth):
+                self.depth_history = []      # the camera stayed, the cloth moved: fuse nothing from before
             res = self.core.process(depth, msgs.intrinsics(meta.paired["camera_info"]), self.up_hint if up is None else up, init,
                                     depth_history=self.depth_history)
         except Exception as exc:  # bad frame: report, keep running
@@ -126,6 +133,21 @@ class WasherRecovery(Operator):
             self.publish("difference_map", msgs.depth_image(res.difference.difference_m, stamp, frame))
         self.publish("grasps", msgs.pose_array(res.poses, stamp, frame))
         self._status(res.status, f"{res.detail}; {up_source}", stamp, frame)
+
+    def _changed(self, before: np.ndarray, depth: np.ndarray) -> bool:
+        """More than ``scene_change_share`` of the pixels valid in both frames moved by more than
+        ``scene_change_m`` (the fusion of a static view assumes the machine pose is enough to tell; with
+        a static camera the cloth can move between frames: an arm pulled it out). Measured on the simulated
+        washer (picoflexx noise): 1.8 % of the pixels move by more than 5 cm between frames of a static
+        scene, 6.5-7.6 % once the hand towel hangs another way."""
+        if np.shape(before) != np.shape(depth):
+            return True
+        both = np.isfinite(before) & np.isfinite(depth)
+        n = int(np.count_nonzero(both))
+        if n == 0:
+            return True
+        moved = np.abs(before[both] - depth[both]) > self.params.scene_change_m
+        return int(np.count_nonzero(moved)) > self.params.scene_change_share * n
 
     def _status(self, code, detail, stamp, frame):
         self.publish("status", msgs.status(code, detail, stamp, frame))

@@ -43,10 +43,12 @@ def survivors(marker: str) -> list[str]:
     return found
 
 
-def start(args, cwd, marker):
+def start(args, cwd, marker, experiment=None):
+    """``laundry experiment bin-picking ARGS`` (or ``experiment``, e.g. ``["washer"]``) in ``cwd``."""
     env = dict(os.environ, LAUNDRY_TEST_MARK=marker, PYTHONUNBUFFERED="1")
     out = open(Path(cwd) / f"experiment-{marker}.out", "w")
-    proc = subprocess.Popen(EXPERIMENT + args, cwd=cwd, env=env, stdout=out, stderr=subprocess.STDOUT,
+    cmd = EXPERIMENT + args if experiment is None else EXPERIMENT[:-1] + list(experiment) + args
+    proc = subprocess.Popen(cmd, cwd=cwd, env=env, stdout=out, stderr=subprocess.STDOUT,
                             stdin=subprocess.DEVNULL)
     return proc, Path(out.name)
 
