@@ -11,7 +11,8 @@ rerun: {robot_urdf: baxter}
 nodes:
   - id: camera
     # The world: washer scene seed 1 (its machine: door centre 0.503 m high, radius 0.168 m), the cloth hung
-    # from cloth seeds 1, 1001, ... (each one simulated once, ~5 s at this grid, cached in runs/sim_cache).
+    # from cloth seeds 1, 1001, ... (each one simulated once, cached in runs/sim_cache); the cloth's own grid
+    # (hand towel 20x32): at 12x20 a bath towel's 4.5 cm mesh held no fold the pads could close on (0 of 7).
     # sim_origin_m / sim_yaw_rad stand the machine in front of Baxter's left arm, its door facing the
     # robot: door centre 0.66 m in front of the torso frame, 0.40 m to the left, 0.03 m above it; the floor
     # 0.47 m below the torso frame (the bin world's is 0.58 m: with the door that low, grasps with a
@@ -19,7 +20,7 @@ nodes:
     # basket_m puts the basket 0.40 m in front of the machine and 0.35 m to its right (the robot's left).
     # python -m robot.reach --washer measures the cycle over the door region (robot/README.md).
     operator: sim.world_node:SimWorld
-    params: {scene: washer, cloth: hand_towel, grid: [12, 20], profile: picoflexx, rate_hz: 2, seed: 1,
+    params: {scene: washer, cloth: hand_towel, grid: [], profile: picoflexx, rate_hz: 2, seed: 1,
              cache_dir: runs/sim_cache, sim_origin_m: [-0.1853, 0.2073, -0.473], sim_yaw_rad: 0.1679,
              basket_m: [0.40, -0.35]}
     inputs: {ee_pose: driver/ee_pose, gripper: driver/gripper_state}

@@ -29,11 +29,12 @@ class ExecutionResult:
 def execute_in_sim(arm, T_world_grasp: np.ndarray, scene: Scene, destination: str = "drum",
                    q0_rad: np.ndarray | None = None, rate_hz: float = 100.0, max_time_s: float = 60.0,
                    plan_params: PlanParams | None = None, executive_params: ExecutiveParams | None = None,
-                   controller_params=None, until: Phase | None = None) -> ExecutionResult:
+                   controller_params=None, until: Phase | None = None, choose_twin: bool = True) -> ExecutionResult:
     """Closed loop without any bus: simulated driver + task-priority controller + executive.
 
     ``until``: run the plan only up to and including that phase (e.g. ``Phase.APPROACH``: can the arm
-    get the gripper to the grasp pose from ``q0_rad``?).
+    get the gripper to the grasp pose from ``q0_rad``?). ``choose_twin`` False: the grasp pose as given,
+    not its symmetric twin when that is closer in orientation (``robot.planner.nearest_symmetric_grasp``).
 
     One tick: read the driver state, step the executive with the current end-effector pose (and joint
     positions), set the controller's target (a joint-space target during ``return_home``), command the controller's velocity, step the driver (``rate_hz``).
@@ -45,7 +46,7 @@ def execute_in_sim(arm, T_world_grasp: np.ndarray, scene: Scene, destination: st
     controller = TaskPriorityController(arm, cparams)
     driver = SimulatedArmDriver(arm, q0_rad, DriverParams(rate_hz=rate_hz))
     state = driver.read_state()
-    plan = plan_grasp(T_world_grasp, scene, destination, plan_params, arm.ee_pose(state.q_rad))
+    plan = plan_grasp(T_world_grasp, scene, destination, plan_params, arm.ee_pose(state.q_rad) if choose_twin else None)
     if until is not None:
         plan = plan[:next(k for k, w in enumerate(plan) if w.phase == until) + 1]
     executive = GraspExecutive(plan, executive_params, arm.q_home_rad)

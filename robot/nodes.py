@@ -224,8 +224,10 @@ class GraspExecutive(Operator):
     out of reach is said so on ``phase`` (code ``skipped``) and kept out of the next choices like a
     failed execution; when none of them is reachable the frame is left and the next one waited for.
 
-    Driver lost: joint states whose stamps jump by more than ``driver_gap_s`` (the driver died and was
-    restarted) or whose publisher's sequence number starts again end the execution in progress at once:
+    Driver lost: joint states whose publisher's sequence number starts again (the driver died and was
+    restarted), or whose stamps jump by more than ``driver_gap_s`` (5 s: the gap between two received
+    states also holds this node's own pauses, e.g. a reach check of several poses, 1.1 s measured), end
+    the execution in progress at once:
     phase ``failed`` with ``driver lost in <phase> ...``, gripper open (the cloth stays where it is), and
     the executive waits for a grasp from a frame after that, as after any execution.
 
@@ -255,7 +257,7 @@ class GraspExecutive(Operator):
               "basket_frame": Param(str, "basket", "frame id of the basket beside the washer in tf"),
               "reach_check": Param(int, 0, "check up to this many ranked poses for reach (closed loop without a "
                                    "bus, up to the approach) and execute the first reachable one; 0 = off"),
-              "driver_gap_s": Param(float, 1.0, "joint-state stamps this far apart (or a new publisher): the "
+              "driver_gap_s": Param(float, 5.0, "joint-state stamps this far apart (or a new publisher): the "
                                     "driver was lost, the execution in progress ends", unit="s"),
               "linear_speed_m_s": Param(float, ExecutiveParams.linear_speed_m_s, "way-point speed limit", unit="m/s"),
               "retry_exclusion_m": Param(float, 0.03, "skip poses this close to a failed grasp of the unchanged scene",
@@ -368,19 +370,27 @@ class GraspExecutive(Operator):
         self.pending = None
         return True
 
-    def _first_reachable(self, Ts, now_ns):
-        """The first of the ranked poses (retry-exclusion order) the arm reaches (class docstring), or None."""
+    def _first_reachable(self, Ts, T_ee, now_ns):
+        """(pose, the twin of it to execute) of the first of the ranked poses (retry-exclusion order) the
+        arm reaches (class docstring), or None. Each pose is tried as the twin nearer in orientation
+        first, then as the other (``robot.planner.nearest_symmetric_grasp``): the nearer one can ask the
+        wrist's last joint to pass its limit where the other turns it back (measured on washer recovery
+        poses, sliding axis near vertical: 10 of 40 reached as the nearer twin, 38 of 40 either way)."""
         from robot.closed_loop import execute_in_sim
+        from robot.planner import nearest_symmetric_grasp
 
         order = self.retry.order(Ts)[:self.params.reach_check]
+        params = ExecutiveParams(linear_speed_m_s=self.params.linear_speed_m_s, return_home=False)
         for T in order:
             rank = next(k for k, U in enumerate(Ts) if U is T)
-            r = execute_in_sim(self.arm, T, self.scene, self.params.destination, q0_rad=self.q_now,
-                               max_time_s=30.0, until=Phase.APPROACH,
-                               executive_params=ExecutiveParams(linear_speed_m_s=self.params.linear_speed_m_s,
-                                                                return_home=False))
-            if r.success:
-                return T
+            near = nearest_symmetric_grasp(T, T_ee)
+            other = near.copy()
+            other[:3, :2] *= -1.0
+            for cand in (near, other):
+                r = execute_in_sim(self.arm, cand, self.scene, self.params.destination, q0_rad=self.q_now,
+                                   max_time_s=30.0, until=Phase.APPROACH, executive_params=params, choose_twin=False)
+                if r.success:
+                    return T, cand
             msg = f"grasp pose {rank + 1} of {len(Ts)} out of reach ({r.message})"
             self.log.info("%s", msg)
             self.publish("phase", msgs.status("skipped", msg, now_ns, "world"))
@@ -417,10 +427,14 @@ class GraspExecutive(Operator):
         elif frame not in ("world", ""):
             self.set_status("bad_frame", f"grasps in {frame!r}")
             return
+        T_plan, T_ee_twin = None, T_ee      # the pose as checked (its twin already chosen), or the planner's choice
         if self.params.reach_check > 0:
-            T = self._first_reachable(Ts, now_ns)
-            if T is None:
+            found = self._first_reachable(Ts, T_ee, now_ns)
+            self.last_js = None     # the check's pause is not the driver's
+            if found is None:
                 return
+            T, T_plan = found
+            T_ee_twin = None
         else:
             T = self.retry.choose(Ts)
         rank = next(k for k, U in enumerate(Ts) if U is T)
@@ -428,7 +442,8 @@ class GraspExecutive(Operator):
         self.log.info("grasp pose %d of %d: world (%.3f, %.3f, %.3f) m, approach (%.2f, %.2f, %.2f), "
                       "sliding (%.2f, %.2f, %.2f)", rank + 1, len(Ts), *T[:3, 3], *T[:3, 2], *T[:3, 0])
         self.last_grasp_stamp = stamp
-        self.executive = ExecutiveCore(plan_grasp(T, self.scene, self.params.destination, T_world_ee=T_ee),
+        self.executive = ExecutiveCore(plan_grasp(T if T_plan is None else T_plan, self.scene, self.params.destination,
+                                                  T_world_ee=T_ee_twin),
                                        ExecutiveParams(linear_speed_m_s=self.params.linear_speed_m_s,
                                                        return_home=self.params.return_home),
                                        self.arm.q_home_rad)

@@ -1,7 +1,6 @@
-"""graphs/washer.yaml for real: the simulated camera (washer scene, small cloth grid) -> the washer node,
+"""graphs/washer.yaml's perception half for real: the simulated world (washer scene, small cloth grid) -> the washer node,
 every stream recorded to MCAP and read back with rosbags; and the node's up hint from tf."""
 
-import logging
 import re
 from pathlib import Path
 from types import SimpleNamespace
@@ -40,19 +39,21 @@ def _node(g, nid):
 
 
 def test_washer_graph_runs_and_records_pose_difference_and_recovery_poses(tmp_path):
-    from operators.camera import _SimSource
+    from sim.geometry import robot_from_sim
+    from sim.scenes import make_scene
 
     g = yaml.safe_load(GRAPH.read_text())
+    g["nodes"] = [n for n in g["nodes"] if n["id"] in ("camera", "washer")]   # the perception half, no arm
     cam, washer = _node(g, "camera"), _node(g, "washer")
+    cam.pop("inputs", None)
     cache = tmp_path / "sim_cache"
     cam["params"].update(grid=[8, 12], cache_dir=str(cache), rate_hz=2)
-    # Simulate the scene first with the camera's own source (the graph's camera then starts from its cache
-    # in a second) and give the washer node that scene's machine, as graphs/washer.yaml does for its own.
-    p = SimpleNamespace(scene="washer", cloth=cam["params"]["cloth"], seed=cam["params"]["seed"], profile="",
-                        grid=[8, 12], cache_dir=str(cache), frames_per_scene=0)
-    sample = _SimSource(p, logging.getLogger("test")).current
-    machine = sample.scene.params["washer"]
+    # The world's machine is scene seed's; give the washer node its dimensions, as graphs/washer.yaml does.
+    scene = make_scene("washer", cam["params"]["seed"])
+    sample = SimpleNamespace(scene=scene)
+    machine = scene.params["washer"]
     washer["params"]["machine"] = {k: machine[k] for k in ("door_center_height_m", "door_radius_m")}
+    T_robot_sim = robot_from_sim(cam["params"]["sim_origin_m"], cam["params"]["sim_yaw_rad"])
     rec = tmp_path / "washer.mcap"
     with RunningGraph(tmp_path, yaml.safe_dump(g), args=["--record", str(rec)]) as run:
         wait_for(lambda: (run.run_dir / "bus.json").read_text().strip(), 10, what="bus.json written")  # not atomic
@@ -71,7 +72,7 @@ def test_washer_graph_runs_and_records_pose_difference_and_recovery_poses(tmp_pa
                [f"laundry/washer/{k}" for k in WASHER_KEYS]:
         assert got.get(key), (key, sorted(got))
 
-    T_world_camera = msgs.transforms(got["laundry/tf"][-1])[("world", "camera")]
+    T_world_camera = np.linalg.inv(T_robot_sim) @ msgs.transforms(got["laundry/tf"][-1])[("world", "camera")]
     T_true = scene_truth({"scene_params": sample.scene.params}, T_world_camera)
     door = WasherGeometry.from_dict(machine).door_center_m
     for t in got["laundry/washer/transform"]:
