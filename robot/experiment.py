@@ -80,6 +80,10 @@ def summarise(records: list[dict], not_executed: int, wall_s: float, returned_ho
     return out
 
 
+def _seconds(v) -> str:
+    return "-" if v is None else f"{v:.1f} s"
+
+
 def table(summary: dict) -> str:
     rows = [f"{'cloth':<24} {'grasps':>6} {'held':>5} {'dropped':>7} {'missed':>6} {'low_lift':>8} {'success':>8}"]
     for k, t in list(summary["by_cloth"].items()) + [("all", summary)]:
@@ -95,7 +99,9 @@ def table(summary: dict) -> str:
     w = summary.get("wall_per_grasp_s")
     rows.append(f"executions started: {summary.get('executions', 0)}; poses skipped out of reach: "
                 f"{summary.get('skipped_out_of_reach', 0)}; driver lost: {summary.get('driver_lost', 0)}; "
-                f"wall time per grasp (median between outcomes): {'-' if w is None else f'{w:.1f} s'}")
+                f"wall time per grasp (median between outcomes): {'-' if w is None else f'{w:.1f} s'}; "
+                f"one cycle, world ready to outcome (median, max): {_seconds(summary.get('cycle_wall_s'))}, "
+                f"{_seconds(summary.get('cycle_wall_max_s'))}")
     rows.append(f"not executed (out of reach, before closing): {summary['not_executed']}; "
                 f"returned home (joint space, after a way-point not reached): {summary.get('returned_home', 0)}; "
                 f"wall time {summary['wall_s']:.0f} s")
@@ -126,6 +132,7 @@ def run_experiment(kind: str, graph: Path, sets: list[str], grasps: int | None, 
     run = GraphSession(graph, run_dir=run_dir, sets=sets, args=["--record", str(record)] if record else ())
     taps = []
     executions, washer_status, skipped = 0, {}, 0
+    cycles, ready_since = [], None
     try:
         run.start()
         progress(f"graph up (launcher pid {run.proc.pid}, run directory {run.run_dir}); "
@@ -148,6 +155,8 @@ def run_experiment(kind: str, graph: Path, sets: list[str], grasps: int | None, 
                 records.append(rec)
                 last_outcome = time.monotonic()
                 arrivals.append(last_outcome)
+                if ready_since is not None:
+                    cycles.append(last_outcome - ready_since)
                 progress(f"grasp {len(records)}: {rec['outcome']} (pinched {rec['pinched_vertices']}, "
                          f"lift {rec['lift_m']:.2f} m, peak pull {rec.get('peak_pull_n', 0):.1f} N, "
                          f"in bin {rec['in_bin']}, {time.monotonic() - t0:.0f} s"
@@ -183,6 +192,8 @@ def run_experiment(kind: str, graph: Path, sets: list[str], grasps: int | None, 
                 if state["code"] in ("", "starting") and (m.code == "ready" or (kind == "washer" and m.code == "empty")):
                     last_outcome = time.monotonic()   # the stall clock starts when the world is up
                     progress(f"world ready ({time.monotonic() - t0:.0f} s)")
+                if m.code in ("ready", "empty") and state["code"] not in ("ready", "empty"):
+                    ready_since = time.monotonic()     # a cycle starts when the world is ready for it
                 state["code"] = m.code
                 state["in_bin"] = json.loads(m.detail).get("in_bin")
             if kind in ("bin-picking", "washer") and grasps and len(records) >= grasps:
@@ -215,7 +226,9 @@ def run_experiment(kind: str, graph: Path, sets: list[str], grasps: int | None, 
              "interrupted": interrupted, "graph_exit": graph_exit, "run_dir": str(run.run_dir),
              "driver_lost": driver_lost, "executions": executions, "skipped_out_of_reach": skipped,
              "wall_per_grasp_s": round(float(np.median(gaps)), 1) if len(gaps) else None,
-             "first_grasp_s": round(arrivals[0] - t0, 1) if arrivals else None, **extra_status}
+             "first_grasp_s": round(arrivals[0] - t0, 1) if arrivals else None,
+             "cycle_wall_s": round(float(np.median(cycles)), 1) if cycles else None,
+             "cycle_wall_max_s": round(float(np.max(cycles)), 1) if cycles else None, **extra_status}
     if kind == "empty-bin":
         extra.update(emptied=state["in_bin"] == 0, grasps_to_empty=len(records), left_in_bin=state["in_bin"])
     return summarise(records, not_executed, time.monotonic() - t0, returned_home, **extra)

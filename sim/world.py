@@ -37,8 +37,8 @@ drum behind the front face within the drum's radius (``door_fraction``); the bas
 footprint on the floor beside the machine (``washer_frames``; no walls: the released cloth lands on the
 floor there, ``basket_fraction`` says how much of it lies inside). After a release, a cloth that no
 longer hangs out of the door (taken out, or fallen wholly in or out: ``sim.crumple``'s
-``not_hanging_out``) is taken away and the next configuration is hung in, as a person keeping the
-experiment going would do; one still hanging out stays as it is for the next grasp.
+``not_hanging_out``) is taken away and ``refill`` hangs the next configuration in, as a person keeping
+the experiment going would do; one still hanging out stays as it is for the next grasp.
 
 Replaying a robot's grasp on a ``World`` (close, follow the end effector, open, the measured
 outcome): ``sim.grasp_cycle``; the Zenoh operator around both: ``sim.world_node:SimWorld``.
@@ -156,6 +156,7 @@ class World:
         self.static_mesh = (sv, sf)
         self._static_rs = None
         self.hangs = None          # washer: iterator of the next (vertices, plastic) hanging out of the door
+        self.refill_pending: list[int] = []   # washer: clothes taken away, the next one not yet hung in
         self.T_world_basket = None  # washer: the basket frame (sim world)
         for i in range(len(self.specs)):   # start every cloth parked until placed
             self.park(i)
@@ -400,8 +401,8 @@ class World:
         return removed, returned
 
     def _after_release_washer(self) -> tuple[list, list]:
-        """A cloth no longer hanging out of the door is taken away and the next one hung in (module
-        docstring). Returns (removed, hung in) cloth indices."""
+        """A cloth no longer hanging out of the door is taken away, and the next one is to be hung in
+        (``refill``; module docstring). Returns (removed, to be hung in) cloth indices."""
         from .crumple import state_reject_reason
 
         removed, returned = [], []
@@ -410,9 +411,17 @@ class World:
                 self.park(i)
                 removed.append(i)
                 if self.hangs is not None:
-                    self.place_from_sample(i, *next(self.hangs))
+                    self.refill_pending.append(i)
                     returned.append(i)
         return removed, returned
+
+    def refill(self) -> list[int]:
+        """Washer: hang the next configuration in for every cloth taken away (simulated once, then cached:
+        the person keeping the experiment going, not part of a grasp). Returns the clothes hung in."""
+        done, self.refill_pending = self.refill_pending, []
+        for i in done:
+            self.place_from_sample(i, *next(self.hangs))
+        return done
 
     # --- camera ------------------------------------------------------------------------------------
     def render(self, profile, T_world_camera: np.ndarray, rng: np.random.Generator) -> np.ndarray:

@@ -5,7 +5,8 @@ Inputs: ``ee_pose`` (geometry_msgs/PoseStamped, the gripper's pose in the robot'
 ``gripper`` (std_msgs/Bool, true = closed): the world needs no arm model. Outputs ``depth``,
 ``camera_info`` and ``tf`` exactly as ``operators.camera:Camera`` (in the default graph its node id is
 ``camera``, so every consumer and recording is unchanged), plus ``world_state`` (laundry_msgs/Status:
-``ready`` / ``holding`` / ``simulating`` / ``settling`` / ``empty``) and ``grasp_outcome``
+``ready`` / ``holding`` / ``simulating`` / ``settling`` / ``refilling`` (washer: the next cloth is hung in) /
+``empty``) and ``grasp_outcome``
 (laundry_msgs/Status, code ``held``, ``dropped``, ``missed`` or ``low_lift``: still in the gripper but
 the arm rose less than ``min_lift_m``; detail = JSON with the cloth, attempt number, pinched vertex
 count, lift). The simulated world sits in the robot's world at ``sim.geometry.robot_from_sim(sim_origin_m,
@@ -60,7 +61,7 @@ class SimWorld(Operator):
     outputs = {"depth": Output("sensor_msgs/msg/Image", "depth, 32FC1 metres, NaN = no data"),
                "camera_info": Output("sensor_msgs/msg/CameraInfo", "intrinsics of the depth image"),
                "tf": Output("tf2_msgs/msg/TFMessage", "world -> camera, world -> bin", key="tf"),
-               "world_state": Output("laundry_msgs/msg/Status", "ready / holding / simulating / settling / empty"),
+               "world_state": Output("laundry_msgs/msg/Status", "ready / holding / simulating / settling / refilling / empty"),
                "grasp_outcome": Output("laundry_msgs/msg/Status", "code held / dropped / missed / low_lift; detail JSON")}
     params = {
         "scene": Param(str, "bin", "bin (bin picking) or washer (the cloth hanging out of a front-loader's door)",
@@ -187,8 +188,12 @@ class SimWorld(Operator):
         if kind == "open":
             self.results.put(("settling", None, None))
             rec = cycle.open(self.params.return_outside, self.rng, attempt or "gripper")
-            frame = self.world.render(self.profile, self.T_wc_sim, self.rng)
-            self.results.put(("record", rec, frame))
+            if self.world.refill_pending:     # washer: the outcome first, then the next cloth is hung in
+                self.results.put(("record", rec, None))
+                self.world.refill()
+                self.results.put(("frame", None, self.world.render(self.profile, self.T_wc_sim, self.rng)))
+            else:
+                self.results.put(("record", rec, self.world.render(self.profile, self.T_wc_sim, self.rng)))
             return None, stamp_s
         return cycle, stamp_s
 
@@ -215,19 +220,24 @@ class SimWorld(Operator):
             if kind == "settling":
                 self.state = "settling"
                 continue
-            if kind == "error":
+            if kind in ("error", "frame"):
                 self.frame, self.frame_index = frame, 0
-                self.state = "ready" if self.world.in_bin.any() else "empty"
+                if self.state != "holding":
+                    self.state = "ready" if self.world.in_bin.any() else "empty"
                 continue
-            self.frame = frame
-            self.frame_index = 0
-            if self.state != "holding":   # a new close may already be queued
-                self.state = "ready" if self.world.in_bin.any() else "empty"
+            if frame is None:             # the outcome; the next cloth is being hung in
+                if self.state != "holding":
+                    self.state = "refilling"
+            else:
+                self.frame = frame
+                self.frame_index = 0
+                if self.state != "holding":   # a new close may already be queued
+                    self.state = "ready" if self.world.in_bin.any() else "empty"
             stamp = msgs.now_ns()
             self.publish("grasp_outcome", msgs.status(rec.outcome, rec.to_json(), stamp, "world"))
             self.log.info("grasp %d: %s (%s)", rec.attempt, rec.outcome, rec.to_json())
         stamp = msgs.now_ns()
-        busy = self.state in ("holding", "simulating", "settling") or not self.jobs.empty()
+        busy = self.state in ("holding", "simulating", "settling", "refilling") or not self.jobs.empty()
         if self.state != self.published_state or self.frame_index % 5 == 0:
             self.publish("world_state", msgs.status(self.state, json.dumps(
                 {"in_bin": int(self.world.in_bin.sum()), "attempts": self.attempt,

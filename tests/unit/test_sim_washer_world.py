@@ -62,7 +62,8 @@ def test_recovery_pose_grasped_pulled_out_and_the_next_cloth_hung_in(cache, core
     rec = pull_out(cycle, T_wc @ r.poses[0], T_door, T_basket)
     assert rec.outcome == "held" and rec.left_door and rec.scene == "washer", rec.to_json()
     assert rec.pull_m > 0.4 and rec.in_basket >= 0.4
-    assert rec.removed == [0] and rec.returned == [0]       # taken away, the next one hung in
+    assert rec.removed == [0] and rec.returned == [0]       # taken away, the next one to be hung in
+    assert not world.in_bin[0] and world.refill() == [0]
     assert world.in_bin[0] and world.door_fraction() > 0.2
     assert np.abs(world.vertices() - before).max() > 0.05
     assert sorted(p.name for p in cache.iterdir() if p.suffix == ".npz")[:1] == ["washerhang_hand_towel_12x20_1_1.npz"]
