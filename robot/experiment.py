@@ -330,7 +330,7 @@ def paper_summary(blocks: list[dict]) -> dict:
             gaps.append(s["wall_per_grasp_s"])
         out["blocks"].append({"task": b["task"], "cloth": b["cloth"], **{k: s.get(k) for k in (
             "grasps", "held", "dropped", "missed", "low_lift", "not_executed", "driver_lost", "stalled",
-            "wall_s", "wall_per_grasp_s")}})
+            "wall_s", "wall_per_grasp_s", "cycle_wall_s")}})
     n = held["bin"][1] + held["washer"][1]
     rate = lambda h, g: round(h / g, 3) if g else None   # noqa: E731
     out.update(bin=rate(*held["bin"]), washer=rate(*held["washer"]),
@@ -348,14 +348,17 @@ def paper_table(s: dict) -> str:
             f"{'ours (simulated)':<22} {pct(s['bin']):>8} {pct(s['washer']):>8} {pct(s['overall']):>8} "
             f"{s['grasps']:>7}",
             "",
-            f"{'block':<22} {'grasps':>6} {'held':>5} {'dropped':>7} {'missed':>6} {'low':>4} {'wall/grasp':>10}"]
+            f"{'block':<22} {'grasps':>6} {'held':>5} {'dropped':>7} {'missed':>6} {'low':>4} {'wall/grasp':>10} "
+            f"{'cycle':>6}"]
     for b in s["blocks"]:
         w = "-" if b["wall_per_grasp_s"] is None else f"{b['wall_per_grasp_s']:.0f} s"
+        c = "-" if b.get("cycle_wall_s") is None else f"{b['cycle_wall_s']:.0f} s"
         rows.append(f"{b['task'] + ' ' + b['cloth']:<22} {b['grasps']:>6} {b['held']:>5} {b['dropped']:>7} "
-                    f"{b['missed']:>6} {b['low_lift']:>4} {w:>10}")
+                    f"{b['missed']:>6} {b['low_lift']:>4} {w:>10} {c:>6}")
     rows.append("grasps per cloth: " + ", ".join(f"{c} {v['grasps']} ({v['held']} held)" for c, v in s["by_cloth"].items()))
     w = "-" if s["wall_per_grasp_s"] is None else f"{s['wall_per_grasp_s']:.0f} s"
-    rows.append(f"wall time per grasp (median of the blocks' medians): {w}; total {s['wall_s']:.0f} s")
+    rows.append(f"wall time per grasp (median of the blocks' medians; cycle = world ready to outcome): {w}; "
+                f"total {s['wall_s']:.0f} s")
     return "\n".join(rows)
 
 
