@@ -37,7 +37,7 @@ drum behind the front face within the drum's radius (``door_fraction``); the bas
 footprint on the floor beside the machine (``washer_frames``; no walls: the released cloth lands on the
 floor there, ``basket_fraction`` says how much of it lies inside). After a release, a cloth that no
 longer hangs out of the door (taken out, or fallen wholly in or out: ``sim.crumple``'s
-``not_hanging_out``) is taken away and ``refill`` hangs the next configuration in, as a person keeping
+``not_hanging_out``, or less than 5 % of it in front of the door) is taken away and ``refill`` hangs the next configuration in, as a person keeping
 the experiment going would do; one still hanging out stays as it is for the next grasp.
 
 Replaying a robot's grasp on a ``World`` (close, follow the end effector, open, the measured
@@ -62,6 +62,9 @@ from .scenes import Scene
 
 PARK_X_M = -1.0   # parked clothes lie flat on the floor here (sim world), behind the robot
 BASKET_HALF_SIZE_M = (0.225, 0.175)   # the basket's footprint beside the washer (half sizes, basket frame)
+# a cloth with less than this share of its vertices in front of the door no longer hangs out (the washer
+# node sees no misplaced cloth: measured once after a pull cut short, then 350 frames of no_misplaced_cloth)
+MIN_OUTSIDE_FRACTION = 0.05
 
 
 def washer_frames(scene: Scene, basket_m=(0.40, -0.35)) -> tuple[np.ndarray, np.ndarray]:
@@ -205,6 +208,12 @@ class World:
         local = (self.vertices(cloth) - T[:3, 3]) @ T[:3, :3]
         r = np.hypot(local[:, 1], local[:, 2] - w["door_center_height_m"])
         return float(np.mean((local[:, 0] < 0.0) & (r < w["drum_radius_m"] + w["wall_m"])))
+
+    def outside_fraction(self, cloth: int = 0) -> float:
+        """Washer: fraction of the cloth's vertices more than 2 cm in front of the front face."""
+        T = self.scene.T_world_object
+        local = (self.vertices(cloth) - T[:3, 3]) @ T[:3, :3]
+        return float(np.mean(local[:, 0] > 0.02))
 
     def basket_fraction(self, cloth: int = 0) -> float:
         """Washer: fraction of the cloth's vertices over the basket's footprint (0 without a basket)."""
@@ -407,7 +416,8 @@ class World:
 
         removed, returned = [], []
         for i in range(len(self.specs)):
-            if self.in_bin[i] and state_reject_reason(self.scene, self.vertices(i)) != "ok":
+            if self.in_bin[i] and (state_reject_reason(self.scene, self.vertices(i)) != "ok"
+                                   or self.outside_fraction(i) < MIN_OUTSIDE_FRACTION):
                 self.park(i)
                 removed.append(i)
                 if self.hangs is not None:

@@ -29,8 +29,9 @@ basket's floor beside the machine, ``basket_m`` of the washer frame) instead of 
 outcome judges the pull out of the door (``sim.grasp_cycle``). ``has_cloth: false``: the machine alone.
 
 Driver lost: while the gripper is closed, an ``ee_pose`` silence longer than ``driver_timeout_s`` (the
-arm's driver died) releases the cloth where the gripper last was (``released_by: driver_lost`` in the
-outcome); the restarted driver's first ``gripper`` message (open) then changes nothing.
+arm's driver died), or an ``ee_pose`` / ``gripper`` message from a new publisher (its sequence number
+went back: the driver was restarted sooner), releases the cloth where the gripper last was
+(``released_by: driver_lost`` in the outcome), before the new driver's pose is taken.
 """
 
 from __future__ import annotations
@@ -119,6 +120,7 @@ class SimWorld(Operator):
         else:   # bin frame: centre of the inner bottom face
             self.frames = [("bin", self.T_robot_sim @ self.world.scene.T_world_object)]
         self.last_ee_s = None          # wall time of the newest ee_pose
+        self.last_seq: dict = {}       # input name -> the newest message's publisher sequence number
         self.rng = np.random.default_rng([p.seed, max(p.drop_seed, 0), 11])   # sensor noise, drops
         self.jobs: queue.Queue = queue.Queue()
         self.results: queue.Queue = queue.Queue()
@@ -139,7 +141,16 @@ class SimWorld(Operator):
         """The gripper's pose in the simulated world's frame."""
         return self.T_sim_robot @ self.T_ee
 
+    def _new_driver(self, name, meta) -> bool:
+        """This ``ee_pose`` / ``gripper`` message comes from a new publisher (its sequence number went back):
+        the driver was restarted."""
+        prev = self.last_seq.get(name)
+        self.last_seq[name] = meta.seq
+        return meta.seq is not None and prev is not None and meta.seq < prev
+
     def on_input(self, name, msg, meta):
+        if self._new_driver(name, meta) and self.closed:
+            self._release_lost()      # let go where the old driver left the gripper, before the new one's pose
         if name == "gripper":
             closed = bool(msg.data)
             if closed != self.closed and self.T_ee is not None:
@@ -202,8 +213,9 @@ class SimWorld(Operator):
                 and time.time() - self.last_ee_s > self.params.driver_timeout_s)
 
     def _release_lost(self):
-        """The driver went silent with the gripper closed: let go where the gripper last was."""
-        self.log.warning("no ee_pose for %.1f s with the gripper closed: driver lost, releasing the cloth",
+        """The driver went silent (or a new one started) with the gripper closed: let go where the gripper
+        last was."""
+        self.log.warning("driver lost with the gripper closed (last ee_pose %.1f s ago): releasing the cloth",
                          time.time() - self.last_ee_s)
         self.closed = False
         self.state = "simulating"

@@ -68,7 +68,7 @@ def _driver_pids(marker):
             env = Path(f"/proc/{pid}/environ").read_bytes()
         except (FileNotFoundError, ProcessLookupError, PermissionError):
             continue
-        if b'"id": "driver"' in env and b"pipeline.runtime" in Path(f"/proc/{pid}/cmdline").read_bytes():
+        if b'"node": "driver"' in env and b"pipeline.runtime" in Path(f"/proc/{pid}/cmdline").read_bytes():
             pids.append(pid)
     return pids
 
