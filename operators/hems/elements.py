@@ -11,11 +11,16 @@ perpendicular to the hem, pointing out of the cloth across the boundary (towards
 z = x cross y = ellipsoid minor axis, pointing away from the camera (approach direction).
 
 The support plane comes from ``geometry.planes.ransac_plane`` and the 3D points from
-``geometry.camera.back_project``.
+``geometry.camera.back_project``.  With ``HemParams.cloth_mask == "layer"`` (default) the cloth is
+first found as a region above the support (:func:`layer_cloth_mask`) and a neighbour off it counts
+as far: a departure from the paper's jump test alone (sec. III-A), which on a Kinect-class sensor
+at 1 m cannot see a single 2-4 mm layer's edge (one quantisation step) and puts elements on the
+table and the cloth's interior; measured side by side in docs/experiments/hems.md.
 """
 
 from __future__ import annotations
 
+import warnings
 from dataclasses import dataclass
 
 import numpy as np
@@ -138,23 +143,160 @@ def extract_hem_elements(depth_m: np.ndarray, K: np.ndarray, params: HemParams |
     empty = HemElements(np.zeros((0, 4, 4)), np.zeros((0, 2), int), np.zeros(0, int), np.zeros((H, W), bool))
     if depth_m.ndim != 2 or not np.isfinite(depth_m).any():
         return empty
-    plane, (v0, v1, u0, u1) = None, (0, H, 0, W)
+    plane, (v0, v1, u0, u1), cloth = None, (0, H, 0, W), None
     if p.support_plane:
         P = back_project(np.asarray(depth_m, np.float32), K, organized=True)[0]
         fin = np.isfinite(P[..., 2])
         plane = fit_support_plane(P[fin], p.support_inlier_m)
-        if plane is not None:
+        if plane is not None and p.cloth_mask == "layer":
+            cloth = layer_cloth_mask(P, plane, K, p)
+            v0, v1, u0, u1 = _mask_window(cloth, 24)
+        elif plane is not None:
             v0, v1, u0, u1 = _cloth_window(P, plane, p)
     Kw = np.array(K, dtype=np.float64)
     Kw[0, 2] -= u0
     Kw[1, 2] -= v0
-    el = _extract_in_window(np.asarray(depth_m, np.float32)[v0:v1, u0:u1], Kw, p, plane)
+    el = _extract_in_window(np.asarray(depth_m, np.float32)[v0:v1, u0:u1], Kw, p, plane,
+                            None if cloth is None else cloth[v0:v1, u0:u1])
     full_mask = np.zeros((H, W), bool)
     full_mask[v0:v1, u0:u1] = el.hem_pixel_mask
     el.hem_pixel_mask = full_mask
     if len(el.pixels):
         el.pixels = el.pixels + np.array([u0, v0])
     return el
+
+
+def _normalized_blur(x: np.ndarray, mask: np.ndarray, sigma_px: float) -> tuple[np.ndarray, np.ndarray]:
+    """Gaussian mean of ``x`` over ``mask`` pixels only, and the mask's own blurred weight."""
+    w = ndimage.gaussian_filter(mask.astype(np.float32), sigma_px)
+    return ndimage.gaussian_filter(np.where(mask, x, 0.0).astype(np.float32), sigma_px) / np.maximum(w, 1e-6), w
+
+
+def _hysteresis(x: np.ndarray, seed: float, grow: float) -> np.ndarray:
+    lab, _ = ndimage.label(x > grow)
+    keep = np.unique(lab[x > seed])
+    return np.isin(lab, keep[keep > 0])
+
+
+def _table_model(h: np.ndarray, table: np.ndarray, trim: bool, degree: int = 3) -> np.ndarray:
+    """The table's residual height as a smooth surface plus vertical bands: a cubic in (u, v) fitted
+    to the ``table`` pixels of ``h``, then the median of what is left per column (columns with
+    fewer than 20 % table pixels get 0).  ``trim``: the cloth is not known yet, fit twice and keep
+    the lower 70 % of the residuals the second time (cloth only adds height)."""
+    H, W = h.shape
+    xs = ((np.arange(W, dtype=np.float32) - W / 2) / W)
+    ys = ((np.arange(H, dtype=np.float32) - H / 2) / W)
+    ij = [(i, j) for i in range(degree + 1) for j in range(degree + 1 - i)]
+    xp = [xs ** i for i in range(degree + 1)]
+    yp = [ys ** j for j in range(degree + 1)]
+    m = table.copy()
+    sub = np.zeros_like(m)
+    sub[::3, ::3] = True
+    smooth = np.zeros_like(h)
+    for k in range(2 if trim else 1):
+        vv, uu = np.nonzero(m & sub)
+        if len(vv) < len(ij) * 5:
+            return np.zeros_like(h)
+        A = np.stack([xp[i][uu] * yp[j][vv] for i, j in ij], axis=1).astype(np.float64)
+        c = np.linalg.solve(A.T @ A + 1e-12 * np.eye(len(ij)), A.T @ h[vv, uu].astype(np.float64))
+        smooth = np.zeros_like(h)
+        for ci, (i, j) in zip(c, ij):
+            smooth += np.float32(ci) * np.outer(yp[j], xp[i])
+        if trim and k == 0:
+            r = h - smooth
+            m = table & (r <= np.quantile(r[table], 0.7))
+    r = np.where(m, h - smooth, np.nan)
+    frac = m.mean(axis=0)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)            # columns without table pixels
+        col = np.nanmedian(r, axis=0) if m.any() else np.zeros(W)
+    col = np.where((frac >= 0.2) & np.isfinite(col), col, 0.0)
+    col = ndimage.gaussian_filter1d(col, 1.0)
+    return smooth + col[None, :].astype(np.float32)
+
+
+def layer_cloth_mask(P: np.ndarray, plane, K: np.ndarray, p: HemParams) -> np.ndarray:
+    """(H, W) bool cloth mask from organized camera-frame points ``P`` (H, W, 3) on the support
+    ``plane`` (``HemParams.cloth_mask == "layer"``; the field's docstring).  Departure from the paper
+    (sec. III-A takes hem pixels from depth jumps alone): a single cloth layer on a table is a step of
+    about one quantisation level of a Kinect-class sensor, below any jump threshold that the sensor's
+    noise allows, so the cloth is first found as a region and its outline counts as a jump.  Runs on
+    every 2nd pixel (the smoothing is 15 mm: nothing finer is lost) and is upsampled."""
+    H, W = P.shape[:2]
+    Q = P[::2, ::2]
+    with np.errstate(invalid="ignore"):
+        h = Q @ plane[0] + plane[1]
+    fin = np.isfinite(h)
+    if not fin.any():
+        return np.zeros((H, W), bool)
+    z = float(np.median(Q[..., 2][fin]))
+    px = float(K[0][0]) / 2 / z                               # pixels (of the half image) per metre
+    h = np.where(fin, h, 0.0).astype(np.float32)
+    flat = fin & (np.abs(h) < 0.01)
+    hs, _ = _normalized_blur(h, fin, p.layer_smooth_m * px)
+    min_px = p.min_cloth_area_m2 * px * px
+
+    def clean(c):
+        c = ndimage.binary_fill_holes(c)
+        lab, n = ndimage.label(c)
+        if n:
+            sizes = ndimage.sum(np.ones_like(lab), lab, np.arange(1, n + 1))
+            keep = (sizes >= min_px) & (sizes >= p.min_cloth_fraction_of_largest * sizes.max())
+            c = np.isin(lab, 1 + np.nonzero(keep)[0])
+        return c
+
+    if p.layer_background == "model":
+        cloth = np.zeros_like(fin)
+        bg = np.zeros_like(h)
+        for k in range(p.layer_rounds + 1):
+            table = flat & ~ndimage.binary_dilation(cloth, iterations=2)
+            bg = _table_model(h, table, trim=k == 0)
+            hs, _ = _normalized_blur(h - bg, fin, p.layer_smooth_m * px)
+            cloth = clean(_hysteresis(np.where(fin, hs, 0.0), p.layer_seed_m, p.layer_grow_m))
+    else:
+        cloth = clean(_hysteresis(np.where(fin, hs, 0.0), p.layer_init_seed_m, p.layer_grow_m))
+        if not cloth.any():
+            # nothing stands a layer pair above the plane (a single flat layer): start from the
+            # height above the table's large-scale residual instead
+            bg, _ = _normalized_blur(h, flat, 6 * p.layer_background_m * px)
+            hs, _ = _normalized_blur(h - bg, fin, p.layer_smooth_m * px)
+            cloth = clean(_hysteresis(np.where(fin, hs, 0.0), p.layer_seed_m, p.layer_grow_m))
+        bg = np.zeros_like(h)
+        for _ in range(p.layer_rounds):
+            table = flat & ~ndimage.binary_dilation(cloth, iterations=2)
+            bg, w = _normalized_blur(h, table, p.layer_background_m * px)
+            bg_far, _ = _normalized_blur(h, table, 6 * p.layer_background_m * px)
+            bg = np.where(w > 0.05, bg, bg_far)
+            hs, _ = _normalized_blur(h - bg, fin, p.layer_smooth_m * px)
+            cloth = clean(_hysteresis(np.where(fin, hs, 0.0), p.layer_seed_m, p.layer_grow_m))
+    tall = np.zeros_like(cloth)
+    if cloth.any():
+        # the smoothing moves the outline of a tall step outwards by about its width: there, where
+        # the cloth stands clearly above the table, the lightly smoothed height decides the outline
+        band = int(np.ceil(2 * p.layer_smooth_m * px))
+        fine, _ = _normalized_blur(h - bg, fin, 1.0)
+        tall = ndimage.maximum_filter(np.where(cloth, hs, 0.0), 2 * band + 1) > 3 * p.layer_grow_m
+        near_edge = cloth & ~ndimage.binary_erosion(cloth, iterations=band)
+        cloth &= ~(near_edge & tall & (fine < p.layer_grow_m))
+        cloth = ndimage.binary_fill_holes(ndimage.binary_opening(cloth))
+    up = lambda a: np.repeat(np.repeat(a, 2, axis=0), 2, axis=1)[:H, :W]   # noqa: E731
+    full = up(cloth)
+    if full.any():
+        # the same at full resolution on the 3 pixels inside the upsampled outline
+        with np.errstate(invalid="ignore"):
+            h_full = P @ plane[0] + plane[1] - up(bg)
+        rim = full & ~ndimage.binary_erosion(full, iterations=3)
+        full &= ~(rim & up(tall) & ~(h_full > p.layer_grow_m))
+    return full
+
+
+def _mask_window(mask: np.ndarray, margin: int):
+    """Bounding box (v0, v1, u0, u1) of ``mask`` grown by ``margin``; the whole image when empty."""
+    H, W = mask.shape
+    rows, cols = np.nonzero(mask.any(axis=1))[0], np.nonzero(mask.any(axis=0))[0]
+    if len(rows) == 0:
+        return 0, H, 0, W
+    return max(rows[0] - margin, 0), min(rows[-1] + margin + 1, H), max(cols[0] - margin, 0), min(cols[-1] + margin + 1, W)
 
 
 def _cloth_window(P: np.ndarray, plane, p: HemParams):
@@ -175,14 +317,18 @@ def _cloth_window(P: np.ndarray, plane, p: HemParams):
     return max(rows[0] - m, 0), min(rows[-1] + m + 1, H), max(cols[0] - m, 0), min(cols[-1] + m + 1, W)
 
 
-def _extract_in_window(depth_m: np.ndarray, K: np.ndarray, p: HemParams, plane) -> HemElements:
-    """:func:`extract_hem_elements` on one window with the support ``plane`` (or None) known."""
+def _extract_in_window(depth_m: np.ndarray, K: np.ndarray, p: HemParams, plane,
+                       cloth: np.ndarray | None = None) -> HemElements:
+    """:func:`extract_hem_elements` on one window with the support ``plane`` (or None) known and,
+    with ``cloth_mask == "layer"``, the window's ``cloth`` mask."""
     H, W = depth_m.shape
     empty = HemElements(np.zeros((0, 4, 4)), np.zeros((0, 2), int), np.zeros(0, int), np.zeros((H, W), bool))
     depth_m = prepare_depth(depth_m, p)
     P = back_project(depth_m, K, organized=True)[0]
     above = None
-    if plane is not None:
+    if cloth is not None:
+        above = cloth & np.isfinite(depth_m)
+    elif plane is not None:
         with np.errstate(invalid="ignore"):
             above = (P @ plane[0] + plane[1]) > p.support_margin_m   # height above the plane
             # drop specks of sensor noise above the support, fill pinholes in the cloth

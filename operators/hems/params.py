@@ -34,10 +34,40 @@ class HemParams:
     """Above the 99th percentile of filtered xtion noise on the table at 1.1 m (2.0-2.4 mm) and
     below the height of a flat towel on it (sim: 3-4 mm); the mask is opened and closed 3x3."""
     support_inlier_m: float = 0.005
+    cloth_mask: str = "layer"
+    """How the cloth is told from its support. ``"plane"``: pixels higher than ``support_margin_m``
+    above the RANSAC plane (right for ideal sensors). ``"layer"`` (default): the height above the
+    plane minus the table's own residual (the low-frequency distortion of a Kinect-class sensor,
+    ``layer_background``, fitted to table pixels), smoothed by ``layer_smooth_m``, thresholded with
+    hysteresis (seeds above ``layer_seed_m``, grown over ``layer_grow_m``), holes filled, components
+    under ``min_cloth_area_m2`` dropped; ``layer_rounds`` + 1 rounds, each fitting the table
+    without the cloth found before.
+    A single 2-4 mm towel layer is about one quantisation step at 1 m: a per-pixel margin cannot see
+    it through the sensor's correlated noise and distortion (docs/experiments/hems.md)."""
+    layer_smooth_m: float = 0.015
+    layer_seed_m: float = 0.0026
+    layer_grow_m: float = 0.0016
+    layer_background_m: float = 0.04
+    layer_rounds: int = 3
+    layer_background: str = "model"
+    """The table's residual under the cloth: ``"model"`` a cubic in (u, v) plus a median per column
+    (the distortion's smooth part and its vertical bands), fitted to table pixels; ``"blur"`` a
+    Gaussian of ``layer_background_m`` over table pixels (absorbs the inside of a flat single layer
+    it has not yet found: tuning scenes 81.1 / 74.5 % against 82.1 / 79.5 % of elements on the
+    outline, hand / bath towels; docs/experiments/hems.md)."""
+    layer_init_seed_m: float = 0.0052
+    min_cloth_area_m2: float = 0.01
+    min_cloth_fraction_of_largest: float = 0.5
+    """Cloth components smaller than this fraction of the largest are dropped (0 = keep all). 0.5:
+    one towel on a table; the sensor's distortion bands make smaller blobs (tuning scenes: 78.9 ->
+    81.1 % hand towel, 74.2 -> 74.5 % bath towel of the elements on the outline)."""
     neighbour_offset_px: int = 2
     """Depth is compared with the 8 neighbours this many pixels away."""
-    jump_threshold_m: float = 0.004
-    """A neighbour is 'far' when it is deeper by more than this (or has no data)."""
+    jump_threshold_m: float = 0.007
+    """A neighbour is 'far' when it is deeper by more than this (or has no data).  7 mm, two
+    quantisation steps of a Kinect-class sensor at 1.1 m: at 4 mm the correlated noise of one step
+    makes interior hem pixels (placed towels, realistic xtion: 66.9 % of elements on the outline at
+    7 mm vs 64.5 % at 4 mm, same scenes; docs/experiments/hems.md)."""
     min_far_neighbours: int = 3
     """'Several': a pixel is a hem pixel when at least this many of its 8 neighbours are far."""
     sphere_diameter_m: float = 0.012
