@@ -27,7 +27,7 @@ from robot.driver import DriverParams, SimulatedArmDriver
 from robot.executive import ExecutiveParams
 from robot.executive import GraspExecutive as ExecutiveCore
 from robot.outcomes import OutcomeTally, RetryExclusion
-from robot.placements import SCENES, scene_with_bin
+from robot.placements import SCENES, scene_with_bin, scene_with_washer
 from robot.planner import DESTINATIONS, Phase, grasp_in_world, plan_grasp
 from robot.model import ARM_NAMES, load_arm
 
@@ -213,6 +213,24 @@ class GraspExecutive(Operator):
     grasp that missed or could not be executed, the best-ranked pose farther than
     ``retry_exclusion_m`` from every such failure since the cloth last moved.
 
+    Washer recovery (paper 001 sec. IV with the arm, ``destination: basket``): grasps are the washer
+    node's recovery poses; where tf carries ``world -> washer_door`` (and ``world -> basket``), the pull
+    goes along that door's axis and the release over that basket (``robot.placements.scene_with_washer``).
+
+    Reach check (``reach_check`` > 0): before executing, the best-ranked poses (in the order the
+    retry exclusion leaves them, at most ``reach_check`` of them) are tried in a closed loop without any
+    bus (``robot.closed_loop.execute_in_sim`` up to the approach, from the current joint positions, the
+    same controller and executive): the first one the arm gets the gripper to is executed; each one
+    out of reach is said so on ``phase`` (code ``skipped``) and kept out of the next choices like a
+    failed execution; when none of them is reachable the frame is left and the next one waited for.
+
+    Driver lost: joint states whose publisher's sequence number starts again (the driver died and was
+    restarted), or whose stamps jump by more than ``driver_gap_s`` (5 s: the gap between two received
+    states also holds this node's own pauses, e.g. a reach check of several poses, 1.1 s measured), end
+    the execution in progress at once:
+    phase ``failed`` with ``driver lost in <phase> ...``, gripper open (the cloth stays where it is), and
+    the executive waits for a grasp from a frame after that, as after any execution.
+
     Joint-space escape (ours): a way-point not reached sends the arm home in joint space first (phase
     ``return_home`` on ``phase``, its targets on ``joint_target``, ``robot.executive.GraspExecutive``), then
     the execution ends ``failed`` and the next grasp starts from home (``return_home: false`` turns it off)."""
@@ -235,6 +253,12 @@ class GraspExecutive(Operator):
               "destination": Param(str, "drum", "where the cloth goes", choices=DESTINATIONS),
               "camera_frame": Param(str, "camera", "frame id of camera-frame grasps"),
               "bin_frame": Param(str, "bin", "frame id of the bin in tf (release above it when present)"),
+              "washer_frame": Param(str, "washer_door", "frame id of the washer's door in tf (pull along its axis)"),
+              "basket_frame": Param(str, "basket", "frame id of the basket beside the washer in tf"),
+              "reach_check": Param(int, 0, "check up to this many ranked poses for reach (closed loop without a "
+                                   "bus, up to the approach) and execute the first reachable one; 0 = off"),
+              "driver_gap_s": Param(float, 5.0, "joint-state stamps this far apart (or a new publisher): the "
+                                    "driver was lost, the execution in progress ends", unit="s"),
               "linear_speed_m_s": Param(float, ExecutiveParams.linear_speed_m_s, "way-point speed limit", unit="m/s"),
               "retry_exclusion_m": Param(float, 0.03, "skip poses this close to a failed grasp of the unchanged scene",
                                          unit="m"),
@@ -252,6 +276,8 @@ class GraspExecutive(Operator):
         self.tally = OutcomeTally()
         self.retry = RetryExclusion(self.params.retry_exclusion_m)
         self.current_xyz = None                  # world position of the grasp being executed
+        self.last_js = None                      # (stamp ns, seq) of the newest joint state
+        self.door = self.basket = None
         self.set_status(Phase.IDLE.value, "waiting for grasps")
 
     def on_input(self, name, msg, meta):
@@ -263,6 +289,9 @@ class GraspExecutive(Operator):
             B = tfs.get(("world", self.params.bin_frame))
             if B is not None:
                 self.scene = scene_with_bin(SCENES[self.params.arm], B)
+            D = tfs.get(("world", self.params.washer_frame))
+            if D is not None:
+                self.scene = scene_with_washer(SCENES[self.params.arm], D, tfs.get(("world", self.params.basket_frame)))
             return
         if name == "outcome":
             self._count(msg)
@@ -278,6 +307,9 @@ class GraspExecutive(Operator):
             return
         now_ns = msgs.now_ns()
         T_ee = self.arm.ee_pose(q)
+        self.q_now = q
+        if self._driver_lost(msgs.stamp_ns(msg.header), meta.seq, now_ns, T_ee):
+            return
         if (self.executive is None or self.executive.finished) and self.pending is not None:
             self._start(T_ee, now_ns)
         if self.executive is None or self.executive.finished:
@@ -313,6 +345,60 @@ class GraspExecutive(Operator):
             self.accept_after_ns = now_ns
             self.pending = None
 
+    def _driver_lost(self, stamp_ns, seq, now_ns, T_ee) -> bool:
+        """True (and the execution in progress ended, gripper open, the arm told to stay at ``T_ee``)
+        when this joint state comes after a gap of more than ``driver_gap_s`` or from a new publisher
+        (class docstring)."""
+        prev, self.last_js = self.last_js, (stamp_ns, seq)
+        if prev is None or self.executive is None or self.executive.finished:
+            return False
+        gap_s = (stamp_ns - prev[0]) * 1e-9 if stamp_ns and prev[0] else 0.0
+        restarted = seq is not None and prev[1] is not None and seq < prev[1]
+        if gap_s <= self.params.driver_gap_s and not restarted:
+            return False
+        phase = self.executive.phase.value
+        why = "a new driver" if restarted else f"no joint state for {gap_s:.1f} s"
+        msg = f"driver lost in {phase} ({why}); gripper opened, the cloth stays where it is"
+        self.executive.phase = Phase.FAILED
+        self.publish("gripper", msgs.make("std_msgs/msg/Bool", data=False))
+        self.publish("target", msgs.make("geometry_msgs/msg/PoseStamped", header=msgs.header(now_ns, "world"),
+                                         pose=msgs.pose(T_ee)))
+        self.publish("phase", msgs.status(Phase.FAILED.value, msg, now_ns, "world"))
+        self.log.warning("phase failed: %s", msg)
+        self.set_status("driver_lost", msg)
+        self.accept_after_ns = now_ns
+        self.pending = None
+        return True
+
+    def _first_reachable(self, Ts, T_ee, now_ns):
+        """(pose, the twin of it to execute) of the first of the ranked poses (retry-exclusion order) the
+        arm reaches (class docstring), or None. Each pose is tried as the twin nearer in orientation
+        first, then as the other (``robot.planner.nearest_symmetric_grasp``): the nearer one can ask the
+        wrist's last joint to pass its limit where the other turns it back (measured on washer recovery
+        poses, sliding axis near vertical: 10 of 40 reached as the nearer twin, 38 of 40 either way)."""
+        from robot.closed_loop import execute_in_sim
+        from robot.planner import nearest_symmetric_grasp
+
+        order = self.retry.order(Ts)[:self.params.reach_check]
+        params = ExecutiveParams(linear_speed_m_s=self.params.linear_speed_m_s, return_home=False)
+        for T in order:
+            rank = next(k for k, U in enumerate(Ts) if U is T)
+            near = nearest_symmetric_grasp(T, T_ee)
+            other = near.copy()
+            other[:3, :2] *= -1.0
+            for cand in (near, other):
+                r = execute_in_sim(self.arm, cand, self.scene, self.params.destination, q0_rad=self.q_now,
+                                   max_time_s=30.0, until=Phase.APPROACH, executive_params=params, choose_twin=False)
+                if r.success:
+                    return T, cand
+            msg = f"grasp pose {rank + 1} of {len(Ts)} out of reach ({r.message})"
+            self.log.info("%s", msg)
+            self.publish("phase", msgs.status("skipped", msg, now_ns, "world"))
+            self.retry.not_executed(T[:3, 3].copy())
+        self.set_status("unreachable", f"none of the best {len(order)} poses is in reach; waiting for the next frame")
+        self.accept_after_ns = now_ns
+        return None
+
     def _near_limits(self, q, band_rad: float = 0.25) -> str:
         """Joints within ``band_rad`` of a limit (the joint-limit task's margin + transition, 0.05 + 0.2),
         as a suffix for the phase message: tells a joint-limit lock from a pose out of reach."""
@@ -341,13 +427,23 @@ class GraspExecutive(Operator):
         elif frame not in ("world", ""):
             self.set_status("bad_frame", f"grasps in {frame!r}")
             return
-        T = self.retry.choose(Ts)
+        T_plan, T_ee_twin = None, T_ee      # the pose as checked (its twin already chosen), or the planner's choice
+        if self.params.reach_check > 0:
+            found = self._first_reachable(Ts, T_ee, now_ns)
+            self.last_js = None     # the check's pause is not the driver's
+            if found is None:
+                return
+            T, T_plan = found
+            T_ee_twin = None
+        else:
+            T = self.retry.choose(Ts)
         rank = next(k for k, U in enumerate(Ts) if U is T)
         self.current_xyz = T[:3, 3].copy()
         self.log.info("grasp pose %d of %d: world (%.3f, %.3f, %.3f) m, approach (%.2f, %.2f, %.2f), "
                       "sliding (%.2f, %.2f, %.2f)", rank + 1, len(Ts), *T[:3, 3], *T[:3, 2], *T[:3, 0])
         self.last_grasp_stamp = stamp
-        self.executive = ExecutiveCore(plan_grasp(T, self.scene, self.params.destination, T_world_ee=T_ee),
+        self.executive = ExecutiveCore(plan_grasp(T if T_plan is None else T_plan, self.scene, self.params.destination,
+                                                  T_world_ee=T_ee_twin),
                                        ExecutiveParams(linear_speed_m_s=self.params.linear_speed_m_s,
                                                        return_home=self.params.return_home),
                                        self.arm.q_home_rad)

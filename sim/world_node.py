@@ -5,7 +5,8 @@ Inputs: ``ee_pose`` (geometry_msgs/PoseStamped, the gripper's pose in the robot'
 ``gripper`` (std_msgs/Bool, true = closed): the world needs no arm model. Outputs ``depth``,
 ``camera_info`` and ``tf`` exactly as ``operators.camera:Camera`` (in the default graph its node id is
 ``camera``, so every consumer and recording is unchanged), plus ``world_state`` (laundry_msgs/Status:
-``ready`` / ``holding`` / ``simulating`` / ``settling`` / ``empty``) and ``grasp_outcome``
+``ready`` / ``holding`` / ``simulating`` / ``settling`` / ``refilling`` (washer: the next cloth is hung in) /
+``empty``) and ``grasp_outcome``
 (laundry_msgs/Status, code ``held``, ``dropped``, ``missed`` or ``low_lift``: still in the gripper but
 the arm rose less than ``min_lift_m``; detail = JSON with the cloth, attempt number, pinched vertex
 count, lift). The simulated world sits in the robot's world at ``sim.geometry.robot_from_sim(sim_origin_m,
@@ -20,6 +21,17 @@ settles and renders. While it is busy it publishes no depth
 frames, so the next frame (stamped after the settle) shows the new configuration: the executive, which
 accepts only grasps from frames stamped after its last execution ended, waits for it with no extra
 protocol. ``world_state`` says what the world is doing.
+
+``scene: washer`` (paper 001 sec. IV with the arm, ``sim.world.build_washer_world``): the front-loader
+of scene ``seed`` with the cloth hanging out of its door, the camera in front of it; tf carries
+``world -> washer_door`` (the door's centre, x out of the front face) and ``world -> basket`` (the
+basket's floor beside the machine, ``basket_m`` of the washer frame) instead of ``world -> bin``; the
+outcome judges the pull out of the door (``sim.grasp_cycle``). ``has_cloth: false``: the machine alone.
+
+Driver lost: while the gripper is closed, an ``ee_pose`` silence longer than ``driver_timeout_s`` (the
+arm's driver died), or an ``ee_pose`` / ``gripper`` message from a new publisher (its sequence number
+went back: the driver was restarted sooner), releases the cloth where the gripper last was
+(``released_by: driver_lost`` in the outcome), before the new driver's pose is taken.
 """
 
 from __future__ import annotations
@@ -36,7 +48,7 @@ from pipeline.node import Input, Operator, Output, Param
 
 from .geometry import robot_from_sim
 from .grasp_cycle import GraspCycle
-from .world import WorldParams, build_world
+from .world import WorldParams, build_washer_world, build_world, washer_frames
 
 
 class SimWorld(Operator):
@@ -50,9 +62,16 @@ class SimWorld(Operator):
     outputs = {"depth": Output("sensor_msgs/msg/Image", "depth, 32FC1 metres, NaN = no data"),
                "camera_info": Output("sensor_msgs/msg/CameraInfo", "intrinsics of the depth image"),
                "tf": Output("tf2_msgs/msg/TFMessage", "world -> camera, world -> bin", key="tf"),
-               "world_state": Output("laundry_msgs/msg/Status", "ready / holding / simulating / settling / empty"),
+               "world_state": Output("laundry_msgs/msg/Status", "ready / holding / simulating / settling / refilling / empty"),
                "grasp_outcome": Output("laundry_msgs/msg/Status", "code held / dropped / missed / low_lift; detail JSON")}
     params = {
+        "scene": Param(str, "bin", "bin (bin picking) or washer (the cloth hanging out of a front-loader's door)",
+                       choices=("bin", "washer")),
+        "has_cloth": Param(bool, True, "washer: a cloth hangs out of the door (false: the machine alone)"),
+        "basket_m": Param(list, [0.40, -0.35], "washer: the basket's centre on the floor, (x in front of the "
+                          "front face, y to the machine's left) of the washer frame", unit="m"),
+        "driver_timeout_s": Param(float, 2.0, "gripper closed and no ee_pose for this long: the driver is "
+                                  "lost, the cloth is released where it is", unit="s"),
         "cloth": Param(str, "hand_towel", "cloth(s) in the bin, comma-separated (hand_towel, bath_towel, shirt)"),
         "clothes": Param(int, 1, "number of clothes in the bin (the cloth list is cycled)"),
         "seed": Param(int, 0, "scene seed"),
@@ -83,14 +102,25 @@ class SimWorld(Operator):
         names = [c.strip() for c in p.cloth.split(",") if c.strip()]
         cloths = [names[i % len(names)] for i in range(max(1, p.clothes))]
         wp = WorldParams(grip_force_n=p.grip_force_n, pad_friction=p.pad_friction, min_lift_m=p.min_lift_m)
-        self.world, T_wc, self.K, self.profile = build_world(cloths, p.seed, p.profile, p.grid or None,
-                                                             p.cache_dir or None, wp, self.log,
-                                                             None if p.drop_seed < 0 else p.drop_seed)
+        drop_seed = None if p.drop_seed < 0 else p.drop_seed
+        if p.scene == "washer":
+            self.world, T_wc, self.K, self.profile = build_washer_world(
+                cloths[0], p.seed, p.profile, p.grid or None, p.cache_dir or None, wp, self.log, drop_seed,
+                p.has_cloth, p.basket_m)
+        else:
+            self.world, T_wc, self.K, self.profile = build_world(cloths, p.seed, p.profile, p.grid or None,
+                                                                 p.cache_dir or None, wp, self.log, drop_seed)
         self.T_robot_sim = robot_from_sim(p.sim_origin_m, p.sim_yaw_rad)
         self.T_sim_robot = np.linalg.inv(self.T_robot_sim)
         self.T_wc_sim = T_wc
         self.T_wc = self.T_robot_sim @ T_wc
-        self.T_wb = self.T_robot_sim @ self.world.scene.T_world_object   # bin frame: centre of the inner bottom face
+        if p.scene == "washer":
+            D, B = washer_frames(self.world.scene, p.basket_m)
+            self.frames = [("washer_door", self.T_robot_sim @ D), ("basket", self.T_robot_sim @ B)]
+        else:   # bin frame: centre of the inner bottom face
+            self.frames = [("bin", self.T_robot_sim @ self.world.scene.T_world_object)]
+        self.last_ee_s = None          # wall time of the newest ee_pose
+        self.last_seq: dict = {}       # input name -> the newest message's publisher sequence number
         self.rng = np.random.default_rng([p.seed, max(p.drop_seed, 0), 11])   # sensor noise, drops
         self.jobs: queue.Queue = queue.Queue()
         self.results: queue.Queue = queue.Queue()
@@ -104,14 +134,23 @@ class SimWorld(Operator):
         self.published_state = None
         self.worker = threading.Thread(target=self._physics, daemon=True)
         self.worker.start()
-        self.set_status("ok", f"{len(cloths)} cloth(s) in the bin")
+        self.set_status("ok", f"{int(self.world.in_bin.sum())} cloth(s) in the {p.scene}")
         self.add_timer(1.0 / p.rate_hz, self.tick)
 
     def _T_sim(self) -> np.ndarray:
         """The gripper's pose in the simulated world's frame."""
         return self.T_sim_robot @ self.T_ee
 
+    def _new_driver(self, name, meta) -> bool:
+        """This ``ee_pose`` / ``gripper`` message comes from a new publisher (its sequence number went back):
+        the driver was restarted."""
+        prev = self.last_seq.get(name)
+        self.last_seq[name] = meta.seq
+        return meta.seq is not None and prev is not None and meta.seq < prev
+
     def on_input(self, name, msg, meta):
+        if self._new_driver(name, meta) and self.closed:
+            self._release_lost()      # let go where the old driver left the gripper, before the new one's pose
         if name == "gripper":
             closed = bool(msg.data)
             if closed != self.closed and self.T_ee is not None:
@@ -125,7 +164,10 @@ class SimWorld(Operator):
                     self.state = "simulating"
                     self.jobs.put(("open", stamp_s, self._T_sim(), None))
             return
+        if self._driver_silent():    # the first pose of a restarted driver: let go where the old one left off
+            self._release_lost()
         self.T_ee = msgs.pose_matrix(msg.pose)
+        self.last_ee_s = time.time()
         stamp_s = (msgs.stamp_ns(msg.header) or msgs.now_ns()) * 1e-9
         if self.closed and stamp_s - self.last_sample_s >= self.params.sample_period_s:
             self.last_sample_s = stamp_s
@@ -156,13 +198,32 @@ class SimWorld(Operator):
         cycle.move(T, max(1e-3, stamp_s - last_s))
         if kind == "open":
             self.results.put(("settling", None, None))
-            rec = cycle.open(self.params.return_outside, self.rng)
-            frame = self.world.render(self.profile, self.T_wc_sim, self.rng)
-            self.results.put(("record", rec, frame))
+            rec = cycle.open(self.params.return_outside, self.rng, attempt or "gripper")
+            if self.world.refill_pending:     # washer: the outcome first, then the next cloth is hung in
+                self.results.put(("record", rec, None))
+                self.world.refill()
+                self.results.put(("frame", None, self.world.render(self.profile, self.T_wc_sim, self.rng)))
+            else:
+                self.results.put(("record", rec, self.world.render(self.profile, self.T_wc_sim, self.rng)))
             return None, stamp_s
         return cycle, stamp_s
 
+    def _driver_silent(self) -> bool:
+        return (self.closed and self.last_ee_s is not None
+                and time.time() - self.last_ee_s > self.params.driver_timeout_s)
+
+    def _release_lost(self):
+        """The driver went silent (or a new one started) with the gripper closed: let go where the gripper
+        last was."""
+        self.log.warning("driver lost with the gripper closed (last ee_pose %.1f s ago): releasing the cloth",
+                         time.time() - self.last_ee_s)
+        self.closed = False
+        self.state = "simulating"
+        self.jobs.put(("open", self.last_ee_s, self._T_sim(), "driver_lost"))
+
     def tick(self):
+        if self._driver_silent():
+            self._release_lost()
         while True:
             try:
                 kind, rec, frame = self.results.get_nowait()
@@ -171,19 +232,24 @@ class SimWorld(Operator):
             if kind == "settling":
                 self.state = "settling"
                 continue
-            if kind == "error":
+            if kind in ("error", "frame"):
                 self.frame, self.frame_index = frame, 0
-                self.state = "ready" if self.world.in_bin.any() else "empty"
+                if self.state != "holding":
+                    self.state = "ready" if self.world.in_bin.any() else "empty"
                 continue
-            self.frame = frame
-            self.frame_index = 0
-            if self.state != "holding":   # a new close may already be queued
-                self.state = "ready" if self.world.in_bin.any() else "empty"
+            if frame is None:             # the outcome; the next cloth is being hung in
+                if self.state != "holding":
+                    self.state = "refilling"
+            else:
+                self.frame = frame
+                self.frame_index = 0
+                if self.state != "holding":   # a new close may already be queued
+                    self.state = "ready" if self.world.in_bin.any() else "empty"
             stamp = msgs.now_ns()
             self.publish("grasp_outcome", msgs.status(rec.outcome, rec.to_json(), stamp, "world"))
             self.log.info("grasp %d: %s (%s)", rec.attempt, rec.outcome, rec.to_json())
         stamp = msgs.now_ns()
-        busy = self.state in ("holding", "simulating", "settling") or not self.jobs.empty()
+        busy = self.state in ("holding", "simulating", "settling", "refilling") or not self.jobs.empty()
         if self.state != self.published_state or self.frame_index % 5 == 0:
             self.publish("world_state", msgs.status(self.state, json.dumps(
                 {"in_bin": int(self.world.in_bin.sum()), "attempts": self.attempt,
@@ -201,7 +267,8 @@ class SimWorld(Operator):
         fid = self.params.frame_id
         self.publish("depth", msgs.depth_image(self.frame, stamp, fid))
         self.publish("camera_info", msgs.camera_info(self.K, W, H, stamp, fid))
-        self.publish("tf", msgs.tf_message([("world", fid, self.T_wc, stamp), ("world", "bin", self.T_wb, stamp)]))
+        self.publish("tf", msgs.tf_message([("world", fid, self.T_wc, stamp)]
+                                           + [("world", name, T, stamp) for name, T in self.frames]))
 
     def stop(self):
         self.jobs.put(("stop", 0.0, None, None))
