@@ -253,10 +253,7 @@ class Runtime:
                 with self.cv:
                     direct = self.inline_open and not q.items
                     if direct:
-                        c.count += 1
-                        c.window_count += 1
-                        if att is not None:
-                            c.note_seq(att[2], att[0])
+                        self._count_arrival(c, att)
                 if direct:
                     if prof is not None and att is not None:
                         prof.append((att[2], att[0], t0, t1, t2, time.time_ns()))
@@ -265,10 +262,7 @@ class Runtime:
             finally:
                 self.handler_lock.release()
         with self.cv:
-            c.count += 1          # arrivals: rate and drops are against what reached the node
-            c.window_count += 1
-            if att is not None:
-                c.note_seq(att[2], att[0])
+            self._count_arrival(c, att)
             if q.policy == "block":
                 while len(q.items) >= q.depth and not self.stopping:
                     self.blocked += 1
@@ -281,6 +275,14 @@ class Runtime:
             self.cv.notify_all()
         if prof is not None and att is not None:
             prof.append((att[2], att[0], t0, t1, t2, time.time_ns()))
+
+    @staticmethod
+    def _count_arrival(c: KeyCounters, att) -> None:
+        """Under ``cv``: one more message reached the node (rates and drops are against arrivals)."""
+        c.count += 1
+        c.window_count += 1
+        if att is not None:
+            c.note_seq(att[2], att[0])
 
     def _handle_inline(self, q: _InputQueue, item) -> None:
         """Deliver one message on the Zenoh thread (``handler_lock`` held). A handler that raises
