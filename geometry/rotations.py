@@ -57,3 +57,25 @@ def matrix_from_quat_xyzw(q) -> np.ndarray:
     return np.array([[x2 - y2 - z2 + w2, 2 * (xy - zw), 2 * (xz + yw)],
                      [2 * (xy + zw), -x2 + y2 - z2 + w2, 2 * (yz - xw)],
                      [2 * (xz - yw), 2 * (yz + xw), -x2 - y2 + z2 + w2]])
+
+
+def fit_rigid(src: np.ndarray, dst: np.ndarray):
+    """Least-squares proper rigid motion (Kabsch) taking point sets ``src`` to ``dst``.
+
+    ``src`` (..., V, 3) stacks of point sets, ``dst`` (V, 3) or (..., V, 3) with the same V and
+    corresponding rows.  Returns ``(R (..., 3, 3), t (..., 3), rmsd (...))`` with
+    ``dst ~ src @ R.T + t`` and ``rmsd`` the root-mean-square residual (no reflections)."""
+    src = np.asarray(src, float)
+    dst = np.broadcast_to(np.asarray(dst, float), src.shape)
+    cs, cd = src.mean(axis=-2, keepdims=True), dst.mean(axis=-2, keepdims=True)
+    X, Y = src - cs, dst - cd
+    U, _, Vt = np.linalg.svd(np.swapaxes(X, -1, -2) @ Y)
+    V, Ut = np.swapaxes(Vt, -1, -2), np.swapaxes(U, -1, -2)
+    d = np.sign(np.linalg.det(V @ Ut))
+    D = np.zeros(U.shape)
+    D[..., 0, 0] = D[..., 1, 1] = 1.0
+    D[..., 2, 2] = np.where(d == 0, 1.0, d)
+    R = V @ D @ Ut
+    t = cd[..., 0, :] - np.einsum("...ij,...j->...i", R, cs[..., 0, :])
+    res = X @ np.swapaxes(R, -1, -2) - Y
+    return R, t, np.sqrt((res ** 2).sum(axis=-1).mean(axis=-1))

@@ -24,7 +24,9 @@ learning sample: what voting alone achieves without shape retrieval) and ``chanc
 hem elements of the query: the judge's chance level; ``ceiling_pct`` = queries with any passing
 pair of elements), ``oracle`` (voting with the query's own label: the ceiling of voting) and
 ``learned`` (the second method, ``operators.hems.scorer``: a pair scorer over the same hem
-elements, trained on the other folds' images, :func:`learned_row`).  Baselines only change the
+elements, trained on the other folds' images, :func:`learned_row`); diagnostics ``nearest`` (vote
+with the placement nearest in true shape) and ``nearest_transfer`` (its label mapped onto the query
+by material correspondence, no voting; ``evaluation.hems.nearest``).  Baselines only change the
 retrieval of the most similar learning sample; voting is the same for all rows.  The cloth mask
 is used to pick the baselines' cloth points (evaluation only).  The learning-set sweep repeats
 ``k=max(k_values)`` with random learning subsets of the given sizes.  Every row has two judge
@@ -161,7 +163,7 @@ def spin_descriptor(scene: dict, frames: np.ndarray, bins: int = 8, radius_m: fl
 # ----------------------------------------------------------------------------- LOO core
 
 _EVAL_KEYS = ("depth_m", "K", "uv", "cloth_mask", "corner_visible", "corner_ids", "T_world_camera", "size_m",
-              "cloth_size_m", "path", "meta")
+              "cloth_size_m", "path", "meta", "mesh_vertices", "mesh_uv")
 
 
 def _evaluation_view(scene: dict) -> dict:
@@ -292,6 +294,35 @@ def _chance_row(samples, scenes, label, queries, params, seed):
     return row
 
 
+def _nearest_row(name, samples, scenes, params, label, queries, learning_of, spread_check, extract_s):
+    """The ground-truth-nearest diagnostic rows (``evaluation.hems.nearest``); None without meshes
+    of one cloth grid."""
+    from .nearest import shape_distances, transferred_pair
+    meshes = [sc.get("mesh_vertices") for sc in scenes]
+    if any(m is None or len(m) == 0 for m in meshes) or len({np.shape(m) for m in meshes}) != 1:
+        return None
+    dist, sym = shape_distances(np.stack(meshes), scenes[0]["mesh_uv"])
+
+    def nearest(q, learning):
+        return int(learning[int(np.argmin(dist[q, learning]))])
+    if name == "nearest":
+        row = _run_queries(samples, scenes, nearest, params, label, queries, learning_of, spread_check, extract_s)
+    else:
+        tally, spans = np.zeros(4), []
+        for q in queries:
+            s = nearest(q, learning_of(q))
+            pix = samples[q].elements.pixels
+            uv = np.asarray(scenes[q]["uv"], float)[pix[:, 1], pix[:, 0]]
+            ranked = transferred_pair(uv, cloth_size_m(scenes[q], label), samples[s].grasp_corner_ids, sym[q, s])
+            *flags, span = _judge_ranked(scenes[q], samples[q].elements.frames, pix, ranked, label, spread_check)
+            tally += flags
+            spans.append(span)
+        row = _summary(*tally, spans, [], [], len(queries))
+    near = dist[np.asarray(queries)][:, :].min(axis=1)
+    row["nearest_shape_m"] = float(np.median(near[np.isfinite(near)])) if np.isfinite(near).any() else float("nan")
+    return row
+
+
 def evaluate(data_dir, k_values=(10, 100, 200, 500, 1000), learning_sizes=(50, 100, 300, 400),
              params: HemParams | None = None, label: LabelParams | None = None,
              max_queries: int | None = None, original_queries: int = 5, original_max_learning: int = 100,
@@ -393,6 +424,11 @@ def evaluate(data_dir, k_values=(10, 100, 200, 500, 1000), learning_sizes=(50, 1
             row["n_unlabelled_train"] = len(extra)
             out["rows"].append(log({"method": "learned", **row}))
             continue
+        if name in ("nearest", "nearest_transfer"):
+            row = _nearest_row(name, samples, scenes, p, lp, queries, loo, spread_check, extract_s)
+            if row is not None:
+                out["rows"].append(log({"method": name, **row}))
+            continue
         if name == "random":
             def retrieve_random(q, learning):
                 return int(np.random.default_rng(seed + 2000 + q).choice(learning))
@@ -474,7 +510,8 @@ def add_arguments(ap) -> None:
     ap.add_argument("--baselines", nargs="*", default=["fpfh", "spin", "random", "chance", "oracle", "learned"],
                     help="extra rows: fpfh, spin (retrieval baselines), random (a random learning sample), chance "
                          "(five random elements), oracle (the query's own label), learned (the pair scorer, "
-                         "cross-validated by placement)")
+                         "cross-validated by placement), nearest / nearest_transfer (diagnostics: the "
+                         "placement nearest in true shape, voted / mapped; evaluation.hems.nearest)")
     ap.add_argument("--learned-folds", type=int, default=5, help="folds by placement for the learned row")
     ap.add_argument("--sim-check", action="store_true",
                     help="judge spreading with the physics judge (evaluation.hems.judge, ~20-60 s per pair)")
