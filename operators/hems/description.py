@@ -50,12 +50,26 @@ def cluster_postures(vectors: np.ndarray, k: int, seed: int = 0, max_iter: int =
         reps = np.resize(np.arange(len(vectors)), k)
         return vectors[reps].astype(np.float32)
     from sklearn.cluster import KMeans
-    from threadpoolctl import threadpool_limits
 
     km = KMeans(n_clusters=k, init="random", n_init=1, max_iter=max_iter, random_state=seed, algorithm="lloyd")
-    with threadpool_limits(1):   # OpenMP spin-waiting makes small fits 10x slower on a busy machine
+    with one_thread():   # OpenMP spin-waiting makes small fits 10x slower on a busy machine
         km.fit(vectors)
     return km.cluster_centers_.astype(np.float32)
+
+
+_CONTROLLER = None
+
+
+def one_thread(user_api: str | None = None):
+    """Context manager: BLAS and OpenMP (or only ``user_api``) limited to one thread.  One
+    ``threadpoolctl.ThreadpoolController`` made at first use and kept: making one scans the loaded
+    libraries (~9 ms), which ``threadpool_limits`` does on every call."""
+    global _CONTROLLER
+    if _CONTROLLER is None:
+        import sklearn.cluster  # noqa: F401  (its OpenMP runtime loaded before the scan)
+        from threadpoolctl import ThreadpoolController
+        _CONTROLLER = ThreadpoolController()
+    return _CONTROLLER.limit(limits=1, user_api=user_api)
 
 
 def describe_shape(frames: np.ndarray, params: HemParams) -> np.ndarray:

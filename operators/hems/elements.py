@@ -20,7 +20,6 @@ table and the cloth's interior; measured side by side in docs/experiments/hems.m
 
 from __future__ import annotations
 
-import warnings
 from dataclasses import dataclass
 
 import numpy as np
@@ -47,18 +46,6 @@ class HemElements:
 
     def __len__(self):
         return len(self.frames)
-
-
-def _shift(img: np.ndarray, du: int, dv: int, fill) -> np.ndarray:
-    """out[v, u] = img[v + dv, u + du], ``fill`` outside the image."""
-    H, W = img.shape
-    out = np.full_like(img, fill)
-    vs = slice(max(0, -dv), min(H, H - dv))
-    us = slice(max(0, -du), min(W, W - du))
-    vs2 = slice(max(0, dv), min(H, H + dv))
-    us2 = slice(max(0, du), min(W, W + du))
-    out[vs, us] = img[vs2, us2]
-    return out
 
 
 def prepare_depth(depth_m: np.ndarray, params: HemParams) -> np.ndarray:
@@ -105,20 +92,30 @@ def hem_pixels(depth_m: np.ndarray, params: HemParams, above: np.ndarray | None 
     valid = np.isfinite(d)
     if above is not None:
         valid &= above
-        below = (~above).astype(np.float32)
     s = params.neighbour_offset_px
     count = np.zeros(d.shape, np.int16)
-    out = np.zeros(d.shape + (2,), np.float32)
+    ox = np.zeros(d.shape, np.float32)
+    oy = np.zeros(d.shape, np.float32)
+    # the jump test on the depth padded by s: missing = NaN, outside the image = +inf (not far); the
+    # neighbour (du, dv) of every pixel is then one slice of the padded arrays (no per-direction copies)
+    H, W = d.shape
+    pad = np.pad(d, s, constant_values=np.inf)
+    gone = np.isnan(pad)
+    if above is not None:
+        below_pad = np.pad(~above, s, constant_values=False)
     with np.errstate(invalid="ignore"):
         for du, dv in _DIRS:
-            nb = _shift(d, du * s, dv * s, np.inf)   # outside the image: not far
-            far = np.isnan(nb) | ((nb - d) > params.jump_threshold_m)
+            win = (slice(s + dv * s, s + dv * s + H), slice(s + du * s, s + du * s + W))
+            nb = pad[win]
+            far = gone[win] | ((nb - d) > params.jump_threshold_m)
             far &= ~np.isinf(nb)
             if above is not None:
-                far |= _shift(below, du * s, dv * s, 0.0) > 0.5
+                far |= below_pad[win]
             count += far
             n = np.hypot(du, dv)
-            out[far] += np.array([du / n, dv / n], np.float32)
+            ox += far * np.float32(du / n)          # + 0.0 where not far: the same sums
+            oy += far * np.float32(dv / n)
+    out = np.stack([ox, oy], axis=-1)
     mask = valid & (count >= params.min_far_neighbours)
     norm = np.linalg.norm(out, axis=-1, keepdims=True)
     out = np.where(norm > 1e-6, out / np.maximum(norm, 1e-6), 0.0)
@@ -166,16 +163,45 @@ def extract_hem_elements(depth_m: np.ndarray, K: np.ndarray, params: HemParams |
     return el
 
 
-def _normalized_blur(x: np.ndarray, mask: np.ndarray, sigma_px: float) -> tuple[np.ndarray, np.ndarray]:
-    """Gaussian mean of ``x`` over ``mask`` pixels only, and the mask's own blurred weight."""
-    w = ndimage.gaussian_filter(mask.astype(np.float32), sigma_px)
+def _normalized_blur(x: np.ndarray, mask: np.ndarray, sigma_px: float,
+                     weight: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """Gaussian mean of ``x`` over ``mask`` pixels only, and the mask's own blurred weight (``weight``:
+    that weight computed before, for the same mask and sigma)."""
+    w = ndimage.gaussian_filter(mask.astype(np.float32), sigma_px) if weight is None else weight
     return ndimage.gaussian_filter(np.where(mask, x, 0.0).astype(np.float32), sigma_px) / np.maximum(w, 1e-6), w
 
 
+def fill_holes(mask: np.ndarray) -> np.ndarray:
+    """``scipy.ndimage.binary_fill_holes`` (its default 4-connected structure), by one labelling of the
+    background instead of an iterated dilation: the background components that touch no image border
+    are holes.  Same output, ~10x faster on a 320 x 240 mask."""
+    bg, n = ndimage.label(~mask)
+    if n == 0:
+        return mask.copy()
+    hole = np.ones(n + 1, bool)
+    hole[0] = False
+    hole[bg[0]] = hole[bg[-1]] = hole[bg[:, 0]] = hole[bg[:, -1]] = False
+    return mask | hole[bg]
+
+
+def column_nanmedian(r: np.ndarray) -> np.ndarray:
+    """``np.nanmedian(r, axis=0)`` of a 2-D float array by one sort (NaN last) and two lookups, the
+    even case as (low + high) / 2 in the array's dtype like NumPy's; NaN for columns without data."""
+    srt = np.sort(r, axis=0)
+    counts = np.isfinite(srt).sum(axis=0)
+    h = counts // 2
+    lo = np.where(counts % 2 == 1, h, h - 1)
+    cols = np.arange(r.shape[1])
+    out = (srt[np.maximum(lo, 0), cols] + srt[np.minimum(h, len(r) - 1), cols]) / 2.0
+    return np.where(counts > 0, out, np.nan).astype(r.dtype)
+
+
 def _hysteresis(x: np.ndarray, seed: float, grow: float) -> np.ndarray:
-    lab, _ = ndimage.label(x > grow)
-    keep = np.unique(lab[x > seed])
-    return np.isin(lab, keep[keep > 0])
+    lab, n = ndimage.label(x > grow)
+    keep = np.zeros(n + 1, bool)
+    keep[lab[x > seed]] = True                 # components holding a seed (label 0 is the background)
+    keep[0] = False
+    return keep[lab]
 
 
 def _table_model(h: np.ndarray, table: np.ndarray, trim: bool, degree: int = 3) -> np.ndarray:
@@ -207,9 +233,7 @@ def _table_model(h: np.ndarray, table: np.ndarray, trim: bool, degree: int = 3) 
             m = table & (r <= np.quantile(r[table], 0.7))
     r = np.where(m, h - smooth, np.nan)
     frac = m.mean(axis=0)
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", RuntimeWarning)            # columns without table pixels
-        col = np.nanmedian(r, axis=0) if m.any() else np.zeros(W)
+    col = column_nanmedian(r) if m.any() else np.zeros(W)     # NaN in columns without table pixels
     col = np.where((frac >= 0.2) & np.isfinite(col), col, 0.0)
     col = ndimage.gaussian_filter1d(col, 1.0)
     return smooth + col[None, :].astype(np.float32)
@@ -233,16 +257,16 @@ def layer_cloth_mask(P: np.ndarray, plane, K: np.ndarray, p: HemParams) -> np.nd
     px = float(K[0][0]) / 2 / z                               # pixels (of the half image) per metre
     h = np.where(fin, h, 0.0).astype(np.float32)
     flat = fin & (np.abs(h) < 0.01)
-    hs, _ = _normalized_blur(h, fin, p.layer_smooth_m * px)
+    w_fin = ndimage.gaussian_filter(fin.astype(np.float32), p.layer_smooth_m * px)
     min_px = p.min_cloth_area_m2 * px * px
 
     def clean(c):
-        c = ndimage.binary_fill_holes(c)
+        c = fill_holes(c)
         lab, n = ndimage.label(c)
         if n:
-            sizes = ndimage.sum(np.ones_like(lab), lab, np.arange(1, n + 1))
+            sizes = np.bincount(lab.ravel(), minlength=n + 1)[1:].astype(np.float64)   # pixels per component
             keep = (sizes >= min_px) & (sizes >= p.min_cloth_fraction_of_largest * sizes.max())
-            c = np.isin(lab, 1 + np.nonzero(keep)[0])
+            c = np.concatenate([[False], keep])[lab]
         return c
 
     if p.layer_background == "model":
@@ -251,15 +275,16 @@ def layer_cloth_mask(P: np.ndarray, plane, K: np.ndarray, p: HemParams) -> np.nd
         for k in range(p.layer_rounds + 1):
             table = flat & ~ndimage.binary_dilation(cloth, iterations=2)
             bg = _table_model(h, table, trim=k == 0)
-            hs, _ = _normalized_blur(h - bg, fin, p.layer_smooth_m * px)
+            hs, _ = _normalized_blur(h - bg, fin, p.layer_smooth_m * px, w_fin)
             cloth = clean(_hysteresis(np.where(fin, hs, 0.0), p.layer_seed_m, p.layer_grow_m))
     else:
+        hs, _ = _normalized_blur(h, fin, p.layer_smooth_m * px, w_fin)
         cloth = clean(_hysteresis(np.where(fin, hs, 0.0), p.layer_init_seed_m, p.layer_grow_m))
         if not cloth.any():
             # nothing stands a layer pair above the plane (a single flat layer): start from the
             # height above the table's large-scale residual instead
             bg, _ = _normalized_blur(h, flat, 6 * p.layer_background_m * px)
-            hs, _ = _normalized_blur(h - bg, fin, p.layer_smooth_m * px)
+            hs, _ = _normalized_blur(h - bg, fin, p.layer_smooth_m * px, w_fin)
             cloth = clean(_hysteresis(np.where(fin, hs, 0.0), p.layer_seed_m, p.layer_grow_m))
         bg = np.zeros_like(h)
         for _ in range(p.layer_rounds):
@@ -267,7 +292,7 @@ def layer_cloth_mask(P: np.ndarray, plane, K: np.ndarray, p: HemParams) -> np.nd
             bg, w = _normalized_blur(h, table, p.layer_background_m * px)
             bg_far, _ = _normalized_blur(h, table, 6 * p.layer_background_m * px)
             bg = np.where(w > 0.05, bg, bg_far)
-            hs, _ = _normalized_blur(h - bg, fin, p.layer_smooth_m * px)
+            hs, _ = _normalized_blur(h - bg, fin, p.layer_smooth_m * px, w_fin)
             cloth = clean(_hysteresis(np.where(fin, hs, 0.0), p.layer_seed_m, p.layer_grow_m))
     tall = np.zeros_like(cloth)
     if cloth.any():
@@ -278,7 +303,7 @@ def layer_cloth_mask(P: np.ndarray, plane, K: np.ndarray, p: HemParams) -> np.nd
         tall = ndimage.maximum_filter(np.where(cloth, hs, 0.0), 2 * band + 1) > 3 * p.layer_grow_m
         near_edge = cloth & ~ndimage.binary_erosion(cloth, iterations=band)
         cloth &= ~(near_edge & tall & (fine < p.layer_grow_m))
-        cloth = ndimage.binary_fill_holes(ndimage.binary_opening(cloth))
+        cloth = fill_holes(ndimage.binary_opening(cloth))
     up = lambda a: np.repeat(np.repeat(a, 2, axis=0), 2, axis=1)[:H, :W]   # noqa: E731
     full = up(cloth)
     if full.any():
@@ -385,7 +410,7 @@ def _extract_in_window(depth_m: np.ndarray, K: np.ndarray, p: HemParams, plane,
         if ny < 1e-9:
             continue
         y /= ny
-        x = np.cross(y, z)
+        x = np.array([y[1] * z[2] - y[2] * z[1], y[2] * z[0] - y[0] * z[2], y[0] * z[1] - y[1] * z[0]])
         T = np.eye(4)
         T[:3, 0], T[:3, 1], T[:3, 2], T[:3, 3] = x, y, z, c
         frames.append(T)

@@ -12,7 +12,7 @@ from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
 
-from .description import cluster_postures
+from .description import cluster_postures, one_thread
 
 
 def unit_rows(x: np.ndarray) -> np.ndarray:
@@ -20,15 +20,17 @@ def unit_rows(x: np.ndarray) -> np.ndarray:
     return (x / np.maximum(n, 1e-12)).astype(np.float32)
 
 
-def shape_similarity(query: np.ndarray, samples, workers: int = 2) -> np.ndarray:
+def shape_similarity(query: np.ndarray, samples, workers: int = 1) -> np.ndarray:
     """Similarity of one image to every learning sample, eqs. 7, 9, 10:
 
         S_n = (1/A) sum_a max_b  x_a . nx_b / (|x_a| |nx_b|)
 
     ``query`` (A,6); ``samples`` (S,B,6) (the clustered database) or a list of (B_n,6) arrays.
     Dividing by A (not in the paper) keeps S in [-1, 1] and leaves the argmax unchanged.
-    Vectors must be pre-normalised with :func:`unit_rows`.  One (B,6)x(6,A) product per sample,
-    BLAS limited to one thread, ``workers`` Python threads over the samples.
+    Vectors must be pre-normalised with :func:`unit_rows`.  An (S,B,6) array is scored a block of
+    samples per (block*B,6)x(6,A) product (the same dot products as one product per sample, without
+    a Python step per sample); a list one product per sample, over ``workers`` Python threads.
+    BLAS limited to one thread.
     """
     if len(query) == 0 or len(samples) == 0:
         return np.zeros(len(samples), np.float32)
@@ -37,19 +39,27 @@ def shape_similarity(query: np.ndarray, samples, workers: int = 2) -> np.ndarray
     def run(n):
         b = samples[n]
         return float((b @ qt).max(axis=0).mean()) if len(b) else -1.0
-    try:
-        from threadpoolctl import threadpool_limits
-        ctx = threadpool_limits(1, user_api="blas")
-    except ImportError:  # pragma: no cover
-        import contextlib
-        ctx = contextlib.nullcontext()
-    with ctx:
+    with one_thread("blas"):
+        if isinstance(samples, np.ndarray) and samples.ndim == 3 and samples.shape[1] > 0:
+            S, B, _ = samples.shape
+            block = max(1, _BLOCK_PRODUCTS // (B * qt.shape[1]))
+            out = np.empty(S, np.float32)
+            for s0 in range(0, S, block):
+                blk = np.ascontiguousarray(samples[s0:s0 + block], dtype=np.float32)
+                prod = (blk.reshape(-1, blk.shape[2]) @ qt).reshape(len(blk), B, -1)
+                out[s0:s0 + len(blk)] = prod.max(axis=1).mean(axis=1)
+            return out
         if workers > 1 and len(samples) >= 64:
             with ThreadPoolExecutor(workers) as ex:
-                out = list(ex.map(run, range(len(samples))))
+                res = list(ex.map(run, range(len(samples))))
         else:
-            out = [run(n) for n in range(len(samples))]
-    return np.array(out, np.float32)
+            res = [run(n) for n in range(len(samples))]
+    return np.array(res, np.float32)
+
+
+_BLOCK_PRODUCTS = 250_000
+"""Dot products per block of :func:`shape_similarity` (1 MB of float32, in cache: 400 x 50 coarse
+vectors against 1000 took 15 ms per query at this size, 45 ms at 2,000,000, one core)."""
 
 
 def coarse_descriptor(descriptor: np.ndarray, k: int, seed: int = 0) -> np.ndarray:
