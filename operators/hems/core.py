@@ -37,7 +37,7 @@ from .matching import coarse_descriptor, match_sample, shape_similarity, unit_ro
 from .params import HemParams
 from .voting import likelihood_image, relative_grasp_transforms, select_candidates, vote_grasp_likelihood
 
-__all__ = ["Database", "HemElements", "HemGraspDetector", "HemGraspResult", "HemParams", "cluster_postures",
+__all__ = ["Database", "HemElements", "HemGraspDetector", "HemGraspResult", "HemParams", "cluster_postures", "input_problem",
            "coarse_descriptor", "describe_shape", "euler_xyz", "extract_hem_elements", "fit_support_plane",
            "hem_pixels", "invert_frames", "likelihood_image", "match_sample", "posture_vectors", "prepare_depth",
            "relative_grasp_transforms", "rotation_angle", "select_candidates", "shape_similarity", "unit_rows",
@@ -48,6 +48,10 @@ __all__ = ["Database", "HemElements", "HemGraspDetector", "HemGraspResult", "Hem
 class HemGraspResult:
     """Output of :meth:`HemGraspDetector.detect`.
 
+    ``status``: ``ok``; ``bad_input`` (depth not 2-D, unusable K), ``no_valid_depth`` (no depth
+    pixel), ``no_cloth`` (a support plane with nothing on it: an empty table), ``no_hem_elements``,
+    ``too_few_hem_elements``, ``empty_database`` (method vote without learning samples), ``no_model``
+    (method learned without a scorer); ``message`` says more.  Only ``ok`` has grasp candidates.
     ``likelihood`` is the normalised vote map in [0, 1] (see :func:`vote_grasp_likelihood`).
     ``grasp_poses`` (M<=5,4,4) ranked best first, ``grasp_scores`` their likelihoods,
     ``grasp_element_index`` their rows in ``elements``.
@@ -74,6 +78,20 @@ def _empty_result(status, shape, elements=None, message="", timings=None):
                           likelihood=np.zeros(shape, np.float32), element_likelihood=np.zeros(len(frames)),
                           grasp_poses=np.zeros((0, 4, 4)), grasp_scores=np.zeros(0),
                           grasp_element_index=np.zeros(0, int), timings_s=timings or {}, message=message)
+
+
+def input_problem(depth: np.ndarray, K: np.ndarray) -> tuple[str, str] | None:
+    """``(status, message)`` when the depth image or the intrinsics cannot be used, else None:
+    ``bad_input`` (depth not 2-D, K not a 3x3 pinhole matrix with positive focal lengths) or
+    ``no_valid_depth`` (no finite depth > 0)."""
+    if depth.ndim != 2 or depth.size == 0:
+        return "bad_input", f"depth must be a (H, W) image, got shape {depth.shape}"
+    if K.shape != (3, 3) or not np.isfinite(K).all() or K[0, 0] <= 0 or K[1, 1] <= 0:
+        return "bad_input", f"K must be 3x3 with fx, fy > 0 (camera_info.k), got {K.ravel().round(3).tolist()}"
+    with np.errstate(invalid="ignore"):
+        if not (depth > 0).any():
+            return "no_valid_depth", f"no valid depth pixel in the {depth.shape[1]}x{depth.shape[0]} image (all NaN / 0)"
+    return None
 
 
 class HemGraspDetector:
@@ -104,28 +122,31 @@ class HemGraspDetector:
             depth = np.asarray(depth_m, dtype=np.float32)
             K = np.asarray(K, dtype=np.float64)
             shape = depth.shape if depth.ndim == 2 else (0, 0)
-            if depth.ndim != 2 or K.shape != (3, 3):
-                return _empty_result("no_hem_elements", shape, message="depth must be (H,W), K (3,3)")
+            problem = input_problem(depth, K)
+            if problem:
+                return _empty_result(problem[0], shape, message=problem[1])
             if elements is None:
                 elements = extract_hem_elements(depth, K, p)
         except Exception as exc:  # never raise on bad input
-            return _empty_result("no_hem_elements", (0, 0), message=f"extraction failed: {exc}")
+            return _empty_result("bad_input", (0, 0), message=f"extraction failed: {exc}")
         t1 = time.perf_counter()
         timings = {"extract_s": t1 - t0}
+        if elements.cloth_px == 0:
+            return _empty_result("no_cloth", shape, elements, "nothing on the support plane (an empty table?)",
+                                 timings)
         if len(elements) == 0:
             return _empty_result("no_hem_elements", shape, elements, "no hem pixels", timings)
         if len(elements) < p.min_elements:
             return _empty_result("too_few_hem_elements", shape, elements, f"{len(elements)} hem elements", timings)
         if p.method == "learned":
             return self._detect_learned(depth, K, elements, shape, timings, t0)
+        db = self.database
+        if db is None or len(db) == 0 or (exclude_sample is not None and len(db) == 1):
+            return _empty_result("empty_database", shape, elements, "no learning data", timings)
         if descriptor is None:
             descriptor = unit_rows(describe_shape(elements.frames, p))
         t2 = time.perf_counter()
         timings["describe_s"] = t2 - t1
-        db = self.database
-        if db is None or len(db) == 0 or (exclude_sample is not None and len(db) == 1):
-            res = _empty_result("empty_database", shape, elements, "no learning data", timings)
-            return res
         best, similarity = match_sample(descriptor, db.descriptors, db.coarse_descriptors,
                                         p.match_shortlist, exclude_sample)
         t3 = time.perf_counter()

@@ -43,6 +43,7 @@ class HemElements:
     pixels: np.ndarray          # (N,2) int (u, v)
     sphere_points: np.ndarray   # (N,) int points used in each ellipsoid fit
     hem_pixel_mask: np.ndarray  # (H,W) bool, all hem pixels before thinning
+    cloth_px: int = -1          # pixels found on the cloth above the support plane; -1 = no support plane
 
     def __len__(self):
         return len(self.frames)
@@ -361,6 +362,7 @@ def _extract_in_window(depth_m: np.ndarray, K: np.ndarray, p: HemParams, plane,
                                            np.ones((3, 3), bool))
     mask, count, outward = hem_pixels(depth_m, p, above)
     empty.hem_pixel_mask = mask
+    empty.cloth_px = -1 if above is None else int(above.sum())
     vs, us = np.nonzero(mask)
     if len(vs) == 0:
         return empty
@@ -418,4 +420,4 @@ def _extract_in_window(depth_m: np.ndarray, K: np.ndarray, p: HemParams, plane,
         npts.append(len(q))
     if not frames:
         return empty
-    return HemElements(np.array(frames), np.array(pix, int), np.array(npts, int), mask)
+    return HemElements(np.array(frames), np.array(pix, int), np.array(npts, int), mask, empty.cloth_px)

@@ -111,13 +111,18 @@ def test_self_match_votes_for_the_labelled_corners():
 
 def test_bad_inputs_never_raise():
     det = core.HemGraspDetector(None)
-    assert det.detect(np.full((240, 320), np.nan, np.float32), K).status == "no_hem_elements"
-    assert det.detect(np.zeros((5,)), K).status == "no_hem_elements"
-    assert det.detect(np.full((240, 320), 0.7, np.float32), np.eye(2)).status == "no_hem_elements"
+    assert det.detect(np.full((240, 320), np.nan, np.float32), K).status == "no_valid_depth"
+    assert det.detect(np.zeros((240, 320), np.float32), K).status == "no_valid_depth"
+    assert det.detect(np.zeros((5,)), K).status == "bad_input"
+    r = det.detect(np.full((240, 320), 0.7, np.float32), np.eye(2))
+    assert r.status == "bad_input" and "K" in r.message
+    assert det.detect(np.full((240, 320), 0.7, np.float32), np.zeros((3, 3))).status == "bad_input"
+    r = det.detect(np.full((240, 320), 0.7, np.float32), K)       # a bare table
+    assert r.status == "no_cloth" and len(r.grasp_poses) == 0 and len(r.elements) == 0
     tiny = np.full((240, 320), 0.7, np.float32)
     tiny[100:106, 100:106] = 0.69
     r = det.detect(tiny, K)                      # 14 mm across: under min_cloth_area_m2, no cloth
-    assert r.status == "no_hem_elements" and len(r.grasp_poses) == 0
+    assert r.status == "no_cloth" and len(r.grasp_poses) == 0
     r = core.HemGraspDetector(None, core.HemParams(cloth_mask="plane")).detect(tiny, K)
     assert r.status == "too_few_hem_elements" and len(r.grasp_poses) == 0
     r = det.detect(step_depth(), K)
