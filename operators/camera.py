@@ -9,9 +9,12 @@ Sources (param ``source``):
   Simulating a full-size scene takes 10-60 s; with ``cache_dir`` set, scenes (and rejected seeds) are
   kept there (``sim.cache``, shared with ``sim.world``) and the next start takes about a second.
 * ``files``: a folder (``path``) of depth frames, sorted by name: 16-bit PNG in millimetres (0 = no
-  data), ``.npy`` (float metres, NaN = no data, or uint16 millimetres), organized ``.pcd`` (depth = z
-  of the points, intrinsics fitted to the points), or the sim's ``scene_XXXXX.npz`` (``depth_m``, ``K``
-  and ``T_world_camera`` from the file). PNG / npy need the intrinsics ``fx fy cx cy`` (param ``K``).
+  data), ``.npy`` depth (H, W) (float metres, NaN = no data, or uint16 millimetres) or organized cloud
+  (H, W, 3) float metres, organized ``.pcd`` (ascii or binary; depth = z of the points, intrinsics
+  fitted to the points, as for (H, W, 3) npy), or the sim's ``scene_XXXXX.npz`` (``depth_m``, ``K``
+  and ``T_world_camera`` from the file). PNG and (H, W) npy need the intrinsics ``fx fy cx cy``
+  (param ``K``; checked at start). A file that cannot be read is skipped with status ``bad_file``
+  naming it.
 * ``realsense``: the first RealSense device via ``open3d.t.io.RealSenseSensor``; a clear error where
   none is connected.
 
@@ -96,7 +99,14 @@ def read_depth_file(path: str | Path) -> tuple[np.ndarray, np.ndarray | None, np
         depth[img == 0] = np.nan
         return depth, None, None
     if suf == ".npy":
-        a = np.load(path)
+        a = np.load(path, allow_pickle=False)
+        if a.ndim == 3 and a.shape[2] == 3:             # an organized cloud (H, W, 3), metres
+            xyz = a.astype(np.float32)
+            depth = xyz[..., 2].copy()
+            depth[~np.isfinite(depth) | (depth <= 0)] = np.nan
+            return depth, fit_intrinsics(xyz), None
+        if a.ndim != 2:
+            raise ValueError(f"{path}: expected a depth image (H, W) or an organized cloud (H, W, 3), got shape {a.shape}")
         if a.dtype == np.uint16:
             depth = a.astype(np.float32) / 1000.0
             depth[a == 0] = np.nan
@@ -177,26 +187,54 @@ class _SimSource:
         return f.arrays["depth_m"], a["K"], a["T_world_camera"]
 
 
+def _needs_intrinsics(path: Path) -> bool:
+    """A PNG or an (H, W) npy carries no intrinsics (an unreadable npy is left to ``frame``)."""
+    if path.suffix.lower() == ".png":
+        return True
+    if path.suffix.lower() == ".npy":
+        try:
+            return np.load(path, mmap_mode="r", allow_pickle=False).ndim == 2
+        except (OSError, ValueError):
+            return False
+    return False
+
+
 class _FileSource:
     def __init__(self, p, log):
         self.files = list_depth_files(p.path)
         self.loop = p.loop
         self.i = 0
+        if p.K and len(p.K) != 4:
+            raise ValueError(f"param K: expected [fx, fy, cx, cy], got {p.K}")
         self.K = np.array([[p.K[0], 0, p.K[2]], [0, p.K[1], p.K[3]], [0, 0, 1.0]]) if p.K else None
+        if self.K is None:
+            bare = [f.name for f in self.files if _needs_intrinsics(f)]
+            if bare:
+                raise ValueError(f"{p.path}: {len(bare)} depth file(s) without intrinsics ({', '.join(bare[:3])}"
+                                 f"{' ...' if len(bare) > 3 else ''}); set param K: [fx, fy, cx, cy]")
         self.T = np.array(p.T_world_camera, float).reshape(4, 4)
+        self.log = log
+        self.skipped: tuple[str, str] | None = None     # (file, why) of the last unreadable file
         log.info("%d depth files in %s", len(self.files), p.path)
 
     def frame(self):
-        if self.i >= len(self.files):
-            if not self.loop:
-                return None
-            self.i = 0
-        depth, K, T = read_depth_file(self.files[self.i])
-        self.i += 1
-        K = K if K is not None else self.K
-        if K is None:
-            raise ValueError(f"{self.files[self.i - 1]}: no intrinsics in the file; set param K: [fx, fy, cx, cy]")
-        return depth, K, T if T is not None else self.T
+        """The next readable file's (depth, K, T); None at the end (no loop). Unreadable files are
+        skipped (``self.skipped`` says which and why); a folder of none of them ends too."""
+        for _ in range(len(self.files)):
+            if self.i >= len(self.files):
+                if not self.loop:
+                    return None
+                self.i = 0
+            path = self.files[self.i]
+            self.i += 1
+            try:
+                depth, K, T = read_depth_file(path)
+            except Exception as exc:  # noqa: BLE001 -- a corrupt file raises zip, PCD, OS or value errors
+                self.skipped = (str(path), f"{type(exc).__name__}: {exc}")
+                self.log.error("skipping %s: %s", path, self.skipped[1])
+                continue
+            return depth, (K if K is not None else self.K), (T if T is not None else self.T)
+        return None
 
 
 class _RealSenseSource:
@@ -267,9 +305,16 @@ class Camera(Operator):
     def tick(self):
         out = self.source.frame()
         if out is None:
-            self.set_status("done", "no more files")
+            self.set_status("done", "no more readable files")
             self.request_stop()
             return
+        skipped = getattr(self.source, "skipped", None)
+        if skipped:
+            self.set_status("bad_file", f"skipped {skipped[0]}: {skipped[1]}")
+            self.source.skipped, self.bad_file_reported = None, True
+        elif getattr(self, "bad_file_reported", False):
+            self.set_status("ok")
+            self.bad_file_reported = False
         depth, K, T = out
         if self.params.source == "sim" and any(self.params.sim_origin_m):
             T = T.copy()
