@@ -32,7 +32,9 @@ columns: ``best5_pct`` / ``best3_pct`` (span >= 0.9, the validated proxy) and ``
 ``loose3_pct`` (span >= :data:`LOOSE_SPAN` = 0.6, closer to the paper's "two points far apart on
 one hem"), plus ``n_queries``.
 
-Run: ``laundry eval hems --data DIR [--k 10 100 ...] [--max-queries N]``.
+Run: ``laundry eval hems --data DIR [--k 10 100 ...] [--max-queries N]``: a table, then one JSON line
+with one object per row (:data:`ROW_KEYS`: ``method``, ``best5_pct``, ``best3_pct``, ``loose5_pct``,
+``loose3_pct``, ``s_per_image``, ``cpu_s_per_image``, ``n_queries``); ``--details PATH`` keeps the rest.
 """
 
 from __future__ import annotations
@@ -447,18 +449,40 @@ def outline_shares(samples, scenes, label: LabelParams) -> dict:
             "outline_chance_pct": round(100.0 * c_on / max(c_tot, 1), 2)}
 
 
+ROW_KEYS = ("method", "best5_pct", "best3_pct", "loose5_pct", "loose3_pct", "s_per_image", "cpu_s_per_image",
+            "n_queries")
+"""What each row of ``laundry eval hems``'s JSON line holds (``evaluate`` returns more: per-query edge
+spans, the corner-proxy columns, ``shortlist_recall`` ...; ``--details PATH`` writes all of it)."""
+
+
+def compact(result: dict) -> dict:
+    """The result of :func:`evaluate` as ``laundry eval hems`` prints it: one small object per row
+    (:data:`ROW_KEYS`; sweep rows are named ``k=K n=SIZE``), and the data set's figures."""
+    rows = []
+    for r in result["rows"] + result["sweep"]:
+        row = {k: (round(r[k], 3 if k.startswith(("s_", "cpu_")) else 1) if isinstance(r.get(k), float) else r.get(k))
+               for k in ROW_KEYS if k in r}
+        if "learning" in r:
+            row["method"] = f"{r['method']} n={r['learning']}"
+        rows.append(row)
+    keep = ("n_scenes", "n_labelled", "n_towels", "outline_share_pct", "outline_chance_pct", "rejected")
+    return {**{k: result[k] for k in keep if k in result}, "rows": rows}
+
+
 def format_table(result: dict) -> str:
+    """The table of :func:`compact`'s (or :func:`evaluate`'s) result; best 5 / best 3: the validated edge
+    proxy (span >= 0.9), span .6: the paper-like judge."""
     lines = [f"images {result['n_scenes']}, labelled {result['n_labelled']}, towels {result.get('n_towels', '?')}, "
              f"hem elements within 3 cm of the outline {result.get('outline_share_pct', float('nan')):.1f} % "
              f"(cloth pixels {result.get('outline_chance_pct', float('nan')):.1f} %)",
-             f"{'method':<14}{'best5 %':>9}{'best3 %':>9}{'span.6 5 %':>11}{'span.6 3 %':>11}{'corner5 %':>10}"
-             f"{'corner3 %':>10}{'s/image':>10}{'cpu s':>8}{'queries':>9}"]
-    for r in result["rows"] + result["sweep"]:
+             f"{'method':<16}{'best5 %':>9}{'best3 %':>9}{'span.6 5 %':>11}{'span.6 3 %':>11}"
+             f"{'s/image':>10}{'cpu s':>8}{'queries':>9}"]
+    nan = float("nan")
+    for r in result["rows"] + result.get("sweep", []):
         name = r["method"] + (f" n={r['learning']}" if "learning" in r else "")
-        lines.append(f"{name:<14}{r['best5_pct']:>9.1f}{r['best3_pct']:>9.1f}{r.get('loose5_pct', float('nan')):>11.1f}"
-                     f"{r.get('loose3_pct', float('nan')):>11.1f}{r.get('corner5_pct', float('nan')):>10.1f}"
-                     f"{r.get('corner3_pct', float('nan')):>10.1f}{r['s_per_image']:>10.3f}"
-                     f"{r.get('cpu_s_per_image', 0.0):>8.3f}{r['queries']:>9}")
+        lines.append(f"{name:<16}{r['best5_pct']:>9.1f}{r['best3_pct']:>9.1f}{r.get('loose5_pct', nan):>11.1f}"
+                     f"{r.get('loose3_pct', nan):>11.1f}{r['s_per_image']:>10.3f}"
+                     f"{r.get('cpu_s_per_image', 0.0):>8.3f}{r['n_queries']:>9}")
     return "\n".join(lines)
 
 
@@ -478,6 +502,8 @@ def add_arguments(ap) -> None:
     ap.add_argument("--learned-folds", type=int, default=5, help="folds by placement for the learned row")
     ap.add_argument("--sim-check", action="store_true",
                     help="judge spreading with the physics judge (evaluation.hems.judge, ~20-60 s per pair)")
+    ap.add_argument("--details", default=None, metavar="PATH",
+                    help="also write the whole result (per-query edge spans, corner-proxy columns ...) as JSON")
 
 
 def run(a) -> dict:
@@ -485,10 +511,14 @@ def run(a) -> dict:
         raise SystemExit("laundry eval hems: --data takes one folder of labelled images "
                          "(`laundry sim generate --scene table`, or views of them: evaluation.hems.views)")
     from .judge import judge_spread_check
-    return evaluate(a.data[0], a.k, a.learning, max_queries=a.max_queries,
-                    original_queries=a.original_queries, baselines=a.baselines, verbose=False,
-                    spread_check=judge_spread_check() if a.sim_check else None, seed=a.seed,
-                    learned_folds=a.learned_folds)
+    result = evaluate(a.data[0], a.k, a.learning, max_queries=a.max_queries,
+                      original_queries=a.original_queries, baselines=a.baselines, verbose=False,
+                      spread_check=judge_spread_check() if a.sim_check else None, seed=a.seed,
+                      learned_folds=a.learned_folds)
+    if a.details:
+        Path(a.details).parent.mkdir(parents=True, exist_ok=True)
+        Path(a.details).write_text(json.dumps(result, default=float) + "\n")
+    return compact(result)
 
 
 if __name__ == "__main__":

@@ -47,3 +47,30 @@ def test_views_leave_together(tmp_path, monkeypatch):
     assert res["n_scenes"] == 8 and res["n_towels"] == res["n_labelled"] // 2
     assert res["rows"][0]["cpu_s_per_image"] > 0
     assert sizes and set(sizes) == {res["n_labelled"] - 2}      # both views of the query's towel left out
+
+
+def test_eval_hems_prints_a_table_and_a_compact_json_line_last(tmp_path):
+    """``laundry eval hems --data DIR``: the last line is JSON with one small object per row."""
+    import os
+    import subprocess
+    import sys
+
+    from evaluation.hems.evaluate import ROW_KEYS
+
+    save_scenes(tmp_path / "scenes", range(6))
+    details = tmp_path / "details.json"
+    out = subprocess.run([sys.executable, "-m", "pipeline", "eval", "hems", "--data", str(tmp_path / "scenes"),
+                          "--k", "10", "--learning", "3", "--original-queries", "0", "--baselines", "chance", "random",
+                          "--details", str(details)], capture_output=True, text=True, timeout=600,
+                         env=dict(os.environ, PYTHONPATH=os.pathsep.join(sys.path)))
+    assert out.returncode == 0, out.stderr[-2000:]
+    lines = out.stdout.strip().splitlines()
+    line = json.loads(lines[-1])
+    assert line["eval"] == "hems" and line["n_scenes"] == 6
+    assert [r["method"] for r in line["rows"]] == ["k=10", "chance", "random", "k=10 n=3"]
+    for r in line["rows"]:
+        assert set(r) <= set(ROW_KEYS) and {"method", "best5_pct", "best3_pct", "s_per_image", "n_queries"} <= set(r)
+        assert 0 <= r["best5_pct"] <= 100 and r["n_queries"] == line["n_labelled"]
+    assert len(lines[-1]) < 200 * len(line["rows"]) + 300                # no per-query lists
+    assert any(ln.startswith("method") for ln in lines[:-1])             # the table before it
+    assert "edge_spans" in json.loads(details.read_text())["rows"][0]    # the whole result kept aside
