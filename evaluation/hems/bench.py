@@ -57,7 +57,7 @@ def add_arguments(parser) -> None:
                         help="learning samples in the vote database (default %(default)s)")
     parser.add_argument("--database", default=None, help="a database file to time instead (`laundry hems train`)")
     parser.add_argument("--model", default=None, help="pair-scorer model (default: the packaged one)")
-    parser.add_argument("--original-rows", type=int, default=3,
+    parser.add_argument("--original-rows", type=int, default=1,
                         help="learning samples timed for the original-similarity baseline (default %(default)s)")
 
 

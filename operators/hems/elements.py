@@ -188,12 +188,12 @@ def fill_holes(mask: np.ndarray) -> np.ndarray:
 def column_nanmedian(r: np.ndarray) -> np.ndarray:
     """``np.nanmedian(r, axis=0)`` of a 2-D float array by one sort (NaN last) and two lookups, the
     even case as (low + high) / 2 in the array's dtype like NumPy's; NaN for columns without data."""
-    srt = np.sort(r, axis=0)
-    counts = np.isfinite(srt).sum(axis=0)
+    srt = np.sort(np.ascontiguousarray(r.T), axis=1)          # a column per contiguous row: faster
+    counts = np.isfinite(srt).sum(axis=1)
     h = counts // 2
     lo = np.where(counts % 2 == 1, h, h - 1)
     cols = np.arange(r.shape[1])
-    out = (srt[np.maximum(lo, 0), cols] + srt[np.minimum(h, len(r) - 1), cols]) / 2.0
+    out = (srt[cols, np.maximum(lo, 0)] + srt[cols, np.minimum(h, len(r) - 1)]) / 2.0
     return np.where(counts > 0, out, np.nan).astype(r.dtype)
 
 

@@ -71,9 +71,10 @@ def vote_grasp_likelihood(frames: np.ndarray, relative: np.ndarray, params: HemP
     hp, hc = np.nonzero(hit)
     # geodesic angle between the tentative frame R_l kR_g and R_m, with unit quaternions:
     # 2 acos |q_m . (q_l q_g)| (4 products per hit instead of a 3x3 matrix product)
+    # (only for the hits: proposal p is input element p // 2M taken as learning frame p % 2M)
     q_el = quaternions(Rl)
-    q_prop = quaternion_product(q_el[:, None], quaternions(Rk.reshape(-1, 3, 3))[None]).reshape(-1, 4)
-    dot = np.abs(np.einsum("hi,hi->h", q_prop[hp], q_el[idx[hp, hc]]))
+    q_prop = quaternion_product(q_el[hp // (2 * M)], quaternions(Rk.reshape(-1, 3, 3))[hp % (2 * M)])
+    dot = np.abs(np.einsum("hi,hi->h", q_prop, q_el[idx[hp, hc]]))
     ang = 2.0 * np.arccos(np.clip(dot, 0.0, 1.0))
     w[hp, hc] = np.exp(-dist[hp, hc] ** 2 / (2 * params.vote_position_sigma_m ** 2)
                        - ang ** 2 / (2 * params.vote_angle_sigma_rad ** 2))
