@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import time
 from pathlib import Path
+from struct import Struct
 from typing import Any, Iterable, Sequence
 
 import numpy as np
@@ -54,13 +55,49 @@ def encode(msg: Any, typename: str | None = None) -> bytes | bytearray:
 
     Returns the serializer's own buffer (a bytearray) rather than a copy: Zenoh and MCAP writers
     take it as is, which saves one copy of every payload (0.07 ms per 1.2 MB image here).
+    An Image is joined from its parts instead (``_encode_image``: the same bytes, no zeroed buffer).
     """
     typename = typename or msg.__msgtype__
+    if typename == IMAGE:
+        return _encode_image(msg)
     view = TYPESTORE.serialize_cdr(msg, typename)
     obj = view.obj if isinstance(view, memoryview) else view
     if isinstance(obj, (bytes, bytearray)) and len(obj) == view.nbytes:
         return obj
     return bytes(view)
+
+
+IMAGE = "sensor_msgs/msg/Image"
+_IMAGE_HEAD = Struct("<4siII")   # encapsulation (CDR little endian), stamp.sec, stamp.nanosec, len(frame_id) + 1
+
+
+def _encode_image(msg) -> bytes:
+    """``sensor_msgs/msg/Image`` as the typestore writes it, in one ``bytes.join``.
+
+    The typestore fills a zeroed buffer of the whole size and copies the pixels into it; joining
+    the short fixed part and the pixels writes each byte once (1.2 MB: 41 -> 29 µs of CPU, 3.7 MB:
+    137 -> 102 µs; docs/experiments/framework.md, 2026-12-20). The layout (XCDR1, alignment from the
+    end of the 4-byte encapsulation): int32 sec, uint32 nanosec, string frame_id, uint32 height,
+    uint32 width, string encoding, uint8 is_bigendian, uint32 step, uint8[] data; a string is a
+    uint32 length counting its closing NUL, the UTF-8 bytes and the NUL; padding is zero.
+    ``tests/unit/test_msgs_image.py`` checks the bytes against the typestore's."""
+    st = msg.header.stamp
+    fid = msg.header.frame_id.encode()
+    enc = msg.encoding.encode()
+    data = msg.data
+    if not isinstance(data, np.ndarray) or data.dtype != np.uint8 or data.ndim != 1 or not data.flags.c_contiguous:
+        data = np.ascontiguousarray(data, dtype=np.uint8).reshape(-1)
+    pos = 12 + len(fid) + 1                       # after frame_id's NUL, from the payload start
+    pad_hw = -pos & 3
+    pos += pad_hw + 8 + 4 + len(enc) + 1 + 1      # height, width, encoding, is_bigendian
+    pad_step = -pos & 3
+    return b"".join((
+        _IMAGE_HEAD.pack(b"\x00\x01\x00\x00", st.sec, st.nanosec, len(fid) + 1), fid,
+        b"\x00" * (1 + pad_hw), _U32X3.pack(msg.height, msg.width, len(enc) + 1), enc,
+        bytes((0, msg.is_bigendian)), b"\x00" * pad_step, _U32X2.pack(msg.step, data.size), data.data))
+
+
+_U32X2, _U32X3 = Struct("<II"), Struct("<III")
 
 
 def decode(data: bytes | bytearray | memoryview, typename: str) -> Any:
