@@ -18,7 +18,7 @@ Modules
                  ``load_database`` (one ``.npz``, format in the module docstring);
                  CLI ``python -m operators.hems.database DATA_DIR OUT.npz --k 200``.
 ``node``         the shell ``HemGrasps`` (inputs ``depth``, ``camera_info``; outputs ``grasps``,
-                 ``likelihood``, ``elements``, ``match``; param ``database``).
+                 ``likelihood``, ``elements``, ``match``, ``status``; params ``database``, ``method``, ``model``).
 
 Seeded folded-towel scenes in the sim's file layout, for tests: ``evaluation.hems.scenes``.
 
@@ -30,7 +30,8 @@ Usage::
     from operators.hems.core import HemGraspDetector
     from operators.hems.database import load_database
     det = HemGraspDetector(load_database("hems_db.npz"))
-    res = det.detect(depth_m, K)          # never raises; res.status in ok, no_hem_elements,
-                                          # too_few_hem_elements, empty_database
+    res = det.detect(depth_m, K)          # never raises; res.status in ok, bad_input, no_valid_depth,
+                                          # no_cloth, no_hem_elements, too_few_hem_elements,
+                                          # empty_database, no_model
     res.grasp_poses, res.grasp_scores     # (<=5, 4, 4) camera frame, ranked; likelihood in [0, 1]
 """
