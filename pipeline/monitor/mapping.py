@@ -22,8 +22,8 @@ Mapping (type -> archetype):
   as ``Transform3D`` + ``TransformAxes3D``.
 - ``sensor_msgs/msg/PointCloud2`` -> ``Points3D`` (float32, non-finite points dropped).
 - ``geometry_msgs/msg/PoseArray`` (ranked grasps, hem elements) -> ``Arrows3D``: per pose the
-  approach axis z (an arrow ending at the grasp point, labelled with the rank, 1 = best) and the
-  sliding axis x (red, through the point).
+  approach axis z (an arrow ending at the grasp point, labelled with the rank, 1 = best, in arrays
+  of up to ``pose_rank_labels_max`` poses) and the sliding axis x (red, through the point).
 - ``visualization_msgs/msg/MarkerArray`` LINE_STRIP / LINE_LIST -> ``LineStrips3D``.
 - ``sensor_msgs/msg/JointState`` -> ``Scalars`` per joint under ``<key>/position/<joint>``, and when
   a ``RobotLinks`` hook is given, the links posed by the joint states (``Transform3D`` +
@@ -100,6 +100,7 @@ class MapperParams:
     #                                                 part contains one of these; else a score map
     pose_axis_length_m: float = 0.05                # length of the arrows drawn per grasp pose
     pose_arrow_radius_m: float = 0.002
+    pose_rank_labels_max: int = 10                  # arrays of more poses (hem elements) get no rank labels
     tf_axis_length_m: float = 0.1
     point_radius_m: float = 0.002
 
@@ -279,9 +280,10 @@ class Mapper:
         t = np.linspace(0.0, 1.0, n)[:, None] if n > 1 else np.zeros((1, 1))
         approach = ((1 - t) * np.array([40, 220, 60]) + t * np.array([150, 150, 150])).astype(np.uint8)
         sliding = np.tile(np.array([[230, 40, 40]], np.uint8), (n, 1))
-        labels = [str(i + 1) for i in range(n)] + [""] * n
+        ranked = n <= self.p.pose_rank_labels_max
+        labels = [str(i + 1) for i in range(n)] + [""] * n if ranked else None
         self.rec.log(path, rr.Arrows3D(origins=origins, vectors=vectors, colors=np.concatenate([approach, sliding]),
-                                       labels=labels, radii=self.p.pose_arrow_radius_m, show_labels=True))
+                                       labels=labels, radii=self.p.pose_arrow_radius_m, show_labels=ranked))
         return "Arrows3D"
 
     def _markers(self, key: str, ma) -> str | None:
