@@ -211,7 +211,11 @@ class GraspExecutive(Operator):
 
     Not the same failure twice (ours, beyond the paper, ``robot.outcomes.RetryExclusion``): after a
     grasp that missed or could not be executed, the best-ranked pose farther than
-    ``retry_exclusion_m`` from every such failure since the cloth last moved.
+    ``retry_exclusion_m`` from every such failure since the cloth last moved. When every offered pose
+    is that close, none is executed: ``phase`` says ``excluded`` and the next frame is waited for; after
+    ``retry_patience_frames`` such frames in a row the cloth is nudged (``phase`` code ``nudge``: a grasp
+    at the best pose turned a quarter turn, then moved across / along it), at most ``max_nudges`` times
+    on the unchanged scene, then it waits.
 
     Washer recovery (paper 001 sec. IV with the arm, ``destination: basket``): grasps are the washer
     node's recovery poses; where tf carries ``world -> washer_door`` (and ``world -> basket``), the pull
@@ -262,6 +266,8 @@ class GraspExecutive(Operator):
               "linear_speed_m_s": Param(float, ExecutiveParams.linear_speed_m_s, "way-point speed limit", unit="m/s"),
               "retry_exclusion_m": Param(float, 0.03, "skip poses this close to a failed grasp of the unchanged scene",
                                          unit="m"),
+              "retry_patience_frames": Param(int, 2, "frames in a row offering only excluded poses before a nudge"),
+              "max_nudges": Param(int, 5, "nudges of the cloth on an unchanged scene before waiting for good"),
               "return_home": Param(bool, True, "after a way-point not reached, back to the home posture in joint "
                                                "space before the next grasp")}
 
@@ -274,7 +280,8 @@ class GraspExecutive(Operator):
         self.accept_after_ns = 0
         self.executive = None
         self.tally = OutcomeTally()
-        self.retry = RetryExclusion(self.params.retry_exclusion_m)
+        self.retry = RetryExclusion(self.params.retry_exclusion_m, self.params.retry_patience_frames,
+                                    self.params.max_nudges)
         self.current_xyz = None                  # world position of the grasp being executed
         self.last_js = None                      # (stamp ns, seq) of the newest joint state
         self.door = self.basket = None
@@ -371,7 +378,8 @@ class GraspExecutive(Operator):
         return True
 
     def _first_reachable(self, Ts, T_ee, now_ns):
-        """(pose, the twin of it to execute) of the first of the ranked poses (retry-exclusion order) the
+        """(pose, the twin of it to execute) of the first of the ranked poses ``Ts`` (those the retry exclusion
+        left, or a nudge) the
         arm reaches (class docstring), or None. Each pose is tried as the twin nearer in orientation
         first, then as the other (``robot.planner.nearest_symmetric_grasp``): the nearer one can ask the
         wrist's last joint to pass its limit where the other turns it back (measured on washer recovery
@@ -379,7 +387,7 @@ class GraspExecutive(Operator):
         from robot.closed_loop import execute_in_sim
         from robot.planner import nearest_symmetric_grasp
 
-        order = self.retry.order(Ts)[:self.params.reach_check]
+        order = Ts[:self.params.reach_check]
         params = ExecutiveParams(linear_speed_m_s=self.params.linear_speed_m_s, return_home=False)
         for T in order:
             rank = next(k for k, U in enumerate(Ts) if U is T)
@@ -398,6 +406,24 @@ class GraspExecutive(Operator):
         self.set_status("unreachable", f"none of the best {len(order)} poses is in reach; waiting for the next frame")
         self.accept_after_ns = now_ns
         return None
+
+    def _all_excluded(self, Ts, now_ns) -> None:
+        """Every offered pose lies within ``retry_exclusion_m`` of a failure since the cloth last moved:
+        none is executed (``robot.outcomes.RetryExclusion``); said on ``phase`` (code ``excluded``), and the
+        next frame waited for."""
+        r = self.retry
+        near = min(min(float(np.linalg.norm(T[:3, 3] - f)) for f in r.failed_xyz) for T in Ts)
+        if r.nudges >= r.max_nudges:
+            msg = (f"all {len(Ts)} poses within {100 * r.exclusion_m:.0f} cm of the {len(r.failed_xyz)} failures of "
+                   f"the unchanged scene (nearest {100 * near:.1f} cm) and {r.nudges} nudges made: waiting")
+        else:
+            msg = (f"all {len(Ts)} poses within {100 * r.exclusion_m:.0f} cm of the {len(r.failed_xyz)} failures of "
+                   f"the unchanged scene (nearest {100 * near:.1f} cm): waiting for a fresh frame "
+                   f"({r.excluded_frames} of {r.patience_frames} before a nudge)")
+        self.publish("phase", msgs.status("excluded", msg, now_ns, "world"))
+        self.log.info("%s", msg)
+        self.set_status("excluded", msg)
+        self.accept_after_ns = now_ns
 
     def _near_limits(self, q, band_rad: float = 0.25) -> str:
         """Joints within ``band_rad`` of a limit (the joint-limit task's margin + transition, 0.05 + 0.2),
@@ -428,19 +454,30 @@ class GraspExecutive(Operator):
             self.set_status("bad_frame", f"grasps in {frame!r}")
             return
         T_plan, T_ee_twin = None, T_ee      # the pose as checked (its twin already chosen), or the planner's choice
+        allowed = self.retry.order(Ts)
+        what = ""
+        if not allowed:     # every pose near a failure of the unchanged scene: never the same grasp again
+            nudge = self.retry.nudge(Ts)
+            if nudge is None:
+                self._all_excluded(Ts, now_ns)
+                return
+            allowed, what = [nudge[0]], nudge[1]
+            self.publish("phase", msgs.status("nudge", what, now_ns, "world"))
+            self.log.info("%s", what)
         if self.params.reach_check > 0:
-            found = self._first_reachable(Ts, T_ee, now_ns)
+            found = self._first_reachable(allowed, T_ee, now_ns)
             self.last_js = None     # the check's pause is not the driver's
             if found is None:
                 return
             T, T_plan = found
             T_ee_twin = None
         else:
-            T = self.retry.choose(Ts)
-        rank = next(k for k, U in enumerate(Ts) if U is T)
+            T = allowed[0]
+        rank = next((k for k, U in enumerate(Ts) if U is T), -1)
         self.current_xyz = T[:3, 3].copy()
-        self.log.info("grasp pose %d of %d: world (%.3f, %.3f, %.3f) m, approach (%.2f, %.2f, %.2f), "
-                      "sliding (%.2f, %.2f, %.2f)", rank + 1, len(Ts), *T[:3, 3], *T[:3, 2], *T[:3, 0])
+        self.log.info("grasp pose %s of %d: world (%.3f, %.3f, %.3f) m, approach (%.2f, %.2f, %.2f), "
+                      "sliding (%.2f, %.2f, %.2f)", rank + 1 if rank >= 0 else "nudge", len(Ts),
+                      *T[:3, 3], *T[:3, 2], *T[:3, 0])
         self.last_grasp_stamp = stamp
         self.executive = ExecutiveCore(plan_grasp(T if T_plan is None else T_plan, self.scene, self.params.destination,
                                                   T_world_ee=T_ee_twin),

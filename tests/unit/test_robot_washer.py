@@ -93,7 +93,7 @@ def test_reach_check_order_and_a_cycle_run_up_to_the_approach():
         t[0, 3] = 0.1 * k
     ex = RetryExclusion(0.03)
     ex.not_executed(T[0][:3, 3].copy())
-    assert [t[0, 3] for t in ex.order(T)] == [0.1, 0.2, 0.0]
+    assert [t[0, 3] for t in ex.order(T)] == [0.1, 0.2]
     arm = load_arm("baxter_left")
     T_door, T_basket = graph_washer()
     scene = scene_with_washer(SCENES["baxter_left"], T_door, T_basket)
