@@ -54,6 +54,8 @@ from pathlib import Path
 import mujoco
 import numpy as np
 
+from geometry.gripper import ParallelGripper
+
 from .cache import cached_sample
 from .cloth import ClothSpec, cloth_spec, flexcomp_xml, material_uv
 from .geometry import merge_convex_parts, quat_wxyz, rot_z
@@ -61,6 +63,9 @@ from .physics import PINCH_SLOTS, SimParams, pin_xml, scene_mjcf, simulation_ok
 from .scenes import Scene
 
 PARK_X_M = -1.0   # parked clothes lie flat on the floor here (sim world), behind the robot
+FINGER_LENGTH_M = 0.06    # the fingers' collision boxes: the pads (geometry.gripper) and the finger above them
+FINGER_FRICTION = 0.8     # fabric on the pads (as on the bin: sim.physics' static parts)
+FINGER_BIT = 2            # contype / conaffinity bit of the fingers; the cloths' conaffinity gets it too
 BASKET_HALF_SIZE_M = (0.225, 0.175)   # the basket's footprint beside the washer (half sizes, basket frame)
 # a cloth with less than this share of its vertices in front of the door no longer hangs out (the washer
 # node sees no misplaced cloth: measured once after a pull cut short, then 350 frames of no_misplaced_cloth)
@@ -106,6 +111,7 @@ class PinchResult:
     clothes: list                # cloth indices touched
     reason: str                  # "ok" or the pinch rule's failure
     fold_height_m: float = 0.0   # highest fabric between the pads above the fingertips (the rule needs 1 cm)
+    tip_depth_m: float = float("nan")   # where the fingertips stopped along the approach (nan: off the cloth)
 
 
 def world_xml(scene: Scene, specs: list[ClothSpec], params: SimParams = SimParams()) -> str:
@@ -115,7 +121,15 @@ def world_xml(scene: Scene, specs: list[ClothSpec], params: SimParams = SimParam
         x = flexcomp_xml(spec, np.array([0.0, 0.0, 0.5 + 0.1 * i]), np.array([1.0, 0, 0, 0]))
         cloths.append(x.replace('name="cloth"', f'name="{_cloth_name(i)}"', 1))
     eqs = "\n".join(pin_xml(f"pin{k}", "grip") for k in range(PINCH_SLOTS))
-    bodies = '<body name="grip" mocap="true" pos="0 0 3"/>\n' + "".join(cloths)
+    g = ParallelGripper()
+    half = (g.pad_width_m / 2, g.finger_thickness_m / 2, FINGER_LENGTH_M / 2)
+    # compiled colliding (the broadphase filters by each body's compiled contype / conaffinity);
+    # World turns the geoms' collision off (and parks them) until a miss turns it on (World.touch)
+    fingers = "".join(
+        f'<body name="finger{k}" mocap="true" pos="{2 * k} 0 -2"><geom name="finger{k}" type="box" '
+        f'size="{half[0]:.4f} {half[1]:.4f} {half[2]:.4f}" contype="{FINGER_BIT}" conaffinity="{FINGER_BIT}" condim="3" '
+        f'friction="{FINGER_FRICTION}" rgba=".2 .2 .2 1"/></body>\n' for k in range(2))
+    bodies = '<body name="grip" mocap="true" pos="0 0 3"/>\n' + fingers + "".join(cloths)
     return scene_mjcf(f"laundry_world_{scene.kind}", scene, bodies, eqs, params)
 
 
@@ -148,6 +162,14 @@ class World:
         self.vert_qadr = m.jnt_qposadr[m.body_jntadr[self.vert_body]]
         self.body0 = m.body_pos[self.vert_body].copy()
         self.grip_mocap = m.body_mocapid[m.body("grip").id]
+        self.finger_mocap = [m.body_mocapid[m.body(f"finger{k}").id] for k in range(2)]
+        self.finger_geoms = [m.geom(f"finger{k}").id for k in range(2)]
+        m.flex_conaffinity[:] |= FINGER_BIT       # cloth meets the fingers when they collide (World.touch)
+        self.gripper_geometry = ParallelGripper()
+        self.touching = False        # the fingers' collision body is on (a miss, until they are clear)
+        self._finger_tip_m = 0.0     # fingertips along the approach from the gripper pose while touching
+        self.finger_gap_m = self.gripper_geometry.opening_m
+        self._fingers_collide(False)
         self.eq_ids = np.array([m.equality(f"pin{k}").id for k in range(PINCH_SLOTS)])
         self.attached: list[int] = []          # global vertex id per active slot (slot k -> attached[k])
         self.in_bin = np.ones(len(self.specs), bool)
@@ -248,6 +270,58 @@ class World:
     def set_gripper(self, T: np.ndarray) -> None:
         self.data.mocap_pos[self.grip_mocap] = T[:3, 3]
         self.data.mocap_quat[self.grip_mocap] = quat_wxyz(T[:3, :3])
+        if self.touching:
+            self._place_fingers(T)
+
+    def _place_fingers(self, T: np.ndarray) -> None:
+        """The finger boxes at gripper pose ``T``: inner faces ``finger_gap_m`` apart across y, tips
+        ``_finger_tip_m`` along z from ``T``'s origin, each reaching ``FINGER_LENGTH_M`` back."""
+        g = self.gripper_geometry
+        q = quat_wxyz(T[:3, :3])
+        for k, side in enumerate((-1.0, 1.0)):
+            c = [0.0, side * (self.finger_gap_m / 2 + g.finger_thickness_m / 2), self._finger_tip_m - FINGER_LENGTH_M / 2]
+            self.data.mocap_pos[self.finger_mocap[k]] = T[:3, :3] @ c + T[:3, 3]
+            self.data.mocap_quat[self.finger_mocap[k]] = q
+
+    def _fingers_collide(self, on: bool) -> None:
+        for gid in self.finger_geoms:
+            self.model.geom_contype[gid] = FINGER_BIT if on else 0
+            self.model.geom_conaffinity[gid] = FINGER_BIT if on else 0
+        self.touching = on
+        if not on:     # parked out of the way
+            for k in range(2):
+                self.data.mocap_pos[self.finger_mocap[k]] = [2.0 * k, 0.0, -2.0]
+
+    def touch(self, T: np.ndarray, tip_m: float, descend_m: float = 0.03, descend_s: float = 0.15,
+              close_s: float = 0.3, closed_gap_m: float = 0.002) -> None:
+        """A grasp that pinched nothing still touches the cloth (the gripper's collision body, ours: a
+        real miss moves the cloth, a simulated one without it left the scene exactly as it was): the
+        open fingers come down the last ``descend_m`` along the approach to where the pinch rule stopped
+        them (``tip_m`` from ``T``), then close to ``closed_gap_m`` in ``close_s``, with physics; they
+        stay in collision, closed, while the gripper moves (``follow``) until ``untouch``. The fingers
+        are two boxes (``geometry.gripper.ParallelGripper``'s pads, ``FINGER_LENGTH_M`` long); they
+        collide with the cloth only, and only in a miss (a pinch's squeezed fabric is the welds')."""
+        self._finger_tip_m = float(tip_m) - descend_m
+        self.finger_gap_m = self.gripper_geometry.opening_m
+        self._fingers_collide(True)
+        self.set_gripper(T)
+        dt = self.params.follow_substep_s
+        n = max(1, int(round(descend_s / dt)))
+        for i in range(1, n + 1):
+            self._finger_tip_m = float(tip_m) - descend_m * (1 - i / n)
+            self._place_fingers(T)
+            self.step(dt, slip=False)
+        n = max(1, int(round(close_s / dt)))
+        g0 = self.gripper_geometry.opening_m
+        for i in range(1, n + 1):
+            self.finger_gap_m = g0 + (closed_gap_m - g0) * i / n
+            self._place_fingers(T)
+            self.step(dt, slip=False)
+
+    def untouch(self) -> None:
+        """The fingers' collision body off again (see ``touch``)."""
+        self._fingers_collide(False)
+        self.finger_gap_m = self.gripper_geometry.opening_m
 
     def attach(self, vertex_ids) -> None:
         """Weld ``vertex_ids`` (global, at most PINCH_SLOTS) to the gripper where they are now."""
@@ -282,7 +356,8 @@ class World:
         self.peak_pull_n = 0.0
         if len(ids):
             self.attach(ids)
-        return PinchResult(ids, sorted(set(self.cloth_of[ids].tolist())), reason, round(float(a.fold_height_m), 4))
+        return PinchResult(ids, sorted(set(self.cloth_of[ids].tolist())), reason, round(float(a.fold_height_m), 4),
+                           float(a.tip_depth_m))
 
     def release(self) -> None:
         for e in self.eq_ids:

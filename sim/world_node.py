@@ -94,6 +94,8 @@ class SimWorld(Operator):
         "min_lift_m": Param(float, WorldParams.min_lift_m, "lift above the close pose that makes a grasp held",
                             unit="m"),
         "sample_period_s": Param(float, 0.02, "end-effector trajectory sampling while closed", unit="s"),
+        "touch_misses": Param(bool, True, "a missed grasp's fingers touch (and move) the cloth: the gripper's "
+                              "collision body (sim.world.World.touch); false: a miss leaves the scene as it was"),
     }
 
     def setup(self):
@@ -190,7 +192,7 @@ class SimWorld(Operator):
     def _job(self, kind, stamp_s, T, attempt, cycle, last_s):
         """One trajectory event on the physics thread; returns the (cycle, last stamp) carried on."""
         if kind == "close":
-            cycle = GraspCycle(self.world, attempt)
+            cycle = GraspCycle(self.world, attempt, touch_misses=self.params.touch_misses)
             cycle.close(T)
             return cycle, stamp_s
         if cycle is None:

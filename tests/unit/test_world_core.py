@@ -78,12 +78,57 @@ def test_off_cloth_is_missed_and_moves_nothing():
     w = flat_world()
     before = w.vertices().copy()
     corner = w.scene.T_world_object[:3, 3] + w.scene.T_world_object[:3, :3] @ np.array([0.18, 0.13, 0.02])
-    c = GraspCycle(w, 1)
+    c = GraspCycle(w, 1, touch_misses=False)
     assert c.close(down_at(corner)).reason == "off_cloth"
     lift(c, down_at(corner))
     rec = c.open(return_outside=True, rng=np.random.default_rng(0))
-    assert rec.outcome == "missed" and rec.pinched_vertices == 0
+    assert rec.outcome == "missed" and rec.pinched_vertices == 0 and not rec.touched
     np.testing.assert_allclose(w.vertices(), before, atol=1e-9)
+
+
+def flat_miss(w):
+    """Approach down onto the flat part of the tent-folded cloth, 6 cm beside the fold, sliding along it:
+    nothing rises between the pads (``no_fold_between_fingers``)."""
+    T = fold_grasp(w)
+    T[:3, 3] += 0.06 * w.scene.T_world_object[:3, 0]
+    T[2, 3] = w.vertices(0)[:, 2].min()
+    return T
+
+
+def test_a_miss_touches_the_cloth_with_the_fingers_and_moves_it():
+    """The gripper's collision body: the fingers come down where the pinch rule stopped them and close on
+    the flat cloth, then leave; the cloth is pushed and dragged (a real miss changes the scene). Without
+    it the same miss leaves the cloth as it was."""
+    moved = {}
+    for touch in (False, True):
+        w = flat_world()
+        T = flat_miss(w)
+        w.settle()                             # so that what moves is the touch's doing
+        T[2, 3] = w.vertices(0)[:, 2].min()
+        before = w.vertices().copy()
+        c = GraspCycle(w, 1, touch_misses=touch)
+        assert c.close(T).reason == "no_fold_between_fingers"
+        assert w.touching == touch
+        lift(c, T, height_m=0.3)
+        assert not w.touching                  # clear of the cloth: the collision body is off again
+        rec = c.open(return_outside=True, rng=np.random.default_rng(0))
+        assert rec.outcome == "missed" and rec.touched == touch
+        near = np.linalg.norm(before - T[:3, 3], axis=1) <= 0.05
+        moved[touch] = float(np.linalg.norm(w.vertices() - before, axis=1)[near].max())
+        assert rec.moved_m == (pytest.approx(moved[touch], abs=1e-4) if touch else 0.0)
+    assert moved[False] == 0.0
+    assert moved[True] > 3e-4, moved           # flat on the floor, little to drag: 0.7 mm measured
+
+
+def test_a_held_grasp_is_not_touched_by_the_fingers():
+    """A pinch holds the squeezed fabric by its welds; the fingers' collision body stays off."""
+    w = flat_world()
+    c = GraspCycle(w, 1)
+    assert c.close(fold_grasp(w)).reason == "ok"
+    assert not w.touching and all(w.model.geom_contype[g] == 0 for g in w.finger_geoms)
+    lift(c, fold_grasp(w))
+    rec = c.open(return_outside=True, rng=np.random.default_rng(0))
+    assert rec.outcome == "held" and not rec.touched
 
 
 def test_weak_pinch_slips_and_is_dropped():
