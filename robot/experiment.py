@@ -3,7 +3,9 @@
 ``laundry experiment bin-picking --cloth hand_towel --grasps N``: the default graph (``pipeline.yaml``)
 runs repeated cycles of perceive, grasp, lift 1 m, release over the bin (the cloth falls back into a
 new configuration); the world node measures each grasp (held / dropped / missed) and this command
-collects the outcomes until N grasps were made. The paper: 76% success over 100 grasps.
+collects the outcomes until N grasps were made. The paper: 76% success over 100 grasps. Several cloths
+(``--cloth hand_towel,bath_towel,shirt``): one bin per cloth, one graph run each, the N grasps shared
+out evenly; the figures per cloth and in all (``merge_summaries``).
 
 ``laundry experiment empty-bin --clothes 4``: four clothes in the bin; every grasp is carried to a
 destination outside the bin (``executive.destination: outside``) and released there, until the bin is
@@ -422,6 +424,29 @@ def _interrupt(signum, _frame):
     raise KeyboardInterrupt(f"signal {signum}")
 
 
+def merge_summaries(blocks: list[dict], wall_s: float) -> dict:
+    """One bin-picking summary of per-cloth blocks (each a ``run_experiment`` summary): counts added,
+    ``by_cloth`` joined, the wall time per grasp the median of the blocks' medians; ``blocks`` keeps each."""
+    out = {o: sum(b.get(o, 0) for b in blocks) for o in ("grasps", *OUTCOMES, "not_executed", "returned_home",
+                                                          "driver_lost", "executions", "skipped_out_of_reach")}
+    out["by_cloth"] = {}
+    for b in blocks:
+        for k, t in b["by_cloth"].items():
+            m = out["by_cloth"].setdefault(k, {o: 0 for o in OUTCOMES} | {"grasps": 0})
+            for o in m:
+                m[o] += t[o]
+    out["success_rate"] = round(out["held"] / out["grasps"], 3) if out["grasps"] else None
+    med = lambda key: round(float(np.median(v)), 1) if (v := [b[key] for b in blocks if b.get(key) is not None]) else None  # noqa: E731
+    out.update(wall_s=round(wall_s, 1), wall_per_grasp_s=med("wall_per_grasp_s"), cycle_wall_s=med("cycle_wall_s"),
+               cycle_wall_max_s=max((b["cycle_wall_max_s"] for b in blocks if b.get("cycle_wall_max_s") is not None),
+                                    default=None),
+               stalled=any(b.get("stalled") for b in blocks), interrupted=any(b.get("interrupted") for b in blocks),
+               graph_exit=next((b["graph_exit"] for b in blocks if b.get("graph_exit") is not None), None),
+               experiment="bin-picking", blocks=[{k: b.get(k) for k in ("set", "run_dir", "grasps", *OUTCOMES,
+                                                 "not_executed", "wall_per_grasp_s", "stalled")} for b in blocks])
+    return out
+
+
 def cmd_experiment(args) -> int:
     from pipeline.cli import find_graph
     from pipeline.launcher import utc_stamp
@@ -460,16 +485,31 @@ def cmd_experiment(args) -> int:
         sets += [f"camera.sim_origin_m=[{', '.join(map(str, origin))}]", f"camera.sim_yaw_rad={yaw}"]
     sets += args.set
     run_dir = Path(args.run_dir or Path("runs") / f"experiment-{args.kind}-{utc_stamp()}").resolve()
-    print(f"laundry experiment {args.kind}: {graph} with {' '.join(sets)}; run directory {run_dir}", flush=True)
+    cloths = [c.strip() for c in args.cloth.split(",") if c.strip()]
+    # bin picking with several cloths: one bin (one graph run) per cloth, the grasps shared out evenly
+    runs = [(sets, grasps, run_dir)]
+    if args.kind == "bin-picking" and len(cloths) > 1:
+        share = [grasps // len(cloths) + (1 if k < grasps % len(cloths) else 0) for k in range(len(cloths))]
+        runs = [([f"camera.cloth={c}" if x.startswith("camera.cloth=") else x for x in sets], n, run_dir / f"{k + 1:02d}-{c}")
+                for k, (c, n) in enumerate(zip(cloths, share)) if n]
     # SIGTERM and SIGHUP end the experiment as Ctrl-C does: the graph is stopped, the figures printed.
     previous = {s: signal.signal(s, _interrupt) for s in (signal.SIGTERM, signal.SIGHUP)}
+    t_start = time.monotonic()
+    blocks = []
     try:
-        summary = run_experiment(args.kind, graph, sets, grasps, timeout, run_dir,
-                                 progress=lambda s: print(s, flush=True), stall_s=args.stall,
-                                 record=run_dir / f"{args.kind}.mcap" if args.record else None)
+        for run_sets, n, rd in runs:
+            print(f"laundry experiment {args.kind}: {graph} with {' '.join(run_sets)}; run directory {rd}", flush=True)
+            blocks.append(run_experiment(args.kind, graph, run_sets, n, timeout if len(runs) == 1 else
+                                         args.timeout or 240.0 * n + 120, rd,
+                                         progress=lambda s: print(s, flush=True), stall_s=args.stall,
+                                         record=rd / f"{args.kind}.mcap" if args.record else None))
+            if blocks[-1]["interrupted"]:
+                break
     finally:
         for s, h in previous.items():
             signal.signal(s, h)
+    summary = blocks[0] if len(runs) == 1 else merge_summaries(blocks, time.monotonic() - t_start)
+    summary["run_dir"] = str(run_dir)
     if args.kind == "empty-bin":
         summary["clothes"] = extra_clothes
     summary["paper"] = {"bin-picking": {"success_rate": 0.76, "grasps": 100},
@@ -491,7 +531,8 @@ def register(sub) -> None:
                         "--washer-graph)")
     e.add_argument("--washer-graph", default="graphs/washer.yaml",
                    help="washer and paper: the washer graph (default graphs/washer.yaml)")
-    e.add_argument("--cloth", default="hand_towel", help="cloth(s), comma-separated (cycled over the clothes)")
+    e.add_argument("--cloth", default="hand_towel", help="cloth(s), comma-separated: empty-bin cycles them over "
+                   "the clothes; bin-picking makes one bin per cloth, the grasps shared out evenly")
     e.add_argument("--grasps", type=int, default=None,
                    help="bin-picking, washer: grasps to make (default 20); paper: in all (default 100)")
     e.add_argument("--clothes", type=int, default=4, help="empty-bin: clothes in the bin (default 4)")

@@ -3,7 +3,7 @@
 import json
 
 from pipeline.cli import build_parser
-from robot.experiment import summarise, table
+from robot.experiment import merge_summaries, summarise, table
 
 
 def rec(outcome, cloth="hand_towel", lift=1.0, in_bin=1):
@@ -20,6 +20,20 @@ def test_summary_counts_rates_and_table():
     json.dumps(s)
     t = table(s)
     assert "50%" in t and "not executed" in t
+
+
+def test_several_cloths_one_bin_each_merged_per_cloth():
+    a = summarise([rec("held"), rec("missed")], 0, 30.0, wall_per_grasp_s=10.0, stalled=False, interrupted=False,
+                  graph_exit=None, experiment="bin-picking")
+    b = summarise([rec("held", "shirt"), rec("held", "shirt"), rec("dropped", "shirt")], 1, 40.0,
+                  wall_per_grasp_s=14.0, stalled=False, interrupted=False, graph_exit=None, experiment="bin-picking")
+    s = merge_summaries([a, b], 75.0)
+    assert (s["grasps"], s["held"], s["missed"], s["dropped"], s["not_executed"]) == (5, 3, 1, 1, 1)
+    assert s["by_cloth"]["hand_towel"]["grasps"] == 2 and s["by_cloth"]["shirt"]["held"] == 2
+    assert s["success_rate"] == 0.6 and s["wall_per_grasp_s"] == 12.0 and len(s["blocks"]) == 2
+    t = table(s)
+    assert "shirt" in t and "hand_towel" in t and "60%" in t
+    json.dumps(s)
 
 
 def test_empty_bin_summary_and_verb_registered():
