@@ -104,6 +104,9 @@ def table(summary: dict) -> str:
                 f"wall time per grasp (median between outcomes): {'-' if w is None else f'{w:.1f} s'}; "
                 f"one cycle, world ready to outcome (median, max): {_seconds(summary.get('cycle_wall_s'))}, "
                 f"{_seconds(summary.get('cycle_wall_max_s'))}")
+    if summary.get("nudges") or summary.get("excluded_frames"):
+        rows.append(f"frames whose every pose was near an earlier miss: {summary.get('excluded_frames', 0)}; "
+                    f"nudges: {summary.get('nudges', 0)}")
     rows.append(f"not executed (out of reach, before closing): {summary['not_executed']}; "
                 f"returned home (joint space, after a way-point not reached): {summary.get('returned_home', 0)}; "
                 f"wall time {summary['wall_s']:.0f} s")
@@ -133,7 +136,7 @@ def run_experiment(kind: str, graph: Path, sets: list[str], grasps: int | None, 
     stalled, interrupted, graph_exit = False, False, None
     run = GraphSession(graph, run_dir=run_dir, sets=sets, args=["--record", str(record)] if record else ())
     taps = []
-    executions, washer_status, skipped = 0, {}, 0
+    executions, washer_status, skipped, nudges, excluded = 0, {}, 0, 0, 0
     cycles, ready_since = [], None
     try:
         run.start()
@@ -163,6 +166,8 @@ def run_experiment(kind: str, graph: Path, sets: list[str], grasps: int | None, 
                          f"lift {rec['lift_m']:.2f} m, peak pull {rec.get('peak_pull_n', 0):.1f} N, "
                          f"in bin {rec['in_bin']}, {time.monotonic() - t0:.0f} s"
                          + (f"; {rec.get('reason')}, fold {1e3 * rec.get('fold_height_m', 0.0):.1f} mm"
+                            + (f", the fingers moved the cloth {1e3 * rec.get('moved_m', 0.0):.1f} mm"
+                               if rec.get("touched") else "")
                             if rec["outcome"] == "missed" else "")
                          + (f"; pulled {rec.get('pull_m', 0.0):.2f} m, left the door {rec.get('left_door')}, "
                             f"in basket {rec.get('in_basket', 0.0):.2f}" if rec.get("scene") == "washer" else "")
@@ -180,6 +185,12 @@ def run_experiment(kind: str, graph: Path, sets: list[str], grasps: int | None, 
                 if m.code == "return_home":
                     returned_home += 1
                     progress(f"return_home: {m.detail} ({time.monotonic() - t0:.0f} s)")
+                if m.code in ("excluded", "nudge"):
+                    if m.code == "nudge":
+                        nudges += 1
+                    else:
+                        excluded += 1
+                    progress(f"{m.code}: {m.detail} ({time.monotonic() - t0:.0f} s)")
                 if m.code == "skipped":
                     skipped += 1
                     progress(f"skipped: {m.detail} ({time.monotonic() - t0:.0f} s)")
@@ -227,6 +238,7 @@ def run_experiment(kind: str, graph: Path, sets: list[str], grasps: int | None, 
     extra = {"experiment": kind, "graph": str(graph), "set": sets, "stalled": stalled,
              "interrupted": interrupted, "graph_exit": graph_exit, "run_dir": str(run.run_dir),
              "driver_lost": driver_lost, "executions": executions, "skipped_out_of_reach": skipped,
+             "nudges": nudges, "excluded_frames": excluded,
              "wall_per_grasp_s": round(float(np.median(gaps)), 1) if len(gaps) else None,
              "first_grasp_s": round(arrivals[0] - t0, 1) if arrivals else None,
              "cycle_wall_s": round(float(np.median(cycles)), 1) if cycles else None,
@@ -428,7 +440,8 @@ def merge_summaries(blocks: list[dict], wall_s: float) -> dict:
     """One bin-picking summary of per-cloth blocks (each a ``run_experiment`` summary): counts added,
     ``by_cloth`` joined, the wall time per grasp the median of the blocks' medians; ``blocks`` keeps each."""
     out = {o: sum(b.get(o, 0) for b in blocks) for o in ("grasps", *OUTCOMES, "not_executed", "returned_home",
-                                                          "driver_lost", "executions", "skipped_out_of_reach")}
+                                                          "driver_lost", "executions", "skipped_out_of_reach",
+                                                          "nudges", "excluded_frames")}
     out["by_cloth"] = {}
     for b in blocks:
         for k, t in b["by_cloth"].items():
