@@ -112,7 +112,8 @@ def table(summary: dict) -> str:
                 f"wall time {summary['wall_s']:.0f} s")
     if "grasps_to_empty" in summary:
         rows.append(f"bin emptied: {summary['emptied']}; grasps needed: {summary['grasps_to_empty']} "
-                    f"(clothes {summary['clothes']}, left in the bin {summary['left_in_bin']})")
+                    f"(clothes {summary['clothes']}, in the bin at the start {summary.get('in_bin_at_start', '-')}, "
+                    f"left in the bin {summary['left_in_bin']})")
     return "\n".join(rows)
 
 
@@ -204,7 +205,9 @@ def run_experiment(kind: str, graph: Path, sets: list[str], grasps: int | None, 
             for _, m, _ in world.drain():
                 if state["code"] in ("", "starting") and (m.code == "ready" or (kind == "washer" and m.code == "empty")):
                     last_outcome = time.monotonic()   # the stall clock starts when the world is up
-                    progress(f"world ready ({time.monotonic() - t0:.0f} s)")
+                    state["in_bin_at_start"] = json.loads(m.detail).get("in_bin")
+                    progress(f"world ready ({time.monotonic() - t0:.0f} s; clothes in the bin: "
+                             f"{state['in_bin_at_start']})")
                 if m.code in ("ready", "empty") and state["code"] not in ("ready", "empty"):
                     ready_since = time.monotonic()     # a cycle starts when the world is ready for it
                 state["code"] = m.code
@@ -244,7 +247,8 @@ def run_experiment(kind: str, graph: Path, sets: list[str], grasps: int | None, 
              "cycle_wall_s": round(float(np.median(cycles)), 1) if cycles else None,
              "cycle_wall_max_s": round(float(np.max(cycles)), 1) if cycles else None, **extra_status}
     if kind == "empty-bin":
-        extra.update(emptied=state["in_bin"] == 0, grasps_to_empty=len(records), left_in_bin=state["in_bin"])
+        extra.update(emptied=state["in_bin"] == 0, grasps_to_empty=len(records), left_in_bin=state["in_bin"],
+                     in_bin_at_start=state.get("in_bin_at_start"))
     return summarise(records, not_executed, time.monotonic() - t0, returned_home, **extra)
 
 

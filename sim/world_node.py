@@ -136,7 +136,12 @@ class SimWorld(Operator):
         self.published_state = None
         self.worker = threading.Thread(target=self._physics, daemon=True)
         self.worker.start()
-        self.set_status("ok", f"{int(self.world.in_bin.sum())} cloth(s) in the {p.scene}")
+        fractions = ", ".join(f"{self.world.specs[i].name} {self.world.bin_fraction(i):.2f}"
+                              for i in range(len(self.world.specs)) if self.world.in_bin[i]) if p.scene == "bin" else ""
+        if fractions:
+            self.log.info("clothes in the bin, share of each over the bin's footprint: %s", fractions)
+        self.set_status("ok", f"{int(self.world.in_bin.sum())} cloth(s) in the {p.scene}"
+                        + (f" (over its footprint: {fractions})" if fractions else ""))
         self.add_timer(1.0 / p.rate_hz, self.tick)
 
     def _T_sim(self) -> np.ndarray:
