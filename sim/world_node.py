@@ -31,7 +31,11 @@ outcome judges the pull out of the door (``sim.grasp_cycle``). ``has_cloth: fals
 Driver lost: while the gripper is closed, an ``ee_pose`` silence longer than ``driver_timeout_s`` (the
 arm's driver died), or an ``ee_pose`` / ``gripper`` message from a new publisher (its sequence number
 went back: the driver was restarted sooner), releases the cloth where the gripper last was
-(``released_by: driver_lost`` in the outcome), before the new driver's pose is taken.
+(``released_by: driver_lost`` in the outcome), before the new driver's pose is taken. After such a release
+a ``gripper: closed`` is not a new grasp until the gripper has been seen open (the old driver, only
+starved, still reports the gripper closed: that was counted as a second grasp, closed in mid-air,
+``off_cloth``). The silence is 5 s (as the executive's ``driver_gap_s``): at load 17 on 2 cores, 2 s
+released two held cloths of a 20-grasp run.
 """
 
 from __future__ import annotations
@@ -70,7 +74,7 @@ class SimWorld(Operator):
         "has_cloth": Param(bool, True, "washer: a cloth hangs out of the door (false: the machine alone)"),
         "basket_m": Param(list, [0.40, -0.35], "washer: the basket's centre on the floor, (x in front of the "
                           "front face, y to the machine's left) of the washer frame", unit="m"),
-        "driver_timeout_s": Param(float, 2.0, "gripper closed and no ee_pose for this long: the driver is "
+        "driver_timeout_s": Param(float, 5.0, "gripper closed and no ee_pose for this long: the driver is "
                                   "lost, the cloth is released where it is", unit="s"),
         "cloth": Param(str, "hand_towel", "cloth(s) in the bin, comma-separated (hand_towel, bath_towel, shirt)"),
         "clothes": Param(int, 1, "number of clothes in the bin (the cloth list is cycled)"),
@@ -127,6 +131,7 @@ class SimWorld(Operator):
         self.jobs: queue.Queue = queue.Queue()
         self.results: queue.Queue = queue.Queue()
         self.closed = False
+        self.await_open = False       # after a driver-lost release: a closed gripper is not a new grasp yet
         self.last_sample_s = -1.0
         self.attempt = 0
         self.T_ee = None              # the gripper's pose, robot world frame (last ee_pose)
@@ -160,6 +165,9 @@ class SimWorld(Operator):
             self._release_lost()      # let go where the old driver left the gripper, before the new one's pose
         if name == "gripper":
             closed = bool(msg.data)
+            if self.await_open:          # released as driver lost: the next grasp starts from open
+                self.await_open = closed
+                return
             if closed != self.closed and self.T_ee is not None:
                 self.closed = closed
                 stamp_s = time.time()
@@ -225,6 +233,7 @@ class SimWorld(Operator):
         self.log.warning("driver lost with the gripper closed (last ee_pose %.1f s ago): releasing the cloth",
                          time.time() - self.last_ee_s)
         self.closed = False
+        self.await_open = True
         self.state = "simulating"
         self.jobs.put(("open", self.last_ee_s, self._T_sim(), "driver_lost"))
 
