@@ -56,10 +56,12 @@ class SceneSample:
 def render_frame(scene: Scene, spec: ClothSpec | None, vertices: np.ndarray | None, faces: np.ndarray | None,
                  profile: CameraProfile, T_world_camera: np.ndarray, rng: np.random.Generator,
                  gt_params: GroundTruthParams = GroundTruthParams(), renderer: Renderer | None = None,
-                 with_ground_truth: bool = True) -> Frame:
+                 with_ground_truth: bool = True, fixed_rng: np.random.Generator | None = None,
+                 tof_params: noise_mod.ToFParams | None = None) -> Frame:
     """Render ``scene`` (+ cloth mesh) from ``T_world_camera``, apply ``profile``'s noise, compute GT
     (unless ``with_ground_truth`` is False: then only ``depth_m``, ``depth_clean_m``, ``K``,
-    ``T_world_camera``)."""
+    ``T_world_camera``). ToF only: ``fixed_rng`` the draws that stay with a static view
+    (``noise.tof``), ``tof_params`` the noise parameters (default ``ToFParams()``)."""
     if renderer is None:
         sv, sf = merge_convex_parts(scene.parts)
         renderer = Renderer(sv, sf, vertices, faces)
@@ -77,7 +79,8 @@ def render_frame(scene: Scene, spec: ClothSpec | None, vertices: np.ndarray | No
         lit = renderer.visible_from(proj, r.points_world, tol_m=2e-3)
         depth = noise_mod.structured_light(r.depth_m, incidence, lit, rng)
     else:
-        depth = noise_mod.tof(r.depth_m, ray_norm, incidence, rng)
+        depth = noise_mod.tof(r.depth_m, ray_norm, incidence, rng, tof_params or noise_mod.ToFParams(),
+                              fixed_rng=fixed_rng)
     t2 = time.perf_counter()
     H, W = profile.height, profile.width
     arrays = {"depth_m": depth, "depth_clean_m": r.depth_m, "K": K, "T_world_camera": T_world_camera}
@@ -99,6 +102,29 @@ def render_frame(scene: Scene, spec: ClothSpec | None, vertices: np.ndarray | No
         arrays["bin_T_world"] = scene.bin_T_world
         arrays["bin_size_m"] = scene.bin_size_m
     return Frame(arrays, render_ms=(t1 - t0) * 1e3, noise_ms=(t2 - t1) * 1e3)
+
+
+def static_view_frames(arrays: dict, meta: dict, n: int, stream: int = 60, fixed_view: bool = True,
+                       noise: noise_mod.ToFParams | None = None) -> list:
+    """``n`` noisy depth frames of a stored scene as a static camera streams them while the cloth stays
+    put: its static parts and settled cloth mesh (``mesh_vertices``, ``mesh_faces``) rendered again from
+    ``T_world_camera``, the profile's noise drawn from (scene seed, ``stream``, k), k = 1..n. With
+    ``fixed_view`` (ToF profiles) what stays with a static view (``noise.tof``: flying pixels, dropouts,
+    the fixed part of the range noise) is drawn once from (scene seed, ``stream``, 0) and only the
+    temporal range noise is new per frame; otherwise every draw is new (structured light: always).
+    ``noise``: ToF parameters (default ``ToFParams()``)."""
+    sc = scene_from_meta(dict(meta, has_cloth=True))
+    verts, faces = arrays["mesh_vertices"], arrays["mesh_faces"]
+    ren = Renderer(*merge_convex_parts(sc.parts), verts, faces)
+    prof = PROFILES[meta["camera"]["profile"]]
+    seed = meta["seed"]
+    out = []
+    for k in range(1, n + 1):
+        rng = np.random.default_rng([seed, stream, k])
+        fixed = np.random.default_rng([seed, stream, 0]) if fixed_view else None
+        out.append(render_frame(sc, None, verts, faces, prof, arrays["T_world_camera"], rng, renderer=ren,
+                                with_ground_truth=False, fixed_rng=fixed, tof_params=noise).arrays["depth_m"])
+    return out
 
 
 def make_sample(kind: str, cloth: str, seed: int, profile: str | None = None, grid: tuple[int, int] | None = None,

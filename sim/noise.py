@@ -53,6 +53,14 @@ Time of flight (``picoflexx``; pmd CamBoard pico flexx):
   * Low amplitude: dropped with probability rising from 0 at 70 deg to 1 at 85 deg incidence (the
     returned amplitude falls with cos(incidence) and the camera's confidence filter removes them).
   * Range 0.1-4 m (datasheet); outside: no data.
+  * What is new in each frame: every draw above comes from the one generator ``rng`` unless
+    ``fixed_rng`` is given. For several frames of a static view (a fused estimate), pass a ``fixed_rng``
+    seeded the same for every frame (a new generator each time) and a new ``rng`` stream per frame: then only the range noise is
+    temporal (the datasheet's figure is the temporal noise, shot noise is new in every frame), while
+    which edge pixels fly and how they mix, the low-amplitude dropouts and a per-pixel offset holding
+    ``fixed_noise_fraction`` of the noise variance (0 by default: not modelled) stay with the view, as
+    the geometry of a static scene (the two surfaces an edge pixel sees, the incidence) and the
+    device's fixed-pattern error do on a real sensor. Multipath is not simulated at all.
 """
 
 from __future__ import annotations
@@ -98,6 +106,7 @@ class ToFParams:
     grazing_end_rad: float = np.deg2rad(85.0)
     min_range_m: float = 0.1
     max_range_m: float = 4.0
+    fixed_noise_fraction: float = 0.0     # of the range-noise variance, fixed per view (``fixed_rng``)
 
 
 def _grazing_drop(incidence_rad: np.ndarray, start: float, end: float, rng: np.random.Generator) -> np.ndarray:
@@ -181,9 +190,11 @@ def structured_light(depth_m: np.ndarray, incidence_rad: np.ndarray, projector_v
 
 
 def tof(depth_m: np.ndarray, ray_norm: np.ndarray, incidence_rad: np.ndarray, rng: np.random.Generator,
-        p: ToFParams = ToFParams()) -> np.ndarray:
+        p: ToFParams = ToFParams(), fixed_rng: np.random.Generator | None = None) -> np.ndarray:
     """Noisy depth (float32, NaN = no data) from the clean ``depth_m``. ``ray_norm`` (H, W) is the length
-    of the z = 1 pixel ray, so range = depth * ray_norm."""
+    of the z = 1 pixel ray, so range = depth * ray_norm. ``fixed_rng``: the stream of what stays with a
+    static view (module docstring); None = ``rng`` (one frame: the same draws as without it)."""
+    fixed = rng if fixed_rng is None else fixed_rng
     z = depth_m.astype(np.float64)
     r = z * ray_norm
     finite = np.isfinite(r)
@@ -192,13 +203,17 @@ def tof(depth_m: np.ndarray, ray_norm: np.ndarray, incidence_rad: np.ndarray, rn
     near = ndimage.minimum_filter(r_filled, size=3, mode="nearest")
     far = ndimage.maximum_filter(r_filled, size=3, mode="nearest")
     edge = finite & (far - near > p.flying_jump_m)
-    fly = edge & (rng.random(r.shape) < p.flying_probability)
-    a = rng.random(r.shape)
+    fly = edge & (fixed.random(r.shape) < p.flying_probability)
+    a = fixed.random(r.shape)
     far_valid = np.where(far >= big, r, far)  # next to no-data the far surface is unknown: keep r
     mixed = a * near + (1 - a) * far_valid
     r = np.where(fly, mixed, r)
-    r = r + rng.normal(0.0, 1.0, r.shape) * p.range_noise_fraction * r
-    bad = ~finite | _grazing_drop(incidence_rad, p.grazing_start_rad, p.grazing_end_rad, rng)
+    f = float(np.clip(p.fixed_noise_fraction, 0.0, 1.0))
+    unit = rng.normal(0.0, 1.0, r.shape)
+    if f > 0:
+        unit = np.sqrt(1.0 - f) * unit + np.sqrt(f) * fixed.normal(0.0, 1.0, r.shape)
+    r = r + unit * p.range_noise_fraction * r
+    bad = ~finite | _grazing_drop(incidence_rad, p.grazing_start_rad, p.grazing_end_rad, fixed)
     bad |= (r < p.min_range_m) | (r > p.max_range_m)
     out = r / ray_norm
     out[bad] = np.nan

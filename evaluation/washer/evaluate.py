@@ -276,23 +276,12 @@ except ImportError:          # no simulator: no physics, no breakdown
 
 
 def extra_frames(path, meta: dict, arrays, n: int) -> list:
-    """``n`` more noisy depth frames of a stored simulator scene (its static parts and settled cloth mesh
-    rendered again from the same camera, the camera profile's noise seeded by (scene seed, 50, k), k = 1..n):
-    what a static camera streams while the cloth stays put. Needs ``sim``."""
-    from sim.camera import PROFILES
-    from sim.dataset import render_frame
-    from sim.geometry import merge_convex_parts
-    from sim.render import Renderer
-    from sim.scenes import scene_from_meta
+    """``n`` more noisy depth frames of a stored simulator scene (``sim.dataset.static_view_frames``, noise
+    seeded by (scene seed, 50, k), k = 1..n, every draw new per frame): what a static camera streams while
+    the cloth stays put. Needs ``sim``."""
+    from sim.dataset import static_view_frames
 
-    sc = scene_from_meta(dict(meta, has_cloth=True))
-    verts, faces = arrays["mesh_vertices"], arrays["mesh_faces"]
-    ren = Renderer(*merge_convex_parts(sc.parts), verts, faces)
-    prof = PROFILES[meta["camera"]["profile"]]
-    return [render_frame(sc, None, verts, faces, prof, arrays["T_world_camera"],
-                         np.random.default_rng([meta["seed"], 50, k]), renderer=ren,
-                         with_ground_truth=False).arrays["depth_m"] for k in range(1, n + 1)]
-
+    return static_view_frames(arrays, meta, n, stream=50, fixed_view=False)
 
 def summarise(rows: list[dict]) -> dict:
     trials = [t for r in rows for t in r["trials"]]

@@ -30,6 +30,10 @@ Per range bin (simulated bin scenes: ``T_world_camera``, ``bin_T_world``, ``bin_
 carries ``ranges`` -- camera height above the rim, tilt of the optical axis from straight down, the
 bin's larger inner side -- and a second table gives each method's physics successes per bin of each
 (``RANGE_BINS``), so a weak corner of a wide set (``laundry sim generate --randomize wide``) shows.
+``--frames K`` (``scene_depth``): every method sees the per-pixel median of K frames of the static
+view, the sensor noise drawn anew on the scene's mesh (seeded by the scene's seed), only the temporal
+range noise new per frame (``sim.noise.tof``: flying pixels and dropouts stay with the view;
+``--fixed-noise-fraction`` of the noise variance too), as the node fuses them (``fuse_frames``).
 ``no_output_with_cloth`` counts frames with cloth in view (ground-truth ``cloth_mask``) but no pose
 from ``wrinkles``. ``--cache FILE`` keeps one JSON
 line per scene and reuses it on the next run while the scene file and every parameter are unchanged.
@@ -269,19 +273,42 @@ def scene_files(paths) -> list[Path]:
     return out
 
 
-def evaluate_scene(path, params: WrinkleParams, check: GraspCheckParams, physics_check=None) -> dict:
-    """Every method's grasp on one scene: geometric check, physics (if given), status."""
+def scene_depth(path, scene: dict, frames: int = 1, fixed_noise_fraction: float = 0.0) -> np.ndarray:
+    """The depth every method sees: the stored frame (``frames`` 1), else the per-pixel median
+    (``operators.depth_fusion.fuse_depth``, as the node fuses) of ``frames`` frames of the static view
+    drawn anew on the scene's mesh (``sim.dataset.static_view_frames``: the temporal range noise new per
+    frame, flying pixels, dropouts and ``fixed_noise_fraction`` of the noise variance fixed per view).
+    Scenes without a mesh and JSON sidecar: the stored frame."""
+    if frames <= 1 or "mesh_vertices" not in scene or not len(scene["mesh_vertices"]):
+        return scene["depth_m"]
+    import json
+
+    from operators.depth_fusion import fuse_depth
+    from sim.dataset import static_view_frames
+    from sim.noise import ToFParams
+
+    meta = json.loads(Path(path).with_suffix(".json").read_text())
+    noise = ToFParams(fixed_noise_fraction=fixed_noise_fraction)
+    return fuse_depth(static_view_frames(scene, meta, frames, noise=noise))
+
+
+def evaluate_scene(path, params: WrinkleParams, check: GraspCheckParams, physics_check=None, frames: int = 1,
+                   fixed_noise_fraction: float = 0.0) -> dict:
+    """Every method's grasp on one scene: geometric check, physics (if given), status; ``frames``: the
+    depth of that many fused frames of the static view (``scene_depth``)."""
     path = Path(path)
     with np.load(path) as z:
         scene = {k: z[k] for k in z.files}
-    r = detect_grasps(scene["depth_m"], scene["K"], params)
-    grasps = baseline_grasps(r, scene["depth_m"], scene["K"], check.cloth_height_m)
+    depth = scene_depth(path, scene, frames, fixed_noise_fraction)
+    r = detect_grasps(depth, scene["K"], params)
+    grasps = baseline_grasps(r, depth, scene["K"], check.cloth_height_m)
     if r.best is not None:
         grasps["wrinkles"] = r.best
-    paper = detect_grasps(scene["depth_m"], scene["K"], replace(params, selection="height"))
+    paper = detect_grasps(depth, scene["K"], replace(params, selection="height"))
     if paper.best is not None:
         grasps["wrinkles_height"] = paper.best
     row = {"scene": str(path), "group": scene_group(path), "status": r.status, "detail": r.detail, "methods": {},
+           "frames": int(frames),
            "ranges": scene_ranges(scene),
            "cloth_px": int(np.count_nonzero(scene["cloth_mask"])) if "cloth_mask" in scene else None}
     done: list = []                                  # (pose, physics result) already simulated
@@ -407,16 +434,17 @@ def format_groups(groups: dict) -> str:
     return "\n".join(lines)
 
 
-def _params_key(params, check) -> str:
+def _params_key(params, check, frames: int = 1, fixed_noise_fraction: float = 0.0) -> str:
     from sim.grasp import GraspCheckParams as PhysicsParams
 
-    return repr((params, check, PhysicsParams()))
+    key = repr((params, check, PhysicsParams()))
+    return key if frames <= 1 else key + f" frames={frames} fixed_noise_fraction={fixed_noise_fraction}"
 
 
 def _work(args):
-    f, params, check, physics = args
+    f, params, check, physics, frames, fixed = args
     try:
-        return evaluate_scene(f, params, check, sim_physics_check if physics else None)
+        return evaluate_scene(f, params, check, sim_physics_check if physics else None, frames, fixed)
     except (OSError, ValueError, KeyError, EOFError) as exc:     # an unreadable scene file: skip it, say so
         import sys
 
@@ -434,6 +462,12 @@ def add_arguments(ap) -> None:
     ap.add_argument("--no-physics", action="store_true", help="skip sim.grasp.check_grasp (~5-15 s per grasp)")
     ap.add_argument("--limit", type=int, default=0, help="at most this many scenes per folder group (0 = all)")
     ap.add_argument("--cache", default="", help="JSON-lines file of per-scene results, reused when unchanged")
+    ap.add_argument("--frames", type=int, default=1,
+                    help="fused depth frames per scene (per-pixel median, as the node's fuse_frames): the sensor "
+                         "noise drawn anew on the scene's mesh, seeded; 1 = the stored frame")
+    ap.add_argument("--fixed-noise-fraction", type=float, default=0.0,
+                    help="with --frames > 1: share of the range-noise variance fixed per view (not averaged "
+                         "out by fusion; sim.noise.ToFParams)")
     ap.add_argument("--fold-calibration", action="store_true",
                     help="instead: the fold estimate of every ranked pose against the physics pinch rule's "
                          "fold measure (simulated scenes; no lift, ~1 s per scene), per cloth")
@@ -460,7 +494,8 @@ def run(a) -> dict:
             for f in files:
                 by.setdefault(scene_group(f), []).append(f)
             files = [f for fs in by.values() for f in fs[:a.limit]]
-        key = _params_key(params, check)
+        frames, fixed = max(1, int(getattr(a, "frames", 1))), float(getattr(a, "fixed_noise_fraction", 0.0))
+        key = _params_key(params, check, frames, fixed)
         cached: dict = {}
         if a.cache and Path(a.cache).exists():
             for line in Path(a.cache).read_text().splitlines():
@@ -476,7 +511,7 @@ def run(a) -> dict:
             if k in cached:
                 rows[str(f)] = cached[k]
             else:
-                jobs.append((f, params, check, physics))
+                jobs.append((f, params, check, physics, frames, fixed))
         # round-robin over cloth types: an interrupted run has results for each
         by_group: dict = {}
         for j in jobs:
@@ -489,7 +524,7 @@ def run(a) -> dict:
 
             pool = mp.get_context("spawn").Pool(a.jobs)
         try:
-            for (f, _, _, physics), row in zip(jobs, pool.imap(_work, jobs) if pool else map(_work, jobs)):
+            for (f, _, _, physics, _, _), row in zip(jobs, pool.imap(_work, jobs) if pool else map(_work, jobs)):
                 if row is None:
                     continue
                 rows[str(f)] = row
@@ -512,7 +547,8 @@ def run(a) -> dict:
         summaries = {g: summarise(rs) for g, rs in groups.items()}
         if len(summaries) > 1:
             summaries["all"] = summarise(ordered)
-    return {"groups": summaries, "ranges": summarise_ranges(ordered)}
+    return {"groups": summaries, "ranges": summarise_ranges(ordered), "frames": frames,
+            "fixed_noise_fraction": fixed}
 
 
 def _fold_calibration(files) -> dict:

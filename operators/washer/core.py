@@ -20,13 +20,13 @@ Everything is in the camera frame of the input except ``registration.T_washer_ca
 from __future__ import annotations
 
 import time
-import warnings
 from dataclasses import dataclass, field
 
 import numpy as np
 
 from geometry.camera import back_project, transform_points
 
+from ..depth_fusion import fuse_depth
 from .difference import DifferenceParams, DifferenceResult, difference_map
 from .model import WasherModel, estimate_door_angle
 from .recovery import RecoveryParams, hem_poses, pinch_replay, recovery_poses
@@ -146,9 +146,7 @@ class WasherRecovery:
             earlier = earlier[-keep:] if keep > 0 else []
             seen = depth
             if earlier:
-                with warnings.catch_warnings():
-                    warnings.simplefilter("ignore", RuntimeWarning)     # all-NaN pixels stay NaN
-                    seen = np.nanmedian(np.stack([*earlier, depth]), axis=0).astype(np.float32)
+                seen = fuse_depth([*earlier, depth])
             res.poses, res.pose_method = recovery_poses(diff.points, diff.plane, res.drum_centre, p.recovery,
                                                         snap_points=diff.interior_points, hem=hem,
                                                         seen=(seen, K))

@@ -10,6 +10,7 @@ import numpy as np
 from pipeline import msgs
 from pipeline.node import Input, Operator, Output, Param
 
+from ..depth_fusion import scene_changed
 from .core import WasherRecovery as WasherRecoveryCore
 from .core import WasherRecoveryParams, world_up_in_camera
 from .difference import DifferenceParams
@@ -140,14 +141,7 @@ class WasherRecovery(Operator):
         a static camera the cloth can move between frames: an arm pulled it out). Measured on the simulated
         washer (picoflexx noise): 1.8 % of the pixels move by more than 5 cm between frames of a static
         scene, 6.5-7.6 % once the hand towel hangs another way."""
-        if np.shape(before) != np.shape(depth):
-            return True
-        both = np.isfinite(before) & np.isfinite(depth)
-        n = int(np.count_nonzero(both))
-        if n == 0:
-            return True
-        moved = np.abs(before[both] - depth[both]) > self.params.scene_change_m
-        return int(np.count_nonzero(moved)) > self.params.scene_change_share * n
+        return scene_changed(before, depth, self.params.scene_change_m, self.params.scene_change_share)
 
     def _status(self, code, detail, stamp, frame):
         self.publish("status", msgs.status(code, detail, stamp, frame))

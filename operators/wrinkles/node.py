@@ -6,6 +6,12 @@ points), ``entropy`` (32FC1 entropy map, NaN outside the bin), ``splines`` (Mark
 Every field of ``core.WrinkleParams`` is a Param of the same name (units from the name's suffix; the
 gripper's fields as ``gripper_<field>``, e.g. ``gripper_opening_m``).
 
+Frames of a static view are fused before the analysis (``operators.depth_fusion``): each depth image
+is the per-pixel median of it and the earlier ones since the scene last changed (``fuse_frames`` in
+all, default 8; 1 = this frame alone); a frame in which more than ``scene_change_share`` of the pixels
+moved by more than ``scene_change_m`` (or 4 sqrt(2) times the estimated depth noise) starts anew: the
+arm in view, the cloth moved by a grasp.
+
 A source publishing one rendered synthetic bin scene: ``evaluation.wrinkles.scenes:SyntheticBinCamera``.
 """
 
@@ -18,11 +24,12 @@ import numpy as np
 from pipeline import msgs
 from pipeline.node import Input, Operator, Output, Param
 
+from ..depth_fusion import StaticViewFusion
 from .core import WrinkleParams, detect_grasps
 from .entropy import EntropyParams
 from .graph import GraphParams
 from .poses import PoseParams
-from .segmentation import SegmentationParams
+from .segmentation import SegmentationParams, depth_noise_m
 
 _UNITS = (("_per_m", "1/m"), ("_rad", "rad"), ("_m", "m"), ("_fraction", "fraction"))
 _STAGE = {f.name: cls.__name__ for cls in (SegmentationParams, EntropyParams, GraphParams, PoseParams)
@@ -66,7 +73,14 @@ class WrinkleGrasps(Operator):
                "cloud": Output("sensor_msgs/msg/PointCloud2", "segmented bin-interior points"),
                "entropy": Output("sensor_msgs/msg/Image", "entropy (wrinkledness) map, 32FC1, NaN outside"),
                "splines": Output("visualization_msgs/msg/MarkerArray", "wrinkle splines")}
-    params = _params_from_core()
+    params = dict(_params_from_core(),
+                  fuse_frames=Param(int, 8, "depth frames of a static view fused (per-pixel median) before the "
+                                    "analysis: this one and the earlier ones since the scene last changed; "
+                                    "1 = this frame alone"),
+                  scene_change_m=Param(float, 0.05, "a pixel whose depth moved by more than this (or 4 sqrt(2) "
+                                       "times the depth noise) since the previous frame has changed", unit="m"),
+                  scene_change_share=Param(float, 0.04, "with more than this share of the valid pixels changed the "
+                                           "scene changed (the cloth was moved): earlier frames are not fused"))
 
     def setup(self):
         import open3d  # noqa: F401  (seconds to import: pay it at start, not on the first frame)
@@ -82,6 +96,8 @@ class WrinkleGrasps(Operator):
         for (field_name, cls), kw in nested.items():
             values[field_name] = cls(**kw)
         self.core_params = WrinkleParams(**values)
+        self.fusion = StaticViewFusion(self.params.fuse_frames, self.params.scene_change_m,
+                                       self.params.scene_change_share)
 
     def on_input(self, name, msg, meta):
         # name == "depth": its camera_info comes with it (a depth that arrives first waits for it).
@@ -92,10 +108,12 @@ class WrinkleGrasps(Operator):
         except ValueError as exc:
             self.set_status("no_valid_depth", str(exc))
             return
-        r = detect_grasps(depth, msgs.intrinsics(meta.paired["camera_info"]), self.core_params)
+        fused, used = self.fusion.add(depth, depth_noise_m(depth))
+        r = detect_grasps(fused, msgs.intrinsics(meta.paired["camera_info"]), self.core_params)
         self.publish("grasps", msgs.pose_array(r.poses, stamp, frame))
         self.publish("cloud", msgs.point_cloud(r.cloud_xyz, stamp, frame))
         ent = r.entropy_image if r.entropy_image is not None else np.full(depth.shape, np.nan, np.float32)
         self.publish("entropy", msgs.depth_image(ent, stamp, frame))
         self.publish("splines", msgs.line_strips(r.splines, stamp, frame))
-        self.set_status(r.status, f"{r.detail}; {1e3 * r.timings_s.get('total', 0.0):.0f} ms")
+        self.set_status(r.status, f"{r.detail}; {used} frame{'s' if used > 1 else ''}; "
+                                  f"{1e3 * r.timings_s.get('total', 0.0):.0f} ms")
