@@ -15,7 +15,10 @@ Entry points:
 Never raises on bad input: the result carries a status code and a detail string. ``no_wrinkles``
 with cloth segmented in a bin still gives poses: frames at the cloth's highest points
 (``poses.fallback_frames``), selected like wrinkle frames (a bin with cloth always has something to
-grasp); ``pose_spline`` is -1 for them.
+grasp); ``pose_spline`` is -1 for them. ``bin_partial``: no bin was found whole (its walls leave the
+image, a far camera's noise hides them), so what is visible is ranked: the points rising above a
+camera-facing plane off every RANSAC plane (``segmentation.segment_visible``); ``no_bin`` only when
+nothing rises there either.
 Everything is in the camera frame of the input.
 """
 
@@ -32,7 +35,7 @@ from .poses import (PoseParams, fallback_frames, fit_spline, fold_heights, frame
                     rank_by_fold, rank_by_height, refine_fold)
 from .segmentation import BinSegmentation, SegmentationParams, depth_noise_m, segment_bin
 
-STATUSES = ("ok", "no_valid_depth", "no_bin", "empty_bin", "cloth_over_wall", "no_wrinkles", "error")
+STATUSES = ("ok", "no_valid_depth", "no_bin", "empty_bin", "cloth_over_wall", "no_wrinkles", "bin_partial", "error")
 
 
 @dataclass
@@ -253,13 +256,14 @@ def detect_grasps(depth_m: np.ndarray, K: np.ndarray, params: WrinkleParams | No
         p = replace(p, cloth_min_height_m=max(p.cloth_min_height_m, p.noise_height_factor * remaining))
         t1 = time.perf_counter()
         seg: BinSegmentation = segment_bin(depth, K, p)
-        if p.jump_window_px > 1 and seg.interior_mask is not None and seg.status in ("ok", "cloth_over_wall"):
+        found = ("ok", "cloth_over_wall", "bin_partial")
+        if p.jump_window_px > 1 and seg.interior_mask is not None and seg.status in found:
             tol = max(p.min_jump_m, p.jump_noise_factor * noise)
             jump = ~np.isfinite(drop_jump_pixels(raw, depth, p.jump_window_px, tol))
             keep = ~jump[seg.interior_mask]
             seg = replace(seg, interior_mask=seg.interior_mask & ~jump, points=seg.points[keep])
         timings = {"denoise": t1 - t0, "segmentation": time.perf_counter() - t1}
-        if seg.status not in ("ok", "cloth_over_wall"):
+        if seg.status not in found:
             res = WrinkleResult(seg.status, seg.detail, bottom_plane=seg.bottom_plane, wall_planes=seg.wall_planes,
                                 cloud_xyz=seg.points.astype(np.float32), timings_s=timings)
         else:
@@ -268,6 +272,9 @@ def detect_grasps(depth_m: np.ndarray, K: np.ndarray, params: WrinkleParams | No
             res.wall_planes = seg.wall_planes
             if seg.status == "cloth_over_wall":
                 res.status, res.detail = seg.status, seg.detail + "; " + res.detail
+            elif seg.status == "bin_partial":     # the bin not found whole: what is visible, ranked
+                res.status = seg.status if len(res.poses) else "no_bin"
+                res.detail = seg.detail + "; " + res.detail
         if seg.interior_mask is not None and len(res.cloud_entropy) == int(seg.interior_mask.sum()):
             img = np.full(depth.shape, np.nan, np.float32)
             img[seg.interior_mask] = res.cloud_entropy

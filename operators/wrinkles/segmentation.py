@@ -89,11 +89,14 @@ class SegmentationParams:
     outline_ring_m: float = 0.10               # raised points this near the hole (on the level plane) outline it
     bound_search_m: float = 0.10               # pull_in_bound: a missing wall's top sought this far inside its stand-in
     rim_band_m: float = 0.02                   # pull_in_bound: the wall's top lies within this of the highest rim
+    visible_fallback: bool = True              # no bin found whole: segment_visible (status bin_partial)
+    visible_max_height_m: float = 0.6          # segment_visible: points higher above the plane are not cloth
+    visible_min_width_m: float = 0.02          # segment_visible: narrower raised regions are a wall's top
 
 
 @dataclass
 class BinSegmentation:
-    status: str                      # ok | no_valid_depth | no_bin | empty_bin | cloth_over_wall
+    status: str                      # ok | no_valid_depth | no_bin | empty_bin | cloth_over_wall | bin_partial
     detail: str
     bottom_plane: np.ndarray | None = None      # (4,) n.x + d = 0, n towards camera (camera frame)
     wall_planes: np.ndarray = field(default_factory=lambda: np.zeros((0, 4)))
@@ -368,7 +371,71 @@ def walls_from_outline(xyz: np.ndarray, valid: np.ndarray, K: np.ndarray, planes
 
 
 def segment_bin(depth_m: np.ndarray, K: np.ndarray, p: SegmentationParams) -> BinSegmentation:
-    """Find bottom plane and walls of the bin in a depth image; keep the interior points."""
+    """Find bottom plane and walls of the bin in a depth image; keep the interior points. When no bin
+    is found whole (its walls leave the image, a far camera's noise hides them) but a plane faces the
+    camera: ``segment_visible``'s points, status ``bin_partial``."""
+    ctx: dict = {}
+    seg = _segment_whole_bin(depth_m, K, p, ctx)
+    if seg.status == "no_bin" and p.visible_fallback and "up" in ctx:
+        alt = segment_visible(ctx["xyz"], ctx["valid"], K, ctx["planes"], ctx["up"], p)
+        if alt is not None:
+            alt.detail = f"bin not found whole ({seg.detail}); {alt.detail}"
+            return alt
+    return seg
+
+
+def segment_visible(xyz: np.ndarray, valid: np.ndarray, K: np.ndarray, planes: list, up: np.ndarray,
+                    p: SegmentationParams) -> BinSegmentation | None:
+    """What is visible of the cloth when no bin is found whole: the points that lie on none of the
+    RANSAC planes (walls, box faces, the floor, a bin bottom or a table top: within
+    ``ransac_distance_m``; the cloth is not flat) and rise ``cloth_min_height_m`` to
+    ``visible_max_height_m`` above the support under them: of the camera-facing planes (the bin's
+    bottom, the floor or a table round a far bin), the one with the most such points above it
+    (least-squares refit on its full-resolution points within ``ransac_distance_m``); connected regions
+    nowhere wider than ``visible_min_width_m`` (none of it left by a binary opening: a wall's or a
+    rim's top) do not count. Status
+    ``bin_partial``, bottom = that plane, no walls; None when fewer than ``min_cloth_fraction`` of the
+    valid pixels remain (nothing rises above the planes)."""
+    pts = xyz[valid]
+    facing = [pl for pl, q in planes if pl[:3] @ up >= np.cos(p.wall_perpendicular_tolerance_rad)]
+    if not facing or len(pts) == 0:
+        return None
+    P = pts.astype(np.float32)
+    off = np.ones(len(P), bool)
+    for pl, _ in planes:
+        w = pl.astype(np.float32)
+        off &= np.abs(P @ w[:3] + w[3]) >= p.ransac_distance_m
+    best = None
+    for ref in facing:
+        near = np.abs(P @ ref[:3].astype(np.float32) + np.float32(ref[3])) < p.ransac_distance_m
+        if near.sum() >= 10:
+            fit = fit_plane_lsq(P[near].astype(np.float64))
+            ref = fit if fit[:3] @ up >= 0 else -fit
+        bf = ref.astype(np.float32)
+        height = P @ bf[:3] + bf[3]
+        keep = off & (height > p.cloth_min_height_m) & (height < p.visible_max_height_m)
+        if best is None or keep.sum() > best[1].sum():
+            best = (ref, keep)
+    ref, keep = best
+    n_valid = len(pts)
+    mask = np.zeros(valid.shape, bool)
+    mask[valid] = keep
+    # narrower than visible_min_width_m: a wall's or a rim's top seen from above, not a cloth
+    f_px = max(K[0, 0], K[1, 1])
+    k = max(3, int(round(p.visible_min_width_m * f_px / max(float(np.median(pts[:, 2])), 1e-3))))
+    opened = ndimage.binary_opening(mask, np.ones((k, k), bool))
+    labels, _ = ndimage.label(mask, np.ones((3, 3), bool))
+    mask &= np.isin(labels, np.unique(labels[opened & (labels > 0)]))    # the regions that hold a wide part
+    keep = mask[valid]
+    if keep.sum() < max(10, p.min_cloth_fraction * n_valid):
+        return None
+    return BinSegmentation("bin_partial", f"{int(keep.sum())} points above a camera-facing plane "
+                           f"({len(facing)} tried), off the {len(planes)} planes", ref, np.zeros((0, 4)), float("nan"), mask, P[keep],
+                           None)
+
+
+def _segment_whole_bin(depth_m: np.ndarray, K: np.ndarray, p: SegmentationParams, ctx: dict) -> BinSegmentation:
+    """``segment_bin`` without the fallback; ``ctx`` receives the cloud, the planes and the reference up."""
     xyz, valid = back_project(depth_m, K, organized=True, dtype=np.float32)
     n_valid = int(valid.sum())
     if n_valid < p.min_valid_points:
@@ -382,6 +449,7 @@ def segment_bin(depth_m: np.ndarray, K: np.ndarray, p: SegmentationParams) -> Bi
     if not facing:
         return BinSegmentation("no_bin", "no plane facing the camera")
     up = max(facing, key=lambda t: len(t[1]))[0][:3]
+    ctx.update(xyz=xyz, valid=valid, planes=planes, up=up)
     sin_tol, cos_tol = np.sin(p.wall_perpendicular_tolerance_rad), np.cos(p.wall_perpendicular_tolerance_rad)
     walls, wall_pts = [], []
     for pl, q in planes:

@@ -60,3 +60,42 @@ def test_empty_bin_shows_no_cloth(seed):
     Tcw = np.linalg.inv(T)
     centre = Tcw[:3, :3] @ sc.T_world_object[:3, 3] + Tcw[:3, 3]
     assert abs(centre @ r.bottom_plane[:3] + r.bottom_plane[3]) < 0.003
+
+
+def _sheet(B, half=(0.2, 0.15), n=(41, 31)):
+    """A cloth stand-in on a bin's bottom (no physics): a sheet 1.2 cm up with two crossing 2-3 cm
+    folds, as world-frame mesh vertices and faces; ``B`` the bin's pose (centre of the inner bottom)."""
+    x, y = np.meshgrid(np.linspace(-half[0], half[0], n[0]), np.linspace(-half[1], half[1], n[1]))
+    z = 0.012 + 0.03 * np.exp(-(y - 0.04) ** 2 / 0.0003) + 0.02 * np.exp(-(x + 0.08) ** 2 / 0.0003)
+    v = np.c_[x.ravel(), y.ravel(), z.ravel()] @ B[:3, :3].T + B[:3, 3]
+    i = np.arange(n[0] * n[1]).reshape(n[1], n[0])
+    a, b, c, d = i[:-1, :-1].ravel(), i[:-1, 1:].ravel(), i[1:, :-1].ravel(), i[1:, 1:].ravel()
+    return v, np.r_[np.c_[a, b, d], np.c_[a, d, c]].astype(np.int32)
+
+
+def _near_view(seed, above_rim_m, cloth):
+    """Straight down over the centre of a large bin, close enough that its walls leave the image."""
+    sc = make_scene("bin", seed, has_cloth=False, randomize="wide")
+    B = sc.bin_T_world
+    T = np.eye(4)
+    T[:3, :3] = np.array([[1.0, 0.0, 0.0], [0.0, -1.0, 0.0], [0.0, 0.0, -1.0]]).T
+    T[:3, 3] = B[:3, 3] + [0.0, 0.0, sc.bin_size_m[2] + above_rim_m]
+    v, f = _sheet(B) if cloth else (None, None)
+    fr = render_frame(sc, None, v, f, PROFILES["picoflexx"], T, np.random.default_rng([seed, 4]),
+                      with_ground_truth=False)
+    return sc, T, fr.arrays["depth_m"], fr.arrays["K"]
+
+
+# 0.77 x 0.69 and 0.77 x 0.74 m bins on the floor, 0.3-0.4 m above the rim: no wall plane or rim frame or
+# outline makes a bin (main gave no_bin and no pose); what is visible of the cloth is still ranked
+@pytest.mark.parametrize("seed,above_rim_m", [(2030, 0.3), (2030, 0.4), (2047, 0.3)])
+def test_cloth_in_a_bin_not_found_whole_is_still_ranked(seed, above_rim_m):
+    sc, T, depth, K = _near_view(seed, above_rim_m, cloth=True)
+    r = detect_grasps(depth, K)
+    assert r.status == "bin_partial" and len(r.poses) > 0, r.detail
+    assert "bin not found whole" in r.detail
+    top_bin = np.linalg.inv(sc.bin_T_world) @ T @ np.r_[r.best[:3, 3], 1.0]
+    assert np.all(np.abs(top_bin[:2]) < [0.2, 0.15]), top_bin        # on the sheet
+    assert 0.02 < top_bin[2] < 0.07, top_bin                           # on a fold, not the bottom
+    empty = detect_grasps(_near_view(seed, above_rim_m, cloth=False)[2], K)
+    assert len(empty.poses) == 0, empty.detail                          # the empty bin: nothing to rank
