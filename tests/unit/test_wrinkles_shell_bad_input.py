@@ -91,3 +91,21 @@ def test_depth_before_camera_info_waits_for_it(scenes):
     _feed(node, pairer, "camera_info", msgs.camera_info(sc["K"], 224, 171, 7, "camera"), Meta("c", 1, 7, 7))
     grasps = [m for o, m in rec.published if o == "grasps"]
     assert len(grasps) == 1 and msgs.stamp_ns(grasps[0]) == 7 and len(grasps[0].poses) > 0
+
+
+def test_static_frames_are_fused_until_the_scene_changes(scenes):
+    """Frames of a static view are fused (param fuse_frames, per-pixel median); a moved scene starts anew."""
+    sc = scenes["cloth_over_wall"]
+    rec = Recorder()
+    node = WrinkleGrasps("wrinkles", {"fuse_frames": 3}, rec)
+    node.setup()
+    pairer = Pairer(WrinkleGrasps.inputs)
+    _feed(node, pairer, "camera_info", msgs.camera_info(sc["K"], 224, 171, 1, "camera"), Meta("c", 0, 1, 1))
+    rng = np.random.default_rng(0)
+    frames = [sc["depth_m"] + rng.normal(0.0, 0.006, sc["depth_m"].shape).astype(np.float32) for _ in range(4)]
+    moved = sc["depth_m"].copy()
+    moved[:, :100] -= 0.2                       # something 20 cm nearer over half the view
+    for i, d in enumerate(frames + [moved]):
+        _feed(node, pairer, "depth", msgs.depth_image(d, 2 + i, "camera"), Meta("d", i, 2 + i, 2 + i))
+    used = [d.split("; ")[-2] for _, d in rec.statuses]
+    assert used == ["1 frame", "2 frames", "3 frames", "3 frames", "1 frame"], rec.statuses
