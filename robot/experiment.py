@@ -3,7 +3,9 @@
 ``laundry experiment bin-picking --cloth hand_towel --grasps N``: the default graph (``pipeline.yaml``)
 runs repeated cycles of perceive, grasp, lift 1 m, release over the bin (the cloth falls back into a
 new configuration); the world node measures each grasp (held / dropped / missed) and this command
-collects the outcomes until N grasps were made. The paper: 76% success over 100 grasps.
+collects the outcomes until N grasps were made. The paper: 76% success over 100 grasps. Several cloths
+(``--cloth hand_towel,bath_towel,shirt``): one bin per cloth, one graph run each, the N grasps shared
+out evenly; the figures per cloth and in all (``merge_summaries``).
 
 ``laundry experiment empty-bin --clothes 4``: four clothes in the bin; every grasp is carried to a
 destination outside the bin (``executive.destination: outside``) and released there, until the bin is
@@ -102,12 +104,16 @@ def table(summary: dict) -> str:
                 f"wall time per grasp (median between outcomes): {'-' if w is None else f'{w:.1f} s'}; "
                 f"one cycle, world ready to outcome (median, max): {_seconds(summary.get('cycle_wall_s'))}, "
                 f"{_seconds(summary.get('cycle_wall_max_s'))}")
+    if summary.get("nudges") or summary.get("excluded_frames"):
+        rows.append(f"frames whose every pose was near an earlier miss: {summary.get('excluded_frames', 0)}; "
+                    f"nudges: {summary.get('nudges', 0)}")
     rows.append(f"not executed (out of reach, before closing): {summary['not_executed']}; "
                 f"returned home (joint space, after a way-point not reached): {summary.get('returned_home', 0)}; "
                 f"wall time {summary['wall_s']:.0f} s")
     if "grasps_to_empty" in summary:
         rows.append(f"bin emptied: {summary['emptied']}; grasps needed: {summary['grasps_to_empty']} "
-                    f"(clothes {summary['clothes']}, left in the bin {summary['left_in_bin']})")
+                    f"(clothes {summary['clothes']}, in the bin at the start {summary.get('in_bin_at_start', '-')}, "
+                    f"left in the bin {summary['left_in_bin']})")
     return "\n".join(rows)
 
 
@@ -131,7 +137,7 @@ def run_experiment(kind: str, graph: Path, sets: list[str], grasps: int | None, 
     stalled, interrupted, graph_exit = False, False, None
     run = GraphSession(graph, run_dir=run_dir, sets=sets, args=["--record", str(record)] if record else ())
     taps = []
-    executions, washer_status, skipped = 0, {}, 0
+    executions, washer_status, skipped, nudges, excluded = 0, {}, 0, 0, 0
     cycles, ready_since = [], None
     try:
         run.start()
@@ -161,6 +167,8 @@ def run_experiment(kind: str, graph: Path, sets: list[str], grasps: int | None, 
                          f"lift {rec['lift_m']:.2f} m, peak pull {rec.get('peak_pull_n', 0):.1f} N, "
                          f"in bin {rec['in_bin']}, {time.monotonic() - t0:.0f} s"
                          + (f"; {rec.get('reason')}, fold {1e3 * rec.get('fold_height_m', 0.0):.1f} mm"
+                            + (f", the fingers moved the cloth {1e3 * rec.get('moved_m', 0.0):.1f} mm"
+                               if rec.get("touched") else "")
                             if rec["outcome"] == "missed" else "")
                          + (f"; pulled {rec.get('pull_m', 0.0):.2f} m, left the door {rec.get('left_door')}, "
                             f"in basket {rec.get('in_basket', 0.0):.2f}" if rec.get("scene") == "washer" else "")
@@ -178,6 +186,12 @@ def run_experiment(kind: str, graph: Path, sets: list[str], grasps: int | None, 
                 if m.code == "return_home":
                     returned_home += 1
                     progress(f"return_home: {m.detail} ({time.monotonic() - t0:.0f} s)")
+                if m.code in ("excluded", "nudge"):
+                    if m.code == "nudge":
+                        nudges += 1
+                    else:
+                        excluded += 1
+                    progress(f"{m.code}: {m.detail} ({time.monotonic() - t0:.0f} s)")
                 if m.code == "skipped":
                     skipped += 1
                     progress(f"skipped: {m.detail} ({time.monotonic() - t0:.0f} s)")
@@ -191,7 +205,9 @@ def run_experiment(kind: str, graph: Path, sets: list[str], grasps: int | None, 
             for _, m, _ in world.drain():
                 if state["code"] in ("", "starting") and (m.code == "ready" or (kind == "washer" and m.code == "empty")):
                     last_outcome = time.monotonic()   # the stall clock starts when the world is up
-                    progress(f"world ready ({time.monotonic() - t0:.0f} s)")
+                    state["in_bin_at_start"] = json.loads(m.detail).get("in_bin")
+                    progress(f"world ready ({time.monotonic() - t0:.0f} s; clothes in the bin: "
+                             f"{state['in_bin_at_start']})")
                 if m.code in ("ready", "empty") and state["code"] not in ("ready", "empty"):
                     ready_since = time.monotonic()     # a cycle starts when the world is ready for it
                 state["code"] = m.code
@@ -225,12 +241,14 @@ def run_experiment(kind: str, graph: Path, sets: list[str], grasps: int | None, 
     extra = {"experiment": kind, "graph": str(graph), "set": sets, "stalled": stalled,
              "interrupted": interrupted, "graph_exit": graph_exit, "run_dir": str(run.run_dir),
              "driver_lost": driver_lost, "executions": executions, "skipped_out_of_reach": skipped,
+             "nudges": nudges, "excluded_frames": excluded,
              "wall_per_grasp_s": round(float(np.median(gaps)), 1) if len(gaps) else None,
              "first_grasp_s": round(arrivals[0] - t0, 1) if arrivals else None,
              "cycle_wall_s": round(float(np.median(cycles)), 1) if cycles else None,
              "cycle_wall_max_s": round(float(np.max(cycles)), 1) if cycles else None, **extra_status}
     if kind == "empty-bin":
-        extra.update(emptied=state["in_bin"] == 0, grasps_to_empty=len(records), left_in_bin=state["in_bin"])
+        extra.update(emptied=state["in_bin"] == 0, grasps_to_empty=len(records), left_in_bin=state["in_bin"],
+                     in_bin_at_start=state.get("in_bin_at_start"))
     return summarise(records, not_executed, time.monotonic() - t0, returned_home, **extra)
 
 
@@ -422,6 +440,30 @@ def _interrupt(signum, _frame):
     raise KeyboardInterrupt(f"signal {signum}")
 
 
+def merge_summaries(blocks: list[dict], wall_s: float) -> dict:
+    """One bin-picking summary of per-cloth blocks (each a ``run_experiment`` summary): counts added,
+    ``by_cloth`` joined, the wall time per grasp the median of the blocks' medians; ``blocks`` keeps each."""
+    out = {o: sum(b.get(o, 0) for b in blocks) for o in ("grasps", *OUTCOMES, "not_executed", "returned_home",
+                                                          "driver_lost", "executions", "skipped_out_of_reach",
+                                                          "nudges", "excluded_frames")}
+    out["by_cloth"] = {}
+    for b in blocks:
+        for k, t in b["by_cloth"].items():
+            m = out["by_cloth"].setdefault(k, {o: 0 for o in OUTCOMES} | {"grasps": 0})
+            for o in m:
+                m[o] += t[o]
+    out["success_rate"] = round(out["held"] / out["grasps"], 3) if out["grasps"] else None
+    med = lambda key: round(float(np.median(v)), 1) if (v := [b[key] for b in blocks if b.get(key) is not None]) else None  # noqa: E731
+    out.update(wall_s=round(wall_s, 1), wall_per_grasp_s=med("wall_per_grasp_s"), cycle_wall_s=med("cycle_wall_s"),
+               cycle_wall_max_s=max((b["cycle_wall_max_s"] for b in blocks if b.get("cycle_wall_max_s") is not None),
+                                    default=None),
+               stalled=any(b.get("stalled") for b in blocks), interrupted=any(b.get("interrupted") for b in blocks),
+               graph_exit=next((b["graph_exit"] for b in blocks if b.get("graph_exit") is not None), None),
+               experiment="bin-picking", blocks=[{k: b.get(k) for k in ("set", "run_dir", "grasps", *OUTCOMES,
+                                                 "not_executed", "wall_per_grasp_s", "stalled")} for b in blocks])
+    return out
+
+
 def cmd_experiment(args) -> int:
     from pipeline.cli import find_graph
     from pipeline.launcher import utc_stamp
@@ -460,16 +502,31 @@ def cmd_experiment(args) -> int:
         sets += [f"camera.sim_origin_m=[{', '.join(map(str, origin))}]", f"camera.sim_yaw_rad={yaw}"]
     sets += args.set
     run_dir = Path(args.run_dir or Path("runs") / f"experiment-{args.kind}-{utc_stamp()}").resolve()
-    print(f"laundry experiment {args.kind}: {graph} with {' '.join(sets)}; run directory {run_dir}", flush=True)
+    cloths = [c.strip() for c in args.cloth.split(",") if c.strip()]
+    # bin picking with several cloths: one bin (one graph run) per cloth, the grasps shared out evenly
+    runs = [(sets, grasps, run_dir)]
+    if args.kind == "bin-picking" and len(cloths) > 1:
+        share = [grasps // len(cloths) + (1 if k < grasps % len(cloths) else 0) for k in range(len(cloths))]
+        runs = [([f"camera.cloth={c}" if x.startswith("camera.cloth=") else x for x in sets], n, run_dir / f"{k + 1:02d}-{c}")
+                for k, (c, n) in enumerate(zip(cloths, share)) if n]
     # SIGTERM and SIGHUP end the experiment as Ctrl-C does: the graph is stopped, the figures printed.
     previous = {s: signal.signal(s, _interrupt) for s in (signal.SIGTERM, signal.SIGHUP)}
+    t_start = time.monotonic()
+    blocks = []
     try:
-        summary = run_experiment(args.kind, graph, sets, grasps, timeout, run_dir,
-                                 progress=lambda s: print(s, flush=True), stall_s=args.stall,
-                                 record=run_dir / f"{args.kind}.mcap" if args.record else None)
+        for run_sets, n, rd in runs:
+            print(f"laundry experiment {args.kind}: {graph} with {' '.join(run_sets)}; run directory {rd}", flush=True)
+            blocks.append(run_experiment(args.kind, graph, run_sets, n, timeout if len(runs) == 1 else
+                                         args.timeout or 240.0 * n + 120, rd,
+                                         progress=lambda s: print(s, flush=True), stall_s=args.stall,
+                                         record=rd / f"{args.kind}.mcap" if args.record else None))
+            if blocks[-1]["interrupted"]:
+                break
     finally:
         for s, h in previous.items():
             signal.signal(s, h)
+    summary = blocks[0] if len(runs) == 1 else merge_summaries(blocks, time.monotonic() - t_start)
+    summary["run_dir"] = str(run_dir)
     if args.kind == "empty-bin":
         summary["clothes"] = extra_clothes
     summary["paper"] = {"bin-picking": {"success_rate": 0.76, "grasps": 100},
@@ -491,7 +548,8 @@ def register(sub) -> None:
                         "--washer-graph)")
     e.add_argument("--washer-graph", default="graphs/washer.yaml",
                    help="washer and paper: the washer graph (default graphs/washer.yaml)")
-    e.add_argument("--cloth", default="hand_towel", help="cloth(s), comma-separated (cycled over the clothes)")
+    e.add_argument("--cloth", default="hand_towel", help="cloth(s), comma-separated: empty-bin cycles them over "
+                   "the clothes; bin-picking makes one bin per cloth, the grasps shared out evenly")
     e.add_argument("--grasps", type=int, default=None,
                    help="bin-picking, washer: grasps to make (default 20); paper: in all (default 100)")
     e.add_argument("--clothes", type=int, default=4, help="empty-bin: clothes in the bin (default 4)")

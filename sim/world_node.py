@@ -31,7 +31,11 @@ outcome judges the pull out of the door (``sim.grasp_cycle``). ``has_cloth: fals
 Driver lost: while the gripper is closed, an ``ee_pose`` silence longer than ``driver_timeout_s`` (the
 arm's driver died), or an ``ee_pose`` / ``gripper`` message from a new publisher (its sequence number
 went back: the driver was restarted sooner), releases the cloth where the gripper last was
-(``released_by: driver_lost`` in the outcome), before the new driver's pose is taken.
+(``released_by: driver_lost`` in the outcome), before the new driver's pose is taken. After such a release
+a ``gripper: closed`` is not a new grasp until the gripper has been seen open (the old driver, only
+starved, still reports the gripper closed: that was counted as a second grasp, closed in mid-air,
+``off_cloth``). The silence is 5 s (as the executive's ``driver_gap_s``): at load 17 on 2 cores, 2 s
+released two held cloths of a 20-grasp run.
 """
 
 from __future__ import annotations
@@ -70,7 +74,7 @@ class SimWorld(Operator):
         "has_cloth": Param(bool, True, "washer: a cloth hangs out of the door (false: the machine alone)"),
         "basket_m": Param(list, [0.40, -0.35], "washer: the basket's centre on the floor, (x in front of the "
                           "front face, y to the machine's left) of the washer frame", unit="m"),
-        "driver_timeout_s": Param(float, 2.0, "gripper closed and no ee_pose for this long: the driver is "
+        "driver_timeout_s": Param(float, 5.0, "gripper closed and no ee_pose for this long: the driver is "
                                   "lost, the cloth is released where it is", unit="s"),
         "cloth": Param(str, "hand_towel", "cloth(s) in the bin, comma-separated (hand_towel, bath_towel, shirt)"),
         "clothes": Param(int, 1, "number of clothes in the bin (the cloth list is cycled)"),
@@ -94,6 +98,8 @@ class SimWorld(Operator):
         "min_lift_m": Param(float, WorldParams.min_lift_m, "lift above the close pose that makes a grasp held",
                             unit="m"),
         "sample_period_s": Param(float, 0.02, "end-effector trajectory sampling while closed", unit="s"),
+        "touch_misses": Param(bool, True, "a missed grasp's fingers touch (and move) the cloth: the gripper's "
+                              "collision body (sim.world.World.touch); false: a miss leaves the scene as it was"),
     }
 
     def setup(self):
@@ -125,6 +131,7 @@ class SimWorld(Operator):
         self.jobs: queue.Queue = queue.Queue()
         self.results: queue.Queue = queue.Queue()
         self.closed = False
+        self.await_open = False       # after a driver-lost release: a closed gripper is not a new grasp yet
         self.last_sample_s = -1.0
         self.attempt = 0
         self.T_ee = None              # the gripper's pose, robot world frame (last ee_pose)
@@ -134,7 +141,12 @@ class SimWorld(Operator):
         self.published_state = None
         self.worker = threading.Thread(target=self._physics, daemon=True)
         self.worker.start()
-        self.set_status("ok", f"{int(self.world.in_bin.sum())} cloth(s) in the {p.scene}")
+        fractions = ", ".join(f"{self.world.specs[i].name} {self.world.bin_fraction(i):.2f}"
+                              for i in range(len(self.world.specs)) if self.world.in_bin[i]) if p.scene == "bin" else ""
+        if fractions:
+            self.log.info("clothes in the bin, share of each over the bin's footprint: %s", fractions)
+        self.set_status("ok", f"{int(self.world.in_bin.sum())} cloth(s) in the {p.scene}"
+                        + (f" (over its footprint: {fractions})" if fractions else ""))
         self.add_timer(1.0 / p.rate_hz, self.tick)
 
     def _T_sim(self) -> np.ndarray:
@@ -153,6 +165,9 @@ class SimWorld(Operator):
             self._release_lost()      # let go where the old driver left the gripper, before the new one's pose
         if name == "gripper":
             closed = bool(msg.data)
+            if self.await_open:          # released as driver lost: the next grasp starts from open
+                self.await_open = closed
+                return
             if closed != self.closed and self.T_ee is not None:
                 self.closed = closed
                 stamp_s = time.time()
@@ -190,7 +205,7 @@ class SimWorld(Operator):
     def _job(self, kind, stamp_s, T, attempt, cycle, last_s):
         """One trajectory event on the physics thread; returns the (cycle, last stamp) carried on."""
         if kind == "close":
-            cycle = GraspCycle(self.world, attempt)
+            cycle = GraspCycle(self.world, attempt, touch_misses=self.params.touch_misses)
             cycle.close(T)
             return cycle, stamp_s
         if cycle is None:
@@ -218,6 +233,7 @@ class SimWorld(Operator):
         self.log.warning("driver lost with the gripper closed (last ee_pose %.1f s ago): releasing the cloth",
                          time.time() - self.last_ee_s)
         self.closed = False
+        self.await_open = True
         self.state = "simulating"
         self.jobs.put(("open", self.last_ee_s, self._T_sim(), "driver_lost"))
 
