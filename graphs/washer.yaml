@@ -18,12 +18,16 @@ nodes:
     # 0.47 m below the torso frame (the bin world's is 0.58 m: with the door that low, grasps with a
     # horizontal approach 0.26 m below its centre, where the cloth hangs, are out of the arm's reach).
     # basket_m puts the basket 0.40 m in front of the machine and 0.35 m to its right (the robot's left).
+    # rehang every_grasp: after every grasp, held or missed, the next configuration is hung in (paper 001
+    # sec. VI-A: "after each grasp, the cloth is rearranged manually in a new configuration along the drum
+    # door"); when_out keeps a cloth still hanging out for the next grasp. The executive's phase input:
+    # a configuration it gives up (none of its poses in reach) is replaced too.
     # python -m robot.reach --washer measures the cycle over the door region (robot/README.md).
     operator: sim.world_node:SimWorld
     params: {scene: washer, cloth: hand_towel, grid: [], profile: picoflexx, rate_hz: 2, seed: 1,
              cache_dir: runs/sim_cache, sim_origin_m: [-0.1853, 0.2073, -0.473], sim_yaw_rad: 0.1679,
-             basket_m: [0.40, -0.35]}
-    inputs: {ee_pose: driver/ee_pose, gripper: driver/gripper_state}
+             basket_m: [0.40, -0.35], rehang: every_grasp}
+    inputs: {ee_pose: driver/ee_pose, gripper: driver/gripper_state, executive_phase: executive/phase}
     restart: on-failure
 
   - id: washer
@@ -31,13 +35,17 @@ nodes:
     # The machine of the world's scene seed 1 (python -c "from sim.scenes import make_scene;
     # print(make_scene('washer', 1).params['washer'])"): P_O is built for it at start; the door angle is
     # estimated per frame; the world's up comes from the camera's world -> camera transform on tf.
-    params: {machine: {door_center_height_m: 0.5032, door_radius_m: 0.1684}}
+    # min_fused_frames 8: grasps only from the pinch replay over 8 frames of the static view (after the cloth
+    # moved, the first 7 frames' grasps are held back, status fusing).
+    params: {machine: {door_center_height_m: 0.5032, door_radius_m: 0.1684}, min_fused_frames: 8}
     inputs: {depth: camera/depth, camera_info: camera/camera_info, tf: camera/tf}
     restart: on-failure
 
   - id: executive
     operator: robot.nodes:GraspExecutive
-    params: {arm: baxter_left, destination: basket, reach_check: 5}
+    # give_up_after: 20 poses in a row out of reach (a whole ranked list) and the configuration is given
+    # up (phase unreachable): the world hangs the next one in instead of the run stalling.
+    params: {arm: baxter_left, destination: basket, reach_check: 5, give_up_after: 20}
     inputs: {grasps: washer/grasps, tf: camera/tf, joint_states: driver/joint_states, outcome: camera/grasp_outcome}
     restart: on-failure
 

@@ -98,7 +98,8 @@ def table(summary: dict) -> str:
                                                          or "none"))
     w = summary.get("wall_per_grasp_s")
     rows.append(f"executions started: {summary.get('executions', 0)}; poses skipped out of reach: "
-                f"{summary.get('skipped_out_of_reach', 0)}; driver lost: {summary.get('driver_lost', 0)}; "
+                f"{summary.get('skipped_out_of_reach', 0)}; configurations given up (none in reach): "
+                f"{summary.get('given_up_unreachable', 0)}; driver lost: {summary.get('driver_lost', 0)}; "
                 f"wall time per grasp (median between outcomes): {'-' if w is None else f'{w:.1f} s'}; "
                 f"one cycle, world ready to outcome (median, max): {_seconds(summary.get('cycle_wall_s'))}, "
                 f"{_seconds(summary.get('cycle_wall_max_s'))}")
@@ -131,7 +132,7 @@ def run_experiment(kind: str, graph: Path, sets: list[str], grasps: int | None, 
     stalled, interrupted, graph_exit = False, False, None
     run = GraphSession(graph, run_dir=run_dir, sets=sets, args=["--record", str(record)] if record else ())
     taps = []
-    executions, washer_status, skipped = 0, {}, 0
+    executions, washer_status, skipped, given_up = 0, {}, 0, 0
     cycles, ready_since = [], None
     try:
         run.start()
@@ -181,6 +182,9 @@ def run_experiment(kind: str, graph: Path, sets: list[str], grasps: int | None, 
                 if m.code == "skipped":
                     skipped += 1
                     progress(f"skipped: {m.detail} ({time.monotonic() - t0:.0f} s)")
+                if m.code == "unreachable":
+                    given_up += 1
+                    progress(f"unreachable: {m.detail} ({time.monotonic() - t0:.0f} s)")
                 if m.code == "pull":
                     progress(f"pull ({time.monotonic() - t0:.0f} s)")
                 if m.code == "failed" and m.detail.startswith("driver lost"):
@@ -225,6 +229,7 @@ def run_experiment(kind: str, graph: Path, sets: list[str], grasps: int | None, 
     extra = {"experiment": kind, "graph": str(graph), "set": sets, "stalled": stalled,
              "interrupted": interrupted, "graph_exit": graph_exit, "run_dir": str(run.run_dir),
              "driver_lost": driver_lost, "executions": executions, "skipped_out_of_reach": skipped,
+             "given_up_unreachable": given_up,
              "wall_per_grasp_s": round(float(np.median(gaps)), 1) if len(gaps) else None,
              "first_grasp_s": round(arrivals[0] - t0, 1) if arrivals else None,
              "cycle_wall_s": round(float(np.median(cycles)), 1) if cycles else None,

@@ -223,6 +223,9 @@ class GraspExecutive(Operator):
     same controller and executive): the first one the arm gets the gripper to is executed; each one
     out of reach is said so on ``phase`` (code ``skipped``) and kept out of the next choices like a
     failed execution; when none of them is reachable the frame is left and the next one waited for.
+    After ``give_up_after`` poses in a row out of reach (0 = never) the scene is given up: ``phase`` says
+    ``unreachable`` (the washer world then hangs the next configuration in, as the person running the
+    experiment would), the failures are forgotten and the next frame waited for.
 
     Driver lost: joint states whose publisher's sequence number starts again (the driver died and was
     restarted), or whose stamps jump by more than ``driver_gap_s`` (5 s: the gap between two received
@@ -257,6 +260,9 @@ class GraspExecutive(Operator):
               "basket_frame": Param(str, "basket", "frame id of the basket beside the washer in tf"),
               "reach_check": Param(int, 0, "check up to this many ranked poses for reach (closed loop without a "
                                    "bus, up to the approach) and execute the first reachable one; 0 = off"),
+              "give_up_after": Param(int, 0, "poses found out of reach in a row (reach check) after which the "
+                                     "scene is given up: phase unreachable, the failures forgotten (the washer "
+                                     "world hangs the next configuration in); 0 = never"),
               "driver_gap_s": Param(float, 5.0, "joint-state stamps this far apart (or a new publisher): the "
                                     "driver was lost, the execution in progress ends", unit="s"),
               "linear_speed_m_s": Param(float, ExecutiveParams.linear_speed_m_s, "way-point speed limit", unit="m/s"),
@@ -275,6 +281,7 @@ class GraspExecutive(Operator):
         self.executive = None
         self.tally = OutcomeTally()
         self.retry = RetryExclusion(self.params.retry_exclusion_m)
+        self.out_of_reach_run = 0                # poses found out of reach since the last execution started
         self.current_xyz = None                  # world position of the grasp being executed
         self.last_js = None                      # (stamp ns, seq) of the newest joint state
         self.door = self.basket = None
@@ -395,8 +402,17 @@ class GraspExecutive(Operator):
             self.log.info("%s", msg)
             self.publish("phase", msgs.status("skipped", msg, now_ns, "world"))
             self.retry.not_executed(T[:3, 3].copy())
-        self.set_status("unreachable", f"none of the best {len(order)} poses is in reach; waiting for the next frame")
+            self.out_of_reach_run += 1
         self.accept_after_ns = now_ns
+        if self.params.give_up_after > 0 and self.out_of_reach_run >= self.params.give_up_after:
+            msg = f"{self.out_of_reach_run} poses in a row out of reach: the scene is given up"
+            self.log.warning("%s", msg)
+            self.publish("phase", msgs.status("unreachable", msg, now_ns, "world"))
+            self.set_status("unreachable", msg)
+            self.out_of_reach_run = 0
+            self.retry = RetryExclusion(self.params.retry_exclusion_m)     # the next scene is another one
+            return None
+        self.set_status("unreachable", f"none of the best {len(order)} poses is in reach; waiting for the next frame")
         return None
 
     def _near_limits(self, q, band_rad: float = 0.25) -> str:
@@ -435,6 +451,7 @@ class GraspExecutive(Operator):
                 return
             T, T_plan = found
             T_ee_twin = None
+            self.out_of_reach_run = 0
         else:
             T = self.retry.choose(Ts)
         rank = next(k for k, U in enumerate(Ts) if U is T)

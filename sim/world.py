@@ -38,7 +38,10 @@ footprint on the floor beside the machine (``washer_frames``; no walls: the rele
 floor there, ``basket_fraction`` says how much of it lies inside). After a release, a cloth that no
 longer hangs out of the door (taken out, or fallen wholly in or out: ``sim.crumple``'s
 ``not_hanging_out``, or less than 5 % of it in front of the door) is taken away and ``refill`` hangs the next configuration in, as a person keeping
-the experiment going would do; one still hanging out stays as it is for the next grasp.
+the experiment going would do; one still hanging out stays as it is for the next grasp, unless
+``rehang_every_grasp`` (paper 001 sec. VI-A: "after each grasp, the cloth is rearranged manually in a new
+configuration along the drum door"): then every grasp, held or missed, is followed by the next
+configuration. ``rehang()`` does the same on request (a configuration the robot gave up).
 
 Replaying a robot's grasp on a ``World`` (close, follow the end effector, open, the measured
 outcome): ``sim.grasp_cycle``; the Zenoh operator around both: ``sim.world_node:SimWorld``.
@@ -160,6 +163,7 @@ class World:
         self._static_rs = None
         self.hangs = None          # washer: iterator of the next (vertices, plastic) hanging out of the door
         self.refill_pending: list[int] = []   # washer: clothes taken away, the next one not yet hung in
+        self.rehang_every_grasp = False    # washer: a new configuration after every grasp, held or not (paper 001 sec. VI-A)
         self.T_world_basket = None  # washer: the basket frame (sim world)
         for i in range(len(self.specs)):   # start every cloth parked until placed
             self.park(i)
@@ -416,7 +420,8 @@ class World:
 
         removed, returned = [], []
         for i in range(len(self.specs)):
-            if self.in_bin[i] and (state_reject_reason(self.scene, self.vertices(i)) != "ok"
+            if self.in_bin[i] and (self.rehang_every_grasp
+                                   or state_reject_reason(self.scene, self.vertices(i)) != "ok"
                                    or self.outside_fraction(i) < MIN_OUTSIDE_FRACTION):
                 self.park(i)
                 removed.append(i)
@@ -424,6 +429,17 @@ class World:
                     self.refill_pending.append(i)
                     returned.append(i)
         return removed, returned
+
+    def rehang(self) -> list[int]:
+        """Washer: take every cloth away and hang the next configuration in (the person rearranging the cloth
+        when the robot gives a configuration up, e.g. none of its poses is in reach). Returns the clothes hung in."""
+        if self.hangs is None:
+            return []
+        for i in range(len(self.specs)):
+            if self.in_bin[i]:
+                self.park(i)
+                self.refill_pending.append(i)
+        return self.refill()
 
     def refill(self) -> list[int]:
         """Washer: hang the next configuration in for every cloth taken away (simulated once, then cached:
@@ -516,11 +532,12 @@ def washer_hangs(scene: Scene, spec: ClothSpec, seed: int, cache_dir: str | None
 
 def build_washer_world(cloth: str, seed: int, profile: str = "picoflexx", grid=None, cache_dir: str | None = None,
                        params: WorldParams = WorldParams(), log=None, hang_seed: int | None = None,
-                       has_cloth: bool = True, basket_m=(0.40, -0.35)):
+                       has_cloth: bool = True, basket_m=(0.40, -0.35), rehang_every_grasp: bool = False):
     """(World, T_world_camera (sim world), K, profile) of the washer of scene ``seed`` with ``cloth``
     hanging out of its door (``washer_hangs`` from ``hang_seed``, default ``seed``; the first is what
     ``sim.dataset.make_sample("washer", cloth, seed)`` simulates) or, ``has_cloth`` False, none (the
-    cloth is parked out of view). The camera as ``make_sample`` places it."""
+    cloth is parked out of view). The camera as ``make_sample`` places it. ``rehang_every_grasp``: the next
+    configuration after every grasp (``World.rehang_every_grasp``)."""
     from .camera import PROFILES, sample_camera_pose
     from .scenes import make_scene
 
@@ -531,6 +548,7 @@ def build_washer_world(cloth: str, seed: int, profile: str = "picoflexx", grid=N
     world = World(scene, [spec], params)
     world.T_world_basket = washer_frames(scene, basket_m)[1]
     world.hangs = washer_hangs(scene, spec, seed if hang_seed is None else hang_seed, cache_dir, log)
+    world.rehang_every_grasp = bool(rehang_every_grasp)
     if has_cloth:
         world.place_from_sample(0, *next(world.hangs))
     return world, T_wc, prof.K, prof

@@ -27,6 +27,9 @@ of scene ``seed`` with the cloth hanging out of its door, the camera in front of
 ``world -> washer_door`` (the door's centre, x out of the front face) and ``world -> basket`` (the
 basket's floor beside the machine, ``basket_m`` of the washer frame) instead of ``world -> bin``; the
 outcome judges the pull out of the door (``sim.grasp_cycle``). ``has_cloth: false``: the machine alone.
+``rehang``: the next configuration is hung in once the cloth no longer hangs out (``when_out``), or after
+every grasp (``every_grasp``, the paper's protocol); and whenever the executive's ``phase`` says
+``unreachable`` (it gave the configuration up: none of its poses in reach) while the world is ready.
 
 Driver lost: while the gripper is closed, an ``ee_pose`` silence longer than ``driver_timeout_s`` (the
 arm's driver died), or an ``ee_pose`` / ``gripper`` message from a new publisher (its sequence number
@@ -58,7 +61,10 @@ class SimWorld(Operator):
     inputs = {"ee_pose": Input("geometry_msgs/msg/PoseStamped", queue=8, policy="latest", optional=True,
                                doc="the gripper's pose in the robot's world frame (the arm driver's ee_pose)"),
               "gripper": Input("std_msgs/msg/Bool", queue=4, policy="latest", optional=True,
-                               doc="gripper state, true = closed")}
+                               doc="gripper state, true = closed"),
+              "executive_phase": Input("laundry_msgs/msg/Status", queue=4, policy="latest", optional=True,
+                                       doc="washer: the executive's phase; code unreachable = it gave the "
+                                           "configuration up, the next one is hung in")}
     outputs = {"depth": Output("sensor_msgs/msg/Image", "depth, 32FC1 metres, NaN = no data"),
                "camera_info": Output("sensor_msgs/msg/CameraInfo", "intrinsics of the depth image"),
                "tf": Output("tf2_msgs/msg/TFMessage", "world -> camera, world -> bin", key="tf"),
@@ -68,6 +74,9 @@ class SimWorld(Operator):
         "scene": Param(str, "bin", "bin (bin picking) or washer (the cloth hanging out of a front-loader's door)",
                        choices=("bin", "washer")),
         "has_cloth": Param(bool, True, "washer: a cloth hangs out of the door (false: the machine alone)"),
+        "rehang": Param(str, "when_out", "washer: when the next configuration is hung in: when_out (the cloth no "
+                        "longer hangs out of the door, e.g. pulled out) or every_grasp (after every grasp, held or "
+                        "missed: paper 001 sec. VI-A)", choices=("when_out", "every_grasp")),
         "basket_m": Param(list, [0.40, -0.35], "washer: the basket's centre on the floor, (x in front of the "
                           "front face, y to the machine's left) of the washer frame", unit="m"),
         "driver_timeout_s": Param(float, 2.0, "gripper closed and no ee_pose for this long: the driver is "
@@ -106,7 +115,7 @@ class SimWorld(Operator):
         if p.scene == "washer":
             self.world, T_wc, self.K, self.profile = build_washer_world(
                 cloths[0], p.seed, p.profile, p.grid or None, p.cache_dir or None, wp, self.log, drop_seed,
-                p.has_cloth, p.basket_m)
+                p.has_cloth, p.basket_m, p.rehang == "every_grasp")
         else:
             self.world, T_wc, self.K, self.profile = build_world(cloths, p.seed, p.profile, p.grid or None,
                                                                  p.cache_dir or None, wp, self.log, drop_seed)
@@ -127,6 +136,7 @@ class SimWorld(Operator):
         self.closed = False
         self.last_sample_s = -1.0
         self.attempt = 0
+        self.rehung = 0               # washer: configurations given up by the executive (unreachable)
         self.T_ee = None              # the gripper's pose, robot world frame (last ee_pose)
         self.state = "ready"
         self.frame = self.world.render(self.profile, self.T_wc_sim, self.rng)
@@ -149,6 +159,14 @@ class SimWorld(Operator):
         return meta.seq is not None and prev is not None and meta.seq < prev
 
     def on_input(self, name, msg, meta):
+        if name == "executive_phase":
+            if (msg.code == "unreachable" and self.params.scene == "washer" and not self.closed
+                    and self.state == "ready" and self.world.in_bin.any()):
+                self.log.info("the executive gave the configuration up (%s): hanging the next one in", msg.detail)
+                self.state = "refilling"
+                self.rehung += 1
+                self.jobs.put(("rehang", time.time(), None, None))
+            return
         if self._new_driver(name, meta) and self.closed:
             self._release_lost()      # let go where the old driver left the gripper, before the new one's pose
         if name == "gripper":
@@ -189,6 +207,10 @@ class SimWorld(Operator):
 
     def _job(self, kind, stamp_s, T, attempt, cycle, last_s):
         """One trajectory event on the physics thread; returns the (cycle, last stamp) carried on."""
+        if kind == "rehang":
+            self.world.rehang()
+            self.results.put(("frame", None, self.world.render(self.profile, self.T_wc_sim, self.rng)))
+            return None, last_s
         if kind == "close":
             cycle = GraspCycle(self.world, attempt)
             cycle.close(T)
@@ -252,7 +274,7 @@ class SimWorld(Operator):
         busy = self.state in ("holding", "simulating", "settling", "refilling") or not self.jobs.empty()
         if self.state != self.published_state or self.frame_index % 5 == 0:
             self.publish("world_state", msgs.status(self.state, json.dumps(
-                {"in_bin": int(self.world.in_bin.sum()), "attempts": self.attempt,
+                {"in_bin": int(self.world.in_bin.sum()), "attempts": self.attempt, "rehung": self.rehung,
                  "sim_time_s": round(self.world.sim_time_s, 1), "physics_wall_s": round(self.world.wall_time_s, 1)}),
                 stamp, "world"))
             self.published_state = self.state

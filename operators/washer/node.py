@@ -45,7 +45,11 @@ class TfUpHint:
 class WasherRecovery(Operator):
     """Washing-machine recovery (paper 001 sec. IV): registers the machine model to each depth frame,
     computes the difference map and the recovery grasp poses. ``status`` carries the core's status
-    (``ok``, ``no_misplaced_cloth``, ``poor_fit``, ``no_valid_depth``, ... see ``core``) every frame."""
+    (``ok``, ``no_misplaced_cloth``, ``poor_fit``, ``no_valid_depth``, ... see ``core``) every frame, or
+    ``fusing``: cloth found, but fewer than ``min_fused_frames`` frames of the static view fused yet for the
+    pinch replay, so the frame's grasps are held back (an empty PoseArray; at most ``min_fused_frames``
+    frames in a row): with the arm in the loop the first frame after the cloth moved would otherwise be
+    grasped from, on one frame's range noise."""
 
     inputs = {"depth": Input("sensor_msgs/msg/Image", queue=1, policy="latest",
                              pair_with=("camera_info",), pair_by="latest"),
@@ -71,6 +75,9 @@ class WasherRecovery(Operator):
               "fuse_frames": Param(int, RecoveryParams.fuse_frames, "frames of a static view (this one and the "
                                    "previous ones whose machine pose agrees within 5 mm / 1 deg) fused, per-pixel "
                                    "median, for the recovery's pinch replay (recovery.py, step 3); 1 = this frame only"),
+              "min_fused_frames": Param(int, 1, "grasps are published once this many frames of the static view "
+                                        "are fused (after a scene change the first frames hold theirs back, "
+                                        "status fusing; at most this many frames in a row); 1 = every frame's"),
               "track": Param(bool, True, "start ICP from the previous frame's pose; global search when it fails"),
               "up_hint": Param(list, [0.0, -1.0, 0.0], "the world's up in the camera frame (x, y, z), used "
                                "while no world -> camera transform near the frame's stamp came on tf"),
@@ -97,6 +104,7 @@ class WasherRecovery(Operator):
         self.up_hint = np.asarray(self.params.up_hint, dtype=np.float64)
         self.tf_up = TfUpHint(int(self.params.max_tf_offset_s * 1e9))
         self.depth_history: list = []      # (T_camera_washer, depth) of the previous frames
+        self.held_back = 0                 # frames in a row whose grasps were held back (min_fused_frames)
 
     def on_input(self, name, msg, meta):
         # "depth" comes with its camera_info (a depth that arrives first waits for it); "tf" on its own.
@@ -131,8 +139,17 @@ class WasherRecovery(Operator):
         self.publish("difference", msgs.point_cloud(pts, stamp, frame))
         if res.difference is not None:
             self.publish("difference_map", msgs.depth_image(res.difference.difference_m, stamp, frame))
+        need = self.params.min_fused_frames
+        if res.status == "ok" and res.frames_used < need and self.held_back < need:
+            self.held_back += 1             # too few frames of this view fused yet: no grasps from this one
+            self.publish("grasps", msgs.pose_array(np.zeros((0, 4, 4)), stamp, frame))
+            self._status("fusing", f"{res.frames_used} of {need} frames fused, grasps held back; {res.detail}; "
+                         f"{up_source}", stamp, frame)
+            return
+        self.held_back = 0
         self.publish("grasps", msgs.pose_array(res.poses, stamp, frame))
-        self._status(res.status, f"{res.detail}; {up_source}", stamp, frame)
+        fused = f"; {res.frames_used} frames fused" if res.status == "ok" else ""
+        self._status(res.status, f"{res.detail}{fused}; {up_source}", stamp, frame)
 
     def _changed(self, before: np.ndarray, depth: np.ndarray) -> bool:
         """More than ``scene_change_share`` of the pixels valid in both frames moved by more than

@@ -115,3 +115,16 @@ def test_driver_killed_mid_pull_the_cloth_is_released_and_the_experiment_goes_on
     info = read_info(rec)
     for key in ("laundry/camera/grasp_outcome", "laundry/executive/phase"):
         assert info.channels[key].missed == 0, key
+
+
+def test_a_configuration_out_of_reach_is_given_up_and_the_next_one_hung_in(tmp_path, sim_cache):
+    """The machine stood 1.5 m away: no pose is in reach; after give_up_after poses out of reach in a row the
+    executive says unreachable (instead of stalling on the configuration for ever) and the world hangs the
+    next one in; with every configuration out of reach the run then ends stalled, no grasp made."""
+    code, text, s = run(["--grasps", "1", "--stall", "90", "--set", "camera.sim_origin_m=[1.5, 1.5, -0.473]",
+                         "--set", "executive.give_up_after=4", "--cache-dir", str(sim_cache),
+                         "--run-dir", str(tmp_path / "run")], tmp_path)
+    assert code == 1 and s["stalled"] and s["grasps"] == 0 and s["executions"] == 0, text
+    assert s["given_up_unreachable"] >= 1 and s["skipped_out_of_reach"] >= 4, text
+    assert "unreachable: 4 poses in a row out of reach" in text, text
+    assert "hanging the next one in" in (tmp_path / "run" / "logs" / "camera.log").read_text()

@@ -81,6 +81,24 @@ def test_driver_lost_mid_pull_releases_the_cloth_where_it_is(cache, core):
     assert world.in_bin[0] and rec.removed == []           # still hanging out: stays for the next grasp
 
 
+def test_every_grasp_rehangs_a_missed_one_too_and_a_given_up_configuration_is_replaced(cache, core):
+    world, T_wc, K, prof = build_washer_world("hand_towel", 1, grid=(12, 20), cache_dir=str(cache),
+                                              rehang_every_grasp=True)
+    before = world.vertices().copy()
+    T_door, T_basket = washer_frames(world.scene)
+    G = T_door.copy()                                      # in front of the door, 0.3 m out: nothing to pinch
+    G[:3, 3] += 0.3 * T_door[:3, 0]
+    cycle = GraspCycle(world, 1)
+    assert cycle.close(G).reason == "off_cloth"
+    rec = pull_out(cycle, G, T_door, T_basket, steps=4)
+    assert rec.outcome == "missed" and rec.removed == [0] and rec.returned == [0]   # the paper's protocol
+    assert world.refill() == [0] and world.in_bin[0]
+    after_miss = world.vertices().copy()
+    assert np.abs(after_miss - before).max() > 0.05          # another configuration hangs out of the door
+    assert world.rehang() == [0] and world.in_bin[0]         # given up (none in reach): the next one
+    assert np.abs(world.vertices() - after_miss).max() > 0.05 and world.door_fraction() > 0.2
+
+
 def test_machine_without_cloth_recovery_finds_none(cache, core):
     world, T_wc, K, prof = build_washer_world("hand_towel", 1, grid=(12, 20), cache_dir=str(cache), has_cloth=False)
     assert not world.in_bin.any()
