@@ -45,7 +45,9 @@ nodes:
     operator: robot.nodes:GraspExecutive
     # give_up_after: 20 poses in a row out of reach (a whole ranked list) and the configuration is given
     # up (phase unreachable): the world hangs the next one in instead of the run stalling.
-    params: {arm: baxter_left, destination: basket, reach_check: 5, give_up_after: 20}
+    # home_after_cycle: back home in joint space after every cycle: the arm left over the basket sat near
+    # the limits of left_s0 and left_w1, from where the reach check found most poses out of reach.
+    params: {arm: baxter_left, destination: basket, reach_check: 5, give_up_after: 20, home_after_cycle: true}
     inputs: {grasps: washer/grasps, tf: camera/tf, joint_states: driver/joint_states, outcome: camera/grasp_outcome}
     restart: on-failure
 

@@ -45,6 +45,9 @@ class ExecutiveParams:
     # Joint-space escape (ours, see GraspExecutive): after a motion phase that failed, return to the home
     # posture along a straight line in joint space, then end failed. Needs ``q_home_rad`` and ``q_rad``.
     return_home: bool = True
+    # After the plan's last way-point, back to the home posture the same way (then done): the next grasp's
+    # reach check and execution start from home, not from wherever the last one left the arm (ours).
+    home_after_done: bool = False
     joint_speed_rad_s: float = 0.5  # of the joint that moves farthest (the duration's limit)
     joint_tolerance_rad: float = 0.02  # every joint within this of home ends the return
 
@@ -110,6 +113,8 @@ class GraspExecutive:
     the pose). Once every joint is within ``joint_tolerance_rad`` of home (or ``settle_timeout_s``
     after the interpolation) the execution ends ``failed``, with the original failure's message
     (``"pre_grasp: not reached ...; returned home in 3.1 s"``), and the next grasp starts from home.
+    With ``home_after_done`` the same joint-space return follows the plan's last way-point too (message
+    ``"cycle done; returning home ..."``), and the execution then ends ``done``.
     """
 
     def __init__(self, plan: list[Waypoint], params: ExecutiveParams | None = None,
@@ -119,6 +124,7 @@ class GraspExecutive:
         self.q_home_rad = None if q_home_rad is None else np.asarray(q_home_rad, float).copy()
         self._q_start: np.ndarray | None = None
         self._failure_message = ""
+        self._home_then_done = False
         self.index = -1
         self.phase = Phase.IDLE
         self.history: list[PhaseRecord] = []
@@ -215,6 +221,10 @@ class GraspExecutive:
             rec = self.history[-1]
             rec.end_s = now_s
             rec.position_error_m, rec.orientation_error_rad = pose_error(T_world_ee, wp.T_world_ee)
+            if (self.index + 1 >= len(self.plan) and p.home_after_done and self.q_home_rad is not None
+                    and q_rad is not None):
+                self._home_then_done = True
+                return self._begin_return_home(now_s, T_world_ee, q_rad, "cycle done")
             self._begin(self.index + 1, now_s, T_world_ee)
             changed = True
             if self.finished:
@@ -264,10 +274,10 @@ class GraspExecutive:
                 rec = self.history[-1]
                 rec.end_s = now_s
                 rec.position_error_m = err   # here: the largest joint error, rad
-                self.phase = Phase.FAILED
-                self.history.append(PhaseRecord(Phase.FAILED, now_s, now_s))
+                self.phase = Phase.DONE if self._home_then_done else Phase.FAILED
+                self.history.append(PhaseRecord(self.phase, now_s, now_s))
                 how = f"returned home in {t:.1f} s" if reached else f"home not reached ({err:.3f} rad)"
-                return ExecutiveCommand(Phase.FAILED, self._target.copy(), np.zeros(6), False, True,
+                return ExecutiveCommand(self.phase, self._target.copy(), np.zeros(6), False, True,
                                         f"{self._failure_message}; {how}")
         return ExecutiveCommand(Phase.RETURN_HOME, self._target.copy(), np.zeros(6), False, False, "", 1.0,
                                 q_t, qdot_t)

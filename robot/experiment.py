@@ -176,7 +176,7 @@ def run_experiment(kind: str, graph: Path, sets: list[str], grasps: int | None, 
             for _, m, _ in phase.drain():
                 if m.code == "pre_grasp":
                     executions += 1
-                if m.code == "return_home":
+                if m.code == "return_home" and not m.detail.startswith("cycle done"):
                     returned_home += 1
                     progress(f"return_home: {m.detail} ({time.monotonic() - t0:.0f} s)")
                 if m.code == "skipped":

@@ -223,6 +223,9 @@ class GraspExecutive(Operator):
     same controller and executive): the first one the arm gets the gripper to is executed; each one
     out of reach is said so on ``phase`` (code ``skipped``) and kept out of the next choices like a
     failed execution; when none of them is reachable the frame is left and the next one waited for.
+    At the washer (``destination: basket``) the check runs through the pull: of the two twins the first whose
+    pull ends within ``pull_short_m`` of its way-point is executed (else the one whose pull ends nearer): a
+    twin that reaches the grasp can turn the wrist toward its limit and end the pull 0.07-0.13 m short.
     After ``give_up_after`` poses in a row out of reach (0 = never) the scene is given up: ``phase`` says
     ``unreachable`` (the washer world then hangs the next configuration in, as the person running the
     experiment would), the failures are forgotten and the next frame waited for.
@@ -260,6 +263,9 @@ class GraspExecutive(Operator):
               "basket_frame": Param(str, "basket", "frame id of the basket beside the washer in tf"),
               "reach_check": Param(int, 0, "check up to this many ranked poses for reach (closed loop without a "
                                    "bus, up to the approach) and execute the first reachable one; 0 = off"),
+              "pull_short_m": Param(float, 0.02, "destination basket: the reach check runs through the pull and "
+                                    "takes the twin whose pull ends within this of its way-point (else the one "
+                                    "whose pull ends nearer)", unit="m"),
               "give_up_after": Param(int, 0, "poses found out of reach in a row (reach check) after which the "
                                      "scene is given up: phase unreachable, the failures forgotten (the washer "
                                      "world hangs the next configuration in); 0 = never"),
@@ -269,7 +275,9 @@ class GraspExecutive(Operator):
               "retry_exclusion_m": Param(float, 0.03, "skip poses this close to a failed grasp of the unchanged scene",
                                          unit="m"),
               "return_home": Param(bool, True, "after a way-point not reached, back to the home posture in joint "
-                                               "space before the next grasp")}
+                                               "space before the next grasp"),
+              "home_after_cycle": Param(bool, False, "after every completed cycle too (phase return_home, "
+                                        "'cycle done'): the next reach check and grasp start from home")}
 
     def setup(self):
         self.arm = load_arm(self.params.arm)
@@ -388,16 +396,27 @@ class GraspExecutive(Operator):
 
         order = self.retry.order(Ts)[:self.params.reach_check]
         params = ExecutiveParams(linear_speed_m_s=self.params.linear_speed_m_s, return_home=False)
+        pull = self.params.destination == "basket"     # the washer: the pull out of the door is checked too
         for T in order:
             rank = next(k for k, U in enumerate(Ts) if U is T)
             near = nearest_symmetric_grasp(T, T_ee)
             other = near.copy()
             other[:3, :2] *= -1.0
+            best = None                                  # (pull shortfall m, twin) of a twin that reaches
             for cand in (near, other):
                 r = execute_in_sim(self.arm, cand, self.scene, self.params.destination, q0_rad=self.q_now,
-                                   max_time_s=30.0, until=Phase.APPROACH, executive_params=params, choose_twin=False)
-                if r.success:
+                                   max_time_s=30.0, until=Phase.PULL if pull else Phase.APPROACH,
+                                   executive_params=params, choose_twin=False)
+                if not r.success:
+                    continue
+                short = next((h.position_error_m or 0.0 for h in r.history if h.phase == Phase.PULL), 0.0)
+                if short <= self.params.pull_short_m:
                     return T, cand
+                if best is None or short < best[0]:
+                    best = (short, cand)
+            if best is not None:
+                self.log.info("grasp pose %d of %d: the pull ends %.2f m short either way", rank + 1, len(Ts), best[0])
+                return T, best[1]
             msg = f"grasp pose {rank + 1} of {len(Ts)} out of reach ({r.message})"
             self.log.info("%s", msg)
             self.publish("phase", msgs.status("skipped", msg, now_ns, "world"))
@@ -462,7 +481,8 @@ class GraspExecutive(Operator):
         self.executive = ExecutiveCore(plan_grasp(T if T_plan is None else T_plan, self.scene, self.params.destination,
                                                   T_world_ee=T_ee_twin),
                                        ExecutiveParams(linear_speed_m_s=self.params.linear_speed_m_s,
-                                                       return_home=self.params.return_home),
+                                                       return_home=self.params.return_home,
+                                                       home_after_done=self.params.home_after_cycle),
                                        self.arm.q_home_rad)
 
 

@@ -102,3 +102,38 @@ def test_reach_check_order_and_a_cycle_run_up_to_the_approach():
     far = execute_in_sim(arm, door_grasp(T_door, (-0.12, 0.0, -0.26), np.pi / 2), scene, "basket",
                          until=Phase.APPROACH, executive_params=ExecutiveParams(return_home=False))
     assert not far.success and "not reached" in far.message
+
+
+def test_one_twin_pulls_out_the_whole_way_where_the_nearer_one_ends_short():
+    """Why the executive's reach check runs through the pull at the washer: a grasp at the door with the
+    sliding axis near vertical; both twins reach it, the nearer in orientation turns the wrist toward its
+    limit and ends the pull centimetres short, the other pulls out within the executive's tolerance."""
+    from robot.planner import nearest_symmetric_grasp
+
+    arm = load_arm("baxter_left")
+    T_door, T_basket = graph_washer()
+    scene = scene_with_washer(SCENES["baxter_left"], T_door, T_basket)
+    G = door_grasp(T_door, (0.05, 0.0, -0.2), np.pi / 2 - 0.3)
+    near = nearest_symmetric_grasp(G, arm.ee_pose(arm.q_home_rad))
+    other = near.copy()
+    other[:3, :2] *= -1.0
+    short = []
+    for T in (near, other):
+        r = execute_in_sim(arm, T, scene, "basket", until=Phase.PULL, executive_params=ExecutiveParams(return_home=False),
+                           choose_twin=False)
+        assert r.success and r.history[-2].phase == Phase.PULL
+        short.append(r.history[-2].position_error_m)
+    assert short[0] > 0.04 and short[1] <= 0.02, short
+
+
+def test_home_after_the_cycle_ends_done_at_the_home_posture():
+    arm = load_arm("baxter_left")
+    T_door, T_basket = graph_washer()
+    scene = scene_with_washer(SCENES["baxter_left"], T_door, T_basket)
+    G = door_grasp(T_door, (0.0, 0.0, -0.11), 0.0)
+    r = execute_in_sim(arm, G, scene, "basket", executive_params=ExecutiveParams(home_after_done=True))
+    phases = [h.phase for h in r.history]
+    assert r.success and phases[-3:] == [Phase.RETREAT, Phase.RETURN_HOME, Phase.DONE], phases
+    assert np.max(np.abs(r.q_rad - arm.q_home_rad)) <= 0.03
+    plain = execute_in_sim(arm, G, scene, "basket")
+    assert plain.success and Phase.RETURN_HOME not in [h.phase for h in plain.history]
