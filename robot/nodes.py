@@ -51,6 +51,15 @@ def _ordered(msg, names) -> np.ndarray | None:
     return _reorder(msg.name, msg.position, names)
 
 
+def _replaced(outcome) -> bool:
+    """The world's outcome says a cloth was taken away and another configuration hung in (the washer world's
+    ``returned``): the scene is a new one."""
+    try:
+        return bool(json.loads(outcome.detail).get("returned")) and json.loads(outcome.detail).get("scene") == "washer"
+    except (ValueError, AttributeError):
+        return False
+
+
 def _twist(v: np.ndarray, stamp_ns: int, frame_id: str):
     V = msgs.msg_class("geometry_msgs/msg/Vector3")
     return msgs.make("geometry_msgs/msg/TwistStamped", header=msgs.header(stamp_ns, frame_id),
@@ -211,7 +220,9 @@ class GraspExecutive(Operator):
 
     Not the same failure twice (ours, beyond the paper, ``robot.outcomes.RetryExclusion``): after a
     grasp that missed or could not be executed, the best-ranked pose farther than
-    ``retry_exclusion_m`` from every such failure since the cloth last moved.
+    ``retry_exclusion_m`` from every such failure since the cloth last moved (at the washer also when the
+    outcome says the world hung another configuration in, ``returned``: every grasp, with ``rehang:
+    every_grasp``).
 
     Washer recovery (paper 001 sec. IV with the arm, ``destination: basket``): grasps are the washer
     node's recovery poses; where tf carries ``world -> washer_door`` (and ``world -> basket``), the pull
@@ -288,7 +299,7 @@ class GraspExecutive(Operator):
         self.accept_after_ns = 0
         self.executive = None
         self.tally = OutcomeTally()
-        self.retry = RetryExclusion(self.params.retry_exclusion_m)
+        self.retry = self._new_retry()
         self.out_of_reach_run = 0                # poses found out of reach since the last execution started
         self.current_xyz = None                  # world position of the grasp being executed
         self.last_js = None                      # (stamp ns, seq) of the newest joint state
@@ -311,6 +322,8 @@ class GraspExecutive(Operator):
         if name == "outcome":
             self._count(msg)
             self.retry.outcome(msg.code, self.current_xyz)
+            if _replaced(msg):       # the world hung another configuration in: no earlier failure applies
+                self.retry = self._new_retry()
             return
         if name == "grasps":
             stamp = msgs.stamp_ns(msg.header)
@@ -359,6 +372,10 @@ class GraspExecutive(Operator):
                 self.retry.not_executed(self.current_xyz)
             self.accept_after_ns = now_ns
             self.pending = None
+
+    def _new_retry(self) -> RetryExclusion:
+        """The failures of a new scene (none yet)."""
+        return RetryExclusion(self.params.retry_exclusion_m)
 
     def _driver_lost(self, stamp_ns, seq, now_ns, T_ee) -> bool:
         """True (and the execution in progress ended, gripper open, the arm told to stay at ``T_ee``)
@@ -429,7 +446,7 @@ class GraspExecutive(Operator):
             self.publish("phase", msgs.status("unreachable", msg, now_ns, "world"))
             self.set_status("unreachable", msg)
             self.out_of_reach_run = 0
-            self.retry = RetryExclusion(self.params.retry_exclusion_m)     # the next scene is another one
+            self.retry = self._new_retry()     # the next scene is another one
             return None
         self.set_status("unreachable", f"none of the best {len(order)} poses is in reach; waiting for the next frame")
         return None

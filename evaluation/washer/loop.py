@@ -12,7 +12,9 @@ on the configuration's mesh, the machine as static geometry) judges that pose an
 A pinch ends the configuration (as a held grasp does in the loop: the next one is hung in); a miss excludes
 the pose and ``--retry-frames`` further frames of the unchanged scene are processed before the next choice
 (the simulated gripper has no collision body: a miss does not move the cloth), up to ``--attempts`` per
-configuration.
+configuration; ``--attempts 1`` is the paper's protocol (a new configuration after every grasp, the
+washer graph's world ``rehang: every_grasp``). Each choice starts from the arm's home posture (the
+washer graph's executive goes home after every cycle) unless ``--chain-arm``.
 
 Prints a line per attempt (rank chosen, frames fused, replay score, the rule's reason and fold at the chosen
 pose, how many of the top poses pinch) and a JSON summary. The pull is not simulated (every in-loop miss so
@@ -158,9 +160,10 @@ def run(seed: int, cloth: str, configs: int, frames: int, retry_frames: int, att
     return summary
 
 
-def _first_reachable(arm, Ts, scene, q0):
-    """The executive's reach check (``robot.nodes.GraspExecutive._first_reachable``): each pose as the twin
-    nearer in orientation, then the other, up to the approach from ``q0``."""
+def _first_reachable(arm, Ts, scene, q0, pull_short_m: float = 0.02):
+    """The executive's reach check (``robot.nodes.GraspExecutive._first_reachable``, destination basket): each
+    pose as the twin nearer in orientation, then the other, through the pull from ``q0``; the first twin
+    whose pull ends within ``pull_short_m``, else the one whose pull ends nearer."""
     from robot.closed_loop import execute_in_sim
     from robot.executive import ExecutiveParams
     from robot.planner import Phase, nearest_symmetric_grasp
@@ -171,11 +174,19 @@ def _first_reachable(arm, Ts, scene, q0):
         near = nearest_symmetric_grasp(T, T_ee)
         other = near.copy()
         other[:3, :2] *= -1.0
+        best = None
         for cand in (near, other):
-            r = execute_in_sim(arm, cand, scene, "basket", q0_rad=q0, max_time_s=30.0, until=Phase.APPROACH,
+            r = execute_in_sim(arm, cand, scene, "basket", q0_rad=q0, max_time_s=30.0, until=Phase.PULL,
                                executive_params=params, choose_twin=False)
-            if r.success:
+            if not r.success:
+                continue
+            short = next((h.position_error_m or 0.0 for h in r.history if h.phase == Phase.PULL), 0.0)
+            if short <= pull_short_m:
                 return T, i, cand
+            if best is None or short < best[0]:
+                best = (short, cand)
+        if best is not None:
+            return T, i, best[1]
     return None, len(Ts), None
 
 
