@@ -51,6 +51,15 @@ def _ordered(msg, names) -> np.ndarray | None:
     return _reorder(msg.name, msg.position, names)
 
 
+def _replaced(outcome) -> bool:
+    """The world's outcome says a cloth was taken away and another configuration hung in (the washer world's
+    ``returned``): the scene is a new one."""
+    try:
+        return bool(json.loads(outcome.detail).get("returned")) and json.loads(outcome.detail).get("scene") == "washer"
+    except (ValueError, AttributeError):
+        return False
+
+
 def _twist(v: np.ndarray, stamp_ns: int, frame_id: str):
     V = msgs.msg_class("geometry_msgs/msg/Vector3")
     return msgs.make("geometry_msgs/msg/TwistStamped", header=msgs.header(stamp_ns, frame_id),
@@ -211,11 +220,12 @@ class GraspExecutive(Operator):
 
     Not the same failure twice (ours, beyond the paper, ``robot.outcomes.RetryExclusion``): after a
     grasp that missed or could not be executed, the best-ranked pose farther than
-    ``retry_exclusion_m`` from every such failure since the cloth last moved. When every offered pose
-    is that close, none is executed: ``phase`` says ``excluded`` and the next frame is waited for; after
-    ``retry_patience_frames`` such frames in a row the cloth is nudged (``phase`` code ``nudge``: a grasp
-    at the best pose turned a quarter turn, then moved across / along it), at most ``max_nudges`` times
-    on the unchanged scene, then it waits.
+    ``retry_exclusion_m`` from every such failure since the cloth last moved (at the washer also when the
+    outcome says the world hung another configuration in, ``returned``: every grasp, with ``rehang:
+    every_grasp``). When every offered pose is that close, none is executed: ``phase`` says ``excluded``
+    and the next frame is waited for; after ``retry_patience_frames`` such frames in a row the cloth is
+    nudged (``phase`` code ``nudge``: a grasp at the best pose turned a quarter turn, then moved across /
+    along it), at most ``max_nudges`` times on the unchanged scene, then it waits.
 
     Washer recovery (paper 001 sec. IV with the arm, ``destination: basket``): grasps are the washer
     node's recovery poses; where tf carries ``world -> washer_door`` (and ``world -> basket``), the pull
@@ -227,6 +237,12 @@ class GraspExecutive(Operator):
     same controller and executive): the first one the arm gets the gripper to is executed; each one
     out of reach is said so on ``phase`` (code ``skipped``) and kept out of the next choices like a
     failed execution; when none of them is reachable the frame is left and the next one waited for.
+    At the washer (``destination: basket``) the check runs through the pull: of the two twins the first whose
+    pull ends within ``pull_short_m`` of its way-point is executed (else the one whose pull ends nearer): a
+    twin that reaches the grasp can turn the wrist toward its limit and end the pull 0.07-0.13 m short.
+    After ``give_up_after`` poses in a row out of reach (0 = never) the scene is given up: ``phase`` says
+    ``unreachable`` (the washer world then hangs the next configuration in, as the person running the
+    experiment would), the failures are forgotten and the next frame waited for.
 
     Driver lost: joint states whose publisher's sequence number starts again (the driver died and was
     restarted), or whose stamps jump by more than ``driver_gap_s`` (5 s: the gap between two received
@@ -261,6 +277,12 @@ class GraspExecutive(Operator):
               "basket_frame": Param(str, "basket", "frame id of the basket beside the washer in tf"),
               "reach_check": Param(int, 0, "check up to this many ranked poses for reach (closed loop without a "
                                    "bus, up to the approach) and execute the first reachable one; 0 = off"),
+              "pull_short_m": Param(float, 0.02, "destination basket: the reach check runs through the pull and "
+                                    "takes the twin whose pull ends within this of its way-point (else the one "
+                                    "whose pull ends nearer)", unit="m"),
+              "give_up_after": Param(int, 0, "poses found out of reach in a row (reach check) after which the "
+                                     "scene is given up: phase unreachable, the failures forgotten (the washer "
+                                     "world hangs the next configuration in); 0 = never"),
               "driver_gap_s": Param(float, 5.0, "joint-state stamps this far apart (or a new publisher): the "
                                     "driver was lost, the execution in progress ends", unit="s"),
               "linear_speed_m_s": Param(float, ExecutiveParams.linear_speed_m_s, "way-point speed limit", unit="m/s"),
@@ -269,7 +291,9 @@ class GraspExecutive(Operator):
               "retry_patience_frames": Param(int, 2, "frames in a row offering only excluded poses before a nudge"),
               "max_nudges": Param(int, 5, "nudges of the cloth on an unchanged scene before waiting for good"),
               "return_home": Param(bool, True, "after a way-point not reached, back to the home posture in joint "
-                                               "space before the next grasp")}
+                                               "space before the next grasp"),
+              "home_after_cycle": Param(bool, False, "after every completed cycle too (phase return_home, "
+                                        "'cycle done'): the next reach check and grasp start from home")}
 
     def setup(self):
         self.arm = load_arm(self.params.arm)
@@ -280,8 +304,8 @@ class GraspExecutive(Operator):
         self.accept_after_ns = 0
         self.executive = None
         self.tally = OutcomeTally()
-        self.retry = RetryExclusion(self.params.retry_exclusion_m, self.params.retry_patience_frames,
-                                    self.params.max_nudges)
+        self.retry = self._new_retry()
+        self.out_of_reach_run = 0                # poses found out of reach since the last execution started
         self.current_xyz = None                  # world position of the grasp being executed
         self.last_js = None                      # (stamp ns, seq) of the newest joint state
         self.door = self.basket = None
@@ -303,6 +327,8 @@ class GraspExecutive(Operator):
         if name == "outcome":
             self._count(msg)
             self.retry.outcome(msg.code, self.current_xyz)
+            if _replaced(msg):       # the world hung another configuration in: no earlier failure applies
+                self.retry = self._new_retry()
             return
         if name == "grasps":
             stamp = msgs.stamp_ns(msg.header)
@@ -352,6 +378,11 @@ class GraspExecutive(Operator):
             self.accept_after_ns = now_ns
             self.pending = None
 
+    def _new_retry(self) -> RetryExclusion:
+        """The failures of a new scene (none yet)."""
+        return RetryExclusion(self.params.retry_exclusion_m, self.params.retry_patience_frames,
+                              self.params.max_nudges)
+
     def _driver_lost(self, stamp_ns, seq, now_ns, T_ee) -> bool:
         """True (and the execution in progress ended, gripper open, the arm told to stay at ``T_ee``)
         when this joint state comes after a gap of more than ``driver_gap_s`` or from a new publisher
@@ -389,22 +420,42 @@ class GraspExecutive(Operator):
 
         order = Ts[:self.params.reach_check]
         params = ExecutiveParams(linear_speed_m_s=self.params.linear_speed_m_s, return_home=False)
+        pull = self.params.destination == "basket"     # the washer: the pull out of the door is checked too
         for T in order:
             rank = next(k for k, U in enumerate(Ts) if U is T)
             near = nearest_symmetric_grasp(T, T_ee)
             other = near.copy()
             other[:3, :2] *= -1.0
+            best = None                                  # (pull shortfall m, twin) of a twin that reaches
             for cand in (near, other):
                 r = execute_in_sim(self.arm, cand, self.scene, self.params.destination, q0_rad=self.q_now,
-                                   max_time_s=30.0, until=Phase.APPROACH, executive_params=params, choose_twin=False)
-                if r.success:
+                                   max_time_s=30.0, until=Phase.PULL if pull else Phase.APPROACH,
+                                   executive_params=params, choose_twin=False)
+                if not r.success:
+                    continue
+                short = next((h.position_error_m or 0.0 for h in r.history if h.phase == Phase.PULL), 0.0)
+                if short <= self.params.pull_short_m:
                     return T, cand
+                if best is None or short < best[0]:
+                    best = (short, cand)
+            if best is not None:
+                self.log.info("grasp pose %d of %d: the pull ends %.2f m short either way", rank + 1, len(Ts), best[0])
+                return T, best[1]
             msg = f"grasp pose {rank + 1} of {len(Ts)} out of reach ({r.message})"
             self.log.info("%s", msg)
             self.publish("phase", msgs.status("skipped", msg, now_ns, "world"))
             self.retry.not_executed(T[:3, 3].copy())
-        self.set_status("unreachable", f"none of the best {len(order)} poses is in reach; waiting for the next frame")
+            self.out_of_reach_run += 1
         self.accept_after_ns = now_ns
+        if self.params.give_up_after > 0 and self.out_of_reach_run >= self.params.give_up_after:
+            msg = f"{self.out_of_reach_run} poses in a row out of reach: the scene is given up"
+            self.log.warning("%s", msg)
+            self.publish("phase", msgs.status("unreachable", msg, now_ns, "world"))
+            self.set_status("unreachable", msg)
+            self.out_of_reach_run = 0
+            self.retry = self._new_retry()     # the next scene is another one
+            return None
+        self.set_status("unreachable", f"none of the best {len(order)} poses is in reach; waiting for the next frame")
         return None
 
     def _all_excluded(self, Ts, now_ns) -> None:
@@ -471,6 +522,7 @@ class GraspExecutive(Operator):
                 return
             T, T_plan = found
             T_ee_twin = None
+            self.out_of_reach_run = 0
         else:
             T = allowed[0]
         rank = next((k for k, U in enumerate(Ts) if U is T), -1)
@@ -482,7 +534,8 @@ class GraspExecutive(Operator):
         self.executive = ExecutiveCore(plan_grasp(T if T_plan is None else T_plan, self.scene, self.params.destination,
                                                   T_world_ee=T_ee_twin),
                                        ExecutiveParams(linear_speed_m_s=self.params.linear_speed_m_s,
-                                                       return_home=self.params.return_home),
+                                                       return_home=self.params.return_home,
+                                                       home_after_done=self.params.home_after_cycle),
                                        self.arm.q_home_rad)
 
 
