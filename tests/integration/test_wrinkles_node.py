@@ -30,6 +30,7 @@ def test_every_core_param_is_a_node_param():
 
     names = {f.name for f in dataclasses.fields(WrinkleParams) if f.name != "gripper"}
     names |= {f"gripper_{f.name}" for f in dataclasses.fields(ParallelGripper)}   # the gripper's fields, flattened
+    names |= {"fuse_frames", "scene_change_m", "scene_change_share"}   # the node's own: frame fusion before the core
     assert names == set(WrinkleGrasps.params)
     assert WrinkleGrasps.params["gripper_opening_m"].unit == "m"
     assert WrinkleGrasps.params["seed_resolution_m"].unit == "m"
