@@ -8,9 +8,12 @@ gripper's fields as ``gripper_<field>``, e.g. ``gripper_opening_m``).
 
 Frames of a static view are fused before the analysis (``operators.depth_fusion``): each depth image
 is the per-pixel median of it and the earlier ones since the scene last changed (``fuse_frames`` in
-all, default 8; 1 = this frame alone); a frame in which more than ``scene_change_share`` of the pixels
+all; 1 = this frame alone, the default); a frame in which more than ``scene_change_share`` of the pixels
 moved by more than ``scene_change_m`` (or 4 sqrt(2) times the estimated depth noise) starts anew: the
-arm in view, the cloth moved by a grasp.
+arm in view, the cloth moved by a grasp. The default is 1 because a fused output depends on which
+frames the node saw: a live node drops frames while busy (``latest`` input), a replay at ``--rate 0``
+delivers every one, so the outputs of a recording would not come back equal. Set 8 on a static view
+when that matters less than the noise (estimated sigma 9.0 -> 4.1 mm on a wide scene, operators/wrinkles/README.md).
 
 A source publishing one rendered synthetic bin scene: ``evaluation.wrinkles.scenes:SyntheticBinCamera``.
 """
@@ -74,7 +77,7 @@ class WrinkleGrasps(Operator):
                "entropy": Output("sensor_msgs/msg/Image", "entropy (wrinkledness) map, 32FC1, NaN outside"),
                "splines": Output("visualization_msgs/msg/MarkerArray", "wrinkle splines")}
     params = dict(_params_from_core(),
-                  fuse_frames=Param(int, 8, "depth frames of a static view fused (per-pixel median) before the "
+                  fuse_frames=Param(int, 1, "depth frames of a static view fused (per-pixel median) before the "
                                     "analysis: this one and the earlier ones since the scene last changed; "
                                     "1 = this frame alone"),
                   scene_change_m=Param(float, 0.05, "a pixel whose depth moved by more than this (or 4 sqrt(2) "
