@@ -12,7 +12,9 @@ flexx's "<= 1 % of distance" at 5 fps) averages out over frames; what is fixed f
   no change (two frames differ by sqrt(2) sigma per pixel).
 * ``fuse_depth(frames)``: per-pixel median over the frames, NaN where no frame has data.
 * ``StaticViewFusion(frames, change_m, share)``: the frames since the last change, at most ``frames``
-  (this one included); ``add(depth, noise_m)`` returns the fused depth and the number of frames in it.
+  (this one included); ``add(depth, noise_m)`` returns the fused depth and the number of frames in it
+  (``noise_m`` a sigma, or a function of the depth giving it, called only when there is an earlier
+  frame to compare with).
 """
 
 from __future__ import annotations
@@ -54,12 +56,13 @@ class StaticViewFusion:
         self.frames, self.change_m, self.share = int(frames), float(change_m), float(share)
         self.history: list = []
 
-    def add(self, depth: np.ndarray, noise_m: float = 0.0) -> tuple[np.ndarray, int]:
+    def add(self, depth: np.ndarray, noise_m=0.0) -> tuple[np.ndarray, int]:
         """This frame fused with the earlier ones of the same view: (fused depth, frames used)."""
         depth = np.asarray(depth, dtype=np.float32)
         if self.frames <= 1:
             return depth, 1
-        if self.history and scene_changed(self.history[-1], depth, self.change_m, self.share, noise_m):
+        if self.history and scene_changed(self.history[-1], depth, self.change_m, self.share,
+                                          noise_m(depth) if callable(noise_m) else noise_m):
             self.history = []
         self.history = (self.history + [depth])[-self.frames:]
         return fuse_depth(self.history), len(self.history)

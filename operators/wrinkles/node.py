@@ -111,7 +111,7 @@ class WrinkleGrasps(Operator):
         except ValueError as exc:
             self.set_status("no_valid_depth", str(exc))
             return
-        fused, used = self.fusion.add(depth, depth_noise_m(depth))
+        fused, used = self.fusion.add(depth, depth_noise_m)   # the noise only when frames are compared
         r = detect_grasps(fused, msgs.intrinsics(meta.paired["camera_info"]), self.core_params)
         self.publish("grasps", msgs.pose_array(r.poses, stamp, frame))
         self.publish("cloud", msgs.point_cloud(r.cloud_xyz, stamp, frame))
