@@ -11,7 +11,7 @@ is made (``robot.outcomes.RetryExclusion`` order, the reach check up to the appr
 on the configuration's mesh, the machine as static geometry) judges that pose and each of the ``--top`` best.
 A pinch ends the configuration (as a held grasp does in the loop: the next one is hung in); a miss excludes
 the pose and ``--retry-frames`` further frames of the unchanged scene are processed before the next choice
-(the simulated gripper has no collision body: a miss does not move the cloth), up to ``--attempts`` per
+(the replay runs no physics: a miss does not move the cloth here, while in the loop the fingers touch it), up to ``--attempts`` per
 configuration; ``--attempts 1`` is the paper's protocol (a new configuration after every grasp, the
 washer graph's world ``rehang: every_grasp``). Each choice starts from the arm's home posture (the
 washer graph's executive goes home after every cycle) unless ``--chain-arm``.
