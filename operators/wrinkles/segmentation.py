@@ -40,6 +40,15 @@ Choices made here (no bin size is assumed, bins vary):
   fill every candidate slot with its neighbouring bins). A
   wall's inner face is the inner edge of its band. A bare floor has no such plane, a floor with one
   wall only one band, a box or table top a filled rectangle: all three stay ``no_bin``.
+* Cloth lying across the bin from wall to wall splits the bottom seen into several holes of the
+  outline: the holes enclosed by the same raised component are one bottom (``walls_from_outline``).
+* A missing wall's stand-in bound is moved out to the far end of the bottom seen beyond it
+  (``reach_bottom``), then in to that wall's top where it is seen (``pull_in_bound``).
+* The bottom plane is replaced by a camera-facing RANSAC plane that holds more of the interior's
+  bottom points (``level_bottom``): the thin-band refinement keeps a tilted start tilted.
+* An ``empty_bin`` verdict with a wide, camera-facing, non-flat raised region touching the interior
+  from outside (cloth heaped over the walls at one end) gives ``bin_partial`` with that region
+  (``cloth_beyond_bounds``).
 * ``cloth_over_wall``: enough points just outside a wall (within ``over_wall_band_m``) but higher than
   the rim by ``over_wall_height_m``.
 """
@@ -92,6 +101,7 @@ class SegmentationParams:
     visible_fallback: bool = True              # no bin found whole: segment_visible (status bin_partial)
     visible_max_height_m: float = 0.6          # segment_visible: points higher above the plane are not cloth
     visible_min_width_m: float = 0.02          # segment_visible: narrower raised regions are a wall's top
+    beyond_min_facing: float = 0.25            # cloth_beyond_bounds: a heap's share of camera-facing normals
 
 
 @dataclass
@@ -316,12 +326,20 @@ def walls_from_outline(xyz: np.ndarray, valid: np.ndarray, K: np.ndarray, planes
             continue
         areas = ndimage.sum(px_area, lab, index=np.arange(1, n_holes + 1))
         high_lab, _ = ndimage.label(high, structure=eight)
+        # the raised components round each hole (a 5 x 5 neighbourhood)
+        near_lab = ndimage.maximum_filter(lab, size=5)
+        touch = np.unique(np.c_[near_lab[high & (near_lab > 0)], high_lab[high & (near_lab > 0)]], axis=0)
+        rings = {int(h): set(touch[touch[:, 0] == h, 1].tolist()) for h in np.unique(touch[:, 0])}
         for k in np.argsort(-areas):
             if areas[k] < p.min_wall_length_m ** 2:
                 break
-            hole = lab == k + 1
-            ids = np.unique(high_lab[ndimage.binary_dilation(hole, iterations=2) & high])
-            comp = np.isin(high_lab, ids[ids > 0])
+            ids = np.unique(high_lab[ndimage.binary_dilation(lab == k + 1, iterations=2) & high])
+            ids = ids[ids > 0]
+            # cloth lying across the bin from wall to wall splits the bottom seen into several holes
+            # enclosed by the same raised component (walls and cloth): they are one bin's bottom
+            same = [h for h, r in rings.items() if r and r <= set(ids.tolist())]
+            hole = np.isin(lab, sorted(set(same) | {k + 1}))
+            comp = np.isin(high_lab, ids)
             # the raised points near the hole on the level plane (a vertical face projects onto its
             # foot; boxes and a table farther out are left out)
             hole_uv = xyz[hole].astype(np.float64) @ np.c_[e1, e2]
@@ -373,15 +391,88 @@ def walls_from_outline(xyz: np.ndarray, valid: np.ndarray, K: np.ndarray, planes
 def segment_bin(depth_m: np.ndarray, K: np.ndarray, p: SegmentationParams) -> BinSegmentation:
     """Find bottom plane and walls of the bin in a depth image; keep the interior points. When no bin
     is found whole (its walls leave the image, a far camera's noise hides them) but a plane faces the
-    camera: ``segment_visible``'s points, status ``bin_partial``."""
+    camera: ``segment_visible``'s points, status ``bin_partial``. When the bin found is empty but cloth
+    heaped beyond its bounds hides the walls there: the interior and that cloth
+    (``cloth_beyond_bounds``), status ``bin_partial``."""
     ctx: dict = {}
     seg = _segment_whole_bin(depth_m, K, p, ctx)
+    if seg.status == "empty_bin" and p.visible_fallback and "up" in ctx:
+        alt = cloth_beyond_bounds(seg, ctx["xyz"], ctx["valid"], K, ctx["planes"], p)
+        if alt is not None:
+            return alt
     if seg.status == "no_bin" and p.visible_fallback and "up" in ctx:
         alt = segment_visible(ctx["xyz"], ctx["valid"], K, ctx["planes"], ctx["up"], p)
         if alt is not None:
             alt.detail = f"bin not found whole ({seg.detail}); {alt.detail}"
             return alt
     return seg
+
+
+def cloth_beyond_bounds(seg: BinSegmentation, xyz: np.ndarray, valid: np.ndarray, K: np.ndarray, planes: list,
+                        p: SegmentationParams) -> BinSegmentation | None:
+    """An ``empty_bin`` whose bounds cut the cloth off: cloth heaped over the whole bottom at one end
+    hides the walls there and the bottom, so the bounds found (a cloth's flank taken for a wall, an
+    outline that stops where the bottom seen stops) leave it outside. The points outside the
+    interior that lie on none of the RANSAC planes that are walls, box faces or the floor (within
+    ``ransac_distance_m`` of a plane perpendicular to the bottom, or facing the camera not above the
+    bottom; a heap's flanks and flat top are planes too), ``cloth_min_height_m`` to
+    ``visible_max_height_m`` above the bottom: the wide parts (``wide_part``: no wall's top) that
+    touch the interior across the band left out along its walls, with at least ``beyond_min_facing``
+    of their surface normals (``pixel_normals``) within 45 deg of the bottom's normal (measured: the
+    walls' inner and outer faces of 120 empty wide bins 0-0.17, heaps of cloth hiding the walls
+    0.30-0.39) and not flat (half of it within 2 ``ransac_distance_m`` of its median height: a box's
+    top), grown by half that band: with the interior they are what is
+    visible of the bin's content, status ``bin_partial`` (bottom = the bin's, no walls). None when
+    no such region holds ``min_cloth_fraction`` of the valid pixels."""
+    if seg.interior_mask is None or seg.bottom_plane is None:
+        return None
+    pts = xyz[valid]
+    P = pts.astype(np.float32)
+    b = seg.bottom_plane.astype(np.float32)
+    h = P @ b[:3] + b[3]
+    cand = (h > p.cloth_min_height_m) & (h < p.visible_max_height_m) & ~seg.interior_mask[valid]
+    sin_tol, cos_tol = np.sin(p.wall_perpendicular_tolerance_rad), np.cos(p.wall_perpendicular_tolerance_rad)
+    for pl, q in planes:
+        c = abs(pl[:3] @ seg.bottom_plane[:3])
+        low = float(np.median(q @ seg.bottom_plane[:3] + seg.bottom_plane[3])) <= p.cloth_min_height_m
+        if c < sin_tol or (c >= cos_tol and low):   # walls, box faces, the floor, a table (not a heap's flank or top)
+            w = pl.astype(np.float32)
+            cand &= np.abs(P @ w[:3] + w[3]) >= p.ransac_distance_m
+    n_valid = len(pts)
+    if cand.sum() < p.min_cloth_fraction * n_valid:
+        return None
+    mask = np.zeros(valid.shape, bool)
+    mask[valid] = cand
+    # wide parts touching the interior across the band left out along the walls (inner faces, margin)
+    z = float(np.median(P[:, 2]))
+    gap = max(2, int(round((p.wall_merge_distance_m + p.wall_margin_m + 0.01) * max(K[0, 0], K[1, 1]) / max(z, 1e-3))))
+    wide = wide_part(mask, xyz, K, p)
+    lab, _ = ndimage.label(wide, np.ones((3, 3), bool))
+    touch = np.unique(lab[ndimage.binary_dilation(seg.interior_mask, iterations=gap) & wide])
+    # a part that is mostly steep (surface normal within 45 deg of horizontal: a wall's inner or
+    # outer face, a box's side) is no heap: a heap's surface mostly faces the camera
+    c = np.abs(pixel_normals(xyz, valid) @ seg.bottom_plane[:3].astype(np.float32))
+    hh = np.full(valid.shape, np.nan, np.float32)
+    hh[valid] = h
+    facing = []
+    for i in touch[touch > 0]:
+        part = lab == i
+        known = c[part & (c > 0)]
+        if len(known) < 10 or np.mean(known >= np.cos(np.deg2rad(45.0))) < p.beyond_min_facing:
+            continue
+        # a box's top: a flat layer (most of it within 2 ransac_distance_m of its median height)
+        ph = hh[part]
+        if np.mean(np.abs(ph - np.median(ph)) < 2.0 * p.ransac_distance_m) >= 0.5:
+            continue
+        facing.append(i)
+    # and what lies within half that band of them (the opening's corners)
+    keep = ndimage.binary_dilation(np.isin(lab, facing), iterations=max(1, gap // 2)) & mask
+    if keep.sum() < p.min_cloth_fraction * n_valid:
+        return None
+    full = keep | seg.interior_mask
+    return BinSegmentation("bin_partial", f"{seg.detail}; {int(keep.sum())} points of cloth beyond its bounds "
+                           "(walls hidden by cloth)", seg.bottom_plane, np.zeros((0, 4)), seg.rim_height_m, full,
+                           xyz[full], seg.wall_axis)
 
 
 def segment_visible(xyz: np.ndarray, valid: np.ndarray, K: np.ndarray, planes: list, up: np.ndarray,
@@ -485,7 +576,7 @@ def _segment_whole_bin(depth_m: np.ndarray, K: np.ndarray, p: SegmentationParams
     seg = None
     if len(walls) >= p.min_wall_count or rim_note:
         seg = _segment_inside(xyz, valid, pts, sub, n_valid, up, [fit_plane_lsq(wp) for wp in wall_pts], wall_pts,
-                              rim_note, p)
+                              rim_note, p, planes)
     # the bin's outline (floor, table or objects round it): when the walls' planes or the rim gave
     # nothing usable, or their interior holds the outline's wall tops (a box's or the table's face
     # taken for a wall, an outer face)
@@ -496,7 +587,7 @@ def _segment_whole_bin(depth_m: np.ndarray, K: np.ndarray, p: SegmentationParams
         if not outline:
             return seg
         alt = _segment_inside(xyz, valid, pts, sub, n_valid, up, [w for w, _ in outline], [q for _, q in outline],
-                              " (from the outline)", p)
+                              " (from the outline)", p, planes)
         if alt.status == "no_bin" or alt.interior_mask is None or seg.interior_mask is None:
             return seg
         extra = seg.interior_mask & ~alt.interior_mask
@@ -510,13 +601,40 @@ def _segment_whole_bin(depth_m: np.ndarray, K: np.ndarray, p: SegmentationParams
         return seg
     if outline:
         seg = _segment_inside(xyz, valid, pts, sub, n_valid, up, [w for w, _ in outline], [q for _, q in outline],
-                              " (from the outline)", p)
+                              " (from the outline)", p, planes)
         if seg.status != "no_bin":
             return seg
         return BinSegmentation("no_bin", f"{len(walls)} wall planes, outline: {seg.detail}")
     if seg is not None:
         return seg
     return BinSegmentation("no_bin", f"{len(walls)} wall planes found (< {p.min_wall_count}), no rim, no outline")
+
+
+def pixel_normals(xyz: np.ndarray, valid: np.ndarray, step_px: int = 2) -> np.ndarray:
+    """(H,W,3) unit normals of an organized cloud from central differences ``step_px`` apart (zero
+    where a neighbour has no data or at the border), sign arbitrary."""
+    s = step_px
+    out = np.zeros(xyz.shape, np.float32)
+    du = xyz[s:-s, 2 * s:] - xyz[s:-s, :-2 * s]
+    dv = xyz[2 * s:, s:-s] - xyz[:-2 * s, s:-s]
+    ok = valid[s:-s, 2 * s:] & valid[s:-s, :-2 * s] & valid[2 * s:, s:-s] & valid[:-2 * s, s:-s]
+    n = np.cross(du, dv)
+    length = np.linalg.norm(n, axis=-1, keepdims=True)
+    ok &= length[..., 0] > 1e-12
+    out[s:-s, s:-s] = np.where(ok[..., None], n / np.maximum(length, 1e-12), 0.0)
+    return out
+
+
+def wide_part(mask: np.ndarray, xyz: np.ndarray, K: np.ndarray, p: SegmentationParams) -> np.ndarray:
+    """The part of ``mask`` that survives a binary opening ``over_wall_band_m`` across at its median
+    depth (after closing one-pixel gaps: pixels without depth): no wall's top, inner or outer face
+    seen past a rim is that wide."""
+    if not mask.any():
+        return mask
+    z = float(np.median(xyz[mask][:, 2]))
+    k = max(3, int(round(p.over_wall_band_m * max(K[0, 0], K[1, 1]) / max(z, 1e-3))))
+    filled = ndimage.binary_closing(mask, np.ones((3, 3), bool))
+    return ndimage.binary_opening(filled, np.ones((k, k), bool)) & mask
 
 
 def pull_in_bound(bound: np.ndarray, W: np.ndarray, bottom: np.ndarray, pts: np.ndarray, rim_m: float,
@@ -554,7 +672,78 @@ def pull_in_bound(bound: np.ndarray, W: np.ndarray, bottom: np.ndarray, pts: np.
     return (bound if shift <= 0 else np.r_[bound[:3], bound[3] - shift]), rim_seen
 
 
-def _segment_inside(xyz, valid, pts, sub, n_valid, up, W_list, wall_pts, rim_note, p) -> BinSegmentation:
+def reach_bottom(bound: np.ndarray, W: np.ndarray, bottom: np.ndarray, xyz: np.ndarray, valid: np.ndarray,
+                 p: SegmentationParams) -> np.ndarray:
+    """A missing wall's stand-in ``bound`` (plane, interior on its positive side) moved out, when the
+    bottom is seen beyond it, to the far end (99th percentile) of the bottom: the pixels within
+    ``ransac_distance_m`` of ``bottom`` inside the found walls ``W`` that are connected in the image
+    (8-neighbours) to such pixels inside the bound. The stand-in comes from the far end of the
+    perpendicular walls' inliers; where cloth hides a wall's lower part, or its end is seen edge-on,
+    those end short of the bin's end and the stand-in would cut the cloth beyond them off (an
+    ``empty_bin`` with cloth in view). The floor round a bin is no bottom pixel connected to it: the
+    walls' tops lie between them in the image."""
+    P = xyz[valid]
+    Pf = P.astype(np.float32)
+    b = bottom.astype(np.float32)
+    level = np.abs(Pf @ b[:3] + b[3]) < p.ransac_distance_m
+    for w in W.astype(np.float32):
+        level &= Pf @ w[:3] + w[3] > p.wall_margin_m
+    if level.sum() < 10:
+        return bound
+    img = np.zeros(valid.shape, bool)
+    img[valid] = level
+    lab, n = ndimage.label(img, np.ones((3, 3), bool))
+    if n == 0:
+        return bound
+    t_img = np.zeros(valid.shape, np.float32)
+    t_img[valid] = Pf @ bound[:3].astype(np.float32) + np.float32(bound[3])
+    seeds = np.unique(lab[img & (t_img > p.wall_margin_m)])
+    seeds = seeds[seeds > 0]
+    if len(seeds) == 0:
+        return bound
+    t = t_img[np.isin(lab, seeds)]
+    beyond = float(np.percentile(t, 1))
+    if beyond >= 0.0:
+        return bound
+    return np.r_[bound[:3], bound[3] - beyond]
+
+
+def level_bottom(bottom: np.ndarray, height: np.ndarray, inside: np.ndarray, pts: np.ndarray, planes,
+                 p: SegmentationParams) -> tuple[np.ndarray, np.ndarray]:
+    """The bottom plane, or a RANSAC plane ``planes`` (list of (plane, inliers)) that fits the bottom
+    better: one within ``wall_perpendicular_tolerance_rad`` of ``bottom``, crossing it inside the bin
+    (median height above it of the points ``inside`` within 1.5 ``ransac_distance_m``; the floor round
+    the bin is a wall's thickness lower), with more of those
+    points within ``ransac_distance_m / 2`` of it, refitted by least squares on them. Returns (plane,
+    heights of ``pts`` above it). The bottom's own least-squares refinement runs in a band too thin
+    to turn a tilted start (the walls' normals, two parallel walls only) level: measured 1.3-1.7 deg
+    left over across 0.5-0.7 m bins, the far end 7-15 mm above the plane, which the empty-bin test
+    read as cloth (fallback poses on the bare bottom of empty bins)."""
+    P = pts[inside]
+    if len(P) < 10:
+        return bottom, height
+    half = 0.5 * p.ransac_distance_m
+    best, best_n = None, int(np.sum(np.abs(height[inside]) < half))
+    cos_tol = np.cos(p.wall_perpendicular_tolerance_rad)
+    for pl, _ in planes:
+        if abs(pl[:3] @ bottom[:3]) < cos_tol:
+            continue
+        q = pl if pl[:3] @ bottom[:3] > 0 else -pl
+        hq = P @ q[:3].astype(np.float32) + np.float32(q[3])
+        if abs(float(np.median(hq - height[inside]))) > 1.5 * p.ransac_distance_m:
+            continue
+        n = int(np.sum(np.abs(hq) < half))
+        if n > best_n:
+            best, best_n = hq, n
+    if best is None:
+        return bottom, height
+    fit = fit_plane_lsq(P[np.abs(best) < half].astype(np.float64))
+    fit = fit if fit[:3] @ bottom[:3] > 0 else -fit
+    f = fit.astype(np.float32)
+    return fit, pts @ f[:3] + f[3]
+
+
+def _segment_inside(xyz, valid, pts, sub, n_valid, up, W_list, wall_pts, rim_note, p, planes=()) -> BinSegmentation:
     """Bottom, rim and interior of a bin whose walls are ``W_list`` (planes, interior on the positive
     side) with their points ``wall_pts``; ``pts`` the valid points, ``sub`` the RANSAC subset, ``up``
     the reference up (the largest camera-facing plane's normal)."""
@@ -613,6 +802,8 @@ def _segment_inside(xyz, valid, pts, sub, n_valid, up, W_list, wall_pts, rim_not
     Wn = W[:, :3] - np.outer(W[:, :3] @ bottom[:3], bottom[:3])
     Wn /= np.linalg.norm(Wn, axis=1, keepdims=True)
     W = np.c_[Wn, [-(n @ wp.mean(axis=0)) for n, wp in zip(Wn, wall_pts)]]
+    if extra:
+        extra = [reach_bottom(e, W, bottom, xyz, valid, p) for e in extra]
     W_all = np.vstack([W] + [e[None] for e in extra])
     longest = int(np.argmax([_extent(wp @ np.cross(n, bottom[:3])) for n, wp in zip(Wn, wall_pts)]))
     wall_axis = np.cross(Wn[longest], bottom[:3])
@@ -653,13 +844,15 @@ def _segment_inside(xyz, valid, pts, sub, n_valid, up, W_list, wall_pts, rim_not
         bottom = fit_plane_lsq(pts[band].astype(np.float64))
         bf = bottom.astype(np.float32)
         height = pts @ bf[:3] + bf[3]
+        bottom, height = level_bottom(bottom, height, in_walls, pts, planes, p)
     interior = in_walls & (height > -2.0 * p.ransac_distance_m)
     mask = np.zeros(valid.shape, bool)
     mask[valid] = interior
     seg = BinSegmentation("ok", "", bottom, W, rim, mask, pts[interior], wall_axis)
     # cloth for the empty-bin test: away from the walls (depth smoothing and mixed pixels spread a
     # wall's foot into the interior, by up to ~4 cm seen from 1.2 m; any cloth reaches farther in)
-    n_cloth = int(np.sum((height > p.cloth_min_height_m) & interior & (smin > p.cloth_wall_clearance_m)))
+    raised = (height > p.cloth_min_height_m) & interior & (smin > p.cloth_wall_clearance_m)
+    n_cloth = int(raised.sum())
     if n_cloth < p.min_cloth_fraction * n_valid:
         seg.status, seg.detail = "empty_bin", f"{n_cloth} of {n_valid} points above the bottom"
         return seg
