@@ -46,6 +46,15 @@ def test_main_prints_table_and_json_per_folder_group(tmp_path, capsys):
                  str(tmp_path / "parent" / "towel_b"), "--cache", str(cache)]) == 0
     assert json.loads(capsys.readouterr().out.splitlines()[-1])["groups"]["all"] == j["groups"]["all"]
     assert len(cache.read_text().splitlines()) == 4
+    # a row computed by other code (its digest in the key differs) is computed again
+    lines = [json.loads(l) for l in cache.read_text().splitlines()]
+    assert all(" code=" in c["key"] for c in lines)
+    c0 = lines[0]
+    c0["key"] = c0["key"].replace(" code=", " code=0", 1)
+    cache.write_text("".join(json.dumps(c) + "\n" for c in [c0] + lines[1:]))
+    assert main(["eval", "wrinkles", "--data", str(tmp_path / "parent"), "--cache", str(cache)]) == 0
+    capsys.readouterr()
+    assert len(cache.read_text().splitlines()) == 5
 
 
 def test_check_grasp_geometry():
