@@ -33,7 +33,8 @@ Per scene:
   recovery's pinch replay sees the fused view (``recovery``, step 3); the stored frame is the one judged
   and its registration and segmentation are its own;
 - ``cache``: a JSON-lines file; each scene's row is appended when done and scenes already in it are
-  not run again (a crash or a stop loses at most one scene).
+  not run again (a crash or a stop loses at most one scene), as long as the row was computed by the
+  same code (``evaluation.cache.code_digest``) and options (offsets, physics, seed, model, frames).
 
 Goals (issue 7): registration >= 99 %, IoU >= 0.9, no-cloth recognised >= 99 %, recovery >= 90 %.
 """
@@ -48,6 +49,7 @@ from dataclasses import replace
 
 import numpy as np
 
+from evaluation.cache import code_digest
 from geometry.camera import back_project, transform_points
 from operators.washer.core import WasherRecovery
 from operators.washer.geometry import WasherGeometry, random_offset
@@ -100,11 +102,15 @@ def evaluate(data_dir, offsets: int = 3, max_offset_deg: float = 30.0, max_offse
     cores: dict = {}
     rows = []
     done: dict = {}
+    # what a cached row depends on: the code and the options that change a row
+    code = (f"{code_digest()} offsets={offsets}/{max_offset_deg}/{max_offset_m} physics={physics} "
+            f"seed={seed} model={model} frames={frames}")
     if cache is not None and Path(cache).exists():
         for line in Path(cache).read_text().splitlines():
             if line.strip():
                 r = json.loads(line)
-                done[r.get("path", r["scene"])] = r
+                if r.get("code") == code:
+                    done[r.get("path", r["scene"])] = r
     t_start = time.perf_counter()
     for root, f in files:
         meta = json.loads(f.with_suffix(".json").read_text())
@@ -180,7 +186,7 @@ def evaluate(data_dir, offsets: int = 3, max_offset_deg: float = 30.0, max_offse
         rows.append(row)
         if cache is not None:
             with open(cache, "a") as fh:
-                fh.write(json.dumps(row) + "\n")
+                fh.write(json.dumps({**row, "code": code}) + "\n")
         if verbose:
             tr = " ".join(f"{x['rot_deg']:.2f}deg/{x['trans_mm']:.1f}mm{'' if x['ok'] else '!'}" for x in trials)
             extra = f"iou {row['iou']:.3f}" if "iou" in row else f"no-cloth {'ok' if row['no_cloth_ok'] else 'MISSED'}"

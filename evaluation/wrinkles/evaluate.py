@@ -37,7 +37,7 @@ range noise new per frame (``sim.noise.tof``: flying pixels and dropouts stay wi
 ``no_output_with_cloth`` counts frames with cloth in view (ground-truth ``cloth_mask``) but no pose
 from ``wrinkles``. ``--cache FILE`` keeps one JSON
 line per scene and reuses it on the next run while the scene file, every parameter and the code
-(``_code_digest``) are unchanged.
+(``evaluation.cache.code_digest``) are unchanged.
 
 Geometric check of a grasp (all must hold):
 ``on_cloth`` the origin projects onto a cloth pixel; ``on_ridge`` a ridge pixel's 3D point lies within
@@ -435,30 +435,11 @@ def format_groups(groups: dict) -> str:
     return "\n".join(lines)
 
 
-CODE_PACKAGES = ("geometry", "operators", "sim", "evaluation")   # what a cached row depends on
-
-
-def _code_digest() -> str:
-    """SHA-1 of the source of every loaded module of ``CODE_PACKAGES``: a cached row is reused only
-    by the code that computed it (a change to the detector with unchanged params is a new key)."""
-    import hashlib
-    import sys
-
-    h = hashlib.sha1()
-    for name in sorted(sys.modules):
-        if name.split(".")[0] not in CODE_PACKAGES:
-            continue
-        path = getattr(sys.modules[name], "__file__", None)
-        if path and path.endswith(".py"):
-            h.update(name.encode())
-            h.update(Path(path).read_bytes())
-    return h.hexdigest()[:16]
-
-
 def _params_key(params, check, frames: int = 1, fixed_noise_fraction: float = 0.0) -> str:
+    from evaluation.cache import code_digest
     from sim.grasp import GraspCheckParams as PhysicsParams
 
-    key = repr((params, check, PhysicsParams())) + f" code={_code_digest()}"
+    key = repr((params, check, PhysicsParams())) + f" code={code_digest()}"
     return key if frames <= 1 else key + f" frames={frames} fixed_noise_fraction={fixed_noise_fraction}"
 
 

@@ -56,6 +56,8 @@ def test_evaluate_cache_keeps_rows_and_skips_scenes_done(tmp_path):
     s2 = evaluate(data, offsets=0, verbose=False, cache=cache)      # every scene from the cache
     assert len(cache.read_text().splitlines()) == 2
     assert s2["iou_mean"] == s1["iou_mean"] and s2["recovery_distance_success"] is None
+    evaluate(data, offsets=1, verbose=False, cache=cache)            # other options: computed again
+    assert len(cache.read_text().splitlines()) == 4
 
 
 def _floor_cloth_with_ridges():
