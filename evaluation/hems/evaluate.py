@@ -26,7 +26,11 @@ pair of elements), ``oracle`` (voting with the query's own label: the ceiling of
 ``learned`` (the second method, ``operators.hems.scorer``: a pair scorer over the same hem
 elements, trained on the other folds' images, :func:`learned_row`); diagnostics ``nearest`` (vote
 with the placement nearest in true shape) and ``nearest_transfer`` (its label mapped onto the query
-by material correspondence, no voting; ``evaluation.hems.nearest``).  Baselines only change the
+by material correspondence, no voting; ``evaluation.hems.nearest``); ``k=<k> local`` (eq. 9 retrieval
+at the largest k, the grasp points carried by local alignment, ``HemParams.transfer = "local"``,
+``operators.hems.transfer``) and ``nearest_local`` (the same transfer from the placements nearest in
+true shape).  ``query_half`` (``--query-half first|second``) takes the queries from one half of the
+scene files sorted by name (a dev / held-out split by placement).  Baselines only change the
 retrieval of the most similar learning sample; voting is the same for all rows.  The cloth mask
 is used to pick the baselines' cloth points (evaluation only).  The learning-set sweep repeats
 ``k=max(k_values)`` with random learning subsets of the given sizes.  Every row has two judge
@@ -52,8 +56,7 @@ from scipy.spatial import cKDTree
 from geometry.camera import back_project
 
 from operators.hems.core import (HemParams, coarse_descriptor, describe_shape, match_sample, posture_vectors,
-                   relative_grasp_transforms, select_candidates, shape_similarity, unit_rows,
-                   vote_grasp_likelihood)
+                                 rank_samples, select_candidates, shape_similarity, transfer_likelihood, unit_rows)
 from operators.hems.database import (EdgeProxyParams, LabelParams, cloth_size_m, edge_spans, element_corner_distance_m,
                                      load_scene, prepare_samples, scene_paths, visible_corner_ids)
 
@@ -202,18 +205,19 @@ def _judge_ranked(scene, frames, pix, ranked, label, spread_check):
 
 def _run_queries(samples, scenes, retrieve, params, label, queries, learning_of, spread_check,
                  query_time_s):
-    """Leave-one-out over ``queries``; ``retrieve(q, learning) -> best learning index``."""
+    """Leave-one-out over ``queries``; ``retrieve(q, learning) -> best learning index`` or learning
+    indices most similar first; the grasp points reach the query by ``params.transfer``
+    (``operators.hems.transfer.transfer_likelihood``: eq. 8 voting with the first, or the local
+    alignment of the first ``local_samples``)."""
     tally = np.zeros(4)
     times, cpu, spans = [], [], []
     for q in queries:
         t0, c0 = time.perf_counter(), time.process_time()
         learning = learning_of(q)
-        best = retrieve(q, learning)
-        s = samples[best]
-        rel = relative_grasp_transforms(s.elements.frames, s.grasp_index, params.vote_exclude_radius_m,
-                                        params.max_voters)
+        order = np.atleast_1d(retrieve(q, learning))
         frames = samples[q].elements.frames
-        L = vote_grasp_likelihood(frames, rel, params)
+        L = transfer_likelihood(frames, [(samples[i].elements.frames, samples[i].grasp_index) for i in order],
+                                params)
         ranked = select_candidates(frames, L, params.n_candidates, params.candidate_separation_m)
         times.append(time.perf_counter() - t0 + query_time_s[q][0])
         cpu.append(time.process_time() - c0 + query_time_s[q][1])
@@ -306,13 +310,14 @@ def _nearest_row(name, samples, scenes, params, label, queries, learning_of, spr
     dist, sym = shape_distances(np.stack(meshes), scenes[0]["mesh_uv"])
 
     def nearest(q, learning):
-        return int(learning[int(np.argmin(dist[q, learning]))])
-    if name == "nearest":
-        row = _run_queries(samples, scenes, nearest, params, label, queries, learning_of, spread_check, extract_s)
+        return learning[np.argsort(dist[q, learning], kind="stable")]
+    if name in ("nearest", "nearest_local"):
+        pr = replace(params, transfer="local") if name == "nearest_local" else params
+        row = _run_queries(samples, scenes, nearest, pr, label, queries, learning_of, spread_check, extract_s)
     else:
         tally, spans = np.zeros(4), []
         for q in queries:
-            s = nearest(q, learning_of(q))
+            s = int(nearest(q, learning_of(q))[0])
             pix = samples[q].elements.pixels
             uv = np.asarray(scenes[q]["uv"], float)[pix[:, 1], pix[:, 0]]
             ranked = transferred_pair(uv, cloth_size_m(scenes[q], label), samples[s].grasp_corner_ids, sym[q, s])
@@ -325,11 +330,33 @@ def _nearest_row(name, samples, scenes, params, label, queries, learning_of, spr
     return row
 
 
+def _descriptors(samples, params, extract_s):
+    """((D, C), query_time): every sample's clustered descriptor (sec. V-B) and coarse descriptor, and the
+    (wall, CPU) seconds of extraction + description per image."""
+    descs, coarse, qt = [], [], extract_s.copy()
+    for i, s in enumerate(samples):
+        t0, c0 = time.perf_counter(), time.process_time()
+        descs.append(unit_rows(describe_shape(s.elements.frames, params)))
+        qt[i] += (time.perf_counter() - t0, time.process_time() - c0)
+        coarse.append(coarse_descriptor(descs[-1], params.coarse_clusters, params.kmeans_seed))
+    return (np.stack(descs), np.stack(coarse)), qt
+
+
+def half_queries(names, all_names, half: str) -> np.ndarray:
+    """Indices of ``names`` (the labelled images' file stems) in the ``first`` or ``second`` half of
+    ``all_names`` (every scene file's stem) sorted by name: a dev / held-out split by placement."""
+    order = sorted(all_names)
+    first = set(order[:len(order) // 2])
+    if half not in ("first", "second"):
+        raise ValueError(f"query half must be 'first' or 'second', got {half!r}")
+    return np.array([i for i, nm in enumerate(names) if (nm in first) == (half == "first")], int)
+
+
 def evaluate(data_dir, k_values=(10, 100, 200, 500, 1000), learning_sizes=(50, 100, 300, 400),
              params: HemParams | None = None, label: LabelParams | None = None,
              max_queries: int | None = None, original_queries: int = 5, original_max_learning: int = 100,
              baselines=("fpfh", "spin", "random", "chance", "oracle", "learned"), spread_check=None, seed: int = 0,
-             verbose: bool = True, learned_folds: int = 5) -> dict:
+             verbose: bool = True, learned_folds: int = 5, query_half: str | None = None) -> dict:
     """Leave-one-out table (see module docstring).  Returns ``{"rows": [...], "sweep": [...],
     "n_scenes", "n_labelled"}``; each row has method, best5_pct, best3_pct, s_per_image."""
     p = params or HemParams()
@@ -343,7 +370,10 @@ def evaluate(data_dir, k_values=(10, 100, 200, 500, 1000), learning_sizes=(50, 1
     extract_s = np.array([s.extract_s for s in samples]).reshape(-1, 2) if samples else np.zeros((0, 2))
     rng = np.random.default_rng(seed)
     all_q = np.arange(n)
-    queries = all_q if max_queries is None or max_queries >= n else np.sort(rng.choice(n, max_queries, replace=False))
+    if query_half:
+        all_q = half_queries([s.sample_id for s in samples], [Path(x).stem for x in paths], query_half)
+    queries = (all_q if max_queries is None or max_queries >= len(all_q)
+               else np.sort(rng.choice(all_q, max_queries, replace=False)))
     out = {"n_scenes": len(paths), "n_labelled": n, "n_towels": int(len(set(groups))), "rows": [], "sweep": []}
     out.update(outline_shares(samples, scenes, lp))
     if n < 2:
@@ -387,13 +417,7 @@ def evaluate(data_dir, k_values=(10, 100, 200, 500, 1000), learning_sizes=(50, 1
     desc_by_k, qtime_by_k = {}, {}
     for k in k_values:
         pk = replace(p, n_clusters=int(k))
-        descs, coarse, qt = [], [], extract_s.copy()
-        for i, s in enumerate(samples):
-            t0, c0 = time.perf_counter(), time.process_time()
-            descs.append(unit_rows(describe_shape(s.elements.frames, pk)))
-            qt[i] += (time.perf_counter() - t0, time.process_time() - c0)
-            coarse.append(coarse_descriptor(descs[-1], pk.coarse_clusters, pk.kmeans_seed))
-        D, C = np.stack(descs), np.stack(coarse)
+        (D, C), qt = _descriptors(samples, pk, extract_s)
         desc_by_k[k], qtime_by_k[k] = (D, C), qt
         agree = []
 
@@ -426,7 +450,19 @@ def evaluate(data_dir, k_values=(10, 100, 200, 500, 1000), learning_sizes=(50, 1
             row["n_unlabelled_train"] = len(extra)
             out["rows"].append(log({"method": "learned", **row}))
             continue
-        if name in ("nearest", "nearest_transfer"):
+        if name == "local":
+            k = max(k_values) if k_values else 1000
+            if k not in desc_by_k:
+                desc_by_k[k], qtime_by_k[k] = _descriptors(samples, replace(p, n_clusters=int(k)), extract_s)
+            (D, C), qt = desc_by_k[k], qtime_by_k[k]
+            pl = replace(p, n_clusters=int(k), transfer="local")
+
+            def retrieve_ranked(q, learning, D=D, C=C, pl=pl):
+                return rank_samples(D[q], D, C, pl.match_shortlist, learning=learning)[0]
+            row = _run_queries(samples, scenes, retrieve_ranked, pl, lp, queries, loo, spread_check, qt)
+            out["rows"].append(log({"method": f"k={k} local", **row}))
+            continue
+        if name in ("nearest", "nearest_transfer", "nearest_local"):
             row = _nearest_row(name, samples, scenes, p, lp, queries, loo, spread_check, extract_s)
             if row is not None:
                 out["rows"].append(log({"method": name, **row}))
@@ -535,7 +571,12 @@ def add_arguments(ap) -> None:
                     help="extra rows: fpfh, spin (retrieval baselines), random (a random learning sample), chance "
                          "(five random elements), oracle (the query's own label), learned (the pair scorer, "
                          "cross-validated by placement), nearest / nearest_transfer (diagnostics: the "
-                         "placement nearest in true shape, voted / mapped; evaluation.hems.nearest)")
+                         "placement nearest in true shape, voted / mapped; evaluation.hems.nearest), local "
+                         "(k = max --k, or 1000, with transfer local: operators.hems.transfer), nearest_local "
+                         "(the placements nearest in true shape with transfer local)")
+    ap.add_argument("--query-half", choices=["first", "second"], default=None,
+                    help="queries only from the first / second half of the scene files sorted by name "
+                         "(a dev / held-out split by placement; the learning data stay all other images)")
     ap.add_argument("--learned-folds", type=int, default=5, help="folds by placement for the learned row")
     ap.add_argument("--sim-check", action="store_true",
                     help="judge spreading with the physics judge (evaluation.hems.judge, ~20-60 s per pair)")
@@ -551,7 +592,7 @@ def run(a) -> dict:
     result = evaluate(a.data[0], a.k, a.learning, max_queries=a.max_queries,
                       original_queries=a.original_queries, baselines=a.baselines, verbose=False,
                       spread_check=judge_spread_check() if a.sim_check else None, seed=a.seed,
-                      learned_folds=a.learned_folds)
+                      learned_folds=a.learned_folds, query_half=a.query_half)
     if a.details:
         Path(a.details).parent.mkdir(parents=True, exist_ok=True)
         Path(a.details).write_text(json.dumps(result, default=float) + "\n")

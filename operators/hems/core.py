@@ -14,7 +14,10 @@ Pipeline for one range image (sections III-V of the paper), one module per stage
 3. :mod:`.matching` -- :func:`shape_similarity`: eqs. 7, 9, 10 against every learning sample at
    once; :func:`match_sample` with a coarse shortlist.
 4. :mod:`.voting` -- :func:`vote_grasp_likelihood`: the matched learning sample's relative grasp
-   transforms proposed from every input element (eq. 8) vote for nearby input elements (sec. IV-C).
+   transforms proposed from every input element (eq. 8) vote for nearby input elements (sec. IV-C);
+   or, with ``HemParams.transfer = "local"`` (beyond the paper), :mod:`.transfer` --
+   :func:`local_transfer_likelihood`: each grasp point of the few most similar samples mapped by a
+   rigid fit of the hem elements around it.
 
 :class:`HemGraspDetector` chains them against a :class:`~.database.Database` and returns a
 :class:`HemGraspResult`; it never raises on bad input.  Parameters of every stage:
@@ -33,13 +36,15 @@ from .database import Database
 from .description import cluster_postures, describe_shape, posture_vectors
 from .elements import HemElements, extract_hem_elements, fit_support_plane, hem_pixels, prepare_depth
 from .frames import euler_xyz, invert_frames, rotation_angle
-from .matching import coarse_descriptor, match_sample, shape_similarity, unit_rows
+from .matching import coarse_descriptor, match_sample, rank_samples, shape_similarity, unit_rows
 from .params import HemParams
+from .transfer import TRANSFERS, align_grasp_points, local_transfer_likelihood, transfer_likelihood
 from .voting import likelihood_image, relative_grasp_transforms, select_candidates, vote_grasp_likelihood
 
 __all__ = ["Database", "HemElements", "HemGraspDetector", "HemGraspResult", "HemParams", "cluster_postures", "input_problem",
            "coarse_descriptor", "describe_shape", "euler_xyz", "extract_hem_elements", "fit_support_plane",
-           "hem_pixels", "invert_frames", "likelihood_image", "match_sample", "posture_vectors", "prepare_depth",
+           "hem_pixels", "invert_frames", "likelihood_image", "match_sample", "rank_samples", "align_grasp_points",
+           "local_transfer_likelihood", "transfer_likelihood", "posture_vectors", "prepare_depth",
            "relative_grasp_transforms", "rotation_angle", "select_candidates", "shape_similarity", "unit_rows",
            "vote_grasp_likelihood"]
 
@@ -147,11 +152,19 @@ class HemGraspDetector:
             descriptor = unit_rows(describe_shape(elements.frames, p))
         t2 = time.perf_counter()
         timings["describe_s"] = t2 - t1
-        best, similarity = match_sample(descriptor, db.descriptors, db.coarse_descriptors,
-                                        p.match_shortlist, exclude_sample)
+        order, sims = rank_samples(descriptor, db.descriptors, db.coarse_descriptors, p.match_shortlist,
+                                   exclude_sample)
+        best, similarity = int(order[0]), float(sims[0])
         t3 = time.perf_counter()
         timings["match_s"] = t3 - t2
-        L = vote_grasp_likelihood(elements.frames, self.relative_for(best), p)
+        if p.transfer not in TRANSFERS:
+            return _empty_result("bad_input", shape, elements, f"HemParams.transfer must be one of {TRANSFERS}, "
+                                 f"got {p.transfer!r}", timings)
+        if p.transfer == "vote":
+            L = vote_grasp_likelihood(elements.frames, self.relative_for(best), p)
+        else:
+            top = order[:max(1, p.local_samples)]
+            L = transfer_likelihood(elements.frames, [(db.sample_elements(n), db.grasp_index[n]) for n in top], p)
         cand = select_candidates(elements.frames, L, p.n_candidates, p.candidate_separation_m)
         t4 = time.perf_counter()
         timings["vote_s"] = t4 - t3

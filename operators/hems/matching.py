@@ -67,6 +67,28 @@ def coarse_descriptor(descriptor: np.ndarray, k: int, seed: int = 0) -> np.ndarr
     return unit_rows(cluster_postures(descriptor, k, seed))
 
 
+def rank_samples(query: np.ndarray, descriptors: np.ndarray, coarse: np.ndarray | None,
+                 shortlist: int, exclude: int | None = None, learning=None):
+    """Learning samples by eq. 9 similarity, most similar first: ``(indices, similarities)`` of the
+    exactly scored ones (the coarse shortlist, or all without one; see :func:`match_sample`);
+    ``learning`` optionally restricts the candidates to these indices."""
+    S = len(descriptors)
+    valid = np.zeros(S, bool) if learning is not None else np.ones(S, bool)
+    if learning is not None:
+        valid[np.asarray(learning, int)] = True
+    if exclude is not None and 0 <= exclude < S:
+        valid[exclude] = False
+    cand = np.nonzero(valid)[0]
+    if len(cand) == 0:
+        return np.zeros(0, int), np.zeros(0, np.float32)
+    if coarse is not None and 0 < shortlist < len(cand):
+        cs = shape_similarity(query, coarse[cand])
+        cand = cand[np.argsort(-cs, kind="stable")[:shortlist]]
+    sims = shape_similarity(query, descriptors[cand])
+    order = np.argsort(-sims, kind="stable")
+    return cand[order], sims[order]
+
+
 def match_sample(query: np.ndarray, descriptors: np.ndarray, coarse: np.ndarray | None,
                  shortlist: int, exclude: int | None = None):
     """Most similar learning sample by eq. 9: ``(index, similarity)``; (-1, nan) if none.
@@ -75,16 +97,7 @@ def match_sample(query: np.ndarray, descriptors: np.ndarray, coarse: np.ndarray 
     ``shortlist > 0``, eq. 9 is first evaluated against every sample's coarse descriptor
     (~50 vectors), then exactly against the ``shortlist`` best; this is ~10x cheaper at
     k = 1000 and returns the exact argmax whenever it is in the shortlist."""
-    S = len(descriptors)
-    valid = np.ones(S, bool)
-    if exclude is not None and 0 <= exclude < S:
-        valid[exclude] = False
-    cand = np.nonzero(valid)[0]
-    if len(cand) == 0:
+    idx, sims = rank_samples(query, descriptors, coarse, shortlist, exclude)
+    if len(idx) == 0:
         return -1, float("nan")
-    if coarse is not None and 0 < shortlist < len(cand):
-        cs = shape_similarity(query, coarse[cand])
-        cand = cand[np.argsort(-cs, kind="stable")[:shortlist]]
-    sims = shape_similarity(query, descriptors[cand])
-    i = int(np.argmax(sims))
-    return int(cand[i]), float(sims[i])
+    return int(idx[0]), float(sims[0])

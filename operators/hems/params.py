@@ -107,6 +107,42 @@ class HemParams:
     max_voters: int = 300
     """Learning elements C_k used for voting (evenly strided) to bound N_in x N_k proposals."""
 
+    # --- transfer of the grasp points (method vote)
+    transfer: str = "vote"
+    """How the retrieved sample's grasp points reach the input: ``vote`` (eq. 8, the paper: the
+    most similar sample's grasp transforms relative to single elements vote, :mod:`.voting`);
+    ``local`` (beyond the paper: each grasp point mapped by a rigid fit of the sample's elements
+    within ``local_radius_m`` of it, over the ``local_samples`` most similar samples,
+    :mod:`.transfer`)."""
+    local_samples: int = 8
+    """Most similar learning samples (eq. 9, among the shortlist) whose mapped points vote."""
+    local_radius_m: float = 0.06
+    """Learning elements within this of a grasp point form the neighbourhood that is fitted."""
+    local_min_elements: int = 4
+    """Fewer neighbourhood elements: the grasp point gets ``few_sample_elements``."""
+    local_inlier_m: float = 0.012
+    """A moved neighbourhood element is an inlier within this of an input element (ICP gathers at 2x)."""
+    local_normal_max_rad: float = 1.0
+    """... and when its moved normal is within this of that element's (27 deg median normal noise)."""
+    local_min_inlier_fraction: float = 0.2
+    """A mapped point needs at least this fraction of its neighbourhood on input elements."""
+    local_seeds: int = 3
+    """Learning elements nearest the grasp point that seed hypotheses (against every input element)."""
+    local_spin_steps: int = 5
+    local_spin_rad: float = 0.8
+    """Each seed is tried with this many spins about the input element's z in [-spin, spin]: single
+    element frames are off by a median 49 deg across images."""
+    local_refine: int = 4
+    """Best hypotheses (distinct landing points) refined by ICP and kept as alternatives."""
+    local_icp_rounds: int = 3
+    local_pair_mode: str = "distance"
+    local_pair_sigma_m: float = 0.03
+    """A sample's two mapped points must agree with the sample (Gaussian of this): ``distance`` keeps
+    the grasp distance, ``motion`` asks each point's fitted motion to carry the other point too
+    (:func:`.transfer.best_pair`)."""
+    local_vote_sigma_m: float = 0.015
+    """A mapped point votes for input elements with a Gaussian of this width."""
+
     # --- method
     method: str = "vote"
     """``vote``: the paper's retrieval of the most similar learning sample and voting (sec. IV-V);
