@@ -115,27 +115,39 @@ class HemParams:
     within ``local_radius_m`` of it, over the ``local_samples`` most similar samples,
     :mod:`.transfer`)."""
     local_samples: int = 8
-    """Most similar learning samples (eq. 9, among the shortlist) whose mapped points vote."""
-    local_radius_m: float = 0.06
-    """Learning elements within this of a grasp point form the neighbourhood that is fitted."""
+    """Most similar learning samples (eq. 9, among the shortlist) whose mapped points vote.  Dev half
+    of the placed towels (78 queries, R 0.1 m): 4 / 8 / 16 samples 15.4 / 21.8 / 25.6 % best 5 at
+    0.4 / 0.9 / 1.7 s CPU (docs/experiments/hems.md)."""
+    local_radius_m: float = 0.25
+    """Learning elements within this of a grasp point form the neighbourhood that is fitted.  Dev half:
+    0.06 / 0.10 / 0.15 / 0.20 / 0.25 m 12.8 / 21.8 / 26.9 / 32.1 / 32.1 % best 5 (the last two with
+    ``local_min_inlier_fraction`` 0.1): a corner's own L fits every bend of the outline; more of the towel
+    tells the corners apart, and folds then cost inliers."""
     local_min_elements: int = 4
     """Fewer neighbourhood elements: the grasp point gets ``few_sample_elements``."""
-    local_inlier_m: float = 0.012
-    """A moved neighbourhood element is an inlier within this of an input element (ICP gathers at 2x)."""
+    local_inlier_m: float = 0.02
+    """A moved neighbourhood element is an inlier within this of an input element (ICP gathers at 2x).
+    Dev half, R 0.1 m: 1.2 / 2 / 3 cm 21.8 (20 queries) / 21.8 / 14.1 % best 5."""
     local_normal_max_rad: float = 1.0
     """... and when its moved normal is within this of that element's (27 deg median normal noise)."""
-    local_min_inlier_fraction: float = 0.2
-    """A mapped point needs at least this fraction of its neighbourhood on input elements."""
+    local_min_inlier_fraction: float = 0.1
+    """A mapped point needs at least this two-sided score (:func:`.transfer._overlap`).  At 0.2 and R
+    0.25 m most grasp points got ``no_match`` (dev half 2.6 % best 5; 0.1: 32.1 %)."""
     local_seeds: int = 3
     """Learning elements nearest the grasp point that seed hypotheses (against every input element)."""
     local_spin_steps: int = 5
     local_spin_rad: float = 0.8
     """Each seed is tried with this many spins about the input element's z in [-spin, spin]: single
     element frames are off by a median 49 deg across images."""
+    local_score_points: int = 0
+    """Hypotheses are scored on at most this many neighbourhood elements, strided (0 = all); the
+    refined ones always on all.  Dev half, R 0.15 m: 16 / 32 / all 16.7 / 21.8 / 26.9 % best 5 at
+    0.33 / 0.43 / 1.3 s CPU: the subset loses the hypotheses that fit the whole neighbourhood."""
     local_refine: int = 4
     """Best hypotheses (distinct landing points) refined by ICP and kept as alternatives."""
     local_icp_rounds: int = 3
     local_pair_mode: str = "distance"
+    """Dev half, R 0.15 m, 16 scored points: ``distance`` 16.7 %, ``motion`` (sigma 5 cm) 15.4 % best 5."""
     local_pair_sigma_m: float = 0.03
     """A sample's two mapped points must agree with the sample (Gaussian of this): ``distance`` keeps
     the grasp distance, ``motion`` asks each point's fitted motion to carry the other point too

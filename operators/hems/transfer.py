@@ -88,13 +88,14 @@ def _spins(params: HemParams) -> np.ndarray:
 def _inliers(R, t, P, Z, tree, qz, radius, cos_max):
     """For motions (h,3,3),(h,3) of points P (n,3) with normals Z (n,3): (h, n) bool inliers and
     (h, n) index of the nearest input element (len(input) where none within ``radius``)."""
-    moved = np.einsum("hij,nj->hni", R, P) + t[:, None]
+    Rt = np.swapaxes(R, 1, 2)
+    moved = P[None] @ Rt + t[:, None]                      # matmul: einsum here cost 4x the KD-tree
     dist, idx = tree.query(moved.reshape(-1, 3), k=1, distance_upper_bound=radius)
     idx = idx.reshape(moved.shape[:2])
     hit = np.isfinite(dist).reshape(idx.shape)
-    nz = np.einsum("hij,nj->hni", R, Z)
+    nz = Z[None] @ Rt
     safe = np.where(hit, idx, 0)
-    ok = hit & (np.einsum("hni,hni->hn", nz, qz[safe]) >= cos_max)
+    ok = hit & ((nz * qz[safe]).sum(axis=2) >= cos_max)
     return ok, idx
 
 
@@ -158,7 +159,10 @@ def align_grasp_points(query_frames: np.ndarray, sample_frames: np.ndarray, gras
         seeds = local[np.argsort(d[local], kind="stable")[:max(1, p.local_seeds)]]
         # hypotheses oT_b Rz oT_a^-1 for every seed a, input element b, spin
         hyp = (Q[None, :, None] @ spins[None, None] @ invert_frames(S[seeds])[:, None, None]).reshape(-1, 4, 4)
-        ok, idx = _inliers(hyp[:, :3, :3], hyp[:, :3, 3], P, Z, tree, qz, p.local_inlier_m, cos_max)
+        sub = np.arange(len(P))
+        if 0 < p.local_score_points < len(P):          # hypotheses are scored on a strided subset
+            sub = np.linspace(0, len(P) - 1, p.local_score_points).round().astype(int)
+        ok, idx = _inliers(hyp[:, :3, :3], hyp[:, :3, 3], P[sub], Z[sub], tree, qz, p.local_inlier_m, cos_max)
         landing = np.einsum("hij,j->hi", hyp[:, :3, :3], spos[k]) + hyp[:, :3, 3]
         frac = _overlap(ok, idx, landing, tree, p.local_radius_m)
         order = np.argsort(-frac, kind="stable")
