@@ -5,16 +5,19 @@ matched hem elements (eq. 8, :mod:`.voting`).  That needs element frames that re
 under a Kinect-class sensor they do not (docs/experiments/hems.md).  Here each grasp point is
 carried by a rigid motion fitted to the *neighbourhood* of hem elements around it instead:
 
-1. the learning sample's hem elements within ``local_radius_m`` of the grasp point (a corner of the
-   towel: the outline near it, an L of ~10-20 elements);
+1. the learning sample's hem elements within ``local_radius_m`` of the grasp point (the outline
+   around a corner of the towel; at 0.25 m on a hand towel the two edges from it and what folds
+   left of the others: a corner's own L of 6 cm fits any bend of a noisy outline);
 2. hypotheses of where that neighbourhood lies in the input: each of the ``local_seeds`` learning
    elements nearest the grasp point taken as each input element,
    T = oT_b Rz(spin) (oT_a)^-1 (eq. 2's relative pose read the other way), with ``local_spin_steps``
    spins about the input element's z axis spread over +-``local_spin_rad`` because single frames
    are off by tens of degrees;
-3. geometric consistency, as in RANSAC: a hypothesis scores the fraction of the neighbourhood that
-   lands within ``local_inlier_m`` of an input element whose normal (z) is within
-   ``local_normal_max_rad`` of the moved one (a towel turned over is not a match);
+3. geometric consistency, as in RANSAC: a moved neighbourhood element is an inlier within
+   ``local_inlier_m`` of an input element whose normal (z) is within ``local_normal_max_rad`` of the
+   moved one (a towel turned over is not a match); a hypothesis scores its inliers two-sided,
+   inliers / (|A| + input elements near the mapped point that no inlier explains) (:func:`_overlap`:
+   a one-sided count is fooled by dense clutter);
 4. the ``local_refine`` best hypotheses (distinct landing points) are refined by ICP on positions
    (``local_icp_rounds`` rounds of nearest input elements + ``geometry.rotations.fit_rigid``), and the
    grasp point is mapped through the refined motion.
