@@ -74,3 +74,14 @@ def test_eval_hems_prints_a_table_and_a_compact_json_line_last(tmp_path):
     assert len(lines[-1]) < 200 * len(line["rows"]) + 300                # no per-query lists
     assert any(ln.startswith("method") for ln in lines[:-1])             # the table before it
     assert "edge_spans" in json.loads(details.read_text())["rows"][0]    # the whole result kept aside
+
+
+def test_query_halves_split_placements_by_sorted_name():
+    from evaluation.hems.evaluate import half_queries
+    names = ["c", "a", "f", "d"]                       # labelled images; "b" and "e" have no label
+    every = ["f", "e", "d", "c", "b", "a"]
+    assert half_queries(names, every, "first").tolist() == [0, 1]
+    assert half_queries(names, every, "second").tolist() == [2, 3]
+    import pytest
+    with pytest.raises(ValueError, match="half"):
+        half_queries(names, every, "dev")
