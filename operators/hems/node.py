@@ -38,7 +38,10 @@ class HemGrasps(Operator):
               "method": Param(str, "vote", "vote (the paper's retrieval and voting) or learned (the pair scorer)",
                               choices=("vote", "learned")),
               "model": Param(str, "", "pair-scorer model .npz written by operators.hems.scorer (method learned; "
-                                     "empty = the packaged operators/hems/models/pair_scorer.npz)")}
+                                     "empty = the packaged operators/hems/models/pair_scorer.npz)"),
+              "transfer": Param(str, "", "how grasp points reach the input (method vote): vote (eq. 8), local "
+                                         "(a local rigid fit, operators/hems/transfer.py), empty = the database's",
+                                choices=("", "vote", "local"))}
 
     def setup(self):
         from dataclasses import replace
@@ -69,6 +72,8 @@ class HemGrasps(Operator):
         if self.problem:
             self.log.error("hems: %s", self.problem[1])
         params = db.params if db is not None else None
+        if params is not None and self.params.transfer:
+            params = replace(params, transfer=self.params.transfer)
         if self.params.method == "learned":
             params = replace(params or HemParams(), method="learned")
         self.detector = HemGraspDetector(db, params, scorer)

@@ -1,6 +1,7 @@
 """The HemGrasps shell over real Zenoh between real processes."""
 
 import numpy as np
+import pytest
 
 from operators.hems import core
 from operators.hems.database import save_database, train
@@ -13,7 +14,7 @@ name: hems
 nodes:
   - id: hems
     operator: operators.hems.node:HemGrasps
-    params: {{database: {db}}}
+    params: {{database: {db}, transfer: "{transfer}"}}
     inputs: {{depth: /laundry/test/depth, camera_info: /laundry/test/camera_info}}
 """
 
@@ -22,14 +23,15 @@ def put(session, key, msg, typename):
     session.put(key, bytes(msgs.encode(msg, typename)), encoding=bus.encoding(typename))
 
 
-def test_hem_grasps_over_zenoh(tmp_path):
+@pytest.mark.parametrize("transfer", ["", "local"])
+def test_hem_grasps_over_zenoh(tmp_path, transfer):
     save_scenes(tmp_path / "scenes", range(6))
     db_path = tmp_path / "hems_db.npz"
     save_database(train(tmp_path / "scenes", core.HemParams(n_clusters=20, coarse_clusters=5,
                                                              max_pairs_for_clustering=2000)), db_path)
     scene = make_towel_scene(77)
     H, W = scene["depth_m"].shape
-    with RunningGraph(tmp_path, GRAPH.format(db=db_path)) as run:
+    with RunningGraph(tmp_path, GRAPH.format(db=db_path, transfer=transfer)) as run:
         s = run.session()
         with run.tap("laundry/hems/grasps", "geometry_msgs/msg/PoseArray") as grasps, \
                 run.tap("laundry/hems/likelihood", "sensor_msgs/msg/Image") as like, \
