@@ -29,10 +29,12 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
+from geometry.camera import back_project
+
 from .entropy import EntropyParams, ProjectedMap, projected_entropy_map
 from .graph import GraphParams, SupervoxelGraph, build_paths, supervoxels
-from .poses import (PoseParams, fallback_frames, fit_spline, fold_heights, frames_on_spline, rank_by_distance,
-                    rank_by_fold, rank_by_height, refine_fold)
+from .poses import (PoseParams, cell_means, fallback_frames, fit_spline, fold_heights, frames_on_spline,
+                    profile_folds, rank_by_distance, rank_by_fold, rank_by_height, refine_fold)
 from .segmentation import BinSegmentation, SegmentationParams, depth_noise_m, segment_bin
 
 STATUSES = ("ok", "no_valid_depth", "no_bin", "empty_bin", "cloth_over_wall", "no_wrinkles", "bin_partial", "error")
@@ -81,7 +83,8 @@ class WrinkleResult:
     poses: np.ndarray = field(default_factory=lambda: np.zeros((0, 4, 4)))   # ranked best first
     pose_heights_m: np.ndarray = field(default_factory=lambda: np.zeros(0))  # above the reference plane
     pose_spline: np.ndarray = field(default_factory=lambda: np.zeros(0, int))  # spline index of each pose
-    pose_fold_heights_m: np.ndarray = field(default_factory=lambda: np.zeros(0))  # poses.fold_heights
+    pose_fold_heights_m: np.ndarray = field(default_factory=lambda: np.zeros(0))  # fold estimate, mean of the variants
+    pose_fold_scores_m: np.ndarray = field(default_factory=lambda: np.zeros(0))   # the ranking score (refine_fold)
     splines: list = field(default_factory=list)          # list of (M,3) camera-frame samples
     paths: list = field(default_factory=list)            # node indices per spline
     nodes_xyz: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
@@ -104,24 +107,30 @@ class WrinkleResult:
 
 def grasps_from_cloud(points: np.ndarray, plane: np.ndarray, params: WrinkleParams | None = None,
                       axis_hint: np.ndarray | None = None, drum_centre: np.ndarray | None = None,
-                      timings_s: dict | None = None, view=None) -> WrinkleResult:
+                      timings_s: dict | None = None, view=None, raw_points: np.ndarray | None = None,
+                      noise_m: float = 0.0) -> WrinkleResult:
     """Steps 2-4 on a segmented cloud (N,3) with its reference plane n.x + d = 0 (n towards the camera).
 
     ``axis_hint``: in-plane direction for the projected grid's first axis (e.g. along a bin wall);
     ``drum_centre``: rank by distance from this point (washer) instead of by height (bin);
-    ``view`` = (K, (H, W)): the camera the points come from (``poses.fold_heights``).
+    ``view`` = (K, (H, W)): the camera the points come from (``poses.fold_heights``);
+    ``raw_points``: the same points before any depth smoothing (M,3), and ``noise_m`` their depth
+    noise sigma: what the fold estimate reads (``fold_estimate = "profile"``, ``poses.profile_folds``;
+    default: ``points``, noise 0).
     """
     try:
         plane = np.asarray(plane, dtype=np.float64).reshape(4)
         if not np.all(np.isfinite(plane)) or np.linalg.norm(plane[:3]) < 1e-9:
             return WrinkleResult("no_bin", f"invalid reference plane {plane}", timings_s=dict(timings_s or {}))
         plane = plane / np.linalg.norm(plane[:3])
-        return _grasps_from_cloud(points, plane, params or WrinkleParams(), axis_hint, drum_centre, timings_s, view)
+        return _grasps_from_cloud(points, plane, params or WrinkleParams(), axis_hint, drum_centre, timings_s, view,
+                                  raw_points, noise_m)
     except Exception as exc:  # never raise on bad input; report instead
         return WrinkleResult("error", f"{type(exc).__name__}: {exc}", timings_s=dict(timings_s or {}))
 
 
-def _grasps_from_cloud(points, plane, p: WrinkleParams, axis_hint, drum_centre, timings_s, view=None) -> WrinkleResult:
+def _grasps_from_cloud(points, plane, p: WrinkleParams, axis_hint, drum_centre, timings_s, view=None, raw_points=None,
+                       noise_m=0.0) -> WrinkleResult:
     timings = dict(timings_s or {})
     pts = np.asarray(points, dtype=np.float64).reshape(-1, 3)
     pts = pts[np.all(np.isfinite(pts), axis=1)]
@@ -173,28 +182,63 @@ def _grasps_from_cloud(points, plane, p: WrinkleParams, axis_hint, drum_centre, 
     S = np.concatenate(spl_idx)
     t = time.perf_counter()
 
-    def fold_of(poses):
+    fold_of = fold_estimator(pm, p, view, pts if raw_points is None else raw_points, noise_m if raw_points is not None else 0.0)
+
+    def map_fold_of(poses):
         return fold_heights(poses, pm.height_m, pm.origin, pm.axes, pm.lower_uv_m, pm.resolution_m, p, view,
                             pm.height_raw_m)
 
     if drum_centre is not None:
         order, folds = rank_by_distance(P, drum_centre), fold_of(P)
+        score = folds
     elif p.selection == "fold":
         P, folds, score = refine_fold(P, fold_of, p)
         order = rank_by_fold(P, plane, folds, score)
     elif p.selection == "height":
         order, folds = rank_by_height(P, plane), fold_of(P)
+        score = folds
     else:
         raise ValueError(f"selection {p.selection!r}: expected 'fold' or 'height'")
     timings["selection"] = time.perf_counter() - t
     n = plane[:3] / np.linalg.norm(plane[:3])
     if fallback:        # only where something rises between the fingers (not a wall's edge in an empty bin)
-        order = order[folds[order] > 0]
+        order = order[map_fold_of(P[order]) > 0]
     res.poses, res.pose_spline, res.pose_fold_heights_m = P[order], S[order], folds[order]
+    res.pose_fold_scores_m = score[order]
     res.pose_heights_m = res.poses[:, :3, 3] @ n + plane[3]
     res.detail = fallback + f"{len(res.splines)} splines, {len(P)} poses from {len(g.intensity)} supervoxels"
     res.timings_s = timings
     return res
+
+
+def fold_estimator(pm: ProjectedMap, p: WrinkleParams, view=None, raw_points: np.ndarray | None = None,
+                   noise_m: float = 0.0):
+    """The selection's fold estimate (``fold_estimate``) as a function of (N,4,4) poses -> (N,) m.
+
+    ``"map"``: ``poses.fold_heights`` on the projected map ``pm`` (smoothed: pessimistic, a crest is
+    flattened); ``"profile"``: ``poses.profile_folds`` on the cell means of ``raw_points`` (the
+    unsmoothed points, depth noise ``noise_m``; lowered by its noise); ``"both"`` (default): the mean
+    of the two (module docstring of ``poses``, "Fold estimate"). -inf wherever ``fold_heights`` says a
+    pad is off the map or out of ``view``."""
+    def map_fold(poses):
+        return fold_heights(poses, pm.height_m, pm.origin, pm.axes, pm.lower_uv_m, pm.resolution_m, p, view,
+                            pm.height_raw_m)
+
+    if p.fold_estimate == "map":
+        return map_fold
+    if p.fold_estimate not in ("profile", "both"):
+        raise ValueError(f"fold_estimate {p.fold_estimate!r}: expected 'both', 'profile' or 'map'")
+    src = np.zeros((0, 3)) if raw_points is None else np.asarray(raw_points, dtype=np.float64).reshape(-1, 3)
+    src = src[np.all(np.isfinite(src), axis=1)]
+    mean_m, count = cell_means((src - pm.origin) @ pm.axes.T, pm.lower_uv_m, pm.resolution_m, pm.height_m.shape)
+
+    def fold(poses):
+        on_map = map_fold(poses)
+        prof = profile_folds(poses, mean_m, count, pm.origin, pm.axes, pm.lower_uv_m, pm.resolution_m, p, noise_m)
+        est = prof if p.fold_estimate == "profile" else 0.5 * (np.where(np.isfinite(on_map), on_map, 0.0) + prof)
+        return np.where(np.isfinite(on_map), est, -np.inf)
+
+    return fold
 
 
 def smooth_depth(depth_m: np.ndarray, sigma_px: float) -> np.ndarray:
@@ -267,8 +311,9 @@ def detect_grasps(depth_m: np.ndarray, K: np.ndarray, params: WrinkleParams | No
             res = WrinkleResult(seg.status, seg.detail, bottom_plane=seg.bottom_plane, wall_planes=seg.wall_planes,
                                 cloud_xyz=seg.points.astype(np.float32), timings_s=timings)
         else:
+            raw_xyz = back_project(raw, K, organized=True)[0][seg.interior_mask]
             res = grasps_from_cloud(seg.points, seg.bottom_plane, p, seg.wall_axis, timings_s=timings,
-                                    view=(K, depth.shape))
+                                    view=(K, depth.shape), raw_points=raw_xyz, noise_m=noise)
             res.wall_planes = seg.wall_planes
             if seg.status == "cloth_over_wall":
                 res.status, res.detail = seg.status, seg.detail + "; " + res.detail

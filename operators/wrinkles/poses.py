@@ -99,6 +99,9 @@ class PoseParams:
     fallback_points: int = 150             # fallback_frames: at most this many (highest first)
     fallback_yaws: int = 4                 # fallback_frames: sliding axes tried per point (180 deg / n apart)
     fold_score: str = "pinch"              # refine_fold's ranking score: "pinch" (capped fold) or "mean"
+    fold_estimate: str = "both"            # "both": mean of "map" (fold_heights) and "profile" (profile_folds)
+    profile_length_m: float = 0.02         # profile_folds: the profile is averaged over this length along x
+    profile_noise_factor: float = 2.0      # profile_folds: the fold is lowered by this many standard errors
 
 
 def fit_spline(nodes_xyz: np.ndarray, spacing_m: float, smoothing_m: float = 0.0,
@@ -259,6 +262,78 @@ def fold_heights(poses: np.ndarray, height_m: np.ndarray, origin: np.ndarray, ax
     tip = np.maximum(pad_top - p.finger_compression_m, 0.0)
     fold = h_gap.max(axis=1) - tip
     return np.where(in_a.all(axis=1) & in_b.all(axis=1), fold, -np.inf)
+
+
+def cell_means(points_uvh: np.ndarray, lower_uv_m: np.ndarray, resolution_m: float,
+               shape: tuple) -> tuple[np.ndarray, np.ndarray]:
+    """Per cell of a projected grid (``lower_uv_m``, ``resolution_m``, ``shape``): the mean height of the
+    points (N,3 plane coordinates u, v, h; NaN where no point falls) and the point count."""
+    pts = np.asarray(points_uvh, dtype=np.float64).reshape(-1, 3)
+    ij = np.floor((pts[:, :2] - lower_uv_m) / resolution_m).astype(np.int64)
+    m = np.all((ij >= 0) & (ij < np.array(shape)), axis=1) & np.isfinite(pts[:, 2])
+    flat = ij[m, 0] * shape[1] + ij[m, 1]
+    count = np.bincount(flat, minlength=shape[0] * shape[1]).reshape(shape)
+    total = np.bincount(flat, weights=pts[m, 2], minlength=shape[0] * shape[1]).reshape(shape)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return np.where(count > 0, total / count, np.nan), count
+
+
+def profile_folds(poses: np.ndarray, mean_m: np.ndarray, count: np.ndarray, origin: np.ndarray, axes: np.ndarray,
+                  lower_uv_m: np.ndarray, resolution_m: float, p: PoseParams, noise_m: float = 0.0) -> np.ndarray:
+    """Fold (m) between the open fingers at each pose from the across-axis height profile of the
+    *unsmoothed* points, lowered by its noise (module docstring, "Fold estimate").
+
+    ``mean_m``, ``count``: per cell of the projected grid the mean height and the number of the
+    unsmoothed depth's points (``cell_means``); ``noise_m``: their depth noise sigma. The profile across
+    the closing axis y (bins of half a cell, from the outer face of one pad to the other's) is the
+    point-weighted mean of the cells over ``profile_length_m`` along the sliding axis x: averaging
+    along the fold, not across it, keeps a crest that an isotropic smoothing flattens. As the physics
+    rule: the tips stop ``finger_compression_m`` into the highest profile bin under either pad, the
+    fold is the highest bin between the pads above them; then lowered by ``profile_noise_factor``
+    times its standard error (``noise_m`` over the square root of the points behind each of the two
+    bins; the maximum of noisy bins is biased up, the more so the fewer points: a far camera).
+    -inf where the gap or either pad has no point."""
+    if len(poses) == 0:
+        return np.zeros(0)
+    g = p.gripper
+    step = resolution_m / 2
+    half, thick = g.opening_m / 2, g.finger_thickness_m
+    s = np.arange(-p.profile_length_m / 2, p.profile_length_m / 2 + 1e-9, step)
+    t = np.arange(-(half + thick), half + thick + 1e-9, step)
+    rel = poses[:, :3, 3] - origin
+    uv = np.stack([rel @ axes[0], rel @ axes[1]], axis=1)
+    x = np.stack([poses[:, :3, 0] @ axes[0], poses[:, :3, 0] @ axes[1]], axis=1)
+    x /= np.maximum(np.linalg.norm(x, axis=1, keepdims=True), 1e-12)
+    y = np.stack([-x[:, 1], x[:, 0]], axis=1)
+    S, T = np.meshgrid(s, t, indexing="ij")
+    q = uv[:, None, :] + S.ravel()[None, :, None] * x[:, None, :] + T.ravel()[None, :, None] * y[:, None, :]
+    ij = np.floor((q - lower_uv_m) / resolution_m).astype(np.int64)
+    inside = np.all((ij >= 0) & (ij < np.array(mean_m.shape)), axis=2)
+    ij = np.clip(ij, 0, np.array(mean_m.shape) - 1)
+    h = mean_m[ij[..., 0], ij[..., 1]]
+    w = np.where(inside & np.isfinite(h), count[ij[..., 0], ij[..., 1]], 0).astype(np.float64)
+    h = np.where(w > 0, h, 0.0)
+    shape = (len(poses), len(s), len(t))
+    w, h = w.reshape(shape), h.reshape(shape)
+    n = w.sum(axis=1)                                     # (N, bins): point weights behind each bin
+    prof = np.where(n > 0, (w * h).sum(axis=1) / np.maximum(n, 1e-12), -np.inf)
+    # each cell is sampled (cell / step)^2 = 4 times over the profile: 2 samples along x per point and bin
+    se = noise_m / np.sqrt(np.maximum(n * step / resolution_m, 1.0))
+    k = np.arange(len(poses))
+    gap, pad_a, pad_b = np.abs(t) <= half, t > half, t < -half
+
+    def top(zone):
+        i = np.argmax(prof[:, zone], axis=1)
+        return prof[:, zone][k, i], se[:, zone][k, i]
+
+    (g_top, g_se), (a_top, a_se), (b_top, b_se) = top(gap), top(pad_a), top(pad_b)
+    pad_top, pad_se = np.where(a_top >= b_top, a_top, b_top), np.where(a_top >= b_top, a_se, b_se)
+    tip = pad_top - p.finger_compression_m
+    on_bottom = tip <= 0.0                                 # the fingers reach the plane: no pad error
+    fold = g_top - np.maximum(tip, 0.0)
+    err = np.sqrt(g_se ** 2 + np.where(on_bottom, 0.0, pad_se ** 2))
+    fold = fold - p.profile_noise_factor * err
+    return np.where(np.isfinite(g_top) & np.isfinite(a_top) & np.isfinite(b_top), fold, -np.inf)
 
 
 def pose_variants(poses: np.ndarray, p: PoseParams) -> np.ndarray:

@@ -114,7 +114,7 @@ def test_detect_grasps_top_pose_on_ridge(scene):
     assert r.status == "ok", r.detail
     assert r.entropy_image.shape == scene["depth_m"].shape
     assert len(r.poses) >= 4 and len(r.splines) >= 2
-    assert np.all(np.diff(r.pose_fold_heights_m) <= 1e-12)     # ranked by the fold between the fingers
+    assert np.all(np.diff(r.pose_fold_scores_m) <= 1e-12)      # ranked by the fold between the fingers
     paper = detect_grasps(scene["depth_m"], scene["K"], WrinkleParams(selection="height"))
     assert np.all(np.diff(paper.pose_heights_m) <= 1e-12)      # the paper's rule: height above the bottom
     # the top pose: on the tallest ridge (ridge 0, 20 deg in the world) and aligned with it
