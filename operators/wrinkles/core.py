@@ -192,7 +192,9 @@ def _grasps_from_cloud(points, plane, p: WrinkleParams, axis_hint, drum_centre, 
         order, folds = rank_by_distance(P, drum_centre), fold_of(P)
         score = folds
     elif p.selection == "fold":
-        P, folds, score = refine_fold(P, fold_of, p)
+        # the variant kept: the map's choice (smoothed, its comparison of poses 5 mm / 10 deg apart is the
+        # less noisy one; the profile's bin maxima turned the synthetic check's poses off the ridge)
+        P, folds, score = refine_fold(P, fold_of, p, None if p.fold_estimate == "map" else map_fold_of)
         order = rank_by_fold(P, plane, folds, score)
     elif p.selection == "height":
         order, folds = rank_by_height(P, plane), fold_of(P)

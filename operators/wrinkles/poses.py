@@ -102,6 +102,7 @@ class PoseParams:
     fold_estimate: str = "both"            # "both": mean of "map" (fold_heights) and "profile" (profile_folds)
     profile_length_m: float = 0.02         # profile_folds: the profile is averaged over this length along x
     profile_noise_factor: float = 2.0      # profile_folds: the fold is lowered by this many standard errors
+    profile_pad_read: str = "max"          # profile_folds: a pad stops on the highest cell under it ("max") or the profile ("mean")
 
 
 def fit_spline(nodes_xyz: np.ndarray, spacing_m: float, smoothing_m: float = 0.0,
@@ -327,6 +328,16 @@ def profile_folds(poses: np.ndarray, mean_m: np.ndarray, count: np.ndarray, orig
         return prof[:, zone][k, i], se[:, zone][k, i]
 
     (g_top, g_se), (a_top, a_se), (b_top, b_se) = top(gap), top(pad_a), top(pad_b)
+    if p.profile_pad_read == "max":       # the highest cell under each pad along its width, as the fingers stop
+        cell_se = noise_m / np.sqrt(np.maximum(w, 1.0))
+        hh = np.where(w > 0, h, -np.inf)
+
+        def pad_max(zone):
+            z = hh[:, :, zone].reshape(len(poses), -1)
+            i = np.argmax(z, axis=1)
+            return z[k, i], cell_se[:, :, zone].reshape(len(poses), -1)[k, i]
+
+        (a_top, a_se), (b_top, b_se) = pad_max(pad_a), pad_max(pad_b)
     pad_top, pad_se = np.where(a_top >= b_top, a_top, b_top), np.where(a_top >= b_top, a_se, b_se)
     tip = pad_top - p.finger_compression_m
     on_bottom = tip <= 0.0                                 # the fingers reach the plane: no pad error
@@ -352,7 +363,7 @@ def pose_variants(poses: np.ndarray, p: PoseParams) -> np.ndarray:
     return np.stack(variants)
 
 
-def refine_fold(poses: np.ndarray, fold_of, p: PoseParams) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def refine_fold(poses: np.ndarray, fold_of, p: PoseParams, choose_of=None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Each pose's 9 variants (turned by 0, +-``refine_yaw_rad`` about its z axis, shifted by 0,
     +-``refine_shift_m`` along its y axis) scored by ``fold_of``; returns (the variant with the largest
     fold per pose, the mean fold over its variants, the ranking score). A variant with a pad off the
@@ -360,12 +371,14 @@ def refine_fold(poses: np.ndarray, fold_of, p: PoseParams) -> tuple[np.ndarray, 
     Score (``fold_score``): ``"mean"`` the mean fold; ``"pinch"`` the mean of each variant's fold
     capped at the gripper's ``min_fold_height_m`` (a fold taller than the pinch needs counts no more
     than one just tall enough, so a pose whose variants all clear it beats one with a single tall
-    variant)."""
+    variant). ``choose_of`` (same signature as ``fold_of``): the variant kept is the one with the
+    largest ``choose_of`` fold instead (the score stays ``fold_of``'s)."""
     if len(poses) == 0:
         return poses, np.zeros(0), np.zeros(0)
     V = pose_variants(poses, p)                             # (9, N, 4, 4), the unchanged pose first
     F = fold_of(V.reshape(-1, 4, 4)).reshape(len(V), len(poses))
-    best = np.argmax(F, axis=0)                              # first maximum: unchanged wins ties
+    C = F if choose_of is None else choose_of(V.reshape(-1, 4, 4)).reshape(len(V), len(poses))
+    best = np.argmax(C, axis=0)                              # first maximum: unchanged wins ties
     k = np.arange(len(poses))
     F = np.where(np.isfinite(F), F, -1.0)
     mean = F.mean(axis=0)
