@@ -182,7 +182,8 @@ def _grasps_from_cloud(points, plane, p: WrinkleParams, axis_hint, drum_centre, 
     S = np.concatenate(spl_idx)
     t = time.perf_counter()
 
-    fold_of = fold_estimator(pm, p, view, pts if raw_points is None else raw_points, noise_m if raw_points is not None else 0.0)
+    fold_of = fold_estimator(pm, p, view, pts if raw_points is None else raw_points,
+                             noise_m if raw_points is not None else 0.0)
 
     def map_fold_of(poses):
         return fold_heights(poses, pm.height_m, pm.origin, pm.axes, pm.lower_uv_m, pm.resolution_m, p, view,

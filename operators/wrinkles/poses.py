@@ -68,6 +68,33 @@ shirt; the median only on the jump cells (the dilated edge mask): 70/76; unfilte
 of 62 old. The paper's rule stays measurable as the ``wrinkles_height`` row of ``laundry eval
 wrinkles``.
 Washer recovery ranks by distance from the drum centre, farthest first.
+
+Fold estimate (``fold_estimate``; ``"map"`` is everything above). The map's estimate is pessimistic
+and, worse, compressed: the Gaussian-smoothed map (the depth smoothed to ``noise_target_m``, then
+``smoothing_m`` on the grid) flattens a narrow crest far more than a broad mound, and the pads' window
+reads the crest's own flanks; from a far camera (0.8-1.2 m above the rim: 6.5 mm pixels, 5-7 mm noise
+after 8 fused frames) a broad mound whose pads land on its flanks (a 6-9 mm fold, too small to
+pinch) and a narrow 1.5-3 cm fold both come out at 4-7 mm, and the top pose was a draw (within-scene
+AUC of the map's estimate telling pinching from failing variants 0.70 at >= 1 m). ``profile_folds``
+reads the *unsmoothed* depth's points (``cell_means``) as the physics rule does, with no smoothing
+across the fold: the height profile across the closing axis y (bins of half a cell from one pad's
+outer face to the other's) is the point-weighted mean over ``profile_length_m`` along the sliding axis
+x (averaging along the fold, where it changes slowly); the fold is the highest gap bin above the
+fingertips, which stop ``finger_compression_m`` into the highest cell under either pad along its width
+(``profile_pad_read = "max"``, as the fingers stop on the highest fabric; the pads' mean profile was
+optimistic where a crossing ridge passes under part of a pad: synthetic check 0.93 instead of
+0.99). The maximum of noisy bins is biased up, the more so the fewer points behind it (a far camera,
+one frame): the fold is lowered by ``profile_noise_factor`` (2) standard errors of the two bins it
+compares, ``noise_m`` (the depth noise estimated from the image) over the square root of their points,
+so a fold must exceed the pinch need by that margin to count as clearing it. Default ``"both"``: the
+mean of the map's and the profile's estimates (the map's is steady, the profile's resolves the crest);
+the variant a pose becomes is still the map's choice (``refine_fold``'s ``choose_of``: among poses 5 mm
+/ 10 deg apart the profile's bin maxima are the noisier comparison). Measured on 50 development wide
+scenes (seeds 8851-8853; top pose, ``sim.grasp.pinch_analysis``) map -> both: 8 fused frames 37 -> 48,
+one frame 43 -> 45 (the profile alone 48 and 44; without the noise lowering one frame 41); within-scene
+AUC >= 1 m 0.70 -> 0.83 (8 frames), 0.67 -> 0.70 (1 frame); the estimate's median bias -0.6 -> -0.9 to
+-1.3 cm (8 frames; the lowering); synthetic geometric check 0.98 -> 0.99 (docs/experiments/wrinkles.md,
+2026-12-20).
 """
 
 from __future__ import annotations
@@ -102,7 +129,7 @@ class PoseParams:
     fold_estimate: str = "both"            # "both": mean of "map" (fold_heights) and "profile" (profile_folds)
     profile_length_m: float = 0.02         # profile_folds: the profile is averaged over this length along x
     profile_noise_factor: float = 2.0      # profile_folds: the fold is lowered by this many standard errors
-    profile_pad_read: str = "max"          # profile_folds: a pad stops on the highest cell under it ("max") or the profile ("mean")
+    profile_pad_read: str = "max"          # profile_folds: tips stop on the highest cell under a pad ("max") or bin ("mean")
 
 
 def fit_spline(nodes_xyz: np.ndarray, spacing_m: float, smoothing_m: float = 0.0,
@@ -289,11 +316,12 @@ def profile_folds(poses: np.ndarray, mean_m: np.ndarray, count: np.ndarray, orig
     the closing axis y (bins of half a cell, from the outer face of one pad to the other's) is the
     point-weighted mean of the cells over ``profile_length_m`` along the sliding axis x: averaging
     along the fold, not across it, keeps a crest that an isotropic smoothing flattens. As the physics
-    rule: the tips stop ``finger_compression_m`` into the highest profile bin under either pad, the
-    fold is the highest bin between the pads above them; then lowered by ``profile_noise_factor``
-    times its standard error (``noise_m`` over the square root of the points behind each of the two
-    bins; the maximum of noisy bins is biased up, the more so the fewer points: a far camera).
-    -inf where the gap or either pad has no point."""
+    rule: the tips stop ``finger_compression_m`` into the highest cell under either pad
+    (``profile_pad_read = "max"``; ``"mean"``: the highest profile bin under it), the fold is the
+    highest bin between the pads above them (the tips go no lower than the plane); then lowered by
+    ``profile_noise_factor`` times its standard error (``noise_m`` over the square root of the points
+    behind the gap's bin and the pad's cell; the maximum of noisy bins is biased up, the more so the
+    fewer points: a far camera, one frame). -inf where the gap or either pad has no point."""
     if len(poses) == 0:
         return np.zeros(0)
     g = p.gripper
@@ -328,6 +356,8 @@ def profile_folds(poses: np.ndarray, mean_m: np.ndarray, count: np.ndarray, orig
         return prof[:, zone][k, i], se[:, zone][k, i]
 
     (g_top, g_se), (a_top, a_se), (b_top, b_se) = top(gap), top(pad_a), top(pad_b)
+    if p.profile_pad_read not in ("max", "mean"):
+        raise ValueError(f"profile_pad_read {p.profile_pad_read!r}: expected 'max' or 'mean'")
     if p.profile_pad_read == "max":       # the highest cell under each pad along its width, as the fingers stop
         cell_se = noise_m / np.sqrt(np.maximum(w, 1.0))
         hh = np.where(w > 0, h, -np.inf)
