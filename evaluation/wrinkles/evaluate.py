@@ -36,7 +36,8 @@ range noise new per frame (``sim.noise.tof``: flying pixels and dropouts stay wi
 ``--fixed-noise-fraction`` of the noise variance too), as the node fuses them (``fuse_frames``).
 ``no_output_with_cloth`` counts frames with cloth in view (ground-truth ``cloth_mask``) but no pose
 from ``wrinkles``. ``--cache FILE`` keeps one JSON
-line per scene and reuses it on the next run while the scene file and every parameter are unchanged.
+line per scene and reuses it on the next run while the scene file, every parameter and the code
+(``evaluation.cache.code_digest``) are unchanged.
 
 Geometric check of a grasp (all must hold):
 ``on_cloth`` the origin projects onto a cloth pixel; ``on_ridge`` a ridge pixel's 3D point lies within
@@ -435,9 +436,10 @@ def format_groups(groups: dict) -> str:
 
 
 def _params_key(params, check, frames: int = 1, fixed_noise_fraction: float = 0.0) -> str:
+    from evaluation.cache import code_digest
     from sim.grasp import GraspCheckParams as PhysicsParams
 
-    key = repr((params, check, PhysicsParams()))
+    key = repr((params, check, PhysicsParams())) + f" code={code_digest()}"
     return key if frames <= 1 else key + f" frames={frames} fixed_noise_fraction={fixed_noise_fraction}"
 
 
