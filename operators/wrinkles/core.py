@@ -186,6 +186,9 @@ def _grasps_from_cloud(points, plane, p: WrinkleParams, axis_hint, drum_centre, 
                              noise_m if raw_points is not None else 0.0)
 
     def map_fold_of(poses):
+        last = getattr(fold_of, "map_of", (None, None))
+        if last[0] is poses:                    # just computed by fold_of on the same poses
+            return last[1]
         return fold_heights(poses, pm.height_m, pm.origin, pm.axes, pm.lower_uv_m, pm.resolution_m, p, view,
                             pm.height_raw_m)
 
@@ -237,10 +240,12 @@ def fold_estimator(pm: ProjectedMap, p: WrinkleParams, view=None, raw_points: np
 
     def fold(poses):
         on_map = map_fold(poses)
+        fold.map_of = (poses, on_map)           # the map's folds of the last call (map_fold reuses them)
         prof = profile_folds(poses, mean_m, count, pm.origin, pm.axes, pm.lower_uv_m, pm.resolution_m, p, noise_m)
         est = prof if p.fold_estimate == "profile" else 0.5 * (np.where(np.isfinite(on_map), on_map, 0.0) + prof)
         return np.where(np.isfinite(on_map), est, -np.inf)
 
+    fold.map_of = (None, None)
     return fold
 
 

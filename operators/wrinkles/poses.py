@@ -406,8 +406,9 @@ def refine_fold(poses: np.ndarray, fold_of, p: PoseParams, choose_of=None) -> tu
     if len(poses) == 0:
         return poses, np.zeros(0), np.zeros(0)
     V = pose_variants(poses, p)                             # (9, N, 4, 4), the unchanged pose first
-    F = fold_of(V.reshape(-1, 4, 4)).reshape(len(V), len(poses))
-    C = F if choose_of is None else choose_of(V.reshape(-1, 4, 4)).reshape(len(V), len(poses))
+    flat = V.reshape(-1, 4, 4)
+    F = fold_of(flat).reshape(len(V), len(poses))
+    C = F if choose_of is None else choose_of(flat).reshape(len(V), len(poses))
     best = np.argmax(C, axis=0)                              # first maximum: unchanged wins ties
     k = np.arange(len(poses))
     F = np.where(np.isfinite(F), F, -1.0)
