@@ -56,6 +56,10 @@ class WrinkleParams(PoseParams, GraphParams, EntropyParams, SegmentationParams):
     about the target; ``cloth_min_height_m`` is at least ``noise_height_factor`` times the remaining
     noise.
 
+    Fold estimate: the unsmoothed depth's points of the segmented pixels go with the smoothed ones to
+    the ranking (``grasps_from_cloud(raw_points=, noise_m=)``, ``fold_estimator``): the map's smoothing
+    flattens the narrow crests that a pinch needs.
+
     Depth jumps (``drop_jump_pixels``): a bin-interior pixel whose (smoothed) depth departs from the
     median of the raw depth over ``jump_window_px`` x ``jump_window_px`` pixels by more than
     ``jump_noise_factor`` times the estimated noise (at least ``min_jump_m``) is left out of the
@@ -115,8 +119,8 @@ def grasps_from_cloud(points: np.ndarray, plane: np.ndarray, params: WrinklePara
     ``drum_centre``: rank by distance from this point (washer) instead of by height (bin);
     ``view`` = (K, (H, W)): the camera the points come from (``poses.fold_heights``);
     ``raw_points``: the same points before any depth smoothing (M,3), and ``noise_m`` their depth
-    noise sigma: what the fold estimate reads (``fold_estimate = "profile"``, ``poses.profile_folds``;
-    default: ``points``, noise 0).
+    noise sigma: what the fold estimate's profile reads (``fold_estimate`` "both" or "profile",
+    ``poses.profile_folds``; default: ``points``, noise 0).
     """
     try:
         plane = np.asarray(plane, dtype=np.float64).reshape(4)
