@@ -68,6 +68,33 @@ shirt; the median only on the jump cells (the dilated edge mask): 70/76; unfilte
 of 62 old. The paper's rule stays measurable as the ``wrinkles_height`` row of ``laundry eval
 wrinkles``.
 Washer recovery ranks by distance from the drum centre, farthest first.
+
+Fold estimate (``fold_estimate``; ``"map"`` is everything above). The map's estimate is pessimistic
+and, worse, compressed: the Gaussian-smoothed map (the depth smoothed to ``noise_target_m``, then
+``smoothing_m`` on the grid) flattens a narrow crest far more than a broad mound, and the pads' window
+reads the crest's own flanks; from a far camera (0.8-1.2 m above the rim: 6.5 mm pixels, 5-7 mm noise
+after 8 fused frames) a broad mound whose pads land on its flanks (a 6-9 mm fold, too small to
+pinch) and a narrow 1.5-3 cm fold both come out at 4-7 mm, and the top pose was a draw (within-scene
+AUC of the map's estimate telling pinching from failing variants 0.70 at >= 1 m). ``profile_folds``
+reads the *unsmoothed* depth's points (``cell_means``) as the physics rule does, with no smoothing
+across the fold: the height profile across the closing axis y (bins of half a cell from one pad's
+outer face to the other's) is the point-weighted mean over ``profile_length_m`` along the sliding axis
+x (averaging along the fold, where it changes slowly); the fold is the highest gap bin above the
+fingertips, which stop ``finger_compression_m`` into the highest cell under either pad along its width
+(``profile_pad_read = "max"``, as the fingers stop on the highest fabric; the pads' mean profile was
+optimistic where a crossing ridge passes under part of a pad: synthetic check 0.93 instead of
+0.99). The maximum of noisy bins is biased up, the more so the fewer points behind it (a far camera,
+one frame): the fold is lowered by ``profile_noise_factor`` (2) standard errors of the two bins it
+compares, ``noise_m`` (the depth noise estimated from the image) over the square root of their points,
+so a fold must exceed the pinch need by that margin to count as clearing it. Default ``"both"``: the
+mean of the map's and the profile's estimates (the map's is steady, the profile's resolves the crest);
+the variant a pose becomes is still the map's choice (``refine_fold``'s ``choose_of``: among poses 5 mm
+/ 10 deg apart the profile's bin maxima are the noisier comparison). Measured on 50 development wide
+scenes (seeds 8851-8853; top pose, ``sim.grasp.pinch_analysis``) map -> both: 8 fused frames 37 -> 48,
+one frame 43 -> 45 (the profile alone 48 and 44; without the noise lowering one frame 41); within-scene
+AUC >= 1 m 0.70 -> 0.83 (8 frames), 0.67 -> 0.70 (1 frame); the estimate's median bias -0.6 -> -0.9 to
+-1.3 cm (8 frames; the lowering); synthetic geometric check 0.98 -> 0.99 (docs/experiments/wrinkles.md,
+2026-12-20).
 """
 
 from __future__ import annotations
@@ -99,6 +126,10 @@ class PoseParams:
     fallback_points: int = 150             # fallback_frames: at most this many (highest first)
     fallback_yaws: int = 4                 # fallback_frames: sliding axes tried per point (180 deg / n apart)
     fold_score: str = "pinch"              # refine_fold's ranking score: "pinch" (capped fold) or "mean"
+    fold_estimate: str = "both"            # "both": mean of "map" (fold_heights) and "profile" (profile_folds)
+    profile_length_m: float = 0.02         # profile_folds: the profile is averaged over this length along x
+    profile_noise_factor: float = 2.0      # profile_folds: the fold is lowered by this many standard errors
+    profile_pad_read: str = "max"          # profile_folds: tips stop on the highest cell under a pad ("max") or bin ("mean")
 
 
 def fit_spline(nodes_xyz: np.ndarray, spacing_m: float, smoothing_m: float = 0.0,
@@ -261,6 +292,91 @@ def fold_heights(poses: np.ndarray, height_m: np.ndarray, origin: np.ndarray, ax
     return np.where(in_a.all(axis=1) & in_b.all(axis=1), fold, -np.inf)
 
 
+def cell_means(points_uvh: np.ndarray, lower_uv_m: np.ndarray, resolution_m: float,
+               shape: tuple) -> tuple[np.ndarray, np.ndarray]:
+    """Per cell of a projected grid (``lower_uv_m``, ``resolution_m``, ``shape``): the mean height of the
+    points (N,3 plane coordinates u, v, h; NaN where no point falls) and the point count."""
+    pts = np.asarray(points_uvh, dtype=np.float64).reshape(-1, 3)
+    ij = np.floor((pts[:, :2] - lower_uv_m) / resolution_m).astype(np.int64)
+    m = np.all((ij >= 0) & (ij < np.array(shape)), axis=1) & np.isfinite(pts[:, 2])
+    flat = ij[m, 0] * shape[1] + ij[m, 1]
+    count = np.bincount(flat, minlength=shape[0] * shape[1]).reshape(shape)
+    total = np.bincount(flat, weights=pts[m, 2], minlength=shape[0] * shape[1]).reshape(shape)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return np.where(count > 0, total / count, np.nan), count
+
+
+def profile_folds(poses: np.ndarray, mean_m: np.ndarray, count: np.ndarray, origin: np.ndarray, axes: np.ndarray,
+                  lower_uv_m: np.ndarray, resolution_m: float, p: PoseParams, noise_m: float = 0.0) -> np.ndarray:
+    """Fold (m) between the open fingers at each pose from the across-axis height profile of the
+    *unsmoothed* points, lowered by its noise (module docstring, "Fold estimate").
+
+    ``mean_m``, ``count``: per cell of the projected grid the mean height and the number of the
+    unsmoothed depth's points (``cell_means``); ``noise_m``: their depth noise sigma. The profile across
+    the closing axis y (bins of half a cell, from the outer face of one pad to the other's) is the
+    point-weighted mean of the cells over ``profile_length_m`` along the sliding axis x: averaging
+    along the fold, not across it, keeps a crest that an isotropic smoothing flattens. As the physics
+    rule: the tips stop ``finger_compression_m`` into the highest cell under either pad
+    (``profile_pad_read = "max"``; ``"mean"``: the highest profile bin under it), the fold is the
+    highest bin between the pads above them (the tips go no lower than the plane); then lowered by
+    ``profile_noise_factor`` times its standard error (``noise_m`` over the square root of the points
+    behind the gap's bin and the pad's cell; the maximum of noisy bins is biased up, the more so the
+    fewer points: a far camera, one frame). -inf where the gap or either pad has no point."""
+    if len(poses) == 0:
+        return np.zeros(0)
+    g = p.gripper
+    step = resolution_m / 2
+    half, thick = g.opening_m / 2, g.finger_thickness_m
+    s = np.arange(-p.profile_length_m / 2, p.profile_length_m / 2 + 1e-9, step)
+    t = np.arange(-(half + thick), half + thick + 1e-9, step)
+    rel = poses[:, :3, 3] - origin
+    uv = np.stack([rel @ axes[0], rel @ axes[1]], axis=1)
+    x = np.stack([poses[:, :3, 0] @ axes[0], poses[:, :3, 0] @ axes[1]], axis=1)
+    x /= np.maximum(np.linalg.norm(x, axis=1, keepdims=True), 1e-12)
+    y = np.stack([-x[:, 1], x[:, 0]], axis=1)
+    S, T = np.meshgrid(s, t, indexing="ij")
+    q = uv[:, None, :] + S.ravel()[None, :, None] * x[:, None, :] + T.ravel()[None, :, None] * y[:, None, :]
+    ij = np.floor((q - lower_uv_m) / resolution_m).astype(np.int64)
+    inside = np.all((ij >= 0) & (ij < np.array(mean_m.shape)), axis=2)
+    ij = np.clip(ij, 0, np.array(mean_m.shape) - 1)
+    h = mean_m[ij[..., 0], ij[..., 1]]
+    w = np.where(inside & np.isfinite(h), count[ij[..., 0], ij[..., 1]], 0).astype(np.float64)
+    h = np.where(w > 0, h, 0.0)
+    shape = (len(poses), len(s), len(t))
+    w, h = w.reshape(shape), h.reshape(shape)
+    n = w.sum(axis=1)                                     # (N, bins): point weights behind each bin
+    prof = np.where(n > 0, (w * h).sum(axis=1) / np.maximum(n, 1e-12), -np.inf)
+    # each cell is sampled (cell / step)^2 = 4 times over the profile: 2 samples along x per point and bin
+    se = noise_m / np.sqrt(np.maximum(n * step / resolution_m, 1.0))
+    k = np.arange(len(poses))
+    gap, pad_a, pad_b = np.abs(t) <= half, t > half, t < -half
+
+    def top(zone):
+        i = np.argmax(prof[:, zone], axis=1)
+        return prof[:, zone][k, i], se[:, zone][k, i]
+
+    (g_top, g_se), (a_top, a_se), (b_top, b_se) = top(gap), top(pad_a), top(pad_b)
+    if p.profile_pad_read not in ("max", "mean"):
+        raise ValueError(f"profile_pad_read {p.profile_pad_read!r}: expected 'max' or 'mean'")
+    if p.profile_pad_read == "max":       # the highest cell under each pad along its width, as the fingers stop
+        cell_se = noise_m / np.sqrt(np.maximum(w, 1.0))
+        hh = np.where(w > 0, h, -np.inf)
+
+        def pad_max(zone):
+            z = hh[:, :, zone].reshape(len(poses), -1)
+            i = np.argmax(z, axis=1)
+            return z[k, i], cell_se[:, :, zone].reshape(len(poses), -1)[k, i]
+
+        (a_top, a_se), (b_top, b_se) = pad_max(pad_a), pad_max(pad_b)
+    pad_top, pad_se = np.where(a_top >= b_top, a_top, b_top), np.where(a_top >= b_top, a_se, b_se)
+    tip = pad_top - p.finger_compression_m
+    on_bottom = tip <= 0.0                                 # the fingers reach the plane: no pad error
+    fold = g_top - np.maximum(tip, 0.0)
+    err = np.sqrt(g_se ** 2 + np.where(on_bottom, 0.0, pad_se ** 2))
+    fold = fold - p.profile_noise_factor * err
+    return np.where(np.isfinite(g_top) & np.isfinite(a_top) & np.isfinite(b_top), fold, -np.inf)
+
+
 def pose_variants(poses: np.ndarray, p: PoseParams) -> np.ndarray:
     """(9, N, 4, 4): each pose turned by 0, -``refine_yaw_rad``, +``refine_yaw_rad`` about its z axis,
     each of those shifted by 0, -``refine_shift_m``, +``refine_shift_m`` along its (turned) y axis;
@@ -277,7 +393,7 @@ def pose_variants(poses: np.ndarray, p: PoseParams) -> np.ndarray:
     return np.stack(variants)
 
 
-def refine_fold(poses: np.ndarray, fold_of, p: PoseParams) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def refine_fold(poses: np.ndarray, fold_of, p: PoseParams, choose_of=None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Each pose's 9 variants (turned by 0, +-``refine_yaw_rad`` about its z axis, shifted by 0,
     +-``refine_shift_m`` along its y axis) scored by ``fold_of``; returns (the variant with the largest
     fold per pose, the mean fold over its variants, the ranking score). A variant with a pad off the
@@ -285,12 +401,15 @@ def refine_fold(poses: np.ndarray, fold_of, p: PoseParams) -> tuple[np.ndarray, 
     Score (``fold_score``): ``"mean"`` the mean fold; ``"pinch"`` the mean of each variant's fold
     capped at the gripper's ``min_fold_height_m`` (a fold taller than the pinch needs counts no more
     than one just tall enough, so a pose whose variants all clear it beats one with a single tall
-    variant)."""
+    variant). ``choose_of`` (same signature as ``fold_of``): the variant kept is the one with the
+    largest ``choose_of`` fold instead (the score stays ``fold_of``'s)."""
     if len(poses) == 0:
         return poses, np.zeros(0), np.zeros(0)
     V = pose_variants(poses, p)                             # (9, N, 4, 4), the unchanged pose first
-    F = fold_of(V.reshape(-1, 4, 4)).reshape(len(V), len(poses))
-    best = np.argmax(F, axis=0)                              # first maximum: unchanged wins ties
+    flat = V.reshape(-1, 4, 4)
+    F = fold_of(flat).reshape(len(V), len(poses))
+    C = F if choose_of is None else choose_of(flat).reshape(len(V), len(poses))
+    best = np.argmax(C, axis=0)                              # first maximum: unchanged wins ties
     k = np.arange(len(poses))
     F = np.where(np.isfinite(F), F, -1.0)
     mean = F.mean(axis=0)
