@@ -46,6 +46,16 @@ def _on_mesh(r, T, v, tol_m=0.02):
     return float(np.min(np.linalg.norm(v - p, axis=1))) < tol_m
 
 
+def _assert_poses_on_cloth_and_none_when_empty(sc, T, v, f, seed):
+    """The view with the cloth mesh gives poses, the top one on the mesh; the same view empty gives none."""
+    depth, K = _render(sc, T, v, f, seed)
+    r = detect_grasps(depth, K)
+    assert r.status in FOUND and len(r.poses) > 0, (r.status, r.detail)
+    assert _on_mesh(r, T, v), r.detail
+    empty = detect_grasps(_render(sc, T, None, None, seed)[0], K)
+    assert len(empty.poses) == 0, (empty.status, empty.detail)
+
+
 # the default sampler's bin of scene seed 1003 and two wide ones (seeds 1003, 7): main gave empty_bin
 # (the outline's hole, the bottom seen, ends at the heap's foot; a flank taken for a wall)
 @pytest.mark.parametrize("seed,wide", [(1003, False), (1003, True), (7, True)])
@@ -53,12 +63,7 @@ def test_heap_hiding_three_walls_still_gives_poses(seed, wide):
     sc = make_scene("bin", seed, has_cloth=False, randomize="wide" if wide else "tuned")
     T = sample_camera_pose(sc, PROFILES["picoflexx"], np.random.default_rng([seed, 3]))
     v, f = _heap(sc)
-    depth, K = _render(sc, T, v, f, seed)
-    r = detect_grasps(depth, K)
-    assert r.status in FOUND and len(r.poses) > 0, (r.status, r.detail)
-    assert _on_mesh(r, T, v), r.detail
-    empty = detect_grasps(_render(sc, T, None, None, seed)[0], K)
-    assert len(empty.poses) == 0, (empty.status, empty.detail)
+    _assert_poses_on_cloth_and_none_when_empty(sc, T, v, f, seed)
 
 
 def _sheet(B, centre, half=(0.12, 0.1)):
@@ -82,9 +87,4 @@ def test_sheet_beyond_a_stand_in_bound_is_kept(above_m, cam, cloth):
     T[:3, :3] = np.array([[1.0, 0.0, 0.0], [0.0, -1.0, 0.0], [0.0, 0.0, -1.0]]).T
     T[:3, 3] = B[:3, 3] + [cam[0] * hx, cam[1] * hy, rim + above_m]
     v, f = _sheet(B, (cloth[0] * hx, cloth[1] * hy))
-    depth, K = _render(sc, T, v, f, seed)
-    r = detect_grasps(depth, K)
-    assert r.status in FOUND and len(r.poses) > 0, (r.status, r.detail)
-    assert _on_mesh(r, T, v), r.detail
-    empty = detect_grasps(_render(sc, T, None, None, seed)[0], K)
-    assert len(empty.poses) == 0, (empty.status, empty.detail)
+    _assert_poses_on_cloth_and_none_when_empty(sc, T, v, f, seed)
