@@ -183,16 +183,52 @@ def surface_normal_mode(xyz: np.ndarray, valid: np.ndarray, near: np.ndarray, ma
     return m / np.linalg.norm(m)
 
 
+MIN_AREA_SEARCH_POINTS = 4096   # points the 1-deg angle scan of ``min_area_rectangle`` looks at
+MIN_AREA_NEAR_TIE = 1.02        # scanned angles within this factor of the scan's least area are re-measured
+
+
+def _percentiles_linear(x: np.ndarray, percentiles) -> np.ndarray:
+    """``np.percentile(x, percentiles, axis=0)`` (its default, linear interpolation) of an (N, C)
+    array, by one ``np.partition``: the same values without ``np.percentile``'s per-call overhead."""
+    n = len(x)
+    pos = np.asarray(percentiles, float) / 100.0 * (n - 1)
+    lo_idx = np.floor(pos).astype(int)
+    hi_idx = np.minimum(lo_idx + 1, n - 1)
+    part = np.partition(x, np.unique(np.r_[lo_idx, hi_idx]), axis=0)
+    frac = (pos - lo_idx)[:, None]
+    a, b = part[lo_idx], part[hi_idx]
+    return a + (b - a) * frac
+
+
 def min_area_rectangle(uv: np.ndarray, percentiles=(1, 99)) -> tuple[float, np.ndarray, np.ndarray, np.ndarray]:
     """Minimum-area rectangle of 2-D points ``uv`` (N,2) with robust extents (``percentiles`` of the
     coordinates), searched over 0..89 deg in 1 deg steps. Returns (angle rad, the points in the
-    rectangle's axes (N,2), lower and upper extents (2,) in those axes)."""
-    best = None
-    for ang in np.deg2rad(np.arange(0.0, 90.0, 1.0)):
+    rectangle's axes (N,2), lower and upper extents (2,) in those axes).
+
+    The scan over the 90 angles reads every k-th point (at most ``MIN_AREA_SEARCH_POINTS``: an outline
+    of a 224x171 frame has ~27000); every angle whose scanned area is within ``MIN_AREA_NEAR_TIE`` of
+    the least, and its two neighbours, is then measured on all points, and the smallest is returned:
+    the extents are always the full set's, and a near-square outline (areas within 2 % at 1 deg and at
+    89 deg) is not decided by the subsample. docs/experiments/wrinkles.md (2026-12-20, speed)."""
+    step = max(1, -(-len(uv) // MIN_AREA_SEARCH_POINTS))
+    angles = np.deg2rad(np.arange(0.0, 90.0, 1.0))
+
+
+    def measure(points, ang):
         c, s = np.cos(ang), np.sin(ang)
-        ab = uv @ np.array([[c, -s], [s, c]])
-        lo, hi = np.percentile(ab, percentiles, axis=0)
-        area = float(np.prod(hi - lo))
+        ab = points @ np.array([[c, -s], [s, c]])
+        lo, hi = _percentiles_linear(ab, percentiles)
+        return float(np.prod(hi - lo)), ab, lo, hi
+
+    if step > 1:
+        coarse = np.array([measure(uv[::step], a)[0] for a in angles])
+        near = np.flatnonzero(coarse <= MIN_AREA_NEAR_TIE * coarse.min())
+        candidates = angles[np.unique(np.r_[near - 1, near, near + 1] % len(angles))]
+    else:
+        candidates = angles
+    best = None
+    for ang in candidates:
+        area, ab, lo, hi = measure(uv, ang)
         if best is None or area < best[0]:
             best = (area, ang, ab, lo, hi)
     return best[1], best[2], best[3], best[4]
