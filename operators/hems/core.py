@@ -160,11 +160,9 @@ class HemGraspDetector:
         if p.transfer not in TRANSFERS:
             return _empty_result("bad_input", shape, elements, f"HemParams.transfer must be one of {TRANSFERS}, "
                                  f"got {p.transfer!r}", timings)
-        if p.transfer == "vote":
-            L = vote_grasp_likelihood(elements.frames, self.relative_for(best), p)
-        else:
-            top = order[:max(1, p.local_samples)]
-            L = transfer_likelihood(elements.frames, [(db.sample_elements(n), db.grasp_index[n]) for n in top], p)
+        top = order[:max(1, p.local_samples)] if p.transfer == "local" else order[:1]
+        L = transfer_likelihood(elements.frames, [(db.sample_elements(n), db.grasp_index[n]) for n in top], p,
+                                relative=self.relative_for(best) if p.transfer == "vote" else None)
         cand = select_candidates(elements.frames, L, p.n_candidates, p.candidate_separation_m)
         t4 = time.perf_counter()
         timings["vote_s"] = t4 - t3
