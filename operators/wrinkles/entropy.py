@@ -117,6 +117,20 @@ def normal_orientation_entropy(height_m, valid, resolution_m, p: EntropyParams) 
     return np.where(valid, H / np.log(n_bins), 0.0).astype(np.float32)
 
 
+def cell_means(points_uvh: np.ndarray, lower_uv_m: np.ndarray, resolution_m: float,
+               shape: tuple) -> tuple[np.ndarray, np.ndarray]:
+    """Per cell of a projected grid (``lower_uv_m``, ``resolution_m``, ``shape``): the mean height of the
+    points (N,3 plane coordinates u, v, h; NaN where no point falls) and the point count."""
+    pts = np.asarray(points_uvh, dtype=np.float64).reshape(-1, 3)
+    ij = np.floor((pts[:, :2] - lower_uv_m) / resolution_m).astype(np.int64)
+    m = np.all((ij >= 0) & (ij < np.array(shape)), axis=1) & np.isfinite(pts[:, 2])
+    flat = ij[m, 0] * shape[1] + ij[m, 1]
+    count = np.bincount(flat, minlength=shape[0] * shape[1]).reshape(shape)
+    total = np.bincount(flat, weights=pts[m, 2], minlength=shape[0] * shape[1]).reshape(shape)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return np.where(count > 0, total / count, np.nan), count
+
+
 def projected_entropy_map(points: np.ndarray, plane: np.ndarray, p: EntropyParams,
                           axis_hint: np.ndarray | None = None) -> ProjectedMap:
     """Rasterise ``points`` (N,3, camera frame) on ``plane`` and compute W, C, K, D and E."""
@@ -129,11 +143,10 @@ def projected_entropy_map(points: np.ndarray, plane: np.ndarray, p: EntropyParam
     lower = uvh[:, :2].min(axis=0) - 2 * res
     ij = np.floor((uvh[:, :2] - lower) / res).astype(np.int64)
     shape = tuple(ij.max(axis=0) + 3)
-    flat = ij[:, 0] * shape[1] + ij[:, 1]
-    count = np.bincount(flat, minlength=shape[0] * shape[1]).reshape(shape)
-    hsum = np.bincount(flat, weights=uvh[:, 2], minlength=shape[0] * shape[1]).reshape(shape)
+    flat = ij[:, 0] * shape[1] + ij[:, 1]          # each point's cell (``ProjectedMap.point_cell``)
+    mean, count = cell_means(uvh, lower, res, shape)
     occ = count > 0
-    h_raw = np.where(occ, hsum / np.maximum(count, 1), 0.0)
+    h_raw = np.where(occ, mean, 0.0)
     # fill holes from the nearest data cell, then normalised Gaussian smoothing
     idx = ndimage.distance_transform_edt(~occ, return_distances=False, return_indices=True)
     h_fill = h_raw[idx[0], idx[1]]

@@ -107,6 +107,8 @@ from scipy.interpolate import splev, splprep
 from geometry.camera import project
 from geometry.gripper import ParallelGripper
 
+from .entropy import cell_means  # noqa: F401  (the projected grid's cell means, shared with the map)
+
 
 @dataclass
 class PoseParams:
@@ -290,20 +292,6 @@ def fold_heights(poses: np.ndarray, height_m: np.ndarray, origin: np.ndarray, ax
     tip = np.maximum(pad_top - p.finger_compression_m, 0.0)
     fold = h_gap.max(axis=1) - tip
     return np.where(in_a.all(axis=1) & in_b.all(axis=1), fold, -np.inf)
-
-
-def cell_means(points_uvh: np.ndarray, lower_uv_m: np.ndarray, resolution_m: float,
-               shape: tuple) -> tuple[np.ndarray, np.ndarray]:
-    """Per cell of a projected grid (``lower_uv_m``, ``resolution_m``, ``shape``): the mean height of the
-    points (N,3 plane coordinates u, v, h; NaN where no point falls) and the point count."""
-    pts = np.asarray(points_uvh, dtype=np.float64).reshape(-1, 3)
-    ij = np.floor((pts[:, :2] - lower_uv_m) / resolution_m).astype(np.int64)
-    m = np.all((ij >= 0) & (ij < np.array(shape)), axis=1) & np.isfinite(pts[:, 2])
-    flat = ij[m, 0] * shape[1] + ij[m, 1]
-    count = np.bincount(flat, minlength=shape[0] * shape[1]).reshape(shape)
-    total = np.bincount(flat, weights=pts[m, 2], minlength=shape[0] * shape[1]).reshape(shape)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        return np.where(count > 0, total / count, np.nan), count
 
 
 def profile_folds(poses: np.ndarray, mean_m: np.ndarray, count: np.ndarray, origin: np.ndarray, axes: np.ndarray,
